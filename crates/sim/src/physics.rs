@@ -1,0 +1,488 @@
+//! The rapier world of one robot on a flat floor.
+//!
+//! [`Physics::new`] builds a reduced-coordinate multibody (floating base unless the URDF roots
+//! at `world`) from a [`RobotModel`]: one rigid body per merged body, carrying the URDF's mass
+//! and inertia (colliders add none), joints placed at their URDF origins and axes, with limits,
+//! PD servo motors, damping and armature set explicitly. Self-collisions are off, as in the
+//! Isaac Gym set-up of the paper.
+
+use rapier3d::math::{Pose, Vec3};
+use rapier3d::prelude::*;
+
+use crate::robot::{JointKind, RobotModel, Shape};
+use crate::servo::ServoConfig;
+
+/// Integration and contact settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhysicsConfig {
+    /// Physics time step (s). Default 0.005 (200 Hz).
+    pub dt: f32,
+    /// Solver iterations per step. Default 4 (rapier's default).
+    pub solver_iterations: usize,
+    /// Typical length of the scene (m), which scales rapier's contact tolerances (allowed
+    /// penetration 0.5% of it, prediction distance 2%). Default 0.05, sized for a 5 mm toe on a
+    /// 0.2 m robot; rapier's default of 1 m would let the toe sink 5 mm.
+    pub length_unit: f32,
+    /// Gravitational acceleration (m/s², pointing down). Default 9.81.
+    pub gravity: f32,
+    /// Below this tangential speed at a contact (m/s) the static friction coefficient applies,
+    /// above it the dynamic one. Default 0.01.
+    pub slip_speed: f32,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        Self {
+            dt: 0.005,
+            solver_iterations: 4,
+            length_unit: 0.05,
+            gravity: 9.81,
+            slip_speed: 0.01,
+        }
+    }
+}
+
+/// Floor friction: static (sticking) and dynamic (sliding) coefficients.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Friction {
+    /// Coefficient while the contact sticks. Default 1.0.
+    pub static_coefficient: f32,
+    /// Coefficient while it slides. Default 0.8.
+    pub dynamic_coefficient: f32,
+}
+
+impl Default for Friction {
+    fn default() -> Self {
+        Self {
+            static_coefficient: 1.0,
+            dynamic_coefficient: 0.8,
+        }
+    }
+}
+
+/// Chooses static or dynamic floor friction per contact from the slip velocity.
+struct FrictionHook {
+    friction: Friction,
+    slip_speed: f32,
+}
+
+impl PhysicsHooks for FrictionHook {
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        let bodies = context.bodies;
+        let handle = context.rigid_body1.or(context.rigid_body2);
+        let Some(rigid) = context.rigid_mut() else {
+            return;
+        };
+        let Some(body) = handle.and_then(|h| bodies.get(h)) else {
+            return;
+        };
+        let normal = *rigid.normal;
+        let sliding = rigid.solver_contacts.iter().any(|c| {
+            let v = body.velocity_at_point(c.anchor1);
+            let tangential = v - normal * v.dot(normal);
+            tangential.length() > self.slip_speed
+        });
+        *rigid.friction = if sliding {
+            self.friction.dynamic_coefficient
+        } else {
+            self.friction.static_coefficient
+        };
+    }
+}
+
+/// A robot and a floor in a rapier world.
+pub struct Physics {
+    gravity: Vec3,
+    params: IntegrationParameters,
+    pipeline: PhysicsPipeline,
+    islands: IslandManager,
+    broad_phase: DefaultBroadPhase,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    hook: FrictionHook,
+    ground: ColliderHandle,
+    body_handles: Vec<RigidBodyHandle>,
+    body_colliders: Vec<Vec<ColliderHandle>>,
+    /// One per model joint, in model order.
+    joints: Vec<JointSlot>,
+    /// Force on the root body (N, world frame) applied at every step until changed.
+    push: Option<Vec3>,
+}
+
+/// What the physics keeps about one model joint.
+#[derive(Debug, Clone, Copy)]
+struct JointSlot {
+    /// The multibody link it moves.
+    link: usize,
+    /// Its free axis in rapier's 6-DoF layout.
+    axis: JointAxis,
+    kind: JointKind,
+    /// The axis in the child body frame.
+    local_axis: Vec3,
+    parent: usize,
+    child: usize,
+    servo: Option<ServoConfig>,
+    /// Gear-train and URDF damping, always present (N·m·s/rad).
+    passive_damping: f32,
+    /// Where the servo's set point is now (after the speed limit).
+    set_point: f32,
+    /// Where it was commanded to go.
+    target: f32,
+}
+
+impl std::fmt::Debug for Physics {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Physics")
+            .field("bodies", &self.body_handles.len())
+            .field("joints", &self.joints.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Physics {
+    /// Builds the world. `servos[j]` drives model joint `j` (`None` leaves it passive); `q0` is
+    /// the initial joint position of every model joint and `root_pose` the pose of the root
+    /// body, both applied before the first step.
+    pub fn new(
+        model: &RobotModel,
+        config: &PhysicsConfig,
+        friction: Friction,
+        servos: &[Option<ServoConfig>],
+        root_pose: Pose,
+        q0: &[f32],
+    ) -> Self {
+        assert_eq!(servos.len(), model.joints.len());
+        assert_eq!(q0.len(), model.joints.len());
+        let mut params = IntegrationParameters {
+            dt: config.dt,
+            length_unit: config.length_unit,
+            num_solver_iterations: config.solver_iterations,
+            ..IntegrationParameters::default()
+        };
+        params.min_ccd_dt = config.dt / 100.0;
+
+        let mut bodies = RigidBodySet::new();
+        let mut colliders = ColliderSet::new();
+        let mut multibody_joints = MultibodyJointSet::new();
+
+        let ground_body = bodies.insert(RigidBodyBuilder::fixed());
+        let ground = colliders.insert_with_parent(
+            ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vec3::Z))
+                .friction(friction.static_coefficient)
+                .friction_combine_rule(CoefficientCombineRule::Multiply)
+                .restitution(0.0)
+                .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS),
+            ground_body,
+            &mut bodies,
+        );
+
+        let mut body_handles = Vec::with_capacity(model.bodies.len());
+        let mut body_colliders = Vec::with_capacity(model.bodies.len());
+        for (i, body) in model.bodies.iter().enumerate() {
+            let builder = if i == 0 && model.fixed_base {
+                RigidBodyBuilder::fixed()
+            } else {
+                RigidBodyBuilder::dynamic()
+            };
+            let mprops = MassProperties::with_inertia_matrix(body.com, body.mass, body.inertia);
+            let handle = bodies.insert(
+                builder
+                    .pose(root_pose)
+                    .additional_mass_properties(mprops)
+                    .can_sleep(false),
+            );
+            let mut handles = Vec::with_capacity(body.shapes.len());
+            for shape in &body.shapes {
+                let collider = match shape.shape {
+                    Shape::Cuboid { half_extents } => {
+                        ColliderBuilder::cuboid(half_extents.x, half_extents.y, half_extents.z)
+                    }
+                    Shape::Ball { radius } => ColliderBuilder::ball(radius),
+                    Shape::Cylinder {
+                        radius,
+                        half_length,
+                    } => ColliderBuilder::cylinder(half_length, radius),
+                    Shape::Capsule {
+                        radius,
+                        half_length,
+                    } => ColliderBuilder::capsule_y(half_length, radius),
+                };
+                // rapier's cylinders and capsules run along y, URDF's along z.
+                let pose = match shape.shape {
+                    Shape::Cylinder { .. } | Shape::Capsule { .. } => {
+                        shape.pose * Pose::from_rotation(Rot3::from_rotation_arc(Vec3::Y, Vec3::Z))
+                    }
+                    _ => shape.pose,
+                };
+                handles.push(colliders.insert_with_parent(
+                    collider
+                        .position(pose)
+                        .density(0.0)
+                        .friction(1.0)
+                        .friction_combine_rule(CoefficientCombineRule::Multiply)
+                        .restitution(0.0),
+                    handle,
+                    &mut bodies,
+                ));
+            }
+            body_handles.push(handle);
+            body_colliders.push(handles);
+        }
+
+        let mut joint_axes = Vec::with_capacity(model.joints.len());
+        let mut joint_handles = Vec::with_capacity(model.joints.len());
+        for (j, joint) in model.joints.iter().enumerate() {
+            let (locked, axis) = match joint.kind {
+                JointKind::Revolute => (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX),
+                JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
+            };
+            let align = Pose::from_rotation(Rot3::from_rotation_arc(Vec3::X, joint.axis));
+            let mut builder = GenericJointBuilder::new(locked)
+                .local_frame1(joint.origin * align)
+                .local_frame2(align)
+                .contacts_enabled(false);
+            if let Some(limits) = joint.limits {
+                builder = builder.limits(axis, limits);
+            }
+            let handle = multibody_joints
+                .insert(
+                    body_handles[joint.parent],
+                    body_handles[joint.child],
+                    builder.build(),
+                    true,
+                )
+                .expect("a tree of joints always forms a valid multibody");
+            joint_axes.push(axis);
+            joint_handles.push(handle);
+        }
+
+        let mut joint_links = Vec::with_capacity(model.joints.len());
+        let mut passive = vec![0.0; model.joints.len()];
+        if let Some(&first) = joint_handles.first() {
+            let (mb, _) = multibody_joints
+                .get_mut(first)
+                .expect("joint just inserted");
+            mb.set_self_contacts_enabled(false);
+            let mut displacement = vec![0.0; mb.ndofs()];
+            for handle in &joint_handles {
+                joint_links.push(mb_link_of(&multibody_joints, *handle));
+            }
+            let mb = multibody_joints
+                .get_mut(first)
+                .expect("joint just inserted")
+                .0;
+            // Rapier gives every new DoF a damping of 0.1, the floating base too: set them all.
+            mb.damping_mut().fill(0.0);
+            mb.armature_mut().fill(0.0);
+            for (j, &link) in joint_links.iter().enumerate() {
+                let dof = mb.link(link).expect("link exists").assembly_id();
+                let servo = servos[j].as_ref();
+                passive[j] = servo
+                    .map_or(0.0, |s| s.joint_damping)
+                    .max(model.joints[j].damping);
+                mb.damping_mut()[dof] = passive[j] + servo.map_or(0.0, |s| s.damping);
+                mb.armature_mut()[dof] = servo.map_or(0.0, |s| s.armature);
+                mb.frictions_mut()[dof] = model.joints[j].friction;
+                displacement[dof] = q0[j];
+            }
+            mb.apply_displacements(&displacement);
+            mb.forward_kinematics(&bodies, true);
+            mb.update_rigid_bodies(&mut bodies, true);
+        }
+
+        Self {
+            gravity: Vec3::new(0.0, 0.0, -config.gravity),
+            params,
+            pipeline: PhysicsPipeline::new(),
+            islands: IslandManager::new(),
+            broad_phase: DefaultBroadPhase::default(),
+            narrow_phase: NarrowPhase::new(),
+            bodies,
+            colliders,
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints,
+            soft_bodies: SoftBodySet::new(),
+            ccd: CCDSolver::new(),
+            hook: FrictionHook {
+                friction,
+                slip_speed: config.slip_speed,
+            },
+            ground,
+            body_handles,
+            body_colliders,
+            joints: model
+                .joints
+                .iter()
+                .enumerate()
+                .map(|(j, joint)| JointSlot {
+                    link: joint_links[j],
+                    axis: joint_axes[j],
+                    kind: joint.kind,
+                    local_axis: joint.axis,
+                    parent: joint.parent,
+                    child: joint.child,
+                    servo: servos[j],
+                    passive_damping: passive[j],
+                    set_point: q0[j],
+                    target: q0[j],
+                })
+                .collect(),
+            push: None,
+        }
+    }
+
+    /// Sets the commanded position of every servo-driven joint (others are ignored).
+    pub fn set_targets(&mut self, targets: &[f32]) {
+        for (slot, &t) in self.joints.iter_mut().zip(targets) {
+            slot.target = t;
+        }
+    }
+
+    /// Sets (or with `None` removes) a constant world-frame force (N) on the root body.
+    pub fn set_push(&mut self, force: Option<Vec3>) {
+        self.push = force;
+    }
+
+    /// Advances one physics step: servos move their set points (speed limit) and apply their
+    /// PD torque, then rapier steps.
+    ///
+    /// The PD law is integrated implicitly, inside rapier's generalized dynamics: Kp as a joint
+    /// spring whose rest position is the set point, Kd as joint damping, both on the diagonal
+    /// of the multibody's mass matrix. This keeps stiff servos on 6-gram links stable at 200 Hz
+    /// and costs nothing in the contact solver (a motor constraint solved by PGS beside the
+    /// contacts converges so slowly that the feet slide). When the torque the PD law asks for
+    /// exceeds the limit, the joint gets exactly the limit as an applied torque for that step.
+    pub fn step(&mut self) {
+        let dt = self.params.dt;
+        for &h in &self.body_handles {
+            self.bodies[h].reset_forces(false);
+        }
+        if let Some(push) = self.push {
+            self.bodies[self.body_handles[0]].add_force(push, false);
+        }
+        if let Some(link_id) = self.link_id() {
+            let mb = self
+                .multibody_joints
+                .get_multibody_mut(link_id.multibody)
+                .expect("multibody exists");
+            for slot in &mut self.joints {
+                let Some(servo) = slot.servo else { continue };
+                slot.set_point = servo.slew(slot.set_point, slot.target, dt);
+                let link = mb.link(slot.link).expect("link exists");
+                let dof = link.assembly_id();
+                let axis = slot.axis as usize;
+                let q = link.joint.coords()[axis];
+                let qd = mb.generalized_velocity()[dof];
+                let wanted = servo.stiffness * (slot.set_point - (q + dt * qd)) - servo.damping * qd;
+                let link = mb.link_mut(slot.link).expect("link exists");
+                if wanted.abs() <= servo.max_torque {
+                    link.joint.set_spring(axis, servo.stiffness, slot.set_point);
+                    mb.damping_mut()[dof] = slot.passive_damping + servo.damping;
+                    continue;
+                }
+                link.joint.set_spring(axis, 0.0, slot.set_point);
+                mb.damping_mut()[dof] = slot.passive_damping;
+                let effort = servo.max_torque.copysign(wanted);
+                let child = self.body_handles[slot.child];
+                let parent = self.body_handles[slot.parent];
+                let child_pose = *self.bodies[child].position();
+                let world_axis = child_pose.rotation * slot.local_axis * effort;
+                match slot.kind {
+                    JointKind::Revolute => {
+                        self.bodies[child].add_torque(world_axis, false);
+                        self.bodies[parent].add_torque(-world_axis, false);
+                    }
+                    JointKind::Prismatic => {
+                        let at = child_pose.translation;
+                        self.bodies[child].add_force_at_point(world_axis, at, false);
+                        self.bodies[parent].add_force_at_point(-world_axis, at, false);
+                    }
+                }
+            }
+        }
+        self.pipeline.step(
+            self.gravity,
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &self.hook,
+            &(),
+        );
+    }
+
+    /// Position of every model joint (rad or m).
+    pub fn joint_positions(&self, out: &mut [f32]) {
+        let Some(mb) = self.multibody() else { return };
+        for (slot, out) in self.joints.iter().zip(out) {
+            *out = mb.link(slot.link).expect("link exists").joint.coords()[slot.axis as usize];
+        }
+    }
+
+    /// Velocity of every model joint (rad/s or m/s).
+    pub fn joint_velocities(&self, out: &mut [f32]) {
+        let Some(mb) = self.multibody() else { return };
+        for (slot, out) in self.joints.iter().zip(out) {
+            *out = mb.joint_velocity(mb.link(slot.link).expect("link exists"))[0];
+        }
+    }
+
+    /// Pose of model body `i` in the world.
+    pub fn body_pose(&self, i: usize) -> Pose {
+        *self.bodies[self.body_handles[i]].position()
+    }
+
+    /// World-frame linear velocity of the point of body `i` at its frame origin, and its
+    /// angular velocity.
+    pub fn body_velocity(&self, i: usize) -> (Vec3, Vec3) {
+        let rb = &self.bodies[self.body_handles[i]];
+        (
+            rb.velocity_at_point(rb.position().translation),
+            rb.angvel(),
+        )
+    }
+
+    /// True if collider `shape` of body `i` touches the floor.
+    pub fn touches_floor(&self, i: usize, shape: usize) -> bool {
+        self.narrow_phase
+            .contact_pair(self.body_colliders[i][shape], self.ground)
+            .is_some_and(|p| p.has_any_active_contact())
+    }
+
+    /// True if any collider of body `i` touches the floor.
+    pub fn body_touches_floor(&self, i: usize) -> bool {
+        (0..self.body_colliders[i].len()).any(|s| self.touches_floor(i, s))
+    }
+
+    /// True if every body pose and velocity is finite.
+    pub fn is_finite(&self) -> bool {
+        self.body_handles.iter().all(|&h| {
+            let rb = &self.bodies[h];
+            rb.position().is_finite() && rb.linvel().is_finite() && rb.angvel().is_finite()
+        })
+    }
+
+    fn link_id(&self) -> Option<MultibodyLinkId> {
+        let first = *self.body_handles.get(1)?;
+        self.multibody_joints.rigid_body_link(first).copied()
+    }
+
+    fn multibody(&self) -> Option<&Multibody> {
+        self.multibody_joints.get_multibody(self.link_id()?.multibody)
+    }
+}
+
+fn mb_link_of(set: &MultibodyJointSet, handle: MultibodyJointHandle) -> usize {
+    set.get(handle).expect("joint exists").1
+}
