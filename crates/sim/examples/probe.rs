@@ -1,28 +1,17 @@
-use dt_sim::physics::*;
-use dt_sim::robot::RobotModel;
-use dt_sim::servo::ServoConfig;
-use rapier3d::math::{Pose, Vec3};
+use dt_sim::*;
+use std::sync::Arc;
 fn main() {
-    let m = RobotModel::bittle();
-    let preset = std::env::args().nth(1).unwrap_or("paper".into());
-    let servo = ServoConfig::preset(&preset).unwrap();
-    let q0 = vec![30f32.to_radians(); 8];
-    let servos = vec![Some(servo); 8];
-    let mut p = Physics::new(&m, &PhysicsConfig { solver_iterations: std::env::var("IT").map(|v| v.parse().unwrap()).unwrap_or(4), ..PhysicsConfig::default() }, Friction::default(), &servos, Pose::from_translation(Vec3::new(0.0, 0.0, 0.0875)), &q0);
-    let mut q = vec![0.0; 8];
-    p.joint_positions(&mut q);
-    println!("q0 {:?}", q);
-    for i in 0..5 { let pose = p.body_pose(1 + i); println!("body {} {:?}", i+1, pose.translation); }
+    let args: Vec<String> = std::env::args().collect();
+    let servo = ServoConfig::preset(&args[1]).unwrap();
+    let random = args[2] == "rand";
+    let trot = Trot { period: args[3].parse().unwrap(), shoulder_amplitude: args[4].parse().unwrap(), knee_lift: args[5].parse().unwrap() };
+    let it: usize = args.get(6).map(|s| s.parse().unwrap()).unwrap_or(2);
+    let mut cfg = if random { EnvConfig::default() } else { EnvConfig::deterministic() };
+    cfg.servo = servo;
+    cfg.physics.solver_iterations = it;
+    let model = Arc::new(RobotModel::bittle());
     let t = std::time::Instant::now();
-    for s in 0..2000 {
-        p.set_targets(&q0);
-        p.step();
-        if s % 1000 == 0 {
-            p.joint_positions(&mut q);
-            let pose = p.body_pose(0);
-            let (v, w) = p.body_velocity(0); println!("q={:.3?} rot={:?} v={:?} w={:?}", q, pose.rotation, v, w); for l in 5..9 { println!("  toe {:?}", p.body_pose(l) * Vec3::new(0.0484, 0.0, 0.0)); }
-            println!("t={:.2} z={:.4} x={:.4} y={:.4} q0={:.3} q4={:.3} feet={:?}", s as f32*0.005, pose.translation.z, pose.translation.x, pose.translation.y, q[0], q[4], (0..4).map(|l| p.touches_floor(5+l, 1)).collect::<Vec<_>>());
-        }
-    }
-    println!("{:.0} steps/s", 4000.0 / t.elapsed().as_secs_f64());
+    let res = evaluate(&model, &cfg, EvalConfig { episodes: 20, seed: 1, threads: 2 }, |_| trot, &|_| {}).unwrap();
+    let s = EvalSummary::of(&res);
+    println!("return {:.1}±{:.1} speed {:.3} fall {:.2} len {:.0}  ({:.1}s)", s.reward.mean, s.reward.std, s.forward_speed.mean, s.fall_rate, s.length.mean, t.elapsed().as_secs_f32());
 }

@@ -17,7 +17,10 @@ use crate::servo::ServoConfig;
 pub struct PhysicsConfig {
     /// Physics time step (s). Default 0.005 (200 Hz).
     pub dt: f32,
-    /// Solver iterations per step. Default 4 (rapier's default).
+    /// Solver iterations per step. Default 2: the servos are integrated inside the multibody
+    /// dynamics, so the solver only has the toe contacts and joint limits to resolve, and gaits
+    /// measured with 2, 4 and 8 iterations move at the same speed within noise (BENCHMARKS.md)
+    /// while each iteration costs about a quarter of the step.
     pub solver_iterations: usize,
     /// Typical length of the scene (m), which scales rapier's contact tolerances (allowed
     /// penetration 0.5% of it, prediction distance 2%). Default 0.05, sized for a 5 mm toe on a
@@ -34,7 +37,7 @@ impl Default for PhysicsConfig {
     fn default() -> Self {
         Self {
             dt: 0.005,
-            solver_iterations: 4,
+            solver_iterations: 2,
             length_unit: 0.05,
             gravity: 9.81,
             slip_speed: 0.01,
@@ -236,7 +239,7 @@ impl Physics {
 
         let mut joint_axes = Vec::with_capacity(model.joints.len());
         let mut joint_handles = Vec::with_capacity(model.joints.len());
-        for (j, joint) in model.joints.iter().enumerate() {
+        for joint in &model.joints {
             let (locked, axis) = match joint.kind {
                 JointKind::Revolute => (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX),
                 JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),

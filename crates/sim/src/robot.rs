@@ -9,7 +9,7 @@
 use std::collections::HashMap;
 
 use rapier3d::glamx::glam;
-use rapier3d::math::{Mat3, Pose, Vec3};
+use rapier3d::math::{Mat3, Pose, Rot3, Vec3};
 
 use crate::error::UrdfError;
 
@@ -276,6 +276,24 @@ impl RobotModel {
         self.bodies
             .iter()
             .position(|b| b.links.iter().any(|(name, _)| name == link))
+    }
+
+    /// World poses of every body for root pose `root` and joint positions `q` (one per joint),
+    /// by forward kinematics through the joint origins and axes.
+    pub fn body_poses(&self, root: Pose, q: &[f32]) -> Vec<Pose> {
+        let mut poses = vec![root; self.bodies.len()];
+        // Bodies were numbered breadth-first, so a parent's index is below its child's.
+        let mut order: Vec<usize> = (0..self.joints.len()).collect();
+        order.sort_by_key(|&j| self.joints[j].child);
+        for j in order {
+            let joint = &self.joints[j];
+            let motion = match joint.kind {
+                JointKind::Revolute => Pose::from_rotation(Rot3::from_axis_angle(joint.axis, q[j])),
+                JointKind::Prismatic => Pose::from_translation(joint.axis * q[j]),
+            };
+            poses[joint.child] = poses[joint.parent] * joint.origin * motion;
+        }
+        poses
     }
 
     /// Total mass (kg).
@@ -565,6 +583,33 @@ mod tests {
                 "{name}: {got} vs {want}"
             );
         }
+    }
+
+    #[test]
+    fn balance_pose_puts_the_hips_at_the_documented_height() {
+        let m = RobotModel::bittle();
+        let q = [30f32.to_radians(); 8];
+        let poses = m.body_poses(Pose::IDENTITY, &q);
+        for foot in ["lf_shank", "rf_shank", "rb_shank", "lb_shank"] {
+            let toe = poses[m.body_of_link(foot).unwrap()] * Vec3::new(0.0484, 0.0, 0.0);
+            // Toe sphere bottom below the hip axis: 0.087 m in bittle-facts.md.
+            assert!((-toe.z + 0.005 - 0.0867).abs() < 5e-4, "{foot}: {}", toe.z);
+        }
+    }
+
+    #[test]
+    fn positive_thigh_angle_swings_the_foot_backward_and_knee_turns_the_tip_down() {
+        let m = RobotModel::bittle();
+        let lf = m.body_of_link("lf_shank").unwrap();
+        let toe = |q: [f32; 8]| m.body_poses(Pose::IDENTITY, &q)[lf] * Vec3::new(0.0484, 0.0, 0.0);
+        let zero = toe([0.0; 8]);
+        assert!((zero - Vec3::new(0.0525 + 0.0484, 0.0485, -0.046)).length() < 1e-6);
+        let mut q = [0.0; 8];
+        q[0] = 0.3;
+        assert!(toe(q).x < zero.x);
+        let mut q = [0.0; 8];
+        q[4] = 0.3;
+        assert!(toe(q).z < zero.z);
     }
 
     #[test]
