@@ -265,8 +265,17 @@ impl Env {
             toe_offsets[i] = offset;
             toe_radius = radius;
         }
-        let params = config.randomization.sample(0, config.control_dt(), config.max_steps);
-        let physics = build_physics(&model, &config, &joint_map, &toe_offsets, toe_radius, &params);
+        let params = config
+            .randomization
+            .sample(0, config.control_dt(), config.max_steps);
+        let physics = build_physics(
+            &model,
+            &config,
+            &joint_map,
+            &toe_offsets,
+            toe_radius,
+            &params,
+        );
         let mut env = Self {
             imu: Imu::new(config.imu, 1.0, 0.0, &mut Rng::new(0, 2)),
             noise: Rng::new(0, 3),
@@ -354,12 +363,9 @@ impl Env {
             let target = action[i] + self.params.joint_offsets[i] + self.noise.normal(noise_std);
             applied[i] = target.clamp(self.limits[i][0], self.limits[i][1]);
         }
-        let mut targets = vec![0.0; self.model.joints.len()];
-        self.physics.joint_positions(&mut targets);
         for (i, &j) in self.joint_map.iter().enumerate() {
-            targets[j] = applied[i];
+            self.physics.set_target(j, applied[i]);
         }
-        self.physics.set_targets(&targets);
 
         let pushed = self
             .params
@@ -424,10 +430,6 @@ impl Env {
     fn make_info(&self, imu_truth: ImuReading, applied: Action, pushed: bool) -> StepInfo {
         let pose = self.physics.body_pose(0);
         let (v, w) = self.physics.body_velocity(0);
-        let mut q = vec![0.0; self.model.joints.len()];
-        let mut qd = vec![0.0; self.model.joints.len()];
-        self.physics.joint_positions(&mut q);
-        self.physics.joint_velocities(&mut qd);
         StepInfo {
             time: self.step as f32 * self.config.control_dt(),
             step: self.step,
@@ -435,8 +437,8 @@ impl Env {
             base_orientation: pose.rotation.to_array(),
             base_linear_velocity: v.to_array(),
             base_angular_velocity: w.to_array(),
-            joint_positions: self.joint_map.map(|j| q[j]),
-            joint_velocities: self.joint_map.map(|j| qd[j]),
+            joint_positions: self.joint_map.map(|j| self.physics.joint_position(j)),
+            joint_velocities: self.joint_map.map(|j| self.physics.joint_velocity(j)),
             applied_action: applied,
             foot_contacts: self.toes.map(|(b, s)| self.physics.touches_floor(b, s)),
             imu_truth,
@@ -483,12 +485,5 @@ fn build_physics(
         Vec3::new(params.position[0], params.position[1], height),
         Rot3::from_rotation_z(params.yaw),
     );
-    Physics::new(
-        model,
-        &config.physics,
-        params.friction,
-        &servos,
-        root,
-        &q0,
-    )
+    Physics::new(model, &config.physics, params.friction, &servos, root, &q0)
 }

@@ -143,7 +143,11 @@ mod tests {
         // Rolled 90 degrees about +x: body +y now points up, so that is where +g reads.
         let rolled = Rot3::from_rotation_x(std::f32::consts::FRAC_PI_2);
         let r = ImuReading::exact(rolled, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, 9.81);
-        assert!((r.acceleration[1] - 9.81).abs() < 1e-5, "{:?}", r.acceleration);
+        assert!(
+            (r.acceleration[1] - 9.81).abs() < 1e-5,
+            "{:?}",
+            r.acceleration
+        );
     }
 
     #[test]

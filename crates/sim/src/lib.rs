@@ -34,6 +34,8 @@ pub use randomization::{EpisodeParams, Push, RandomizationConfig};
 pub use reward::RewardConfig;
 pub use rng::{episode_seed, Rng};
 pub use robot::{RobotModel, BITTLE_URDF};
-pub use rollout::{evaluate, run_episode, EpisodeResult, EvalConfig, EvalSummary, RolloutError, Transition};
+pub use rollout::{
+    evaluate, run_episode, EpisodeResult, EvalConfig, EvalSummary, RolloutError, Transition,
+};
 pub use servo::ServoConfig;
 pub use stats::Summary;

@@ -12,16 +12,21 @@ use rapier3d::prelude::*;
 use crate::robot::{JointKind, RobotModel, Shape};
 use crate::servo::ServoConfig;
 
+/// Distance to a joint limit (rad or m) below which the limit constraint is armed.
+const LIMIT_MARGIN: f32 = 0.05;
+
 /// Integration and contact settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhysicsConfig {
     /// Physics time step (s). Default 0.005 (200 Hz).
     pub dt: f32,
-    /// Solver iterations per step. Default 2: the servos are integrated inside the multibody
-    /// dynamics, so the solver only has the toe contacts and joint limits to resolve, and gaits
-    /// measured with 2, 4 and 8 iterations move at the same speed within noise (BENCHMARKS.md)
-    /// while each iteration costs about a quarter of the step.
+    /// Solver iterations (rapier substeps) per step. Default 1: the servos are integrated
+    /// inside the multibody dynamics, so the solver only has the toe contacts and joint limits
+    /// to resolve; the trot moves at the same speed with 1, 2, 4 or 8 (BENCHMARKS.md) while
+    /// every extra one recomputes the multibody mass matrix and costs about 60% of a step.
     pub solver_iterations: usize,
+    /// Projected Gauss–Seidel sweeps over the contacts inside each solver iteration. Default 2.
+    pub pgs_iterations: usize,
     /// Typical length of the scene (m), which scales rapier's contact tolerances (allowed
     /// penetration 0.5% of it, prediction distance 2%). Default 0.05, sized for a 5 mm toe on a
     /// 0.2 m robot; rapier's default of 1 m would let the toe sink 5 mm.
@@ -37,7 +42,8 @@ impl Default for PhysicsConfig {
     fn default() -> Self {
         Self {
             dt: 0.005,
-            solver_iterations: 2,
+            solver_iterations: 1,
+            pgs_iterations: 2,
             length_unit: 0.05,
             gravity: 9.81,
             slip_speed: 0.01,
@@ -136,6 +142,8 @@ struct JointSlot {
     set_point: f32,
     /// Where it was commanded to go.
     target: f32,
+    /// Position limits, if any.
+    limits: Option<[f32; 2]>,
 }
 
 impl std::fmt::Debug for Physics {
@@ -165,6 +173,7 @@ impl Physics {
             dt: config.dt,
             length_unit: config.length_unit,
             num_solver_iterations: config.solver_iterations,
+            num_internal_pgs_iterations: config.pgs_iterations,
             ..IntegrationParameters::default()
         };
         params.min_ccd_dt = config.dt / 100.0;
@@ -222,16 +231,18 @@ impl Physics {
                     }
                     _ => shape.pose,
                 };
-                handles.push(colliders.insert_with_parent(
-                    collider
-                        .position(pose)
-                        .density(0.0)
-                        .friction(1.0)
-                        .friction_combine_rule(CoefficientCombineRule::Multiply)
-                        .restitution(0.0),
-                    handle,
-                    &mut bodies,
-                ));
+                handles.push(
+                    colliders.insert_with_parent(
+                        collider
+                            .position(pose)
+                            .density(0.0)
+                            .friction(1.0)
+                            .friction_combine_rule(CoefficientCombineRule::Multiply)
+                            .restitution(0.0),
+                        handle,
+                        &mut bodies,
+                    ),
+                );
             }
             body_handles.push(handle);
             body_colliders.push(handles);
@@ -333,6 +344,7 @@ impl Physics {
                     passive_damping: passive[j],
                     set_point: q0[j],
                     target: q0[j],
+                    limits: joint.limits,
                 })
                 .collect(),
             push: None,
@@ -344,6 +356,11 @@ impl Physics {
         for (slot, &t) in self.joints.iter_mut().zip(targets) {
             slot.target = t;
         }
+    }
+
+    /// Sets the commanded position of model joint `j`.
+    pub fn set_target(&mut self, j: usize, target: f32) {
+        self.joints[j].target = target;
     }
 
     /// Sets (or with `None` removes) a constant world-frame force (N) on the root body.
@@ -359,7 +376,8 @@ impl Physics {
     /// of the multibody's mass matrix. This keeps stiff servos on 6-gram links stable at 200 Hz
     /// and costs nothing in the contact solver (a motor constraint solved by PGS beside the
     /// contacts converges so slowly that the feet slide). When the torque the PD law asks for
-    /// exceeds the limit, the joint gets exactly the limit as an applied torque for that step.
+    /// exceeds the limit, the spring lets go and the joint gets the limit torque as an applied
+    /// torque, with the Kd damping still implicit.
     pub fn step(&mut self) {
         let dt = self.params.dt;
         for &h in &self.body_handles {
@@ -374,22 +392,36 @@ impl Physics {
                 .get_multibody_mut(link_id.multibody)
                 .expect("multibody exists");
             for slot in &mut self.joints {
-                let Some(servo) = slot.servo else { continue };
-                slot.set_point = servo.slew(slot.set_point, slot.target, dt);
                 let link = mb.link(slot.link).expect("link exists");
                 let dof = link.assembly_id();
                 let axis = slot.axis as usize;
                 let q = link.joint.coords()[axis];
                 let qd = mb.generalized_velocity()[dof];
-                let wanted = servo.stiffness * (slot.set_point - (q + dt * qd)) - servo.damping * qd;
+                if let Some([lo, hi]) = slot.limits {
+                    // Rapier builds every limit constraint every step (a solve with the
+                    // multibody's mass matrix each) though it only acts past the limit: arm it
+                    // only when the joint could reach its limit within a few steps.
+                    let reach = LIMIT_MARGIN + 4.0 * dt * qd.abs();
+                    let near = q < lo + reach || q > hi - reach;
+                    let mask = JointAxesMask::from_bits_truncate(1 << axis);
+                    let link = mb.link_mut(slot.link).expect("link exists");
+                    link.joint.data.limit_axes.set(mask, near);
+                }
+                let Some(servo) = slot.servo else { continue };
+                slot.set_point = servo.slew(slot.set_point, slot.target, dt);
+                let wanted =
+                    servo.stiffness * (slot.set_point - (q + dt * qd)) - servo.damping * qd;
                 let link = mb.link_mut(slot.link).expect("link exists");
                 if wanted.abs() <= servo.max_torque {
                     link.joint.set_spring(axis, servo.stiffness, slot.set_point);
                     mb.damping_mut()[dof] = slot.passive_damping + servo.damping;
                     continue;
                 }
+                // Saturated: the limit torque, less Kd times the speed (the torque-speed line
+                // of a DC motor, which is also what keeps a 5 N·m motor on a 6 g link from
+                // reaching absurd speeds within one step).
                 link.joint.set_spring(axis, 0.0, slot.set_point);
-                mb.damping_mut()[dof] = slot.passive_damping;
+                mb.damping_mut()[dof] = slot.passive_damping + servo.damping;
                 let effort = servo.max_torque.copysign(wanted);
                 let child = self.body_handles[slot.child];
                 let parent = self.body_handles[slot.parent];
@@ -433,6 +465,22 @@ impl Physics {
         }
     }
 
+    /// Position of model joint `j` (rad or m).
+    pub fn joint_position(&self, j: usize) -> f32 {
+        let slot = &self.joints[j];
+        self.multibody().map_or(0.0, |mb| {
+            mb.link(slot.link).expect("link exists").joint.coords()[slot.axis as usize]
+        })
+    }
+
+    /// Velocity of model joint `j` (rad/s or m/s).
+    pub fn joint_velocity(&self, j: usize) -> f32 {
+        let slot = &self.joints[j];
+        self.multibody().map_or(0.0, |mb| {
+            mb.joint_velocity(mb.link(slot.link).expect("link exists"))[0]
+        })
+    }
+
     /// Velocity of every model joint (rad/s or m/s).
     pub fn joint_velocities(&self, out: &mut [f32]) {
         let Some(mb) = self.multibody() else { return };
@@ -450,10 +498,7 @@ impl Physics {
     /// angular velocity.
     pub fn body_velocity(&self, i: usize) -> (Vec3, Vec3) {
         let rb = &self.bodies[self.body_handles[i]];
-        (
-            rb.velocity_at_point(rb.position().translation),
-            rb.angvel(),
-        )
+        (rb.velocity_at_point(rb.position().translation), rb.angvel())
     }
 
     /// True if collider `shape` of body `i` touches the floor.
@@ -482,7 +527,8 @@ impl Physics {
     }
 
     fn multibody(&self) -> Option<&Multibody> {
-        self.multibody_joints.get_multibody(self.link_id()?.multibody)
+        self.multibody_joints
+            .get_multibody(self.link_id()?.multibody)
     }
 }
 

@@ -156,7 +156,10 @@ impl RandomizationConfig {
         let yaw = rng.symmetric(self.yaw);
         let joint_offsets = [0; 8].map(|_| rng.normal(self.joint_offset_std));
         let mu_s = rng.uniform(self.static_friction[0], self.static_friction[1]);
-        let ratio = rng.uniform(self.dynamic_friction_ratio[0], self.dynamic_friction_ratio[1]);
+        let ratio = rng.uniform(
+            self.dynamic_friction_ratio[0],
+            self.dynamic_friction_ratio[1],
+        );
         let noise_scale = rng.uniform(self.noise_scale[0], self.noise_scale[1]);
         let mut pushes = Vec::new();
         if let Some(interval) = self.push_interval {

@@ -85,11 +85,16 @@ mod tests {
         moved[1] = 4.0;
         let r = cfg.reward(&reading([0.5, 0.0, 0.0], [0.0; 3]), &moved, &still);
         assert!((r - 0.95).abs() < 1e-6);
-        assert_eq!(cfg.reward(&reading([0.0, 0.0, 1.0], [0.0; 3]), &still, &still), 0.0);
+        assert_eq!(
+            cfg.reward(&reading([0.0, 0.0, 1.0], [0.0; 3]), &still, &still),
+            0.0
+        );
         let raw = RewardConfig {
             clip_at_zero: false,
             ..cfg
         };
-        assert!((raw.reward(&reading([0.0, 0.0, 1.0], [0.0; 3]), &still, &still) + 1.0).abs() < 1e-6);
+        assert!(
+            (raw.reward(&reading([0.0, 0.0, 1.0], [0.0; 3]), &still, &still) + 1.0).abs() < 1e-6
+        );
     }
 }

@@ -148,18 +148,18 @@ impl RobotModel {
         let mut parent_of: Vec<Option<usize>> = vec![None; robot.links.len()];
         let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
         for (j, joint) in robot.joints.iter().enumerate() {
-            let parent = *link_index
-                .get(joint.parent.link.as_str())
-                .ok_or_else(|| UrdfError::MissingLink {
+            let parent = *link_index.get(joint.parent.link.as_str()).ok_or_else(|| {
+                UrdfError::MissingLink {
                     joint: joint.name.clone(),
                     link: joint.parent.link.clone(),
-                })?;
-            let child = *link_index
-                .get(joint.child.link.as_str())
-                .ok_or_else(|| UrdfError::MissingLink {
+                }
+            })?;
+            let child = *link_index.get(joint.child.link.as_str()).ok_or_else(|| {
+                UrdfError::MissingLink {
                     joint: joint.name.clone(),
                     link: joint.child.link.clone(),
-                })?;
+                }
+            })?;
             if parent == child {
                 return Err(UrdfError::Cycle(joint.child.link.clone()));
             }
@@ -639,7 +639,11 @@ mod tests {
     fn rpy_is_fixed_axis_roll_then_pitch_then_yaw() {
         let pose = urdf_rs::Pose {
             xyz: urdf_rs::Vec3([0.0; 3]),
-            rpy: urdf_rs::Vec3([std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::FRAC_PI_2]),
+            rpy: urdf_rs::Vec3([
+                std::f64::consts::FRAC_PI_2,
+                0.0,
+                std::f64::consts::FRAC_PI_2,
+            ]),
         };
         let p = pose_from_urdf(&pose, "t").unwrap();
         // Rx(90) maps y to z, then Rz(90) leaves z alone: y -> z.

@@ -84,10 +84,16 @@ pub fn run_episode(
     loop {
         let action = policy
             .act(&history)
-            .map_err(|source| RolloutError::Policy { index, seed, source })?;
-        let step = env
-            .step(&action)
-            .map_err(|source| RolloutError::Sim { index, seed, source })?;
+            .map_err(|source| RolloutError::Policy {
+                index,
+                seed,
+                source,
+            })?;
+        let step = env.step(&action).map_err(|source| RolloutError::Sim {
+            index,
+            seed,
+            source,
+        })?;
         episode_return += step.reward as f64;
         let state = *history.states.last().expect("history starts with a state");
         observe(

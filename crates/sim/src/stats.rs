@@ -75,6 +75,9 @@ mod tests {
     fn empty_and_single_samples() {
         assert_eq!(Summary::of(&[]).n, 0);
         let s = Summary::of(&[2.0]);
-        assert_eq!((s.mean, s.std, s.median, s.p25, s.p75), (2.0, 0.0, 2.0, 2.0, 2.0));
+        assert_eq!(
+            (s.mean, s.std, s.median, s.p25, s.p75),
+            (2.0, 0.0, 2.0, 2.0, 2.0)
+        );
     }
 }

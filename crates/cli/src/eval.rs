@@ -1,0 +1,117 @@
+//! `tinydt eval`: a policy on N randomised episodes.
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use dt_sim::{evaluate, EvalConfig, EvalSummary, Stand, Summary, Trot};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::{json, Value};
+
+use crate::robot_args::RobotArgs;
+
+/// Built-in policies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BuiltinPolicy {
+    /// Hold the balance pose (all joints at 30°).
+    Stand,
+    /// An open-loop trot (period 0.5 s).
+    Trot,
+}
+
+/// Evaluate a policy.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// The policy to run.
+    #[arg(long, value_enum)]
+    pub policy: BuiltinPolicy,
+    /// Number of episodes (20 s each by default).
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: u64,
+    /// Run seed: episode i uses a seed derived from it and i.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (0: every core). Results do not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub robot: RobotArgs,
+}
+
+/// Runs `tinydt eval`.
+pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    let (model, env_config) = args.robot.load()?;
+    let config = EvalConfig {
+        episodes: args.episodes as usize,
+        seed: args.seed,
+        threads: args.threads,
+    };
+    let bar = progress(args.episodes, "episodes");
+    let on_done = |_: &dt_sim::EpisodeResult| bar.inc(1);
+    let results = match args.policy {
+        BuiltinPolicy::Stand => evaluate(&model, &env_config, config, |_| Stand, &on_done),
+        BuiltinPolicy::Trot => evaluate(&model, &env_config, config, |_| Trot::default(), &on_done),
+    }
+    .context("evaluation failed")?;
+    bar.finish_and_clear();
+    let summary = EvalSummary::of(&results);
+    if args.json {
+        println!("{}", summary_json(&summary));
+    } else {
+        print_table(&format!("{:?}", args.policy).to_lowercase(), &summary);
+    }
+    Ok(())
+}
+
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+pub fn progress(len: u64, unit: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{spinner}} [{{elapsed_precise}}] {{wide_bar}} {{pos}}/{{len}} {unit} (eta {{eta}})"
+        ))
+        .expect("valid template"),
+    );
+    bar
+}
+
+/// A [`Summary`] as the JSON statistics object every report uses.
+pub fn stats_json(s: &Summary) -> Value {
+    json!({
+        "n": s.n, "mean": s.mean, "std": s.std, "median": s.median,
+        "p25": s.p25, "p75": s.p75, "min": s.min, "max": s.max,
+    })
+}
+
+/// The JSON form of an evaluation.
+pub fn summary_json(s: &EvalSummary) -> Value {
+    json!({
+        "reward": stats_json(&s.reward),
+        "length": stats_json(&s.length),
+        "forward_speed": stats_json(&s.forward_speed),
+        "fall_rate": s.fall_rate,
+    })
+}
+
+fn print_table(name: &str, s: &EvalSummary) {
+    println!(
+        "policy {name}: {} episodes, fall rate {:.1}%",
+        s.reward.n,
+        100.0 * s.fall_rate
+    );
+    println!(
+        "{:<18} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "", "mean", "std", "median", "p25", "p75", "min", "max"
+    );
+    for (label, x) in [
+        ("return", &s.reward),
+        ("length (steps)", &s.length),
+        ("forward (m/s)", &s.forward_speed),
+    ] {
+        println!(
+            "{:<18} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}",
+            label, x.mean, x.std, x.median, x.p25, x.p75, x.min, x.max
+        );
+    }
+}

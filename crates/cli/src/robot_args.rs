@@ -1,0 +1,70 @@
+//! Options shared by every subcommand that builds the robot.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use dt_sim::{EnvConfig, RobotModel, ServoConfig};
+
+/// Servo presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ServoPreset {
+    /// The paper's stiffness 5.25, damping 0.25, effort 5.
+    Paper,
+    /// The real P1S servo: 0.29 N·m, 4.2 rad/s, Kp 1.2, Kd 0.03.
+    Realistic,
+}
+
+/// The robot and its servos.
+#[derive(Debug, Clone, Args)]
+pub struct RobotArgs {
+    /// URDF of the robot [default: the bundled assets/bittle.urdf]. It must have the 8 Bittle
+    /// leg joints and shank links by name.
+    #[arg(long, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+    /// Servo preset.
+    #[arg(long, value_enum, default_value_t = ServoPreset::Paper)]
+    pub servo: ServoPreset,
+    /// Turn off randomisation and sensor noise (every episode the same).
+    #[arg(long)]
+    pub no_randomization: bool,
+}
+
+impl RobotArgs {
+    /// Loads the robot model.
+    pub fn model(&self) -> anyhow::Result<Arc<RobotModel>> {
+        let model = match &self.urdf {
+            Some(path) => {
+                RobotModel::from_urdf_file(path).with_context(|| format!("{}", path.display()))?
+            }
+            None => RobotModel::bittle(),
+        };
+        Ok(Arc::new(model))
+    }
+
+    /// The environment configuration these options describe.
+    pub fn env_config(&self) -> EnvConfig {
+        let mut config = if self.no_randomization {
+            EnvConfig::deterministic()
+        } else {
+            EnvConfig::default()
+        };
+        config.servo = match self.servo {
+            ServoPreset::Paper => ServoConfig::paper(),
+            ServoPreset::Realistic => ServoConfig::realistic(),
+        };
+        config
+    }
+
+    /// Loads the model and checks an environment can be built on it.
+    pub fn load(&self) -> anyhow::Result<(Arc<RobotModel>, EnvConfig)> {
+        let model = self.model()?;
+        let config = self.env_config();
+        dt_sim::Env::new(model.clone(), config.clone()).with_context(|| match &self.urdf {
+            Some(p) => format!("{}", p.display()),
+            None => "bundled Bittle".to_string(),
+        })?;
+        Ok((model, config))
+    }
+}
