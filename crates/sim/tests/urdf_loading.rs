@@ -159,12 +159,12 @@ fn a_massless_moving_body_is_refused() {
 
 #[test]
 fn mesh_collisions_and_broken_xml_are_refused() {
-    let err = load(&robot(&format!(
+    let err = load(&robot(
         r#"<link name="leg"><inertial><mass value="0.1"/>
           <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial>
           <collision><geometry><mesh filename="package://x/leg.stl"/></geometry></collision></link>
-        <joint name="j" type="fixed"><parent link="base"/><child link="leg"/></joint>"#
-    )))
+        <joint name="j" type="fixed"><parent link="base"/><child link="leg"/></joint>"#,
+    ))
     .unwrap_err();
     assert!(matches!(err, UrdfError::MeshCollision { .. }), "{err}");
     assert!(matches!(
