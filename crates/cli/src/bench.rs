@@ -102,6 +102,7 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
                 "physics_steps_per_sec": physics_per_sec,
                 "control_steps_per_sec": control_per_sec,
                 "threads": args.threads,
+                "solver_iterations": config.physics.solver_iterations,
                 "real_time_factor": control_per_sec * config.control_dt() as f64,
             })
         );

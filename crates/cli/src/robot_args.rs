@@ -29,6 +29,9 @@ pub struct RobotArgs {
     /// Turn off randomisation and sensor noise (every episode the same).
     #[arg(long)]
     pub no_randomization: bool,
+    /// Rapier solver iterations per physics step [default: 1]. Rapier's own default is 4.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub solver_iterations: Option<u64>,
 }
 
 impl RobotArgs {
@@ -54,6 +57,9 @@ impl RobotArgs {
             ServoPreset::Paper => ServoConfig::paper(),
             ServoPreset::Realistic => ServoConfig::realistic(),
         };
+        if let Some(n) = self.solver_iterations {
+            config.physics.solver_iterations = n as usize;
+        }
         config
     }
 

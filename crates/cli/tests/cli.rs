@@ -12,7 +12,11 @@ fn tinydt(args: &[&str]) -> std::process::Output {
 #[test]
 fn eval_json_prints_the_statistics_object() {
     let out = tinydt(&["eval", "--policy", "stand", "--episodes", "2", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for key in ["reward", "length", "forward_speed"] {
         for stat in ["n", "mean", "std", "median", "p25", "p75", "min", "max"] {
@@ -25,8 +29,26 @@ fn eval_json_prints_the_statistics_object() {
 
 #[test]
 fn eval_gives_the_same_numbers_on_one_thread_and_two() {
-    let one = tinydt(&["eval", "--policy", "trot", "--episodes", "3", "--threads", "1", "--json"]);
-    let two = tinydt(&["eval", "--policy", "trot", "--episodes", "3", "--threads", "2", "--json"]);
+    let one = tinydt(&[
+        "eval",
+        "--policy",
+        "trot",
+        "--episodes",
+        "3",
+        "--threads",
+        "1",
+        "--json",
+    ]);
+    let two = tinydt(&[
+        "eval",
+        "--policy",
+        "trot",
+        "--episodes",
+        "3",
+        "--threads",
+        "2",
+        "--json",
+    ]);
     assert!(one.status.success() && two.status.success());
     assert_eq!(one.stdout, two.stdout);
 }
@@ -37,7 +59,13 @@ fn a_bad_urdf_gives_one_line_naming_the_file_and_a_non_zero_exit() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("broken.urdf");
     std::fs::write(&path, "<robot name='x'><link name='a'/><joint name='j' type='revolute'><parent link='a'/><child link='b'/></joint></robot>").unwrap();
-    let out = tinydt(&["eval", "--policy", "stand", "--urdf", path.to_str().unwrap()]);
+    let out = tinydt(&[
+        "eval",
+        "--policy",
+        "stand",
+        "--urdf",
+        path.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.lines().count(), 1, "{err}");
@@ -52,7 +80,13 @@ fn a_urdf_without_the_bittle_joints_is_refused_by_name() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("arm.urdf");
     std::fs::write(&path, include_str!("../../sim/tests/fixtures/rrbot.urdf")).unwrap();
-    let out = tinydt(&["eval", "--policy", "stand", "--urdf", path.to_str().unwrap()]);
+    let out = tinydt(&[
+        "eval",
+        "--policy",
+        "stand",
+        "--urdf",
+        path.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("lf_shoulder_joint"), "{err}");
@@ -62,8 +96,12 @@ fn a_urdf_without_the_bittle_joints_is_refused_by_name() {
 #[test]
 fn nonsense_arguments_are_refused() {
     assert!(!tinydt(&["eval", "--policy", "dance"]).status.success());
-    assert!(!tinydt(&["eval", "--policy", "stand", "--episodes", "0"]).status.success());
-    assert!(!tinydt(&["eval", "--policy", "stand", "--servo", "soft"]).status.success());
+    assert!(!tinydt(&["eval", "--policy", "stand", "--episodes", "0"])
+        .status
+        .success());
+    assert!(!tinydt(&["eval", "--policy", "stand", "--servo", "soft"])
+        .status
+        .success());
     let out = tinydt(&["bench", "sim", "--seconds", "0"]);
     assert_eq!(out.status.code(), Some(1));
 }
@@ -71,7 +109,11 @@ fn nonsense_arguments_are_refused() {
 #[test]
 fn bench_sim_json_reports_steps_per_second() {
     let out = tinydt(&["bench", "sim", "--seconds", "0.2", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["physics_steps_per_sec"].as_f64().unwrap() > 0.0);
     assert!(v["control_steps_per_sec"].as_f64().unwrap() > 0.0);

@@ -544,19 +544,7 @@ mod tests {
         let m = RobotModel::bittle();
         assert_eq!(m.bodies.len(), 9);
         let names: Vec<&str> = m.joints.iter().map(|j| j.name.as_str()).collect();
-        assert_eq!(
-            names,
-            [
-                "lf_shoulder_joint",
-                "rf_shoulder_joint",
-                "rb_shoulder_joint",
-                "lb_shoulder_joint",
-                "lf_knee_joint",
-                "rf_knee_joint",
-                "rb_knee_joint",
-                "lb_knee_joint"
-            ]
-        );
+        assert_eq!(names, crate::env::BITTLE_JOINTS);
         for j in &m.joints {
             assert_eq!(j.kind, JointKind::Revolute);
             assert_eq!(j.axis, Vec3::Y, "every leg joint turns about +y");
