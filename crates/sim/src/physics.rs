@@ -12,6 +12,9 @@ use rapier3d::prelude::*;
 use crate::robot::{JointKind, RobotModel, Shape};
 use crate::servo::ServoConfig;
 
+/// Half the side of the square floor (m): far beyond any 20 s walk.
+const FLOOR_HALF_SIZE: f32 = 100.0;
+
 /// Distance to a joint limit (rad or m) below which the limit constraint is armed.
 const LIMIT_MARGIN: f32 = 0.05;
 
@@ -184,7 +187,10 @@ impl Physics {
 
         let ground_body = bodies.insert(RigidBodyBuilder::fixed());
         let ground = colliders.insert_with_parent(
-            ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vec3::Z))
+            // A thick slab rather than a half-space: its bounded AABB lets the broad phase drop
+            // the legs and body while they are off the floor (a half-space pairs with everything).
+            ColliderBuilder::cuboid(FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, 0.5)
+                .translation(Vec3::new(0.0, 0.0, -0.5))
                 .friction(friction.static_coefficient)
                 .friction_combine_rule(CoefficientCombineRule::Multiply)
                 .restitution(0.0)
