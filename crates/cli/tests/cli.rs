@@ -53,12 +53,12 @@ fn eval_gives_the_same_numbers_on_one_thread_and_two() {
     assert_eq!(one.stdout, two.stdout);
 }
 
-#[test]
-fn a_bad_urdf_gives_one_line_naming_the_file_and_a_non_zero_exit() {
-    let dir = std::env::temp_dir().join(format!("tinydt-cli-test-{}", std::process::id()));
+/// Runs `tinydt eval --policy stand` on a URDF with the given text, in a scratch folder.
+fn eval_with_urdf(name: &str, text: &str) -> std::process::Output {
+    let dir = std::env::temp_dir().join(format!("tinydt-cli-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("broken.urdf");
-    std::fs::write(&path, "<robot name='x'><link name='a'/><joint name='j' type='revolute'><parent link='a'/><child link='b'/></joint></robot>").unwrap();
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
     let out = tinydt(&[
         "eval",
         "--policy",
@@ -66,31 +66,32 @@ fn a_bad_urdf_gives_one_line_naming_the_file_and_a_non_zero_exit() {
         "--urdf",
         path.to_str().unwrap(),
     ]);
+    std::fs::remove_dir_all(&dir).ok();
+    out
+}
+
+#[test]
+fn a_bad_urdf_gives_one_line_naming_the_file_and_a_non_zero_exit() {
+    let out = eval_with_urdf(
+        "broken.urdf",
+        "<robot name='x'><link name='a'/><joint name='j' type='revolute'><parent link='a'/><child link='b'/></joint></robot>",
+    );
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(err.contains("broken.urdf") && err.contains("'b'"), "{err}");
     assert!(out.stdout.is_empty());
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn a_urdf_without_the_bittle_joints_is_refused_by_name() {
-    let dir = std::env::temp_dir().join(format!("tinydt-cli-test-arm-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("arm.urdf");
-    std::fs::write(&path, include_str!("../../sim/tests/fixtures/rrbot.urdf")).unwrap();
-    let out = tinydt(&[
-        "eval",
-        "--policy",
-        "stand",
-        "--urdf",
-        path.to_str().unwrap(),
-    ]);
+    let out = eval_with_urdf(
+        "arm.urdf",
+        include_str!("../../sim/tests/fixtures/rrbot.urdf"),
+    );
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("lf_shoulder_joint"), "{err}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -17,6 +17,12 @@ pub enum UrdfError {
     /// Two links share a name.
     #[error("link '{0}' is defined twice")]
     DuplicateLink(String),
+    /// Two joints share a name.
+    #[error("joint '{0}' is defined twice")]
+    DuplicateJoint(String),
+    /// An inertia tensor no rigid body can have.
+    #[error("link '{0}' has an impossible inertia (a negative moment, or one larger than the other two together)")]
+    BadInertia(String),
     /// A joint names a link that does not exist.
     #[error("joint '{joint}' refers to link '{link}', which does not exist")]
     MissingLink { joint: String, link: String },

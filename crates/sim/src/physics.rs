@@ -162,6 +162,9 @@ impl Physics {
     /// Builds the world. `servos[j]` drives model joint `j` (`None` leaves it passive); `q0` is
     /// the initial joint position of every model joint and `root_pose` the pose of the root
     /// body, both applied before the first step.
+    ///
+    /// # Panics
+    /// If `servos` or `q0` does not have one entry per model joint.
     pub fn new(
         model: &RobotModel,
         config: &PhysicsConfig,
@@ -281,21 +284,19 @@ impl Physics {
             joint_handles.push(handle);
         }
 
-        let mut joint_links = Vec::with_capacity(model.joints.len());
+        // Each joint's handle is its child body's: its link index within the one multibody.
+        let joint_links: Vec<usize> = joint_handles
+            .iter()
+            .map(|&h| multibody_joints.get(h).expect("joint just inserted").1)
+            .collect();
         let mut passive = vec![0.0; model.joints.len()];
         if let Some(&first) = joint_handles.first() {
-            let (mb, _) = multibody_joints
-                .get_mut(first)
-                .expect("joint just inserted");
-            mb.set_self_contacts_enabled(false);
-            let mut displacement = vec![0.0; mb.ndofs()];
-            for handle in &joint_handles {
-                joint_links.push(mb_link_of(&multibody_joints, *handle));
-            }
             let mb = multibody_joints
                 .get_mut(first)
                 .expect("joint just inserted")
                 .0;
+            mb.set_self_contacts_enabled(false);
+            let mut displacement = vec![0.0; mb.ndofs()];
             // Rapier gives every new DoF a damping of 0.1, the floating base too: set them all.
             mb.damping_mut().fill(0.0);
             mb.armature_mut().fill(0.0);
@@ -354,13 +355,6 @@ impl Physics {
                 })
                 .collect(),
             push: None,
-        }
-    }
-
-    /// Sets the commanded position of every servo-driven joint (others are ignored).
-    pub fn set_targets(&mut self, targets: &[f32]) {
-        for (slot, &t) in self.joints.iter_mut().zip(targets) {
-            slot.target = t;
         }
     }
 
@@ -536,8 +530,4 @@ impl Physics {
         self.multibody_joints
             .get_multibody(self.link_id()?.multibody)
     }
-}
-
-fn mb_link_of(set: &MultibodyJointSet, handle: MultibodyJointHandle) -> usize {
-    set.get(handle).expect("joint exists").1
 }

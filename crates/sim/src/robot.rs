@@ -145,6 +145,12 @@ impl RobotModel {
         if robot.links.is_empty() {
             return Err(UrdfError::NoLinks);
         }
+        let mut joint_names = std::collections::HashSet::new();
+        for joint in &robot.joints {
+            if !joint_names.insert(joint.name.as_str()) {
+                return Err(UrdfError::DuplicateJoint(joint.name.clone()));
+            }
+        }
         let mut parent_of: Vec<Option<usize>> = vec![None; robot.links.len()];
         let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
         for (j, joint) in robot.joints.iter().enumerate() {
@@ -341,6 +347,20 @@ fn add_link_contents(
     }
     if inertial.mass.value < 0.0 {
         return Err(UrdfError::NegativeMass(link.name.clone()));
+    }
+    // A physical inertia has non-negative principal moments, each at most the sum of the other
+    // two; on the diagonal that reads as below (a necessary check, cheap and enough to catch a
+    // sign or unit slip).
+    let (a, b, c) = (i.ixx, i.iyy, i.izz);
+    if inertial.mass.value > 0.0
+        && (a < 0.0
+            || b < 0.0
+            || c < 0.0
+            || a > b + c + 1e-12
+            || b > a + c + 1e-12
+            || c > a + b + 1e-12)
+    {
+        return Err(UrdfError::BadInertia(link.name.clone()));
     }
     if inertial.mass.value > 0.0 {
         let origin = at.pose * pose_from_urdf(&inertial.origin, &link.name)?;

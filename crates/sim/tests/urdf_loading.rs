@@ -18,6 +18,19 @@ fn robot(extra: &str) -> String {
     )
 }
 
+/// The world of `model` with every joint passive, started at `q0`.
+fn passive(model: &RobotModel, q0: &[f32]) -> Physics {
+    let servos = vec![None; model.joints.len()];
+    Physics::new(
+        model,
+        &PhysicsConfig::default(),
+        Friction::default(),
+        &servos,
+        Pose::IDENTITY,
+        q0,
+    )
+}
+
 const LEG: &str = r#"<link name="leg"><inertial><mass value="0.1"/>
       <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial></link>"#;
 
@@ -27,14 +40,7 @@ fn rrbot_loads_with_a_fixed_base_and_its_pendulum_swings_down_without_gaining_en
     assert!(model.fixed_base);
     assert_eq!(model.joints.len(), 2);
     assert_eq!(model.bodies.len(), 3, "world and link1 merge into one body");
-    let mut physics = Physics::new(
-        &model,
-        &PhysicsConfig::default(),
-        Friction::default(),
-        &[None, None],
-        Pose::IDENTITY,
-        &[1.0, 0.0],
-    );
+    let mut physics = passive(&model, &[1.0, 0.0]);
     let mut q = [0.0; 2];
     let mut lowest = f32::INFINITY;
     for _ in 0..2000 {
@@ -56,14 +62,7 @@ fn cartpole_with_a_prismatic_joint_respects_its_limits() {
     let model = load(include_str!("fixtures/cartpole.urdf")).unwrap();
     assert!(!model.fixed_base);
     assert_eq!(model.joints[0].kind, dt_sim::robot::JointKind::Prismatic);
-    let mut physics = Physics::new(
-        &model,
-        &PhysicsConfig::default(),
-        Friction::default(),
-        &[None, None],
-        Pose::IDENTITY,
-        &[0.0, 0.3],
-    );
+    let mut physics = passive(&model, &[0.0, 0.3]);
     let mut q = [0.0; 2];
     for _ in 0..1000 {
         physics.step();
@@ -178,4 +177,28 @@ fn mesh_collisions_and_broken_xml_are_refused() {
 fn several_roots_are_reported() {
     let err = load(&robot(LEG)).unwrap_err();
     assert!(matches!(err, UrdfError::SeveralRoots(..)), "{err}");
+}
+
+#[test]
+fn duplicate_joints_and_impossible_inertias_are_refused() {
+    let err = load(&robot(&format!(
+        r#"{LEG}<link name="arm"><inertial><mass value="0.1"/>
+          <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial></link>
+        <joint name="j" type="fixed"><parent link="base"/><child link="leg"/></joint>
+        <joint name="j" type="fixed"><parent link="base"/><child link="arm"/></joint>"#
+    )))
+    .unwrap_err();
+    assert_eq!(err, UrdfError::DuplicateJoint("j".into()));
+    let err = load(
+        r#"<robot name="t"><link name="base"><inertial><mass value="1"/>
+          <inertia ixx="-0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link></robot>"#,
+    )
+    .unwrap_err();
+    assert_eq!(err, UrdfError::BadInertia("base".into()));
+    let err = load(
+        r#"<robot name="t"><link name="base"><inertial><mass value="1"/>
+          <inertia ixx="1" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link></robot>"#,
+    )
+    .unwrap_err();
+    assert_eq!(err, UrdfError::BadInertia("base".into()));
 }
