@@ -1,0 +1,187 @@
+//! How a tensor's values are stored, and the byte layout that follows from it.
+
+use crate::quant::{packed_len, Scheme};
+
+/// Which values share a scale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Granularity {
+    /// One scale for the whole tensor.
+    Tensor,
+    /// One scale per row (per output channel of a linear layer, per timestep of the embedding).
+    Channel,
+    /// One scale per run of this many values along a row (the last run of a row may be shorter).
+    Group(u16),
+}
+
+/// How the stored values are represented.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Values {
+    /// IEEE single precision.
+    F32,
+    /// IEEE half precision.
+    F16,
+    /// Uniform quantization (see [`crate::quant`]), codes packed at `bits` each.
+    Quant {
+        /// Bits per code, 1 to 8.
+        bits: u8,
+        /// Symmetric or asymmetric.
+        scheme: Scheme,
+        /// Which values share a scale.
+        granularity: Granularity,
+    },
+}
+
+/// A tensor's encoding: its values, stored dense or sparse.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Encoding {
+    /// How the (non-zero, when sparse) values are represented.
+    pub values: Values,
+    /// Sparse: a bitmask of the non-zero positions, then only those values, as a 1-row
+    /// tensor (per-channel scales are not allowed: groups run over the list of non-zeros).
+    pub sparse: bool,
+}
+
+impl Encoding {
+    /// Dense f32.
+    pub const F32: Encoding = Encoding {
+        values: Values::F32,
+        sparse: false,
+    };
+    /// Dense f16.
+    pub const F16: Encoding = Encoding {
+        values: Values::F16,
+        sparse: false,
+    };
+
+    /// Dense uniform quantization.
+    pub fn quant(bits: u8, scheme: Scheme, granularity: Granularity) -> Encoding {
+        Encoding {
+            values: Values::Quant {
+                bits,
+                scheme,
+                granularity,
+            },
+            sparse: false,
+        }
+    }
+
+    /// Bits per stored value (before scales), for size accounting.
+    pub fn bits(&self) -> u8 {
+        match self.values {
+            Values::F32 => 32,
+            Values::F16 => 16,
+            Values::Quant { bits, .. } => bits,
+        }
+    }
+}
+
+/// Byte lengths of the parts of a tensor's data, in the order they are stored:
+/// sparsity mask, scales (f16), zero points (u8), values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Layout {
+    /// Bitmask bytes (sparse only): one bit per element, row-major, least significant first.
+    pub mask: usize,
+    /// Scale bytes: 2 per group.
+    pub scales: usize,
+    /// Zero-point bytes: 1 per group (asymmetric only).
+    pub zeros: usize,
+    /// Value bytes: f32, f16 or packed codes (each row starts on a byte when dense).
+    pub values: usize,
+}
+
+impl Layout {
+    /// Total bytes.
+    pub fn total(&self) -> usize {
+        self.mask + self.scales + self.zeros + self.values
+    }
+}
+
+/// The number of scale groups of a `rows × cols` dense tensor.
+pub fn group_count(rows: usize, cols: usize, granularity: Granularity) -> usize {
+    match granularity {
+        Granularity::Tensor => 1,
+        Granularity::Channel => rows,
+        Granularity::Group(g) => rows * cols.div_ceil(g.max(1) as usize),
+    }
+}
+
+/// The layout of a `rows × cols` tensor with `encoding`; `nnz` is the number of stored
+/// values when sparse (ignored when dense).
+pub fn layout(rows: usize, cols: usize, encoding: Encoding, nnz: usize) -> Layout {
+    let (mask, v_rows, v_cols) = if encoding.sparse {
+        ((rows * cols).div_ceil(8), 1, nnz)
+    } else {
+        (0, rows, cols)
+    };
+    let count = v_rows * v_cols;
+    match encoding.values {
+        Values::F32 => Layout {
+            mask,
+            values: 4 * count,
+            ..Layout::default()
+        },
+        Values::F16 => Layout {
+            mask,
+            values: 2 * count,
+            ..Layout::default()
+        },
+        Values::Quant {
+            bits,
+            scheme,
+            granularity,
+        } => {
+            let groups = group_count(v_rows, v_cols, granularity);
+            Layout {
+                mask,
+                scales: 2 * groups,
+                zeros: if scheme == Scheme::Asymmetric {
+                    groups
+                } else {
+                    0
+                },
+                values: v_rows * packed_len(v_cols, bits),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn int4_group_layout() {
+        let e = Encoding::quant(4, Scheme::Symmetric, Granularity::Group(32));
+        let l = layout(384, 128, e, 0);
+        assert_eq!(l.values, 384 * 64);
+        assert_eq!(l.scales, 384 * 4 * 2);
+        assert_eq!(l.zeros, 0);
+    }
+
+    #[test]
+    fn odd_widths_pad_each_row() {
+        let e = Encoding::quant(3, Scheme::Asymmetric, Granularity::Channel);
+        let l = layout(5, 17, e, 0);
+        assert_eq!(l.values, 5 * 7);
+        assert_eq!(l.scales, 10);
+        assert_eq!(l.zeros, 5);
+    }
+
+    #[test]
+    fn sparse_stores_mask_and_non_zeros() {
+        let e = Encoding {
+            values: Values::F16,
+            sparse: true,
+        };
+        let l = layout(10, 10, e, 30);
+        assert_eq!(
+            l,
+            Layout {
+                mask: 13,
+                scales: 0,
+                zeros: 0,
+                values: 60
+            }
+        );
+    }
+}

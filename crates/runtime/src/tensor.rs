@@ -1,0 +1,412 @@
+//! A validated, zero-copy view of one stored tensor, and decoding of its rows to f32.
+
+use crate::bytes::{f32_at, u16_at};
+use crate::encoding::{layout, Encoding, Granularity, Values};
+use crate::f16::f16_to_f32;
+use crate::names::Slot;
+use crate::quant::{dequantize_with, max_code, packed_len, unpack, Scheme};
+use crate::Error;
+
+/// One tensor of a parsed blob: shape, encoding and borrowed bytes.
+///
+/// Linear weights are `[out, in]` (rows are output channels); vectors are `[1, n]`.
+#[derive(Debug, Clone, Copy)]
+pub struct Tensor<'a> {
+    rows: usize,
+    cols: usize,
+    encoding: Encoding,
+    mask: &'a [u8],
+    scales: &'a [u8],
+    zeros: &'a [u8],
+    values: &'a [u8],
+    /// Stored values: `rows · cols` dense, the mask's population when sparse.
+    stored: usize,
+}
+
+/// Number of set bits among the first `bits` bits of `mask` (least significant first).
+fn popcount_prefix(mask: &[u8], bits: usize) -> usize {
+    let full = bits / 8;
+    let mut n = 0usize;
+    let mut words = mask[..full].chunks_exact(8);
+    for w in &mut words {
+        n += u64::from_le_bytes([w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7]]).count_ones()
+            as usize;
+    }
+    n += words
+        .remainder()
+        .iter()
+        .map(|b| b.count_ones() as usize)
+        .sum::<usize>();
+    let rest = bits % 8;
+    if rest > 0 {
+        n += (mask[full] & ((1u8 << rest) - 1)).count_ones() as usize;
+    }
+    n
+}
+
+#[inline(always)]
+fn bit(mask: &[u8], i: usize) -> bool {
+    mask[i / 8] >> (i % 8) & 1 == 1
+}
+
+impl<'a> Tensor<'a> {
+    /// Validates `data` as a `rows × cols` tensor with `encoding` and returns the view.
+    pub(crate) fn new(
+        slot: Slot,
+        rows: usize,
+        cols: usize,
+        encoding: Encoding,
+        stored: usize,
+        data: &'a [u8],
+        full_check: bool,
+    ) -> Result<Self, Error> {
+        if let Values::Quant {
+            bits, granularity, ..
+        } = encoding.values
+        {
+            if !(1..=8).contains(&bits) {
+                return Err(Error::BadQuantization {
+                    tensor: slot,
+                    what: "bit width must be 1 to 8",
+                });
+            }
+            if granularity == Granularity::Group(0) {
+                return Err(Error::BadQuantization {
+                    tensor: slot,
+                    what: "group size is 0",
+                });
+            }
+            if encoding.sparse && granularity == Granularity::Channel {
+                return Err(Error::BadQuantization {
+                    tensor: slot,
+                    what: "a sparse tensor cannot have per-channel scales",
+                });
+            }
+        }
+        let count = rows * cols;
+        let (mask, stored) = if encoding.sparse {
+            let mask_len = count.div_ceil(8);
+            let mask = data.get(..mask_len).ok_or(Error::DataLength {
+                tensor: slot,
+                expected: mask_len,
+                found: data.len(),
+            })?;
+            if full_check {
+                if count % 8 != 0 && mask[mask_len - 1] >> (count % 8) != 0 {
+                    return Err(Error::MaskPadding(slot));
+                }
+                let population = popcount_prefix(mask, count);
+                if population != stored {
+                    return Err(Error::BadQuantization {
+                        tensor: slot,
+                        what: "the mask's population differs from the stored count",
+                    });
+                }
+            }
+            (mask, stored)
+        } else {
+            if stored != count {
+                return Err(Error::BadQuantization {
+                    tensor: slot,
+                    what: "a dense tensor's stored count differs from rows times columns",
+                });
+            }
+            (&data[..0], count)
+        };
+        let l = layout(rows, cols, encoding, stored);
+        if data.len() != l.total() {
+            return Err(Error::DataLength {
+                tensor: slot,
+                expected: l.total(),
+                found: data.len(),
+            });
+        }
+        let (_, rest) = data.split_at(l.mask);
+        let (scales, rest) = rest.split_at(l.scales);
+        let (zeros, values) = rest.split_at(l.zeros);
+        let t = Tensor {
+            rows,
+            cols,
+            encoding,
+            mask,
+            scales,
+            zeros,
+            values,
+            stored,
+        };
+        if full_check {
+            t.check_numbers(slot)?;
+        }
+        Ok(t)
+    }
+
+    fn check_numbers(&self, slot: Slot) -> Result<(), Error> {
+        match self.encoding.values {
+            Values::F32 => {
+                if (0..self.stored).any(|i| !f32_at(self.values, i).is_finite()) {
+                    return Err(Error::NonFinite(slot));
+                }
+            }
+            Values::F16 => {
+                // Exponent all ones: infinity or NaN.
+                if (0..self.stored).any(|i| u16_at(self.values, i) & 0x7c00 == 0x7c00) {
+                    return Err(Error::NonFinite(slot));
+                }
+            }
+            Values::Quant { bits, .. } => {
+                let n = self.scales.len() / 2;
+                if (0..n).any(|i| {
+                    let s = f16_to_f32(u16_at(self.scales, i));
+                    !s.is_finite() || s < 0.0
+                }) {
+                    return Err(Error::BadQuantization {
+                        tensor: slot,
+                        what: "a scale is negative, NaN or infinite",
+                    });
+                }
+                if self.zeros.iter().any(|z| *z > max_code(bits)) {
+                    return Err(Error::BadQuantization {
+                        tensor: slot,
+                        what: "a zero point is past the largest code",
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Rows (output channels).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Columns (inputs).
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// The encoding.
+    pub fn encoding(&self) -> Encoding {
+        self.encoding
+    }
+
+    /// Number of stored values (all of them when dense, the non-zeros when sparse).
+    pub fn stored(&self) -> usize {
+        self.stored
+    }
+
+    /// Bytes of data (mask, scales, zero points and values).
+    pub fn data_bytes(&self) -> usize {
+        self.mask.len() + self.scales.len() + self.zeros.len() + self.values.len()
+    }
+
+    /// Rows and columns of the dense list of stored values.
+    fn value_shape(&self) -> (usize, usize) {
+        if self.encoding.sparse {
+            (1, self.stored)
+        } else {
+            (self.rows, self.cols)
+        }
+    }
+
+    /// The stored value at `(v_row, v_col)` of the value list.
+    #[inline]
+    fn value(&self, v_row: usize, v_col: usize) -> f32 {
+        let (_, v_cols) = self.value_shape();
+        match self.encoding.values {
+            Values::F32 => f32_at(self.values, v_row * v_cols + v_col),
+            Values::F16 => f16_to_f32(u16_at(self.values, v_row * v_cols + v_col)),
+            Values::Quant {
+                bits,
+                scheme,
+                granularity,
+            } => {
+                let g = match granularity {
+                    Granularity::Tensor => 0,
+                    Granularity::Channel => v_row,
+                    Granularity::Group(size) => {
+                        v_row * v_cols.div_ceil(size as usize) + v_col / size as usize
+                    }
+                };
+                let (s, z) = self.group(g);
+                let row_bytes = packed_len(v_cols, bits);
+                let code = unpack(&self.values[v_row * row_bytes..], v_col, bits);
+                dequantize_with(code, s, z, bits, scheme)
+            }
+        }
+    }
+
+    #[inline]
+    fn group(&self, g: usize) -> (f32, u8) {
+        let s = f16_to_f32(u16_at(self.scales, g));
+        let z = self.zeros.get(g).copied().unwrap_or(0);
+        (s, z)
+    }
+
+    /// The element at `(row, col)` (slow; for inspection and tests).
+    pub fn get(&self, row: usize, col: usize) -> f32 {
+        let mut out = [0.0f32];
+        self.decoder().decode(row, col, &mut out);
+        out[0]
+    }
+
+    /// A decoder for rows of this tensor (fast when rows are visited in order).
+    pub fn decoder(&self) -> RowDecoder<'a> {
+        RowDecoder {
+            tensor: *self,
+            bit: 0,
+            nz: 0,
+        }
+    }
+
+    /// Decodes a dense run of row `row` starting at `col0` into `out`.
+    fn decode_dense(&self, row: usize, col0: usize, out: &mut [f32]) {
+        match self.encoding.values {
+            Values::F32 => {
+                let base = row * self.cols + col0;
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = f32_at(self.values, base + j);
+                }
+            }
+            Values::F16 => {
+                let base = row * self.cols + col0;
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o = f16_to_f32(u16_at(self.values, base + j));
+                }
+            }
+            Values::Quant {
+                bits,
+                scheme,
+                granularity,
+            } => {
+                let row_bytes = packed_len(self.cols, bits);
+                let packed = &self.values[row * row_bytes..(row + 1) * row_bytes];
+                let (first_group, group_len) = match granularity {
+                    Granularity::Tensor => (0, usize::MAX),
+                    Granularity::Channel => (row, usize::MAX),
+                    Granularity::Group(g) => (row * self.cols.div_ceil(g as usize), g as usize),
+                };
+                let mut col = col0;
+                let mut done = 0;
+                while done < out.len() {
+                    let in_group = if group_len == usize::MAX {
+                        out.len() - done
+                    } else {
+                        (group_len - col % group_len).min(out.len() - done)
+                    };
+                    let g = if group_len == usize::MAX {
+                        first_group
+                    } else {
+                        first_group + col / group_len
+                    };
+                    let (s, z) = self.group(g);
+                    let seg = &mut out[done..done + in_group];
+                    decode_codes(packed, col, bits, scheme, s, z, seg);
+                    col += in_group;
+                    done += in_group;
+                }
+            }
+        }
+    }
+}
+
+/// Dequantizes the codes `col..col + out.len()` of one packed row with one scale.
+#[inline]
+fn decode_codes(
+    packed: &[u8],
+    col: usize,
+    bits: u8,
+    scheme: Scheme,
+    s: f32,
+    z: u8,
+    out: &mut [f32],
+) {
+    if bits == 4 && col % 2 == 0 && scheme == Scheme::Symmetric {
+        // The hot path: two codes a byte, centred on 8.
+        let bytes = &packed[col / 2..];
+        for (pair, b) in out.chunks_mut(2).zip(bytes) {
+            pair[0] = ((b & 0x0f) as i32 - 8) as f32 * s;
+            if let Some(hi) = pair.get_mut(1) {
+                *hi = ((b >> 4) as i32 - 8) as f32 * s;
+            }
+        }
+    } else if bits == 8 {
+        for (o, &c) in out.iter_mut().zip(&packed[col..]) {
+            *o = dequantize_with(c, s, z, bits, scheme);
+        }
+    } else {
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = dequantize_with(unpack(packed, col + j, bits), s, z, bits, scheme);
+        }
+    }
+}
+
+/// Decodes runs of a tensor's rows to f32; remembers where it is in a sparse tensor's mask so
+/// that visiting rows in order costs one pass over the mask.
+#[derive(Debug, Clone)]
+pub struct RowDecoder<'a> {
+    tensor: Tensor<'a>,
+    /// Mask position counted so far and the number of non-zeros before it.
+    bit: usize,
+    nz: usize,
+}
+
+impl RowDecoder<'_> {
+    /// Writes elements `col0 .. col0 + out.len()` of row `row` into `out`.
+    ///
+    /// The caller keeps `row < rows` and `col0 + out.len() <= cols` (the forward pass does
+    /// by construction; slicing panics otherwise, it never reads out of bounds).
+    pub fn decode(&mut self, row: usize, col0: usize, out: &mut [f32]) {
+        let t = self.tensor;
+        if !t.encoding.sparse {
+            t.decode_dense(row, col0, out);
+            return;
+        }
+        let start = row * t.cols + col0;
+        if start < self.bit {
+            self.bit = 0;
+            self.nz = 0;
+        }
+        // Count the non-zeros between the last position and `start`.
+        while self.bit < start && self.bit % 8 != 0 {
+            self.nz += bit(t.mask, self.bit) as usize;
+            self.bit += 1;
+        }
+        if self.bit < start {
+            let from = self.bit / 8;
+            let to = start / 8;
+            self.nz += popcount_prefix(&t.mask[from..], (to - from) * 8);
+            self.bit = to * 8;
+            while self.bit < start {
+                self.nz += bit(t.mask, self.bit) as usize;
+                self.bit += 1;
+            }
+        }
+        let mut nz = self.nz;
+        for (j, o) in out.iter_mut().enumerate() {
+            if bit(t.mask, start + j) {
+                *o = t.value(0, nz);
+                nz += 1;
+            } else {
+                *o = 0.0;
+            }
+        }
+        self.bit = start + out.len();
+        self.nz = nz;
+    }
+}
+
+impl Tensor<'_> {
+    /// Decodes the whole tensor, row-major, into `out` (`rows · cols` values): exactly the
+    /// values the forward pass computes with.
+    pub fn decode_into(&self, out: &mut [f32]) -> Result<(), Error> {
+        if out.len() != self.rows * self.cols {
+            return Err(Error::BadInput("the output must hold rows · cols values"));
+        }
+        let mut d = self.decoder();
+        for (r, row) in out.chunks_mut(self.cols.max(1)).enumerate() {
+            d.decode(r, 0, row);
+        }
+        Ok(())
+    }
+}

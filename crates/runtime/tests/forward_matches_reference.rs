@@ -1,0 +1,305 @@
+//! The runtime's forward pass against an independent f64 reference that runs Hugging Face's
+//! full padded sequence, for every encoding and context length.
+
+mod common;
+
+use common::*;
+use dt_runtime::names::{Global, Part};
+use dt_runtime::{
+    Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Scheme, Slot, Values,
+};
+
+fn run(model: &Model<'_>, kernel: Kernel, ctx: &Ctx) -> Vec<f32> {
+    let mut scratch = vec![f32::NAN; model.scratch_len()];
+    let mut action = vec![0.0; model.config().act_dim];
+    model
+        .infer_with(kernel, &ctx.view(), &mut scratch, &mut action)
+        .unwrap();
+    action
+}
+
+fn kernels() -> Vec<Kernel> {
+    let mut k = vec![Kernel::portable()];
+    k.extend(Kernel::avx2());
+    k
+}
+
+#[test]
+fn f32_blob_matches_reference_at_every_context_length() {
+    let config = tiny_config();
+    let w = random_weights(config, uniform_layers(&config, 2, 24), 1);
+    let bytes = blob(&w, |_| Encoding::F32);
+    let model = Model::parse(&bytes).unwrap();
+    for n in 1..=config.context {
+        for seed in 0..3 {
+            let ctx = random_context(&config, n, 10 + n as u32, seed);
+            let want = reference(&w, &ctx);
+            for kernel in kernels() {
+                let got = run(&model, kernel, &ctx);
+                let err = max_rel_err(&got, &want);
+                assert!(
+                    err < 1e-5,
+                    "n {n} kernel {} err {err}: {got:?} vs {want:?}",
+                    kernel.name()
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn actions_given_for_the_current_step_are_ignored() {
+    let config = tiny_config();
+    let w = random_weights(config, uniform_layers(&config, 2, 24), 2);
+    let bytes = blob(&w, |_| Encoding::F32);
+    let model = Model::parse(&bytes).unwrap();
+    let mut ctx = random_context(&config, 3, 5, 9);
+    let a = run(&model, Kernel::portable(), &ctx);
+    let ad = config.act_dim;
+    ctx.actions.truncate(2 * ad);
+    assert_eq!(run(&model, Kernel::portable(), &ctx), a);
+    ctx.actions.extend(vec![7.0; ad]);
+    assert_eq!(run(&model, Kernel::portable(), &ctx), a);
+}
+
+#[test]
+fn every_encoding_matches_the_reference_on_its_dequantized_weights() {
+    let config = tiny_config();
+    let w = random_weights(config, uniform_layers(&config, 2, 24), 3);
+    let ctx = random_context(&config, 4, 30, 4);
+    let mut encodings = vec![Encoding::F16];
+    for bits in 1..=8 {
+        for scheme in [Scheme::Symmetric, Scheme::Asymmetric] {
+            for granularity in [
+                Granularity::Tensor,
+                Granularity::Channel,
+                Granularity::Group(8),
+                Granularity::Group(5),
+            ] {
+                encodings.push(Encoding::quant(bits, scheme, granularity));
+            }
+        }
+    }
+    for enc in encodings {
+        let bytes = blob(&w, |slot| {
+            if slot.is_linear_weight() || slot == Slot::Global(Global::TimestepEmbedding) {
+                enc
+            } else {
+                Encoding::F32
+            }
+        });
+        let model = Model::parse(&bytes).unwrap();
+        let want = reference(&decoded(&model, &w.spec), &ctx);
+        for kernel in kernels() {
+            let got = run(&model, kernel, &ctx);
+            let err = max_rel_err(&got, &want);
+            assert!(err < 1e-5, "{enc:?} kernel {} err {err}", kernel.name());
+        }
+    }
+}
+
+#[test]
+fn quantized_vectors_and_norms_work_too() {
+    let config = tiny_config();
+    let w = random_weights(config, uniform_layers(&config, 2, 24), 5);
+    let ctx = random_context(&config, 4, 30, 6);
+    let enc = Encoding::quant(6, Scheme::Asymmetric, Granularity::Group(4));
+    let bytes = blob(&w, |_| enc);
+    let model = Model::parse(&bytes).unwrap();
+    let want = reference(&decoded(&model, &w.spec), &ctx);
+    assert!(max_rel_err(&run(&model, Kernel::best(), &ctx), &want) < 1e-5);
+}
+
+#[test]
+fn sparse_tensors_equal_dense_ones_with_the_same_zeros() {
+    let config = tiny_config();
+    let mut w = random_weights(config, uniform_layers(&config, 2, 24), 7);
+    let mut rng = Rng::new(8);
+    for (i, (_, _, v)) in w.tensors.iter_mut().enumerate() {
+        if Slot::at(i, config.n_layer).unwrap().is_linear_weight() {
+            v.iter_mut().for_each(|x| {
+                if rng.uniform() < 0.2 {
+                    *x = 0.0
+                }
+            });
+        }
+    }
+    let ctx = random_context(&config, 4, 12, 9);
+    for values in [
+        Values::F32,
+        Values::F16,
+        Values::Quant {
+            bits: 4,
+            scheme: Scheme::Asymmetric,
+            granularity: Granularity::Group(8),
+        },
+    ] {
+        let dense = Encoding {
+            values,
+            sparse: false,
+        };
+        let sparse = Encoding {
+            values,
+            sparse: true,
+        };
+        let pick = |enc: Encoding| {
+            move |slot: Slot| {
+                if slot.is_linear_weight() {
+                    enc
+                } else {
+                    Encoding::F32
+                }
+            }
+        };
+        let (db, sb) = (blob(&w, pick(dense)), blob(&w, pick(sparse)));
+        let (dm, sm) = (Model::parse(&db).unwrap(), Model::parse(&sb).unwrap());
+        if matches!(values, Values::F32 | Values::F16) {
+            assert_eq!(
+                run(&dm, Kernel::portable(), &ctx),
+                run(&sm, Kernel::portable(), &ctx)
+            );
+        }
+        let want = reference(&decoded(&sm, &w.spec), &ctx);
+        assert!(
+            max_rel_err(&run(&sm, Kernel::best(), &ctx), &want) < 1e-5,
+            "{values:?}"
+        );
+        if values == Values::F16 {
+            assert!(sb.len() < db.len(), "80% dense f16 is smaller as a bitmask");
+        }
+    }
+}
+
+#[test]
+fn structurally_pruned_blocks_have_their_own_sizes() {
+    let mut config = tiny_config();
+    config.n_layer = 3;
+    let layers = vec![
+        LayerShape { n_head: 2, mlp: 24 },
+        LayerShape { n_head: 1, mlp: 7 },
+        LayerShape { n_head: 2, mlp: 40 },
+    ];
+    let w = random_weights(config, layers, 10);
+    let bytes = blob(&w, |_| Encoding::F32);
+    let model = Model::parse(&bytes).unwrap();
+    assert_eq!(model.layer(1), LayerShape { n_head: 1, mlp: 7 });
+    assert_eq!(
+        model
+            .tensor(Slot::Layer(1, Part::AttnWeight))
+            .unwrap()
+            .rows(),
+        24
+    );
+    for n in [1, 4] {
+        let ctx = random_context(&config, n, 20, 11);
+        let want = reference(&w, &ctx);
+        for kernel in kernels() {
+            assert!(max_rel_err(&run(&model, kernel, &ctx), &want) < 1e-5);
+        }
+    }
+}
+
+#[test]
+fn paper_sized_model_matches_reference_on_both_kernels() {
+    let config = paper_config();
+    let w = random_weights(config, uniform_layers(&config, 1, 512), 12);
+    let enc = Encoding::quant(4, Scheme::Symmetric, Granularity::Group(32));
+    let bytes = blob(&w, |slot| {
+        if slot.is_linear_weight() && slot != Slot::Global(Global::ReturnWeight) {
+            enc
+        } else {
+            Encoding::F16
+        }
+    });
+    let model = Model::parse(&bytes).unwrap();
+    assert!(
+        model.scratch_bytes() <= 128 * 1024,
+        "scratch {}",
+        model.scratch_bytes()
+    );
+    let ctx = random_context(&config, 20, 700, 13);
+    let want = reference(&decoded(&model, &w.spec), &ctx);
+    for kernel in kernels() {
+        let err = max_rel_err(&run(&model, kernel, &ctx), &want);
+        assert!(err < 1e-5, "kernel {} err {err}", kernel.name());
+    }
+}
+
+#[test]
+fn policy_runs_the_sliding_window() {
+    let config = tiny_config();
+    let w = random_weights(config, uniform_layers(&config, 2, 24), 14);
+    let bytes = blob(&w, |_| Encoding::F32);
+    let model = Model::parse(&bytes).unwrap();
+    let target = 40.0f32;
+    let mut policy = OwnedPolicy::new(model, target).unwrap();
+    let mut rng = Rng::new(15);
+    let (sd, ad, k) = (config.state_dim, config.act_dim, config.context);
+    let mut hist = Ctx {
+        states: vec![],
+        actions: vec![],
+        rtg: vec![],
+        timesteps: vec![],
+    };
+    let mut rtg = target;
+    let mut reward = 0.0;
+    for step in 0..10u32 {
+        let obs: Vec<f32> = (0..sd).map(|_| rng.uniform()).collect();
+        let mut action = vec![0.0; ad];
+        policy.act(&obs, reward, &mut action).unwrap();
+        if step > 0 {
+            rtg -= reward;
+        }
+        hist.states.extend(&obs);
+        hist.actions.extend(vec![0.0; ad]);
+        hist.rtg.push(rtg);
+        hist.timesteps.push(step);
+        let n = hist.rtg.len().min(k);
+        let from = hist.rtg.len() - n;
+        let ctx = Ctx {
+            states: hist.states[from * sd..].to_vec(),
+            actions: hist.actions[from * ad..].to_vec(),
+            rtg: hist.rtg[from..].to_vec(),
+            timesteps: hist.timesteps[from..].to_vec(),
+        };
+        let want = run(&model, Kernel::best(), &ctx);
+        assert_eq!(action, want, "step {step}");
+        let len = hist.actions.len();
+        hist.actions[len - ad..].copy_from_slice(&action);
+        reward = 1.0 + rng.uniform();
+    }
+}
+
+#[test]
+fn bad_inputs_are_errors() {
+    let config = tiny_config();
+    let w = random_weights(config, uniform_layers(&config, 2, 24), 16);
+    let bytes = blob(&w, |_| Encoding::F32);
+    let model = Model::parse(&bytes).unwrap();
+    let mut scratch = vec![0.0; model.scratch_len()];
+    let mut action = vec![0.0; 3];
+    let ctx = random_context(&config, 2, 3, 1);
+    let mut bad = ctx.view();
+    bad.states = &ctx.states[1..];
+    assert!(model.infer(&bad, &mut scratch, &mut action).is_err());
+    let mut nan = random_context(&config, 2, 3, 1);
+    nan.states[0] = f32::NAN;
+    assert_eq!(
+        model.infer(&nan.view(), &mut scratch, &mut action),
+        Err(dt_runtime::Error::NonFiniteInput)
+    );
+    let late = random_context(&config, 2, 50, 1);
+    assert!(matches!(
+        model.infer(&late.view(), &mut scratch, &mut action),
+        Err(dt_runtime::Error::TimestepOutOfRange { .. })
+    ));
+    let long = random_context(&config, 5, 10, 1);
+    assert!(model
+        .infer(&long.view(), &mut scratch, &mut action)
+        .is_err());
+    let mut small = vec![0.0; model.scratch_len() - 1];
+    assert!(matches!(
+        model.infer(&ctx.view(), &mut small, &mut action),
+        Err(dt_runtime::Error::ScratchTooSmall { .. })
+    ));
+}
