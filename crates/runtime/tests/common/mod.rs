@@ -2,6 +2,8 @@
 //! sequence with the attention mask, every token through every block).
 #![allow(dead_code)]
 
+pub mod mixed;
+
 use dt_runtime::names::{tensor_count, Global, Part};
 use dt_runtime::writer::{encode_tensor, write_blob, BlobSpec, EncodedTensor};
 use dt_runtime::{Activation, Config, Encoding, LayerShape, Model, Slot};
