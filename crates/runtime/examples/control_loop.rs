@@ -41,7 +41,11 @@ fn main() -> Result<(), dt_runtime::Error> {
         for (i, o) in observation.iter_mut().enumerate() {
             *o = libm::sinf(0.3 * step as f32 + i as f32);
         }
-        policy.act(&observation[..c.state_dim], reward, &mut action[..c.act_dim])?;
+        policy.act(
+            &observation[..c.state_dim],
+            reward,
+            &mut action[..c.act_dim],
+        )?;
         // A fake reward: forward progress stands in for the IMU-based one.
         reward = 1.0 + 0.1 * action[0];
         println!(

@@ -13,7 +13,7 @@ use crate::tensor::Tensor;
 use crate::Error;
 
 /// Queries computed at a time in the attention of a non-final block.
-const QUERY_CHUNK: usize = 4;
+const QUERY_CHUNK: usize = 8;
 
 /// The context the model sees: the last `n ≤ K` timesteps, oldest first, raw (the model
 /// normalises states and actions and scales returns itself).
@@ -114,8 +114,8 @@ fn linear(
     wbuf: &mut [f32],
 ) {
     let (n0, n1) = rows;
-    let mut wd = w.decoder();
-    let mut bd = bias.map(|b| b.decoder());
+    let mut wd = w.decoder_with(kernel);
+    let mut bd = bias.map(|b| b.decoder_with(kernel));
     let mut n = n0;
     while n < n1 {
         let nr = NR.min(n1 - n);
@@ -143,12 +143,19 @@ fn linear(
 }
 
 /// LayerNorm of `x` (one row) into `out`, with the weight and bias tensors (`[1, n]`).
-fn layer_norm(x: &[f32], w: &Tensor<'_>, b: &Tensor<'_>, eps: f32, out: &mut [f32]) {
+fn layer_norm(
+    kernel: Kernel,
+    x: &[f32],
+    w: &Tensor<'_>,
+    b: &Tensor<'_>,
+    eps: f32,
+    out: &mut [f32],
+) {
     let n = x.len() as f32;
     let mean = x.iter().sum::<f32>() / n;
     let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
     let inv = 1.0 / libm::sqrtf(var + eps);
-    let (mut wd, mut bd) = (w.decoder(), b.decoder());
+    let (mut wd, mut bd) = (w.decoder_with(kernel), b.decoder_with(kernel));
     let mut wc = [0.0f32; 32];
     let mut bc = [0.0f32; 32];
     for (start, chunk) in (0..x.len()).step_by(32).zip(out.chunks_mut(32)) {
@@ -163,6 +170,7 @@ fn layer_norm(x: &[f32], w: &Tensor<'_>, b: &Tensor<'_>, eps: f32, out: &mut [f3
 
 /// LayerNorm of rows `rows` of `x` (stride `h`) into the same rows of `out`.
 fn layer_norm_rows(
+    kernel: Kernel,
     x: &[f32],
     out: &mut [f32],
     h: usize,
@@ -173,6 +181,7 @@ fn layer_norm_rows(
 ) {
     for r in rows {
         layer_norm(
+            kernel,
             &x[r * h..(r + 1) * h],
             w,
             b,
@@ -329,7 +338,7 @@ impl Model<'_> {
                 s.wbuf,
             );
         }
-        let mut temb = g(Global::TimestepEmbedding)?.decoder();
+        let mut temb = g(Global::TimestepEmbedding)?.decoder_with(kernel);
         for (i, &t) in ctx.timesteps.iter().enumerate() {
             let e = &mut s.q[..h];
             temb.decode(t as usize, 0, e);
@@ -343,7 +352,7 @@ impl Model<'_> {
         for r in 0..tokens {
             let row = &mut s.q[..h];
             row.copy_from_slice(&s.x[r * h..(r + 1) * h]);
-            layer_norm(row, &w, &b, c.ln_eps, &mut s.x[r * h..(r + 1) * h]);
+            layer_norm(kernel, row, &w, &b, c.ln_eps, &mut s.x[r * h..(r + 1) * h]);
         }
 
         let mut s = s;
@@ -355,6 +364,7 @@ impl Model<'_> {
         let last = tokens - 1;
         let (w, b) = (g(Global::FinalLnWeight)?, g(Global::FinalLnBias)?);
         layer_norm(
+            kernel,
             &s.x[last * h..(last + 1) * h],
             &w,
             &b,
@@ -412,7 +422,7 @@ impl Model<'_> {
         // Attention: keys and values of every token, then queries a chunk at a time; each
         // chunk's output overwrites its own (already consumed) rows of xn.
         let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
-        layer_norm_rows(s.x, s.xn, h, 0..tokens, &ln_w, &ln_b, c.ln_eps);
+        layer_norm_rows(kernel, s.x, s.xn, h, 0..tokens, &ln_w, &ln_b, c.ln_eps);
         let (w, b) = (t(Part::AttnWeight)?, t(Part::AttnBias)?);
         linear(
             kernel,
@@ -498,7 +508,7 @@ impl Model<'_> {
 
         // MLP, a chunk of neurons at a time: x += act(ln_2(x) · Wfc) · Wproj.
         let (ln_w, ln_b) = (t(Part::Ln2Weight)?, t(Part::Ln2Bias)?);
-        layer_norm_rows(s.x, s.xn, h, first..tokens, &ln_w, &ln_b, c.ln_eps);
+        layer_norm_rows(kernel, s.x, s.xn, h, first..tokens, &ln_w, &ln_b, c.ln_eps);
         let (fc_w, fc_b) = (t(Part::FcWeight)?, t(Part::FcBias)?);
         let (pj_w, pj_b) = (t(Part::MlpProjWeight)?, t(Part::MlpProjBias)?);
         let mlp = shape.mlp;

@@ -3,6 +3,7 @@
 use crate::bytes::{f32_at, u16_at};
 use crate::encoding::{layout, Encoding, Granularity, Values};
 use crate::f16::f16_to_f32;
+use crate::kernels::Kernel;
 use crate::names::Slot;
 use crate::quant::{dequantize_with, max_code, packed_len, unpack, Scheme};
 use crate::Error;
@@ -252,15 +253,21 @@ impl<'a> Tensor<'a> {
 
     /// A decoder for rows of this tensor (fast when rows are visited in order).
     pub fn decoder(&self) -> RowDecoder<'a> {
+        self.decoder_with(Kernel::portable())
+    }
+
+    /// A decoder that uses `kernel`'s vectorised conversions (same values, bit for bit).
+    pub fn decoder_with(&self, kernel: Kernel) -> RowDecoder<'a> {
         RowDecoder {
             tensor: *self,
+            kernel,
             bit: 0,
             nz: 0,
         }
     }
 
     /// Decodes a dense run of row `row` starting at `col0` into `out`.
-    fn decode_dense(&self, row: usize, col0: usize, out: &mut [f32]) {
+    fn decode_dense(&self, kernel: Kernel, row: usize, col0: usize, out: &mut [f32]) {
         match self.encoding.values {
             Values::F32 => {
                 let base = row * self.cols + col0;
@@ -269,10 +276,8 @@ impl<'a> Tensor<'a> {
                 }
             }
             Values::F16 => {
-                let base = row * self.cols + col0;
-                for (j, o) in out.iter_mut().enumerate() {
-                    *o = f16_to_f32(u16_at(self.values, base + j));
-                }
+                let base = 2 * (row * self.cols + col0);
+                kernel.halves(&self.values[base..base + 2 * out.len()], out);
             }
             Values::Quant {
                 bits,
@@ -286,6 +291,26 @@ impl<'a> Tensor<'a> {
                     Granularity::Channel => (row, usize::MAX),
                     Granularity::Group(g) => (row * self.cols.div_ceil(g as usize), g as usize),
                 };
+                if let (4, Granularity::Group(g)) = (bits, granularity) {
+                    let g = g as usize;
+                    if g % 2 == 0 && col0 % g == 0 {
+                        // The hot path: whole groups of 4-bit codes, one kernel call a row.
+                        let first = first_group + col0 / g;
+                        let groups = out.len().div_ceil(g);
+                        let zeros = match scheme {
+                            Scheme::Symmetric => None,
+                            Scheme::Asymmetric => Some(&self.zeros[first..first + groups]),
+                        };
+                        kernel.nibble_groups(
+                            &packed[col0 / 2..(col0 + out.len()).div_ceil(2)],
+                            &self.scales[2 * first..2 * (first + groups)],
+                            zeros,
+                            g,
+                            out,
+                        );
+                        return;
+                    }
+                }
                 let mut col = col0;
                 let mut done = 0;
                 while done < out.len() {
@@ -301,7 +326,7 @@ impl<'a> Tensor<'a> {
                     };
                     let (s, z) = self.group(g);
                     let seg = &mut out[done..done + in_group];
-                    decode_codes(packed, col, bits, scheme, s, z, seg);
+                    decode_codes(kernel, packed, col, bits, scheme, s, z, seg);
                     col += in_group;
                     done += in_group;
                 }
@@ -311,8 +336,10 @@ impl<'a> Tensor<'a> {
 }
 
 /// Dequantizes the codes `col..col + out.len()` of one packed row with one scale.
+#[allow(clippy::too_many_arguments)]
 #[inline]
 fn decode_codes(
+    kernel: Kernel,
     packed: &[u8],
     col: usize,
     bits: u8,
@@ -321,15 +348,14 @@ fn decode_codes(
     z: u8,
     out: &mut [f32],
 ) {
-    if bits == 4 && col % 2 == 0 && scheme == Scheme::Symmetric {
-        // The hot path: two codes a byte, centred on 8.
-        let bytes = &packed[col / 2..];
-        for (pair, b) in out.chunks_mut(2).zip(bytes) {
-            pair[0] = ((b & 0x0f) as i32 - 8) as f32 * s;
-            if let Some(hi) = pair.get_mut(1) {
-                *hi = ((b >> 4) as i32 - 8) as f32 * s;
-            }
-        }
+    if bits == 4 && col % 2 == 0 {
+        // The hot path: two codes a byte.
+        let zero = match scheme {
+            Scheme::Symmetric => 8.0,
+            Scheme::Asymmetric => z as f32,
+        };
+        let bytes = &packed[col / 2..(col + out.len()).div_ceil(2)];
+        kernel.nibbles(bytes, zero, s, out);
     } else if bits == 8 {
         for (o, &c) in out.iter_mut().zip(&packed[col..]) {
             *o = dequantize_with(c, s, z, bits, scheme);
@@ -346,6 +372,7 @@ fn decode_codes(
 #[derive(Debug, Clone)]
 pub struct RowDecoder<'a> {
     tensor: Tensor<'a>,
+    kernel: Kernel,
     /// Mask position counted so far and the number of non-zeros before it.
     bit: usize,
     nz: usize,
@@ -359,7 +386,7 @@ impl RowDecoder<'_> {
     pub fn decode(&mut self, row: usize, col0: usize, out: &mut [f32]) {
         let t = self.tensor;
         if !t.encoding.sparse {
-            t.decode_dense(row, col0, out);
+            t.decode_dense(self.kernel, row, col0, out);
             return;
         }
         let start = row * t.cols + col0;

@@ -21,7 +21,14 @@ fn golden_context() -> Ctx {
 fn action_bits(model: &Model<'_>) -> [u32; 3] {
     let mut scratch = vec![0.0; model.scratch_len()];
     let mut action = [0.0f32; 3];
-    model.infer_with(Kernel::portable(), &golden_context().view(), &mut scratch, &mut action).unwrap();
+    model
+        .infer_with(
+            Kernel::portable(),
+            &golden_context().view(),
+            &mut scratch,
+            &mut action,
+        )
+        .unwrap();
     action.map(f32::to_bits)
 }
 
@@ -35,7 +42,10 @@ fn writer_reproduces_the_golden_blob() {
         return;
     }
     assert_eq!(bytes.len(), GOLDEN.len(), "blob size drifted");
-    assert!(bytes == GOLDEN, "blob bytes drifted from tests/golden/tiny.tdt");
+    assert!(
+        bytes == GOLDEN,
+        "blob bytes drifted from tests/golden/tiny.tdt"
+    );
 }
 
 #[test]

@@ -30,7 +30,9 @@ fn exercise(blob: &[u8]) -> Result<(), Error> {
         states: vec![0.5; n * c.state_dim],
         actions: vec![0.1; n * c.act_dim],
         rtg: vec![10.0; n],
-        timesteps: (0..n as u32).map(|t| t.min(c.max_ep_len as u32 - 1)).collect(),
+        timesteps: (0..n as u32)
+            .map(|t| t.min(c.max_ep_len as u32 - 1))
+            .collect(),
     };
     model.infer(&ctx.view(), &mut scratch, &mut action)
 }
@@ -57,12 +59,18 @@ fn every_truncation_is_an_error() {
     for len in 0..blob.len() {
         let err = Model::parse(&blob[..len]).unwrap_err();
         if len >= HEADER_BYTES {
-            assert!(matches!(err, Error::LengthMismatch { .. }), "len {len}: {err}");
+            assert!(
+                matches!(err, Error::LengthMismatch { .. }),
+                "len {len}: {err}"
+            );
         }
     }
     let mut longer = blob.clone();
     longer.push(0);
-    assert!(matches!(Model::parse(&longer), Err(Error::LengthMismatch { .. })));
+    assert!(matches!(
+        Model::parse(&longer),
+        Err(Error::LengthMismatch { .. })
+    ));
 }
 
 #[test]
@@ -95,28 +103,68 @@ fn each_field_edit_gets_its_own_error() {
         Model::parse(&b).unwrap_err()
     };
     let p = HEADER_BYTES;
-    assert_eq!(edit(p + 6, &0u16.to_le_bytes()), Error::BadConfig("hidden must be 1 to 4096"));
-    assert_eq!(edit(p + 6, &9999u16.to_le_bytes()), Error::BadConfig("hidden must be 1 to 4096"));
-    assert_eq!(edit(p + 16, &[7]), Error::BadConfig("unknown activation code"));
+    assert_eq!(
+        edit(p + 6, &0u16.to_le_bytes()),
+        Error::BadConfig("hidden must be 1 to 4096")
+    );
+    assert_eq!(
+        edit(p + 6, &9999u16.to_le_bytes()),
+        Error::BadConfig("hidden must be 1 to 4096")
+    );
+    assert_eq!(
+        edit(p + 16, &[7]),
+        Error::BadConfig("unknown activation code")
+    );
     assert_eq!(edit(p + 17, &[2]), Error::BadConfig("unknown flag bits"));
-    assert!(matches!(edit(p + 24, &f32::NAN.to_le_bytes()), Error::BadNumber(_)));
-    assert!(matches!(edit(p + 24, &(-1.0f32).to_le_bytes()), Error::BadNumber(_)));
-    assert!(matches!(edit(p + 28, &99u32.to_le_bytes()), Error::TensorCount { expected, found: 99 } if expected == tensor_count(n_layer)));
+    assert!(matches!(
+        edit(p + 24, &f32::NAN.to_le_bytes()),
+        Error::BadNumber(_)
+    ));
+    assert!(matches!(
+        edit(p + 24, &(-1.0f32).to_le_bytes()),
+        Error::BadNumber(_)
+    ));
+    assert!(
+        matches!(edit(p + 28, &99u32.to_le_bytes()), Error::TensorCount { expected, found: 99 } if expected == tensor_count(n_layer))
+    );
     // The state std must be positive.
-    assert!(matches!(edit(p + CONFIG_BYTES + 8 + 4 * 5, &0.0f32.to_le_bytes()), Error::BadNumber(_)));
+    assert!(matches!(
+        edit(p + CONFIG_BYTES + 8 + 4 * 5, &0.0f32.to_le_bytes()),
+        Error::BadNumber(_)
+    ));
     // A layer record with more heads than fit.
-    assert!(matches!(edit(p + CONFIG_BYTES, &9u16.to_le_bytes()), Error::BadConfig(_)));
+    assert!(matches!(
+        edit(p + CONFIG_BYTES, &9u16.to_le_bytes()),
+        Error::BadConfig(_)
+    ));
 
     let slot = Slot::Layer(0, Part::FcWeight);
     assert!(matches!(edit(entry_field(&blob, slot, 0), b"x"), Error::TensorName(s) if s == slot));
-    assert!(matches!(edit(entry_field(&blob, slot, 48), &[5]), Error::UnknownEncoding { tensor, code: 5 } if tensor == slot));
-    assert!(matches!(edit(entry_field(&blob, slot, 49), &[9]), Error::BadQuantization { .. }));
-    assert!(matches!(edit(entry_field(&blob, slot, 52), &[0, 0]), Error::BadQuantization { .. }));
-    assert!(matches!(edit(entry_field(&blob, slot, 56), &25u32.to_le_bytes()), Error::BadShape { tensor, .. } if tensor == slot));
-    assert!(matches!(edit(entry_field(&blob, slot, 68), &u32::MAX.to_le_bytes()), Error::DataOutOfBounds(s) if s == slot));
-    assert!(matches!(edit(entry_field(&blob, slot, 72), &1u32.to_le_bytes()), Error::DataLength { tensor, .. } if tensor == slot));
+    assert!(
+        matches!(edit(entry_field(&blob, slot, 48), &[5]), Error::UnknownEncoding { tensor, code: 5 } if tensor == slot)
+    );
+    assert!(matches!(
+        edit(entry_field(&blob, slot, 49), &[9]),
+        Error::BadQuantization { .. }
+    ));
+    assert!(matches!(
+        edit(entry_field(&blob, slot, 52), &[0, 0]),
+        Error::BadQuantization { .. }
+    ));
+    assert!(
+        matches!(edit(entry_field(&blob, slot, 56), &25u32.to_le_bytes()), Error::BadShape { tensor, .. } if tensor == slot)
+    );
+    assert!(
+        matches!(edit(entry_field(&blob, slot, 68), &u32::MAX.to_le_bytes()), Error::DataOutOfBounds(s) if s == slot)
+    );
+    assert!(
+        matches!(edit(entry_field(&blob, slot, 72), &1u32.to_le_bytes()), Error::DataLength { tensor, .. } if tensor == slot)
+    );
     let sparse = Slot::Global(Global::ActionWeight);
-    assert!(matches!(edit(entry_field(&blob, sparse, 64), &1u32.to_le_bytes()), Error::BadQuantization { .. }));
+    assert!(matches!(
+        edit(entry_field(&blob, sparse, 64), &1u32.to_le_bytes()),
+        Error::BadQuantization { .. }
+    ));
 }
 
 #[test]
@@ -134,7 +182,10 @@ fn non_finite_weights_are_refused() {
     let mut bad = b.clone();
     bad[data_start + offset..data_start + offset + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     fix_header(&mut bad);
-    assert_eq!(Model::parse(&bad).unwrap_err(), Error::NonFinite(Slot::Global(Global::EmbedLnBias)));
+    assert_eq!(
+        Model::parse(&bad).unwrap_err(),
+        Error::NonFinite(Slot::Global(Global::EmbedLnBias))
+    );
     w.tensors[i].2[0] = f32::INFINITY;
     let n_layer = tiny_config().n_layer;
     let err = dt_runtime::writer::encode_tensor(&w.tensors[i].2, 1, 16, dt_runtime::Encoding::F32);
@@ -151,7 +202,11 @@ fn mutation_corpus_never_panics() {
         let edits = 1 + (rng.next_u64() % 4) as usize;
         for _ in 0..edits {
             // Mostly the config, layer records and table, where the parser's logic is.
-            let span = if round % 4 == 0 { b.len() } else { (HEADER_BYTES + 1200).min(b.len()) };
+            let span = if round % 4 == 0 {
+                b.len()
+            } else {
+                (HEADER_BYTES + 1200).min(b.len())
+            };
             let at = HEADER_BYTES + (rng.next_u64() as usize) % (span - HEADER_BYTES);
             b[at] = match rng.next_u64() % 4 {
                 0 => 0,
@@ -170,14 +225,19 @@ fn mutation_corpus_never_panics() {
             Err(_) => refused += 1,
         }
     }
-    assert!(refused > 1000 && accepted > 100, "refused {refused}, accepted {accepted}");
+    assert!(
+        refused > 1000 && accepted > 100,
+        "refused {refused}, accepted {accepted}"
+    );
 }
 
 #[test]
 fn random_blobs_never_panic() {
     let mut rng = Rng::new(7);
     for len in 0..600 {
-        let mut b: Vec<u8> = (0..len + HEADER_BYTES).map(|_| rng.next_u64() as u8).collect();
+        let mut b: Vec<u8> = (0..len + HEADER_BYTES)
+            .map(|_| rng.next_u64() as u8)
+            .collect();
         b[..6].copy_from_slice(b"TINYDT");
         b[6..8].copy_from_slice(&1u16.to_le_bytes());
         // Plausible small config values so parsing goes deeper than the first check.

@@ -9,7 +9,14 @@ fn canary_builds_without_std() {
     let manifest = concat!(env!("CARGO_MANIFEST_DIR"), "/canary/Cargo.toml");
     let target = concat!(env!("CARGO_TARGET_TMPDIR"), "/canary");
     let out = Command::new(env!("CARGO"))
-        .args(["build", "--locked", "--manifest-path", manifest, "--target-dir", target])
+        .args([
+            "build",
+            "--locked",
+            "--manifest-path",
+            manifest,
+            "--target-dir",
+            target,
+        ])
         .env_remove("RUSTFLAGS")
         .output()
         .expect("run cargo");

@@ -84,6 +84,45 @@ impl Kernel {
         }
     }
 
+    /// `out[i] = (code_i − zero) · s` for the 4-bit codes packed two a byte in `bytes`
+    /// (low nibble first): [`crate::quant::dequantize`] for 4 bits, bit for bit.
+    #[inline]
+    pub(crate) fn nibbles(&self, bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
+        match self.0 {
+            Isa::Portable => portable::nibbles(bytes, zero, s, out),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => x86::nibbles(bytes, zero, s, out),
+        }
+    }
+
+    /// [`Kernel::nibbles`] over consecutive groups of `group` codes, each with its f16 scale
+    /// (`scales`, little-endian) and, when asymmetric, its zero point (else 8).
+    #[inline]
+    pub(crate) fn nibble_groups(
+        &self,
+        bytes: &[u8],
+        scales: &[u8],
+        zeros: Option<&[u8]>,
+        group: usize,
+        out: &mut [f32],
+    ) {
+        match self.0 {
+            Isa::Portable => portable::nibble_groups(bytes, scales, zeros, group, out),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => x86::nibble_groups(bytes, scales, zeros, group, out),
+        }
+    }
+
+    /// Converts little-endian f16 values (`2 · out.len()` bytes) to f32, exactly.
+    #[inline]
+    pub(crate) fn halves(&self, bytes: &[u8], out: &mut [f32]) {
+        match self.0 {
+            Isa::Portable => portable::halves(bytes, out),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => x86::halves(bytes, out),
+        }
+    }
+
     /// Dot product of two equal-length slices.
     #[inline]
     pub(crate) fn dot(&self, a: &[f32], b: &[f32]) -> f32 {

@@ -54,3 +54,35 @@ pub(crate) fn block(
         }
     }
 }
+
+pub(crate) fn nibbles(bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
+    let mut pairs = out.chunks_exact_mut(2);
+    for (pair, b) in (&mut pairs).zip(bytes) {
+        pair[0] = ((b & 0x0f) as f32 - zero) * s;
+        pair[1] = ((b >> 4) as f32 - zero) * s;
+    }
+    if let [last] = pairs.into_remainder() {
+        *last = ((bytes[bytes.len() - 1] & 0x0f) as f32 - zero) * s;
+    }
+}
+
+pub(crate) fn halves(bytes: &[u8], out: &mut [f32]) {
+    for (o, h) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+        *o = crate::f16::f16_to_f32(u16::from_le_bytes([h[0], h[1]]));
+    }
+}
+
+pub(crate) fn nibble_groups(
+    bytes: &[u8],
+    scales: &[u8],
+    zeros: Option<&[u8]>,
+    group: usize,
+    out: &mut [f32],
+) {
+    for (g, chunk) in out.chunks_mut(group).enumerate() {
+        let s = crate::f16::f16_to_f32(u16::from_le_bytes([scales[2 * g], scales[2 * g + 1]]));
+        let zero = zeros.map_or(8.0, |z| z[g] as f32);
+        let b = &bytes[g * group / 2..(g * group + chunk.len()).div_ceil(2)];
+        nibbles(b, zero, s, chunk);
+    }
+}

@@ -7,8 +7,11 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m256, _mm256_castps256_ps128, _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps,
-    _mm256_setzero_ps, _mm_add_ps, _mm_add_ss, _mm_cvtss_f32, _mm_movehl_ps, _mm_shuffle_ps,
+    __m128i, __m256, _mm256_and_si256, _mm256_castps256_ps128, _mm256_cvtepi32_ps, _mm256_cvtph_ps,
+    _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_set1_epi32,
+    _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_srlv_epi32, _mm256_storeu_ps,
+    _mm256_sub_ps, _mm_add_ps, _mm_add_ss, _mm_cvtss_f32, _mm_loadu_si128, _mm_movehl_ps,
+    _mm_shuffle_ps,
 };
 
 use super::NR;
@@ -17,11 +20,17 @@ use super::NR;
 pub(crate) fn available() -> bool {
     #[cfg(feature = "std")]
     {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+        std::is_x86_feature_detected!("avx2")
+            && std::is_x86_feature_detected!("fma")
+            && std::is_x86_feature_detected!("f16c")
     }
     #[cfg(not(feature = "std"))]
     {
-        cfg!(all(target_feature = "avx2", target_feature = "fma"))
+        cfg!(all(
+            target_feature = "avx2",
+            target_feature = "fma",
+            target_feature = "f16c"
+        ))
     }
 }
 
@@ -47,6 +56,93 @@ pub(crate) fn block(
 pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     // SAFETY: as for `block`.
     unsafe { dot_avx2(a, b) }
+}
+
+#[inline]
+pub(crate) fn nibbles(bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
+    // SAFETY: as for `block`.
+    unsafe { nibbles_avx2(bytes, zero, s, out) }
+}
+
+#[inline]
+pub(crate) fn halves(bytes: &[u8], out: &mut [f32]) {
+    // SAFETY: as for `block` (the kernel is selected only when F16C is present too).
+    unsafe { halves_avx2(bytes, out) }
+}
+
+#[inline]
+pub(crate) fn nibble_groups(
+    bytes: &[u8],
+    scales: &[u8],
+    zeros: Option<&[u8]>,
+    group: usize,
+    out: &mut [f32],
+) {
+    // SAFETY: as for `block`.
+    unsafe { nibble_groups_avx2(bytes, scales, zeros, group, out) }
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn nibble_groups_avx2(
+    bytes: &[u8],
+    scales: &[u8],
+    zeros: Option<&[u8]>,
+    group: usize,
+    out: &mut [f32],
+) {
+    for (g, chunk) in out.chunks_mut(group).enumerate() {
+        let s = crate::f16::f16_to_f32(u16::from_le_bytes([scales[2 * g], scales[2 * g + 1]]));
+        let zero = zeros.map_or(8.0, |z| z[g] as f32);
+        let b = &bytes[g * group / 2..(g * group + chunk.len()).div_ceil(2)];
+        nibbles_avx2(b, zero, s, chunk);
+    }
+}
+
+/// Stores eight f32 into `s[at..at + 8]`.
+///
+/// # Safety
+/// `at + 8 <= s.len()`.
+#[inline(always)]
+unsafe fn store(s: &mut [f32], at: usize, v: __m256) {
+    debug_assert!(at + 8 <= s.len());
+    // SAFETY: the caller keeps `at + 8 <= s.len()`; storeu has no alignment requirement.
+    unsafe { _mm256_storeu_ps(s.as_mut_ptr().add(at), v) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn nibbles_avx2(bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
+    let shifts = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
+    let mask = _mm256_set1_epi32(0x0f);
+    let (vz, vs) = (_mm256_set1_ps(zero), _mm256_set1_ps(s));
+    let n8 = out.len() / 8;
+    for i in 0..n8 {
+        let b = &bytes[4 * i..4 * i + 4];
+        let word = i32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        let codes = _mm256_and_si256(_mm256_srlv_epi32(_mm256_set1_epi32(word), shifts), mask);
+        let v = _mm256_mul_ps(_mm256_sub_ps(_mm256_cvtepi32_ps(codes), vz), vs);
+        // SAFETY: 8·i + 8 <= 8·n8 <= out.len().
+        unsafe { store(out, 8 * i, v) };
+    }
+    for j in 8 * n8..out.len() {
+        let code = (bytes[j / 2] >> (4 * (j % 2))) & 0x0f;
+        out[j] = (code as f32 - zero) * s;
+    }
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn halves_avx2(bytes: &[u8], out: &mut [f32]) {
+    let n8 = out.len() / 8;
+    for i in 0..n8 {
+        let src = &bytes[16 * i..16 * i + 16];
+        // SAFETY: `src` is exactly 16 bytes; loadu has no alignment requirement.
+        let h = unsafe { _mm_loadu_si128(src.as_ptr() as *const __m128i) };
+        // SAFETY: 8·i + 8 <= out.len().
+        unsafe { store(out, 8 * i, _mm256_cvtph_ps(h)) };
+    }
+    for j in 8 * n8..out.len() {
+        out[j] = crate::f16::f16_to_f32(u16::from_le_bytes([bytes[2 * j], bytes[2 * j + 1]]));
+    }
 }
 
 #[target_feature(enable = "avx2,fma")]
@@ -101,50 +197,73 @@ fn block_avx2(
     ldc: usize,
     accumulate: bool,
 ) {
-    const MR: usize = 3;
-    let k8 = k_len & !7;
+    // Missing rows of a short last block repeat the last real one; their sums are not stored.
     let ws: [&[f32]; NR] = core::array::from_fn(|j| {
         let j = j.min(nr.saturating_sub(1));
         &w[j * k_len..(j + 1) * k_len]
     });
+    let out = Out {
+        bias,
+        nr,
+        ldc,
+        accumulate,
+    };
     let mut i = 0;
-    if nr == NR {
-        while i + MR <= m {
-            let rows: [&[f32]; MR] =
-                core::array::from_fn(|r| &a[(i + r) * lda..(i + r) * lda + k_len]);
-            let mut acc = [[_mm256_setzero_ps(); NR]; MR];
-            let mut k = 0;
-            while k < k8 {
-                // SAFETY: every slice above is exactly k_len long and k + 8 <= k8 <= k_len.
-                let x: [__m256; MR] = core::array::from_fn(|r| unsafe { load(rows[r], k) });
-                let y: [__m256; NR] = core::array::from_fn(|j| unsafe { load(ws[j], k) });
-                for r in 0..MR {
-                    for j in 0..NR {
-                        acc[r][j] = _mm256_fmadd_ps(x[r], y[j], acc[r][j]);
-                    }
-                }
-                k += 8;
-            }
-            for r in 0..MR {
-                for j in 0..NR {
-                    let mut s = hsum(acc[r][j]);
-                    for kk in k8..k_len {
-                        s += rows[r][kk] * ws[j][kk];
-                    }
-                    let v = s + bias[j];
-                    let out = &mut c[(i + r) * ldc + j];
-                    *out = if accumulate { *out + v } else { v };
-                }
-            }
-            i += MR;
-        }
+    while i + 3 <= m {
+        micro::<3>(a, lda, i, k_len, &ws, c, &out);
+        i += 3;
     }
-    for i in i..m {
-        let row = &a[i * lda..i * lda + k_len];
-        for j in 0..nr {
-            let v = dot_avx2(row, ws[j]) + bias[j];
-            let out = &mut c[i * ldc + j];
-            *out = if accumulate { *out + v } else { v };
+    match m - i {
+        2 => micro::<2>(a, lda, i, k_len, &ws, c, &out),
+        1 => micro::<1>(a, lda, i, k_len, &ws, c, &out),
+        _ => {}
+    }
+}
+
+/// Where a micro-kernel's sums go.
+struct Out<'b> {
+    bias: &'b [f32; NR],
+    nr: usize,
+    ldc: usize,
+    accumulate: bool,
+}
+
+/// Rows `i .. i + MR` of `a` times the `NR` rows `ws`, into `c`.
+#[target_feature(enable = "avx2,fma")]
+fn micro<const MR: usize>(
+    a: &[f32],
+    lda: usize,
+    i: usize,
+    k_len: usize,
+    ws: &[&[f32]; NR],
+    c: &mut [f32],
+    out: &Out<'_>,
+) {
+    let k8 = k_len & !7;
+    let rows: [&[f32]; MR] = core::array::from_fn(|r| &a[(i + r) * lda..(i + r) * lda + k_len]);
+    let mut acc = [[_mm256_setzero_ps(); NR]; MR];
+    let mut k = 0;
+    while k < k8 {
+        // SAFETY: every slice above is exactly k_len long and k + 8 <= k8 <= k_len.
+        let x: [__m256; MR] = core::array::from_fn(|r| unsafe { load(rows[r], k) });
+        for j in 0..NR {
+            // SAFETY: as above.
+            let y = unsafe { load(ws[j], k) };
+            for r in 0..MR {
+                acc[r][j] = _mm256_fmadd_ps(x[r], y, acc[r][j]);
+            }
+        }
+        k += 8;
+    }
+    for r in 0..MR {
+        for j in 0..out.nr {
+            let mut s = hsum(acc[r][j]);
+            for kk in k8..k_len {
+                s += rows[r][kk] * ws[j][kk];
+            }
+            let v = s + out.bias[j];
+            let o = &mut c[(i + r) * out.ldc + j];
+            *o = if out.accumulate { *o + v } else { v };
         }
     }
 }
