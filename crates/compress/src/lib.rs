@@ -1,5 +1,11 @@
-//! dt-compress: quantization (1–8 bits), pruning, fine-tuning and honest size accounting,
-//! exporting to the dt-runtime blob.
+//! dt-compress: turns a checkpoint into a compressed `.tdt` blob for dt-runtime.
 //!
-//! Not built yet: this crate is the subject of the compression issue. It will depend on
-//! dt-model and dt-runtime only (see ARCHITECTURE.md).
+//! Quantization itself is defined once, in `dt_runtime::quant`; this crate decides which
+//! tensors get which encoding, converts between transformers' layout and the runtime's, and
+//! gives the fake-quantized checkpoint whose weights are bit for bit the runtime's.
+
+mod error;
+pub mod export;
+
+pub use error::{CompressError, Result};
+pub use export::{fake_quantize, import_blob, to_blob, ExportOptions, Targets};

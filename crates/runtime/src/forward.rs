@@ -168,17 +168,17 @@ fn layer_norm(
     }
 }
 
-/// LayerNorm of rows `rows` of `x` (stride `h`) into the same rows of `out`.
+/// LayerNorm of rows `rows` of `x` into the same rows of `out` (stride: the norm's width).
 fn layer_norm_rows(
     kernel: Kernel,
     x: &[f32],
     out: &mut [f32],
-    h: usize,
     rows: core::ops::Range<usize>,
     w: &Tensor<'_>,
     b: &Tensor<'_>,
     eps: f32,
 ) {
+    let h = w.cols();
     for r in rows {
         layer_norm(
             kernel,
@@ -422,7 +422,7 @@ impl Model<'_> {
         // Attention: keys and values of every token, then queries a chunk at a time; each
         // chunk's output overwrites its own (already consumed) rows of xn.
         let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
-        layer_norm_rows(kernel, s.x, s.xn, h, 0..tokens, &ln_w, &ln_b, c.ln_eps);
+        layer_norm_rows(kernel, s.x, s.xn, 0..tokens, &ln_w, &ln_b, c.ln_eps);
         let (w, b) = (t(Part::AttnWeight)?, t(Part::AttnBias)?);
         linear(
             kernel,
@@ -508,7 +508,7 @@ impl Model<'_> {
 
         // MLP, a chunk of neurons at a time: x += act(ln_2(x) · Wfc) · Wproj.
         let (ln_w, ln_b) = (t(Part::Ln2Weight)?, t(Part::Ln2Bias)?);
-        layer_norm_rows(kernel, s.x, s.xn, h, first..tokens, &ln_w, &ln_b, c.ln_eps);
+        layer_norm_rows(kernel, s.x, s.xn, first..tokens, &ln_w, &ln_b, c.ln_eps);
         let (fc_w, fc_b) = (t(Part::FcWeight)?, t(Part::FcBias)?);
         let (pj_w, pj_b) = (t(Part::MlpProjWeight)?, t(Part::MlpProjBias)?);
         let mlp = shape.mlp;

@@ -1,0 +1,294 @@
+//! From a checkpoint to a `.tdt` blob and back: which tensors get which encoding, the
+//! transposes between transformers' layout and the runtime's, and fake quantization (the
+//! checkpoint whose weights are exactly what the runtime computes with).
+
+use dt_model::{Checkpoint, DtConfig, Param};
+use dt_runtime::names::{tensor_count, Global, Part};
+use dt_runtime::writer::{encode_tensor, write_blob, BlobSpec, EncodedTensor};
+use dt_runtime::{Activation, Config, Encoding, Granularity, LayerShape, Model, Scheme, Slot};
+
+use crate::error::{CompressError, Result};
+
+/// Which tensors are quantized when a bit width is given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Targets {
+    /// The weights of every linear layer (attention, MLP, the input embeddings, the head).
+    pub linear: bool,
+    /// The timestep embedding (128k of the paper model's 724k parameters).
+    pub embedding: bool,
+    /// Biases and LayerNorm parameters.
+    pub vectors: bool,
+}
+
+impl Default for Targets {
+    /// Linear layers and the timestep embedding; vectors stay float.
+    fn default() -> Self {
+        Targets {
+            linear: true,
+            embedding: true,
+            vectors: false,
+        }
+    }
+}
+
+/// How to encode a model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExportOptions {
+    /// Bits of the quantized tensors (1–8); `None` stores every tensor as f32.
+    pub bits: Option<u8>,
+    /// Symmetric (default) or asymmetric.
+    pub scheme: Scheme,
+    /// Which values share a scale. Default per group of 32.
+    pub granularity: Granularity,
+    /// Which tensors are quantized.
+    pub targets: Targets,
+    /// Tensors that are not quantized are stored as f16 (default when quantizing) or f32.
+    pub float16: bool,
+    /// Store tensors with exact zeros as a bitmask plus the non-zeros where that is smaller.
+    pub sparse: bool,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        ExportOptions {
+            bits: None,
+            scheme: Scheme::Symmetric,
+            granularity: Granularity::Group(32),
+            targets: Targets::default(),
+            float16: false,
+            sparse: true,
+        }
+    }
+}
+
+impl ExportOptions {
+    /// The f32 model as a blob.
+    pub fn fp32() -> Self {
+        ExportOptions::default()
+    }
+
+    /// Quantized at `bits` with `granularity`, other tensors f16.
+    pub fn quantized(bits: u8, granularity: Granularity) -> Self {
+        ExportOptions {
+            bits: Some(bits),
+            granularity,
+            float16: true,
+            ..ExportOptions::default()
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        if let Some(b) = self.bits {
+            if !(1..=8).contains(&b) {
+                return Err(CompressError::Options(format!(
+                    "--bits {b}: must be 1 to 8"
+                )));
+            }
+        }
+        if self.granularity == Granularity::Group(0) {
+            return Err(CompressError::Options(
+                "--group-size must be at least 1".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The encoding of `slot`'s tensor (before choosing sparse or dense).
+    pub fn encoding(&self, slot: Slot) -> Encoding {
+        let float = if self.float16 {
+            Encoding::F16
+        } else {
+            Encoding::F32
+        };
+        let Some(bits) = self.bits else {
+            return float;
+        };
+        let quantize = if slot == Slot::Global(Global::TimestepEmbedding) {
+            self.targets.embedding
+        } else if slot.is_linear_weight() {
+            self.targets.linear
+        } else {
+            self.targets.vectors
+        };
+        if quantize {
+            Encoding::quant(bits, self.scheme, self.granularity)
+        } else {
+            float
+        }
+    }
+}
+
+/// The runtime's config for a checkpoint's.
+pub fn runtime_config(cfg: &DtConfig, return_scale: f32) -> Result<Config> {
+    if (cfg.ln_eps - 1e-5).abs() > 1e-12 {
+        return Err(CompressError::Unsupported(format!(
+            "layer_norm_epsilon {} (the runtime uses one epsilon for every LayerNorm, and \
+             transformers' embed_ln is fixed at 1e-5)",
+            cfg.ln_eps
+        )));
+    }
+    Ok(Config {
+        state_dim: cfg.state_dim,
+        act_dim: cfg.act_dim,
+        context: cfg.context,
+        hidden: cfg.hidden,
+        n_layer: cfg.n_layer,
+        head_dim: cfg.head_dim(),
+        max_ep_len: cfg.max_ep_len,
+        activation: match cfg.activation {
+            dt_model::Activation::Relu => Activation::Relu,
+            dt_model::Activation::GeluNew => Activation::GeluNew,
+            dt_model::Activation::Gelu => Activation::Gelu,
+        },
+        action_tanh: cfg.action_tanh,
+        ln_eps: cfg.ln_eps,
+        return_scale,
+    })
+}
+
+/// transformers' name of a slot and whether its weight is a GPT-2 `Conv1D` (`[in, out]`,
+/// transposed in the blob).
+fn hf_name(slot: Slot) -> (String, bool) {
+    let conv = matches!(
+        slot,
+        Slot::Layer(
+            _,
+            Part::AttnWeight | Part::AttnProjWeight | Part::FcWeight | Part::MlpProjWeight
+        )
+    );
+    (slot.to_string(), conv)
+}
+
+fn transpose(data: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut out = vec![0.0; data.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[c * rows + r] = data[r * cols + c];
+        }
+    }
+    out
+}
+
+/// A tensor in the runtime's layout: `(rows, cols, values)` with linear weights `[out, in]`.
+fn blob_layout(ck: &Checkpoint, slot: Slot) -> Result<(usize, usize, Vec<f32>)> {
+    let (name, conv) = hf_name(slot);
+    let p: &Param = ck
+        .weights
+        .get(&name)
+        .ok_or_else(|| dt_model::ModelError::MissingTensor(name.clone()))?;
+    Ok(match p.shape.as_slice() {
+        [n] => (1, *n, p.data.clone()),
+        [r, c] if conv => (*c, *r, transpose(&p.data, *r, *c)),
+        [r, c] => (*r, *c, p.data.clone()),
+        other => {
+            return Err(CompressError::Unsupported(format!(
+                "tensor `{name}` has {} dimensions",
+                other.len()
+            )))
+        }
+    })
+}
+
+/// Encodes `values` densely or, when `sparse` is allowed and it is smaller, sparsely.
+fn encode_best(
+    values: &[f32],
+    rows: usize,
+    cols: usize,
+    encoding: Encoding,
+    allow_sparse: bool,
+) -> Result<EncodedTensor> {
+    let dense = encode_tensor(values, rows, cols, encoding)?;
+    let has_zeros = values.contains(&0.0);
+    let channel = matches!(
+        encoding.values,
+        dt_runtime::Values::Quant {
+            granularity: Granularity::Channel,
+            ..
+        }
+    );
+    if allow_sparse && has_zeros && !channel {
+        let sparse = encode_tensor(
+            values,
+            rows,
+            cols,
+            Encoding {
+                sparse: true,
+                ..encoding
+            },
+        )?;
+        if sparse.bytes.len() < dense.bytes.len() {
+            return Ok(sparse);
+        }
+    }
+    Ok(dense)
+}
+
+/// Writes `ck` as a `.tdt` blob with `opts`.
+pub fn to_blob(ck: &Checkpoint, opts: &ExportOptions) -> Result<Vec<u8>> {
+    opts.validate()?;
+    ck.validate()?;
+    let cfg = &ck.config;
+    let n = &ck.normalization;
+    let spec = BlobSpec {
+        config: runtime_config(cfg, n.return_scale)?,
+        layers: vec![
+            LayerShape {
+                n_head: cfg.n_head,
+                mlp: cfg.mlp,
+            };
+            cfg.n_layer
+        ],
+        state_mean: n.state_mean.clone(),
+        state_std: n.state_std.clone(),
+        action_offset: n.action_offset.clone(),
+        action_scale: n.action_scale.clone(),
+    };
+    let mut tensors = Vec::with_capacity(tensor_count(cfg.n_layer));
+    for i in 0..tensor_count(cfg.n_layer) {
+        let slot = Slot::at(i, cfg.n_layer)
+            .ok_or_else(|| CompressError::Unsupported("tensor table out of range".into()))?;
+        let (rows, cols, values) = blob_layout(ck, slot)?;
+        tensors.push(encode_best(
+            &values,
+            rows,
+            cols,
+            opts.encoding(slot),
+            opts.sparse,
+        )?);
+    }
+    Ok(write_blob(&spec, &tensors)?)
+}
+
+/// The checkpoint whose weights are exactly the blob's, dequantized (fake quantization): the
+/// tensors the blob holds are replaced by what the runtime decodes; the others (`wpe`,
+/// `predict_state`, ...) are kept.
+pub fn import_blob(blob: &[u8], base: &Checkpoint) -> Result<Checkpoint> {
+    let model = Model::parse(blob)?;
+    let mut ck = base.clone();
+    for (slot, t) in model.tensors() {
+        let mut values = vec![0.0; t.rows() * t.cols()];
+        t.decode_into(&mut values)?;
+        let (name, conv) = hf_name(slot);
+        let p = ck
+            .weights
+            .get_mut(&name)
+            .ok_or_else(|| dt_model::ModelError::MissingTensor(name.clone()))?;
+        let values = if conv {
+            transpose(&values, t.rows(), t.cols())
+        } else {
+            values
+        };
+        if values.len() != p.data.len() {
+            return Err(CompressError::Unsupported(format!(
+                "tensor `{name}` is structurally smaller in the blob than in the checkpoint"
+            )));
+        }
+        p.data = values;
+    }
+    Ok(ck)
+}
+
+/// [`import_blob`] of [`to_blob`]: the checkpoint candle evaluates for a compressed variant.
+pub fn fake_quantize(ck: &Checkpoint, opts: &ExportOptions) -> Result<Checkpoint> {
+    import_blob(&to_blob(ck, opts)?, ck)
+}

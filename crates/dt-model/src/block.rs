@@ -1,0 +1,38 @@
+//! One GPT-2 block: `x + attn(ln_1(x))`, then `x + mlp(ln_2(x))`.
+
+use candle_core::{Module, Tensor};
+use candle_nn::VarBuilder;
+
+use crate::attention::Attention;
+use crate::config::DtConfig;
+use crate::error::Result;
+use crate::layers::LayerNorm;
+use crate::mlp::Mlp;
+
+/// A pre-LayerNorm transformer block.
+#[derive(Debug, Clone)]
+pub struct Block {
+    ln_1: LayerNorm,
+    attn: Attention,
+    ln_2: LayerNorm,
+    mlp: Mlp,
+}
+
+impl Block {
+    /// Loads or creates block `encoder.h.{i}` under `vb`.
+    pub fn new(cfg: &DtConfig, vb: VarBuilder<'_>) -> Result<Self> {
+        let eps = cfg.ln_eps as f64;
+        Ok(Block {
+            ln_1: LayerNorm::new(cfg.hidden, eps, vb.pp("ln_1"))?,
+            attn: Attention::new(cfg, vb.pp("attn"))?,
+            ln_2: LayerNorm::new(cfg.hidden, eps, vb.pp("ln_2"))?,
+            mlp: Mlp::new(cfg, vb.pp("mlp"))?,
+        })
+    }
+
+    /// `x` `[b, t, h]`, `allowed` `[b, 1, t, t]`.
+    pub fn forward(&self, x: &Tensor, allowed: &Tensor, train: bool) -> Result<Tensor> {
+        let x = (x + self.attn.forward(&self.ln_1.forward(x)?, allowed, train)?)?;
+        Ok((&x + self.mlp.forward(&self.ln_2.forward(&x)?, train)?)?)
+    }
+}

@@ -1,0 +1,115 @@
+//! The primitive layers, written from basic ops so that every one has a backward pass
+//! (candle 0.11's fused LayerNorm and `softmax_last_dim` have none).
+
+use candle_core::{DType, Module, Tensor, D};
+use candle_nn::{Init, VarBuilder};
+
+use crate::error::Result;
+
+/// GPT-2's initialisation: normal with standard deviation 0.02.
+pub(crate) const INIT_STD: f64 = 0.02;
+
+fn normal(std: f64) -> Init {
+    Init::Randn {
+        mean: 0.0,
+        stdev: std,
+    }
+}
+
+/// LayerNorm over the last dimension (`weight`, `bias`; biased variance).
+#[derive(Debug, Clone)]
+pub struct LayerNorm {
+    weight: Tensor,
+    bias: Tensor,
+    eps: f64,
+}
+
+impl LayerNorm {
+    /// Loads or creates `{weight, bias}` of size `n` under `vb` (ones and zeros when new).
+    pub fn new(n: usize, eps: f64, vb: VarBuilder<'_>) -> Result<Self> {
+        let weight = vb.get_with_hints(n, "weight", Init::Const(1.0))?;
+        let bias = vb.get_with_hints(n, "bias", Init::Const(0.0))?;
+        Ok(LayerNorm { weight, bias, eps })
+    }
+}
+
+impl Module for LayerNorm {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let centred = x.broadcast_sub(&mean)?;
+        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
+        let normed = centred.broadcast_div(&(var + self.eps)?.sqrt()?)?;
+        normed
+            .broadcast_mul(&self.weight)?
+            .broadcast_add(&self.bias)
+    }
+}
+
+/// `torch.nn.Linear`: weight `[out, in]`, `y = x·Wᵀ + b`.
+#[derive(Debug, Clone)]
+pub struct Linear {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl Linear {
+    /// Loads or creates `{weight, bias}` under `vb`.
+    pub fn new(in_dim: usize, out_dim: usize, vb: VarBuilder<'_>) -> Result<Self> {
+        let weight = vb.get_with_hints((out_dim, in_dim), "weight", normal(INIT_STD))?;
+        let bias = vb.get_with_hints(out_dim, "bias", Init::Const(0.0))?;
+        Ok(Linear { weight, bias })
+    }
+}
+
+impl Module for Linear {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        x.broadcast_matmul(&self.weight.t()?)?
+            .broadcast_add(&self.bias)
+    }
+}
+
+/// GPT-2's `Conv1D`: weight `[in, out]`, `y = x·W + b`.
+#[derive(Debug, Clone)]
+pub struct Conv1D {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl Conv1D {
+    /// Loads or creates `{weight, bias}` under `vb`, initialised with standard deviation `std`.
+    pub fn new(in_dim: usize, out_dim: usize, std: f64, vb: VarBuilder<'_>) -> Result<Self> {
+        let weight = vb.get_with_hints((in_dim, out_dim), "weight", normal(std))?;
+        let bias = vb.get_with_hints(out_dim, "bias", Init::Const(0.0))?;
+        Ok(Conv1D { weight, bias })
+    }
+}
+
+impl Module for Conv1D {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        x.broadcast_matmul(&self.weight)?.broadcast_add(&self.bias)
+    }
+}
+
+/// `torch.nn.Embedding`: a lookup of rows of `weight` `[n, dim]`.
+#[derive(Debug, Clone)]
+pub struct Embedding {
+    weight: Tensor,
+}
+
+impl Embedding {
+    /// Loads or creates `weight` under `vb`.
+    pub fn new(n: usize, dim: usize, vb: VarBuilder<'_>) -> Result<Self> {
+        let weight = vb.get_with_hints((n, dim), "weight", normal(INIT_STD))?;
+        Ok(Embedding { weight })
+    }
+
+    /// Rows for `ids` (u32, any shape): shape `ids.shape() + [dim]`.
+    pub fn forward(&self, ids: &Tensor) -> Result<Tensor> {
+        let ids = ids.to_dtype(DType::U32)?;
+        let mut dims = ids.dims().to_vec();
+        let flat = ids.flatten_all()?;
+        let rows = self.weight.index_select(&flat, 0)?;
+        dims.push(self.weight.dim(1)?);
+        Ok(rows.reshape(dims)?)
+    }
+}
