@@ -14,6 +14,9 @@ use crate::robot_args::RobotArgs;
 pub enum BenchCommand {
     /// Physics steps per second: one robot trotting per thread, summed over the threads.
     Sim(SimBenchArgs),
+    /// Runtime inference: microseconds per action on one core (fast and portable kernels),
+    /// blob and scratch bytes, and candle's f32 forward of the same model in the same run.
+    Runtime(crate::bench_runtime::RuntimeBenchArgs),
 }
 
 /// Options of `tinydt bench sim`.
@@ -36,6 +39,7 @@ pub struct SimBenchArgs {
 pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Sim(args) => sim(args),
+        BenchCommand::Runtime(args) => crate::bench_runtime::run(args),
     }
 }
 

@@ -1,28 +1,27 @@
 //! `tinydt eval`: a policy on N randomised episodes.
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
-use dt_sim::{evaluate, EvalConfig, EvalSummary, Stand, Summary, Trot};
+use clap::Args;
+use dt_sim::{evaluate, EpisodeResult, EvalConfig, EvalSummary, Stand, Summary, Trot};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 
+use crate::model_policy::{
+    check_sizes, read_blob, read_checkpoint, CandlePolicy, PolicySource, RuntimePolicy,
+};
 use crate::robot_args::RobotArgs;
-
-/// Built-in policies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum BuiltinPolicy {
-    /// Hold the balance pose (all joints at 30°).
-    Stand,
-    /// An open-loop trot (period 0.5 s).
-    Trot,
-}
 
 /// Evaluate a policy.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The policy to run.
-    #[arg(long, value_enum)]
-    pub policy: BuiltinPolicy,
+    /// The policy: `stand` (hold the balance pose), `trot` (open-loop trot, period 0.5 s),
+    /// a `.tdt` blob (run by dt-runtime, the deployable path) or a `.safetensors` checkpoint
+    /// (run by candle).
+    #[arg(long, value_name = "NAME|FILE")]
+    pub policy: String,
+    /// Return the model is conditioned on (models only): decremented by each reward.
+    #[arg(long, value_name = "R")]
+    pub target_return: Option<f32>,
     /// Number of episodes (20 s each by default).
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
@@ -47,19 +46,70 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         seed: args.seed,
         threads: args.threads,
     };
+    let source = PolicySource::parse(&args.policy)?;
+    let target = || -> anyhow::Result<f32> {
+        match args.target_return {
+            Some(r) if r.is_finite() => Ok(r),
+            Some(r) => anyhow::bail!("--target-return {r}: must be a finite number"),
+            None => anyhow::bail!(
+                "a model policy needs --target-return R (the return to condition on; the best \
+                 demonstration return is a good choice)"
+            ),
+        }
+    };
     let bar = progress(args.episodes, "episodes");
-    let on_done = |_: &dt_sim::EpisodeResult| bar.inc(1);
-    let results = match args.policy {
-        BuiltinPolicy::Stand => evaluate(&model, &env_config, config, |_| Stand, &on_done),
-        BuiltinPolicy::Trot => evaluate(&model, &env_config, config, |_| Trot::default(), &on_done),
+    let on_done = |_: &EpisodeResult| bar.inc(1);
+    let results = match &source {
+        PolicySource::Builtin(name) if name == "stand" => {
+            evaluate(&model, &env_config, config, |_| Stand, &on_done)
+        }
+        PolicySource::Builtin(_) => {
+            evaluate(&model, &env_config, config, |_| Trot::default(), &on_done)
+        }
+        PolicySource::Blob(path) => {
+            let target = target()?;
+            let bytes = read_blob(path)?;
+            let blob = dt_runtime::Model::parse(&bytes)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let c = blob.config();
+            check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
+            evaluate(
+                &model,
+                &env_config,
+                config,
+                |_| RuntimePolicy::new(blob, target),
+                &on_done,
+            )
+        }
+        PolicySource::Checkpoint(path) => {
+            let target = target()?;
+            let ck = read_checkpoint(path)?;
+            check_sizes(
+                &path.display().to_string(),
+                ck.config.state_dim,
+                ck.config.act_dim,
+            )?;
+            let dt = ck
+                .model()
+                .with_context(|| format!("{}: cannot build the model", path.display()))?;
+            let norm = &ck.normalization;
+            evaluate(
+                &model,
+                &env_config,
+                config,
+                |_| CandlePolicy::new(&dt, norm, target),
+                &on_done,
+            )
+        }
     }
-    .context("evaluation failed")?;
+    .context("evaluation failed");
     bar.finish_and_clear();
+    let results = results?;
     let summary = EvalSummary::of(&results);
     if args.json {
         println!("{}", summary_json(&summary));
     } else {
-        print_table(&format!("{:?}", args.policy).to_lowercase(), &summary);
+        print_table(&args.policy, &summary);
     }
     Ok(())
 }

@@ -1,12 +1,17 @@
 //! `tinydt`: the command-line tool of the tinydt project.
 
 mod bench;
+mod bench_runtime;
+mod blob_cmds;
 mod eval;
+mod model_policy;
+mod predict;
 mod robot_args;
 
 use clap::{Parser, Subcommand};
 
-/// Tiny decision transformers for the Petoi Bittle quadruped: simulate, evaluate, benchmark.
+/// Tiny decision transformers for the Petoi Bittle quadruped: simulate, evaluate, compress,
+/// run on the no_std runtime, benchmark.
 #[derive(Debug, Parser)]
 #[command(name = "tinydt", version, about, long_about = None)]
 struct Cli {
@@ -18,9 +23,15 @@ struct Cli {
 enum Command {
     /// Evaluate a policy on randomised episodes and print reward, length, speed and falls.
     Eval(eval::EvalArgs),
-    /// Measure speed (physics steps per second, ...).
+    /// Measure speed (physics steps per second, runtime µs per action, ...).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Quantize a checkpoint into a .tdt blob for dt-runtime and print its size.
+    Compress(blob_cmds::CompressArgs),
+    /// Describe a .tdt blob: config, every tensor's encoding and size, totals.
+    Inspect(blob_cmds::InspectArgs),
+    /// Print the action a model (.safetensors or .tdt) takes for a context file.
+    Predict(predict::PredictArgs),
 }
 
 fn main() {
@@ -28,6 +39,9 @@ fn main() {
     let result = match cli.command {
         Command::Eval(args) => eval::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
+        Command::Compress(args) => blob_cmds::compress(&args),
+        Command::Inspect(args) => blob_cmds::inspect(&args),
+        Command::Predict(args) => predict::run(&args),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

@@ -197,6 +197,31 @@ impl Model<'_> {
         Sizes::of(self).total()
     }
 
+    /// Multiply-accumulates of one action with a full context of K timesteps, as this
+    /// runtime computes it (embeddings, every block, attention included, the head).
+    pub fn macs_per_action(&self) -> u64 {
+        let c = self.config();
+        let (k, h, sd, ad) = (
+            c.context as u64,
+            c.hidden as u64,
+            c.state_dim as u64,
+            c.act_dim as u64,
+        );
+        let t = 3 * k - 1;
+        let mut macs = k * sd * h + k * h + (k - 1) * ad * h + h * ad;
+        for l in 0..c.n_layer {
+            let shape = self.layer(l);
+            let (nh, hd, m) = (shape.n_head as u64, c.head_dim as u64, shape.mlp as u64);
+            let att = nh * hd;
+            macs += if l + 1 < c.n_layer {
+                t * h * 3 * att + t * (t + 1) / 2 * hd * nh * 2 + t * att * h + 2 * t * h * m
+            } else {
+                t * h * 2 * att + h * att + t * hd * nh * 2 + att * h + 2 * h * m
+            };
+        }
+        macs
+    }
+
     /// Bytes of scratch [`Model::infer`] needs.
     pub fn scratch_bytes(&self) -> usize {
         4 * self.scratch_len()

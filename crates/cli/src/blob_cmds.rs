@@ -1,0 +1,354 @@
+//! `tinydt compress` (the plain path: quantize a checkpoint into a blob) and
+//! `tinydt inspect FILE.tdt`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use dt_compress::{to_blob, ExportOptions, Targets};
+use dt_runtime::{Encoding, Granularity, Model, Policy, Scheme, Values};
+use serde_json::{json, Value};
+
+use crate::model_policy::{read_blob, read_checkpoint};
+
+/// Which values share a scale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum GranularityArg {
+    /// One scale per tensor.
+    Tensor,
+    /// One scale per output channel (row).
+    Channel,
+    /// One scale per `--group-size` values of a row.
+    Group,
+}
+
+/// Symmetric or asymmetric quantization.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SchemeArg {
+    /// Codes centred on zero (1 bit: sign times mean magnitude).
+    Symmetric,
+    /// A zero point per group; the range always contains 0.
+    Asymmetric,
+}
+
+/// Storage of the tensors that are not quantized.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FloatArg {
+    /// IEEE single precision.
+    F32,
+    /// IEEE half precision.
+    F16,
+}
+
+/// Tensor kinds `--quantize` can name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TargetArg {
+    /// Weights of every linear layer.
+    Linear,
+    /// The timestep embedding.
+    Embedding,
+    /// Biases and LayerNorm parameters.
+    Vectors,
+}
+
+/// Compress a checkpoint into a `.tdt` blob for dt-runtime.
+#[derive(Debug, Args)]
+pub struct CompressArgs {
+    /// The checkpoint (`config.json` beside it is read when present).
+    #[arg(long, value_name = "M.safetensors")]
+    pub model: PathBuf,
+    /// Where to write the blob.
+    #[arg(long, value_name = "M.tdt")]
+    pub out: PathBuf,
+    /// Bits of the quantized tensors (1–8). Without it, every tensor is stored as f32.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=8))]
+    pub bits: Option<u8>,
+    /// Which values share a scale.
+    #[arg(long, value_enum, default_value_t = GranularityArg::Group)]
+    pub granularity: GranularityArg,
+    /// Values per scale with `--granularity group`.
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u16).range(1..))]
+    pub group_size: u16,
+    /// Symmetric or asymmetric codes.
+    #[arg(long, value_enum, default_value_t = SchemeArg::Symmetric)]
+    pub scheme: SchemeArg,
+    /// Which tensors to quantize (comma-separated).
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "linear,embedding"
+    )]
+    pub quantize: Vec<TargetArg>,
+    /// Storage of the other tensors [default: f16 with --bits, f32 without].
+    #[arg(long, value_enum)]
+    pub float: Option<FloatArg>,
+    /// Never store tensors sparse (by default a tensor with exact zeros is stored as a
+    /// bitmask plus its non-zeros when that is smaller).
+    #[arg(long)]
+    pub dense: bool,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl CompressArgs {
+    /// The export options these flags describe.
+    pub fn options(&self) -> ExportOptions {
+        let has = |t| self.quantize.contains(&t);
+        ExportOptions {
+            bits: self.bits,
+            scheme: match self.scheme {
+                SchemeArg::Symmetric => Scheme::Symmetric,
+                SchemeArg::Asymmetric => Scheme::Asymmetric,
+            },
+            granularity: match self.granularity {
+                GranularityArg::Tensor => Granularity::Tensor,
+                GranularityArg::Channel => Granularity::Channel,
+                GranularityArg::Group => Granularity::Group(self.group_size),
+            },
+            targets: Targets {
+                linear: has(TargetArg::Linear),
+                embedding: has(TargetArg::Embedding),
+                vectors: has(TargetArg::Vectors),
+            },
+            float16: match self.float {
+                Some(f) => f == FloatArg::F16,
+                None => self.bits.is_some(),
+            },
+            sparse: !self.dense,
+        }
+    }
+}
+
+/// Writes `bytes` to `path` through `path.partial`, renamed once complete.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    dt_model::checkpoint::write_atomic(path, bytes).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// Runs `tinydt compress`.
+pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
+    if args.out.extension().and_then(|e| e.to_str()) != Some("tdt") {
+        bail!(
+            "--out {}: the blob's name must end in .tdt",
+            args.out.display()
+        );
+    }
+    let ck = read_checkpoint(&args.model)?;
+    let fp32_bytes = std::fs::metadata(&args.model)
+        .with_context(|| format!("{}: cannot read", args.model.display()))?
+        .len();
+    let blob = to_blob(&ck, &args.options())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.model.display()))?;
+    write_atomic(&args.out, &blob)?;
+    let model = Model::parse(&blob).map_err(|e| anyhow::anyhow!("written blob: {e}"))?;
+    let stats = blob_stats(&model);
+    let reduction = 1.0 - blob.len() as f64 / fp32_bytes as f64;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "out": args.out.display().to_string(),
+                "file_bytes": blob.len(),
+                "fp32_safetensors_bytes": fp32_bytes,
+                "size_reduction": reduction,
+                "size_ratio": blob.len() as f64 / fp32_bytes as f64,
+                "params": stats.params,
+                "sparsity": stats.sparsity(),
+                "scratch_bytes": model.scratch_bytes(),
+            })
+        );
+    } else {
+        println!(
+            "wrote {}: {} bytes, {:.1}% of the fp32 checkpoint ({} bytes), {:.1}% smaller",
+            args.out.display(),
+            blob.len(),
+            100.0 * blob.len() as f64 / fp32_bytes as f64,
+            fp32_bytes,
+            100.0 * reduction
+        );
+        println!(
+            "{} parameters, {:.1}% zero; inference needs {} bytes of scratch",
+            stats.params,
+            100.0 * stats.sparsity(),
+            model.scratch_bytes()
+        );
+    }
+    Ok(())
+}
+
+/// Parameter counts of a blob.
+#[derive(Debug, Clone, Copy)]
+pub struct BlobStats {
+    /// Every element of every tensor.
+    pub params: usize,
+    /// Elements that are exactly zero.
+    pub zeros: usize,
+}
+
+impl BlobStats {
+    /// Fraction of parameters that are zero.
+    pub fn sparsity(&self) -> f64 {
+        self.zeros as f64 / self.params.max(1) as f64
+    }
+}
+
+/// Counts parameters and exact zeros (decoding every tensor).
+pub fn blob_stats(model: &Model<'_>) -> BlobStats {
+    let mut s = BlobStats {
+        params: 0,
+        zeros: 0,
+    };
+    for (_, t) in model.tensors() {
+        let mut v = vec![0.0; t.rows() * t.cols()];
+        if t.decode_into(&mut v).is_ok() {
+            s.params += v.len();
+            s.zeros += v.iter().filter(|x| **x == 0.0).count();
+        }
+    }
+    s
+}
+
+/// A short description of an encoding (`int4 sym g32`, `f16 sparse`, ...).
+pub fn describe(e: &Encoding) -> String {
+    let base = match e.values {
+        Values::F32 => "f32".to_string(),
+        Values::F16 => "f16".to_string(),
+        Values::Quant {
+            bits,
+            scheme,
+            granularity,
+        } => {
+            let s = match scheme {
+                Scheme::Symmetric => "sym",
+                Scheme::Asymmetric => "asym",
+            };
+            let g = match granularity {
+                Granularity::Tensor => "tensor".to_string(),
+                Granularity::Channel => "channel".to_string(),
+                Granularity::Group(n) => format!("g{n}"),
+            };
+            format!("int{bits} {s} {g}")
+        }
+    };
+    if e.sparse {
+        format!("{base} sparse")
+    } else {
+        base
+    }
+}
+
+/// The JSON description `tinydt inspect FILE.tdt --json` prints.
+pub fn inspect_json(path: &Path, model: &Model<'_>) -> Value {
+    let c = model.config();
+    let tensors: Vec<Value> = model
+        .tensors()
+        .map(|(slot, t)| {
+            json!({
+                "name": slot.to_string(),
+                "shape": [t.rows(), t.cols()],
+                "encoding": describe(&t.encoding()),
+                "bits": t.encoding().bits(),
+                "sparse": t.encoding().sparse,
+                "stored": t.stored(),
+                "bytes": t.data_bytes(),
+            })
+        })
+        .collect();
+    let layers: Vec<Value> = (0..c.n_layer)
+        .map(|l| {
+            let s = model.layer(l);
+            json!({"n_head": s.n_head, "mlp": s.mlp})
+        })
+        .collect();
+    let stats = blob_stats(model);
+    json!({
+        "file": path.display().to_string(),
+        "format_version": dt_runtime::format::VERSION,
+        "config": {
+            "state_dim": c.state_dim, "act_dim": c.act_dim, "context": c.context,
+            "hidden": c.hidden, "n_layer": c.n_layer, "head_dim": c.head_dim,
+            "max_ep_len": c.max_ep_len, "activation": format!("{:?}", c.activation).to_lowercase(),
+            "action_tanh": c.action_tanh, "ln_eps": c.ln_eps, "return_scale": c.return_scale,
+        },
+        "layers": layers,
+        "tensors": tensors,
+        "blob_bytes": model.blob_bytes(),
+        "tensor_bytes": model.tensors().map(|(_, t)| t.data_bytes()).sum::<usize>(),
+        "params": stats.params,
+        "sparsity": stats.sparsity(),
+        "scratch_bytes": model.scratch_bytes(),
+        "policy_memory_bytes": 4 * Policy::memory_len(model),
+    })
+}
+
+/// Inspect a file: a `.tdt` blob (config, every tensor's encoding and size, totals).
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    /// The file to describe.
+    #[arg(value_name = "FILE.tdt")]
+    pub file: PathBuf,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `tinydt inspect`.
+pub fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
+    match args.file.extension().and_then(|e| e.to_str()) {
+        Some("tdt") => {}
+        _ => bail!(
+            "{}: inspect reads .tdt blobs (MCAP episodes come with the expert-gaits work)",
+            args.file.display()
+        ),
+    }
+    let bytes = read_blob(&args.file)?;
+    let model =
+        Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", args.file.display()))?;
+    let v = inspect_json(&args.file, &model);
+    if args.json {
+        println!("{v}");
+        return Ok(());
+    }
+    let c = model.config();
+    println!(
+        "{}: tinydt blob v{}, {} bytes",
+        args.file.display(),
+        dt_runtime::format::VERSION,
+        model.blob_bytes()
+    );
+    println!(
+        "config: state {} action {} K {} hidden {} blocks {} head_dim {} max_ep_len {} {:?}{} ln_eps {} return_scale {}",
+        c.state_dim, c.act_dim, c.context, c.hidden, c.n_layer, c.head_dim, c.max_ep_len,
+        c.activation, if c.action_tanh { " tanh" } else { "" }, c.ln_eps, c.return_scale
+    );
+    for l in 0..c.n_layer {
+        let s = model.layer(l);
+        println!("block {l}: {} heads, MLP {}", s.n_head, s.mlp);
+    }
+    println!(
+        "{:<34} {:>12} {:>20} {:>10}",
+        "tensor", "shape", "encoding", "bytes"
+    );
+    for t in v["tensors"].as_array().into_iter().flatten() {
+        println!(
+            "{:<34} {:>12} {:>20} {:>10}",
+            t["name"].as_str().unwrap_or(""),
+            format!("{}x{}", t["shape"][0], t["shape"][1]),
+            t["encoding"].as_str().unwrap_or(""),
+            t["bytes"]
+        );
+    }
+    println!(
+        "total: {} parameters ({:.1}% zero), {} bytes of tensors in a {} byte blob",
+        v["params"],
+        100.0 * v["sparsity"].as_f64().unwrap_or(0.0),
+        v["tensor_bytes"],
+        v["blob_bytes"]
+    );
+    println!(
+        "inference scratch: {} bytes; a Policy (scratch and its K-step window): {} bytes",
+        v["scratch_bytes"], v["policy_memory_bytes"]
+    );
+    Ok(())
+}

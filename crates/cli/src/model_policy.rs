@@ -1,0 +1,226 @@
+//! Models as `dt_sim::Policy`: a `.tdt` blob through dt-runtime (the deployable path) or a
+//! `.safetensors` checkpoint through candle, conditioned on a target return.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use dt_model::{Checkpoint, DecisionTransformer, Normalization, RawContext};
+use dt_sim::{Action, History, Policy, PolicyError, ACTION_DIM, STATE_DIM};
+
+/// A policy given on the command line.
+#[derive(Debug, Clone)]
+pub enum PolicySource {
+    /// A built-in policy by name (`stand`, `trot`).
+    Builtin(String),
+    /// A runtime blob.
+    Blob(PathBuf),
+    /// A candle checkpoint.
+    Checkpoint(PathBuf),
+}
+
+impl PolicySource {
+    /// `stand`, `trot`, `FILE.tdt` or `FILE.safetensors`.
+    pub fn parse(s: &str) -> anyhow::Result<PolicySource> {
+        match s {
+            "stand" | "trot" => return Ok(PolicySource::Builtin(s.to_string())),
+            _ => {}
+        }
+        let path = PathBuf::from(s);
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("tdt") => Ok(PolicySource::Blob(path)),
+            Some("safetensors") => Ok(PolicySource::Checkpoint(path)),
+            _ => bail!(
+                "--policy {s}: expected stand, trot, a .tdt blob or a .safetensors checkpoint"
+            ),
+        }
+    }
+}
+
+/// Reads and parses a blob, with the file named in any error.
+pub fn read_blob(path: &Path) -> anyhow::Result<Vec<u8>> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    dt_runtime::Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(bytes)
+}
+
+/// Loads a checkpoint, with the file named in any error.
+pub fn read_checkpoint(path: &Path) -> anyhow::Result<Checkpoint> {
+    Checkpoint::load(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// The last `k` steps of `history` as a raw context (the current action not yet known),
+/// with returns-to-go decremented by each reward from `target`.
+fn window(history: &History, k: usize, target: f32, max_ep_len: usize) -> Window {
+    let t = history.t();
+    let n = (t + 1).min(k);
+    let first = t + 1 - n;
+    let mut rtg = target;
+    let mut returns = Vec::with_capacity(n);
+    for step in 0..=t {
+        if step > 0 {
+            rtg -= history.rewards[step - 1];
+        }
+        if step >= first {
+            returns.push(rtg);
+        }
+    }
+    Window {
+        states: history.states[first..=t]
+            .iter()
+            .flatten()
+            .copied()
+            .collect(),
+        actions: history.actions[first..t]
+            .iter()
+            .flatten()
+            .copied()
+            .collect(),
+        returns,
+        timesteps: (first..=t).map(|s| s.min(max_ep_len - 1) as u32).collect(),
+    }
+}
+
+struct Window {
+    states: Vec<f32>,
+    actions: Vec<f32>,
+    returns: Vec<f32>,
+    timesteps: Vec<u32>,
+}
+
+fn to_action(v: &[f32]) -> Result<Action, PolicyError> {
+    let mut a = [0.0; ACTION_DIM];
+    if v.len() != ACTION_DIM {
+        return Err(PolicyError(format!(
+            "the model gives {} actions, Bittle has 8",
+            v.len()
+        )));
+    }
+    a.copy_from_slice(v);
+    Ok(a)
+}
+
+/// Checks a model's observation and action sizes fit Bittle.
+pub fn check_sizes(what: &str, state_dim: usize, act_dim: usize) -> anyhow::Result<()> {
+    if state_dim != STATE_DIM || act_dim != ACTION_DIM {
+        bail!("{what}: the model takes {state_dim} observations and gives {act_dim} actions; Bittle needs {STATE_DIM} and {ACTION_DIM}");
+    }
+    Ok(())
+}
+
+/// A blob run by dt-runtime.
+#[derive(Debug)]
+pub struct RuntimePolicy<'a> {
+    model: dt_runtime::Model<'a>,
+    target: f32,
+    scratch: Vec<f32>,
+}
+
+impl<'a> RuntimePolicy<'a> {
+    /// A policy for the parsed `model` conditioned on `target`.
+    pub fn new(model: dt_runtime::Model<'a>, target: f32) -> Self {
+        RuntimePolicy {
+            model,
+            target,
+            scratch: vec![0.0; model.scratch_len()],
+        }
+    }
+}
+
+impl Policy for RuntimePolicy<'_> {
+    fn act(&mut self, history: &History) -> Result<Action, PolicyError> {
+        let c = *self.model.config();
+        let w = window(history, c.context, self.target, c.max_ep_len);
+        let ctx = dt_runtime::Context {
+            states: &w.states,
+            actions: &w.actions,
+            returns_to_go: &w.returns,
+            timesteps: &w.timesteps,
+        };
+        let mut out = [0.0; ACTION_DIM];
+        self.model
+            .infer(&ctx, &mut self.scratch, &mut out)
+            .map_err(|e| PolicyError(e.to_string()))?;
+        Ok(out)
+    }
+}
+
+/// A checkpoint run by candle.
+#[derive(Debug)]
+pub struct CandlePolicy<'a> {
+    model: &'a DecisionTransformer,
+    norm: &'a Normalization,
+    target: f32,
+}
+
+impl<'a> CandlePolicy<'a> {
+    /// A policy for `model` conditioned on `target`.
+    pub fn new(model: &'a DecisionTransformer, norm: &'a Normalization, target: f32) -> Self {
+        CandlePolicy {
+            model,
+            norm,
+            target,
+        }
+    }
+}
+
+impl Policy for CandlePolicy<'_> {
+    fn act(&mut self, history: &History) -> Result<Action, PolicyError> {
+        let c = self.model.config();
+        let w = window(history, c.context, self.target, c.max_ep_len);
+        let ctx = RawContext {
+            states: &w.states,
+            actions: &w.actions,
+            returns_to_go: &w.returns,
+            timesteps: &w.timesteps,
+        };
+        let a = self
+            .model
+            .act(self.norm, &ctx)
+            .map_err(|e| PolicyError(e.to_string()))?;
+        to_action(&a)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn window_keeps_the_last_k_steps_and_decrements_the_return() {
+        let mut h = History {
+            dt: 0.02,
+            ..History::default()
+        };
+        for i in 0..5 {
+            h.states.push([i as f32; STATE_DIM]);
+            if i < 4 {
+                h.actions.push([i as f32; ACTION_DIM]);
+                h.rewards.push(1.0 + i as f32);
+            }
+        }
+        let w = window(&h, 3, 100.0, 1000);
+        assert_eq!(w.timesteps, vec![2, 3, 4]);
+        assert_eq!(w.returns, vec![97.0, 94.0, 90.0]);
+        assert_eq!(w.states.len(), 3 * STATE_DIM);
+        assert_eq!(w.states[0], 2.0);
+        assert_eq!(w.actions.len(), 2 * ACTION_DIM);
+        assert_eq!(w.actions[0], 2.0);
+    }
+
+    #[test]
+    fn policy_names_parse() {
+        assert!(matches!(
+            PolicySource::parse("trot"),
+            Ok(PolicySource::Builtin(_))
+        ));
+        assert!(matches!(
+            PolicySource::parse("m.tdt"),
+            Ok(PolicySource::Blob(_))
+        ));
+        assert!(matches!(
+            PolicySource::parse("m.safetensors"),
+            Ok(PolicySource::Checkpoint(_))
+        ));
+        assert!(PolicySource::parse("walk").is_err());
+    }
+}

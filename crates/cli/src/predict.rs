@@ -1,0 +1,124 @@
+//! `tinydt predict`: the action a model takes for a given context.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use clap::Args;
+use dt_model::RawContext;
+use serde::Deserialize;
+use serde_json::json;
+
+use crate::model_policy::{read_blob, read_checkpoint, PolicySource};
+
+/// Print the action a model takes for a context.
+#[derive(Debug, Args)]
+pub struct PredictArgs {
+    /// A `.safetensors` checkpoint (run by candle) or a `.tdt` blob (run by dt-runtime).
+    #[arg(long, value_name = "FILE")]
+    pub model: PathBuf,
+    /// JSON with `states` (17-vectors), `actions` (8-vectors; the last one is ignored),
+    /// `returns_to_go` and `timesteps`, raw, up to K steps, oldest first.
+    #[arg(long, value_name = "CONTEXT.json")]
+    pub context: PathBuf,
+    /// With a blob: use the portable kernel instead of the fastest one.
+    #[arg(long)]
+    pub portable: bool,
+    /// Print `{"action": [...]}`.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ContextFile {
+    states: Vec<Vec<f32>>,
+    actions: Vec<Vec<f32>>,
+    returns_to_go: Vec<f32>,
+    timesteps: Vec<u32>,
+}
+
+/// Runs `tinydt predict`.
+pub fn run(args: &PredictArgs) -> anyhow::Result<()> {
+    let name = args.context.display().to_string();
+    let text =
+        std::fs::read_to_string(&args.context).with_context(|| format!("{name}: cannot read"))?;
+    let ctx: ContextFile =
+        serde_json::from_str(&text).with_context(|| format!("{name}: not a context file"))?;
+    let n = ctx.states.len();
+    if ctx.returns_to_go.len() != n || ctx.timesteps.len() != n {
+        bail!(
+            "{name}: states, returns_to_go and timesteps must have the same length ({n}, {}, {})",
+            ctx.returns_to_go.len(),
+            ctx.timesteps.len()
+        );
+    }
+    if ctx.actions.len() != n && ctx.actions.len() + 1 != n {
+        bail!("{name}: actions must have as many entries as states, or one fewer");
+    }
+    let flat = |rows: &[Vec<f32>], dim: usize, what: &str| -> anyhow::Result<Vec<f32>> {
+        if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != dim) {
+            bail!(
+                "{name}: {what}[{i}] has {} values, the model needs {dim}",
+                r.len()
+            );
+        }
+        Ok(rows.iter().flatten().copied().collect())
+    };
+    let action = match PolicySource::parse(&args.model.display().to_string())? {
+        PolicySource::Blob(path) => {
+            let bytes = read_blob(&path)?;
+            let model = dt_runtime::Model::parse(&bytes)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let c = *model.config();
+            let states = flat(&ctx.states, c.state_dim, "states")?;
+            let mut actions = flat(&ctx.actions, c.act_dim, "actions")?;
+            actions.truncate(n.saturating_sub(1) * c.act_dim);
+            let mut scratch = vec![0.0; model.scratch_len()];
+            let mut out = vec![0.0; c.act_dim];
+            let kernel = if args.portable {
+                dt_runtime::Kernel::portable()
+            } else {
+                dt_runtime::Kernel::best()
+            };
+            let rc = dt_runtime::Context {
+                states: &states,
+                actions: &actions,
+                returns_to_go: &ctx.returns_to_go,
+                timesteps: &ctx.timesteps,
+            };
+            model
+                .infer_with(kernel, &rc, &mut scratch, &mut out)
+                .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+            out
+        }
+        PolicySource::Checkpoint(path) => {
+            let ck = read_checkpoint(&path)?;
+            let c = &ck.config;
+            let states = flat(&ctx.states, c.state_dim, "states")?;
+            let mut actions = flat(&ctx.actions, c.act_dim, "actions")?;
+            actions.truncate(n.saturating_sub(1) * c.act_dim);
+            let model = ck
+                .model()
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let rc = RawContext {
+                states: &states,
+                actions: &actions,
+                returns_to_go: &ctx.returns_to_go,
+                timesteps: &ctx.timesteps,
+            };
+            model
+                .act(&ck.normalization, &rc)
+                .map_err(|e| anyhow::anyhow!("{name}: {e}"))?
+        }
+        PolicySource::Builtin(_) => {
+            bail!("--model must be a .safetensors checkpoint or a .tdt blob")
+        }
+    };
+    if args.json {
+        println!("{}", json!({ "action": action }));
+    } else {
+        let parts: Vec<String> = action.iter().map(|a| format!("{a:.6}")).collect();
+        println!("action: [{}]", parts.join(", "));
+    }
+    Ok(())
+}

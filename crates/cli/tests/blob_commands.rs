@@ -1,0 +1,358 @@
+//! `compress`, `inspect`, `predict`, `eval --policy FILE` and `bench runtime` as a user runs
+//! them, on a small checkpoint, including the bad-input paths.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use dt_model::{Checkpoint, DtConfig, Normalization};
+
+fn tinydt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tinydt"))
+        .args(args)
+        .output()
+        .expect("tinydt runs")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+/// One line on stderr, naming what is wrong, exit code 1.
+fn fails(out: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
+    assert!(err.contains(needle), "expected `{needle}` in: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+}
+
+fn workdir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn small_checkpoint(dir: &Path) -> PathBuf {
+    let cfg = DtConfig {
+        context: 4,
+        hidden: 32,
+        n_layer: 2,
+        n_head: 2,
+        mlp: 64,
+        max_ep_len: 1000,
+        ..DtConfig::quick()
+    };
+    let mut norm = Normalization::identity(17, 8);
+    norm.return_scale = 100.0;
+    let ck = Checkpoint::init(&cfg, norm, 3).unwrap();
+    let path = dir.join("model.safetensors");
+    ck.save(&path).unwrap();
+    path
+}
+
+fn context_file(dir: &Path) -> PathBuf {
+    let states: Vec<Vec<f32>> = (0..3)
+        .map(|i| {
+            (0..17)
+                .map(|j| ((i * 17 + j) as f32 * 0.37).sin())
+                .collect()
+        })
+        .collect();
+    let actions: Vec<Vec<f32>> = (0..3)
+        .map(|i| (0..8).map(|j| ((i * 8 + j) as f32 * 0.11).cos()).collect())
+        .collect();
+    let v = serde_json::json!({"states": states, "actions": actions, "returns_to_go": [90.0, 88.5, 87.0], "timesteps": [5, 6, 7]});
+    let path = dir.join("context.json");
+    std::fs::write(&path, v.to_string()).unwrap();
+    path
+}
+
+fn action(out: &Output) -> Vec<f64> {
+    let v: serde_json::Value = serde_json::from_str(&ok(out)).unwrap();
+    v["action"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn compress_inspect_predict_agree() {
+    let d = workdir("compress_inspect_predict");
+    let ck = small_checkpoint(&d);
+    let (fp32, int4) = (d.join("fp32.tdt"), d.join("int4.tdt"));
+    let ck_s = ck.to_str().unwrap();
+    let v: serde_json::Value = serde_json::from_str(&ok(&tinydt(&[
+        "compress",
+        "--model",
+        ck_s,
+        "--out",
+        fp32.to_str().unwrap(),
+        "--json",
+    ])))
+    .unwrap();
+    assert_eq!(
+        v["file_bytes"].as_u64().unwrap(),
+        std::fs::metadata(&fp32).unwrap().len()
+    );
+    let w: serde_json::Value = serde_json::from_str(&ok(&tinydt(&[
+        "compress",
+        "--model",
+        ck_s,
+        "--out",
+        int4.to_str().unwrap(),
+        "--bits",
+        "4",
+        "--json",
+    ])))
+    .unwrap();
+    assert!(w["size_reduction"].as_f64().unwrap() > 0.7, "{w}");
+    assert!(w["file_bytes"].as_u64() < v["file_bytes"].as_u64());
+    assert_eq!(w["params"], v["params"]);
+    assert!(!d.join("int4.tdt.partial").exists());
+
+    let info: serde_json::Value =
+        serde_json::from_str(&ok(&tinydt(&["inspect", int4.to_str().unwrap(), "--json"]))).unwrap();
+    assert_eq!(info["tensors"].as_array().unwrap().len(), 9 + 12 * 2 + 4);
+    assert_eq!(
+        info["blob_bytes"].as_u64().unwrap(),
+        std::fs::metadata(&int4).unwrap().len()
+    );
+    assert!(info["tensors"][0]["encoding"]
+        .as_str()
+        .unwrap()
+        .starts_with("int4"));
+    assert!(
+        ok(&tinydt(&["inspect", int4.to_str().unwrap()])).contains("encoder.h.1.mlp.c_proj.weight")
+    );
+
+    let ctx = context_file(&d);
+    let ctx_s = ctx.to_str().unwrap();
+    let candle = action(&tinydt(&[
+        "predict",
+        "--model",
+        ck_s,
+        "--context",
+        ctx_s,
+        "--json",
+    ]));
+    let runtime = action(&tinydt(&[
+        "predict",
+        "--model",
+        fp32.to_str().unwrap(),
+        "--context",
+        ctx_s,
+        "--json",
+    ]));
+    let portable = action(&tinydt(&[
+        "predict",
+        "--model",
+        fp32.to_str().unwrap(),
+        "--context",
+        ctx_s,
+        "--json",
+        "--portable",
+    ]));
+    assert_eq!(candle.len(), 8);
+    for ((c, r), p) in candle.iter().zip(&runtime).zip(&portable) {
+        assert!(
+            (c - r).abs() <= 1e-5 * c.abs().max(1.0),
+            "{candle:?} vs {runtime:?}"
+        );
+        assert!(
+            (c - p).abs() <= 1e-5 * c.abs().max(1.0),
+            "{candle:?} vs {portable:?}"
+        );
+    }
+    assert_eq!(
+        action(&tinydt(&[
+            "predict",
+            "--model",
+            int4.to_str().unwrap(),
+            "--context",
+            ctx_s,
+            "--json"
+        ]))
+        .len(),
+        8
+    );
+}
+
+#[test]
+fn eval_runs_a_blob_and_a_checkpoint() {
+    let d = workdir("eval_models");
+    let ck = small_checkpoint(&d);
+    let blob = d.join("m.tdt");
+    ok(&tinydt(&[
+        "compress",
+        "--model",
+        ck.to_str().unwrap(),
+        "--out",
+        blob.to_str().unwrap(),
+        "--bits",
+        "4",
+    ]));
+    for policy in [blob.to_str().unwrap(), ck.to_str().unwrap()] {
+        let out = tinydt(&[
+            "eval",
+            "--policy",
+            policy,
+            "--episodes",
+            "2",
+            "--target-return",
+            "150",
+            "--json",
+            "--no-randomization",
+        ]);
+        let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
+        assert_eq!(v["reward"]["n"], 2);
+    }
+    fails(
+        &tinydt(&[
+            "eval",
+            "--policy",
+            blob.to_str().unwrap(),
+            "--episodes",
+            "1",
+        ]),
+        "--target-return",
+    );
+}
+
+#[test]
+fn bench_runtime_reports_every_field() {
+    let d = workdir("bench_runtime");
+    let ck = small_checkpoint(&d);
+    let blob = d.join("m.tdt");
+    ok(&tinydt(&[
+        "compress",
+        "--model",
+        ck.to_str().unwrap(),
+        "--out",
+        blob.to_str().unwrap(),
+        "--bits",
+        "4",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&ok(&tinydt(&[
+        "bench",
+        "runtime",
+        "--model",
+        blob.to_str().unwrap(),
+        "--iterations",
+        "14",
+        "--json",
+    ])))
+    .unwrap();
+    for key in [
+        "us_per_action",
+        "portable_us_per_action",
+        "candle_us_per_action",
+        "blob_bytes",
+        "scratch_bytes",
+        "macs_per_action",
+        "esp32_cycles_estimate",
+    ] {
+        assert!(v[key].is_number(), "{key} missing in {v}");
+    }
+    assert!(v["max_abs_diff_vs_candle"].as_f64().unwrap() <= 1e-5);
+}
+
+#[test]
+fn bad_files_and_arguments_get_one_clear_line() {
+    let d = workdir("bad_inputs");
+    let ck = small_checkpoint(&d);
+    let blob = d.join("m.tdt");
+    ok(&tinydt(&[
+        "compress",
+        "--model",
+        ck.to_str().unwrap(),
+        "--out",
+        blob.to_str().unwrap(),
+        "--bits",
+        "4",
+    ]));
+    let mut bytes = std::fs::read(&blob).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    let bad = d.join("corrupt.tdt");
+    std::fs::write(&bad, &bytes).unwrap();
+    fails(
+        &tinydt(&["inspect", bad.to_str().unwrap()]),
+        "corrupt.tdt: CRC mismatch",
+    );
+    let short = d.join("short.tdt");
+    std::fs::write(&short, &bytes[..100]).unwrap();
+    fails(&tinydt(&["inspect", short.to_str().unwrap()]), "short.tdt");
+
+    let ck_bytes = std::fs::read(&ck).unwrap();
+    let cut = d.join("cut.safetensors");
+    std::fs::write(&cut, &ck_bytes[..ck_bytes.len() - 10]).unwrap();
+    let out = d.join("never.tdt");
+    fails(
+        &tinydt(&[
+            "compress",
+            "--model",
+            cut.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        "cut.safetensors",
+    );
+    assert!(!out.exists(), "no output is left behind");
+
+    let ctx = d.join("bad_context.json");
+    std::fs::write(
+        &ctx,
+        r#"{"states": [[1.0, 2.0]], "actions": [], "returns_to_go": [1.0], "timesteps": [0]}"#,
+    )
+    .unwrap();
+    fails(
+        &tinydt(&[
+            "predict",
+            "--model",
+            blob.to_str().unwrap(),
+            "--context",
+            ctx.to_str().unwrap(),
+        ]),
+        "bad_context.json: states[0] has 2 values",
+    );
+    std::fs::write(&ctx, r#"{"states": [[1.0]], "oops": 1}"#).unwrap();
+    fails(
+        &tinydt(&[
+            "predict",
+            "--model",
+            blob.to_str().unwrap(),
+            "--context",
+            ctx.to_str().unwrap(),
+        ]),
+        "bad_context.json",
+    );
+
+    fails(
+        &tinydt(&[
+            "compress",
+            "--model",
+            ck.to_str().unwrap(),
+            "--out",
+            d.join("x.bin").to_str().unwrap(),
+        ]),
+        ".tdt",
+    );
+    let clap = tinydt(&[
+        "compress",
+        "--model",
+        ck.to_str().unwrap(),
+        "--out",
+        blob.to_str().unwrap(),
+        "--bits",
+        "9",
+    ]);
+    assert_eq!(clap.status.code(), Some(2));
+    fails(&tinydt(&["eval", "--policy", "walk"]), "--policy walk");
+}
