@@ -139,6 +139,18 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let fast_us = time_kernel(fast, &mut out)?;
     let runtime_action = out.clone();
     let portable_us = time_kernel(Kernel::portable(), &mut out)?;
+    let mut q8_scratch = vec![0.0; model.scratch_len_q8()];
+    let mut qscratch = vec![0i8; model.qscratch_len()];
+    let q8_us = time_per_call(args.iterations, || {
+        model
+            .infer_q8(fast, &ctx, &mut q8_scratch, &mut qscratch, &mut out)
+            .map_err(anyhow::Error::from)
+    })?;
+    let q8_diff = out
+        .iter()
+        .zip(&runtime_action)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
 
     let (candle_us, parity) = match dt_config(&model) {
         Some(cfg) => {
@@ -178,6 +190,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         "kernel": fast.name(),
         "us_per_action": fast_us,
         "portable_us_per_action": portable_us,
+        "q8_us_per_action": q8_us,
+        "q8_scratch_bytes": 4 * model.scratch_len_q8() + model.qscratch_len(),
+        "q8_max_abs_diff_vs_f32": q8_diff,
         "candle_us_per_action": candle_us,
         "speedup_vs_candle": candle_us.map(|c| c / fast_us),
         "blob_bytes": bytes.len(),
@@ -200,6 +215,11 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         println!(
             "runtime ({}): {fast_us:.0} µs per action; portable kernel: {portable_us:.0} µs",
             fast.name()
+        );
+        println!(
+            "int8 activations ({}): {q8_us:.0} µs per action, {} bytes of scratch, actions within {q8_diff:.1e} of f32",
+            fast.name(),
+            4 * model.scratch_len_q8() + model.qscratch_len()
         );
         match candle_us {
             Some(cu) => println!(

@@ -66,6 +66,18 @@ impl Sizes {
     }
 }
 
+impl Sizes {
+    /// Extra f32 values of the int8 mode: one scale per 32 activations and weights.
+    fn q8_scales(&self) -> usize {
+        (self.tokens + NR) * self.wbuf_k.div_ceil(32)
+    }
+
+    /// i8 values of the int8 mode: quantized activations and weight rows.
+    fn q8_codes(&self) -> usize {
+        (self.tokens + NR) * self.wbuf_k
+    }
+}
+
 /// The scratch split into its regions.
 struct Scratch<'s> {
     x: &'s mut [f32],
@@ -73,24 +85,52 @@ struct Scratch<'s> {
     kv: &'s mut [f32],
     q: &'s mut [f32],
     scores: &'s mut [f32],
+    exec: Exec<'s>,
+}
+
+/// How the matrix products run: the kernel, its decode buffer and, in the int8 mode, the
+/// buffers of quantized activations and weights.
+struct Exec<'s> {
+    kernel: Kernel,
     wbuf: &'s mut [f32],
+    q8: Option<Q8Buffers<'s>>,
+}
+
+struct Q8Buffers<'s> {
+    qa: &'s mut [i8],
+    da: &'s mut [f32],
+    qw: &'s mut [i8],
+    dw: &'s mut [f32],
 }
 
 impl<'s> Scratch<'s> {
-    fn split(sizes: &Sizes, scratch: &'s mut [f32]) -> Scratch<'s> {
+    fn split(
+        sizes: &Sizes,
+        kernel: Kernel,
+        scratch: &'s mut [f32],
+        qscratch: Option<&'s mut [i8]>,
+    ) -> Scratch<'s> {
         let (x, rest) = scratch.split_at_mut(sizes.tokens * sizes.hidden);
         let (xn, rest) = rest.split_at_mut(sizes.xn);
         let (kv, rest) = rest.split_at_mut(sizes.kv);
         let (q, rest) = rest.split_at_mut(sizes.q);
         let (scores, rest) = rest.split_at_mut(sizes.tokens);
-        let (wbuf, _) = rest.split_at_mut(NR * sizes.wbuf_k);
+        let (wbuf, rest) = rest.split_at_mut(NR * sizes.wbuf_k);
+        let q8 = qscratch.map(|codes| {
+            let blocks = sizes.wbuf_k.div_ceil(32);
+            let (da, rest) = rest.split_at_mut(sizes.tokens * blocks);
+            let (dw, _) = rest.split_at_mut(NR * blocks);
+            let (qa, rest) = codes.split_at_mut(sizes.tokens * sizes.wbuf_k);
+            let (qw, _) = rest.split_at_mut(NR * sizes.wbuf_k);
+            Q8Buffers { qa, da, qw, dw }
+        });
         Scratch {
             x,
             xn,
             kv,
             q,
             scores,
-            wbuf,
+            exec: Exec { kernel, wbuf, q8 },
         }
     }
 }
@@ -99,7 +139,7 @@ impl<'s> Scratch<'s> {
 /// `n0 ≤ n < n1`, `k < k_len`.
 #[allow(clippy::too_many_arguments)]
 fn linear(
-    kernel: Kernel,
+    exec: &mut Exec<'_>,
     a: &[f32],
     lda: usize,
     m: usize,
@@ -111,33 +151,55 @@ fn linear(
     c: &mut [f32],
     ldc: usize,
     accumulate: bool,
-    wbuf: &mut [f32],
 ) {
+    let kernel = exec.kernel;
     let (n0, n1) = rows;
     let mut wd = w.decoder_with(kernel);
     let mut bd = bias.map(|b| b.decoder_with(kernel));
+    let q8 = match exec.q8.as_mut() {
+        Some(q) if w.q8_eligible(k0, k_len) => {
+            let nb = k_len / 32;
+            for i in 0..m {
+                kernel.quantize_q8(
+                    &a[i * lda..i * lda + k_len],
+                    &mut q.qa[i * k_len..(i + 1) * k_len],
+                    &mut q.da[i * nb..(i + 1) * nb],
+                );
+            }
+            Some(q)
+        }
+        _ => None,
+    };
+    let mut q8 = q8;
     let mut n = n0;
     while n < n1 {
         let nr = NR.min(n1 - n);
-        for j in 0..nr {
-            wd.decode(n + j, k0, &mut wbuf[j * k_len..(j + 1) * k_len]);
-        }
         let mut bv = [0.0f32; NR];
         if let Some(bd) = bd.as_mut() {
             bd.decode(0, n, &mut bv[..nr]);
         }
-        kernel.block(
-            a,
-            lda,
-            m,
-            k_len,
-            &wbuf[..nr * k_len],
-            nr,
-            &bv,
-            &mut c[n - n0..],
-            ldc,
-            accumulate,
-        );
+        let out = &mut c[n - n0..];
+        if let Some(q) = q8.as_mut() {
+            let nb = k_len / 32;
+            for j in 0..nr {
+                w.decode_i8(
+                    kernel,
+                    n + j,
+                    k0,
+                    &mut q.qw[j * k_len..(j + 1) * k_len],
+                    &mut q.dw[j * nb..(j + 1) * nb],
+                );
+            }
+            let (qa, da) = (&q.qa[..m * k_len], &q.da[..m * nb]);
+            let (qw, dw) = (&q.qw[..nr * k_len], &q.dw[..nr * nb]);
+            kernel.block_q8(qa, da, m, k_len, qw, dw, nr, &bv, out, ldc, accumulate);
+        } else {
+            for j in 0..nr {
+                wd.decode(n + j, k0, &mut exec.wbuf[j * k_len..(j + 1) * k_len]);
+            }
+            let wrows = &exec.wbuf[..nr * k_len];
+            kernel.block(a, lda, m, k_len, wrows, nr, &bv, out, ldc, accumulate);
+        }
         n += nr;
     }
 }
@@ -276,6 +338,52 @@ impl Model<'_> {
         scratch: &mut [f32],
         action: &mut [f32],
     ) -> Result<(), Error> {
+        self.run(kernel, ctx, scratch, None, action)
+    }
+
+    /// f32 values of scratch [`Model::infer_q8`] needs.
+    pub fn scratch_len_q8(&self) -> usize {
+        let sizes = Sizes::of(self);
+        sizes.total() + sizes.q8_scales()
+    }
+
+    /// i8 values of the second scratch [`Model::infer_q8`] needs.
+    pub fn qscratch_len(&self) -> usize {
+        Sizes::of(self).q8_codes()
+    }
+
+    /// The int8-activation mode (ggml `Q8_0` style): before each matrix product whose
+    /// weights are dense codes with one scale per 32 inputs, the activations are quantized
+    /// to i8 in blocks of 32 and the product runs in integers, one f32 scale per block pair.
+    /// Other products (float or sparse weights, inputs not a multiple of 32) run in f32.
+    /// Approximate: not the exact-parity mode. `scratch` needs [`Model::scratch_len_q8`]
+    /// values and `qscratch` [`Model::qscratch_len`].
+    pub fn infer_q8(
+        &self,
+        kernel: Kernel,
+        ctx: &Context<'_>,
+        scratch: &mut [f32],
+        qscratch: &mut [i8],
+        action: &mut [f32],
+    ) -> Result<(), Error> {
+        let needed = self.qscratch_len();
+        if qscratch.len() < needed {
+            return Err(Error::ScratchTooSmall {
+                needed,
+                got: qscratch.len(),
+            });
+        }
+        self.run(kernel, ctx, scratch, Some(qscratch), action)
+    }
+
+    fn run(
+        &self,
+        kernel: Kernel,
+        ctx: &Context<'_>,
+        scratch: &mut [f32],
+        qscratch: Option<&mut [i8]>,
+        action: &mut [f32],
+    ) -> Result<(), Error> {
         let c = *self.config();
         let n = self.check_context(ctx)?;
         if action.len() != c.act_dim {
@@ -284,13 +392,19 @@ impl Model<'_> {
             ));
         }
         let sizes = Sizes::of(self);
-        if scratch.len() < sizes.total() {
+        let needed = sizes.total()
+            + if qscratch.is_some() {
+                sizes.q8_scales()
+            } else {
+                0
+            };
+        if scratch.len() < needed {
             return Err(Error::ScratchTooSmall {
-                needed: sizes.total(),
+                needed,
                 got: scratch.len(),
             });
         }
-        let s = Scratch::split(&sizes, scratch);
+        let mut s = Scratch::split(&sizes, kernel, scratch, qscratch);
         let h = c.hidden;
         let tokens = 3 * n - 1;
         let g = |g: Global| self.tensor(Slot::Global(g));
@@ -305,7 +419,7 @@ impl Model<'_> {
         }
         let (w, b) = (g(Global::StateWeight)?, g(Global::StateBias)?);
         linear(
-            kernel,
+            &mut s.exec,
             s.xn,
             sd,
             n,
@@ -317,14 +431,13 @@ impl Model<'_> {
             &mut s.x[h..],
             3 * h,
             false,
-            s.wbuf,
         );
         for i in 0..n {
             s.xn[i] = ctx.returns_to_go[i] / c.return_scale;
         }
         let (w, b) = (g(Global::ReturnWeight)?, g(Global::ReturnBias)?);
         linear(
-            kernel,
+            &mut s.exec,
             s.xn,
             1,
             n,
@@ -336,7 +449,6 @@ impl Model<'_> {
             s.x,
             3 * h,
             false,
-            s.wbuf,
         );
         if n > 1 {
             for i in 0..n - 1 {
@@ -348,7 +460,7 @@ impl Model<'_> {
             let (w, b) = (g(Global::ActionWeight)?, g(Global::ActionBias)?);
             let out = &mut s.x[2 * h..];
             linear(
-                kernel,
+                &mut s.exec,
                 s.xn,
                 ad,
                 n - 1,
@@ -360,7 +472,6 @@ impl Model<'_> {
                 out,
                 3 * h,
                 false,
-                s.wbuf,
             );
         }
         let mut temb = g(Global::TimestepEmbedding)?.decoder_with(kernel);
@@ -380,7 +491,6 @@ impl Model<'_> {
             layer_norm(kernel, row, &w, &b, c.ln_eps, &mut s.x[r * h..(r + 1) * h]);
         }
 
-        let mut s = s;
         for layer in 0..c.n_layer {
             self.block(kernel, layer as u16, tokens, layer + 1 == c.n_layer, &mut s)?;
         }
@@ -401,7 +511,7 @@ impl Model<'_> {
             g(Global::PredictActionBias)?,
         );
         linear(
-            kernel,
+            &mut s.exec,
             s.xn,
             h,
             1,
@@ -413,7 +523,6 @@ impl Model<'_> {
             s.q,
             ad,
             false,
-            s.wbuf,
         );
         for (j, out) in action.iter_mut().enumerate() {
             let y = if c.action_tanh {
@@ -450,7 +559,7 @@ impl Model<'_> {
         layer_norm_rows(kernel, s.x, s.xn, 0..tokens, &ln_w, &ln_b, c.ln_eps);
         let (w, b) = (t(Part::AttnWeight)?, t(Part::AttnBias)?);
         linear(
-            kernel,
+            &mut s.exec,
             s.xn,
             h,
             tokens,
@@ -462,7 +571,6 @@ impl Model<'_> {
             s.kv,
             2 * att,
             false,
-            s.wbuf,
         );
         let scale = libm::sqrtf(hd as f32);
         let mut r0 = first;
@@ -470,7 +578,7 @@ impl Model<'_> {
             let r1 = (r0 + QUERY_CHUNK).min(tokens);
             let q_rows = &s.xn[r0 * h..];
             linear(
-                kernel,
+                &mut s.exec,
                 q_rows,
                 h,
                 r1 - r0,
@@ -482,7 +590,6 @@ impl Model<'_> {
                 s.q,
                 att,
                 false,
-                s.wbuf,
             );
             for r in r0..r1 {
                 for head in 0..shape.n_head {
@@ -516,7 +623,7 @@ impl Model<'_> {
         let (w, b) = (t(Part::AttnProjWeight)?, t(Part::AttnProjBias)?);
         let (a, x) = (&s.xn[first * h..], &mut s.x[first * h..]);
         linear(
-            kernel,
+            &mut s.exec,
             a,
             h,
             rows,
@@ -528,7 +635,6 @@ impl Model<'_> {
             x,
             h,
             true,
-            s.wbuf,
         );
 
         // MLP, a chunk of neurons at a time: x += act(ln_2(x) · Wfc) · Wproj.
@@ -544,7 +650,7 @@ impl Model<'_> {
             let width = n1 - n0;
             let a = &s.xn[first * h..];
             linear(
-                kernel,
+                &mut s.exec,
                 a,
                 h,
                 rows,
@@ -556,7 +662,6 @@ impl Model<'_> {
                 s.kv,
                 width,
                 false,
-                s.wbuf,
             );
             for v in s.kv[..rows * width].iter_mut() {
                 *v = c.activation.apply(*v);
@@ -564,7 +669,7 @@ impl Model<'_> {
             let bias = if n0 == 0 { Some(&pj_b) } else { None };
             let x = &mut s.x[first * h..];
             linear(
-                kernel,
+                &mut s.exec,
                 s.kv,
                 width,
                 rows,
@@ -576,7 +681,6 @@ impl Model<'_> {
                 x,
                 h,
                 true,
-                s.wbuf,
             );
             n0 = n1;
         }

@@ -335,6 +335,80 @@ impl<'a> Tensor<'a> {
     }
 }
 
+impl Tensor<'_> {
+    /// Whether columns `k0 .. k0 + k_len` can feed the int8 kernel: dense codes whose value
+    /// `code − zero` fits an i8, one scale per 32-column block, blocks aligned.
+    pub(crate) fn q8_eligible(&self, k0: usize, k_len: usize) -> bool {
+        let Values::Quant {
+            bits,
+            scheme,
+            granularity,
+        } = self.encoding.values
+        else {
+            return false;
+        };
+        let fits = match scheme {
+            Scheme::Symmetric => bits <= 8,
+            Scheme::Asymmetric => bits <= 7,
+        };
+        let blocks = match granularity {
+            Granularity::Tensor | Granularity::Channel => true,
+            Granularity::Group(g) => g % 32 == 0,
+        };
+        !self.encoding.sparse && fits && blocks && k0 % 32 == 0 && k_len % 32 == 0
+    }
+
+    /// Row `row`, columns `k0 .. k0 + out.len()`, as i8 values `code − zero` (1 bit: ±1)
+    /// and one f32 scale per 32 columns, so that value = `out[i] · scales[i / 32]` exactly
+    /// as [`crate::quant::dequantize`] gives it. Only for [`Tensor::q8_eligible`] ranges.
+    pub(crate) fn decode_i8(
+        &self,
+        kernel: Kernel,
+        row: usize,
+        k0: usize,
+        out: &mut [i8],
+        scales: &mut [f32],
+    ) {
+        let Values::Quant {
+            bits,
+            scheme,
+            granularity,
+        } = self.encoding.values
+        else {
+            return;
+        };
+        let row_bytes = packed_len(self.cols, bits);
+        let packed = &self.values[row * row_bytes..(row + 1) * row_bytes];
+        for (b, (block, scale)) in out.chunks_mut(32).zip(scales.iter_mut()).enumerate() {
+            let col = k0 + 32 * b;
+            let g = match granularity {
+                Granularity::Tensor => 0,
+                Granularity::Channel => row,
+                Granularity::Group(size) => {
+                    row * self.cols.div_ceil(size as usize) + col / size as usize
+                }
+            };
+            let (s, z) = self.group(g);
+            *scale = s;
+            let zero = match scheme {
+                Scheme::Symmetric => 1i32 << (bits - 1),
+                Scheme::Asymmetric => z as i32,
+            };
+            if bits == 4 {
+                kernel.nibbles_i8(&packed[col / 2..col / 2 + 16], zero as i8, block);
+            } else if bits == 1 && scheme == Scheme::Symmetric {
+                for (j, o) in block.iter_mut().enumerate() {
+                    *o = 2 * unpack(packed, col + j, 1) as i8 - 1;
+                }
+            } else {
+                for (j, o) in block.iter_mut().enumerate() {
+                    *o = (unpack(packed, col + j, bits) as i32 - zero) as i8;
+                }
+            }
+        }
+    }
+}
+
 /// Dequantizes the codes `col..col + out.len()` of one packed row with one scale.
 #[allow(clippy::too_many_arguments)]
 #[inline]

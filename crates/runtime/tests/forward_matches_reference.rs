@@ -303,3 +303,89 @@ fn bad_inputs_are_errors() {
         Err(dt_runtime::Error::ScratchTooSmall { .. })
     ));
 }
+
+fn run_q8(model: &Model<'_>, kernel: Kernel, ctx: &Ctx) -> Vec<f32> {
+    let mut scratch = vec![f32::NAN; model.scratch_len_q8()];
+    let mut qscratch = vec![0i8; model.qscratch_len()];
+    let mut action = vec![0.0; model.config().act_dim];
+    model
+        .infer_q8(
+            kernel,
+            &ctx.view(),
+            &mut scratch,
+            &mut qscratch,
+            &mut action,
+        )
+        .unwrap();
+    action
+}
+
+/// The int8 mode is approximate: each kernel's int8 actions stay near its exact ones. (The
+/// two kernels' int8 actions are not compared with each other: their f32 parts differ by
+/// rounding, and a rounding-level difference can move an activation across a quantization
+/// step; the int8 kernels themselves agree on equal inputs, see the kernels' unit tests.)
+#[test]
+fn int8_activations_stay_close_to_f32() {
+    let config = paper_config();
+    let w = random_weights(config, uniform_layers(&config, 1, 512), 21);
+    let mut worst = 0.0f64;
+    for (bits, scheme) in [
+        (4, Scheme::Symmetric),
+        (4, Scheme::Asymmetric),
+        (8, Scheme::Symmetric),
+        (2, Scheme::Symmetric),
+        (1, Scheme::Symmetric),
+    ] {
+        let enc = Encoding::quant(bits, scheme, Granularity::Group(32));
+        let bytes = blob(&w, |slot| {
+            if slot.is_linear_weight() {
+                enc
+            } else {
+                Encoding::F32
+            }
+        });
+        let model = Model::parse(&bytes).unwrap();
+        for seed in 0..3 {
+            let ctx = random_context(&config, 20, 300, 30 + seed);
+            for kernel in kernels() {
+                let exact: Vec<f64> = run(&model, kernel, &ctx)
+                    .iter()
+                    .map(|v| *v as f64)
+                    .collect();
+                let err = max_rel_err(&run_q8(&model, kernel, &ctx), &exact);
+                assert!(
+                    err < 0.05,
+                    "bits {bits} {scheme:?} seed {seed} kernel {}: {err}",
+                    kernel.name()
+                );
+                worst = worst.max(err);
+            }
+        }
+    }
+    assert!(worst > 0.0, "the int8 mode must actually quantize");
+}
+
+#[test]
+fn int8_mode_leaves_float_weights_in_f32() {
+    let config = tiny_config();
+    let w = random_weights(config, uniform_layers(&config, 2, 24), 22);
+    let bytes = blob(&w, |_| Encoding::F32);
+    let model = Model::parse(&bytes).unwrap();
+    let ctx = random_context(&config, 4, 9, 1);
+    assert_eq!(
+        run_q8(&model, Kernel::portable(), &ctx),
+        run(&model, Kernel::portable(), &ctx)
+    );
+    let mut small = vec![0i8; model.qscratch_len() - 1];
+    let mut scratch = vec![0.0; model.scratch_len_q8()];
+    let mut a = vec![0.0; 3];
+    assert!(model
+        .infer_q8(
+            Kernel::portable(),
+            &ctx.view(),
+            &mut scratch,
+            &mut small,
+            &mut a
+        )
+        .is_err());
+}

@@ -123,6 +123,55 @@ impl Kernel {
         }
     }
 
+    /// Quantizes `x` (a multiple of 32 long) to i8 blocks of 32, ggml `Q8_0` style:
+    /// `d = max|x| / 127`, `q = clamp(round_half_even(x / d), −127, 127)`; the same codes on
+    /// every kernel.
+    #[inline]
+    pub(crate) fn quantize_q8(&self, x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+        match self.0 {
+            Isa::Portable => portable::quantize_q8(x, codes, scales),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => x86::quantize_q8(x, codes, scales),
+        }
+    }
+
+    /// `out[i] = code_i − zero` for the 4-bit codes packed two a byte in `bytes`.
+    #[inline]
+    pub(crate) fn nibbles_i8(&self, bytes: &[u8], zero: i8, out: &mut [i8]) {
+        match self.0 {
+            Isa::Portable => portable::nibbles_i8(bytes, zero, out),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => x86::nibbles_i8(bytes, zero, out),
+        }
+    }
+
+    /// The int8 product: `c[i·ldc + j] (+)= bias[j] + Σ_b da[i][b]·dw[j][b]·Σ_{32} qa·qw`,
+    /// with `qa` `m × k_len` and `qw` `nr × k_len` i8 values, one scale per 32 of them.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub(crate) fn block_q8(
+        &self,
+        qa: &[i8],
+        da: &[f32],
+        m: usize,
+        k_len: usize,
+        qw: &[i8],
+        dw: &[f32],
+        nr: usize,
+        bias: &[f32; NR],
+        c: &mut [f32],
+        ldc: usize,
+        accumulate: bool,
+    ) {
+        match self.0 {
+            Isa::Portable => {
+                portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate)
+            }
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => x86::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
+        }
+    }
+
     /// Dot product of two equal-length slices.
     #[inline]
     pub(crate) fn dot(&self, a: &[f32], b: &[f32]) -> f32 {
@@ -130,6 +179,90 @@ impl Kernel {
             Isa::Portable => portable::dot(a, b),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::dot(a, b),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data(n: usize, seed: u32) -> impl Iterator<Item = f32> {
+        let mut s = seed | 1;
+        (0..n).map(move |_| {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            (s as f32 / u32::MAX as f32) * 2.0 - 1.0
+        })
+    }
+
+    /// Every kernel this CPU runs, the portable one first.
+    fn all() -> impl Iterator<Item = Kernel> {
+        core::iter::once(Kernel::portable()).chain(Kernel::avx2())
+    }
+
+    #[test]
+    fn decoders_agree_bit_for_bit() {
+        let bytes: [u8; 64] = core::array::from_fn(|i| (i * 37 + 11) as u8);
+        for k in all() {
+            let (mut a, mut b) = ([0.0f32; 101], [0.0f32; 101]);
+            Kernel::portable().nibbles(&bytes, 8.0, 0.37, &mut a);
+            k.nibbles(&bytes, 8.0, 0.37, &mut b);
+            assert_eq!(a, b);
+            let (mut a, mut b) = ([0i8; 96], [0i8; 96]);
+            Kernel::portable().nibbles_i8(&bytes, 3, &mut a);
+            k.nibbles_i8(&bytes, 3, &mut b);
+            assert_eq!(a, b);
+            let (mut a, mut b) = ([0.0f32; 29], [0.0f32; 29]);
+            Kernel::portable().halves(&bytes[..58], &mut a);
+            k.halves(&bytes[..58], &mut b);
+            assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits));
+        }
+    }
+
+    #[test]
+    fn int8_products_agree() {
+        let (m, k_len, nr) = (5, 64, NR);
+        let x: [f32; 5 * 64] = {
+            let mut it = data(320, 3);
+            core::array::from_fn(|_| it.next().unwrap())
+        };
+        let qw: [i8; NR * 64] = core::array::from_fn(|i| ((i * 29) % 17) as i8 - 8);
+        let dw: [f32; NR * 2] = core::array::from_fn(|i| 0.01 * (i + 1) as f32);
+        let bias = [0.5f32, -0.25, 0.125, 0.0];
+        let mut reference = [0.0f32; 5 * NR];
+        for kernel in all() {
+            let (mut qa, mut da) = ([0i8; 320], [0.0f32; 10]);
+            for i in 0..m {
+                kernel.quantize_q8(
+                    &x[i * 64..(i + 1) * 64],
+                    &mut qa[i * 64..(i + 1) * 64],
+                    &mut da[i * 2..(i + 1) * 2],
+                );
+            }
+            let (mut pq, mut pd) = ([0i8; 320], [0.0f32; 10]);
+            for i in 0..m {
+                Kernel::portable().quantize_q8(
+                    &x[i * 64..(i + 1) * 64],
+                    &mut pq[i * 64..(i + 1) * 64],
+                    &mut pd[i * 2..(i + 1) * 2],
+                );
+            }
+            assert_eq!(qa, pq, "{}", kernel.name());
+            assert_eq!(da, pd);
+            let mut c = [0.0f32; 5 * NR];
+            kernel.block_q8(&qa, &da, m, k_len, &qw, &dw, nr, &bias, &mut c, NR, false);
+            if kernel == Kernel::portable() {
+                reference = c;
+            }
+            for (a, b) in c.iter().zip(&reference) {
+                assert!(
+                    (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+                    "{}: {c:?} vs {reference:?}",
+                    kernel.name()
+                );
+            }
         }
     }
 }

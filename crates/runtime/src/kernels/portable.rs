@@ -56,13 +56,13 @@ pub(crate) fn block(
 }
 
 pub(crate) fn nibbles(bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
-    let mut pairs = out.chunks_exact_mut(2);
-    for (pair, b) in (&mut pairs).zip(bytes) {
+    for (pair, b) in out.chunks_exact_mut(2).zip(bytes) {
         pair[0] = ((b & 0x0f) as f32 - zero) * s;
         pair[1] = ((b >> 4) as f32 - zero) * s;
     }
-    if let [last] = pairs.into_remainder() {
-        *last = ((bytes[bytes.len() - 1] & 0x0f) as f32 - zero) * s;
+    let n = out.len();
+    if n % 2 == 1 {
+        out[n - 1] = ((bytes[n / 2] & 0x0f) as f32 - zero) * s;
     }
 }
 
@@ -84,5 +84,65 @@ pub(crate) fn nibble_groups(
         let zero = zeros.map_or(8.0, |z| z[g] as f32);
         let b = &bytes[g * group / 2..(g * group + chunk.len()).div_ceil(2)];
         nibbles(b, zero, s, chunk);
+    }
+}
+
+/// Round half to even for |v| < 2²²: adding and subtracting 1.5·2²³ leaves the integer.
+#[inline(always)]
+pub(crate) fn round_even(v: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0;
+    (v + MAGIC) - MAGIC
+}
+
+pub(crate) fn quantize_q8(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    for ((block, q), d) in x
+        .chunks_exact(32)
+        .zip(codes.chunks_exact_mut(32))
+        .zip(scales.iter_mut())
+    {
+        let amax = block.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        *d = amax / 127.0;
+        let id = if *d > 0.0 { 1.0 / *d } else { 0.0 };
+        for (q, v) in q.iter_mut().zip(block) {
+            *q = round_even(v * id).clamp(-127.0, 127.0) as i8;
+        }
+    }
+}
+
+pub(crate) fn nibbles_i8(bytes: &[u8], zero: i8, out: &mut [i8]) {
+    for (pair, b) in out.chunks_exact_mut(2).zip(bytes) {
+        pair[0] = (b & 0x0f) as i8 - zero;
+        pair[1] = (b >> 4) as i8 - zero;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn block_q8(
+    qa: &[i8],
+    da: &[f32],
+    m: usize,
+    k_len: usize,
+    qw: &[i8],
+    dw: &[f32],
+    nr: usize,
+    bias: &[f32; NR],
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let nb = k_len / 32;
+    for i in 0..m {
+        for j in 0..nr {
+            let mut acc = 0.0f32;
+            for b in 0..nb {
+                let a = &qa[i * k_len + 32 * b..i * k_len + 32 * b + 32];
+                let w = &qw[j * k_len + 32 * b..j * k_len + 32 * b + 32];
+                let dot: i32 = a.iter().zip(w).map(|(x, y)| *x as i32 * *y as i32).sum();
+                acc += da[i * nb + b] * dw[j * nb + b] * dot as f32;
+            }
+            let v = acc + bias[j];
+            let out = &mut c[i * ldc + j];
+            *out = if accumulate { *out + v } else { v };
+        }
     }
 }

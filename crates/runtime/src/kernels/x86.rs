@@ -7,11 +7,13 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm256_and_si256, _mm256_castps256_ps128, _mm256_cvtepi32_ps, _mm256_cvtph_ps,
-    _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_set1_epi32,
-    _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_srlv_epi32, _mm256_storeu_ps,
-    _mm256_sub_ps, _mm_add_ps, _mm_add_ss, _mm_cvtss_f32, _mm_loadu_si128, _mm_movehl_ps,
-    _mm_shuffle_ps,
+    __m128i, __m256, __m256i, _mm256_and_si256, _mm256_castps256_ps128, _mm256_cvtepi32_ps,
+    _mm256_cvtph_ps, _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_loadu_si256,
+    _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_mul_ps, _mm256_set1_epi16, _mm256_set1_epi32,
+    _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_sign_epi8, _mm256_srlv_epi32,
+    _mm256_storeu_ps, _mm256_sub_ps, _mm_add_ps, _mm_add_ss, _mm_and_si128, _mm_cvtss_f32,
+    _mm_loadu_si128, _mm_movehl_ps, _mm_set1_epi8, _mm_shuffle_ps, _mm_srli_epi16,
+    _mm_storeu_si128, _mm_sub_epi8, _mm_unpackhi_epi8, _mm_unpacklo_epi8,
 };
 
 use super::NR;
@@ -262,6 +264,139 @@ fn micro<const MR: usize>(
                 s += rows[r][kk] * ws[j][kk];
             }
             let v = s + out.bias[j];
+            let o = &mut c[(i + r) * out.ldc + j];
+            *o = if out.accumulate { *o + v } else { v };
+        }
+    }
+}
+
+#[inline]
+pub(crate) fn quantize_q8(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    // SAFETY: as for `block`.
+    unsafe { quantize_q8_avx2(x, codes, scales) }
+}
+
+/// The portable quantizer compiled for AVX2: the same operations, vectorised.
+#[target_feature(enable = "avx2,fma")]
+fn quantize_q8_avx2(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    super::portable::quantize_q8(x, codes, scales)
+}
+
+#[inline]
+pub(crate) fn nibbles_i8(bytes: &[u8], zero: i8, out: &mut [i8]) {
+    // SAFETY: as for `block`.
+    unsafe { nibbles_i8_avx2(bytes, zero, out) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn nibbles_i8_avx2(bytes: &[u8], zero: i8, out: &mut [i8]) {
+    let mask = _mm_set1_epi8(0x0f);
+    let z = _mm_set1_epi8(zero);
+    let n16 = out.len() / 32;
+    for i in 0..n16 {
+        let src = &bytes[16 * i..16 * i + 16];
+        let dst = &mut out[32 * i..32 * i + 32];
+        // SAFETY: `src` is 16 bytes and `dst` 32; unaligned loads and stores.
+        unsafe {
+            let b = _mm_loadu_si128(src.as_ptr() as *const __m128i);
+            let lo = _mm_and_si128(b, mask);
+            let hi = _mm_and_si128(_mm_srli_epi16::<4>(b), mask);
+            let first = _mm_sub_epi8(_mm_unpacklo_epi8(lo, hi), z);
+            let second = _mm_sub_epi8(_mm_unpackhi_epi8(lo, hi), z);
+            _mm_storeu_si128(dst.as_mut_ptr() as *mut __m128i, first);
+            _mm_storeu_si128(dst.as_mut_ptr().add(16) as *mut __m128i, second);
+        }
+    }
+    for j in 32 * n16..out.len() {
+        out[j] = ((bytes[j / 2] >> (4 * (j % 2))) & 0x0f) as i8 - zero;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(crate) fn block_q8(
+    qa: &[i8],
+    da: &[f32],
+    m: usize,
+    k_len: usize,
+    qw: &[i8],
+    dw: &[f32],
+    nr: usize,
+    bias: &[f32; NR],
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let out = Out {
+        bias,
+        nr,
+        ldc,
+        accumulate,
+    };
+    let mut i = 0;
+    while i + 2 <= m {
+        // SAFETY: as for `block`.
+        unsafe { micro_q8::<2>(qa, da, i, k_len, qw, dw, c, &out) };
+        i += 2;
+    }
+    if i < m {
+        // SAFETY: as for `block`.
+        unsafe { micro_q8::<1>(qa, da, i, k_len, qw, dw, c, &out) };
+    }
+}
+
+/// Loads 32 i8 from `s[at..at + 32]`.
+///
+/// # Safety
+/// `at + 32 <= s.len()`.
+#[inline(always)]
+unsafe fn load_i8(s: &[i8], at: usize) -> __m256i {
+    debug_assert!(at + 32 <= s.len());
+    // SAFETY: the caller keeps `at + 32 <= s.len()`; unaligned load.
+    unsafe { _mm256_loadu_si256(s.as_ptr().add(at) as *const __m256i) }
+}
+
+/// Rows `i .. i + MR` of the int8 activations times `NR` int8 weight rows.
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn micro_q8<const MR: usize>(
+    qa: &[i8],
+    da: &[f32],
+    i: usize,
+    k_len: usize,
+    qw: &[i8],
+    dw: &[f32],
+    c: &mut [f32],
+    out: &Out<'_>,
+) {
+    let nb = k_len / 32;
+    let ones = _mm256_set1_epi16(1);
+    let rows: [&[i8]; MR] = core::array::from_fn(|r| &qa[(i + r) * k_len..(i + r + 1) * k_len]);
+    let ws: [&[i8]; NR] = core::array::from_fn(|j| {
+        let j = j.min(out.nr.saturating_sub(1));
+        &qw[j * k_len..(j + 1) * k_len]
+    });
+    let mut acc = [[_mm256_setzero_ps(); NR]; MR];
+    for b in 0..nb {
+        // SAFETY: every slice is k_len long and 32·b + 32 <= k_len.
+        let w: [__m256i; NR] = core::array::from_fn(|j| unsafe { load_i8(ws[j], 32 * b) });
+        let aw: [__m256i; NR] = core::array::from_fn(|j| _mm256_sign_epi8(w[j], w[j]));
+        for r in 0..MR {
+            // SAFETY: as above.
+            let a = unsafe { load_i8(rows[r], 32 * b) };
+            let d = da[(i + r) * nb + b];
+            for j in 0..NR {
+                let jj = j.min(out.nr.saturating_sub(1));
+                // |w| · (a signed by w) = w · a, in pairs summed to i16, then to i32.
+                let p = _mm256_maddubs_epi16(aw[j], _mm256_sign_epi8(a, w[j]));
+                let p = _mm256_cvtepi32_ps(_mm256_madd_epi16(p, ones));
+                acc[r][j] = _mm256_fmadd_ps(p, _mm256_set1_ps(d * dw[jj * nb + b]), acc[r][j]);
+            }
+        }
+    }
+    for r in 0..MR {
+        for j in 0..out.nr {
+            let v = hsum(acc[r][j]) + out.bias[j];
             let o = &mut c[(i + r) * out.ldc + j];
             *o = if out.accumulate { *o + v } else { v };
         }
