@@ -184,7 +184,16 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         );
     }
     let macs = model.macs_per_action();
+    // What this core's FMA units do at best, measured now: the floor for `macs` in f32.
+    let peak_rounds = 20_000_000u64;
+    let start = Instant::now();
+    let (probe_macs, checksum) = fast.peak_probe(peak_rounds);
+    let peak_macs_per_sec = probe_macs as f64 / start.elapsed().as_secs_f64();
+    let peak_bound_us = macs as f64 / peak_macs_per_sec * 1e6;
     let esp32_cycles = macs as f64 * ESP32_CYCLES_PER_MAC;
+    if !checksum.is_finite() {
+        bail!("the peak probe overflowed");
+    }
     let report = json!({
         "model": source,
         "kernel": fast.name(),
@@ -198,6 +207,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         "blob_bytes": bytes.len(),
         "scratch_bytes": model.scratch_bytes(),
         "macs_per_action": macs,
+        "peak_gmacs_per_sec": peak_macs_per_sec / 1e9,
+        "peak_bound_us_per_action": peak_bound_us,
+        "fraction_of_peak": peak_bound_us / fast_us,
         "esp32_cycles_estimate": esp32_cycles,
         "esp32_ms_estimate": esp32_cycles / ESP32_HZ * 1e3,
         "max_abs_diff_vs_candle": parity,
@@ -220,6 +232,12 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             "int8 activations ({}): {q8_us:.0} µs per action, {} bytes of scratch, actions within {q8_diff:.1e} of f32",
             fast.name(),
             4 * model.scratch_len_q8() + model.qscratch_len()
+        );
+        println!(
+            "this core's f32 FMA peak ({}): {:.1} GMAC/s, so {macs} MACs take at least {peak_bound_us:.0} µs ({:.0}% of peak reached)",
+            fast.name(),
+            peak_macs_per_sec / 1e9,
+            100.0 * peak_bound_us / fast_us
         );
         match candle_us {
             Some(cu) => println!(

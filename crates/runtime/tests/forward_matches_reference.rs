@@ -21,6 +21,7 @@ fn run(model: &Model<'_>, kernel: Kernel, ctx: &Ctx) -> Vec<f32> {
 fn kernels() -> Vec<Kernel> {
     let mut k = vec![Kernel::portable()];
     k.extend(Kernel::avx2());
+    k.extend(Kernel::neon());
     k
 }
 

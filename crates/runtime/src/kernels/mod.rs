@@ -1,10 +1,15 @@
-//! The matrix kernels of the forward pass: a portable one and, on x86-64, an AVX2 + FMA one.
+//! The matrix kernels of the forward pass: a portable one, an AVX2 + FMA one on x86-64 and a
+//! NEON one on aarch64.
 //!
 //! Every linear layer is `C = A · Wᵀ (+ bias)` with `A` the activations of all tokens and `W`
 //! stored `[out, in]`. The caller decodes [`NR`] rows of `W` to f32 (whatever their encoding)
 //! and the kernel multiplies them with every token's row, so each weight is decoded once per
 //! call and used by every token.
 
+#[cfg(any(target_arch = "aarch64", test))]
+mod neon;
+#[cfg(all(test, not(target_arch = "aarch64")))]
+mod neon_model;
 mod portable;
 #[cfg(target_arch = "x86_64")]
 mod x86;
@@ -17,13 +22,16 @@ enum Isa {
     Portable,
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    #[cfg(any(target_arch = "aarch64", test))]
+    Neon,
 }
 
 /// Which kernel runs the matrix products.
 ///
-/// The AVX2 kernel computes the same sums with fused multiply-adds in another order: its
-/// outputs differ from the portable kernel's by rounding only (relative 1e-5 on actions is the
-/// tolerance the tests hold it to).
+/// The AVX2 and NEON kernels compute the same sums with fused multiply-adds in another order:
+/// their outputs differ from the portable kernel's by rounding only (relative 1e-5 on actions
+/// is the tolerance the tests hold them to). Everything but the f32 matrix products (decoding,
+/// int8 quantization) is bit for bit the same on every kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Kernel(Isa);
 
@@ -45,9 +53,22 @@ impl Kernel {
         None
     }
 
+    /// The NEON kernel, on aarch64 targets with NEON (all of them but the soft-float ones).
+    pub fn neon() -> Option<Kernel> {
+        #[cfg(target_arch = "aarch64")]
+        {
+            if cfg!(target_feature = "neon") {
+                return Some(Kernel(Isa::Neon));
+            }
+        }
+        None
+    }
+
     /// The fastest kernel this CPU runs.
     pub fn best() -> Kernel {
-        Kernel::avx2().unwrap_or(Kernel::portable())
+        Kernel::avx2()
+            .or_else(Kernel::neon)
+            .unwrap_or(Kernel::portable())
     }
 
     /// A short name (`portable`, `avx2`).
@@ -56,6 +77,8 @@ impl Kernel {
             Isa::Portable => "portable",
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => "avx2",
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => "neon",
         }
     }
 
@@ -81,6 +104,8 @@ impl Kernel {
             Isa::Portable => portable::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => neon::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
         }
     }
 
@@ -92,6 +117,8 @@ impl Kernel {
             Isa::Portable => portable::nibbles(bytes, zero, s, out),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::nibbles(bytes, zero, s, out),
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => portable::nibbles(bytes, zero, s, out),
         }
     }
 
@@ -110,6 +137,8 @@ impl Kernel {
             Isa::Portable => portable::nibble_groups(bytes, scales, zeros, group, out),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::nibble_groups(bytes, scales, zeros, group, out),
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => portable::nibble_groups(bytes, scales, zeros, group, out),
         }
     }
 
@@ -120,6 +149,8 @@ impl Kernel {
             Isa::Portable => portable::halves(bytes, out),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::halves(bytes, out),
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => portable::halves(bytes, out),
         }
     }
 
@@ -132,6 +163,8 @@ impl Kernel {
             Isa::Portable => portable::quantize_q8(x, codes, scales),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::quantize_q8(x, codes, scales),
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => portable::quantize_q8(x, codes, scales),
         }
     }
 
@@ -142,6 +175,8 @@ impl Kernel {
             Isa::Portable => portable::nibbles_i8(bytes, zero, out),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::nibbles_i8(bytes, zero, out),
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => portable::nibbles_i8(bytes, zero, out),
         }
     }
 
@@ -169,6 +204,28 @@ impl Kernel {
             }
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
+        }
+    }
+
+    /// A throughput probe for benchmarks: `rounds` rounds of 12 independent 8-lane fused
+    /// multiply-adds on the AVX2 kernel (the most this core's FMA units can do, with no
+    /// memory traffic), a scalar stand-in elsewhere. Returns the multiply-accumulates done and
+    /// a value that depends on them all (so nothing is optimised away).
+    pub fn peak_probe(&self, rounds: u64) -> (u64, f32) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => (rounds * 12 * 8, x86::peak_probe(rounds)),
+            _ => {
+                let mut acc = [1.0f32; 12];
+                for _ in 0..rounds {
+                    for a in acc.iter_mut() {
+                        *a = *a * 0.999_999 + 1e-7;
+                    }
+                }
+                (rounds * 12, acc.iter().sum())
+            }
         }
     }
 
@@ -179,6 +236,8 @@ impl Kernel {
             Isa::Portable => portable::dot(a, b),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::dot(a, b),
+            #[cfg(any(target_arch = "aarch64", test))]
+            Isa::Neon => neon::dot(a, b),
         }
     }
 }
@@ -199,7 +258,48 @@ mod tests {
 
     /// Every kernel this CPU runs, the portable one first.
     fn all() -> impl Iterator<Item = Kernel> {
-        core::iter::once(Kernel::portable()).chain(Kernel::avx2())
+        // The NEON kernel runs everywhere in tests (on its scalar model off aarch64).
+        [Kernel::portable(), Kernel(Isa::Neon)]
+            .into_iter()
+            .chain(Kernel::avx2())
+    }
+
+    #[test]
+    fn float_products_agree() {
+        let x: [f32; 7 * 45] = {
+            let mut it = data(7 * 45, 9);
+            core::array::from_fn(|_| it.next().unwrap())
+        };
+        let w: [f32; NR * 45] = {
+            let mut it = data(NR * 45, 10);
+            core::array::from_fn(|_| it.next().unwrap())
+        };
+        let bias = [0.5f32, -0.25, 0.125, 1.0];
+        for k_len in [1usize, 7, 8, 16, 45] {
+            for m in 1..=7 {
+                for nr in 1..=NR {
+                    let mut want = [0.0f32; 7 * NR];
+                    Kernel::portable().block(&x, 45, m, k_len, &w, nr, &bias, &mut want, NR, false);
+                    for kernel in all() {
+                        let mut got = [1.0f32; 7 * NR];
+                        kernel.block(&x, 45, m, k_len, &w, nr, &bias, &mut got, NR, true);
+                        for i in 0..m {
+                            for j in 0..nr {
+                                let (g, e) = (got[i * NR + j] - 1.0, want[i * NR + j]);
+                                assert!(
+                                    (g - e).abs() <= 1e-5 * e.abs().max(1.0),
+                                    "{} k {k_len} m {m} nr {nr}",
+                                    kernel.name()
+                                );
+                            }
+                        }
+                        let d = kernel.dot(&x[..k_len], &w[..k_len]);
+                        let e = Kernel::portable().dot(&x[..k_len], &w[..k_len]);
+                        assert!((d - e).abs() <= 1e-5 * e.abs().max(1.0));
+                    }
+                }
+            }
+        }
     }
 
     #[test]

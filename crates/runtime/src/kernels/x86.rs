@@ -402,3 +402,21 @@ fn micro_q8<const MR: usize>(
         }
     }
 }
+
+#[inline]
+pub(crate) fn peak_probe(rounds: u64) -> f32 {
+    // SAFETY: as for `block`.
+    unsafe { peak_probe_avx2(rounds) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn peak_probe_avx2(rounds: u64) -> f32 {
+    let mut acc = [_mm256_set1_ps(1.0); 12];
+    let (b, c) = (_mm256_set1_ps(0.999_999), _mm256_set1_ps(1e-7));
+    for _ in 0..rounds {
+        for a in acc.iter_mut() {
+            *a = _mm256_fmadd_ps(*a, b, c);
+        }
+    }
+    acc.iter().map(|a| hsum(*a)).sum()
+}
