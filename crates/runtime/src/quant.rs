@@ -200,6 +200,24 @@ mod tests {
         }
     }
 
+    /// Golden vectors: the packing must never change (blobs in the field depend on it).
+    #[test]
+    fn packing_golden_vectors() {
+        let mut out = [0u8; 4];
+        pack(&[1, 2, 3, 15, 0, 7, 8, 9], 4, &mut out);
+        assert_eq!(out, [0x21, 0xf3, 0x70, 0x98]);
+        let mut out = [0u8; 3];
+        pack(&[5, 1, 7, 2, 6, 3, 0, 4], 3, &mut out);
+        assert_eq!(out, [0b11_001_101, 0b1_110_010_1, 0b100_000_01]);
+        let mut out = [0u8; 1];
+        pack(&[1, 0, 1, 1, 0, 0, 0, 1], 1, &mut out);
+        assert_eq!(out, [0b1000_1101]);
+        let p = choose_params(&[0.7, -0.35, 0.1, 0.0], 4, Scheme::Symmetric).unwrap();
+        assert_eq!(p, GroupParams { scale: f32_to_f16(0.1), zero: 0 });
+        let codes: [u8; 4] = core::array::from_fn(|i| quantize([0.7, -0.35, 0.1, 0.0][i], p, 4, Scheme::Symmetric));
+        assert_eq!(codes, [15, 4, 9, 8]);
+    }
+
     #[test]
     fn error_is_within_half_a_step() {
         for bits in 2..=8u8 {
