@@ -21,10 +21,10 @@
 //! # What a target needs
 //! - 32-bit or 64-bit, with `f32` arithmetic (a hardware FPU such as the ESP32's or a
 //!   Cortex-M4F's makes it fast; soft-float works, slowly).
-//! - RAM for the scratch: [`Model::scratch_bytes`] (127 KB for the paper's model: K 20,
+//! - RAM for the scratch: [`Model::scratch_bytes`] (126 KiB for the paper's model: K 20,
 //!   hidden 128, 3 blocks, MLP 512) plus the window, [`Policy::memory_len`] f32s in all;
 //!   the blob itself can stay in flash.
-//! - Features: `alloc` adds the writer ([`writer`]) and [`OwnedPolicy`]; `std` adds run-time
+//! - Features: `alloc` adds the writer (module `writer`) and `OwnedPolicy`; `std` adds run-time
 //!   detection of AVX2 (without it, the AVX2 kernel is used when compiled with
 //!   `-C target-feature=+avx2,+fma`).
 //!

@@ -213,8 +213,15 @@ mod tests {
         pack(&[1, 0, 1, 1, 0, 0, 0, 1], 1, &mut out);
         assert_eq!(out, [0b1000_1101]);
         let p = choose_params(&[0.7, -0.35, 0.1, 0.0], 4, Scheme::Symmetric).unwrap();
-        assert_eq!(p, GroupParams { scale: f32_to_f16(0.1), zero: 0 });
-        let codes: [u8; 4] = core::array::from_fn(|i| quantize([0.7, -0.35, 0.1, 0.0][i], p, 4, Scheme::Symmetric));
+        assert_eq!(
+            p,
+            GroupParams {
+                scale: f32_to_f16(0.1),
+                zero: 0
+            }
+        );
+        let codes: [u8; 4] =
+            core::array::from_fn(|i| quantize([0.7, -0.35, 0.1, 0.0][i], p, 4, Scheme::Symmetric));
         assert_eq!(codes, [15, 4, 9, 8]);
     }
 
