@@ -208,7 +208,8 @@ mod tests {
         assert_eq!(out, [0x21, 0xf3, 0x70, 0x98]);
         let mut out = [0u8; 3];
         pack(&[5, 1, 7, 2, 6, 3, 0, 4], 3, &mut out);
-        assert_eq!(out, [0b11_001_101, 0b1_110_010_1, 0b100_000_01]);
+        // Codes 5 1 7 2 6 3 0 4 at 3 bits, least significant bit first, cross byte edges.
+        assert_eq!(out, [0b1100_1101, 0b1110_0101, 0b1000_0001]);
         let mut out = [0u8; 1];
         pack(&[1, 0, 1, 1, 0, 0, 0, 1], 1, &mut out);
         assert_eq!(out, [0b1000_1101]);
