@@ -1,5 +1,12 @@
 //! dt-expert: expert gaits from leg inverse kinematics, gait selection, demonstration
 //! collection and the MCAP episode writer and reader.
-//!
-//! Not built yet: this crate is the subject of the expert-gaits issue. It will depend on
-//! dt-sim and mcap only (see ARCHITECTURE.md).
+
+mod error;
+pub mod expert;
+pub mod gait;
+pub mod kinematics;
+
+pub use error::ExpertError;
+pub use expert::{Command, Expert};
+pub use gait::{Gait, GaitKind};
+pub use kinematics::{bittle_legs, Leg, LegSolution};
