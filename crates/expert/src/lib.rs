@@ -1,11 +1,18 @@
 //! dt-expert: expert gaits from leg inverse kinematics, gait selection, demonstration
 //! collection and the MCAP episode writer and reader.
 
+pub mod collect;
+pub mod episode_file;
 mod error;
 pub mod expert;
 pub mod gait;
 pub mod kinematics;
 
+pub use collect::{collect, collect_episode, episode_file_name, CollectConfig};
+pub use episode_file::{
+    episodes_in, read_episode, read_episode_file, EpisodeMeta, EpisodeWriter, OnBadFile,
+    StepRecord, Trajectory,
+};
 pub use error::ExpertError;
 pub use expert::{Command, Expert};
 pub use gait::{Gait, GaitKind};

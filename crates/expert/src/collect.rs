@@ -1,0 +1,231 @@
+//! Demonstrations: the experts in many randomised environments, in parallel, one MCAP file per
+//! episode plus `dataset.json`.
+
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use dt_sim::{episode_seed, run_episode, Env, EnvConfig, Rng, RobotModel};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use crate::episode_file::{EpisodeMeta, EpisodeWriter, StepRecord};
+use crate::error::ExpertError;
+use crate::expert::{Command, Expert};
+use crate::gait::GaitKind;
+
+/// What to collect.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CollectConfig {
+    /// Number of episodes.
+    pub episodes: usize,
+    /// Run seed; episode `i` uses `episode_seed(seed, i)`.
+    pub seed: u64,
+    /// Worker threads (0: every core). The files do not depend on it (and do not record it).
+    #[serde(skip)]
+    pub threads: usize,
+    /// Gaits, used in turn (episode `i` runs `gaits[i % len]`).
+    pub gaits: Vec<GaitKind>,
+    /// Commanded forward speeds are drawn uniformly from this range (m/s).
+    pub velocity: [f32; 2],
+    /// Expert action noise is drawn uniformly from `[0, max]` (rad), so some episodes
+    /// stumble or fall: the returns spread, which the decision transformer conditions on.
+    pub action_noise_max: f32,
+}
+
+impl Default for CollectConfig {
+    fn default() -> Self {
+        CollectConfig {
+            episodes: 100,
+            seed: 0,
+            threads: 0,
+            gaits: vec![GaitKind::Trot, GaitKind::Walk],
+            velocity: [0.05, 0.3],
+            action_noise_max: 0.15,
+        }
+    }
+}
+
+impl CollectConfig {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), ExpertError> {
+        let bad = |m: &str| Err(ExpertError::Command(m.to_string()));
+        if self.gaits.is_empty() {
+            return bad("at least one gait is needed");
+        }
+        let [lo, hi] = self.velocity;
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+            return bad("the velocity range must be MIN..MAX with MIN ≤ MAX");
+        }
+        if !(self.action_noise_max.is_finite() && self.action_noise_max >= 0.0) {
+            return bad("the action noise must be a non-negative number");
+        }
+        Ok(())
+    }
+
+    /// The command of episode `index`.
+    pub fn command(&self, index: usize) -> Command {
+        let seed = episode_seed(self.seed, index as u64);
+        let mut rng = Rng::new(seed, 0x0063_6f6d_6d61_6e64);
+        let [lo, hi] = self.velocity;
+        Command {
+            gait: self.gaits[index % self.gaits.len()].gait(),
+            velocity: rng.uniform(lo, hi),
+            action_noise: rng.uniform(0.0, self.action_noise_max),
+            seed,
+        }
+    }
+}
+
+/// The file name of episode `index`.
+pub fn episode_file_name(index: usize) -> String {
+    format!("episode-{index:06}.mcap")
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> ExpertError + '_ {
+    move |source| ExpertError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// Runs episode `index` on `env` and writes it to `dir`, through a `.partial` file renamed
+/// once complete.
+pub fn collect_episode(
+    env: &mut Env,
+    urdf: &str,
+    cfg: &CollectConfig,
+    index: usize,
+    dir: &Path,
+) -> Result<EpisodeMeta, ExpertError> {
+    let command = cfg.command(index);
+    let mut expert = Expert::new(env.model(), command)?;
+    let path = dir.join(episode_file_name(index));
+    let partial = dir.join(format!("{}.partial", episode_file_name(index)));
+    let file = std::fs::File::create(&partial).map_err(io(&partial))?;
+    let dt = env.config().control_dt();
+    let config = json!({"collect": cfg, "episode_index": index, "command": {
+        "gait": command.gait, "velocity": command.velocity, "action_noise": command.action_noise}});
+    let mut writer =
+        EpisodeWriter::new(BufWriter::new(file), env.model().clone(), urdf, &config, dt)?;
+    let mut failure = None;
+    let mut step = 0usize;
+    env.reset(command.seed);
+    let mut info_before = *env.info();
+    let result = run_episode(env, &mut expert, index, command.seed, &mut |env, t| {
+        let record = StepRecord {
+            step,
+            state: *t.state,
+            action: *t.action,
+            reward: t.step.reward,
+        };
+        if failure.is_none() {
+            if let Err(e) = writer.write_step(&record, &info_before) {
+                failure = Some(e);
+            }
+        }
+        info_before = *env.info();
+        step += 1;
+    });
+    let outcome = (|| {
+        let result = result?;
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        let friction = env.episode().friction;
+        let meta = EpisodeMeta {
+            index,
+            seed: command.seed,
+            gait: command.gait.kind.name().to_string(),
+            velocity: command.velocity,
+            action_noise: command.action_noise,
+            static_friction: friction.static_coefficient,
+            dynamic_friction: friction.dynamic_coefficient,
+            episode_return: result.episode_return,
+            length: result.length,
+            fell: result.fell,
+            forward_speed: result.forward_speed,
+            dt,
+        };
+        let out = writer.finish(&meta)?;
+        out.into_inner()
+            .map_err(|e| io(&partial)(e.into_error()))?
+            .sync_all()
+            .map_err(io(&partial))?;
+        std::fs::rename(&partial, &path).map_err(io(&path))?;
+        Ok(meta)
+    })();
+    if outcome.is_err() {
+        let _ = std::fs::remove_file(&partial);
+    }
+    outcome
+}
+
+/// Collects `cfg.episodes` episodes into `dir` in parallel (results in index order), then
+/// writes `dir/dataset.json`. `on_done` is called as each episode finishes.
+pub fn collect(
+    model: &Arc<RobotModel>,
+    env_config: &EnvConfig,
+    urdf: &str,
+    cfg: &CollectConfig,
+    dir: &Path,
+    on_done: &(dyn Fn(&EpisodeMeta) + Sync),
+) -> Result<Vec<EpisodeMeta>, ExpertError> {
+    cfg.validate()?;
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads)
+        .build()
+        .map_err(|e| ExpertError::Command(format!("cannot start {} threads: {e}", cfg.threads)))?;
+    let metas: Vec<Result<EpisodeMeta, ExpertError>> = pool.install(|| {
+        (0..cfg.episodes)
+            .into_par_iter()
+            .map_init(
+                || Env::new(model.clone(), env_config.clone()),
+                |env, index| {
+                    let env = env
+                        .as_mut()
+                        .map_err(|e| ExpertError::Command(e.to_string()))?;
+                    let meta = collect_episode(env, urdf, cfg, index, dir)?;
+                    on_done(&meta);
+                    Ok(meta)
+                },
+            )
+            .collect()
+    });
+    let metas = metas.into_iter().collect::<Result<Vec<_>, _>>()?;
+    write_dataset_index(dir, cfg, &metas)?;
+    Ok(metas)
+}
+
+/// `dataset.json`: the run's config and every episode's facts.
+pub fn write_dataset_index(
+    dir: &Path,
+    cfg: &CollectConfig,
+    metas: &[EpisodeMeta],
+) -> Result<PathBuf, ExpertError> {
+    let episodes: Vec<_> = metas
+        .iter()
+        .map(|m| {
+            json!({
+                "file": episode_file_name(m.index), "index": m.index, "seed": m.seed, "gait": m.gait,
+                "velocity": m.velocity, "action_noise": m.action_noise, "return": m.episode_return,
+                "length": m.length, "fell": m.fell, "forward_speed": m.forward_speed,
+            })
+        })
+        .collect();
+    let v = json!({
+        "count": metas.len(),
+        "config": cfg,
+        "falls": metas.iter().filter(|m| m.fell).count(),
+        "best_return": metas.iter().map(|m| m.episode_return).fold(f64::NEG_INFINITY, f64::max),
+        "episodes": episodes,
+    });
+    let path = dir.join("dataset.json");
+    let partial = dir.join("dataset.json.partial");
+    let text = serde_json::to_vec_pretty(&v).map_err(|e| ExpertError::Command(e.to_string()))?;
+    std::fs::write(&partial, text).map_err(io(&partial))?;
+    std::fs::rename(&partial, &path).map_err(io(&path))?;
+    Ok(path)
+}

@@ -1,0 +1,518 @@
+//! One demonstration episode as an MCAP file, and reading it back.
+//!
+//! Topics (JSON messages with `jsonschema` schemas; timestamps are episode time from 0):
+//!
+//! | topic | schema | when | what |
+//! |---|---|---|---|
+//! | `/robot_description` | `std_msgs/String` | t = 0 | the URDF, `{"data": "<robot ...>"}` |
+//! | `/tf` | `foxglove.FrameTransforms` | every control step | world → base link, and every joint |
+//! | `/dt/step` | `tinydt.Step` | every control step | the training record: `step`, `state` (17), `action` (8), `reward` |
+//! | `/bittle/joints` | `tinydt.Joints` | every control step | joint `position` and `target` by joint name |
+//! | `/bittle/imu` | `tinydt.Imu` | every control step | the observed IMU: `linear_velocity`, `angular_velocity`, `linear_acceleration` (x, y, z) |
+//! | `/bittle/reward` | `tinydt.Reward` | every control step | `reward` and the running `return` |
+//!
+//! A metadata record `episode` holds the episode's facts; attachments hold the URDF and the
+//! run config. A record at step `t` is logged at `t · control_dt` (the state the action was
+//! chosen in is the one observed at that time).
+
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+use std::path::Path;
+
+use dt_sim::{Action, RobotModel, State, StepInfo, ACTION_DIM, BITTLE_JOINTS, STATE_DIM};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+use crate::error::ExpertError;
+
+/// The facts of one episode, stored as the `episode` metadata record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMeta {
+    /// Index of the episode in its run.
+    pub index: usize,
+    /// Its seed.
+    pub seed: u64,
+    /// Gait name.
+    pub gait: String,
+    /// Commanded forward speed (m/s).
+    pub velocity: f32,
+    /// Expert action noise (rad).
+    pub action_noise: f32,
+    /// Floor static friction.
+    pub static_friction: f32,
+    /// Floor dynamic friction.
+    pub dynamic_friction: f32,
+    /// Sum of rewards.
+    pub episode_return: f64,
+    /// Control steps.
+    pub length: usize,
+    /// Ended by a fall.
+    pub fell: bool,
+    /// Forward speed along the initial heading (m/s).
+    pub forward_speed: f64,
+    /// Control period (s).
+    pub dt: f32,
+}
+
+impl EpisodeMeta {
+    fn to_map(&self) -> BTreeMap<String, String> {
+        let v = serde_json::to_value(self).unwrap_or(Value::Null);
+        let mut m = BTreeMap::new();
+        if let Value::Object(o) = v {
+            for (k, v) in o {
+                let s = match v {
+                    Value::String(s) => s,
+                    other => other.to_string(),
+                };
+                m.insert(k, s);
+            }
+        }
+        m
+    }
+
+    fn from_map(m: &BTreeMap<String, String>) -> Result<EpisodeMeta, String> {
+        let mut o = serde_json::Map::new();
+        for (k, v) in m {
+            let value = if k == "gait" {
+                Value::String(v.clone())
+            } else {
+                serde_json::from_str(v).map_err(|e| format!("metadata `{k}`: {e}"))?
+            };
+            o.insert(k.clone(), value);
+        }
+        serde_json::from_value(Value::Object(o)).map_err(|e| format!("metadata: {e}"))
+    }
+}
+
+/// One control step as the training record stores it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Control step index.
+    pub step: usize,
+    /// The state the action was chosen in.
+    pub state: State,
+    /// The action.
+    pub action: Action,
+    /// The reward it earned.
+    pub reward: f32,
+}
+
+/// A demonstration read back: what training needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// The episode's facts.
+    pub meta: EpisodeMeta,
+    /// States s_0 … s_{T−1}.
+    pub states: Vec<State>,
+    /// Actions a_0 … a_{T−1}.
+    pub actions: Vec<Action>,
+    /// Rewards r_0 … r_{T−1}.
+    pub rewards: Vec<f32>,
+}
+
+const SCHEMAS: [(&str, &str); 6] = [
+    ("/robot_description", "std_msgs/String"),
+    ("/tf", "foxglove.FrameTransforms"),
+    ("/dt/step", "tinydt.Step"),
+    ("/bittle/joints", "tinydt.Joints"),
+    ("/bittle/imu", "tinydt.Imu"),
+    ("/bittle/reward", "tinydt.Reward"),
+];
+
+fn schema(name: &str) -> Value {
+    let num = json!({"type": "number"});
+    let vec3 = json!({"type": "object", "properties": {"x": num, "y": num, "z": num}});
+    let time = json!({"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}});
+    match name {
+        "std_msgs/String" => json!({"type": "object", "properties": {"data": {"type": "string"}}}),
+        "foxglove.FrameTransforms" => json!({
+            "title": "foxglove.FrameTransforms",
+            "type": "object",
+            "properties": {"transforms": {"type": "array", "items": {
+                "title": "foxglove.FrameTransform",
+                "type": "object",
+                "properties": {
+                    "timestamp": time,
+                    "parent_frame_id": {"type": "string"},
+                    "child_frame_id": {"type": "string"},
+                    "translation": vec3,
+                    "rotation": {"type": "object", "properties": {"x": num, "y": num, "z": num, "w": num}},
+                },
+            }}},
+        }),
+        "tinydt.Step" => json!({"type": "object", "properties": {
+            "step": {"type": "integer"},
+            "state": {"type": "array", "items": num, "minItems": STATE_DIM, "maxItems": STATE_DIM},
+            "action": {"type": "array", "items": num, "minItems": ACTION_DIM, "maxItems": ACTION_DIM},
+            "reward": num,
+        }}),
+        "tinydt.Joints" => {
+            let by_name: serde_json::Map<String, Value> = BITTLE_JOINTS
+                .iter()
+                .map(|j| (j.to_string(), num.clone()))
+                .collect();
+            json!({"type": "object", "properties": {
+                "position": {"type": "object", "properties": by_name},
+                "target": {"type": "object", "properties": by_name},
+            }})
+        }
+        "tinydt.Imu" => json!({"type": "object", "properties": {
+            "linear_velocity": vec3, "angular_velocity": vec3, "linear_acceleration": vec3,
+        }}),
+        _ => json!({"type": "object", "properties": {"reward": num, "return": num}}),
+    }
+}
+
+fn quat_mul(a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
+    let [ax, ay, az, aw] = a;
+    let [bx, by, bz, bw] = b;
+    [
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ]
+}
+
+fn frame(t_ns: u64, parent: &str, child: &str, p: [f32; 3], q: [f32; 4]) -> Value {
+    json!({
+        "timestamp": {"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+        "parent_frame_id": parent,
+        "child_frame_id": child,
+        "translation": {"x": p[0], "y": p[1], "z": p[2]},
+        "rotation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
+    })
+}
+
+fn xyz(v: &[f32]) -> Value {
+    json!({"x": v[0], "y": v[1], "z": v[2]})
+}
+
+/// Writes one episode; `finish` adds the metadata record and closes the file.
+pub struct EpisodeWriter<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    channels: BTreeMap<&'static str, u16>,
+    model: std::sync::Arc<RobotModel>,
+    /// Action index of each model joint.
+    joint_action: Vec<Option<usize>>,
+    sequence: u32,
+    dt: f32,
+    total: f64,
+}
+
+impl<W: Write + Seek> std::fmt::Debug for EpisodeWriter<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EpisodeWriter")
+            .field("sequence", &self.sequence)
+            .finish()
+    }
+}
+
+fn mcap_err(e: mcap::McapError) -> ExpertError {
+    ExpertError::BadFile {
+        path: "<mcap writer>".into(),
+        what: e.to_string(),
+    }
+}
+
+impl<W: Write + Seek> EpisodeWriter<W> {
+    /// Starts an episode file: schemas, channels, the URDF on `/robot_description` and the
+    /// URDF and `config` as attachments.
+    pub fn new(
+        out: W,
+        model: std::sync::Arc<RobotModel>,
+        urdf: &str,
+        config: &Value,
+        dt: f32,
+    ) -> Result<Self, ExpertError> {
+        let opts = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .library(concat!("tinydt ", env!("CARGO_PKG_VERSION")));
+        let mut writer = opts.create(out).map_err(mcap_err)?;
+        let mut channels = BTreeMap::new();
+        for (topic, name) in SCHEMAS {
+            let data = serde_json::to_vec(&schema(name)).unwrap_or_default();
+            let sid = writer
+                .add_schema(name, "jsonschema", &data)
+                .map_err(mcap_err)?;
+            let cid = writer
+                .add_channel(sid, topic, "json", &BTreeMap::new())
+                .map_err(mcap_err)?;
+            channels.insert(topic, cid);
+        }
+        let joint_action = model
+            .joints
+            .iter()
+            .map(|j| BITTLE_JOINTS.iter().position(|n| *n == j.name))
+            .collect();
+        let mut w = EpisodeWriter {
+            writer,
+            channels,
+            model,
+            joint_action,
+            sequence: 0,
+            dt,
+            total: 0.0,
+        };
+        w.message("/robot_description", 0, &json!({ "data": urdf }))?;
+        for (name, media, data) in [
+            ("robot.urdf", "application/xml", urdf.as_bytes().to_vec()),
+            (
+                "config.json",
+                "application/json",
+                serde_json::to_vec_pretty(config).unwrap_or_default(),
+            ),
+        ] {
+            w.writer
+                .attach(&mcap::Attachment {
+                    log_time: 0,
+                    create_time: 0,
+                    name: name.into(),
+                    media_type: media.into(),
+                    data: std::borrow::Cow::Owned(data),
+                })
+                .map_err(mcap_err)?;
+        }
+        Ok(w)
+    }
+
+    fn message(&mut self, topic: &str, t_ns: u64, value: &Value) -> Result<(), ExpertError> {
+        let data = serde_json::to_vec(value).map_err(|e| ExpertError::BadFile {
+            path: topic.into(),
+            what: e.to_string(),
+        })?;
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channels[topic],
+            sequence: self.sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        self.sequence += 1;
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(mcap_err)
+    }
+
+    /// Writes control step `record` with the ground truth `info` observed when its state was.
+    pub fn write_step(&mut self, record: &StepRecord, info: &StepInfo) -> Result<(), ExpertError> {
+        let finite = record
+            .state
+            .iter()
+            .chain(&record.action)
+            .all(|v| v.is_finite())
+            && record.reward.is_finite();
+        if !finite {
+            return Err(ExpertError::BadFile {
+                path: "<episode>".into(),
+                what: format!("step {}: NaN or infinity in the record", record.step),
+            });
+        }
+        let t_ns = (record.step as f64 * self.dt as f64 * 1e9).round() as u64;
+        let mut frames = vec![frame(
+            t_ns,
+            "world",
+            &self.model.bodies[0].name,
+            info.base_position,
+            info.base_orientation,
+        )];
+        for (j, joint) in self.model.joints.iter().enumerate() {
+            let q = self.joint_action[j].map_or(0.0, |i| info.joint_positions[i]);
+            let (s, c) = (0.5 * q).sin_cos();
+            let a = joint.axis;
+            let motion = [a.x * s, a.y * s, a.z * s, c];
+            let r = joint.origin.rotation;
+            let rot = quat_mul([r.x, r.y, r.z, r.w], motion);
+            let t = joint.origin.translation;
+            frames.push(frame(
+                t_ns,
+                &self.model.bodies[joint.parent].name,
+                &self.model.bodies[joint.child].name,
+                [t.x, t.y, t.z],
+                rot,
+            ));
+        }
+        self.message("/tf", t_ns, &json!({ "transforms": frames }))?;
+        self.message(
+            "/dt/step",
+            t_ns,
+            &serde_json::to_value(record).unwrap_or(Value::Null),
+        )?;
+        let by_name = |v: &Action| -> Value {
+            BITTLE_JOINTS
+                .iter()
+                .zip(v)
+                .map(|(n, x)| (n.to_string(), json!(x)))
+                .collect::<serde_json::Map<_, _>>()
+                .into()
+        };
+        let joints =
+            json!({"position": by_name(&info.joint_positions), "target": by_name(&record.action)});
+        self.message("/bittle/joints", t_ns, &joints)?;
+        let s = &record.state;
+        let imu = json!({"linear_velocity": xyz(&s[8..11]), "angular_velocity": xyz(&s[11..14]), "linear_acceleration": xyz(&s[14..17])});
+        self.message("/bittle/imu", t_ns, &imu)?;
+        self.total += record.reward as f64;
+        self.message(
+            "/bittle/reward",
+            t_ns,
+            &json!({"reward": record.reward, "return": self.total}),
+        )
+    }
+
+    /// Adds the `episode` metadata record, writes the summary and returns the output.
+    pub fn finish(mut self, meta: &EpisodeMeta) -> Result<W, ExpertError> {
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "episode".into(),
+                metadata: meta.to_map(),
+            })
+            .map_err(mcap_err)?;
+        self.writer.finish().map_err(mcap_err)?;
+        Ok(self.writer.into_inner())
+    }
+}
+
+fn bad(path: &str, what: impl Into<String>) -> ExpertError {
+    ExpertError::BadFile {
+        path: path.to_string(),
+        what: what.into(),
+    }
+}
+
+/// Reads an episode file's bytes (`path` names it in errors), validating every record: the
+/// chunk and attachment CRCs, the schemas, every training record's fields and order, and the
+/// metadata against the records.
+pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError> {
+    if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
+        return Err(bad(path, "not an MCAP file"));
+    }
+    let stream =
+        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::ValidateChunkCrcs.into())
+            .map_err(|e| bad(path, e.to_string()))?;
+    let mut records: Vec<StepRecord> = Vec::new();
+    let mut last_time = 0u64;
+    for message in stream {
+        let m = message.map_err(|e| bad(path, e.to_string()))?;
+        if m.log_time < last_time {
+            return Err(bad(path, "messages out of time order"));
+        }
+        last_time = m.log_time;
+        if m.channel.topic != "/dt/step" {
+            continue;
+        }
+        let schema = m.channel.schema.as_ref().map(|s| s.name.as_str());
+        if schema != Some("tinydt.Step") || m.channel.message_encoding != "json" {
+            return Err(bad(
+                path,
+                "/dt/step is not tinydt.Step JSON: a foreign file",
+            ));
+        }
+        let r: StepRecord = serde_json::from_slice(&m.data)
+            .map_err(|e| bad(path, format!("record {}: {e}", records.len())))?;
+        if r.step != records.len() {
+            return Err(bad(
+                path,
+                format!("record {} has step {}", records.len(), r.step),
+            ));
+        }
+        let finite = r.state.iter().chain(&r.action).all(|v| v.is_finite()) && r.reward.is_finite();
+        if !finite {
+            return Err(bad(path, format!("record {}: NaN or infinity", r.step)));
+        }
+        records.push(r);
+    }
+    let mut meta = None;
+    for record in mcap::read::LinearReader::new(bytes).map_err(|e| bad(path, e.to_string()))? {
+        match record.map_err(|e| bad(path, e.to_string()))? {
+            mcap::records::Record::Metadata(m) if m.name == "episode" => {
+                meta = Some(EpisodeMeta::from_map(&m.metadata).map_err(|e| bad(path, e))?);
+            }
+            _ => {}
+        }
+    }
+    let meta =
+        meta.ok_or_else(|| bad(path, "no `episode` metadata record: not a tinydt episode"))?;
+    if meta.length != records.len() {
+        return Err(bad(
+            path,
+            format!(
+                "metadata says {} steps, the file holds {}",
+                meta.length,
+                records.len()
+            ),
+        ));
+    }
+    let total: f64 = records.iter().map(|r| r.reward as f64).sum();
+    if (total - meta.episode_return).abs() > 1e-6 * meta.episode_return.abs().max(1.0) {
+        return Err(bad(
+            path,
+            format!(
+                "rewards sum to {total}, metadata says {}",
+                meta.episode_return
+            ),
+        ));
+    }
+    Ok(Trajectory {
+        meta,
+        states: records.iter().map(|r| r.state).collect(),
+        actions: records.iter().map(|r| r.action).collect(),
+        rewards: records.iter().map(|r| r.reward).collect(),
+    })
+}
+
+/// Reads an episode file.
+pub fn read_episode_file(path: &Path) -> Result<Trajectory, ExpertError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| ExpertError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    read_episode(&bytes, &name)
+}
+
+/// What to do with a bad file in a dataset directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OnBadFile {
+    /// Report it and go on.
+    Skip,
+    /// Stop with its error.
+    Refuse,
+}
+
+/// The episode files of `dir` (`*.mcap`, sorted by name), read one at a time: a streaming
+/// iterator of trajectories. With [`OnBadFile::Skip`] a bad file is passed to `on_skip` and
+/// left out; with [`OnBadFile::Refuse`] it ends the iteration with its error.
+pub fn episodes_in(
+    dir: &Path,
+    on_bad: OnBadFile,
+    mut on_skip: impl FnMut(&ExpertError),
+) -> Result<impl Iterator<Item = Result<Trajectory, ExpertError>>, ExpertError> {
+    let name = dir.display().to_string();
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .map_err(|source| ExpertError::Io {
+            path: name.clone(),
+            source,
+        })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().and_then(|e| e.to_str()) == Some("mcap"))
+        .collect();
+    files.sort();
+    let mut failed = false;
+    Ok(files.into_iter().filter_map(move |p| {
+        if failed {
+            return None;
+        }
+        match read_episode_file(&p) {
+            Ok(t) => Some(Ok(t)),
+            Err(e) if on_bad == OnBadFile::Skip => {
+                on_skip(&e);
+                None
+            }
+            Err(e) => {
+                failed = true;
+                Some(Err(e))
+            }
+        }
+    }))
+}
