@@ -297,8 +297,9 @@ pub struct InspectArgs {
 pub fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
     match args.file.extension().and_then(|e| e.to_str()) {
         Some("tdt") => {}
+        Some("mcap") => return inspect_mcap(args),
         _ => bail!(
-            "{}: inspect reads .tdt blobs (MCAP episodes come with the expert-gaits work)",
+            "{}: inspect reads .tdt blobs and .mcap episodes",
             args.file.display()
         ),
     }
@@ -350,5 +351,60 @@ pub fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
         "inference scratch: {} bytes; a Policy (scratch and its K-step window): {} bytes",
         v["scratch_bytes"], v["policy_memory_bytes"]
     );
+    Ok(())
+}
+
+/// `tinydt inspect EPISODE.mcap`: topics, message counts, duration, and the episode's facts.
+fn inspect_mcap(args: &InspectArgs) -> anyhow::Result<()> {
+    let name = args.file.display().to_string();
+    let bytes = std::fs::read(&args.file).with_context(|| format!("{name}: cannot read"))?;
+    let t = dt_expert::read_episode(&bytes, &name)?;
+    let summary = mcap::Summary::read(&bytes)
+        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?
+        .ok_or_else(|| anyhow::anyhow!("{name}: no summary section"))?;
+    let stats = summary.stats.clone().unwrap_or_default();
+    let mut topics: Vec<Value> = summary
+        .channels
+        .values()
+        .map(|c| {
+            json!({
+                "topic": c.topic,
+                "schema": c.schema.as_ref().map(|s| s.name.clone()),
+                "messages": stats.channel_message_counts.get(&c.id).copied().unwrap_or(0),
+            })
+        })
+        .collect();
+    topics.sort_by(|a, b| a["topic"].as_str().cmp(&b["topic"].as_str()));
+    let duration = (stats
+        .message_end_time
+        .saturating_sub(stats.message_start_time)) as f64
+        / 1e9;
+    let m = &t.meta;
+    let v = json!({
+        "file": name, "topics": topics, "messages": stats.message_count, "duration_s": duration,
+        "attachments": stats.attachment_count, "gait": m.gait, "velocity": m.velocity,
+        "action_noise": m.action_noise, "return": m.episode_return, "length": m.length,
+        "fell": m.fell, "forward_speed": m.forward_speed, "seed": m.seed,
+    });
+    if args.json {
+        println!("{v}");
+        return Ok(());
+    }
+    println!(
+        "{name}: episode {} (seed {}), {} steps over {duration:.2} s, {} messages",
+        m.index, m.seed, m.length, stats.message_count
+    );
+    println!(
+        "gait {} at {:.3} m/s commanded, action noise {:.3} rad: return {:.2}, forward speed {:.3} m/s{}",
+        m.gait, m.velocity, m.action_noise, m.episode_return, m.forward_speed, if m.fell { ", fell" } else { "" }
+    );
+    for topic in &topics {
+        println!(
+            "  {:<20} {:<26} {:>6}",
+            topic["topic"].as_str().unwrap_or(""),
+            topic["schema"].as_str().unwrap_or(""),
+            topic["messages"]
+        );
+    }
     Ok(())
 }

@@ -15,10 +15,17 @@ use crate::robot_args::RobotArgs;
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// The policy: `stand` (hold the balance pose), `trot` (open-loop trot, period 0.5 s),
+    /// `expert` (the inverse-kinematics expert, see --gait and --velocity),
     /// a `.tdt` blob (run by dt-runtime, the deployable path) or a `.safetensors` checkpoint
     /// (run by candle).
     #[arg(long, value_name = "NAME|FILE")]
     pub policy: String,
+    /// The expert's gait (walk, trot, pace, bound, pronk, gallop).
+    #[arg(long, default_value = "trot")]
+    pub gait: String,
+    /// The expert's commanded forward speed (m/s).
+    #[arg(long, default_value_t = 0.2)]
+    pub velocity: f32,
     /// Return the model is conditioned on (models only): decremented by each reward.
     #[arg(long, value_name = "R")]
     pub target_return: Option<f32>,
@@ -62,6 +69,25 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let results = match &source {
         PolicySource::Builtin(name) if name == "stand" => {
             evaluate(&model, &env_config, config, |_| Stand, &on_done)
+        }
+        PolicySource::Builtin(name) if name == "expert" => {
+            let gait = dt_expert::GaitKind::parse(&args.gait)?.gait();
+            let make = |i: usize| dt_expert::Command {
+                gait,
+                velocity: args.velocity,
+                action_noise: 0.0,
+                seed: i as u64,
+            };
+            let experts = (0..args.episodes as usize)
+                .map(|i| dt_expert::Expert::new(&model, make(i)))
+                .collect::<Result<Vec<_>, _>>()?;
+            evaluate(
+                &model,
+                &env_config,
+                config,
+                |i| experts[i].clone(),
+                &on_done,
+            )
         }
         PolicySource::Builtin(_) => {
             evaluate(&model, &env_config, config, |_| Trot::default(), &on_done)

@@ -3,6 +3,7 @@
 mod bench;
 mod bench_runtime;
 mod blob_cmds;
+mod collect;
 mod eval;
 mod model_policy;
 mod predict;
@@ -26,9 +27,12 @@ enum Command {
     /// Measure speed (physics steps per second, runtime µs per action, ...).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Run the experts in randomised environments and write demonstrations as MCAP.
+    Collect(collect::CollectArgs),
     /// Quantize a checkpoint into a .tdt blob for dt-runtime and print its size.
     Compress(blob_cmds::CompressArgs),
-    /// Describe a .tdt blob: config, every tensor's encoding and size, totals.
+    /// Describe a .tdt blob (config, tensors, sizes) or an .mcap episode (topics, counts,
+    /// duration, return, gait).
     Inspect(blob_cmds::InspectArgs),
     /// Print the action a model (.safetensors or .tdt) takes for a context file.
     Predict(predict::PredictArgs),
@@ -39,6 +43,7 @@ fn main() {
     let result = match cli.command {
         Command::Eval(args) => eval::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
+        Command::Collect(args) => collect::run(&args),
         Command::Compress(args) => blob_cmds::compress(&args),
         Command::Inspect(args) => blob_cmds::inspect(&args),
         Command::Predict(args) => predict::run(&args),

@@ -19,10 +19,10 @@ pub enum PolicySource {
 }
 
 impl PolicySource {
-    /// `stand`, `trot`, `FILE.tdt` or `FILE.safetensors`.
+    /// `stand`, `trot`, `expert`, `FILE.tdt` or `FILE.safetensors`.
     pub fn parse(s: &str) -> anyhow::Result<PolicySource> {
         match s {
-            "stand" | "trot" => return Ok(PolicySource::Builtin(s.to_string())),
+            "stand" | "trot" | "expert" => return Ok(PolicySource::Builtin(s.to_string())),
             _ => {}
         }
         let path = PathBuf::from(s);
@@ -30,7 +30,7 @@ impl PolicySource {
             Some("tdt") => Ok(PolicySource::Blob(path)),
             Some("safetensors") => Ok(PolicySource::Checkpoint(path)),
             _ => bail!(
-                "--policy {s}: expected stand, trot, a .tdt blob or a .safetensors checkpoint"
+                "--policy {s}: expected stand, trot, expert, a .tdt blob or a .safetensors checkpoint"
             ),
         }
     }

@@ -64,6 +64,15 @@ impl RobotArgs {
     }
 
     /// Loads the model and checks an environment can be built on it.
+    /// The URDF text of the robot (the file given, or the bundled Bittle).
+    pub fn urdf_text(&self) -> anyhow::Result<String> {
+        match &self.urdf {
+            Some(path) => std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read", path.display())),
+            None => Ok(dt_sim::BITTLE_URDF.to_string()),
+        }
+    }
+
     pub fn load(&self) -> anyhow::Result<(Arc<RobotModel>, EnvConfig)> {
         let model = self.model()?;
         let config = self.env_config();

@@ -16,6 +16,7 @@
 //! chosen in is the one observed at that time).
 
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 use std::io::{Seek, Write};
 use std::path::Path;
 
@@ -174,18 +175,43 @@ fn quat_mul(a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
     ]
 }
 
-fn frame(t_ns: u64, parent: &str, child: &str, p: [f32; 3], q: [f32; 4]) -> Value {
-    json!({
-        "timestamp": {"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000},
-        "parent_frame_id": parent,
-        "child_frame_id": child,
-        "translation": {"x": p[0], "y": p[1], "z": p[2]},
-        "rotation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
-    })
+/// One `foxglove.FrameTransform`; `parent` and `child` are already JSON strings.
+fn push_frame(
+    out: &mut String,
+    sec: u64,
+    nsec: u64,
+    parent: &str,
+    child: &str,
+    p: [f32; 3],
+    q: [f32; 4],
+) {
+    let _ = write!(
+        out,
+        "{{\"timestamp\":{{\"sec\":{sec},\"nsec\":{nsec}}},\"parent_frame_id\":{parent},\"child_frame_id\":{child},\"translation\":{{\"x\":{},\"y\":{},\"z\":{}}},\"rotation\":{{\"x\":{},\"y\":{},\"z\":{},\"w\":{}}}}}",
+        p[0], p[1], p[2], q[0], q[1], q[2], q[3]
+    );
 }
 
-fn xyz(v: &[f32]) -> Value {
-    json!({"x": v[0], "y": v[1], "z": v[2]})
+fn push_array(out: &mut String, v: &[f32]) {
+    out.push('[');
+    for (i, x) in v.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "{x}");
+    }
+    out.push(']');
+}
+
+fn push_named(out: &mut String, v: &Action) {
+    out.push('{');
+    for (i, (n, x)) in BITTLE_JOINTS.iter().zip(v).enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "\"{n}\":{x}");
+    }
+    out.push('}');
 }
 
 /// Writes one episode; `finish` adds the metadata record and closes the file.
@@ -195,6 +221,9 @@ pub struct EpisodeWriter<W: Write + Seek> {
     model: std::sync::Arc<RobotModel>,
     /// Action index of each model joint.
     joint_action: Vec<Option<usize>>,
+    /// Body names as JSON strings (escaped once).
+    frame_names: Vec<String>,
+    buffer: String,
     sequence: u32,
     dt: f32,
     total: f64,
@@ -226,7 +255,8 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         dt: f32,
     ) -> Result<Self, ExpertError> {
         let opts = mcap::WriteOptions::new()
-            .compression(None)
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(3)
             .profile("")
             .library(concat!("tinydt ", env!("CARGO_PKG_VERSION")));
         let mut writer = opts.create(out).map_err(mcap_err)?;
@@ -246,11 +276,18 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             .iter()
             .map(|j| BITTLE_JOINTS.iter().position(|n| *n == j.name))
             .collect();
+        let frame_names = model
+            .bodies
+            .iter()
+            .map(|b| serde_json::to_string(&b.name).unwrap_or_else(|_| "\"?\"".into()))
+            .collect();
         let mut w = EpisodeWriter {
             writer,
             channels,
             model,
             joint_action,
+            frame_names,
+            buffer: String::new(),
             sequence: 0,
             dt,
             total: 0.0,
@@ -278,10 +315,14 @@ impl<W: Write + Seek> EpisodeWriter<W> {
     }
 
     fn message(&mut self, topic: &str, t_ns: u64, value: &Value) -> Result<(), ExpertError> {
-        let data = serde_json::to_vec(value).map_err(|e| ExpertError::BadFile {
+        let data = serde_json::to_string(value).map_err(|e| ExpertError::BadFile {
             path: topic.into(),
             what: e.to_string(),
         })?;
+        self.message_raw(topic, t_ns, &data)
+    }
+
+    fn message_raw(&mut self, topic: &str, t_ns: u64, data: &str) -> Result<(), ExpertError> {
         let header = mcap::records::MessageHeader {
             channel_id: self.channels[topic],
             sequence: self.sequence,
@@ -290,7 +331,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         };
         self.sequence += 1;
         self.writer
-            .write_to_known_channel(&header, &data)
+            .write_to_known_channel(&header, data.as_bytes())
             .map_err(mcap_err)
     }
 
@@ -309,55 +350,85 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             });
         }
         let t_ns = (record.step as f64 * self.dt as f64 * 1e9).round() as u64;
-        let mut frames = vec![frame(
-            t_ns,
-            "world",
-            &self.model.bodies[0].name,
+        let truth = info
+            .base_position
+            .iter()
+            .chain(&info.base_orientation)
+            .chain(&info.joint_positions);
+        if !truth.into_iter().all(|v| v.is_finite()) {
+            return Err(ExpertError::BadFile {
+                path: "<episode>".into(),
+                what: format!("step {}: NaN or infinity in the robot's pose", record.step),
+            });
+        }
+        // Messages are formatted straight into one buffer (no JSON trees): this runs 5000
+        // times an episode. Rust prints floats in their shortest exact form.
+        let (sec, nsec) = (t_ns / 1_000_000_000, t_ns % 1_000_000_000);
+        let mut out = std::mem::take(&mut self.buffer);
+        out.clear();
+        out.push_str("{\"transforms\":[");
+        let base = &self.frame_names[0];
+        push_frame(
+            &mut out,
+            sec,
+            nsec,
+            "\"world\"",
+            base,
             info.base_position,
             info.base_orientation,
-        )];
+        );
         for (j, joint) in self.model.joints.iter().enumerate() {
             let q = self.joint_action[j].map_or(0.0, |i| info.joint_positions[i]);
             let (s, c) = (0.5 * q).sin_cos();
             let a = joint.axis;
-            let motion = [a.x * s, a.y * s, a.z * s, c];
             let r = joint.origin.rotation;
-            let rot = quat_mul([r.x, r.y, r.z, r.w], motion);
+            let rot = quat_mul([r.x, r.y, r.z, r.w], [a.x * s, a.y * s, a.z * s, c]);
             let t = joint.origin.translation;
-            frames.push(frame(
-                t_ns,
-                &self.model.bodies[joint.parent].name,
-                &self.model.bodies[joint.child].name,
-                [t.x, t.y, t.z],
-                rot,
-            ));
+            out.push(',');
+            let (parent, child) = (
+                &self.frame_names[joint.parent],
+                &self.frame_names[joint.child],
+            );
+            push_frame(&mut out, sec, nsec, parent, child, [t.x, t.y, t.z], rot);
         }
-        self.message("/tf", t_ns, &json!({ "transforms": frames }))?;
-        self.message(
-            "/dt/step",
-            t_ns,
-            &serde_json::to_value(record).unwrap_or(Value::Null),
-        )?;
-        let by_name = |v: &Action| -> Value {
-            BITTLE_JOINTS
-                .iter()
-                .zip(v)
-                .map(|(n, x)| (n.to_string(), json!(x)))
-                .collect::<serde_json::Map<_, _>>()
-                .into()
-        };
-        let joints =
-            json!({"position": by_name(&info.joint_positions), "target": by_name(&record.action)});
-        self.message("/bittle/joints", t_ns, &joints)?;
-        let s = &record.state;
-        let imu = json!({"linear_velocity": xyz(&s[8..11]), "angular_velocity": xyz(&s[11..14]), "linear_acceleration": xyz(&s[14..17])});
-        self.message("/bittle/imu", t_ns, &imu)?;
+        out.push_str("]}");
+        self.message_raw("/tf", t_ns, &out)?;
+
+        out.clear();
+        let _ = write!(out, "{{\"step\":{},\"state\":", record.step);
+        push_array(&mut out, &record.state);
+        out.push_str(",\"action\":");
+        push_array(&mut out, &record.action);
+        let _ = write!(out, ",\"reward\":{}}}", record.reward);
+        self.message_raw("/dt/step", t_ns, &out)?;
+
+        out.clear();
+        out.push_str("{\"position\":");
+        push_named(&mut out, &info.joint_positions);
+        out.push_str(",\"target\":");
+        push_named(&mut out, &record.action);
+        out.push('}');
+        self.message_raw("/bittle/joints", t_ns, &out)?;
+
+        let st = &record.state;
+        out.clear();
+        let _ = write!(
+            out,
+            "{{\"linear_velocity\":{{\"x\":{},\"y\":{},\"z\":{}}},\"angular_velocity\":{{\"x\":{},\"y\":{},\"z\":{}}},\"linear_acceleration\":{{\"x\":{},\"y\":{},\"z\":{}}}}}",
+            st[8], st[9], st[10], st[11], st[12], st[13], st[14], st[15], st[16]
+        );
+        self.message_raw("/bittle/imu", t_ns, &out)?;
+
         self.total += record.reward as f64;
-        self.message(
-            "/bittle/reward",
-            t_ns,
-            &json!({"reward": record.reward, "return": self.total}),
-        )
+        out.clear();
+        let _ = write!(
+            out,
+            "{{\"reward\":{},\"return\":{}}}",
+            record.reward, self.total
+        );
+        self.message_raw("/bittle/reward", t_ns, &out)?;
+        self.buffer = out;
+        Ok(())
     }
 
     /// Adds the `episode` metadata record, writes the summary and returns the output.
@@ -373,6 +444,39 @@ impl<W: Write + Seek> EpisodeWriter<W> {
     }
 }
 
+/// Largest uncompressed chunk a reader accepts (the writer's chunks are far smaller).
+const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// Decompresses a chunk within its stated size (bounded) and checks its CRC.
+fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<(), String> {
+    let limit = (64 * data.len() as u64 + 4096).min(MAX_CHUNK_BYTES);
+    if header.uncompressed_size > limit {
+        return Err(format!(
+            "a chunk claims {} uncompressed bytes from {}: corrupted",
+            header.uncompressed_size,
+            data.len()
+        ));
+    }
+    let size = header.uncompressed_size as usize;
+    let plain = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, size)
+            .map_err(|e| format!("a chunk does not decompress: {e}"))?,
+        other => return Err(format!("chunk compression `{other}` is not supported")),
+    };
+    if plain.len() != size {
+        return Err(format!(
+            "a chunk holds {} bytes, its header says {size}",
+            plain.len()
+        ));
+    }
+    // tinydt always writes chunk CRCs: a zero one is a corrupted or foreign file.
+    if header.uncompressed_crc == 0 || crc32fast::hash(&plain) != header.uncompressed_crc {
+        return Err("chunk CRC mismatch: the file is corrupted".into());
+    }
+    Ok(())
+}
+
 fn bad(path: &str, what: impl Into<String>) -> ExpertError {
     ExpertError::BadFile {
         path: path.to_string(),
@@ -386,6 +490,22 @@ fn bad(path: &str, what: impl Into<String>) -> ExpertError {
 pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError> {
     if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
         return Err(bad(path, "not an MCAP file"));
+    }
+    // A first pass over the raw records: the episode metadata, and every chunk decompressed
+    // and checked against its CRC here, within a bound on its size, before mcap's reader sees
+    // it (that reader trusts the record lengths inside a chunk and would allocate whatever
+    // a corrupted one claims).
+    let mut meta = None;
+    for record in mcap::read::LinearReader::new(bytes).map_err(|e| bad(path, e.to_string()))? {
+        match record.map_err(|e| bad(path, e.to_string()))? {
+            mcap::records::Record::Metadata(m) if m.name == "episode" => {
+                meta = Some(EpisodeMeta::from_map(&m.metadata).map_err(|e| bad(path, e))?);
+            }
+            mcap::records::Record::Chunk { header, data } => {
+                check_chunk(&header, &data).map_err(|what| bad(path, what))?
+            }
+            _ => {}
+        }
     }
     let stream =
         mcap::MessageStream::new_with_options(bytes, mcap::read::Options::ValidateChunkCrcs.into())
@@ -421,15 +541,6 @@ pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError>
             return Err(bad(path, format!("record {}: NaN or infinity", r.step)));
         }
         records.push(r);
-    }
-    let mut meta = None;
-    for record in mcap::read::LinearReader::new(bytes).map_err(|e| bad(path, e.to_string()))? {
-        match record.map_err(|e| bad(path, e.to_string()))? {
-            mcap::records::Record::Metadata(m) if m.name == "episode" => {
-                meta = Some(EpisodeMeta::from_map(&m.metadata).map_err(|e| bad(path, e))?);
-            }
-            _ => {}
-        }
     }
     let meta =
         meta.ok_or_else(|| bad(path, "no `episode` metadata record: not a tinydt episode"))?;

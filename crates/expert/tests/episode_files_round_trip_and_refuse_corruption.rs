@@ -138,6 +138,16 @@ fn truncated_corrupted_and_foreign_files_are_refused_by_name() {
         }
     }
     assert!(refused > 10);
+    // Anywhere in the file: a flipped byte is refused, or (outside what the reader uses, the
+    // summary's statistics say) the episode reads back unchanged; never wrong data, never a crash.
+    let original = read_episode(&bytes, "good.mcap").unwrap();
+    for at in (8..bytes.len()).step_by(97) {
+        let mut b = bytes.clone();
+        b[at] ^= 0x01;
+        if let Ok(t) = read_episode(&b, "any.mcap") {
+            assert_eq!(t, original, "byte {at}");
+        }
+    }
     assert!(read_episode(b"PK\x03\x04 not mcap at all", "foreign.mcap")
         .unwrap_err()
         .to_string()
