@@ -5,6 +5,7 @@ mod bench_runtime;
 mod blob_cmds;
 mod collect;
 mod eval;
+mod gaits;
 mod model_policy;
 mod predict;
 mod robot_args;
@@ -27,6 +28,8 @@ enum Command {
     /// Measure speed (physics steps per second, runtime µs per action, ...).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Score the six candidate gaits on randomised episodes and keep the best two.
+    Gaits(gaits::GaitsArgs),
     /// Run the experts in randomised environments and write demonstrations as MCAP.
     Collect(collect::CollectArgs),
     /// Quantize a checkpoint into a .tdt blob for dt-runtime and print its size.
@@ -44,6 +47,7 @@ fn main() {
         Command::Eval(args) => eval::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
         Command::Collect(args) => collect::run(&args),
+        Command::Gaits(args) => gaits::run(&args),
         Command::Compress(args) => blob_cmds::compress(&args),
         Command::Inspect(args) => blob_cmds::inspect(&args),
         Command::Predict(args) => predict::run(&args),

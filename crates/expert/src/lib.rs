@@ -7,6 +7,7 @@ mod error;
 pub mod expert;
 pub mod gait;
 pub mod kinematics;
+pub mod selection;
 
 pub use collect::{collect, collect_episode, episode_file_name, CollectConfig};
 pub use episode_file::{
@@ -17,3 +18,4 @@ pub use error::ExpertError;
 pub use expert::{Command, Expert};
 pub use gait::{Gait, GaitKind};
 pub use kinematics::{bittle_legs, Leg, LegSolution};
+pub use selection::{select, GaitScore};

@@ -1,0 +1,162 @@
+//! Choosing the experts: every candidate gait over randomised episodes, scored on stability,
+//! reward, forward progress and similarity to Bittle's own gaits.
+
+use std::sync::Arc;
+
+use dt_sim::{episode_seed, run_episode, Env, EnvConfig, RobotModel};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::error::ExpertError;
+use crate::expert::{Command, Expert};
+use crate::gait::{Gait, GaitKind};
+
+/// Bittle's stock gaits as `bittle-facts.md` measures them: (stroke m, lift m, period s).
+pub const BITTLE_TROT: [f32; 3] = [0.063, 0.008, 0.6];
+/// Bittle's stock walk.
+pub const BITTLE_WALK: [f32; 3] = [0.075, 0.009, 1.45];
+
+/// How a candidate did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GaitScore {
+    /// The gait.
+    pub gait: GaitKind,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Fraction that fell.
+    pub fall_rate: f64,
+    /// Mean over episodes of the variance of roll plus that of pitch (rad²).
+    pub roll_pitch_variance: f64,
+    /// Mean return.
+    pub mean_return: f64,
+    /// Mean forward speed (m/s).
+    pub forward_speed: f64,
+    /// Stride the command maps to (m).
+    pub stride: f32,
+    /// 0–1: closeness of stroke, lift and period to the nearest of Bittle's stock gaits, halved
+    /// for gaits Bittle's firmware does not have (pace, pronk).
+    pub similarity: f64,
+    /// The combined score (see [`select`]).
+    pub score: f64,
+    /// Among the kept experts.
+    pub selected: bool,
+}
+
+fn similarity(gait: &Gait, stride: f32) -> f64 {
+    let ours = [stride, gait.step_height, gait.period];
+    let closeness = |r: [f32; 3]| {
+        let d: f32 = (0..3).map(|i| ((ours[i] - r[i]) / r[i]).abs()).sum::<f32>() / 3.0;
+        (1.0 - d).max(0.0) as f64
+    };
+    let best = closeness(BITTLE_TROT).max(closeness(BITTLE_WALK));
+    let stock = !matches!(gait.kind, GaitKind::Pace | GaitKind::Pronk);
+    if stock {
+        best
+    } else {
+        0.5 * best
+    }
+}
+
+fn roll_pitch(q: [f32; 4]) -> (f64, f64) {
+    let [x, y, z, w] = q.map(|v| v as f64);
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    (roll, pitch)
+}
+
+fn variance(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64
+}
+
+/// Runs every candidate at `velocity` (m/s) for `episodes` randomised episodes each and scores
+/// them: `score = 0.4·stability + 0.3·reward + 0.3·similarity`, where stability is
+/// `(1 − fall_rate) / (1 + var/0.01)`, reward the mean return over the best candidate's, and a
+/// candidate slower than 0.03 m/s forward gets a fifth of its score (it does not walk). The
+/// best `keep` are marked selected. Results are sorted best first.
+pub fn select(
+    model: &Arc<RobotModel>,
+    env_config: &EnvConfig,
+    velocity: f32,
+    episodes: usize,
+    seed: u64,
+    threads: usize,
+    keep: usize,
+) -> Result<Vec<GaitScore>, ExpertError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| ExpertError::Command(format!("cannot start {threads} threads: {e}")))?;
+    let jobs: Vec<(GaitKind, usize)> = GaitKind::ALL
+        .iter()
+        .flat_map(|g| (0..episodes).map(move |i| (*g, i)))
+        .collect();
+    type Outcome = (GaitKind, bool, f64, f64, f64, f32);
+    let outcomes: Vec<Result<Outcome, ExpertError>> = pool.install(|| {
+        jobs.par_iter()
+            .map_init(
+                || Env::new(model.clone(), env_config.clone()),
+                |env, &(gait, i)| {
+                    let env = env
+                        .as_mut()
+                        .map_err(|e| ExpertError::Command(e.to_string()))?;
+                    let seed = episode_seed(seed, i as u64);
+                    let command = Command {
+                        gait: gait.gait(),
+                        velocity,
+                        action_noise: 0.0,
+                        seed,
+                    };
+                    let mut expert = Expert::new(model, command)?;
+                    let stride = expert.stride();
+                    let (mut rolls, mut pitches) = (Vec::new(), Vec::new());
+                    let r = run_episode(env, &mut expert, i, seed, &mut |_, t| {
+                        let (roll, pitch) = roll_pitch(t.step.info.base_orientation);
+                        rolls.push(roll);
+                        pitches.push(pitch);
+                    })?;
+                    let var = variance(&rolls) + variance(&pitches);
+                    Ok((gait, r.fell, var, r.episode_return, r.forward_speed, stride))
+                },
+            )
+            .collect()
+    });
+    let outcomes = outcomes.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let mut scores: Vec<GaitScore> = GaitKind::ALL
+        .iter()
+        .map(|&g| {
+            let mine: Vec<_> = outcomes.iter().filter(|o| o.0 == g).collect();
+            let n = mine.len().max(1) as f64;
+            let stride = mine.first().map_or(0.0, |o| o.5);
+            GaitScore {
+                gait: g,
+                episodes: mine.len(),
+                fall_rate: mine.iter().filter(|o| o.1).count() as f64 / n,
+                roll_pitch_variance: mine.iter().map(|o| o.2).sum::<f64>() / n,
+                mean_return: mine.iter().map(|o| o.3).sum::<f64>() / n,
+                forward_speed: mine.iter().map(|o| o.4).sum::<f64>() / n,
+                stride,
+                similarity: similarity(&g.gait(), stride),
+                score: 0.0,
+                selected: false,
+            }
+        })
+        .collect();
+    let best_return = scores.iter().map(|s| s.mean_return).fold(1e-9, f64::max);
+    for s in scores.iter_mut() {
+        let stability = (1.0 - s.fall_rate) / (1.0 + s.roll_pitch_variance / 0.01);
+        let mut score = 0.4 * stability + 0.3 * (s.mean_return / best_return) + 0.3 * s.similarity;
+        if s.forward_speed < 0.03 {
+            score *= 0.2;
+        }
+        s.score = score;
+    }
+    scores.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.gait.cmp(&b.gait)));
+    for s in scores.iter_mut().take(keep) {
+        s.selected = true;
+    }
+    Ok(scores)
+}
