@@ -204,49 +204,45 @@ fn linear(
     }
 }
 
-/// LayerNorm of `x` (one row) into `out`, with the weight and bias tensors (`[1, n]`).
-fn layer_norm(
+/// Decodes a LayerNorm's weight and bias (`[1, n]` each) into `buf` (≥ 2n values).
+fn ln_params<'b>(
     kernel: Kernel,
-    x: &[f32],
     w: &Tensor<'_>,
     b: &Tensor<'_>,
-    eps: f32,
-    out: &mut [f32],
-) {
+    buf: &'b mut [f32],
+) -> (&'b [f32], &'b [f32]) {
+    let n = w.cols();
+    let (wv, rest) = buf.split_at_mut(n);
+    w.decoder_with(kernel).decode(0, 0, wv);
+    b.decoder_with(kernel).decode(0, 0, &mut rest[..n]);
+    (wv, &rest[..n])
+}
+
+/// LayerNorm of `x` (one row) into `out` with decoded weight `w` and bias `b`.
+fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
     let n = x.len() as f32;
     let mean = x.iter().sum::<f32>() / n;
     let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
     let inv = 1.0 / libm::sqrtf(var + eps);
-    let (mut wd, mut bd) = (w.decoder_with(kernel), b.decoder_with(kernel));
-    let mut wc = [0.0f32; 32];
-    let mut bc = [0.0f32; 32];
-    for (start, chunk) in (0..x.len()).step_by(32).zip(out.chunks_mut(32)) {
-        let len = chunk.len();
-        wd.decode(0, start, &mut wc[..len]);
-        bd.decode(0, start, &mut bc[..len]);
-        for j in 0..len {
-            chunk[j] = (x[start + j] - mean) * inv * wc[j] + bc[j];
-        }
+    for (((o, v), w), b) in out.iter_mut().zip(x).zip(w).zip(b) {
+        *o = (v - mean) * inv * w + b;
     }
 }
 
 /// LayerNorm of rows `rows` of `x` into the same rows of `out` (stride: the norm's width).
 fn layer_norm_rows(
-    kernel: Kernel,
     x: &[f32],
     out: &mut [f32],
     rows: core::ops::Range<usize>,
-    w: &Tensor<'_>,
-    b: &Tensor<'_>,
+    ln: (&[f32], &[f32]),
     eps: f32,
 ) {
-    let h = w.cols();
+    let h = ln.0.len();
     for r in rows {
         layer_norm(
-            kernel,
             &x[r * h..(r + 1) * h],
-            w,
-            b,
+            ln.0,
+            ln.1,
             eps,
             &mut out[r * h..(r + 1) * h],
         );
@@ -485,10 +481,11 @@ impl Model<'_> {
             }
         }
         let (w, b) = (g(Global::EmbedLnWeight)?, g(Global::EmbedLnBias)?);
+        let (wv, bv) = ln_params(kernel, &w, &b, s.exec.wbuf);
         for r in 0..tokens {
             let row = &mut s.q[..h];
             row.copy_from_slice(&s.x[r * h..(r + 1) * h]);
-            layer_norm(kernel, row, &w, &b, c.ln_eps, &mut s.x[r * h..(r + 1) * h]);
+            layer_norm(row, wv, bv, c.ln_eps, &mut s.x[r * h..(r + 1) * h]);
         }
 
         for layer in 0..c.n_layer {
@@ -498,11 +495,11 @@ impl Model<'_> {
         // Final LayerNorm and the action head, on the last state token only.
         let last = tokens - 1;
         let (w, b) = (g(Global::FinalLnWeight)?, g(Global::FinalLnBias)?);
+        let (wv, bv) = ln_params(kernel, &w, &b, s.exec.wbuf);
         layer_norm(
-            kernel,
             &s.x[last * h..(last + 1) * h],
-            &w,
-            &b,
+            wv,
+            bv,
             c.ln_eps,
             &mut s.xn[..h],
         );
@@ -556,7 +553,8 @@ impl Model<'_> {
         // Attention: keys and values of every token, then queries a chunk at a time; each
         // chunk's output overwrites its own (already consumed) rows of xn.
         let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
-        layer_norm_rows(kernel, s.x, s.xn, 0..tokens, &ln_w, &ln_b, c.ln_eps);
+        let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
+        layer_norm_rows(s.x, s.xn, 0..tokens, ln, c.ln_eps);
         let (w, b) = (t(Part::AttnWeight)?, t(Part::AttnBias)?);
         linear(
             &mut s.exec,
@@ -639,7 +637,8 @@ impl Model<'_> {
 
         // MLP, a chunk of neurons at a time: x += act(ln_2(x) · Wfc) · Wproj.
         let (ln_w, ln_b) = (t(Part::Ln2Weight)?, t(Part::Ln2Bias)?);
-        layer_norm_rows(kernel, s.x, s.xn, first..tokens, &ln_w, &ln_b, c.ln_eps);
+        let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
+        layer_norm_rows(s.x, s.xn, first..tokens, ln, c.ln_eps);
         let (fc_w, fc_b) = (t(Part::FcWeight)?, t(Part::FcBias)?);
         let (pj_w, pj_b) = (t(Part::MlpProjWeight)?, t(Part::MlpProjBias)?);
         let mlp = shape.mlp;

@@ -2,7 +2,7 @@
 //!
 //! `#![no_std]`, no allocation on the inference path, no dependency but `libm` (so a host and
 //! a microcontroller compute the same transcendental functions), no `unsafe` outside the
-//! x86-64 SIMD kernel. A `.tdt` blob is parsed in place from `&[u8]` (an `include_bytes!`
+//! SIMD kernels (AVX2, NEON). A `.tdt` blob is parsed in place from `&[u8]` (an `include_bytes!`
 //! static works: nothing assumes alignment), and inference writes into caller-provided
 //! scratch:
 //!
