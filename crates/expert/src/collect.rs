@@ -111,9 +111,7 @@ pub fn collect_episode(
         EpisodeWriter::new(BufWriter::new(file), env.model().clone(), urdf, &config, dt)?;
     let mut failure = None;
     let mut step = 0usize;
-    env.reset(command.seed);
-    let mut info_before = *env.info();
-    let result = run_episode(env, &mut expert, index, command.seed, &mut |env, t| {
+    let result = run_episode(env, &mut expert, index, command.seed, &mut |_, t| {
         let record = StepRecord {
             step,
             state: *t.state,
@@ -121,11 +119,10 @@ pub fn collect_episode(
             reward: t.step.reward,
         };
         if failure.is_none() {
-            if let Err(e) = writer.write_step(&record, &info_before) {
+            if let Err(e) = writer.write_step(&record, t.before) {
                 failure = Some(e);
             }
         }
-        info_before = *env.info();
         step += 1;
     });
     let outcome = (|| {

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use crate::env::{Action, Env, EnvConfig, State, Step};
+use crate::env::{Action, Env, EnvConfig, State, Step, StepInfo};
 use crate::error::SimError;
 use crate::policy::{History, Policy, PolicyError};
 use crate::rng::episode_seed;
@@ -57,6 +57,8 @@ pub enum RolloutError {
 pub struct Transition<'a> {
     /// The state the action was chosen in.
     pub state: &'a State,
+    /// Ground truth when that state was observed (before the action).
+    pub before: &'a StepInfo,
     /// The action.
     pub action: &'a Action,
     /// What the step returned.
@@ -89,6 +91,7 @@ pub fn run_episode(
                 seed,
                 source,
             })?;
+        let before = *env.info();
         let step = env.step(&action).map_err(|source| RolloutError::Sim {
             index,
             seed,
@@ -100,6 +103,7 @@ pub fn run_episode(
             env,
             Transition {
                 state: &state,
+                before: &before,
                 action: &action,
                 step: &step,
             },
