@@ -107,7 +107,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             )
         }
     };
-    let model = Model::parse(&bytes)?;
+    let model = Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
     let c = *model.config();
     let k = c.context;
     // A full context (the worst case: every step of an episode after the first K).
@@ -119,7 +119,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         .collect();
     let returns: Vec<f32> = (0..k).map(|i| 200.0 - i as f32).collect();
     let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
-    let timesteps: Vec<u32> = (0..k as u32).map(|i| first + i).collect();
+    let timesteps: Vec<u32> = (0..k as u32)
+        .map(|i| (first + i).min(c.max_ep_len as u32 - 1))
+        .collect();
     let ctx = Context {
         states: &states,
         actions: &actions,

@@ -9,7 +9,7 @@ use dt_compress::{to_blob, ExportOptions, Targets};
 use dt_runtime::{Encoding, Granularity, Model, Policy, Scheme, Values};
 use serde_json::{json, Value};
 
-use crate::model_policy::{read_blob, read_checkpoint};
+use crate::model_policy::{parse_blob, read_blob, read_checkpoint};
 
 /// Which values share a scale.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -304,8 +304,7 @@ pub fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
         ),
     }
     let bytes = read_blob(&args.file)?;
-    let model =
-        Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", args.file.display()))?;
+    let model = parse_blob(&args.file, &bytes)?;
     let v = inspect_json(&args.file, &model);
     if args.json {
         println!("{v}");

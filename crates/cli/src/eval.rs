@@ -7,7 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 
 use crate::model_policy::{
-    check_sizes, read_blob, read_checkpoint, CandlePolicy, PolicySource, RuntimePolicy,
+    check_sizes, parse_blob, read_blob, read_checkpoint, CandlePolicy, PolicySource, RuntimePolicy,
 };
 use crate::robot_args::RobotArgs;
 
@@ -72,22 +72,16 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         }
         PolicySource::Builtin(name) if name == "expert" => {
             let gait = dt_expert::GaitKind::parse(&args.gait)?.gait();
-            let make = |i: usize| dt_expert::Command {
+            // No action noise, so every episode's expert is the same: built (legs, stride
+            // scan) once and cloned.
+            let command = dt_expert::Command {
                 gait,
                 velocity: args.velocity,
                 action_noise: 0.0,
-                seed: i as u64,
+                seed: 0,
             };
-            let experts = (0..args.episodes as usize)
-                .map(|i| dt_expert::Expert::new(&model, make(i)))
-                .collect::<Result<Vec<_>, _>>()?;
-            evaluate(
-                &model,
-                &env_config,
-                config,
-                |i| experts[i].clone(),
-                &on_done,
-            )
+            let expert = dt_expert::Expert::new(&model, command)?;
+            evaluate(&model, &env_config, config, |_| expert.clone(), &on_done)
         }
         PolicySource::Builtin(_) => {
             evaluate(&model, &env_config, config, |_| Trot::default(), &on_done)
@@ -95,8 +89,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         PolicySource::Blob(path) => {
             let target = target()?;
             let bytes = read_blob(path)?;
-            let blob = dt_runtime::Model::parse(&bytes)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let blob = parse_blob(path, &bytes)?;
             let c = blob.config();
             check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
             evaluate(

@@ -36,11 +36,14 @@ impl PolicySource {
     }
 }
 
-/// Reads and parses a blob, with the file named in any error.
+/// Reads a blob's bytes, with the file named in any error (parse them with [`parse_blob`]).
 pub fn read_blob(path: &Path) -> anyhow::Result<Vec<u8>> {
-    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    dt_runtime::Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    Ok(bytes)
+    std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))
+}
+
+/// Parses the bytes of the blob at `path`, naming the file in any error.
+pub fn parse_blob<'a>(path: &Path, bytes: &'a [u8]) -> anyhow::Result<dt_runtime::Model<'a>> {
+    dt_runtime::Model::parse(bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// Loads a checkpoint, with the file named in any error.

@@ -8,7 +8,7 @@ use dt_model::RawContext;
 use serde::Deserialize;
 use serde_json::json;
 
-use crate::model_policy::{read_blob, read_checkpoint, PolicySource};
+use crate::model_policy::{parse_blob, read_blob, read_checkpoint, PolicySource};
 
 /// Print the action a model takes for a context.
 #[derive(Debug, Args)]
@@ -67,8 +67,7 @@ pub fn run(args: &PredictArgs) -> anyhow::Result<()> {
     let action = match PolicySource::parse(&args.model.display().to_string())? {
         PolicySource::Blob(path) => {
             let bytes = read_blob(&path)?;
-            let model = dt_runtime::Model::parse(&bytes)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let model = parse_blob(&path, &bytes)?;
             let c = *model.config();
             let states = flat(&ctx.states, c.state_dim, "states")?;
             let mut actions = flat(&ctx.actions, c.act_dim, "actions")?;
