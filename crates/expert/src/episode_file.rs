@@ -447,8 +447,15 @@ impl<W: Write + Seek> EpisodeWriter<W> {
 /// Largest uncompressed chunk a reader accepts (the writer's chunks are far smaller).
 const MAX_CHUNK_BYTES: u64 = 256 << 20;
 
+fn bad(path: &str, what: impl Into<String>) -> ExpertError {
+    ExpertError::BadFile {
+        path: path.to_string(),
+        what: what.into(),
+    }
+}
+
 /// Decompresses a chunk within its stated size (bounded) and checks its CRC.
-fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<(), String> {
+fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
     let limit = (64 * data.len() as u64 + 4096).min(MAX_CHUNK_BYTES);
     if header.uncompressed_size > limit {
         return Err(format!(
@@ -474,74 +481,99 @@ fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<(), S
     if header.uncompressed_crc == 0 || crc32fast::hash(&plain) != header.uncompressed_crc {
         return Err("chunk CRC mismatch: the file is corrupted".into());
     }
-    Ok(())
+    Ok(plain)
 }
 
-fn bad(path: &str, what: impl Into<String>) -> ExpertError {
-    ExpertError::BadFile {
-        path: path.to_string(),
-        what: what.into(),
+/// What one pass over an episode file collects.
+#[derive(Default)]
+struct Scan {
+    schemas: BTreeMap<u16, String>,
+    /// Channel id → (topic, schema id, message encoding).
+    channels: BTreeMap<u16, (String, u16, String)>,
+    records: Vec<StepRecord>,
+    last_time: u64,
+    meta: Option<EpisodeMeta>,
+}
+
+impl Scan {
+    /// Takes one record (from the file or from inside a chunk).
+    fn visit(&mut self, record: mcap::records::Record<'_>) -> Result<(), String> {
+        use mcap::records::Record;
+        match record {
+            Record::Schema { header, .. } => {
+                self.schemas.insert(header.id, header.name);
+            }
+            Record::Channel(c) => {
+                self.channels
+                    .insert(c.id, (c.topic, c.schema_id, c.message_encoding));
+            }
+            Record::Metadata(m) if m.name == "episode" => {
+                self.meta = Some(EpisodeMeta::from_map(&m.metadata)?);
+            }
+            Record::Message { header, data } => {
+                if header.log_time < self.last_time {
+                    return Err("messages out of time order".into());
+                }
+                self.last_time = header.log_time;
+                let (topic, schema, encoding) = self
+                    .channels
+                    .get(&header.channel_id)
+                    .ok_or("a message on an unknown channel")?;
+                if topic != "/dt/step" {
+                    return Ok(());
+                }
+                if self.schemas.get(schema).map(String::as_str) != Some("tinydt.Step")
+                    || encoding != "json"
+                {
+                    return Err("/dt/step is not tinydt.Step JSON: a foreign file".into());
+                }
+                let n = self.records.len();
+                let r: StepRecord =
+                    serde_json::from_slice(&data).map_err(|e| format!("record {n}: {e}"))?;
+                if r.step != n {
+                    return Err(format!("record {n} has step {}", r.step));
+                }
+                let finite =
+                    r.state.iter().chain(&r.action).all(|v| v.is_finite()) && r.reward.is_finite();
+                if !finite {
+                    return Err(format!("record {n}: NaN or infinity"));
+                }
+                self.records.push(r);
+            }
+            _ => {}
+        }
+        Ok(())
     }
 }
 
 /// Reads an episode file's bytes (`path` names it in errors), validating every record: the
 /// chunk and attachment CRCs, the schemas, every training record's fields and order, and the
 /// metadata against the records.
+///
+/// One pass over the records. Chunks are decompressed here, within a bound on their stated
+/// size, and CRC-checked before any record inside them is parsed: mcap's own message stream
+/// trusts the record lengths inside a chunk and allocates whatever a corrupted one claims.
 pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError> {
     if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
         return Err(bad(path, "not an MCAP file"));
     }
-    // A first pass over the raw records: the episode metadata, and every chunk decompressed
-    // and checked against its CRC here, within a bound on its size, before mcap's reader sees
-    // it (that reader trusts the record lengths inside a chunk and would allocate whatever
-    // a corrupted one claims).
-    let mut meta = None;
+    let mut scan = Scan::default();
     for record in mcap::read::LinearReader::new(bytes).map_err(|e| bad(path, e.to_string()))? {
         match record.map_err(|e| bad(path, e.to_string()))? {
-            mcap::records::Record::Metadata(m) if m.name == "episode" => {
-                meta = Some(EpisodeMeta::from_map(&m.metadata).map_err(|e| bad(path, e))?);
-            }
             mcap::records::Record::Chunk { header, data } => {
-                check_chunk(&header, &data).map_err(|what| bad(path, what))?
+                let plain = check_chunk(&header, &data).map_err(|what| bad(path, what))?;
+                for inner in mcap::read::LinearReader::sans_magic(&plain) {
+                    let inner = inner.map_err(|e| bad(path, e.to_string()))?;
+                    if matches!(inner, mcap::records::Record::Chunk { .. }) {
+                        return Err(bad(path, "a chunk inside a chunk"));
+                    }
+                    scan.visit(inner).map_err(|what| bad(path, what))?;
+                }
             }
-            _ => {}
+            other => scan.visit(other).map_err(|what| bad(path, what))?,
         }
     }
-    let stream =
-        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::ValidateChunkCrcs.into())
-            .map_err(|e| bad(path, e.to_string()))?;
-    let mut records: Vec<StepRecord> = Vec::new();
-    let mut last_time = 0u64;
-    for message in stream {
-        let m = message.map_err(|e| bad(path, e.to_string()))?;
-        if m.log_time < last_time {
-            return Err(bad(path, "messages out of time order"));
-        }
-        last_time = m.log_time;
-        if m.channel.topic != "/dt/step" {
-            continue;
-        }
-        let schema = m.channel.schema.as_ref().map(|s| s.name.as_str());
-        if schema != Some("tinydt.Step") || m.channel.message_encoding != "json" {
-            return Err(bad(
-                path,
-                "/dt/step is not tinydt.Step JSON: a foreign file",
-            ));
-        }
-        let r: StepRecord = serde_json::from_slice(&m.data)
-            .map_err(|e| bad(path, format!("record {}: {e}", records.len())))?;
-        if r.step != records.len() {
-            return Err(bad(
-                path,
-                format!("record {} has step {}", records.len(), r.step),
-            ));
-        }
-        let finite = r.state.iter().chain(&r.action).all(|v| v.is_finite()) && r.reward.is_finite();
-        if !finite {
-            return Err(bad(path, format!("record {}: NaN or infinity", r.step)));
-        }
-        records.push(r);
-    }
+    let Scan { records, meta, .. } = scan;
     let meta =
         meta.ok_or_else(|| bad(path, "no `episode` metadata record: not a tinydt episode"))?;
     if meta.length != records.len() {
