@@ -134,7 +134,7 @@ pub use encoding::{Encoding, Granularity, Values};
 pub use error::Error;
 pub use forward::Context;
 pub use kernels::Kernel;
-pub use model::Model;
+pub use model::{shape_of, Model};
 pub use names::Slot;
 #[cfg(feature = "alloc")]
 pub use policy::OwnedPolicy;

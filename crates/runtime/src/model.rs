@@ -183,44 +183,8 @@ impl<'a> Model<'a> {
 
     /// The shape `[rows, cols]` the config implies for `slot`.
     pub fn expected_shape(&self, slot: Slot) -> [u32; 2] {
-        let c = &self.config;
-        let (h, s, a) = (c.hidden, c.state_dim, c.act_dim);
-        let shape = match slot {
-            Slot::Global(g) => match g {
-                Global::TimestepEmbedding => [c.max_ep_len, h],
-                Global::ReturnWeight => [h, 1],
-                Global::StateWeight => [h, s],
-                Global::ActionWeight => [h, a],
-                Global::PredictActionWeight => [a, h],
-                Global::PredictActionBias => [1, a],
-                Global::ReturnBias
-                | Global::StateBias
-                | Global::ActionBias
-                | Global::EmbedLnWeight
-                | Global::EmbedLnBias
-                | Global::FinalLnWeight
-                | Global::FinalLnBias => [1, h],
-            },
-            Slot::Layer(l, part) => {
-                let shape = self.layer(l as usize);
-                let att = shape.n_head * c.head_dim;
-                match part {
-                    Part::AttnWeight => [3 * att, h],
-                    Part::AttnBias => [1, 3 * att],
-                    Part::AttnProjWeight => [h, att],
-                    Part::FcWeight => [shape.mlp, h],
-                    Part::FcBias => [1, shape.mlp],
-                    Part::MlpProjWeight => [h, shape.mlp],
-                    Part::Ln1Weight
-                    | Part::Ln1Bias
-                    | Part::AttnProjBias
-                    | Part::Ln2Weight
-                    | Part::Ln2Bias
-                    | Part::MlpProjBias => [1, h],
-                }
-            }
-        };
-        [shape[0] as u32, shape[1] as u32]
+        let [r, c] = shape_of(&self.config, slot, |l| self.layer(l));
+        [r as u32, c as u32]
     }
 
     fn load(&self, slot: Slot, full_check: bool) -> Result<Tensor<'a>, Error> {
@@ -325,5 +289,47 @@ impl<'a> Model<'a> {
             .map(|l| self.layer(l).mlp)
             .max()
             .unwrap_or(1)
+    }
+}
+
+/// The shape `[rows, cols]` of `slot`'s tensor for `config`, with `layer(l)` giving block
+/// `l`'s heads and MLP width: what the parser requires and the writer must produce.
+pub fn shape_of(config: &Config, slot: Slot, layer: impl Fn(usize) -> LayerShape) -> [usize; 2] {
+    let c = config;
+    let (h, s, a) = (c.hidden, c.state_dim, c.act_dim);
+    match slot {
+        Slot::Global(g) => match g {
+            Global::TimestepEmbedding => [c.max_ep_len, h],
+            Global::ReturnWeight => [h, 1],
+            Global::StateWeight => [h, s],
+            Global::ActionWeight => [h, a],
+            Global::PredictActionWeight => [a, h],
+            Global::PredictActionBias => [1, a],
+            Global::ReturnBias
+            | Global::StateBias
+            | Global::ActionBias
+            | Global::EmbedLnWeight
+            | Global::EmbedLnBias
+            | Global::FinalLnWeight
+            | Global::FinalLnBias => [1, h],
+        },
+        Slot::Layer(l, part) => {
+            let shape = layer(l as usize);
+            let att = shape.n_head * c.head_dim;
+            match part {
+                Part::AttnWeight => [3 * att, h],
+                Part::AttnBias => [1, 3 * att],
+                Part::AttnProjWeight => [h, att],
+                Part::FcWeight => [shape.mlp, h],
+                Part::FcBias => [1, shape.mlp],
+                Part::MlpProjWeight => [h, shape.mlp],
+                Part::Ln1Weight
+                | Part::Ln1Bias
+                | Part::AttnProjBias
+                | Part::Ln2Weight
+                | Part::Ln2Bias
+                | Part::MlpProjBias => [1, h],
+            }
+        }
     }
 }

@@ -83,7 +83,7 @@ pub fn random_weights(config: Config, layers: Vec<LayerShape>, seed: u64) -> Wei
     let mut tensors = Vec::new();
     for i in 0..tensor_count(config.n_layer) {
         let slot = Slot::at(i, config.n_layer).unwrap();
-        let [rows, cols] = shape_model(&spec)(slot);
+        let [rows, cols] = dt_runtime::shape_of(&spec.config, slot, |l| spec.layers[l]);
         let is_ln_weight = matches!(
             slot,
             Slot::Global(Global::EmbedLnWeight | Global::FinalLnWeight)
@@ -113,38 +113,6 @@ pub fn random_weights(config: Config, layers: Vec<LayerShape>, seed: u64) -> Wei
 
 pub fn uniform_layers(config: &Config, n_head: usize, mlp: usize) -> Vec<LayerShape> {
     vec![LayerShape { n_head, mlp }; config.n_layer]
-}
-
-/// The shape of every slot, from a spec (mirrors what the parser expects).
-fn shape_model(spec: &BlobSpec) -> impl Fn(Slot) -> [usize; 2] + '_ {
-    move |slot| {
-        let c = &spec.config;
-        let (h, s, a) = (c.hidden, c.state_dim, c.act_dim);
-        match slot {
-            Slot::Global(g) => match g {
-                Global::TimestepEmbedding => [c.max_ep_len, h],
-                Global::ReturnWeight => [h, 1],
-                Global::StateWeight => [h, s],
-                Global::ActionWeight => [h, a],
-                Global::PredictActionWeight => [a, h],
-                Global::PredictActionBias => [1, a],
-                _ => [1, h],
-            },
-            Slot::Layer(l, p) => {
-                let shape = spec.layers[l as usize];
-                let att = shape.n_head * c.head_dim;
-                match p {
-                    Part::AttnWeight => [3 * att, h],
-                    Part::AttnBias => [1, 3 * att],
-                    Part::AttnProjWeight => [h, att],
-                    Part::FcWeight => [shape.mlp, h],
-                    Part::FcBias => [1, shape.mlp],
-                    Part::MlpProjWeight => [h, shape.mlp],
-                    _ => [1, h],
-                }
-            }
-        }
-    }
 }
 
 /// Encodes `weights` into a blob, each tensor with `encoding(slot)`.
