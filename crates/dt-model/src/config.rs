@@ -132,6 +132,22 @@ impl DtConfig {
         if self.hidden == 0 || self.n_layer == 0 || self.n_head == 0 || self.mlp == 0 {
             return bad("hidden, n_layer, n_head and mlp must be positive");
         }
+        // The runtime's limits: anything larger is a corrupted or hostile config.json (and
+        // would overflow the shape arithmetic).
+        let limits = [
+            (self.state_dim, 1024, "state_dim"),
+            (self.act_dim, 256, "act_dim"),
+            (self.context, 1024, "max_length (K)"),
+            (self.hidden, 4096, "hidden_size"),
+            (self.n_layer, 64, "n_layer"),
+            (self.max_ep_len, 1 << 20, "max_ep_len"),
+            (self.mlp, 16 * self.hidden.min(4096), "n_inner"),
+        ];
+        if let Some((v, max, name)) = limits.iter().find(|(v, max, _)| v > max) {
+            return Err(ModelError::Config(format!(
+                "{name} is {v}; at most {max} is supported"
+            )));
+        }
         if self.hidden % self.n_head != 0 {
             return bad("hidden must be a multiple of n_head");
         }
@@ -208,7 +224,7 @@ impl DtConfig {
             hidden,
             n_layer: int("n_layer", Some(3))?,
             n_head: int("n_head", Some(1))?,
-            mlp: int("n_inner", Some(4 * hidden))?,
+            mlp: int("n_inner", Some(hidden.saturating_mul(4)))?,
             dropout: get("resid_pdrop").and_then(Value::as_f64).unwrap_or(0.1) as f32,
             activation,
             max_ep_len: int("max_ep_len", Some(4096))?,
@@ -247,5 +263,7 @@ mod tests {
         assert!(DtConfig::from_hf_json(&json!({"hidden_size": 10, "n_head": 3})).is_err());
         assert!(DtConfig::from_hf_json(&json!({"activation_function": "swish"})).is_err());
         assert!(DtConfig::from_hf_json(&json!({"n_layer": -1})).is_err());
+        assert!(DtConfig::from_hf_json(&json!({"hidden_size": u64::MAX / 2})).is_err());
+        assert!(DtConfig::from_hf_json(&json!({"max_length": 1u64 << 62})).is_err());
     }
 }
