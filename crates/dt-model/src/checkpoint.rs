@@ -10,7 +10,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_nn::VarBuilder;
 
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -331,24 +331,4 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     };
     std::fs::write(&partial, bytes).map_err(io)?;
     std::fs::rename(&partial, path).map_err(io)
-}
-
-/// Every variable of `varmap` as [`Weights`].
-pub fn weights_of(varmap: &VarMap) -> Result<Weights> {
-    let data = varmap
-        .data()
-        .lock()
-        .map_err(|_| ModelError::Config("poisoned var map".into()))?;
-    let mut w = Weights::new();
-    for (name, var) in data.iter() {
-        let t = var.as_tensor();
-        w.insert(
-            name.clone(),
-            Param {
-                shape: t.dims().to_vec(),
-                data: t.flatten_all()?.to_vec1::<f32>()?,
-            },
-        );
-    }
-    Ok(w)
 }

@@ -156,7 +156,7 @@ fn linear(
     let (n0, n1) = rows;
     let mut wd = w.decoder_with(kernel);
     let mut bd = bias.map(|b| b.decoder_with(kernel));
-    let q8 = match exec.q8.as_mut() {
+    let mut q8 = match exec.q8.as_mut() {
         Some(q) if w.q8_eligible(k0, k_len) => {
             let nb = k_len / 32;
             for i in 0..m {
@@ -170,7 +170,6 @@ fn linear(
         }
         _ => None,
     };
-    let mut q8 = q8;
     let mut n = n0;
     while n < n1 {
         let nr = NR.min(n1 - n);

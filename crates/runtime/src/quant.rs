@@ -53,6 +53,9 @@ pub fn choose_params(values: &[f32], bits: u8, scheme: Scheme) -> Result<GroupPa
     if values.iter().any(|v| !v.is_finite()) {
         return Err(Error::Unencodable("a weight is NaN or infinite"));
     }
+    // The asymmetric range always holds 0, so zero stays exact.
+    let lo = values.iter().fold(0.0f32, |m, v| m.min(*v));
+    let hi = values.iter().fold(0.0f32, |m, v| m.max(*v));
     let raw = match (scheme, bits) {
         (Scheme::Symmetric, 1) => {
             let sum: f64 = values.iter().map(|v| v.abs() as f64).sum();
@@ -62,15 +65,8 @@ pub fn choose_params(values: &[f32], bits: u8, scheme: Scheme) -> Result<GroupPa
                 (sum / values.len() as f64) as f32
             }
         }
-        (Scheme::Symmetric, _) => {
-            let amax = values.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-            amax / ((1u32 << (bits - 1)) - 1) as f32
-        }
-        (Scheme::Asymmetric, _) => {
-            let lo = values.iter().fold(0.0f32, |m, v| m.min(*v));
-            let hi = values.iter().fold(0.0f32, |m, v| m.max(*v));
-            (hi - lo) / max_code(bits) as f32
-        }
+        (Scheme::Symmetric, _) => hi.max(-lo) / ((1u32 << (bits - 1)) - 1) as f32,
+        (Scheme::Asymmetric, _) => (hi - lo) / max_code(bits) as f32,
     };
     let scale = f32_to_f16(raw);
     let s = f16_to_f32(scale);
@@ -79,7 +75,6 @@ pub fn choose_params(values: &[f32], bits: u8, scheme: Scheme) -> Result<GroupPa
     }
     let zero = match scheme {
         Scheme::Asymmetric if s > 0.0 => {
-            let lo = values.iter().fold(0.0f32, |m, v| m.min(*v));
             libm::roundf(-lo / s).clamp(0.0, max_code(bits) as f32) as u8
         }
         _ => 0,

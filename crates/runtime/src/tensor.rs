@@ -244,13 +244,6 @@ impl<'a> Tensor<'a> {
         (s, z)
     }
 
-    /// The element at `(row, col)` (slow; for inspection and tests).
-    pub fn get(&self, row: usize, col: usize) -> f32 {
-        let mut out = [0.0f32];
-        self.decoder().decode(row, col, &mut out);
-        out[0]
-    }
-
     /// A decoder for rows of this tensor (fast when rows are visited in order).
     pub fn decoder(&self) -> RowDecoder<'a> {
         self.decoder_with(Kernel::portable())
