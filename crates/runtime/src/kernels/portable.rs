@@ -79,11 +79,25 @@ pub(crate) fn nibble_groups(
     group: usize,
     out: &mut [f32],
 ) {
+    for_each_group(bytes, scales, zeros, group, out, nibbles);
+}
+
+/// Splits a row of 4-bit groups into `(codes, zero, scale, out)` runs for `decode`: the one
+/// walk over groups every kernel's `nibble_groups` shares.
+#[inline(always)]
+pub(crate) fn for_each_group(
+    bytes: &[u8],
+    scales: &[u8],
+    zeros: Option<&[u8]>,
+    group: usize,
+    out: &mut [f32],
+    mut decode: impl FnMut(&[u8], f32, f32, &mut [f32]),
+) {
     for (g, chunk) in out.chunks_mut(group).enumerate() {
         let s = crate::f16::f16_to_f32(u16::from_le_bytes([scales[2 * g], scales[2 * g + 1]]));
         let zero = zeros.map_or(8.0, |z| z[g] as f32);
         let b = &bytes[g * group / 2..(g * group + chunk.len()).div_ceil(2)];
-        nibbles(b, zero, s, chunk);
+        decode(b, zero, s, chunk);
     }
 }
 

@@ -92,12 +92,9 @@ fn nibble_groups_avx2(
     group: usize,
     out: &mut [f32],
 ) {
-    for (g, chunk) in out.chunks_mut(group).enumerate() {
-        let s = crate::f16::f16_to_f32(u16::from_le_bytes([scales[2 * g], scales[2 * g + 1]]));
-        let zero = zeros.map_or(8.0, |z| z[g] as f32);
-        let b = &bytes[g * group / 2..(g * group + chunk.len()).div_ceil(2)];
-        nibbles_avx2(b, zero, s, chunk);
-    }
+    super::portable::for_each_group(bytes, scales, zeros, group, out, |b, z, s, o| {
+        nibbles_avx2(b, z, s, o)
+    });
 }
 
 /// Stores eight f32 into `s[at..at + 8]`.
