@@ -114,11 +114,10 @@ impl Kernel {
     #[inline]
     pub(crate) fn nibbles(&self, bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
         match self.0 {
-            Isa::Portable => portable::nibbles(bytes, zero, s, out),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::nibbles(bytes, zero, s, out),
-            #[cfg(any(target_arch = "aarch64", test))]
-            Isa::Neon => portable::nibbles(bytes, zero, s, out),
+            // Portable and NEON: the portable code (auto-vectorised).
+            _ => portable::nibbles(bytes, zero, s, out),
         }
     }
 
@@ -134,11 +133,10 @@ impl Kernel {
         out: &mut [f32],
     ) {
         match self.0 {
-            Isa::Portable => portable::nibble_groups(bytes, scales, zeros, group, out),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::nibble_groups(bytes, scales, zeros, group, out),
-            #[cfg(any(target_arch = "aarch64", test))]
-            Isa::Neon => portable::nibble_groups(bytes, scales, zeros, group, out),
+            // Portable and NEON: the portable code (auto-vectorised).
+            _ => portable::nibble_groups(bytes, scales, zeros, group, out),
         }
     }
 
@@ -146,11 +144,10 @@ impl Kernel {
     #[inline]
     pub(crate) fn halves(&self, bytes: &[u8], out: &mut [f32]) {
         match self.0 {
-            Isa::Portable => portable::halves(bytes, out),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::halves(bytes, out),
-            #[cfg(any(target_arch = "aarch64", test))]
-            Isa::Neon => portable::halves(bytes, out),
+            // Portable and NEON: the portable code (auto-vectorised).
+            _ => portable::halves(bytes, out),
         }
     }
 
@@ -160,11 +157,10 @@ impl Kernel {
     #[inline]
     pub(crate) fn quantize_q8(&self, x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         match self.0 {
-            Isa::Portable => portable::quantize_q8(x, codes, scales),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::quantize_q8(x, codes, scales),
-            #[cfg(any(target_arch = "aarch64", test))]
-            Isa::Neon => portable::quantize_q8(x, codes, scales),
+            // Portable and NEON: the portable code (auto-vectorised).
+            _ => portable::quantize_q8(x, codes, scales),
         }
     }
 
@@ -172,11 +168,10 @@ impl Kernel {
     #[inline]
     pub(crate) fn nibbles_i8(&self, bytes: &[u8], zero: i8, out: &mut [i8]) {
         match self.0 {
-            Isa::Portable => portable::nibbles_i8(bytes, zero, out),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::nibbles_i8(bytes, zero, out),
-            #[cfg(any(target_arch = "aarch64", test))]
-            Isa::Neon => portable::nibbles_i8(bytes, zero, out),
+            // Portable and NEON: the portable code (auto-vectorised).
+            _ => portable::nibbles_i8(bytes, zero, out),
         }
     }
 
@@ -199,13 +194,10 @@ impl Kernel {
         accumulate: bool,
     ) {
         match self.0 {
-            Isa::Portable => {
-                portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate)
-            }
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => x86::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
-            #[cfg(any(target_arch = "aarch64", test))]
-            Isa::Neon => portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
+            // Portable and NEON: the portable code (auto-vectorised).
+            _ => portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
         }
     }
 
