@@ -10,7 +10,7 @@ use dt_model::{Checkpoint, DtConfig, Normalization, RawContext};
 use dt_runtime::{Context, Granularity, Kernel, Model};
 use serde_json::json;
 
-use crate::model_policy::read_blob;
+use crate::model_policy::{blob_normalization, read_blob};
 
 /// ESP32 (Xtensa LX6 at 240 MHz, single-precision FPU): cycles per multiply-accumulate
 /// assumed for the estimate: an activation load, a weight load (already decoded), `madd.s`
@@ -80,18 +80,6 @@ fn dt_config(model: &Model<'_>) -> Option<DtConfig> {
     })
 }
 
-fn normalization(model: &Model<'_>) -> Normalization {
-    let c = model.config();
-    let (s, a) = (c.state_dim, c.act_dim);
-    Normalization {
-        state_mean: (0..s).map(|i| model.state_norm(i).0).collect(),
-        state_std: (0..s).map(|i| model.state_norm(i).1).collect(),
-        action_offset: (0..a).map(|i| model.action_norm(i).0).collect(),
-        action_scale: (0..a).map(|i| model.action_norm(i).1).collect(),
-        return_scale: c.return_scale,
-    }
-}
-
 /// Runs `tinydt bench runtime`.
 pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let (bytes, source) = match &args.model {
@@ -156,7 +144,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
 
     let (candle_us, parity) = match dt_config(&model) {
         Some(cfg) => {
-            let norm = normalization(&model);
+            let norm = blob_normalization(&model);
             let base = Checkpoint::init(&cfg, norm.clone(), 0)?;
             let ck = import_blob(&bytes, &base)?;
             let candle = ck.model()?;

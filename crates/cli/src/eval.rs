@@ -7,9 +7,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 
 use crate::model_policy::{
-    check_sizes, parse_blob, read_blob, read_checkpoint, CandlePolicy, PolicySource, RuntimePolicy,
+    blob_normalization, check_sizes, default_target, parse_blob, read_any_checkpoint, read_blob,
+    AnyCheckpoint, BcPolicy, CandlePolicy, PolicySource, RuntimePolicy,
 };
 use crate::robot_args::RobotArgs;
+use dt_model::Normalization;
 
 /// Evaluate a policy.
 #[derive(Debug, Args)]
@@ -17,7 +19,7 @@ pub struct EvalArgs {
     /// The policy: `stand` (hold the balance pose), `trot` (open-loop trot, period 0.5 s),
     /// `expert` (the inverse-kinematics expert, see --gait and --velocity),
     /// a `.tdt` blob (run by dt-runtime, the deployable path) or a `.safetensors` checkpoint
-    /// (run by candle).
+    /// (a decision transformer or the BC baseline, run by candle).
     #[arg(long, value_name = "NAME|FILE")]
     pub policy: String,
     /// The expert's gait (walk, trot, pace, bound, pronk, gallop).
@@ -26,7 +28,8 @@ pub struct EvalArgs {
     /// The expert's commanded forward speed (m/s).
     #[arg(long, default_value_t = 0.2)]
     pub velocity: f32,
-    /// Return the model is conditioned on (models only): decremented by each reward.
+    /// Return a decision transformer is conditioned on, decremented by each reward.
+    /// Default: the best demonstration return, which training stores in the model.
     #[arg(long, value_name = "R")]
     pub target_return: Option<f32>,
     /// Number of episodes (20 s each by default).
@@ -54,13 +57,22 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         threads: args.threads,
     };
     let source = PolicySource::parse(&args.policy)?;
-    let target = || -> anyhow::Result<f32> {
-        match args.target_return {
-            Some(r) if r.is_finite() => Ok(r),
-            Some(r) => anyhow::bail!("--target-return {r}: must be a finite number"),
-            None => anyhow::bail!(
-                "a model policy needs --target-return R (the return to condition on; the best \
-                 demonstration return is a good choice)"
+    // The return to condition on: --target-return, or the best demonstration return that
+    // training recorded as the model's return scale.
+    let target = |norm: &Normalization| -> anyhow::Result<f32> {
+        let identity =
+            *norm == Normalization::identity(norm.state_mean.len(), norm.action_offset.len());
+        match (
+            args.target_return,
+            default_target(norm.return_scale, identity),
+        ) {
+            (Some(r), _) if r.is_finite() => Ok(r),
+            (Some(r), _) => anyhow::bail!("--target-return {r}: must be a finite number"),
+            (None, Some(r)) => Ok(r),
+            (None, None) => anyhow::bail!(
+                "{}: the model carries no normalisation (saved by transformers?), so it has no \
+                 default target return; pass --target-return R",
+                args.policy
             ),
         }
     };
@@ -87,11 +99,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             evaluate(&model, &env_config, config, |_| Trot::default(), &on_done)
         }
         PolicySource::Blob(path) => {
-            let target = target()?;
             let bytes = read_blob(path)?;
             let blob = parse_blob(path, &bytes)?;
             let c = blob.config();
             check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
+            let target = target(&blob_normalization(&blob))?;
             evaluate(
                 &model,
                 &env_config,
@@ -100,26 +112,45 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                 &on_done,
             )
         }
-        PolicySource::Checkpoint(path) => {
-            let target = target()?;
-            let ck = read_checkpoint(path)?;
-            check_sizes(
-                &path.display().to_string(),
-                ck.config.state_dim,
-                ck.config.act_dim,
-            )?;
-            let dt = ck
-                .model()
-                .with_context(|| format!("{}: cannot build the model", path.display()))?;
-            let norm = &ck.normalization;
-            evaluate(
-                &model,
-                &env_config,
-                config,
-                |_| CandlePolicy::new(&dt, norm, target),
-                &on_done,
-            )
-        }
+        PolicySource::Checkpoint(path) => match read_any_checkpoint(path)? {
+            AnyCheckpoint::Dt(ck) => {
+                let target = target(&ck.normalization)?;
+                check_sizes(
+                    &path.display().to_string(),
+                    ck.config.state_dim,
+                    ck.config.act_dim,
+                )?;
+                let dt = ck
+                    .model()
+                    .with_context(|| format!("{}: cannot build the model", path.display()))?;
+                let norm = &ck.normalization;
+                evaluate(
+                    &model,
+                    &env_config,
+                    config,
+                    |_| CandlePolicy::new(&dt, norm, target),
+                    &on_done,
+                )
+            }
+            AnyCheckpoint::Bc(ck) => {
+                check_sizes(
+                    &path.display().to_string(),
+                    ck.config.state_dim,
+                    ck.config.act_dim,
+                )?;
+                let bc = ck
+                    .model()
+                    .with_context(|| format!("{}: cannot build the model", path.display()))?;
+                let norm = &ck.normalization;
+                evaluate(
+                    &model,
+                    &env_config,
+                    config,
+                    |_| BcPolicy::new(&bc, norm),
+                    &on_done,
+                )
+            }
+        },
     }
     .context("evaluation failed");
     bar.finish_and_clear();

@@ -7,8 +7,10 @@ mod collect;
 mod eval;
 mod gaits;
 mod model_policy;
+mod plot;
 mod predict;
 mod robot_args;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -37,6 +39,8 @@ enum Command {
     /// Describe a .tdt blob (config, tensors, sizes) or an .mcap episode (topics, counts,
     /// duration, return, gait).
     Inspect(blob_cmds::InspectArgs),
+    /// Train a decision transformer (or the BC baseline) on demonstrations.
+    Train(train::TrainArgs),
     /// Print the action a model (.safetensors or .tdt) takes for a context file.
     Predict(predict::PredictArgs),
 }
@@ -51,6 +55,7 @@ fn main() {
         Command::Compress(args) => blob_cmds::compress(&args),
         Command::Inspect(args) => blob_cmds::inspect(&args),
         Command::Predict(args) => predict::run(&args),
+        Command::Train(args) => train::run(&args),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

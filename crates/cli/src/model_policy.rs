@@ -4,7 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use dt_model::{Checkpoint, DecisionTransformer, Normalization, RawContext};
+use dt_model::bc::is_bc_checkpoint;
+use dt_model::{BcCheckpoint, BcModel, Checkpoint, DecisionTransformer, Normalization, RawContext};
 use dt_sim::{Action, History, Policy, PolicyError, ACTION_DIM, STATE_DIM};
 
 /// A policy given on the command line.
@@ -46,9 +47,42 @@ pub fn parse_blob<'a>(path: &Path, bytes: &'a [u8]) -> anyhow::Result<dt_runtime
     dt_runtime::Model::parse(bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
-/// Loads a checkpoint, with the file named in any error.
+/// Loads a decision-transformer checkpoint, with the file named in any error.
 pub fn read_checkpoint(path: &Path) -> anyhow::Result<Checkpoint> {
-    Checkpoint::load(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    match read_any_checkpoint(path)? {
+        AnyCheckpoint::Dt(ck) => Ok(ck),
+        AnyCheckpoint::Bc(_) => bail!(
+            "{}: a behaviour-cloning checkpoint; this needs a decision transformer",
+            path.display()
+        ),
+    }
+}
+
+/// A decision transformer or a BC baseline.
+#[derive(Debug)]
+pub enum AnyCheckpoint {
+    /// A decision transformer.
+    Dt(Checkpoint),
+    /// The BC baseline.
+    Bc(BcCheckpoint),
+}
+
+/// Loads either kind of checkpoint, with the file named in any error.
+pub fn read_any_checkpoint(path: &Path) -> anyhow::Result<AnyCheckpoint> {
+    let named = |e: dt_model::ModelError| anyhow::anyhow!("{}: {e}", path.display());
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    if is_bc_checkpoint(&bytes) {
+        return Ok(AnyCheckpoint::Bc(
+            BcCheckpoint::from_safetensors(&bytes).map_err(named)?,
+        ));
+    }
+    Ok(AnyCheckpoint::Dt(Checkpoint::load(path).map_err(named)?))
+}
+
+/// The return a model is conditioned on by default: the best demonstration return, which
+/// training stores as the return scale. A checkpoint without our metadata has none.
+pub fn default_target(norm_return_scale: f32, identity: bool) -> Option<f32> {
+    (!identity).then_some(norm_return_scale)
 }
 
 /// The last `k` steps of `history` as a raw context (the current action not yet known),
@@ -108,6 +142,19 @@ pub fn check_sizes(what: &str, state_dim: usize, act_dim: usize) -> anyhow::Resu
         bail!("{what}: the model takes {state_dim} observations and gives {act_dim} actions; Bittle needs {STATE_DIM} and {ACTION_DIM}");
     }
     Ok(())
+}
+
+/// A blob's normalisation.
+pub fn blob_normalization(model: &dt_runtime::Model<'_>) -> Normalization {
+    let c = model.config();
+    let (s, a) = (c.state_dim, c.act_dim);
+    Normalization {
+        state_mean: (0..s).map(|i| model.state_norm(i).0).collect(),
+        state_std: (0..s).map(|i| model.state_norm(i).1).collect(),
+        action_offset: (0..a).map(|i| model.action_norm(i).0).collect(),
+        action_scale: (0..a).map(|i| model.action_norm(i).1).collect(),
+        return_scale: c.return_scale,
+    }
 }
 
 /// A blob run by dt-runtime.
@@ -179,6 +226,38 @@ impl Policy for CandlePolicy<'_> {
         let a = self
             .model
             .act(self.norm, &ctx)
+            .map_err(|e| PolicyError(e.to_string()))?;
+        to_action(&a)
+    }
+}
+
+/// The BC baseline run by candle on the last `history` states.
+#[derive(Debug)]
+pub struct BcPolicy<'a> {
+    model: &'a BcModel,
+    norm: &'a Normalization,
+}
+
+impl<'a> BcPolicy<'a> {
+    /// A policy for `model`.
+    pub fn new(model: &'a BcModel, norm: &'a Normalization) -> Self {
+        BcPolicy { model, norm }
+    }
+}
+
+impl Policy for BcPolicy<'_> {
+    fn act(&mut self, history: &History) -> Result<Action, PolicyError> {
+        let h = self.model.config().history;
+        let t = history.t();
+        let first = (t + 1).saturating_sub(h);
+        let states: Vec<f32> = history.states[first..=t]
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+        let a = self
+            .model
+            .act(self.norm, &states)
             .map_err(|e| PolicyError(e.to_string()))?;
         to_action(&a)
     }

@@ -4,6 +4,7 @@ use candle_core::{Module, Tensor, D};
 use candle_nn::VarBuilder;
 
 use crate::config::DtConfig;
+use crate::dropout::Dropout;
 use crate::error::Result;
 use crate::layers::{Conv1D, INIT_STD};
 
@@ -14,7 +15,6 @@ pub struct Attention {
     c_proj: Conv1D,
     n_head: usize,
     head_dim: usize,
-    dropout: f32,
 }
 
 impl Attention {
@@ -28,12 +28,11 @@ impl Attention {
             c_proj: Conv1D::new(h, h, proj_std, vb.pp("c_proj"))?,
             n_head: cfg.n_head,
             head_dim: cfg.head_dim(),
-            dropout: cfg.dropout,
         })
     }
 
     /// `x` `[b, t, h]`; `allowed` `[b, 1, t, t]` (u8: 1 where query may see key).
-    pub fn forward(&self, x: &Tensor, allowed: &Tensor, train: bool) -> Result<Tensor> {
+    pub fn forward(&self, x: &Tensor, allowed: &Tensor, drop: &mut Dropout) -> Result<Tensor> {
         let (b, t, h) = x.dims3()?;
         let (nh, hd) = (self.n_head, self.head_dim);
         let qkv = self.c_attn.forward(x)?;
@@ -52,17 +51,8 @@ impl Attention {
             .broadcast_as(scores.shape())?
             .where_cond(&scores, &floor)?;
         let weights = candle_nn::ops::softmax(&scores, D::Minus1)?;
-        let weights = dropout(&weights, self.dropout, train)?;
+        let weights = drop.apply(&weights)?;
         let y = weights.matmul(&v)?.transpose(1, 2)?.reshape((b, t, h))?;
-        dropout(&self.c_proj.forward(&y)?, self.dropout, train)
-    }
-}
-
-/// Dropout during training, identity otherwise.
-pub(crate) fn dropout(x: &Tensor, p: f32, train: bool) -> Result<Tensor> {
-    if train && p > 0.0 {
-        Ok(candle_nn::ops::dropout(x, p)?)
-    } else {
-        Ok(x.clone())
+        drop.apply(&self.c_proj.forward(&y)?)
     }
 }

@@ -5,6 +5,7 @@ use candle_nn::VarBuilder;
 
 use crate::attention::Attention;
 use crate::config::DtConfig;
+use crate::dropout::Dropout;
 use crate::error::Result;
 use crate::layers::LayerNorm;
 use crate::mlp::Mlp;
@@ -31,8 +32,8 @@ impl Block {
     }
 
     /// `x` `[b, t, h]`, `allowed` `[b, 1, t, t]`.
-    pub fn forward(&self, x: &Tensor, allowed: &Tensor, train: bool) -> Result<Tensor> {
-        let x = (x + self.attn.forward(&self.ln_1.forward(x)?, allowed, train)?)?;
-        Ok((&x + self.mlp.forward(&self.ln_2.forward(&x)?, train)?)?)
+    pub fn forward(&self, x: &Tensor, allowed: &Tensor, drop: &mut Dropout) -> Result<Tensor> {
+        let x = (x + self.attn.forward(&self.ln_1.forward(x)?, allowed, drop)?)?;
+        Ok((&x + self.mlp.forward(&self.ln_2.forward(&x)?, drop)?)?)
     }
 }

@@ -160,23 +160,7 @@ impl Checkpoint {
         self.config.validate()?;
         self.normalization
             .validate(self.config.state_dim, self.config.act_dim)?;
-        for (name, shape) in expected_tensors(&self.config) {
-            let p = self
-                .weights
-                .get(&name)
-                .ok_or_else(|| ModelError::MissingTensor(name.clone()))?;
-            if p.shape != shape {
-                return Err(ModelError::BadShape {
-                    name,
-                    expected: shape,
-                    found: p.shape.clone(),
-                });
-            }
-            if p.data.iter().any(|v| !v.is_finite()) {
-                return Err(ModelError::NonFinite(name));
-            }
-        }
-        Ok(())
+        check_tensors(&self.weights, &expected_tensors(&self.config))
     }
 
     /// The safetensors bytes (deterministic).
@@ -187,53 +171,21 @@ impl Checkpoint {
         };
         let meta = serde_json::to_string(&meta)
             .map_err(|e| ModelError::Config(format!("cannot serialise metadata: {e}")))?;
-        let mut header = serde_json::Map::new();
-        header.insert(
-            "__metadata__".into(),
-            json!({ "format": "pt", "tinydt": meta }),
-        );
-        let mut offset = 0usize;
-        for (name, p) in &self.weights {
-            let len = 4 * p.data.len();
-            header.insert(
-                name.clone(),
-                json!({ "dtype": "F32", "shape": p.shape, "data_offsets": [offset, offset + len] }),
-            );
-            offset += len;
-        }
-        let mut header = serde_json::to_vec(&Value::Object(header))
-            .map_err(|e| ModelError::Config(format!("cannot serialise header: {e}")))?;
-        // Pad the header with spaces so the data starts 8-byte aligned, as transformers does.
-        while (8 + header.len()) % 8 != 0 {
-            header.push(b' ');
-        }
-        let mut out = Vec::with_capacity(8 + header.len() + offset);
-        out.extend_from_slice(&(header.len() as u64).to_le_bytes());
-        out.extend_from_slice(&header);
-        for p in self.weights.values() {
-            for v in &p.data {
-                out.extend_from_slice(&v.to_le_bytes());
-            }
-        }
-        Ok(out)
+        write_safetensors(&self.weights, &[("tinydt", &meta)])
     }
 
     /// Parses safetensors bytes; `hf_config` is the `config.json` beside it, if any. A file
     /// without our metadata (saved by transformers) needs `config.json` and gets identity
     /// normalisation and return scale 1.
     pub fn from_safetensors(bytes: &[u8], hf_config: Option<&Value>) -> Result<Checkpoint> {
-        let st = safetensors::SafeTensors::deserialize(bytes)
-            .map_err(|e| ModelError::Safetensors(e.to_string()))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
-            .map_err(|e| ModelError::Safetensors(e.to_string()))?;
-        let ours: Option<TinydtMetadata> =
-            match header.metadata().as_ref().and_then(|m| m.get("tinydt")) {
-                Some(s) => Some(
-                    serde_json::from_str(s)
-                        .map_err(|e| ModelError::Config(format!("tinydt metadata: {e}")))?,
-                ),
-                None => None,
-            };
+        let (weights, metadata) = read_safetensors(bytes)?;
+        let ours: Option<TinydtMetadata> = match metadata.get("tinydt") {
+            Some(s) => Some(
+                serde_json::from_str(s)
+                    .map_err(|e| ModelError::Config(format!("tinydt metadata: {e}")))?,
+            ),
+            None => None,
+        };
         let from_json = hf_config.map(DtConfig::from_hf_json).transpose()?;
         let (config, normalization) = match (ours, from_json) {
             (Some(m), Some(j)) => {
@@ -259,27 +211,6 @@ impl Checkpoint {
                 ))
             }
         };
-        let mut weights = Weights::new();
-        for (name, view) in st.tensors() {
-            if view.dtype() != safetensors::Dtype::F32 {
-                return Err(ModelError::BadDtype {
-                    name,
-                    dtype: format!("{:?}", view.dtype()),
-                });
-            }
-            let data = view
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect();
-            weights.insert(
-                name,
-                Param {
-                    shape: view.shape().to_vec(),
-                    data,
-                },
-            );
-        }
         let ck = Checkpoint {
             config,
             normalization,
@@ -331,4 +262,96 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     };
     std::fs::write(&partial, bytes).map_err(io)?;
     std::fs::rename(&partial, path).map_err(io)
+}
+
+/// safetensors bytes for `weights` (in name order, 8-byte aligned data) with `format: pt`
+/// and `metadata` in the header: the same input always gives the same bytes.
+pub fn write_safetensors(weights: &Weights, metadata: &[(&str, &str)]) -> Result<Vec<u8>> {
+    let mut meta = serde_json::Map::new();
+    meta.insert("format".into(), json!("pt"));
+    for (k, v) in metadata {
+        meta.insert((*k).into(), json!(v));
+    }
+    let mut header = serde_json::Map::new();
+    header.insert("__metadata__".into(), Value::Object(meta));
+    let mut offset = 0usize;
+    for (name, p) in weights {
+        let len = 4 * p.data.len();
+        header.insert(
+            name.clone(),
+            json!({ "dtype": "F32", "shape": p.shape, "data_offsets": [offset, offset + len] }),
+        );
+        offset += len;
+    }
+    let mut header = serde_json::to_vec(&Value::Object(header))
+        .map_err(|e| ModelError::Config(format!("cannot serialise header: {e}")))?;
+    // Pad the header with spaces so the data starts 8-byte aligned, as transformers does.
+    while (8 + header.len()) % 8 != 0 {
+        header.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + header.len() + offset);
+    out.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    out.extend_from_slice(&header);
+    for p in weights.values() {
+        for v in &p.data {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    Ok(out)
+}
+
+/// Every tensor (F32 only) and the header metadata of safetensors bytes; the `safetensors`
+/// crate checks the header and every offset.
+pub fn read_safetensors(bytes: &[u8]) -> Result<(Weights, BTreeMap<String, String>)> {
+    let st = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| ModelError::Safetensors(e.to_string()))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+        .map_err(|e| ModelError::Safetensors(e.to_string()))?;
+    let metadata = header
+        .metadata()
+        .as_ref()
+        .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
+        .unwrap_or_default();
+    let mut weights = Weights::new();
+    for (name, view) in st.tensors() {
+        if view.dtype() != safetensors::Dtype::F32 {
+            return Err(ModelError::BadDtype {
+                name,
+                dtype: format!("{:?}", view.dtype()),
+            });
+        }
+        let data = view
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        weights.insert(
+            name,
+            Param {
+                shape: view.shape().to_vec(),
+                data,
+            },
+        );
+    }
+    Ok((weights, metadata))
+}
+
+/// Checks every `(name, shape)` of `expected` is in `weights` with that shape, and finite.
+pub fn check_tensors(weights: &Weights, expected: &[(String, Vec<usize>)]) -> Result<()> {
+    for (name, shape) in expected {
+        let p = weights
+            .get(name)
+            .ok_or_else(|| ModelError::MissingTensor(name.clone()))?;
+        if &p.shape != shape {
+            return Err(ModelError::BadShape {
+                name: name.clone(),
+                expected: shape.clone(),
+                found: p.shape.clone(),
+            });
+        }
+        if p.data.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::NonFinite(name.clone()));
+        }
+    }
+    Ok(())
 }

@@ -36,6 +36,12 @@ pub enum ModelError {
     /// An input has the wrong shape or holds NaN.
     #[error("bad input: {0}")]
     BadInput(String),
+    /// Training produced a NaN or infinite loss or gradient.
+    #[error("training diverged at step {step}: the loss or a gradient is NaN or infinite (try a lower learning rate)")]
+    Diverged {
+        /// The step (from 1).
+        step: usize,
+    },
     /// A candle operation failed.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),

@@ -39,9 +39,17 @@ impl Module for LayerNorm {
         let centred = x.broadcast_sub(&mean)?;
         let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
         let normed = centred.broadcast_div(&(var + self.eps)?.sqrt()?)?;
-        normed
-            .broadcast_mul(&self.weight)?
-            .broadcast_add(&self.bias)
+        // The affine part over rows: weight and bias are spread to every row by a matrix
+        // product with a column of ones, so their gradients are one product too (a plain
+        // broadcast would sum them with candle's slow strided reduction).
+        let h = self.weight.dim(0)?;
+        let rows = x.elem_count() / h;
+        let ones = Tensor::ones((rows, 1), x.dtype(), x.device())?;
+        let wb = Tensor::cat(&[&self.weight, &self.bias], 0)?.reshape((1, 2 * h))?;
+        let spread = ones.matmul(&wb)?;
+        let normed = normed.reshape((rows, h))?;
+        let y = ((normed * spread.narrow(1, 0, h)?)? + spread.narrow(1, h, h)?)?;
+        y.reshape(x.dims())
     }
 }
 
@@ -63,9 +71,25 @@ impl Linear {
 
 impl Module for Linear {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        x.broadcast_matmul(&self.weight.t()?)?
-            .broadcast_add(&self.bias)
+        affine_rows(x, &self.weight.t()?, &self.bias)
     }
+}
+
+/// `x·W + b` over the last dimension of `x` (any leading shape), as one 2-D matrix product
+/// of `[x, 1]` and `[W; b]`. candle would compute the gradients of a broadcast matmul and
+/// bias as a batched product and strided sums over the batch, which dominated training time;
+/// this way both gradients come out of one plain matrix product.
+fn affine_rows(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    let dims = x.dims();
+    let (k, n) = w.dims2()?;
+    let rows = x.elem_count() / k;
+    let x2 = x.reshape((rows, k))?;
+    let ones = Tensor::ones((rows, 1), x.dtype(), x.device())?;
+    let xa = Tensor::cat(&[&x2, &ones], 1)?;
+    let wa = Tensor::cat(&[w, &b.reshape((1, n))?], 0)?;
+    let mut out = dims[..dims.len() - 1].to_vec();
+    out.push(n);
+    xa.matmul(&wa)?.reshape(out)
 }
 
 /// GPT-2's `Conv1D`: weight `[in, out]`, `y = x·W + b`.
@@ -86,7 +110,7 @@ impl Conv1D {
 
 impl Module for Conv1D {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        x.broadcast_matmul(&self.weight)?.broadcast_add(&self.bias)
+        affine_rows(x, &self.weight, &self.bias)
     }
 }
 

@@ -2,20 +2,32 @@
 //! `DecisionTransformerModel` (same tensor names and shapes, so checkpoints load in both),
 //! and its checkpoints.
 //!
+//! Also the behaviour-cloning baseline ([`BcModel`]) and training ([`Trainer`]): seeded,
+//! deterministic and resumable.
+//!
 //! It takes plain trajectories and knows nothing of MCAP or the simulator.
 
 mod attention;
+pub mod bc;
 mod block;
 pub mod checkpoint;
 pub mod config;
+pub mod dataset;
+mod dropout;
 mod error;
 mod layers;
 mod mlp;
 mod model;
 pub mod norm;
+pub mod optim;
+pub mod train;
 
+pub use bc::{BcCheckpoint, BcConfig, BcModel};
 pub use checkpoint::{Checkpoint, Param, Weights};
 pub use config::{Activation, DtConfig};
+pub use dataset::{Dataset, Sample, Trajectory};
+pub use dropout::Dropout;
 pub use error::{ModelError, Result};
 pub use model::{Batch, DecisionTransformer, RawContext};
 pub use norm::Normalization;
+pub use train::{LossPoint, TrainConfig, Trainer};

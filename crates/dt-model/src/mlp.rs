@@ -3,8 +3,8 @@
 use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 
-use crate::attention::dropout;
 use crate::config::{Activation, DtConfig};
+use crate::dropout::Dropout;
 use crate::error::Result;
 use crate::layers::{Conv1D, INIT_STD};
 
@@ -14,7 +14,6 @@ pub struct Mlp {
     c_fc: Conv1D,
     c_proj: Conv1D,
     activation: Activation,
-    dropout: f32,
 }
 
 impl Mlp {
@@ -25,18 +24,17 @@ impl Mlp {
             c_fc: Conv1D::new(cfg.hidden, cfg.mlp, INIT_STD, vb.pp("c_fc"))?,
             c_proj: Conv1D::new(cfg.mlp, cfg.hidden, proj_std, vb.pp("c_proj"))?,
             activation: cfg.activation,
-            dropout: cfg.dropout,
         })
     }
 
     /// `x` `[b, t, h]`.
-    pub fn forward(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+    pub fn forward(&self, x: &Tensor, drop: &mut Dropout) -> Result<Tensor> {
         let h = self.c_fc.forward(x)?;
         let h = match self.activation {
             Activation::Relu => h.relu()?,
             Activation::GeluNew => h.gelu()?,
             Activation::Gelu => h.gelu_erf()?,
         };
-        dropout(&self.c_proj.forward(&h)?, self.dropout, train)
+        drop.apply(&self.c_proj.forward(&h)?)
     }
 }

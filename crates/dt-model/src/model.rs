@@ -4,9 +4,9 @@
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-use crate::attention::dropout;
 use crate::block::Block;
 use crate::config::DtConfig;
+use crate::dropout::Dropout;
 use crate::error::{ModelError, Result};
 use crate::layers::{Embedding, LayerNorm, Linear};
 use crate::norm::Normalization;
@@ -97,7 +97,8 @@ impl DecisionTransformer {
     }
 
     /// Predicted actions (normalised, after tanh) for every state token: `[b, n, act_dim]`.
-    pub fn forward(&self, batch: &Batch, train: bool) -> Result<Tensor> {
+    /// `drop` is [`Dropout::off`] for inference; training passes a seeded one.
+    pub fn forward(&self, batch: &Batch, drop: &mut Dropout) -> Result<Tensor> {
         let (b, n, _) = batch.states.dims3()?;
         let h = self.cfg.hidden;
         let time = self.embed_timestep.forward(&batch.timesteps)?;
@@ -107,10 +108,10 @@ impl DecisionTransformer {
         // (R₀, s₀, a₀, R₁, ...): stack on a new axis after time, then flatten.
         let tokens = Tensor::stack(&[r, s, a], 2)?.reshape((b, 3 * n, h))?;
         let x = self.embed_ln.forward(&tokens)?;
-        let mut x = dropout(&x, self.cfg.dropout, train)?;
+        let mut x = drop.apply(&x)?;
         let allowed = self.allowed(&batch.mask, b, n)?;
         for block in &self.blocks {
-            x = block.forward(&x, &allowed, train)?;
+            x = block.forward(&x, &allowed, drop)?;
         }
         let x = self.ln_f.forward(&x)?;
         let state_tokens = x.reshape((b, n, 3, h))?.narrow(2, 1, 1)?.squeeze(2)?;
@@ -187,7 +188,7 @@ impl DecisionTransformer {
             mask: Tensor::ones((1, n), DType::F32, dev)?,
         };
         let y = self
-            .forward(&batch, false)?
+            .forward(&batch, &mut Dropout::off())?
             .narrow(1, n - 1, 1)?
             .flatten_all()?
             .to_vec1::<f32>()?;

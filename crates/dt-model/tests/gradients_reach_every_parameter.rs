@@ -4,7 +4,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use dt_model::{Batch, DecisionTransformer, DtConfig};
+use dt_model::{Batch, DecisionTransformer, Dropout, DtConfig};
 
 #[test]
 fn every_parameter_of_the_action_path_gets_a_gradient() {
@@ -35,7 +35,7 @@ fn every_parameter_of_the_action_path_gets_a_gradient() {
         mask: Tensor::from_vec(vec![1f32, 1., 1., 0., 1., 1.], (b, n), &dev).unwrap(),
     };
     let target = Tensor::from_vec(values(b * n * 8, 4.0), (b, n, 8), &dev).unwrap();
-    let pred = model.forward(&batch, false).unwrap();
+    let pred = model.forward(&batch, &mut Dropout::off()).unwrap();
     let mask = batch.mask.unsqueeze(2).unwrap();
     let loss = (pred - target)
         .unwrap()

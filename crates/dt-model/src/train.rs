@@ -1,0 +1,396 @@
+//! Training: seeded batches, AdamW with warm-up and clipping, a loss log, and a state that
+//! resumes a run exactly.
+//!
+//! Step `i` draws its batch and its dropout masks from a ChaCha8 stream seeded by the run
+//! seed on stream `i`, so a run resumed at step `i` continues exactly as the uninterrupted
+//! run would have.
+
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::bc::{BcCheckpoint, BcModel};
+use crate::checkpoint::{read_safetensors, write_atomic, write_safetensors, Param, Weights};
+use crate::dataset::{Dataset, Sample};
+use crate::dropout::Dropout;
+use crate::error::{ModelError, Result};
+use crate::model::DecisionTransformer;
+use crate::norm::Normalization;
+use crate::optim::{clip_factor, grad_norm, warmup_lr, AdamW, AdamWParams};
+use crate::Checkpoint;
+
+/// How to train.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Optimizer steps. Default 2000.
+    pub steps: usize,
+    /// Windows per batch. Default 64.
+    pub batch_size: usize,
+    /// Peak learning rate. Default 1e-3.
+    pub lr: f64,
+    /// Linear warm-up steps. Default 200.
+    pub warmup_steps: usize,
+    /// Global gradient-norm clip. Default 0.25 (the reference implementation's).
+    pub grad_clip: f64,
+    /// AdamW's decoupled weight decay. Default 1e-4.
+    pub weight_decay: f64,
+    /// Seed of batches and dropout.
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            steps: 2000,
+            batch_size: 64,
+            lr: 1e-3,
+            warmup_steps: 200,
+            grad_clip: 0.25,
+            weight_decay: 1e-4,
+            seed: 0,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Checks the numbers make sense.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(ModelError::Config(m));
+        if self.batch_size == 0 || self.batch_size > 1 << 16 {
+            return bad(format!(
+                "batch size {} is not in 1..=65536",
+                self.batch_size
+            ));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(format!("learning rate {} must be positive", self.lr));
+        }
+        if !(self.grad_clip.is_finite() && self.grad_clip > 0.0) {
+            return bad(format!("gradient clip {} must be positive", self.grad_clip));
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad(format!("weight decay {} must be ≥ 0", self.weight_decay));
+        }
+        Ok(())
+    }
+
+    /// Whether a run saved with `self` may continue under `other` (only the step count may
+    /// change).
+    fn resumable_as(&self, other: &TrainConfig) -> bool {
+        TrainConfig {
+            steps: other.steps,
+            ..self.clone()
+        } == *other
+    }
+}
+
+/// One logged step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LossPoint {
+    /// Step number, from 1.
+    pub step: usize,
+    /// The batch loss before the update.
+    pub loss: f32,
+    /// The learning rate used.
+    pub lr: f64,
+    /// The gradient norm before clipping.
+    pub grad_norm: f64,
+}
+
+/// What can be trained: a model over a [`VarMap`] with a loss on sampled windows.
+pub trait Learner: Sized + std::fmt::Debug {
+    /// Builds the model over the variables of `vb`.
+    fn build(&self, vb: VarBuilder<'_>) -> Result<Self::Model>;
+    /// The model type.
+    type Model: std::fmt::Debug;
+    /// Steps in each window.
+    fn window(&self) -> usize;
+    /// Dropout probability during training.
+    fn dropout(&self) -> f32;
+    /// The loss of `model` on a sample.
+    fn loss(model: &Self::Model, sample: &Sample, drop: &mut Dropout) -> Result<Tensor>;
+    /// Rows of the timestep embedding (timesteps are clamped below it).
+    fn max_ep_len(&self) -> usize;
+    /// The initial weights.
+    fn weights(&self) -> &Weights;
+}
+
+impl Learner for Checkpoint {
+    type Model = DecisionTransformer;
+    fn build(&self, vb: VarBuilder<'_>) -> Result<DecisionTransformer> {
+        DecisionTransformer::new(&self.config, vb)
+    }
+    fn window(&self) -> usize {
+        self.config.context
+    }
+    fn dropout(&self) -> f32 {
+        self.config.dropout
+    }
+    fn loss(model: &DecisionTransformer, sample: &Sample, drop: &mut Dropout) -> Result<Tensor> {
+        let pred = model.forward(&sample.batch, drop)?;
+        masked_mse(&pred, &sample.targets, &sample.batch.mask)
+    }
+    fn max_ep_len(&self) -> usize {
+        self.config.max_ep_len
+    }
+    fn weights(&self) -> &Weights {
+        &self.weights
+    }
+}
+
+impl Learner for BcCheckpoint {
+    type Model = BcModel;
+    fn build(&self, vb: VarBuilder<'_>) -> Result<BcModel> {
+        BcModel::new(&self.config, vb)
+    }
+    fn window(&self) -> usize {
+        self.config.history
+    }
+    fn dropout(&self) -> f32 {
+        self.config.dropout
+    }
+    fn loss(model: &BcModel, sample: &Sample, drop: &mut Dropout) -> Result<Tensor> {
+        model.loss(sample, drop)
+    }
+    fn max_ep_len(&self) -> usize {
+        usize::MAX
+    }
+    fn weights(&self) -> &Weights {
+        &self.weights
+    }
+}
+
+/// Mean squared error over the real (mask 1) steps: `Σ mask·(p − t)² / (Σ mask · act_dim)`.
+pub fn masked_mse(pred: &Tensor, target: &Tensor, mask: &Tensor) -> Result<Tensor> {
+    let act_dim = pred.dim(2)? as f64;
+    let sq = (pred - target)?.sqr()?.broadcast_mul(&mask.unsqueeze(2)?)?;
+    let count = (mask.sum_all()? * act_dim)?;
+    Ok(sq.sum_all()?.div(&count)?)
+}
+
+/// A training run in progress.
+#[derive(Debug)]
+pub struct Trainer<L: Learner> {
+    learner: L,
+    model: L::Model,
+    vars: Vec<(String, Var)>,
+    opt: AdamW,
+    cfg: TrainConfig,
+    norm: Normalization,
+    log: Vec<LossPoint>,
+}
+
+/// What a resumed run needs beyond the weights: the step, the log and the moments.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct StateMeta {
+    config: TrainConfig,
+    step: usize,
+    log: Vec<LossPoint>,
+}
+
+const STATE_KEY: &str = "tinydt_train";
+
+impl<L: Learner> Trainer<L> {
+    /// A run from `learner`'s initial weights.
+    pub fn new(learner: L, norm: Normalization, cfg: TrainConfig) -> Result<Self> {
+        cfg.validate()?;
+        let (model, vars) = build_vars(&learner, learner.weights())?;
+        let opt = AdamW::new(AdamWParams {
+            weight_decay: cfg.weight_decay,
+            ..AdamWParams::default()
+        });
+        Ok(Trainer {
+            learner,
+            model,
+            vars,
+            opt,
+            cfg,
+            norm,
+            log: Vec::new(),
+        })
+    }
+
+    /// A run continued from a state file written by [`Trainer::save_state`]. Only
+    /// `cfg.steps` may differ from the saved run's config.
+    pub fn resume(learner: L, norm: Normalization, cfg: TrainConfig, path: &Path) -> Result<Self> {
+        cfg.validate()?;
+        let io = |source| ModelError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let bytes = std::fs::read(path).map_err(io)?;
+        let (tensors, metadata) = read_safetensors(&bytes)?;
+        let meta: StateMeta = metadata
+            .get(STATE_KEY)
+            .ok_or_else(|| ModelError::Config("not a training state (no metadata)".into()))
+            .and_then(|m| {
+                serde_json::from_str(m)
+                    .map_err(|e| ModelError::Config(format!("training state: {e}")))
+            })?;
+        if !meta.config.resumable_as(&cfg) {
+            return Err(ModelError::Config(format!(
+                "the saved run was trained with {:?}; only the step count may change on resume",
+                meta.config
+            )));
+        }
+        let (params, moments): (Weights, Weights) = tensors
+            .into_iter()
+            .partition(|(n, _)| n.starts_with("param."));
+        let params: Weights = params
+            .into_iter()
+            .map(|(n, p)| (n["param.".len()..].to_string(), p))
+            .collect();
+        crate::checkpoint::check_tensors(&params, &shapes(learner.weights()))?;
+        let (model, vars) = build_vars(&learner, &params)?;
+        let opt = AdamW::restore(
+            AdamWParams {
+                weight_decay: cfg.weight_decay,
+                ..AdamWParams::default()
+            },
+            meta.step as u64,
+            &moments,
+            &vars,
+        )?;
+        Ok(Trainer {
+            learner,
+            model,
+            vars,
+            opt,
+            cfg,
+            norm,
+            log: meta.log,
+        })
+    }
+
+    /// Steps done so far.
+    pub fn step_count(&self) -> usize {
+        self.opt.steps() as usize
+    }
+
+    /// Whether every configured step is done.
+    pub fn is_done(&self) -> bool {
+        self.step_count() >= self.cfg.steps
+    }
+
+    /// The loss log.
+    pub fn log(&self) -> &[LossPoint] {
+        &self.log
+    }
+
+    /// The model being trained.
+    pub fn model(&self) -> &L::Model {
+        &self.model
+    }
+
+    /// One optimizer step on a batch from `data`.
+    pub fn step(&mut self, data: &Dataset) -> Result<LossPoint> {
+        let i = self.step_count();
+        let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.seed);
+        rng.set_stream(i as u64);
+        let sample = data.sample(
+            &self.norm,
+            self.learner.window(),
+            self.cfg.batch_size,
+            self.learner.max_ep_len(),
+            &mut rng,
+        )?;
+        let mut drop = Dropout::seeded(self.learner.dropout(), rng.next_u64());
+        let loss = L::loss(&self.model, &sample, &mut drop)?;
+        let value = loss.to_scalar::<f32>()?;
+        let grads = loss.backward()?;
+        let norm = grad_norm(&self.vars, &grads)?;
+        if !value.is_finite() || !norm.is_finite() {
+            return Err(ModelError::Diverged { step: i + 1 });
+        }
+        let lr = warmup_lr(self.cfg.lr, self.cfg.warmup_steps, i);
+        self.opt.step(
+            &self.vars,
+            &grads,
+            lr,
+            clip_factor(norm, self.cfg.grad_clip),
+        )?;
+        let point = LossPoint {
+            step: i + 1,
+            loss: value,
+            lr,
+            grad_norm: norm,
+        };
+        self.log.push(point);
+        Ok(point)
+    }
+
+    /// The current weights.
+    pub fn weights(&self) -> Result<Weights> {
+        let mut w = Weights::new();
+        for (name, var) in &self.vars {
+            let t = var.as_tensor();
+            w.insert(
+                name.clone(),
+                Param {
+                    shape: t.dims().to_vec(),
+                    data: t.flatten_all()?.to_vec1()?,
+                },
+            );
+        }
+        Ok(w)
+    }
+
+    /// Writes everything [`Trainer::resume`] needs to `path` (through a `.partial` file).
+    pub fn save_state(&self, path: &Path) -> Result<()> {
+        let mut tensors: Weights = self
+            .weights()?
+            .into_iter()
+            .map(|(n, p)| (format!("param.{n}"), p))
+            .collect();
+        tensors.extend(self.opt.state()?);
+        let meta = serde_json::to_string(&StateMeta {
+            config: self.cfg.clone(),
+            step: self.step_count(),
+            log: self.log.clone(),
+        })
+        .map_err(|e| ModelError::Config(e.to_string()))?;
+        write_atomic(path, &write_safetensors(&tensors, &[(STATE_KEY, &meta)])?)
+    }
+}
+
+fn shapes(w: &Weights) -> Vec<(String, Vec<usize>)> {
+    w.iter()
+        .map(|(n, p)| (n.clone(), p.shape.clone()))
+        .collect()
+}
+
+/// The model over fresh variables holding `weights`, and those variables in name order.
+fn build_vars<L: Learner>(
+    learner: &L,
+    weights: &Weights,
+) -> Result<(L::Model, Vec<(String, Var)>)> {
+    let dev = Device::Cpu;
+    let varmap = VarMap::new();
+    {
+        let mut data = varmap
+            .data()
+            .lock()
+            .map_err(|_| ModelError::Config("variable map lock poisoned".into()))?;
+        for (name, p) in weights {
+            let t = Tensor::from_slice(&p.data, p.shape.as_slice(), &dev)?;
+            data.insert(name.clone(), Var::from_tensor(&t)?);
+        }
+    }
+    let model = learner.build(VarBuilder::from_varmap(&varmap, DType::F32, &dev))?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| ModelError::Config("variable map lock poisoned".into()))?;
+    if data.len() != weights.len() {
+        return Err(ModelError::Config(
+            "the model created tensors that were not in its weights".into(),
+        ));
+    }
+    let mut vars: Vec<(String, Var)> = data.iter().map(|(n, v)| (n.clone(), v.clone())).collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok((model, vars))
+}
