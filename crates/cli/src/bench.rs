@@ -17,6 +17,9 @@ pub enum BenchCommand {
     /// Runtime inference: microseconds per action on one core (fast and portable kernels),
     /// blob and scratch bytes, and candle's f32 forward of the same model in the same run.
     Runtime(crate::bench_runtime::RuntimeBenchArgs),
+    /// Training steps/s and tokens/s of the decision transformer, candle inference actions/s,
+    /// and optionally PyTorch on the same model and batch.
+    Train(crate::bench_train::TrainBenchArgs),
 }
 
 /// Options of `tinydt bench sim`.
@@ -40,6 +43,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Sim(args) => sim(args),
         BenchCommand::Runtime(args) => crate::bench_runtime::run(args),
+        BenchCommand::Train(args) => crate::bench_train::run(args),
     }
 }
 

@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_runtime;
+mod bench_train;
 mod blob_cmds;
 mod collect;
 mod eval;
@@ -13,6 +14,11 @@ mod robot_args;
 mod train;
 
 use clap::{Parser, Subcommand};
+
+/// mimalloc keeps freed tensor buffers for reuse; with the system allocator every large
+/// tensor of a training step was a fresh mmap, page-faulted and zeroed by the kernel.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Tiny decision transformers for the Petoi Bittle quadruped: simulate, evaluate, compress,
 /// run on the no_std runtime, benchmark.

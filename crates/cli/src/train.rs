@@ -120,8 +120,15 @@ pub fn sibling(out: &Path, suffix: &str) -> PathBuf {
     out.with_file_name(format!("{stem}.{suffix}"))
 }
 
+/// Makes candle's operations single-threaded: the trainer already runs one shard of the
+/// batch per core, and candle's own threads on top of those made a step 1.8x slower.
+pub fn single_threaded_ops() {
+    std::env::set_var("RAYON_NUM_THREADS", "1");
+}
+
 /// Runs `tinydt train`.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    single_threaded_ops();
     if args.out.extension().and_then(|e| e.to_str()) != Some("safetensors") {
         bail!(
             "--out {}: the checkpoint must be a .safetensors file",

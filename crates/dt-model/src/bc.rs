@@ -146,13 +146,13 @@ impl BcModel {
         Ok(self.head.forward(&x)?.tanh()?)
     }
 
-    /// Mean squared error on the last action of each window.
-    pub fn loss(&self, sample: &Sample, drop: &mut Dropout) -> Result<Tensor> {
+    /// Sum of squared errors on the last action of each window.
+    pub fn loss_sum(&self, sample: &Sample, drop: &mut Dropout) -> Result<Tensor> {
         let b = &sample.batch;
         let h = self.cfg.history;
         let pred = self.forward(&b.states, &b.mask, drop)?;
         let target = sample.targets.narrow(1, h - 1, 1)?.squeeze(1)?;
-        Ok((pred - target)?.sqr()?.mean_all()?)
+        Ok((pred - target)?.sqr()?.sum_all()?)
     }
 
     /// The raw action for the last `n ≤ history` raw states (oldest first).

@@ -7,6 +7,7 @@
 
 use std::path::Path;
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use rand::{RngCore, SeedableRng};
@@ -102,17 +103,20 @@ pub struct LossPoint {
 }
 
 /// What can be trained: a model over a [`VarMap`] with a loss on sampled windows.
-pub trait Learner: Sized + std::fmt::Debug {
+pub trait Learner: Sized + std::fmt::Debug + Sync {
     /// Builds the model over the variables of `vb`.
     fn build(&self, vb: VarBuilder<'_>) -> Result<Self::Model>;
     /// The model type.
-    type Model: std::fmt::Debug;
+    type Model: std::fmt::Debug + Sync;
     /// Steps in each window.
     fn window(&self) -> usize;
     /// Dropout probability during training.
     fn dropout(&self) -> f32;
-    /// The loss of `model` on a sample.
-    fn loss(model: &Self::Model, sample: &Sample, drop: &mut Dropout) -> Result<Tensor>;
+    /// The summed squared error of `model` on a sample (the loss is this over
+    /// [`Learner::targets`]).
+    fn loss_sum(model: &Self::Model, sample: &Sample, drop: &mut Dropout) -> Result<Tensor>;
+    /// How many target values of a sample the loss averages over.
+    fn targets(&self, sample: &Sample) -> Result<f64>;
     /// Rows of the timestep embedding (timesteps are clamped below it).
     fn max_ep_len(&self) -> usize;
     /// The initial weights.
@@ -130,9 +134,17 @@ impl Learner for Checkpoint {
     fn dropout(&self) -> f32 {
         self.config.dropout
     }
-    fn loss(model: &DecisionTransformer, sample: &Sample, drop: &mut Dropout) -> Result<Tensor> {
+    fn loss_sum(
+        model: &DecisionTransformer,
+        sample: &Sample,
+        drop: &mut Dropout,
+    ) -> Result<Tensor> {
         let pred = model.forward(&sample.batch, drop)?;
-        masked_mse(&pred, &sample.targets, &sample.batch.mask)
+        masked_sse(&pred, &sample.targets, &sample.batch.mask)
+    }
+    fn targets(&self, sample: &Sample) -> Result<f64> {
+        let real = sample.batch.mask.sum_all()?.to_scalar::<f32>()? as f64;
+        Ok(real * self.config.act_dim as f64)
     }
     fn max_ep_len(&self) -> usize {
         self.config.max_ep_len
@@ -153,8 +165,11 @@ impl Learner for BcCheckpoint {
     fn dropout(&self) -> f32 {
         self.config.dropout
     }
-    fn loss(model: &BcModel, sample: &Sample, drop: &mut Dropout) -> Result<Tensor> {
-        model.loss(sample, drop)
+    fn loss_sum(model: &BcModel, sample: &Sample, drop: &mut Dropout) -> Result<Tensor> {
+        model.loss_sum(sample, drop)
+    }
+    fn targets(&self, sample: &Sample) -> Result<f64> {
+        Ok((sample.batch.states.dim(0)? * self.config.act_dim) as f64)
     }
     fn max_ep_len(&self) -> usize {
         usize::MAX
@@ -164,12 +179,30 @@ impl Learner for BcCheckpoint {
     }
 }
 
-/// Mean squared error over the real (mask 1) steps: `Σ mask·(p − t)² / (Σ mask · act_dim)`.
-pub fn masked_mse(pred: &Tensor, target: &Tensor, mask: &Tensor) -> Result<Tensor> {
-    let act_dim = pred.dim(2)? as f64;
+/// Squared error summed over the real (mask 1) steps: `Σ mask·(p − t)²`.
+pub fn masked_sse(pred: &Tensor, target: &Tensor, mask: &Tensor) -> Result<Tensor> {
     let sq = (pred - target)?.sqr()?.broadcast_mul(&mask.unsqueeze(2)?)?;
-    let count = (mask.sum_all()? * act_dim)?;
-    Ok(sq.sum_all()?.div(&count)?)
+    Ok(sq.sum_all()?)
+}
+
+/// The batch is cut into this many shards, each run forward and backward on its own thread
+/// when there are cores for it, and their gradients summed in shard order. The count is
+/// fixed, so the result does not depend on the number of threads.
+pub const SHARDS: usize = 2;
+
+/// Rows `[start, start + len)` of every tensor of a sample.
+fn shard(s: &Sample, start: usize, len: usize) -> Result<Sample> {
+    let b = &s.batch;
+    Ok(Sample {
+        batch: crate::model::Batch {
+            states: b.states.narrow(0, start, len)?,
+            actions: b.actions.narrow(0, start, len)?,
+            returns_to_go: b.returns_to_go.narrow(0, start, len)?,
+            timesteps: b.timesteps.narrow(0, start, len)?,
+            mask: b.mask.narrow(0, start, len)?,
+        },
+        targets: s.targets.narrow(0, start, len)?,
+    })
 }
 
 /// A training run in progress.
@@ -298,10 +331,58 @@ impl<L: Learner> Trainer<L> {
             self.learner.max_ep_len(),
             &mut rng,
         )?;
-        let mut drop = Dropout::seeded(self.learner.dropout(), rng.next_u64());
-        let loss = L::loss(&self.model, &sample, &mut drop)?;
-        let value = loss.to_scalar::<f32>()?;
-        let grads = loss.backward()?;
+        let seeds: Vec<u64> = (0..SHARDS).map(|_| rng.next_u64()).collect();
+        let total = self.learner.targets(&sample)?;
+        let b = self.cfg.batch_size;
+        let per = b.div_ceil(SHARDS);
+        let parts: Vec<(usize, usize, u64)> = (0..SHARDS)
+            .map(|k| (k * per, per.min(b.saturating_sub(k * per)), seeds[k]))
+            .filter(|(_, len, _)| *len > 0)
+            .collect();
+        let run = |(start, len, seed): (usize, usize, u64)| -> Result<(f32, GradStore)> {
+            let part = shard(&sample, start, len)?;
+            let mut drop = Dropout::seeded(self.learner.dropout(), seed);
+            let loss = (L::loss_sum(&self.model, &part, &mut drop)? / total)?;
+            Ok((loss.to_scalar::<f32>()?, loss.backward()?))
+        };
+        let parallel = std::thread::available_parallelism().map_or(1, |n| n.get()) > 1;
+        let results: Vec<Result<(f32, GradStore)>> = if parallel {
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = parts.iter().map(|p| scope.spawn(move || run(*p))).collect();
+                handles
+                    .into_iter()
+                    .map(|h| {
+                        h.join().unwrap_or_else(|_| {
+                            Err(ModelError::Config("a training thread panicked".into()))
+                        })
+                    })
+                    .collect()
+            })
+        } else {
+            parts.iter().map(|p| run(*p)).collect()
+        };
+        let mut value = 0.0f32;
+        let mut grads: Option<GradStore> = None;
+        for r in results {
+            let (v, g) = r?;
+            value += v;
+            grads = Some(match grads {
+                None => g,
+                Some(mut acc) => {
+                    for (_, var) in &self.vars {
+                        if let Some(x) = g.get(var.as_tensor()) {
+                            let sum = match acc.get(var.as_tensor()) {
+                                Some(a) => (a + x)?,
+                                None => x.clone(),
+                            };
+                            acc.insert(var.as_tensor(), sum);
+                        }
+                    }
+                    acc
+                }
+            });
+        }
+        let grads = grads.ok_or_else(|| ModelError::Config("empty batch".into()))?;
         let norm = grad_norm(&self.vars, &grads)?;
         if !value.is_finite() || !norm.is_finite() {
             return Err(ModelError::Diverged { step: i + 1 });
