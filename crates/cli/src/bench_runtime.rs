@@ -77,6 +77,7 @@ fn dt_config(model: &Model<'_>) -> Option<DtConfig> {
         max_ep_len: c.max_ep_len,
         action_tanh: c.action_tanh,
         ln_eps: c.ln_eps,
+        positions: None,
     })
 }
 

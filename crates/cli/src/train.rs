@@ -144,7 +144,6 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     if let Some(lr) = args.lr {
         cfg.lr = lr;
     }
-    cfg.warmup_steps = cfg.warmup_steps.min(cfg.steps / 10);
     cfg.validate().context("training options")?;
     let name = args.data.display().to_string();
     let data = Dataset::new(load_trajectories(&args.data)?, STATE_DIM, ACTION_DIM)

@@ -68,6 +68,11 @@ pub struct DtConfig {
     pub action_tanh: bool,
     /// LayerNorm epsilon of the GPT-2 blocks. Default 1e-5.
     pub ln_eps: f32,
+    /// Rows of GPT-2's (unused, zero) `wpe` when they are not the 3K tokens of a context:
+    /// a transformers checkpoint made with its default `n_positions` (1024) has 1024.
+    /// Default `None` (3K).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub positions: Option<usize>,
 }
 
 impl DtConfig {
@@ -86,6 +91,7 @@ impl DtConfig {
             max_ep_len: 1000,
             action_tanh: true,
             ln_eps: 1e-5,
+            positions: None,
         }
     }
 
@@ -118,9 +124,9 @@ impl DtConfig {
         self.hidden / self.n_head
     }
 
-    /// Positions GPT-2's `wpe` must cover: the 3K tokens of a full context.
+    /// Rows of GPT-2's `wpe`: the 3K tokens of a full context unless set otherwise.
     pub fn n_positions(&self) -> usize {
-        3 * self.context
+        self.positions.unwrap_or(3 * self.context)
     }
 
     /// Checks the sizes fit together.
@@ -141,6 +147,7 @@ impl DtConfig {
             (self.hidden, 4096, "hidden_size"),
             (self.n_layer, 64, "n_layer"),
             (self.max_ep_len, 1 << 20, "max_ep_len"),
+            (self.n_positions(), 1 << 20, "n_positions"),
             (self.mlp, 16 * self.hidden.min(4096), "n_inner"),
         ];
         if let Some((v, max, name)) = limits.iter().find(|(v, max, _)| v > max) {
@@ -191,8 +198,9 @@ impl DtConfig {
         })
     }
 
-    /// Reads transformers' `config.json`. K comes from `max_length` (20 when absent, the
-    /// reference implementation's default).
+    /// Reads transformers' `config.json`. K comes from `max_length`; transformers 5 leaves
+    /// that out when it saves, so without it K is `n_positions / 3` when that divides evenly,
+    /// else 20 (the reference implementation's default).
     pub fn from_hf_json(v: &Value) -> Result<DtConfig> {
         let get = |k: &str| v.get(k).filter(|x| !x.is_null());
         let int = |k: &str, default: Option<usize>| -> Result<usize> {
@@ -217,10 +225,18 @@ impl DtConfig {
             Some(a) => Activation::from_hf_name(a.as_str().unwrap_or(""))?,
             None => Activation::Relu,
         };
+        let n_positions = int("n_positions", Some(1024))?;
+        let k_default = if n_positions % 3 == 0 && n_positions > 0 {
+            n_positions / 3
+        } else {
+            20
+        };
+        let context = int("max_length", Some(k_default))?;
         let cfg = DtConfig {
             state_dim: int("state_dim", Some(17))?,
             act_dim: int("act_dim", Some(4))?,
-            context: int("max_length", Some(20))?,
+            context,
+            positions: (n_positions != 3 * context).then_some(n_positions),
             hidden,
             n_layer: int("n_layer", Some(3))?,
             n_head: int("n_head", Some(1))?,
