@@ -22,7 +22,7 @@ const BOTTOM: f64 = 50.0;
 
 /// "Nice" tick values covering `[lo, hi]` (1, 2 or 5 times a power of ten apart).
 pub fn ticks(lo: f64, hi: f64, about: usize) -> Vec<f64> {
-    if !(hi > lo) {
+    if hi.partial_cmp(&lo) != Some(std::cmp::Ordering::Greater) {
         return vec![lo];
     }
     let raw = (hi - lo) / about.max(1) as f64;

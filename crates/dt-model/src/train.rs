@@ -438,6 +438,9 @@ impl<L: Learner> Trainer<L> {
     }
 }
 
+/// Trainable variables by name, in name order.
+type NamedVars = Vec<(String, Var)>;
+
 fn shapes(w: &Weights) -> Vec<(String, Vec<usize>)> {
     w.iter()
         .map(|(n, p)| (n.clone(), p.shape.clone()))
@@ -445,10 +448,7 @@ fn shapes(w: &Weights) -> Vec<(String, Vec<usize>)> {
 }
 
 /// The model over fresh variables holding `weights`, and those variables in name order.
-fn build_vars<L: Learner>(
-    learner: &L,
-    weights: &Weights,
-) -> Result<(L::Model, Vec<(String, Var)>)> {
+fn build_vars<L: Learner>(learner: &L, weights: &Weights) -> Result<(L::Model, NamedVars)> {
     let dev = Device::Cpu;
     let varmap = VarMap::new();
     {
