@@ -1,11 +1,12 @@
 //! GPT-2 causal self-attention (`attn.c_attn`, `attn.c_proj`).
 
-use candle_core::{Module, Tensor, D};
+use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 
 use crate::config::DtConfig;
 use crate::dropout::Dropout;
 use crate::error::Result;
+use crate::fused::masked_softmax;
 use crate::layers::{Conv1D, INIT_STD};
 
 /// Multi-head causal self-attention with fused q, k, v projection.
@@ -31,28 +32,40 @@ impl Attention {
         })
     }
 
-    /// `x` `[b, t, h]`; `allowed` `[b, 1, t, t]` (u8: 1 where query may see key).
-    pub fn forward(&self, x: &Tensor, allowed: &Tensor, drop: &mut Dropout) -> Result<Tensor> {
+    /// `x` `[b, t, h]`; `allowed` `[b, 1, tq, t]` (u8: 1 where query may see key), its rows
+    /// the queries: every token, or with `state_queries` only the state tokens (1, 4, 7, …),
+    /// all the last block needs. Returns `[b, tq, h]`.
+    pub fn forward(
+        &self,
+        x: &Tensor,
+        allowed: &Tensor,
+        state_queries: bool,
+        drop: &mut Dropout,
+    ) -> Result<Tensor> {
         let (b, t, h) = x.dims3()?;
         let (nh, hd) = (self.n_head, self.head_dim);
         let qkv = self.c_attn.forward(x)?;
-        let split = |i: usize| -> Result<Tensor> {
-            Ok(qkv
-                .narrow(2, i * h, h)?
-                .reshape((b, t, nh, hd))?
-                .transpose(1, 2)?
-                .contiguous()?)
+        let heads = |m: Tensor, len: usize| -> Result<Tensor> {
+            Ok(m.reshape((b, len, nh, hd))?.transpose(1, 2)?.contiguous()?)
         };
-        let (q, k, v) = (split(0)?, split(1)?, split(2)?);
-        let scores = (q.matmul(&k.t()?)? / (hd as f64).sqrt())?;
-        // A finite floor, never -inf: a fully masked (padding) row stays finite.
-        let floor = Tensor::new(f32::MIN, scores.device())?.broadcast_as(scores.shape())?;
-        let scores = allowed
-            .broadcast_as(scores.shape())?
-            .where_cond(&scores, &floor)?;
-        let weights = candle_nn::ops::softmax(&scores, D::Minus1)?;
+        let (k, v) = (
+            heads(qkv.narrow(2, h, h)?, t)?,
+            heads(qkv.narrow(2, 2 * h, h)?, t)?,
+        );
+        let (q, tq) = if state_queries {
+            let n = t / 3;
+            let q = qkv
+                .narrow(2, 0, h)?
+                .reshape((b, n, 3, h))?
+                .narrow(2, 1, 1)?;
+            (heads(q, n)?, n)
+        } else {
+            (heads(qkv.narrow(2, 0, h)?, t)?, t)
+        };
+        // Masked with a finite floor, never -inf: a fully masked (padding) row stays finite.
+        let weights = masked_softmax(&q.matmul(&k.t()?)?, allowed, 1.0 / (hd as f64).sqrt())?;
         let weights = drop.apply(&weights)?;
-        let y = weights.matmul(&v)?.transpose(1, 2)?.reshape((b, t, h))?;
+        let y = weights.matmul(&v)?.transpose(1, 2)?.reshape((b, tq, h))?;
         drop.apply(&self.c_proj.forward(&y)?)
     }
 }

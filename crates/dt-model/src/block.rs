@@ -31,9 +31,29 @@ impl Block {
         })
     }
 
-    /// `x` `[b, t, h]`, `allowed` `[b, 1, t, t]`.
+    /// `x` `[b, t, h]`, `allowed` `[b, 1, t, t]`: every token out.
     pub fn forward(&self, x: &Tensor, allowed: &Tensor, drop: &mut Dropout) -> Result<Tensor> {
-        let x = (x + self.attn.forward(&self.ln_1.forward(x)?, allowed, drop)?)?;
+        let x = (x + self
+            .attn
+            .forward(&self.ln_1.forward(x)?, allowed, false, drop)?)?;
+        Ok((&x + self.mlp.forward(&self.ln_2.forward(&x)?, drop)?)?)
+    }
+
+    /// As [`Block::forward`] but only the state tokens out (`[b, t/3, h]`), with `allowed`
+    /// holding only their rows (`[b, 1, t/3, t]`): the last block, whose other outputs
+    /// nothing reads.
+    pub fn forward_state_tokens(
+        &self,
+        x: &Tensor,
+        allowed: &Tensor,
+        drop: &mut Dropout,
+    ) -> Result<Tensor> {
+        let (b, t, h) = x.dims3()?;
+        let states = x.reshape((b, t / 3, 3, h))?.narrow(2, 1, 1)?.squeeze(2)?;
+        let y = self
+            .attn
+            .forward(&self.ln_1.forward(x)?, allowed, true, drop)?;
+        let x = (states + y)?;
         Ok((&x + self.mlp.forward(&self.ln_2.forward(&x)?, drop)?)?)
     }
 }

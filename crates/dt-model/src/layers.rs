@@ -1,7 +1,7 @@
-//! The primitive layers, written from basic ops so that every one has a backward pass
-//! (candle 0.11's fused LayerNorm and `softmax_last_dim` have none).
+//! The primitive layers, each with a backward pass (candle 0.11's fused LayerNorm has none:
+//! ours is in `fused.rs`).
 
-use candle_core::{DType, Module, Tensor, D};
+use candle_core::{DType, Module, Tensor};
 use candle_nn::{Init, VarBuilder};
 
 use crate::error::Result;
@@ -35,21 +35,8 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let mean = x.mean_keepdim(D::Minus1)?;
-        let centred = x.broadcast_sub(&mean)?;
-        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
-        let normed = centred.broadcast_div(&(var + self.eps)?.sqrt()?)?;
-        // The affine part over rows: weight and bias are spread to every row by a matrix
-        // product with a column of ones, so their gradients are one product too (a plain
-        // broadcast would sum them with candle's slow strided reduction).
-        let h = self.weight.dim(0)?;
-        let rows = x.elem_count() / h;
-        let ones = Tensor::ones((rows, 1), x.dtype(), x.device())?;
-        let wb = Tensor::cat(&[&self.weight, &self.bias], 0)?.reshape((1, 2 * h))?;
-        let spread = ones.matmul(&wb)?;
-        let normed = normed.reshape((rows, h))?;
-        let y = ((normed * spread.narrow(1, 0, h)?)? + spread.narrow(1, h, h)?)?;
-        y.reshape(x.dims())
+        crate::fused::layer_norm(x, &self.weight, &self.bias, self.eps)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
     }
 }
 

@@ -15,6 +15,7 @@ pub mod config;
 pub mod dataset;
 mod dropout;
 mod error;
+mod fused;
 mod layers;
 mod mlp;
 mod model;

@@ -110,11 +110,20 @@ impl DecisionTransformer {
         let x = self.embed_ln.forward(&tokens)?;
         let mut x = drop.apply(&x)?;
         let allowed = self.allowed(&batch.mask, b, n)?;
-        for block in &self.blocks {
+        let (last, rest) = self.blocks.split_last().ok_or_else(|| {
+            ModelError::Config("a decision transformer needs at least one block".into())
+        })?;
+        for block in rest {
             x = block.forward(&x, &allowed, drop)?;
         }
-        let x = self.ln_f.forward(&x)?;
-        let state_tokens = x.reshape((b, n, 3, h))?.narrow(2, 1, 1)?.squeeze(2)?;
+        // The last block only for the state tokens: their rows of the mask.
+        let state_rows = allowed
+            .reshape((b, 1, n, 3, 3 * n))?
+            .narrow(3, 1, 1)?
+            .squeeze(3)?
+            .contiguous()?;
+        let x = last.forward_state_tokens(&x, &state_rows, drop)?;
+        let state_tokens = self.ln_f.forward(&x)?;
         let y = self.predict_action.forward(&state_tokens)?;
         Ok(if self.cfg.action_tanh { y.tanh()? } else { y })
     }
