@@ -213,11 +213,35 @@ fn eval_runs_a_blob_and_a_checkpoint() {
         let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
         assert_eq!(v["reward"]["n"], 2);
     }
+    // Without --target-return: the model's return scale (training's best demonstration return).
+    ok(&tinydt(&[
+        "eval",
+        "--policy",
+        blob.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--json",
+    ]));
+    // A model without normalisation (as transformers saves one) has no default.
+    let bare_dir = workdir("eval_bare");
+    let cfg = DtConfig {
+        context: 2,
+        hidden: 16,
+        n_layer: 1,
+        n_head: 1,
+        mlp: 32,
+        ..DtConfig::quick()
+    };
+    let bare = bare_dir.join("bare.safetensors");
+    Checkpoint::init(&cfg, Normalization::identity(17, 8), 1)
+        .unwrap()
+        .save(&bare)
+        .unwrap();
     fails(
         &tinydt(&[
             "eval",
             "--policy",
-            blob.to_str().unwrap(),
+            bare.to_str().unwrap(),
             "--episodes",
             "1",
         ]),
