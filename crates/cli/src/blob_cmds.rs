@@ -1,11 +1,12 @@
-//! `tinydt compress` (the plain path: quantize a checkpoint into a blob) and
+//! `tinydt compress` (quantize, prune, fine-tune a checkpoint into a blob) and
 //! `tinydt inspect FILE.tdt`.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use dt_compress::{to_blob, ExportOptions, Targets};
+use dt_compress::{ExportOptions, Order, PruneSpec, Targets, Variant};
+use dt_model::{Dataset, TrainConfig};
 use dt_runtime::{Encoding, Granularity, Model, Policy, Scheme, Values};
 use serde_json::{json, Value};
 
@@ -87,9 +88,56 @@ pub struct CompressArgs {
     /// bitmask plus its non-zeros when that is smaller).
     #[arg(long)]
     pub dense: bool,
+    /// Fraction of the linear layers' connections to prune by L1 magnitude (PyTorch's
+    /// `l1_unstructured`), among those structured pruning leaves.
+    #[arg(long, default_value_t = 0.0, value_name = "F")]
+    pub prune_unstructured: f32,
+    /// Fraction of each block's MLP neurons to remove by the L2 norm of their connections
+    /// (`ln_structured(n=2)`); removed neurons are physically gone from the blob.
+    #[arg(long, default_value_t = 0.0, value_name = "F")]
+    pub prune_structured: f32,
+    /// Fraction of each block's attention heads to remove by L2 norm (one always stays).
+    #[arg(long, default_value_t = 0.0, value_name = "F")]
+    pub prune_heads: f32,
+    /// Unstructured pruning with one threshold over all linear layers (`global_unstructured`)
+    /// instead of per layer.
+    #[arg(long)]
+    pub prune_global: bool,
+    /// `pq`: prune, then quantize (P+Q); `qp`: quantize, prune the quantized weights, then
+    /// quantize again on export (Q+P).
+    #[arg(long, value_enum, default_value_t = OrderArg::Pq)]
+    pub order: OrderArg,
+    /// Fine-tune after pruning for N steps, pruned weights held at zero (P+FT+Q). Default with
+    /// --data: 20% of the steps the model was trained for (read from its
+    /// `NAME.state.safetensors`, else 20% of the quick preset's 1500).
+    #[arg(long, value_name = "N")]
+    pub finetune_steps: Option<usize>,
+    /// The demonstrations to fine-tune on (`tinydt collect --out DIR`).
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Quantization-aware fine-tuning: the fine-tuning's forward pass sees the quantized
+    /// weights, the gradient updates the float ones (straight-through estimator). Needs
+    /// --bits and --data.
+    #[arg(long)]
+    pub qat: bool,
+    /// Fine-tuning learning rate.
+    #[arg(long, default_value_t = 3e-4)]
+    pub lr: f64,
+    /// Fine-tuning seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Which of pruning and quantization comes first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OrderArg {
+    /// Prune, then quantize.
+    Pq,
+    /// Quantize, then prune.
+    Qp,
 }
 
 impl CompressArgs {
@@ -126,6 +174,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     dt_model::checkpoint::write_atomic(path, bytes).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
+/// The fine-tuning steps `args` ask for: `--finetune-steps`, or with `--data` 20% of the
+/// model's own training.
+fn finetune_steps(args: &CompressArgs) -> usize {
+    match (args.finetune_steps, &args.data) {
+        (Some(n), _) => n,
+        (None, None) => 0,
+        (None, Some(_)) => {
+            let state = crate::train::sibling(&args.model, "state.safetensors");
+            let trained = dt_model::train::saved_steps(&state).unwrap_or(1500);
+            (trained / 5).max(1)
+        }
+    }
+}
+
 /// Runs `tinydt compress`.
 pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
     if args.out.extension().and_then(|e| e.to_str()) != Some("tdt") {
@@ -138,12 +200,62 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
     let fp32_bytes = std::fs::metadata(&args.model)
         .with_context(|| format!("{}: cannot read", args.model.display()))?
         .len();
-    let blob = to_blob(&ck, &args.options())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args.model.display()))?;
+    let steps = finetune_steps(args);
+    let variant = Variant {
+        export: args.options(),
+        prune: PruneSpec {
+            unstructured: args.prune_unstructured,
+            structured: args.prune_structured,
+            heads: args.prune_heads,
+            global: args.prune_global,
+        },
+        order: match args.order {
+            OrderArg::Pq => Order::PruneThenQuantize,
+            OrderArg::Qp => Order::QuantizeThenPrune,
+        },
+        finetune_steps: steps,
+        qat: args.qat,
+        train: TrainConfig {
+            lr: args.lr,
+            warmup_steps: steps / 10,
+            seed: args.seed,
+            ..TrainConfig::default()
+        },
+    };
+    variant.validate()?;
+    let data = match (&args.data, steps) {
+        (Some(dir), n) if n > 0 => {
+            crate::train::single_threaded_ops();
+            let name = dir.display().to_string();
+            Some(
+                Dataset::new(
+                    crate::train::load_trajectories(dir)?,
+                    dt_sim::STATE_DIM,
+                    dt_sim::ACTION_DIM,
+                )
+                .map_err(|e| anyhow::anyhow!("{name}: {e}"))?,
+            )
+        }
+        (None, n) if n > 0 => bail!("--finetune-steps needs --data DIR (the demonstrations)"),
+        _ => None,
+    };
+    let bar = crate::eval::progress(steps as u64, "fine-tuning steps");
+    if steps == 0 {
+        bar.finish_and_clear();
+    }
+    let made = dt_compress::compress(&ck, &variant, data.as_ref(), |p| {
+        bar.set_position(p.step as u64);
+        bar.set_message(format!("loss {:.5}", p.loss));
+    })
+    .map_err(|e| anyhow::anyhow!("{}: {e}", args.model.display()));
+    bar.finish_and_clear();
+    let made = made?;
+    let blob = made.blob;
     write_atomic(&args.out, &blob)?;
     let model = Model::parse(&blob).map_err(|e| anyhow::anyhow!("written blob: {e}"))?;
     let stats = blob_stats(&model);
     let reduction = 1.0 - blob.len() as f64 / fp32_bytes as f64;
+    let final_loss = made.log.last().map(|p| p.loss);
     if args.json {
         println!(
             "{}",
@@ -156,6 +268,21 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
                 "params": stats.params,
                 "sparsity": stats.sparsity(),
                 "scratch_bytes": model.scratch_bytes(),
+                "bits": args.bits,
+                "prune": {
+                    "unstructured": args.prune_unstructured,
+                    "structured": args.prune_structured,
+                    "heads": args.prune_heads,
+                    "global": args.prune_global,
+                    "order": match args.order { OrderArg::Pq => "pq", OrderArg::Qp => "qp" },
+                },
+                "finetune_steps": steps,
+                "qat": args.qat,
+                "finetune_final_loss": final_loss,
+                "layers": (0..model.config().n_layer).map(|l| {
+                    let s = model.layer(l);
+                    json!({"n_head": s.n_head, "mlp": s.mlp})
+                }).collect::<Vec<_>>(),
             })
         );
     } else {
@@ -173,6 +300,9 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
             100.0 * stats.sparsity(),
             model.scratch_bytes()
         );
+        if let Some(l) = final_loss {
+            println!("fine-tuned {steps} steps, final loss {l:.5}");
+        }
     }
     Ok(())
 }

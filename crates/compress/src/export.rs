@@ -189,6 +189,116 @@ fn blob_layout(ck: &Checkpoint, slot: Slot) -> Result<(usize, usize, Vec<f32>)> 
     })
 }
 
+/// Which heads and MLP neurons of each block are kept: all but those whose weights are all
+/// zero (structurally pruned), at least one of each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Structure {
+    /// Kept head indices per block.
+    pub heads: Vec<Vec<usize>>,
+    /// Kept MLP neuron indices per block.
+    pub neurons: Vec<Vec<usize>>,
+}
+
+/// The structure of `ck`: a neuron whose `c_fc` column and bias are zero, or a head whose
+/// q, k and v columns and biases are zero, contributes exactly zero and is left out.
+pub fn structure(ck: &Checkpoint) -> Result<Structure> {
+    let c = &ck.config;
+    let (h, m, nh, hd) = (c.hidden, c.mlp, c.n_head, c.head_dim());
+    let get = |name: String| -> Result<&Param> {
+        ck.weights
+            .get(&name)
+            .ok_or_else(|| CompressError::Model(dt_model::ModelError::MissingTensor(name)))
+    };
+    let mut heads = Vec::new();
+    let mut neurons = Vec::new();
+    for l in 0..c.n_layer {
+        let p = format!("encoder.h.{l}.");
+        let fc = get(format!("{p}mlp.c_fc.weight"))?;
+        let fb = get(format!("{p}mlp.c_fc.bias"))?;
+        let mut keep: Vec<usize> = (0..m)
+            .filter(|&j| fb.data[j] != 0.0 || (0..h).any(|r| fc.data[r * m + j] != 0.0))
+            .collect();
+        if keep.is_empty() {
+            keep.push(0);
+        }
+        neurons.push(keep);
+        let aw = get(format!("{p}attn.c_attn.weight"))?;
+        let ab = get(format!("{p}attn.c_attn.bias"))?;
+        let live = |k: usize| {
+            (0..3).any(|part| {
+                (0..hd).any(|d| {
+                    let col = part * h + k * hd + d;
+                    ab.data[col] != 0.0 || (0..h).any(|r| aw.data[r * 3 * h + col] != 0.0)
+                })
+            })
+        };
+        let mut keep: Vec<usize> = (0..nh).filter(|&k| live(k)).collect();
+        if keep.is_empty() {
+            keep.push(0);
+        }
+        heads.push(keep);
+    }
+    Ok(Structure { heads, neurons })
+}
+
+/// The rows (`by_rows`) or columns of a `[rows, cols]` tensor at `keep`.
+fn select(values: &[f32], rows: usize, cols: usize, keep: &[usize], by_rows: bool) -> Vec<f32> {
+    if by_rows {
+        keep.iter()
+            .flat_map(|&r| values[r * cols..(r + 1) * cols].iter().copied())
+            .collect()
+    } else {
+        (0..rows)
+            .flat_map(|r| keep.iter().map(move |&c| values[r * cols + c]))
+            .collect()
+    }
+}
+
+/// The attention output positions (in q, k or v of width h) of the kept heads, for each of
+/// `parts` parts.
+fn head_positions(keep: &[usize], hd: usize, h: usize, parts: usize) -> Vec<usize> {
+    (0..parts)
+        .flat_map(|part| {
+            keep.iter()
+                .flat_map(move |&k| (0..hd).map(move |d| part * h + k * hd + d))
+        })
+        .collect()
+}
+
+/// A tensor in the runtime's layout with the pruned heads and neurons left out.
+fn blob_tensor(ck: &Checkpoint, st: &Structure, slot: Slot) -> Result<(usize, usize, Vec<f32>)> {
+    let (rows, cols, values) = blob_layout(ck, slot)?;
+    let Slot::Layer(l, part) = slot else {
+        return Ok((rows, cols, values));
+    };
+    let (l, c) = (l as usize, &ck.config);
+    let (h, hd) = (c.hidden, c.head_dim());
+    let qkv = head_positions(&st.heads[l], hd, h, 3);
+    let att = head_positions(&st.heads[l], hd, h, 1);
+    let neurons = &st.neurons[l];
+    Ok(match part {
+        Part::AttnWeight => (qkv.len(), cols, select(&values, rows, cols, &qkv, true)),
+        Part::AttnBias => (1, qkv.len(), select(&values, rows, cols, &qkv, false)),
+        Part::AttnProjWeight => (rows, att.len(), select(&values, rows, cols, &att, false)),
+        Part::FcWeight => (
+            neurons.len(),
+            cols,
+            select(&values, rows, cols, neurons, true),
+        ),
+        Part::FcBias => (
+            1,
+            neurons.len(),
+            select(&values, rows, cols, neurons, false),
+        ),
+        Part::MlpProjWeight => (
+            rows,
+            neurons.len(),
+            select(&values, rows, cols, neurons, false),
+        ),
+        _ => (rows, cols, values),
+    })
+}
+
 /// Encodes `values` densely or, when `sparse` is allowed and it is smaller, sparsely.
 fn encode_best(
     values: &[f32],
@@ -229,15 +339,15 @@ pub fn to_blob(ck: &Checkpoint, opts: &ExportOptions) -> Result<Vec<u8>> {
     ck.validate()?;
     let cfg = &ck.config;
     let n = &ck.normalization;
+    let st = structure(ck)?;
     let spec = BlobSpec {
         config: runtime_config(cfg, n.return_scale)?,
-        layers: vec![
-            LayerShape {
-                n_head: cfg.n_head,
-                mlp: cfg.mlp,
-            };
-            cfg.n_layer
-        ],
+        layers: (0..cfg.n_layer)
+            .map(|l| LayerShape {
+                n_head: st.heads[l].len(),
+                mlp: st.neurons[l].len(),
+            })
+            .collect(),
         state_mean: n.state_mean.clone(),
         state_std: n.state_std.clone(),
         action_offset: n.action_offset.clone(),
@@ -247,7 +357,7 @@ pub fn to_blob(ck: &Checkpoint, opts: &ExportOptions) -> Result<Vec<u8>> {
     for i in 0..tensor_count(cfg.n_layer) {
         let slot = Slot::at(i, cfg.n_layer)
             .ok_or_else(|| CompressError::Unsupported("tensor table out of range".into()))?;
-        let (rows, cols, values) = blob_layout(ck, slot)?;
+        let (rows, cols, values) = blob_tensor(ck, &st, slot)?;
         tensors.push(encode_best(
             &values,
             rows,
@@ -261,10 +371,14 @@ pub fn to_blob(ck: &Checkpoint, opts: &ExportOptions) -> Result<Vec<u8>> {
 
 /// The checkpoint whose weights are exactly the blob's, dequantized (fake quantization): the
 /// tensors the blob holds are replaced by what the runtime decodes; the others (`wpe`,
-/// `predict_state`, ...) are kept.
+/// `predict_state`, ...) are kept. A block the blob stores with fewer heads or neurons comes
+/// back at `base`'s size with the kept ones first and zeros after: the same function.
 pub fn import_blob(blob: &[u8], base: &Checkpoint) -> Result<Checkpoint> {
     let model = Model::parse(blob)?;
     let mut ck = base.clone();
+    // Where the kept heads and neurons go: where `base` has them when the counts agree (a
+    // blob exported from `base`), else first.
+    let st = structure(base)?;
     for (slot, t) in model.tensors() {
         let mut values = vec![0.0; t.rows() * t.cols()];
         t.decode_into(&mut values)?;
@@ -273,19 +387,85 @@ pub fn import_blob(blob: &[u8], base: &Checkpoint) -> Result<Checkpoint> {
             .weights
             .get_mut(&name)
             .ok_or_else(|| dt_model::ModelError::MissingTensor(name.clone()))?;
+        let (rows, cols, values) = expand(&ck.config, &st, slot, t.rows(), t.cols(), values)?;
         let values = if conv {
-            transpose(&values, t.rows(), t.cols())
+            transpose(&values, rows, cols)
         } else {
             values
         };
         if values.len() != p.data.len() {
             return Err(CompressError::Unsupported(format!(
-                "tensor `{name}` is structurally smaller in the blob than in the checkpoint"
+                "tensor `{name}` has another size in the blob than in the checkpoint"
             )));
         }
         p.data = values;
     }
     Ok(ck)
+}
+
+/// A structurally smaller tensor (runtime layout) put back at the config's size, the kept
+/// heads or neurons first.
+fn expand(
+    cfg: &DtConfig,
+    st: &Structure,
+    slot: Slot,
+    rows: usize,
+    cols: usize,
+    values: Vec<f32>,
+) -> Result<(usize, usize, Vec<f32>)> {
+    let Slot::Layer(l, part) = slot else {
+        return Ok((rows, cols, values));
+    };
+    let (h, hd, m) = (cfg.hidden, cfg.head_dim(), cfg.mlp);
+    let l = l as usize;
+    let place = |full_rows: usize, full_cols: usize, pos: &[usize], by_rows: bool| {
+        let mut out = vec![0.0f32; full_rows * full_cols];
+        for (i, &p) in pos.iter().enumerate() {
+            if by_rows {
+                out[p * full_cols..(p + 1) * full_cols]
+                    .copy_from_slice(&values[i * cols..(i + 1) * cols]);
+            } else {
+                for r in 0..full_rows {
+                    out[r * full_cols + p] = values[r * cols + i];
+                }
+            }
+        }
+        (full_rows, full_cols, out)
+    };
+    // The kept heads (neurons) when `n` of them are stored.
+    let heads = |n: usize| -> Vec<usize> {
+        match st.heads.get(l) {
+            Some(k) if k.len() == n => k.clone(),
+            _ => (0..n).collect(),
+        }
+    };
+    let neurons = |n: usize| -> Vec<usize> {
+        match st.neurons.get(l) {
+            Some(k) if k.len() == n => k.clone(),
+            _ => (0..n).collect(),
+        }
+    };
+    Ok(match part {
+        Part::AttnWeight if rows < 3 * h => place(
+            3 * h,
+            cols,
+            &head_positions(&heads(rows / 3 / hd), hd, h, 3),
+            true,
+        ),
+        Part::AttnBias if cols < 3 * h => place(
+            1,
+            3 * h,
+            &head_positions(&heads(cols / 3 / hd), hd, h, 3),
+            false,
+        ),
+        Part::AttnProjWeight if cols < h => {
+            place(rows, h, &head_positions(&heads(cols / hd), hd, h, 1), false)
+        }
+        Part::FcWeight if rows < m => place(m, cols, &neurons(rows), true),
+        Part::FcBias if cols < m => place(1, m, &neurons(cols), false),
+        Part::MlpProjWeight if cols < m => place(rows, m, &neurons(cols), false),
+        _ => (rows, cols, values),
+    })
 }
 
 /// [`import_blob`] of [`to_blob`]: the checkpoint candle evaluates for a compressed variant.

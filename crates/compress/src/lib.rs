@@ -1,4 +1,6 @@
-//! dt-compress: turns a checkpoint into a compressed `.tdt` blob for dt-runtime.
+//! dt-compress: turns a checkpoint into a compressed `.tdt` blob for dt-runtime: uniform
+//! quantization (1–8 bits), pruning (unstructured L1, structured L2 on neurons and heads),
+//! fine-tuning after pruning and quantization-aware fine-tuning, in either order.
 //!
 //! Quantization itself is defined once, in `dt_runtime::quant`; this crate decides which
 //! tensors get which encoding, converts between transformers' layout and the runtime's, and
@@ -6,6 +8,12 @@
 
 mod error;
 pub mod export;
+pub mod prune;
+pub mod variant;
 
 pub use error::{CompressError, Result};
-pub use export::{fake_quantize, import_blob, to_blob, ExportOptions, Targets};
+pub use export::{
+    fake_quantize, import_blob, structure, to_blob, ExportOptions, Structure, Targets,
+};
+pub use prune::{prune, Masks, PruneSpec};
+pub use variant::{compress, Compressed, Order, Variant};

@@ -205,8 +205,11 @@ fn shard(s: &Sample, start: usize, len: usize) -> Result<Sample> {
     })
 }
 
+/// The weights the forward pass sees, from the trained (latent) ones: fake quantization for
+/// quantization-aware training.
+pub type WeightTransform = Box<dyn Fn(&Weights) -> Result<Weights> + Send + Sync>;
+
 /// A training run in progress.
-#[derive(Debug)]
 pub struct Trainer<L: Learner> {
     learner: L,
     model: L::Model,
@@ -215,6 +218,19 @@ pub struct Trainer<L: Learner> {
     cfg: TrainConfig,
     norm: Normalization,
     log: Vec<LossPoint>,
+    masks: Vec<(usize, Tensor)>,
+    transform: Option<WeightTransform>,
+}
+
+impl<L: Learner> std::fmt::Debug for Trainer<L> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer")
+            .field("learner", &self.learner)
+            .field("step", &self.step_count())
+            .field("masks", &self.masks.len())
+            .field("transform", &self.transform.is_some())
+            .finish()
+    }
 }
 
 /// What a resumed run needs beyond the weights: the step, the log and the moments.
@@ -244,7 +260,61 @@ impl<L: Learner> Trainer<L> {
             cfg,
             norm,
             log: Vec::new(),
+            masks: Vec::new(),
+            transform: None,
         })
+    }
+
+    /// Holds the weights where `masks` (by tensor name, 1 keep, 0 pruned) is 0 at zero:
+    /// applied now and after every step (fine-tuning after pruning).
+    pub fn hold_masks(
+        &mut self,
+        masks: &std::collections::BTreeMap<String, Vec<f32>>,
+    ) -> Result<()> {
+        self.masks.clear();
+        for (name, mask) in masks {
+            let i = self
+                .vars
+                .iter()
+                .position(|(n, _)| n == name)
+                .ok_or_else(|| ModelError::MissingTensor(name.clone()))?;
+            let t = self.vars[i].1.as_tensor();
+            if mask.len() != t.elem_count() {
+                return Err(ModelError::BadShape {
+                    name: name.clone(),
+                    expected: t.dims().to_vec(),
+                    found: vec![mask.len()],
+                });
+            }
+            self.masks
+                .push((i, Tensor::from_slice(mask, t.dims(), t.device())?));
+        }
+        self.apply_masks()
+    }
+
+    fn apply_masks(&self) -> Result<()> {
+        for (i, m) in &self.masks {
+            let v = &self.vars[*i].1;
+            v.set(&(v.as_tensor() * m)?)?;
+        }
+        Ok(())
+    }
+
+    /// Trains through `transform`: each step's forward and backward pass see
+    /// `transform(weights)` and the gradient updates the weights themselves (the
+    /// straight-through estimator, when `transform` is fake quantization).
+    pub fn train_through(&mut self, transform: WeightTransform) {
+        self.transform = Some(transform);
+    }
+
+    fn set_weights(&self, w: &Weights) -> Result<()> {
+        for (name, var) in &self.vars {
+            if let Some(p) = w.get(name) {
+                let t = var.as_tensor();
+                var.set(&Tensor::from_slice(&p.data, t.dims(), t.device())?)?;
+            }
+        }
+        Ok(())
     }
 
     /// A run continued from a state file written by [`Trainer::save_state`]. Only
@@ -296,6 +366,8 @@ impl<L: Learner> Trainer<L> {
             cfg,
             norm,
             log: meta.log,
+            masks: Vec::new(),
+            transform: None,
         })
     }
 
@@ -332,6 +404,14 @@ impl<L: Learner> Trainer<L> {
             &mut rng,
         )?;
         let seeds: Vec<u64> = (0..SHARDS).map(|_| rng.next_u64()).collect();
+        let latent = match &self.transform {
+            Some(f) => {
+                let w = self.weights()?;
+                self.set_weights(&f(&w)?)?;
+                Some(w)
+            }
+            None => None,
+        };
         let total = self.learner.targets(&sample)?;
         let b = self.cfg.batch_size;
         let per = b.div_ceil(SHARDS);
@@ -383,6 +463,9 @@ impl<L: Learner> Trainer<L> {
             });
         }
         let grads = grads.ok_or_else(|| ModelError::Config("empty batch".into()))?;
+        if let Some(w) = latent {
+            self.set_weights(&w)?;
+        }
         let norm = grad_norm(&self.vars, &grads)?;
         if !value.is_finite() || !norm.is_finite() {
             return Err(ModelError::Diverged { step: i + 1 });
@@ -394,6 +477,7 @@ impl<L: Learner> Trainer<L> {
             lr,
             clip_factor(norm, self.cfg.grad_clip),
         )?;
+        self.apply_masks()?;
         let point = LossPoint {
             step: i + 1,
             loss: value,
@@ -440,6 +524,23 @@ impl<L: Learner> Trainer<L> {
 
 /// Trainable variables by name, in name order.
 type NamedVars = Vec<(String, Var)>;
+
+/// The steps a run saved in a training state file had taken.
+pub fn saved_steps(path: &Path) -> Result<usize> {
+    let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| ModelError::Safetensors(e.to_string()))?;
+    let meta: StateMeta = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(STATE_KEY))
+        .and_then(|m| serde_json::from_str(m).ok())
+        .ok_or_else(|| ModelError::Config("not a training state".into()))?;
+    Ok(meta.step)
+}
 
 fn shapes(w: &Weights) -> Vec<(String, Vec<usize>)> {
     w.iter()
