@@ -154,3 +154,52 @@ fn a_diverging_run_stops_with_an_error() {
         "{e:?}"
     );
 }
+
+#[test]
+fn masks_hold_pruned_weights_at_zero_and_a_transform_is_seen_by_the_forward_pass() {
+    let d = data();
+    let norm = d.normalization();
+    let init = Checkpoint::init(&tiny(), norm.clone(), 4).unwrap();
+    let name = "encoder.h.0.mlp.c_fc.weight".to_string();
+    let n = init.weights[&name].data.len();
+    let mask: Vec<f32> = (0..n).map(|i| (i % 3 != 0) as u8 as f32).collect();
+    let mut masks = std::collections::BTreeMap::new();
+    masks.insert(name.clone(), mask.clone());
+    let mut t = Trainer::new(init.clone(), norm.clone(), schedule(20)).unwrap();
+    t.hold_masks(&masks).unwrap();
+    while !t.is_done() {
+        t.step(&d).unwrap();
+    }
+    let w = t.weights().unwrap();
+    for (v, m) in w[&name].data.iter().zip(&mask) {
+        if *m == 0.0 {
+            assert_eq!(*v, 0.0);
+        }
+    }
+    assert!(w[&name].data.iter().zip(&mask).any(|(v, m)| *m == 1.0 && *v != init.weights[&name].data[0]));
+
+    // An identity transform changes nothing; a transform the forward pass sees changes the
+    // loss, while the update still lands on the untransformed weights.
+    let run = |f: Option<dt_model::train::WeightTransform>| {
+        let mut t = Trainer::new(init.clone(), norm.clone(), schedule(5)).unwrap();
+        if let Some(f) = f {
+            t.train_through(f);
+        }
+        while !t.is_done() {
+            t.step(&d).unwrap();
+        }
+        (t.weights().unwrap(), t.log()[0].loss)
+    };
+    let (plain, loss) = run(None);
+    let (same, same_loss) = run(Some(Box::new(|w| Ok(w.clone()))));
+    assert_eq!(plain, same);
+    assert_eq!(loss, same_loss);
+    let (_, halved_loss) = run(Some(Box::new(|w| {
+        let mut w = w.clone();
+        for p in w.values_mut() {
+            p.data.iter_mut().for_each(|v| *v *= 0.5);
+        }
+        Ok(w)
+    })));
+    assert_ne!(loss, halved_loss);
+}
