@@ -176,7 +176,11 @@ fn masks_hold_pruned_weights_at_zero_and_a_transform_is_seen_by_the_forward_pass
             assert_eq!(*v, 0.0);
         }
     }
-    assert!(w[&name].data.iter().zip(&mask).any(|(v, m)| *m == 1.0 && *v != init.weights[&name].data[0]));
+    assert!(w[&name]
+        .data
+        .iter()
+        .zip(&mask)
+        .any(|(v, m)| *m == 1.0 && *v != init.weights[&name].data[0]));
 
     // An identity transform changes nothing; a transform the forward pass sees changes the
     // loss, while the update still lands on the untransformed weights.

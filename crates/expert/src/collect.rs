@@ -101,17 +101,60 @@ pub fn collect_episode(
 ) -> Result<EpisodeMeta, ExpertError> {
     let command = cfg.command(index);
     let mut expert = Expert::new(env.model(), command)?;
-    let path = dir.join(episode_file_name(index));
-    let partial = dir.join(format!("{}.partial", episode_file_name(index)));
-    let file = std::fs::File::create(&partial).map_err(io(&partial))?;
-    let dt = env.config().control_dt();
     let config = json!({"collect": cfg, "episode_index": index, "command": {
         "gait": command.gait, "velocity": command.velocity, "action_noise": command.action_noise}});
+    let actor = Actor {
+        name: command.gait.kind.name().to_string(),
+        velocity: command.velocity,
+        action_noise: command.action_noise,
+    };
+    let path = dir.join(episode_file_name(index));
+    record_episode(
+        env,
+        &mut expert,
+        urdf,
+        &config,
+        &actor,
+        index,
+        command.seed,
+        &path,
+    )
+}
+
+/// Who acted in a recorded episode, as its metadata says.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Actor {
+    /// The gait, or the policy's name (`dt-fp32`, `q4`, ...).
+    pub name: String,
+    /// Commanded forward speed (m/s; 0 for a policy without a command).
+    pub velocity: f32,
+    /// Action noise (rad).
+    pub action_noise: f32,
+}
+
+/// Runs episode `index` (seed `seed`) of any policy on `env` and writes it to `path` as MCAP
+/// (through a `.partial` file renamed once complete); `config` goes in as an attachment.
+#[allow(clippy::too_many_arguments)]
+pub fn record_episode(
+    env: &mut Env,
+    policy: &mut dyn dt_sim::Policy,
+    urdf: &str,
+    config: &serde_json::Value,
+    actor: &Actor,
+    index: usize,
+    seed: u64,
+    path: &Path,
+) -> Result<EpisodeMeta, ExpertError> {
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = std::path::PathBuf::from(partial);
+    let file = std::fs::File::create(&partial).map_err(io(&partial))?;
+    let dt = env.config().control_dt();
     let mut writer =
-        EpisodeWriter::new(BufWriter::new(file), env.model().clone(), urdf, &config, dt)?;
+        EpisodeWriter::new(BufWriter::new(file), env.model().clone(), urdf, config, dt)?;
     let mut failure = None;
     let mut step = 0usize;
-    let result = run_episode(env, &mut expert, index, command.seed, &mut |_, t| {
+    let result = run_episode(env, policy, index, seed, &mut |_, t| {
         let record = StepRecord {
             step,
             state: *t.state,
@@ -133,10 +176,10 @@ pub fn collect_episode(
         let friction = env.episode().friction;
         let meta = EpisodeMeta {
             index,
-            seed: command.seed,
-            gait: command.gait.kind.name().to_string(),
-            velocity: command.velocity,
-            action_noise: command.action_noise,
+            seed,
+            gait: actor.name.clone(),
+            velocity: actor.velocity,
+            action_noise: actor.action_noise,
             static_friction: friction.static_coefficient,
             dynamic_friction: friction.dynamic_coefficient,
             episode_return: result.episode_return,
@@ -150,7 +193,7 @@ pub fn collect_episode(
             .map_err(|e| io(&partial)(e.into_error()))?
             .sync_all()
             .map_err(io(&partial))?;
-        std::fs::rename(&partial, &path).map_err(io(&path))?;
+        std::fs::rename(&partial, path).map_err(io(path))?;
         Ok(meta)
     })();
     if outcome.is_err() {

@@ -9,7 +9,9 @@ pub mod gait;
 pub mod kinematics;
 pub mod selection;
 
-pub use collect::{collect, collect_episode, episode_file_name, CollectConfig};
+pub use collect::{
+    collect, collect_episode, episode_file_name, record_episode, Actor, CollectConfig,
+};
 pub use episode_file::{
     episodes_in, read_episode, read_episode_file, EpisodeMeta, EpisodeWriter, OnBadFile,
     StepRecord, Trajectory,
