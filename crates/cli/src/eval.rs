@@ -48,22 +48,35 @@ pub struct EvalArgs {
     pub robot: RobotArgs,
 }
 
-/// Runs `tinydt eval`.
-pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
-    let (model, env_config) = args.robot.load()?;
-    let config = EvalConfig {
-        episodes: args.episodes as usize,
-        seed: args.seed,
-        threads: args.threads,
-    };
-    let source = PolicySource::parse(&args.policy)?;
+/// What to evaluate: a policy (as `--policy` names it) and the options that shape it.
+#[derive(Debug, Clone)]
+pub struct PolicyRun {
+    /// `stand`, `trot`, `expert`, a `.tdt` blob or a `.safetensors` checkpoint.
+    pub policy: String,
+    /// The expert's gait.
+    pub gait: String,
+    /// The expert's commanded speed (m/s).
+    pub velocity: f32,
+    /// The return a decision transformer is conditioned on (default: the model's).
+    pub target_return: Option<f32>,
+}
+
+/// Runs `what` on `config.episodes` randomised episodes (results in index order).
+pub fn evaluate_policy(
+    model: &std::sync::Arc<dt_sim::RobotModel>,
+    env_config: &dt_sim::EnvConfig,
+    config: EvalConfig,
+    what: &PolicyRun,
+    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+) -> anyhow::Result<Vec<EpisodeResult>> {
+    let source = PolicySource::parse(&what.policy)?;
     // The return to condition on: --target-return, or the best demonstration return that
     // training recorded as the model's return scale.
     let target = |norm: &Normalization| -> anyhow::Result<f32> {
         let identity =
             *norm == Normalization::identity(norm.state_mean.len(), norm.action_offset.len());
         match (
-            args.target_return,
+            what.target_return,
             default_target(norm.return_scale, identity),
         ) {
             (Some(r), _) if r.is_finite() => Ok(r),
@@ -72,31 +85,29 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             (None, None) => anyhow::bail!(
                 "{}: the model carries no normalisation (saved by transformers?), so it has no \
                  default target return; pass --target-return R",
-                args.policy
+                what.policy
             ),
         }
     };
-    let bar = progress(args.episodes, "episodes");
-    let on_done = |_: &EpisodeResult| bar.inc(1);
     let results = match &source {
         PolicySource::Builtin(name) if name == "stand" => {
-            evaluate(&model, &env_config, config, |_| Stand, &on_done)
+            evaluate(model, env_config, config, |_| Stand, on_done)
         }
         PolicySource::Builtin(name) if name == "expert" => {
-            let gait = dt_expert::GaitKind::parse(&args.gait)?.gait();
+            let gait = dt_expert::GaitKind::parse(&what.gait)?.gait();
             // No action noise, so every episode's expert is the same: built (legs, stride
             // scan) once and cloned.
             let command = dt_expert::Command {
                 gait,
-                velocity: args.velocity,
+                velocity: what.velocity,
                 action_noise: 0.0,
                 seed: 0,
             };
-            let expert = dt_expert::Expert::new(&model, command)?;
-            evaluate(&model, &env_config, config, |_| expert.clone(), &on_done)
+            let expert = dt_expert::Expert::new(model, command)?;
+            evaluate(model, env_config, config, |_| expert.clone(), on_done)
         }
         PolicySource::Builtin(_) => {
-            evaluate(&model, &env_config, config, |_| Trot::default(), &on_done)
+            evaluate(model, env_config, config, |_| Trot::default(), on_done)
         }
         PolicySource::Blob(path) => {
             let bytes = read_blob(path)?;
@@ -105,11 +116,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
             let target = target(&blob_normalization(&blob))?;
             evaluate(
-                &model,
-                &env_config,
+                model,
+                env_config,
                 config,
                 |_| RuntimePolicy::new(blob, target),
-                &on_done,
+                on_done,
             )
         }
         PolicySource::Checkpoint(path) => match read_any_checkpoint(path)? {
@@ -125,11 +136,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                     .with_context(|| format!("{}: cannot build the model", path.display()))?;
                 let norm = &ck.normalization;
                 evaluate(
-                    &model,
-                    &env_config,
+                    model,
+                    env_config,
                     config,
                     |_| CandlePolicy::new(&dt, norm, target),
-                    &on_done,
+                    on_done,
                 )
             }
             AnyCheckpoint::Bc(ck) => {
@@ -143,16 +154,35 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                     .with_context(|| format!("{}: cannot build the model", path.display()))?;
                 let norm = &ck.normalization;
                 evaluate(
-                    &model,
-                    &env_config,
+                    model,
+                    env_config,
                     config,
                     |_| BcPolicy::new(&bc, norm),
-                    &on_done,
+                    on_done,
                 )
             }
         },
     }
     .context("evaluation failed");
+    results
+}
+
+/// Runs `tinydt eval`.
+pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    let (model, env_config) = args.robot.load()?;
+    let config = EvalConfig {
+        episodes: args.episodes as usize,
+        seed: args.seed,
+        threads: args.threads,
+    };
+    let what = PolicyRun {
+        policy: args.policy.clone(),
+        gait: args.gait.clone(),
+        velocity: args.velocity,
+        target_return: args.target_return,
+    };
+    let bar = progress(args.episodes, "episodes");
+    let results = evaluate_policy(&model, &env_config, config, &what, &|_| bar.inc(1));
     bar.finish_and_clear();
     let results = results?;
     let summary = EvalSummary::of(&results);

@@ -8,8 +8,11 @@ mod collect;
 mod eval;
 mod gaits;
 mod model_policy;
+mod pipeline;
 mod plot;
 mod predict;
+mod render;
+mod report;
 mod robot_args;
 mod train;
 
@@ -45,6 +48,10 @@ enum Command {
     /// Describe a .tdt blob (config, tensors, sizes) or an .mcap episode (topics, counts,
     /// duration, return, gait).
     Inspect(blob_cmds::InspectArgs),
+    /// Run the whole study: gaits, demonstrations, training, compression, evaluation, report.
+    Pipeline(pipeline::PipelineArgs),
+    /// Draw a side-view filmstrip of episode files as SVG.
+    Render(render::RenderArgs),
     /// Train a decision transformer (or the BC baseline) on demonstrations.
     Train(train::TrainArgs),
     /// Print the action a model (.safetensors or .tdt) takes for a context file.
@@ -62,6 +69,8 @@ fn main() {
         Command::Inspect(args) => blob_cmds::inspect(&args),
         Command::Predict(args) => predict::run(&args),
         Command::Train(args) => train::run(&args),
+        Command::Pipeline(args) => pipeline::run(&args),
+        Command::Render(args) => render::run(&args),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

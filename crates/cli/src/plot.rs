@@ -168,6 +168,158 @@ pub fn line_chart(
     out
 }
 
+/// Quartiles and whiskers (1.5 IQR, clipped to the data) of `v`: (low, q1, median, q3, high).
+pub fn box_stats(v: &[f64]) -> (f64, f64, f64, f64, f64) {
+    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    s.sort_by(f64::total_cmp);
+    if s.is_empty() {
+        return (0.0, 0.0, 0.0, 0.0, 0.0);
+    }
+    let q = |p: f64| {
+        let x = p * (s.len() - 1) as f64;
+        let (i, f) = (x.floor() as usize, x - x.floor());
+        s[i] + f * (s[(i + 1).min(s.len() - 1)] - s[i])
+    };
+    let (q1, med, q3) = (q(0.25), q(0.5), q(0.75));
+    let iqr = q3 - q1;
+    let lo = s
+        .iter()
+        .copied()
+        .find(|x| *x >= q1 - 1.5 * iqr)
+        .unwrap_or(s[0]);
+    let hi = s
+        .iter()
+        .rev()
+        .copied()
+        .find(|x| *x <= q3 + 1.5 * iqr)
+        .unwrap_or(s[s.len() - 1]);
+    (lo, q1, med, q3, hi)
+}
+
+fn frame(out: &mut String, title: &str, y_label: &str, y0: f64, y1: f64) -> (f64, f64) {
+    let pw = W - LEFT - RIGHT;
+    let ph = H - TOP - BOTTOM;
+    let _ = writeln!(
+        out,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(out, r#"<rect width="{W}" height="{H}" fill="white"/>"#);
+    let _ = writeln!(
+        out,
+        r#"<text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
+        W / 2.0,
+        escape(title)
+    );
+    for t in ticks(y0, y1, 5) {
+        let y = TOP + ph - (t - y0) / (y1 - y0) * ph;
+        let _ = writeln!(
+            out,
+            r##"<line x1="{LEFT}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
+            LEFT + pw,
+            LEFT - 6.0,
+            y + 4.0,
+            label(t)
+        );
+    }
+    let _ = writeln!(
+        out,
+        r##"<rect x="{LEFT}" y="{TOP}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##
+    );
+    let _ = writeln!(
+        out,
+        r#"<text x="16" y="{:.1}" text-anchor="middle" transform="rotate(-90 16 {:.1})">{}</text>"#,
+        TOP + ph / 2.0,
+        TOP + ph / 2.0,
+        escape(y_label)
+    );
+    (pw, ph)
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if lo > hi {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+/// Box plots, one per `(label, values)` group: box from the first to the third quartile, a
+/// line at the median, whiskers to 1.5 IQR and every point beyond as a dot.
+pub fn box_plot(title: &str, y_label: &str, groups: &[(String, Vec<f64>)]) -> String {
+    let (y0, y1) = range(groups.iter().flat_map(|(_, v)| v.iter().copied()));
+    let mut out = String::new();
+    let (pw, ph) = frame(&mut out, title, y_label, y0, y1);
+    let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
+    let slot = pw / groups.len().max(1) as f64;
+    for (i, (name, v)) in groups.iter().enumerate() {
+        let cx = LEFT + slot * (i as f64 + 0.5);
+        let half = (slot * 0.3).min(30.0);
+        let (lo, q1, med, q3, hi) = box_stats(v);
+        let _ = writeln!(
+            out,
+            r##"<line x1="{cx:.1}" y1="{:.1}" x2="{cx:.1}" y2="{:.1}" stroke="#333"/><rect x="{:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="#9ecae1" stroke="#333"/><line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#08306b" stroke-width="2"/>"##,
+            sy(hi),
+            sy(lo),
+            cx - half,
+            sy(q3),
+            2.0 * half,
+            (sy(q1) - sy(q3)).max(0.5),
+            cx - half,
+            sy(med),
+            cx + half,
+            sy(med)
+        );
+        for x in v.iter().filter(|x| **x < lo || **x > hi) {
+            let _ = writeln!(
+                out,
+                r##"<circle cx="{cx:.1}" cy="{:.1}" r="2" fill="none" stroke="#e6550d"/>"##,
+                sy(*x)
+            );
+        }
+        let _ = writeln!(
+            out,
+            r#"<text x="{cx:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+            TOP + ph + 16.0,
+            escape(name)
+        );
+    }
+    out.push_str("</svg>\n");
+    out
+}
+
+/// A bar per `(label, value)`, value printed above the bar.
+pub fn bar_chart(title: &str, y_label: &str, bars: &[(String, f64)]) -> String {
+    let (_, y1) = range(bars.iter().map(|(_, v)| *v).chain([0.0]));
+    let y0 = 0.0f64.min(bars.iter().map(|(_, v)| *v).fold(0.0, f64::min));
+    let mut out = String::new();
+    let (pw, ph) = frame(&mut out, title, y_label, y0, y1);
+    let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
+    let slot = pw / bars.len().max(1) as f64;
+    for (i, (name, v)) in bars.iter().enumerate() {
+        let x = LEFT + slot * i as f64 + slot * 0.15;
+        let (top, bottom) = (sy(v.max(0.0)), sy(v.min(0.0)));
+        let _ = writeln!(
+            out,
+            r##"<rect x="{x:.1}" y="{top:.1}" width="{:.1}" height="{:.1}" fill="#3182bd"/><text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{}</text><text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
+            slot * 0.7,
+            (bottom - top).max(0.5),
+            x + slot * 0.35,
+            top - 4.0,
+            label((v * 10.0).round() / 10.0),
+            x + slot * 0.35,
+            TOP + ph + 16.0,
+            escape(name)
+        );
+    }
+    out.push_str("</svg>\n");
+    out
+}
+
 /// Escapes text for SVG.
 pub fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
@@ -185,6 +337,24 @@ mod tests {
         let t = ticks(0.013, 0.091, 4);
         assert!(t.iter().all(|v| (0.013..=0.091).contains(v)), "{t:?}");
         assert_eq!(ticks(3.0, 3.0, 5), vec![3.0]);
+    }
+
+    #[test]
+    fn box_stats_are_quartiles_and_whiskers() {
+        let v: Vec<f64> = (1..=9).map(f64::from).chain([100.0]).collect();
+        let (lo, q1, med, q3, hi) = box_stats(&v);
+        assert_eq!((lo, med), (1.0, 5.5));
+        assert!((q1 - 3.25).abs() < 1e-9 && (q3 - 7.75).abs() < 1e-9);
+        assert_eq!(hi, 9.0, "100 is an outlier");
+        let svg = box_plot(
+            "r",
+            "return",
+            &[("fp32".into(), v), ("q4".into(), vec![2.0])],
+        );
+        assert_eq!(svg.matches("<rect x=").count(), 3, "frame + two boxes");
+        assert_eq!(svg.matches("<circle").count(), 1);
+        let bars = bar_chart("s", "%", &[("a".into(), 30.0), ("b".into(), -5.0)]);
+        assert!(bars.contains(">30<") && bars.contains(">-5<"));
     }
 
     #[test]

@@ -63,7 +63,6 @@ impl RobotArgs {
         config
     }
 
-    /// Loads the model and checks an environment can be built on it.
     /// The URDF text of the robot (the file given, or the bundled Bittle).
     pub fn urdf_text(&self) -> anyhow::Result<String> {
         match &self.urdf {
@@ -73,6 +72,7 @@ impl RobotArgs {
         }
     }
 
+    /// Loads the model and checks an environment can be built on it.
     pub fn load(&self) -> anyhow::Result<(Arc<RobotModel>, EnvConfig)> {
         let model = self.model()?;
         let config = self.env_config();

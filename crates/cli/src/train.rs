@@ -129,6 +129,40 @@ pub fn single_threaded_ops() {
 /// Runs `tinydt train`.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     single_threaded_ops();
+    let name = args.data.display().to_string();
+    let data = Dataset::new(load_trajectories(&args.data)?, STATE_DIM, ACTION_DIM)
+        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    let v = train_on(args, &data, true)?;
+    if args.json {
+        println!("{v}");
+    } else {
+        println!(
+            "trained {} ({} parameters) on {} episodes ({} steps): {} steps in {:.1} s, final loss {:.5}",
+            args.out.display(),
+            v["params"],
+            v["episodes"],
+            v["dataset_steps"],
+            v["steps"],
+            v["seconds"].as_f64().unwrap_or(0.0),
+            v["final_loss"].as_f64().unwrap_or(f64::NAN),
+        );
+        println!(
+            "loss log {} and plot {}; evaluate with: tinydt eval --policy {}",
+            sibling(&args.out, "loss.csv").display(),
+            sibling(&args.out, "loss.svg").display(),
+            args.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Trains as `args` say on `data` (the directory in `args.data` is not read) and returns the
+/// summary `--json` prints; `progress` shows a bar.
+pub fn train_on(
+    args: &TrainArgs,
+    data: &Dataset,
+    progress: bool,
+) -> anyhow::Result<serde_json::Value> {
     if args.out.extension().and_then(|e| e.to_str()) != Some("safetensors") {
         bail!(
             "--out {}: the checkpoint must be a .safetensors file",
@@ -145,9 +179,6 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         cfg.lr = lr;
     }
     cfg.validate().context("training options")?;
-    let name = args.data.display().to_string();
-    let data = Dataset::new(load_trajectories(&args.data)?, STATE_DIM, ACTION_DIM)
-        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -158,7 +189,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         ModelKind::Dt => {
             let norm = data.normalization();
             let init = Checkpoint::init(&model_cfg, norm.clone(), args.seed)?;
-            let (trainer, log) = train_loop(args, init, norm.clone(), cfg.clone(), &data)?;
+            let (trainer, log) = train_loop(args, init, norm.clone(), cfg.clone(), data, progress)?;
             let ck = Checkpoint {
                 config: model_cfg.clone(),
                 normalization: norm,
@@ -183,7 +214,8 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
                 ..BcConfig::with_history(model_cfg.context)
             };
             let init = BcCheckpoint::init(&bc_cfg, norm.clone(), args.seed)?;
-            let (trainer, log) = train_loop(args, init, norm.clone(), cfg.clone(), &best)?;
+            let (trainer, log) =
+                train_loop(args, init, norm.clone(), cfg.clone(), &best, progress)?;
             let ck = BcCheckpoint {
                 config: bc_cfg,
                 normalization: norm,
@@ -200,40 +232,20 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     };
     let (log, episodes, steps, n_params) = summary;
     let seconds = started.elapsed().as_secs_f64();
-    let final_loss = tail_mean(&log);
-    if args.json {
-        println!(
-            "{}",
-            json!({
-                "model": args.out.display().to_string(),
-                "kind": match args.model { ModelKind::Dt => "dt", ModelKind::Bc => "bc" },
-                "preset": args.preset,
-                "steps": log.last().map(|p| p.step).unwrap_or(0),
-                "final_loss": final_loss,
-                "seconds": seconds,
-                "params": n_params,
-                "episodes": episodes,
-                "dataset_steps": steps,
-                "best_return": data.best_return(),
-                "loss_csv": sibling(&args.out, "loss.csv").display().to_string(),
-                "loss_svg": sibling(&args.out, "loss.svg").display().to_string(),
-            })
-        );
-    } else {
-        println!(
-            "trained {} ({} parameters) on {episodes} episodes ({steps} steps): {} steps in {seconds:.1} s, final loss {final_loss:.5}",
-            args.out.display(),
-            n_params,
-            log.last().map(|p| p.step).unwrap_or(0),
-        );
-        println!(
-            "loss log {} and plot {}; evaluate with: tinydt eval --policy {}",
-            sibling(&args.out, "loss.csv").display(),
-            sibling(&args.out, "loss.svg").display(),
-            args.out.display()
-        );
-    }
-    Ok(())
+    Ok(json!({
+        "model": args.out.display().to_string(),
+        "kind": match args.model { ModelKind::Dt => "dt", ModelKind::Bc => "bc" },
+        "preset": args.preset,
+        "steps": log.last().map(|p| p.step).unwrap_or(0),
+        "final_loss": tail_mean(&log),
+        "seconds": seconds,
+        "params": n_params,
+        "episodes": episodes,
+        "dataset_steps": steps,
+        "best_return": data.best_return(),
+        "loss_csv": sibling(&args.out, "loss.csv").display().to_string(),
+        "loss_svg": sibling(&args.out, "loss.svg").display().to_string(),
+    }))
 }
 
 fn params(w: &dt_model::Weights) -> usize {
@@ -259,6 +271,7 @@ fn train_loop<L: Learner + Clone + SaveAs>(
     norm: Normalization,
     cfg: TrainConfig,
     data: &Dataset,
+    progress: bool,
 ) -> anyhow::Result<(Trainer<L>, Vec<LossPoint>)> {
     let state_path = sibling(&args.out, "state.safetensors");
     let mut trainer = if args.resume {
@@ -278,7 +291,11 @@ fn train_loop<L: Learner + Clone + SaveAs>(
         t.save_state(&state_path)?;
         write_log(&args.out, t.log())
     };
-    let bar = ProgressBar::new(cfg.steps as u64);
+    let bar = if progress {
+        ProgressBar::new(cfg.steps as u64)
+    } else {
+        ProgressBar::hidden()
+    };
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} steps (eta {eta}) {msg}",

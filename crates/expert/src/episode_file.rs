@@ -493,6 +493,20 @@ struct Scan {
     records: Vec<StepRecord>,
     last_time: u64,
     meta: Option<EpisodeMeta>,
+    /// Collect the robot's pose per step (for drawing), not only the training records.
+    want_poses: bool,
+    poses: Vec<Pose>,
+}
+
+/// The robot's pose at one control step, as the file's `/tf` and `/bittle/joints` give it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    /// Base position in the world (m).
+    pub base_position: [f64; 3],
+    /// Base orientation, quaternion (x, y, z, w).
+    pub base_orientation: [f64; 4],
+    /// Measured joint angles in Bittle's action order (rad).
+    pub joints: [f64; 8],
 }
 
 impl Scan {
@@ -519,6 +533,9 @@ impl Scan {
                     .channels
                     .get(&header.channel_id)
                     .ok_or("a message on an unknown channel")?;
+                if self.want_poses && (topic == "/tf" || topic == "/bittle/joints") {
+                    return self.visit_pose(topic == "/tf", &data);
+                }
                 if topic != "/dt/step" {
                     return Ok(());
                 }
@@ -546,18 +563,47 @@ impl Scan {
     }
 }
 
-/// Reads an episode file's bytes (`path` names it in errors), validating every record: the
-/// chunk and attachment CRCs, the schemas, every training record's fields and order, and the
-/// metadata against the records.
-///
-/// One pass over the records. Chunks are decompressed here, within a bound on their stated
-/// size, and CRC-checked before any record inside them is parsed: mcap's own message stream
-/// trusts the record lengths inside a chunk and allocates whatever a corrupted one claims.
-pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError> {
+impl Scan {
+    fn visit_pose(&mut self, tf: bool, data: &[u8]) -> Result<(), String> {
+        let v: Value = serde_json::from_slice(data).map_err(|e| format!("pose message: {e}"))?;
+        let n = |x: &Value| {
+            x.as_f64()
+                .filter(|f| f.is_finite())
+                .ok_or("a pose value is not a finite number")
+        };
+        if tf {
+            let base = &v["transforms"][0];
+            let (t, r) = (&base["translation"], &base["rotation"]);
+            self.poses.push(Pose {
+                base_position: [n(&t["x"])?, n(&t["y"])?, n(&t["z"])?],
+                base_orientation: [n(&r["x"])?, n(&r["y"])?, n(&r["z"])?, n(&r["w"])?],
+                joints: [0.0; 8],
+            });
+        } else {
+            let pose = self.poses.last_mut().ok_or("joints before the first /tf")?;
+            for (j, name) in dt_sim::BITTLE_JOINTS.iter().enumerate() {
+                pose.joints[j] = n(&v["position"][*name])?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The robot's pose at every step of an episode file (for drawing it), with the same checks
+/// as [`read_episode`].
+pub fn read_poses(bytes: &[u8], path: &str) -> Result<Vec<Pose>, ExpertError> {
+    let mut scan = Scan {
+        want_poses: true,
+        ..Scan::default()
+    };
+    scan_file(bytes, path, &mut scan)?;
+    Ok(scan.poses)
+}
+
+fn scan_file(bytes: &[u8], path: &str, scan: &mut Scan) -> Result<(), ExpertError> {
     if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
         return Err(bad(path, "not an MCAP file"));
     }
-    let mut scan = Scan::default();
     for record in mcap::read::LinearReader::new(bytes).map_err(|e| bad(path, e.to_string()))? {
         match record.map_err(|e| bad(path, e.to_string()))? {
             mcap::records::Record::Chunk { header, data } => {
@@ -573,6 +619,19 @@ pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError>
             other => scan.visit(other).map_err(|what| bad(path, what))?,
         }
     }
+    Ok(())
+}
+
+/// Reads an episode file's bytes (`path` names it in errors), validating every record: the
+/// chunk and attachment CRCs, the schemas, every training record's fields and order, and the
+/// metadata against the records.
+///
+/// One pass over the records. Chunks are decompressed here, within a bound on their stated
+/// size, and CRC-checked before any record inside them is parsed: mcap's own message stream
+/// trusts the record lengths inside a chunk and allocates whatever a corrupted one claims.
+pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError> {
+    let mut scan = Scan::default();
+    scan_file(bytes, path, &mut scan)?;
     let Scan { records, meta, .. } = scan;
     let meta =
         meta.ok_or_else(|| bad(path, "no `episode` metadata record: not a tinydt episode"))?;

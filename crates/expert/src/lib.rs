@@ -13,8 +13,8 @@ pub use collect::{
     collect, collect_episode, episode_file_name, record_episode, Actor, CollectConfig,
 };
 pub use episode_file::{
-    episodes_in, read_episode, read_episode_file, EpisodeMeta, EpisodeWriter, OnBadFile,
-    StepRecord, Trajectory,
+    episodes_in, read_episode, read_episode_file, read_poses, EpisodeMeta, EpisodeWriter,
+    OnBadFile, Pose, StepRecord, Trajectory,
 };
 pub use error::ExpertError;
 pub use expert::{Command, Expert};

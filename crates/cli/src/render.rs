@@ -1,0 +1,196 @@
+//! `tinydt render EPISODE.mcap --out FILE.svg`: a side-view filmstrip of an episode,
+//! stick-figure frames drawn from the file's own poses (the paper's Fig. 1).
+
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use clap::Args;
+use dt_expert::{bittle_legs, read_poses, Leg, Pose};
+
+use crate::plot::escape;
+
+/// Draw the filmstrip of an episode file.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Episode files (MCAP from `tinydt collect` or the pipeline's `eval/`), one row each.
+    #[arg(required = true, value_name = "EPISODE.mcap")]
+    pub episodes: Vec<PathBuf>,
+    /// The SVG to write.
+    #[arg(long, value_name = "FILE.svg")]
+    pub out: PathBuf,
+    /// Frames per row.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub frames: u64,
+    /// Time of the first frame (s).
+    #[arg(long, default_value_t = 2.0)]
+    pub start: f64,
+    /// Time between frames (s).
+    #[arg(long, default_value_t = 0.1)]
+    pub every: f64,
+}
+
+const FRAME_W: f64 = 120.0;
+const FRAME_H: f64 = 110.0;
+const LABEL_W: f64 = 70.0;
+/// Pixels per metre.
+const SCALE: f64 = 600.0;
+
+/// Side view (x forward, z up) of the body and the four legs at `pose`: lines in metres,
+/// relative to the base position.
+fn stick(legs: &[Leg; 4], pose: &Pose) -> Vec<[(f64, f64); 2]> {
+    let [x, y, z, w] = pose.base_orientation;
+    // Rotate a body-frame point into the world, keep its x and z.
+    let rot = |p: [f64; 3]| -> (f64, f64) {
+        let cross = |a: [f64; 3], b: [f64; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        // v' = v + w·t + u × t with t = 2 u × v (u the vector part).
+        let u = [x, y, z];
+        let t = cross(u, p).map(|c| 2.0 * c);
+        let ut = cross(u, t);
+        (p[0] + w * t[0] + ut[0], p[2] + w * t[2] + ut[2])
+    };
+    let mut lines = Vec::new();
+    let shoulders: Vec<(f64, f64)> = legs
+        .iter()
+        .map(|l| {
+            rot([
+                l.shoulder[0] as f64,
+                l.shoulder[1] as f64,
+                l.shoulder[2] as f64,
+            ])
+        })
+        .collect();
+    // Body: front shoulders to back shoulders (LF, RF are 0, 1; RB, LB are 2, 3).
+    lines.push([shoulders[0], shoulders[3]]);
+    for (i, leg) in legs.iter().enumerate() {
+        let q = [pose.joints[i] as f32, pose.joints[i + 4] as f32];
+        let s = leg.shoulder;
+        let knee_rel = {
+            let (c, sn) = (q[0].cos(), q[0].sin());
+            [
+                leg.knee[0] * c + leg.knee[1] * sn,
+                -leg.knee[0] * sn + leg.knee[1] * c,
+            ]
+        };
+        let toe_rel = leg.forward(q);
+        let knee = rot([
+            (s[0] + knee_rel[0]) as f64,
+            s[1] as f64,
+            (s[2] + knee_rel[1]) as f64,
+        ]);
+        let toe = rot([
+            (s[0] + toe_rel[0]) as f64,
+            s[1] as f64,
+            (s[2] + toe_rel[1]) as f64,
+        ]);
+        lines.push([shoulders[i], knee]);
+        lines.push([knee, toe]);
+    }
+    lines
+}
+
+/// The filmstrip SVG of `(label, episode file)` rows.
+pub fn filmstrip(
+    rows: &[(String, PathBuf)],
+    frames: usize,
+    start: f64,
+    every: f64,
+) -> anyhow::Result<String> {
+    let model = dt_sim::RobotModel::bittle();
+    let legs = bittle_legs(&model)?;
+    let width = LABEL_W + FRAME_W * frames as f64;
+    let height = 30.0 + FRAME_H * rows.len() as f64;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(
+        out,
+        r#"<rect width="{width}" height="{height}" fill="white"/>"#
+    );
+    for (r, (label, path)) in rows.iter().enumerate() {
+        let name = path.display().to_string();
+        let bytes = std::fs::read(path).with_context(|| format!("{name}: cannot read"))?;
+        let poses = read_poses(&bytes, &name)?;
+        if poses.is_empty() {
+            bail!("{name}: the episode has no poses to draw");
+        }
+        let dt = 0.02;
+        let y0 = 30.0 + FRAME_H * r as f64;
+        let _ = writeln!(
+            out,
+            r#"<text x="6" y="{:.1}">{}</text>"#,
+            y0 + FRAME_H / 2.0,
+            escape(label)
+        );
+        for f in 0..frames {
+            let t = start + every * f as f64;
+            let i = ((t / dt).round() as usize).min(poses.len() - 1);
+            let pose = &poses[i];
+            let x0 = LABEL_W + FRAME_W * f as f64;
+            let (cx, ground) = (x0 + FRAME_W / 2.0, y0 + FRAME_H - 12.0);
+            let _ = writeln!(
+                out,
+                r##"<line x1="{:.1}" y1="{ground:.1}" x2="{:.1}" y2="{ground:.1}" stroke="#999"/><text x="{cx:.1}" y="{:.1}" text-anchor="middle" font-size="10" fill="#666">{:.2} s</text>"##,
+                x0 + 4.0,
+                x0 + FRAME_W - 4.0,
+                y0 + 12.0,
+                i as f64 * dt
+            );
+            let bz = pose.base_position[2];
+            for [(ax, az), (bx, bzz)] in stick(&legs, pose) {
+                let px = |x: f64| cx + SCALE * x;
+                let pz = |z: f64| ground - SCALE * (bz + z);
+                let _ = writeln!(
+                    out,
+                    r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#08519c" stroke-width="2.5" stroke-linecap="round"/>"##,
+                    px(ax),
+                    pz(az),
+                    px(bx),
+                    pz(bzz)
+                );
+            }
+        }
+    }
+    let _ = writeln!(
+        out,
+        r#"<text x="6" y="18" font-size="13">Side view, forward to the right; frames every {every} s from {start} s</text>"#
+    );
+    out.push_str("</svg>\n");
+    Ok(out)
+}
+
+/// The pipeline's filmstrip: one row per `(label, file)`.
+pub fn filmstrip_of(rows: &[(String, PathBuf)]) -> anyhow::Result<String> {
+    filmstrip(rows, 8, 2.0, 0.1)
+}
+
+/// Runs `tinydt render`.
+pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
+    if !(args.every.is_finite() && args.every > 0.0 && args.start.is_finite() && args.start >= 0.0)
+    {
+        bail!("--start must be ≥ 0 and --every > 0 seconds");
+    }
+    let rows: Vec<(String, PathBuf)> = args
+        .episodes
+        .iter()
+        .map(|p| {
+            let label = Path::new(p)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            (label, p.clone())
+        })
+        .collect();
+    let svg = filmstrip(&rows, args.frames as usize, args.start, args.every)?;
+    crate::blob_cmds::write_atomic(&args.out, svg.as_bytes())?;
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
