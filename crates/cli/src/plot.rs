@@ -156,10 +156,10 @@ pub fn line_chart(
         let _ = writeln!(
             out,
             r#"<line x1="{:.1}" y1="{ly:.1}" x2="{:.1}" y2="{ly:.1}" stroke="{}" stroke-width="3"/><text x="{:.1}" y="{:.1}">{}</text>"#,
-            LEFT + pw - 150.0,
-            LEFT + pw - 130.0,
+            LEFT + pw - 200.0,
+            LEFT + pw - 180.0,
             s.colour,
-            LEFT + pw - 124.0,
+            LEFT + pw - 174.0,
             ly + 4.0,
             escape(s.label)
         );

@@ -1,0 +1,237 @@
+//! A miniature `tinydt pipeline` (a few episodes, a few training steps) end to end: every
+//! artefact exists and parses, the report's numbers are the files' numbers, a second run
+//! skips every stage, and a changed option redoes only the stages after it.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn tinydt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tinydt"))
+        .args(args)
+        .output()
+        .expect("tinydt runs")
+}
+
+fn ok(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn json_file(p: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .unwrap()
+}
+
+const MINI: &str =
+    "gait_episodes = 1\ndemos = 3\ntrain_steps = 8\neval_episodes = 2\nbits = [4, 1]\n";
+
+fn pipeline(dir: &Path, config: &Path) -> Output {
+    tinydt(&[
+        "pipeline",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--json",
+    ])
+}
+
+#[test]
+fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
+    let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pipeline_e2e");
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let config = root.join("mini.toml");
+    std::fs::write(&config, MINI).unwrap();
+    let dir = root.join("run");
+    let report = ok(&pipeline(&dir, &config));
+
+    // The report on disk is the one printed; the resolved config is written and applied.
+    assert_eq!(
+        json_file(&dir.join("report.json"))["variants"],
+        report["variants"]
+    );
+    let resolved: toml::Table = std::fs::read_to_string(dir.join("config.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(resolved["demos"].as_integer(), Some(3));
+    assert_eq!(resolved["preset"].as_str(), Some("quick"));
+    assert_eq!(report["preset"], "quick");
+    let stages: Vec<&str> = report["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        stages,
+        ["gaits", "collect", "train", "compress", "evaluate", "report"]
+    );
+
+    // Demonstrations.
+    let mcaps = std::fs::read_dir(dir.join("demos"))
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .and_then(|x| x.to_str())
+                == Some("mcap")
+        })
+        .count();
+    assert_eq!(mcaps, 3);
+    assert!(dir.join("demos/dataset.json").exists());
+
+    // Models and variants: the report's bytes are the files' bytes.
+    for f in [
+        "dt.safetensors",
+        "config.json",
+        "bc.safetensors",
+        "dt.loss.csv",
+        "bc.loss.csv",
+    ] {
+        assert!(dir.join("models").join(f).exists(), "{f}");
+    }
+    let fp32 = std::fs::metadata(dir.join("models/dt.safetensors"))
+        .unwrap()
+        .len();
+    let variants = report["variants"].as_array().unwrap();
+    let names: Vec<&str> = variants
+        .iter()
+        .map(|v| v["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        ["fp32", "q4", "q1", "p", "p_q4", "q4_p", "p_ft_q4", "qat4"]
+    );
+    for v in variants {
+        let name = v["name"].as_str().unwrap();
+        let blob = dir.join(v["file"].as_str().unwrap());
+        let bytes = std::fs::metadata(&blob).unwrap().len();
+        assert_eq!(v["file_bytes"].as_u64(), Some(bytes), "{name}");
+        let reduction = 1.0 - bytes as f64 / fp32 as f64;
+        assert!(
+            (v["size_reduction"].as_f64().unwrap() - reduction).abs() < 1e-12,
+            "{name}"
+        );
+        let eval = json_file(&dir.join("eval").join(format!("{name}.json")));
+        assert_eq!(v["reward"], eval["summary"]["reward"], "{name}");
+        assert_eq!(v["reward"]["n"], 2, "{name}");
+        assert!(v["us_per_action"].as_f64().unwrap() > 0.0);
+        for key in ["n", "mean", "std", "median", "p25", "p75", "min", "max"] {
+            assert!(v["reward"][key].is_number(), "{name}: reward.{key}");
+        }
+        let inspected = ok(&tinydt(&["inspect", blob.to_str().unwrap(), "--json"]));
+        assert_eq!(inspected["file_bytes"].as_u64().unwrap_or(bytes), bytes);
+    }
+    assert!(variants[1]["file_bytes"].as_u64() < variants[0]["file_bytes"].as_u64());
+    for who in ["expert", "bc"] {
+        let eval = json_file(&dir.join("eval").join(format!("{who}.json")));
+        assert_eq!(report[who]["reward"], eval["summary"]["reward"]);
+    }
+
+    // Evaluation episodes as MCAP, readable by inspect and render.
+    for who in ["expert", "fp32", "q4"] {
+        let ep = dir.join("eval").join(format!("{who}-episode-000000.mcap"));
+        let v = ok(&tinydt(&["inspect", ep.to_str().unwrap(), "--json"]));
+        assert!(v.is_object(), "{who}");
+    }
+    let strip = root.join("strip.svg");
+    let out = tinydt(&[
+        "render",
+        dir.join("eval/expert-episode-000000.mcap")
+            .to_str()
+            .unwrap(),
+        "--out",
+        strip.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(std::fs::read_to_string(&strip).unwrap().contains("<line"));
+
+    // Plots and the markdown report.
+    for p in [
+        "reward_per_bits.svg",
+        "reward_per_combination.svg",
+        "size_reduction.svg",
+        "training_loss.svg",
+        "filmstrip.svg",
+    ] {
+        let svg = std::fs::read_to_string(dir.join("plots").join(p)).unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+            "{p}"
+        );
+    }
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for v in variants {
+        assert!(md.contains(v["label"].as_str().unwrap()));
+    }
+    assert!(md.contains("plots/filmstrip.svg"));
+
+    // Again: every stage is up to date.
+    let again = pipeline(&dir, &config);
+    let err = String::from_utf8_lossy(&again.stderr).into_owned();
+    assert_eq!(err.matches("up to date, skipped").count(), 5, "{err}");
+    assert_eq!(ok(&again)["variants"], report["variants"]);
+
+    // More evaluation episodes: only evaluation (and the report) run again.
+    std::fs::write(
+        &config,
+        MINI.replace("eval_episodes = 2", "eval_episodes = 3"),
+    )
+    .unwrap();
+    let more = pipeline(&dir, &config);
+    let err = String::from_utf8_lossy(&more.stderr).into_owned();
+    assert_eq!(err.matches("up to date, skipped").count(), 4, "{err}");
+    assert_eq!(ok(&more)["variants"][0]["reward"]["n"], 3);
+}
+
+#[test]
+fn bad_pipeline_input_is_one_clear_error() {
+    let root = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("pipeline_bad");
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let config = root.join("bad.toml");
+    std::fs::write(&config, "demos = 3\nnot_an_option = 1\n").unwrap();
+    let out = pipeline(&root.join("run"), &config);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("not_an_option") && err.contains("bad.toml"),
+        "{err}"
+    );
+    std::fs::write(&config, "bits = [9]\n").unwrap();
+    let out = pipeline(&root.join("run"), &config);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bits 9"));
+    let out = tinydt(&[
+        "pipeline",
+        "--preset",
+        "huge",
+        "--out",
+        root.join("run").to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("expected quick or paper"));
+    let bogus = root.join("bogus.mcap");
+    std::fs::write(&bogus, b"nope").unwrap();
+    let out = tinydt(&[
+        "render",
+        bogus.to_str().unwrap(),
+        "--out",
+        root.join("x.svg").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("bogus.mcap"), "{err}");
+    assert!(!root.join("x.svg").exists());
+}
