@@ -96,7 +96,7 @@ impl PipelineConfig {
             gait_episodes: 10,
             demos: 100,
             train_steps: 1500,
-            bc_top: 0.1,
+            bc_top: 0.5,
             eval_episodes: 20,
             bits: vec![8, 7, 6, 5, 4, 3, 2, 1],
             group_size: 32,

@@ -58,7 +58,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// BC only: train on this best fraction of the episodes by return (filtered BC).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.5)]
     pub bc_top: f32,
     /// Save the checkpoint and the training state every N steps (0: only at the end).
     #[arg(long, default_value_t = 250)]
