@@ -48,16 +48,7 @@ fn loss_series(csv: &Path) -> Vec<(f64, f64)> {
         })
         .collect();
     // A trailing mean over 50 steps: the batch loss is noisy.
-    let mut out = Vec::with_capacity(raw.len());
-    let mut sum = 0.0;
-    for (i, (x, y)) in raw.iter().enumerate() {
-        sum += y;
-        if i >= 50 {
-            sum -= raw[i - 50].1;
-        }
-        out.push((*x, sum / (i + 1).min(50) as f64));
-    }
-    out
+    crate::train::moving_mean(&raw, 50)
 }
 
 /// Writes the report into `dir` and returns `report.json`'s value.

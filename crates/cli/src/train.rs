@@ -378,7 +378,7 @@ fn write_log(out: &Path, log: &[LossPoint]) -> anyhow::Result<()> {
 }
 
 /// Trailing mean over `w` points.
-fn moving_mean(points: &[(f64, f64)], w: usize) -> Vec<(f64, f64)> {
+pub fn moving_mean(points: &[(f64, f64)], w: usize) -> Vec<(f64, f64)> {
     let mut out = Vec::with_capacity(points.len());
     let mut sum = 0.0;
     for (i, (x, y)) in points.iter().enumerate() {
