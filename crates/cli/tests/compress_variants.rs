@@ -3,30 +3,11 @@
 //! evaluated through dt-runtime; and clear errors for options that do not fit together.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn tinydt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tinydt"))
-        .args(args)
-        .output()
-        .expect("tinydt runs")
-}
+use std::process::Output;
 
-fn ok(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
-fn fails_with(out: &Output, needle: &str) {
-    assert!(!out.status.success(), "expected a failure");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(needle), "stderr: {err}");
-    assert_eq!(err.trim().lines().count(), 1, "one error line: {err}");
-}
+use common::{fails_with, ok, tinydt};
 
 /// Two demonstrations and a decision transformer trained a few steps on them, made once.
 fn setup() -> (PathBuf, PathBuf) {

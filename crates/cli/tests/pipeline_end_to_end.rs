@@ -3,25 +3,13 @@
 //! skips every stage, and a changed option redoes only the stages after it.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+
+use std::process::Output;
+
+use common::{ok, tinydt};
 
 use serde_json::Value;
-
-fn tinydt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tinydt"))
-        .args(args)
-        .output()
-        .expect("tinydt runs")
-}
-
-fn ok(out: &Output) -> Value {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
 
 fn json_file(p: &Path) -> Value {
     serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))

@@ -2,30 +2,11 @@
 //! `--resume` continuing exactly; the BC baseline; `eval` of both; and clear errors.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn tinydt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tinydt"))
-        .args(args)
-        .output()
-        .expect("tinydt runs")
-}
+use std::process::Output;
 
-fn ok(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
-fn fails_with(out: &Output, needle: &str) {
-    assert!(!out.status.success(), "expected a failure");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(needle), "stderr: {err}");
-    assert_eq!(err.trim().lines().count(), 1, "one error line: {err}");
-}
+use common::{fails_with, ok, tinydt};
 
 /// Two demonstrations, collected once for the whole test binary.
 fn demos() -> PathBuf {
