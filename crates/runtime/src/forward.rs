@@ -1,10 +1,16 @@
-//! The decision transformer's forward pass over caller-provided scratch.
+//! The decision transformer's forward pass over caller-provided scratch, for one context or
+//! for a batch of contexts served together.
 //!
 //! Exactly the reference model (Hugging Face `DecisionTransformerModel`, GPT-2 blocks), with
 //! three exact savings: padding tokens are not computed (masked keys get zero weight and
 //! padded queries never reach a real token), the last action token is dropped (causal
 //! attention: nothing before it sees it), and the last block computes keys and values for every
 //! token but the rest only for the last state token, the one the action is read from.
+//!
+//! A batch stacks its contexts' tokens into one matrix, so every weight is decoded once per
+//! batch and multiplied with every context's tokens. Each output row is computed by the same
+//! operations in the same order whatever else shares its batch, so a context's action is bit
+//! for bit the same alone or in any batch.
 
 use crate::kernels::{Kernel, NR};
 use crate::model::Model;
@@ -12,7 +18,8 @@ use crate::names::{Global, Part, Slot};
 use crate::tensor::Tensor;
 use crate::Error;
 
-/// Queries computed at a time in the attention of a non-final block.
+/// Queries computed at a time in the attention of a non-final block when serving one
+/// context (it keeps the scratch of a single context small; a batch computes them all).
 const QUERY_CHUNK: usize = 8;
 
 /// The context the model sees: the last `n ≤ K` timesteps, oldest first, raw (the model
@@ -29,52 +36,105 @@ pub struct Context<'c> {
     pub timesteps: &'c [u32],
 }
 
-/// Sizes of the scratch regions, in f32 values.
+/// How a forward pass runs: which kernel, how many contexts at once, and whether the
+/// activations are quantized to int8 (ggml `Q8_0` style) before the integer products.
+///
+/// The scratch a pass needs depends on all three: ask [`Model::scratch_len_for`] and
+/// [`Model::qscratch_len_for`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Plan {
+    /// The kernel of the matrix products.
+    pub kernel: Kernel,
+    /// Contexts served by one pass (1 or more).
+    pub batch: usize,
+    /// Int8 activations for the products whose weights allow it (see [`Model::infer_q8`]).
+    pub int8: bool,
+}
+
+impl Plan {
+    /// One context at a time in f32 with `kernel`.
+    pub const fn new(kernel: Kernel) -> Plan {
+        Plan {
+            kernel,
+            batch: 1,
+            int8: false,
+        }
+    }
+
+    /// The same plan serving `batch` contexts at once.
+    pub const fn with_batch(self, batch: usize) -> Plan {
+        Plan { batch, ..self }
+    }
+
+    /// The same plan with int8 activations (`true`) or f32 ones.
+    pub const fn with_int8(self, int8: bool) -> Plan {
+        Plan { int8, ..self }
+    }
+}
+
+/// Sizes of the scratch regions for a plan, in f32 values (i8 for the int8 codes).
 #[derive(Debug, Clone, Copy)]
 struct Sizes {
+    /// Tokens of one full context (3K − 1).
     tokens: usize,
+    /// Rows of every context together.
+    rows: usize,
     hidden: usize,
     xn: usize,
     kv: usize,
     q: usize,
+    /// Query rows computed at a time.
+    q_rows: usize,
     wbuf_k: usize,
+    int8: bool,
 }
 
 impl Sizes {
-    fn of(model: &Model<'_>) -> Sizes {
+    fn of(model: &Model<'_>, plan: &Plan) -> Sizes {
         let c = model.config();
+        let b = plan.batch.max(1);
         let tokens = 3 * c.context - 1;
+        let rows = b * tokens;
         let att = model.max_attention();
         let mlp_chunk = model.max_mlp().min(2 * att);
+        let q_rows = if b == 1 { QUERY_CHUNK } else { rows };
         Sizes {
             tokens,
+            rows,
             hidden: c.hidden,
-            xn: tokens * c.hidden.max(c.state_dim).max(c.act_dim),
-            kv: tokens * 2 * att,
-            q: (QUERY_CHUNK * att).max(c.hidden).max(c.act_dim),
+            xn: rows * c.hidden.max(c.state_dim).max(c.act_dim),
+            kv: rows * 2 * att,
+            q: (q_rows * att).max(c.hidden).max(b * c.act_dim),
+            q_rows,
             wbuf_k: c
                 .hidden
                 .max(att)
                 .max(mlp_chunk)
                 .max(c.state_dim)
                 .max(c.act_dim),
+            int8: plan.int8,
         }
     }
 
+    /// f32 values in all.
     fn total(&self) -> usize {
-        self.tokens * self.hidden + self.xn + self.kv + self.q + self.tokens + NR * self.wbuf_k
+        let float =
+            self.rows * self.hidden + self.xn + self.kv + self.q + self.tokens + NR * self.wbuf_k;
+        float + if self.int8 { self.q8_scales() } else { 0 }
     }
-}
 
-impl Sizes {
     /// Extra f32 values of the int8 mode: one scale per 32 activations and weights.
     fn q8_scales(&self) -> usize {
-        (self.tokens + NR) * self.wbuf_k.div_ceil(32)
+        (self.rows + NR) * self.wbuf_k.div_ceil(32)
     }
 
     /// i8 values of the int8 mode: quantized activations and weight rows.
     fn q8_codes(&self) -> usize {
-        (self.tokens + NR) * self.wbuf_k
+        if self.int8 {
+            (self.rows + NR) * self.wbuf_k
+        } else {
+            0
+        }
     }
 }
 
@@ -108,19 +168,19 @@ impl<'s> Scratch<'s> {
         sizes: &Sizes,
         kernel: Kernel,
         scratch: &'s mut [f32],
-        qscratch: Option<&'s mut [i8]>,
+        qscratch: &'s mut [i8],
     ) -> Scratch<'s> {
-        let (x, rest) = scratch.split_at_mut(sizes.tokens * sizes.hidden);
+        let (x, rest) = scratch.split_at_mut(sizes.rows * sizes.hidden);
         let (xn, rest) = rest.split_at_mut(sizes.xn);
         let (kv, rest) = rest.split_at_mut(sizes.kv);
         let (q, rest) = rest.split_at_mut(sizes.q);
         let (scores, rest) = rest.split_at_mut(sizes.tokens);
         let (wbuf, rest) = rest.split_at_mut(NR * sizes.wbuf_k);
-        let q8 = qscratch.map(|codes| {
+        let q8 = sizes.int8.then(|| {
             let blocks = sizes.wbuf_k.div_ceil(32);
-            let (da, rest) = rest.split_at_mut(sizes.tokens * blocks);
+            let (da, rest) = rest.split_at_mut(sizes.rows * blocks);
             let (dw, _) = rest.split_at_mut(NR * blocks);
-            let (qa, rest) = codes.split_at_mut(sizes.tokens * sizes.wbuf_k);
+            let (qa, rest) = qscratch.split_at_mut(sizes.rows * sizes.wbuf_k);
             let (qw, _) = rest.split_at_mut(NR * sizes.wbuf_k);
             Q8Buffers { qa, da, qw, dw }
         });
@@ -135,25 +195,75 @@ impl<'s> Scratch<'s> {
     }
 }
 
-/// `c[i·ldc + (n − n0)] (+)= bias[n] + Σₖ a[i·lda + k] · W[n][k0 + k]` for `i < m`,
-/// `n0 ≤ n < n1`, `k < k_len`.
-#[allow(clippy::too_many_arguments)]
-fn linear(
-    exec: &mut Exec<'_>,
-    a: &[f32],
+/// The activations a product reads: `m` rows, row `i` at `a[i·lda ..]`.
+#[derive(Clone, Copy)]
+struct Input<'a> {
+    a: &'a [f32],
     lda: usize,
     m: usize,
-    w: &Tensor<'_>,
+}
+
+/// The part of a weight tensor a product uses: output rows `outputs.0 .. outputs.1`,
+/// columns `k0 .. k0 + k_len`, and the bias of those outputs.
+#[derive(Clone, Copy)]
+struct Weights<'t> {
+    w: Tensor<'t>,
     k0: usize,
     k_len: usize,
-    rows: (usize, usize),
-    bias: Option<&Tensor<'_>>,
-    c: &mut [f32],
+    outputs: (usize, usize),
+    bias: Option<Tensor<'t>>,
+}
+
+impl<'t> Weights<'t> {
+    /// All of `w` (every output, every column) with `bias`.
+    fn all(w: Tensor<'t>, bias: Tensor<'t>) -> Weights<'t> {
+        Weights {
+            w,
+            k0: 0,
+            k_len: w.cols(),
+            outputs: (0, w.rows()),
+            bias: Some(bias),
+        }
+    }
+}
+
+/// Where a product goes: `c[i·ldc + (n − n0)]`, added to what is there when `accumulate`.
+struct Dest<'c> {
+    c: &'c mut [f32],
     ldc: usize,
     accumulate: bool,
-) {
+}
+
+impl<'c> Dest<'c> {
+    fn set(c: &'c mut [f32], ldc: usize) -> Dest<'c> {
+        Dest {
+            c,
+            ldc,
+            accumulate: false,
+        }
+    }
+
+    fn add(c: &'c mut [f32], ldc: usize) -> Dest<'c> {
+        Dest {
+            c,
+            ldc,
+            accumulate: true,
+        }
+    }
+}
+
+/// `dest[i][n − n0] (+)= bias[n] + Σₖ a[i][k] · W[n][k0 + k]` for the input's rows and the
+/// weights' outputs: NR weight rows decoded at a time, each multiplied with every input row.
+fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Dest<'_>) {
     let kernel = exec.kernel;
-    let (n0, n1) = rows;
+    let Input { a, lda, m } = input;
+    let Weights {
+        w,
+        k0,
+        k_len,
+        outputs: (n0, n1),
+        bias,
+    } = weights;
     let mut wd = w.decoder_with(kernel);
     let mut bd = bias.map(|b| b.decoder_with(kernel));
     let mut q8 = match exec.q8.as_mut() {
@@ -170,6 +280,7 @@ fn linear(
         }
         _ => None,
     };
+    let (ldc, accumulate) = (dest.ldc, dest.accumulate);
     let mut n = n0;
     while n < n1 {
         let nr = NR.min(n1 - n);
@@ -177,7 +288,7 @@ fn linear(
         if let Some(bd) = bd.as_mut() {
             bd.decode(0, n, &mut bv[..nr]);
         }
-        let out = &mut c[n - n0..];
+        let out = &mut dest.c[n - n0..];
         if let Some(q) = q8.as_mut() {
             let nb = k_len / 32;
             for j in 0..nr {
@@ -228,30 +339,80 @@ fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
     }
 }
 
-/// LayerNorm of rows `rows` of `x` into the same rows of `out` (stride: the norm's width).
-fn layer_norm_rows(
-    x: &[f32],
-    out: &mut [f32],
-    rows: core::ops::Range<usize>,
-    ln: (&[f32], &[f32]),
-    eps: f32,
-) {
-    let h = ln.0.len();
-    for r in rows {
-        layer_norm(
-            &x[r * h..(r + 1) * h],
-            ln.0,
-            ln.1,
-            eps,
-            &mut out[r * h..(r + 1) * h],
-        );
+/// A set of token rows of the stacked contexts: row `i` of the set is row
+/// `first + i · step` of the matrix.
+#[derive(Debug, Clone, Copy)]
+struct RowSet {
+    first: usize,
+    step: usize,
+    count: usize,
+}
+
+impl RowSet {
+    fn row(&self, i: usize) -> usize {
+        self.first + i * self.step
     }
 }
 
+/// LayerNorm of the rows `rows` of `x` (width `h`) into the same rows of `out`.
+fn layer_norm_rows(x: &[f32], out: &mut [f32], rows: RowSet, ln: (&[f32], &[f32]), eps: f32) {
+    let h = ln.0.len();
+    for i in 0..rows.count {
+        let r = rows.row(i);
+        let (src, dst) = (&x[r * h..(r + 1) * h], &mut out[r * h..(r + 1) * h]);
+        layer_norm(src, ln.0, ln.1, eps, dst);
+    }
+}
+
+/// Causal attention of one query over the keys and values `kv` (rows `0 ..= last`, each
+/// `2·att` wide: keys then values) of one head, into `out` (`hd` values).
+fn attend(kernel: Kernel, q: &[f32], kv: &[f32], head: Head, scores: &mut [f32], out: &mut [f32]) {
+    let Head { offset, hd, att } = head;
+    let scale = libm::sqrtf(hd as f32);
+    let mut max = f32::NEG_INFINITY;
+    for (key, sc) in scores.iter_mut().enumerate() {
+        let k = &kv[key * 2 * att + offset..][..hd];
+        *sc = kernel.dot(q, k) / scale;
+        max = max.max(*sc);
+    }
+    let mut sum = 0.0f32;
+    for sc in scores.iter_mut() {
+        *sc = libm::expf(*sc - max);
+        sum += *sc;
+    }
+    out.fill(0.0);
+    for (key, sc) in scores.iter().enumerate() {
+        let p = sc / sum;
+        let v = &kv[key * 2 * att + att + offset..][..hd];
+        for (o, v) in out.iter_mut().zip(v) {
+            *o += p * v;
+        }
+    }
+}
+
+/// One attention head's place in a row of keys and values.
+#[derive(Clone, Copy)]
+struct Head {
+    offset: usize,
+    hd: usize,
+    att: usize,
+}
+
 impl Model<'_> {
-    /// f32 values of scratch [`Model::infer`] needs (for the full context of K timesteps).
+    /// f32 values of scratch [`Model::infer`] needs (for the full context of K timesteps,
+    /// with the fastest kernel of this CPU).
     pub fn scratch_len(&self) -> usize {
-        Sizes::of(self).total()
+        self.scratch_len_for(&Plan::new(Kernel::best()))
+    }
+
+    /// f32 values of scratch a pass with `plan` needs (for full contexts of K timesteps).
+    pub fn scratch_len_for(&self, plan: &Plan) -> usize {
+        Sizes::of(self, plan).total()
+    }
+
+    /// i8 values of the second scratch a pass with `plan` needs (0 unless `plan.int8`).
+    pub fn qscratch_len_for(&self, plan: &Plan) -> usize {
+        Sizes::of(self, plan).q8_codes()
     }
 
     /// Multiply-accumulates of one action with a full context of K timesteps, as this
@@ -295,6 +456,122 @@ impl Model<'_> {
         self.infer_with(Kernel::best(), context, scratch, action)
     }
 
+    /// [`Model::infer`] with a chosen kernel.
+    pub fn infer_with(
+        &self,
+        kernel: Kernel,
+        ctx: &Context<'_>,
+        scratch: &mut [f32],
+        action: &mut [f32],
+    ) -> Result<(), Error> {
+        let plan = Plan::new(kernel);
+        self.infer_batch(&plan, core::slice::from_ref(ctx), scratch, &mut [], action)
+    }
+
+    /// f32 values of scratch [`Model::infer_q8`] needs.
+    pub fn scratch_len_q8(&self) -> usize {
+        self.scratch_len_for(&Plan::new(Kernel::best()).with_int8(true))
+    }
+
+    /// i8 values of the second scratch [`Model::infer_q8`] needs.
+    pub fn qscratch_len(&self) -> usize {
+        self.qscratch_len_for(&Plan::new(Kernel::best()).with_int8(true))
+    }
+
+    /// The int8-activation mode (ggml `Q8_0` style): before each matrix product whose
+    /// weights are dense codes with one scale per 32 inputs, the activations are quantized
+    /// to i8 in blocks of 32 and the product runs in integers, one f32 scale per block pair.
+    /// Other products (float or sparse weights, inputs not a multiple of 32) run in f32.
+    /// Approximate: not the exact-parity mode. `scratch` needs [`Model::scratch_len_q8`]
+    /// values and `qscratch` [`Model::qscratch_len`].
+    pub fn infer_q8(
+        &self,
+        kernel: Kernel,
+        ctx: &Context<'_>,
+        scratch: &mut [f32],
+        qscratch: &mut [i8],
+        action: &mut [f32],
+    ) -> Result<(), Error> {
+        let plan = Plan::new(kernel).with_int8(true);
+        self.infer_batch(&plan, core::slice::from_ref(ctx), scratch, qscratch, action)
+    }
+
+    /// Computes the actions of `contexts` (all of the same length, at most `plan.batch` of
+    /// them) in one pass into `actions` (`act_dim` values per context, in order). Never
+    /// allocates: `scratch` needs [`Model::scratch_len_for`] values and `qscratch`
+    /// [`Model::qscratch_len_for`] (none unless `plan.int8`). Each action is bit for bit
+    /// the one the same plan gives that context alone.
+    pub fn infer_batch(
+        &self,
+        plan: &Plan,
+        contexts: &[Context<'_>],
+        scratch: &mut [f32],
+        qscratch: &mut [i8],
+        actions: &mut [f32],
+    ) -> Result<(), Error> {
+        let c = *self.config();
+        let b = contexts.len();
+        if b == 0 || b > plan.batch.max(1) {
+            return Err(Error::BadInput(
+                "a batch must hold 1 to plan.batch contexts",
+            ));
+        }
+        let n = self.check_context(&contexts[0])?;
+        for ctx in &contexts[1..] {
+            if self.check_context(ctx)? != n {
+                return Err(Error::BadInput(
+                    "every context of a batch must hold the same number of timesteps",
+                ));
+            }
+        }
+        if actions.len() != b * c.act_dim {
+            return Err(Error::BadInput(
+                "the action buffer must hold act_dim values per context",
+            ));
+        }
+        let sizes = Sizes::of(self, plan);
+        let (needed, got) = (sizes.total(), scratch.len());
+        if got < needed {
+            return Err(Error::ScratchTooSmall { needed, got });
+        }
+        let (needed, got) = (sizes.q8_codes(), qscratch.len());
+        if got < needed {
+            return Err(Error::ScratchTooSmall { needed, got });
+        }
+        let mut s = Scratch::split(&sizes, plan.kernel, scratch, qscratch);
+        let tokens = 3 * n - 1;
+        for (e, ctx) in contexts.iter().enumerate() {
+            self.embed(ctx, e * tokens, &mut s)?;
+        }
+        let g = |g: Global| self.tensor(Slot::Global(g));
+        let (w, bias) = (g(Global::EmbedLnWeight)?, g(Global::EmbedLnBias)?);
+        let h = c.hidden;
+        let (wv, bv) = ln_params(plan.kernel, &w, &bias, s.exec.wbuf);
+        for r in 0..b * tokens {
+            let row = &mut s.q[..h];
+            row.copy_from_slice(&s.x[r * h..(r + 1) * h]);
+            layer_norm(row, wv, bv, c.ln_eps, &mut s.x[r * h..(r + 1) * h]);
+        }
+        for layer in 0..c.n_layer {
+            let last = layer + 1 == c.n_layer;
+            let rows = if last {
+                RowSet {
+                    first: tokens - 1,
+                    step: tokens,
+                    count: b,
+                }
+            } else {
+                RowSet {
+                    first: 0,
+                    step: 1,
+                    count: b * tokens,
+                }
+            };
+            self.block(layer as u16, tokens, b, rows, sizes.q_rows, &mut s)?;
+        }
+        self.head(tokens, b, &mut s, actions)
+    }
+
     fn check_context(&self, ctx: &Context<'_>) -> Result<usize, Error> {
         let c = self.config();
         let n = ctx.returns_to_go.len();
@@ -325,87 +602,15 @@ impl Model<'_> {
         Ok(n)
     }
 
-    /// [`Model::infer`] with a chosen kernel.
-    pub fn infer_with(
-        &self,
-        kernel: Kernel,
-        ctx: &Context<'_>,
-        scratch: &mut [f32],
-        action: &mut [f32],
-    ) -> Result<(), Error> {
-        self.run(kernel, ctx, scratch, None, action)
-    }
-
-    /// f32 values of scratch [`Model::infer_q8`] needs.
-    pub fn scratch_len_q8(&self) -> usize {
-        let sizes = Sizes::of(self);
-        sizes.total() + sizes.q8_scales()
-    }
-
-    /// i8 values of the second scratch [`Model::infer_q8`] needs.
-    pub fn qscratch_len(&self) -> usize {
-        Sizes::of(self).q8_codes()
-    }
-
-    /// The int8-activation mode (ggml `Q8_0` style): before each matrix product whose
-    /// weights are dense codes with one scale per 32 inputs, the activations are quantized
-    /// to i8 in blocks of 32 and the product runs in integers, one f32 scale per block pair.
-    /// Other products (float or sparse weights, inputs not a multiple of 32) run in f32.
-    /// Approximate: not the exact-parity mode. `scratch` needs [`Model::scratch_len_q8`]
-    /// values and `qscratch` [`Model::qscratch_len`].
-    pub fn infer_q8(
-        &self,
-        kernel: Kernel,
-        ctx: &Context<'_>,
-        scratch: &mut [f32],
-        qscratch: &mut [i8],
-        action: &mut [f32],
-    ) -> Result<(), Error> {
-        let needed = self.qscratch_len();
-        if qscratch.len() < needed {
-            return Err(Error::ScratchTooSmall {
-                needed,
-                got: qscratch.len(),
-            });
-        }
-        self.run(kernel, ctx, scratch, Some(qscratch), action)
-    }
-
-    fn run(
-        &self,
-        kernel: Kernel,
-        ctx: &Context<'_>,
-        scratch: &mut [f32],
-        qscratch: Option<&mut [i8]>,
-        action: &mut [f32],
-    ) -> Result<(), Error> {
+    /// The embeddings of one context's tokens into rows `base ..` of `s.x`: returns, states
+    /// and actions interleaved (stride 3 rows between timesteps), plus the timestep embedding.
+    fn embed(&self, ctx: &Context<'_>, base: usize, s: &mut Scratch<'_>) -> Result<(), Error> {
         let c = *self.config();
-        let n = self.check_context(ctx)?;
-        if action.len() != c.act_dim {
-            return Err(Error::BadInput(
-                "the action buffer must hold act_dim values",
-            ));
-        }
-        let sizes = Sizes::of(self);
-        let needed = sizes.total()
-            + if qscratch.is_some() {
-                sizes.q8_scales()
-            } else {
-                0
-            };
-        if scratch.len() < needed {
-            return Err(Error::ScratchTooSmall {
-                needed,
-                got: scratch.len(),
-            });
-        }
-        let mut s = Scratch::split(&sizes, kernel, scratch, qscratch);
-        let h = c.hidden;
+        let (h, sd, ad) = (c.hidden, c.state_dim, c.act_dim);
+        let n = ctx.returns_to_go.len();
         let tokens = 3 * n - 1;
         let g = |g: Global| self.tensor(Slot::Global(g));
-
-        // Embeddings: each token kind into its rows of x (stride 3h between timesteps).
-        let (sd, ad) = (c.state_dim, c.act_dim);
+        let x = &mut s.x[base * h..];
         for i in 0..n {
             for j in 0..sd {
                 let (mean, std) = self.state_norm(j);
@@ -413,38 +618,27 @@ impl Model<'_> {
             }
         }
         let (w, b) = (g(Global::StateWeight)?, g(Global::StateBias)?);
+        let input = Input {
+            a: s.xn,
+            lda: sd,
+            m: n,
+        };
         linear(
             &mut s.exec,
-            s.xn,
-            sd,
-            n,
-            &w,
-            0,
-            sd,
-            (0, h),
-            Some(&b),
-            &mut s.x[h..],
-            3 * h,
-            false,
+            input,
+            Weights::all(w, b),
+            Dest::set(&mut x[h..], 3 * h),
         );
         for i in 0..n {
             s.xn[i] = ctx.returns_to_go[i] / c.return_scale;
         }
         let (w, b) = (g(Global::ReturnWeight)?, g(Global::ReturnBias)?);
-        linear(
-            &mut s.exec,
-            s.xn,
-            1,
-            n,
-            &w,
-            0,
-            1,
-            (0, h),
-            Some(&b),
-            s.x,
-            3 * h,
-            false,
-        );
+        let input = Input {
+            a: s.xn,
+            lda: 1,
+            m: n,
+        };
+        linear(&mut s.exec, input, Weights::all(w, b), Dest::set(x, 3 * h));
         if n > 1 {
             for i in 0..n - 1 {
                 for j in 0..ad {
@@ -453,191 +647,159 @@ impl Model<'_> {
                 }
             }
             let (w, b) = (g(Global::ActionWeight)?, g(Global::ActionBias)?);
-            let out = &mut s.x[2 * h..];
-            linear(
-                &mut s.exec,
-                s.xn,
-                ad,
-                n - 1,
-                &w,
-                0,
-                ad,
-                (0, h),
-                Some(&b),
-                out,
-                3 * h,
-                false,
-            );
+            let input = Input {
+                a: s.xn,
+                lda: ad,
+                m: n - 1,
+            };
+            let dest = Dest::set(&mut x[2 * h..], 3 * h);
+            linear(&mut s.exec, input, Weights::all(w, b), dest);
         }
-        let mut temb = g(Global::TimestepEmbedding)?.decoder_with(kernel);
+        let mut temb = g(Global::TimestepEmbedding)?.decoder_with(s.exec.kernel);
         for (i, &t) in ctx.timesteps.iter().enumerate() {
             let e = &mut s.q[..h];
             temb.decode(t as usize, 0, e);
             for r in 3 * i..(3 * i + 3).min(tokens) {
-                for (x, e) in s.x[r * h..(r + 1) * h].iter_mut().zip(e.iter()) {
+                for (x, e) in x[r * h..(r + 1) * h].iter_mut().zip(e.iter()) {
                     *x += e;
                 }
             }
         }
-        let (w, b) = (g(Global::EmbedLnWeight)?, g(Global::EmbedLnBias)?);
-        let (wv, bv) = ln_params(kernel, &w, &b, s.exec.wbuf);
-        for r in 0..tokens {
-            let row = &mut s.q[..h];
-            row.copy_from_slice(&s.x[r * h..(r + 1) * h]);
-            layer_norm(row, wv, bv, c.ln_eps, &mut s.x[r * h..(r + 1) * h]);
-        }
+        Ok(())
+    }
 
-        for layer in 0..c.n_layer {
-            self.block(kernel, layer as u16, tokens, layer + 1 == c.n_layer, &mut s)?;
+    /// Final LayerNorm and the action head on each context's last state token.
+    fn head(
+        &self,
+        tokens: usize,
+        b: usize,
+        s: &mut Scratch<'_>,
+        actions: &mut [f32],
+    ) -> Result<(), Error> {
+        let c = *self.config();
+        let (h, ad) = (c.hidden, c.act_dim);
+        let g = |g: Global| self.tensor(Slot::Global(g));
+        let (w, bias) = (g(Global::FinalLnWeight)?, g(Global::FinalLnBias)?);
+        let (wv, bv) = ln_params(s.exec.kernel, &w, &bias, s.exec.wbuf);
+        for e in 0..b {
+            let last = e * tokens + tokens - 1;
+            let (src, dst) = (
+                &s.x[last * h..(last + 1) * h],
+                &mut s.xn[e * h..(e + 1) * h],
+            );
+            layer_norm(src, wv, bv, c.ln_eps, dst);
         }
-
-        // Final LayerNorm and the action head, on the last state token only.
-        let last = tokens - 1;
-        let (w, b) = (g(Global::FinalLnWeight)?, g(Global::FinalLnBias)?);
-        let (wv, bv) = ln_params(kernel, &w, &b, s.exec.wbuf);
-        layer_norm(
-            &s.x[last * h..(last + 1) * h],
-            wv,
-            bv,
-            c.ln_eps,
-            &mut s.xn[..h],
-        );
-        let (w, b) = (
+        let (w, bias) = (
             g(Global::PredictActionWeight)?,
             g(Global::PredictActionBias)?,
         );
+        let input = Input {
+            a: s.xn,
+            lda: h,
+            m: b,
+        };
         linear(
             &mut s.exec,
-            s.xn,
-            h,
-            1,
-            &w,
-            0,
-            h,
-            (0, ad),
-            Some(&b),
-            s.q,
-            ad,
-            false,
+            input,
+            Weights::all(w, bias),
+            Dest::set(s.q, ad),
         );
-        for (j, out) in action.iter_mut().enumerate() {
+        for (i, out) in actions.iter_mut().enumerate() {
             let y = if c.action_tanh {
-                libm::tanhf(s.q[j])
+                libm::tanhf(s.q[i])
             } else {
-                s.q[j]
+                s.q[i]
             };
-            let (offset, scale) = self.action_norm(j);
+            let (offset, scale) = self.action_norm(i % ad);
             *out = offset + scale * y;
         }
         Ok(())
     }
 
-    /// One GPT-2 block over `tokens` rows of `s.x`; the final block updates only the last row.
+    /// One GPT-2 block over `b` stacked contexts of `tokens` rows each: keys and values for
+    /// every row, the rest for the rows of `rows` (all of them, or each context's last row in
+    /// the final block).
     fn block(
         &self,
-        kernel: Kernel,
         layer: u16,
         tokens: usize,
-        last_block: bool,
+        b: usize,
+        rows: RowSet,
+        q_rows: usize,
         s: &mut Scratch<'_>,
     ) -> Result<(), Error> {
         let c = self.config();
-        let h = c.hidden;
-        let hd = c.head_dim;
+        let (h, hd) = (c.hidden, c.head_dim);
+        let kernel = s.exec.kernel;
         let shape = self.layer(layer as usize);
         let att = shape.n_head * hd;
         let t = |p: Part| self.tensor(Slot::Layer(layer, p));
-        let first = if last_block { tokens - 1 } else { 0 };
+        let all = RowSet {
+            first: 0,
+            step: 1,
+            count: b * tokens,
+        };
+        let (first, lda) = (rows.first * h, rows.step * h);
 
-        // Attention: keys and values of every token, then queries a chunk at a time; each
+        // Attention: keys and values of every row, then queries a chunk at a time; each
         // chunk's output overwrites its own (already consumed) rows of xn.
         let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
         let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
-        layer_norm_rows(s.x, s.xn, 0..tokens, ln, c.ln_eps);
-        let (w, b) = (t(Part::AttnWeight)?, t(Part::AttnBias)?);
-        linear(
-            &mut s.exec,
-            s.xn,
-            h,
-            tokens,
-            &w,
-            0,
-            h,
-            (att, 3 * att),
-            Some(&b),
-            s.kv,
-            2 * att,
-            false,
-        );
-        let scale = libm::sqrtf(hd as f32);
-        let mut r0 = first;
-        while r0 < tokens {
-            let r1 = (r0 + QUERY_CHUNK).min(tokens);
-            let q_rows = &s.xn[r0 * h..];
-            linear(
-                &mut s.exec,
-                q_rows,
-                h,
-                r1 - r0,
-                &w,
-                0,
-                h,
-                (0, att),
-                Some(&b),
-                s.q,
-                att,
-                false,
-            );
-            for r in r0..r1 {
+        layer_norm_rows(s.x, s.xn, all, ln, c.ln_eps);
+        let (w, bias) = (t(Part::AttnWeight)?, t(Part::AttnBias)?);
+        let kv_weights = Weights {
+            outputs: (att, 3 * att),
+            ..Weights::all(w, bias)
+        };
+        let input = Input {
+            a: s.xn,
+            lda: h,
+            m: b * tokens,
+        };
+        linear(&mut s.exec, input, kv_weights, Dest::set(s.kv, 2 * att));
+        let mut i0 = 0;
+        while i0 < rows.count {
+            let i1 = (i0 + q_rows).min(rows.count);
+            let input = Input {
+                a: &s.xn[rows.row(i0) * h..],
+                lda,
+                m: i1 - i0,
+            };
+            let q_weights = Weights {
+                outputs: (0, att),
+                ..Weights::all(w, bias)
+            };
+            linear(&mut s.exec, input, q_weights, Dest::set(s.q, att));
+            for i in i0..i1 {
+                let r = rows.row(i);
+                let (context, pos) = (r / tokens, r % tokens);
+                let kv = &s.kv[context * tokens * 2 * att..];
                 for head in 0..shape.n_head {
-                    let q = &s.q[(r - r0) * att + head * hd..][..hd];
-                    let scores = &mut s.scores[..=r];
-                    let mut max = f32::NEG_INFINITY;
-                    for (key, sc) in scores.iter_mut().enumerate() {
-                        let k = &s.kv[key * 2 * att + head * hd..][..hd];
-                        *sc = kernel.dot(q, k) / scale;
-                        max = max.max(*sc);
-                    }
-                    let mut sum = 0.0f32;
-                    for sc in scores.iter_mut() {
-                        *sc = libm::expf(*sc - max);
-                        sum += *sc;
-                    }
+                    let q = &s.q[(i - i0) * att + head * hd..][..hd];
                     let out = &mut s.xn[r * h + head * hd..][..hd];
-                    out.fill(0.0);
-                    for (key, sc) in scores.iter().enumerate() {
-                        let p = sc / sum;
-                        let v = &s.kv[key * 2 * att + att + head * hd..][..hd];
-                        for (o, v) in out.iter_mut().zip(v) {
-                            *o += p * v;
-                        }
-                    }
+                    let head = Head {
+                        offset: head * hd,
+                        hd,
+                        att,
+                    };
+                    attend(kernel, q, kv, head, &mut s.scores[..=pos], out);
                 }
             }
-            r0 = r1;
+            i0 = i1;
         }
-        let rows = tokens - first;
-        let (w, b) = (t(Part::AttnProjWeight)?, t(Part::AttnProjBias)?);
-        let (a, x) = (&s.xn[first * h..], &mut s.x[first * h..]);
-        linear(
-            &mut s.exec,
-            a,
-            h,
-            rows,
-            &w,
-            0,
-            att,
-            (0, h),
-            Some(&b),
-            x,
-            h,
-            true,
-        );
+        let (w, bias) = (t(Part::AttnProjWeight)?, t(Part::AttnProjBias)?);
+        let input = Input {
+            a: &s.xn[first..],
+            lda,
+            m: rows.count,
+        };
+        let dest = Dest::add(&mut s.x[first..], lda);
+        linear(&mut s.exec, input, Weights::all(w, bias), dest);
 
         // MLP, a chunk of neurons at a time: x += act(ln_2(x) · Wfc) · Wproj.
         let (ln_w, ln_b) = (t(Part::Ln2Weight)?, t(Part::Ln2Bias)?);
         let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
-        layer_norm_rows(s.x, s.xn, first..tokens, ln, c.ln_eps);
+        layer_norm_rows(s.x, s.xn, rows, ln, c.ln_eps);
         let (fc_w, fc_b) = (t(Part::FcWeight)?, t(Part::FcBias)?);
         let (pj_w, pj_b) = (t(Part::MlpProjWeight)?, t(Part::MlpProjBias)?);
         let mlp = shape.mlp;
@@ -646,40 +808,32 @@ impl Model<'_> {
         while n0 < mlp {
             let n1 = (n0 + chunk).min(mlp);
             let width = n1 - n0;
-            let a = &s.xn[first * h..];
-            linear(
-                &mut s.exec,
-                a,
-                h,
-                rows,
-                &fc_w,
-                0,
-                h,
-                (n0, n1),
-                Some(&fc_b),
-                s.kv,
-                width,
-                false,
-            );
-            for v in s.kv[..rows * width].iter_mut() {
+            let input = Input {
+                a: &s.xn[first..],
+                lda,
+                m: rows.count,
+            };
+            let fc = Weights {
+                outputs: (n0, n1),
+                ..Weights::all(fc_w, fc_b)
+            };
+            linear(&mut s.exec, input, fc, Dest::set(s.kv, width));
+            for v in s.kv[..rows.count * width].iter_mut() {
                 *v = c.activation.apply(*v);
             }
-            let bias = if n0 == 0 { Some(&pj_b) } else { None };
-            let x = &mut s.x[first * h..];
-            linear(
-                &mut s.exec,
-                s.kv,
-                width,
-                rows,
-                &pj_w,
-                n0,
-                width,
-                (0, h),
-                bias,
-                x,
-                h,
-                true,
-            );
+            let proj = Weights {
+                w: pj_w,
+                k0: n0,
+                k_len: width,
+                outputs: (0, h),
+                bias: (n0 == 0).then_some(pj_b),
+            };
+            let input = Input {
+                a: s.kv,
+                lda: width,
+                m: rows.count,
+            };
+            linear(&mut s.exec, input, proj, Dest::add(&mut s.x[first..], lda));
             n0 = n1;
         }
         Ok(())

@@ -132,12 +132,12 @@ pub mod writer;
 pub use config::{Activation, Config, LayerShape};
 pub use encoding::{Encoding, Granularity, Values};
 pub use error::Error;
-pub use forward::Context;
+pub use forward::{Context, Plan};
 pub use kernels::Kernel;
 pub use model::{shape_of, Model};
 pub use names::Slot;
 #[cfg(feature = "alloc")]
-pub use policy::OwnedPolicy;
-pub use policy::Policy;
+pub use policy::{BatchPolicy, OwnedPolicy};
+pub use policy::{Policy, Window};
 pub use quant::Scheme;
 pub use tensor::{RowDecoder, Tensor};

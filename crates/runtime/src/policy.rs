@@ -1,81 +1,69 @@
-//! A stateful policy: keeps the last K timesteps and turns observations into actions.
+//! Stateful policies: the window of the last K timesteps, and the policies that run a model
+//! over it (one episode in caller memory, one that owns its memory, a batch of episodes).
 
-use crate::forward::Context;
+use crate::forward::{Context, Plan};
 use crate::kernels::Kernel;
 use crate::model::Model;
+use crate::Config;
 use crate::Error;
 
-/// Runs a model step by step over an episode, in memory the caller provides.
+/// The last K timesteps of an episode, as the model reads them, in memory `M` (f32 values)
+/// and `T` (timesteps): `&mut [f32]` and `&mut [u32]` on a microcontroller, `Vec`s with
+/// `alloc`.
 ///
-/// Each [`Policy::act`] appends the observation (and the return-to-go, decremented by the
-/// reward of the previous step) to a window of the last K timesteps, runs the model and
-/// remembers the action it returns. When the window is full, the oldest timestep slides out.
-/// Timesteps past the model's `max_ep_len` reuse its last embedding row.
-#[derive(Debug)]
-pub struct Policy<'m, 'b> {
-    model: Model<'m>,
-    kernel: Kernel,
-    scratch: &'b mut [f32],
-    states: &'b mut [f32],
-    actions: &'b mut [f32],
-    returns: &'b mut [f32],
-    timesteps: &'b mut [u32],
+/// Each step [`Window::push`]es the observation (and the return-to-go, decremented by the
+/// reward of the previous step), the model reads [`Window::context`], and
+/// [`Window::record`] keeps the action it chose. When the window is full, the oldest
+/// timestep slides out. Timesteps past the model's `max_ep_len` reuse its last embedding row.
+#[derive(Debug, Clone)]
+pub struct Window<M, T> {
+    memory: M,
+    timesteps: T,
+    state_dim: usize,
+    act_dim: usize,
+    context: usize,
+    max_ep_len: usize,
     len: usize,
     step: u32,
     return_to_go: f32,
 }
 
-impl<'m, 'b> Policy<'m, 'b> {
-    /// f32 values of `memory` a policy for `model` needs: its scratch plus the window.
-    pub fn memory_len(model: &Model<'_>) -> usize {
-        let c = model.config();
-        model.scratch_len() + c.context * (c.state_dim + c.act_dim + 1)
+impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T> {
+    /// f32 values of memory a window for `config` needs.
+    pub fn memory_len(config: &Config) -> usize {
+        config.context * (config.state_dim + config.act_dim + 1)
     }
 
-    /// A policy over `memory` ([`Policy::memory_len`] values) and `timesteps` (K values),
-    /// conditioned on `target_return`, using the fastest kernel of this CPU.
+    /// A window for a model of `config` in `memory` ([`Window::memory_len`] values) and
+    /// `timesteps` (K values), conditioned on `target_return`.
     pub fn new(
-        model: Model<'m>,
-        memory: &'b mut [f32],
-        timesteps: &'b mut [u32],
+        config: &Config,
+        memory: M,
+        timesteps: T,
         target_return: f32,
     ) -> Result<Self, Error> {
-        let c = *model.config();
-        let needed = Self::memory_len(&model);
-        if memory.len() < needed {
-            return Err(Error::ScratchTooSmall {
-                needed,
-                got: memory.len(),
-            });
+        let needed = Self::memory_len(config);
+        let got = memory.as_ref().len();
+        if got < needed {
+            return Err(Error::ScratchTooSmall { needed, got });
         }
-        if timesteps.len() < c.context {
+        if timesteps.as_ref().len() < config.context {
             return Err(Error::BadInput("timesteps must hold K values"));
         }
         if !target_return.is_finite() {
             return Err(Error::NonFiniteInput);
         }
-        let (scratch, rest) = memory.split_at_mut(model.scratch_len());
-        let (states, rest) = rest.split_at_mut(c.context * c.state_dim);
-        let (actions, rest) = rest.split_at_mut(c.context * c.act_dim);
-        let (returns, _) = rest.split_at_mut(c.context);
-        Ok(Policy {
-            model,
-            kernel: Kernel::best(),
-            scratch,
-            states,
-            actions,
-            returns,
-            timesteps: &mut timesteps[..c.context],
+        Ok(Window {
+            memory,
+            timesteps,
+            state_dim: config.state_dim,
+            act_dim: config.act_dim,
+            context: config.context,
+            max_ep_len: config.max_ep_len,
             len: 0,
             step: 0,
             return_to_go: target_return,
         })
-    }
-
-    /// Uses `kernel` for the matrix products.
-    pub fn with_kernel(mut self, kernel: Kernel) -> Self {
-        self.kernel = kernel;
-        self
     }
 
     /// Starts a new episode conditioned on `target_return`.
@@ -85,29 +73,36 @@ impl<'m, 'b> Policy<'m, 'b> {
         self.return_to_go = target_return;
     }
 
-    /// The return-to-go the next step will be conditioned on.
+    /// The return-to-go of the last pushed step (before any push: the target).
     pub fn return_to_go(&self) -> f32 {
         self.return_to_go
     }
 
-    /// The next action for `observation` into `action`; `last_reward` is the reward the
-    /// previous action earned (ignored on the first step of an episode).
-    pub fn act(
-        &mut self,
-        observation: &[f32],
-        last_reward: f32,
-        action: &mut [f32],
-    ) -> Result<(), Error> {
-        let c = *self.model.config();
-        let (sd, ad, k) = (c.state_dim, c.act_dim, c.context);
+    /// Timesteps in the window.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing was pushed since the start of the episode.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Offsets of the states, actions and returns in memory.
+    fn regions(&self) -> (usize, usize, usize) {
+        let actions = self.context * self.state_dim;
+        let returns = actions + self.context * self.act_dim;
+        (0, actions, returns)
+    }
+
+    /// Appends `observation` as the newest timestep; `last_reward` is what the previous
+    /// action earned (ignored on an episode's first step). Its action is zero until
+    /// [`Window::record`].
+    pub fn push(&mut self, observation: &[f32], last_reward: f32) -> Result<(), Error> {
+        let (sd, ad, k) = (self.state_dim, self.act_dim, self.context);
         if observation.len() != sd {
             return Err(Error::BadInput(
                 "the observation must hold state_dim values",
-            ));
-        }
-        if action.len() != ad {
-            return Err(Error::BadInput(
-                "the action buffer must hold act_dim values",
             ));
         }
         if !last_reward.is_finite() || observation.iter().any(|v| !v.is_finite()) {
@@ -118,87 +113,338 @@ impl<'m, 'b> Policy<'m, 'b> {
         } else {
             self.return_to_go
         };
+        let (s0, a0, r0) = self.regions();
+        let memory = self.memory.as_mut();
+        let timesteps = self.timesteps.as_mut();
         if self.len == k {
-            self.states.copy_within(sd.., 0);
-            self.actions.copy_within(ad.., 0);
-            self.returns.copy_within(1.., 0);
-            self.timesteps.copy_within(1.., 0);
+            memory.copy_within(s0 + sd..a0, s0);
+            memory.copy_within(a0 + ad..r0, a0);
+            memory.copy_within(r0 + 1..r0 + k, r0);
+            timesteps.copy_within(1..k, 0);
             self.len -= 1;
         }
         let i = self.len;
-        self.states[i * sd..(i + 1) * sd].copy_from_slice(observation);
-        self.actions[i * ad..(i + 1) * ad].fill(0.0);
-        self.returns[i] = rtg;
-        self.timesteps[i] = self.step.min(c.max_ep_len as u32 - 1);
-        let n = i + 1;
-        let ctx = Context {
-            states: &self.states[..n * sd],
-            actions: &self.actions[..n * ad],
-            returns_to_go: &self.returns[..n],
-            timesteps: &self.timesteps[..n],
-        };
-        self.model
-            .infer_with(self.kernel, &ctx, self.scratch, action)?;
-        self.actions[i * ad..(i + 1) * ad].copy_from_slice(action);
-        self.len = n;
+        memory[s0 + i * sd..s0 + (i + 1) * sd].copy_from_slice(observation);
+        memory[a0 + i * ad..a0 + (i + 1) * ad].fill(0.0);
+        memory[r0 + i] = rtg;
+        timesteps[i] = self.step.min(self.max_ep_len as u32 - 1);
+        self.len = i + 1;
         self.step = self.step.saturating_add(1);
         self.return_to_go = rtg;
         Ok(())
     }
-}
 
-/// A [`Policy`] that allocates its own memory.
-#[cfg(feature = "alloc")]
-#[derive(Debug)]
-pub struct OwnedPolicy<'m> {
-    model: Model<'m>,
-    kernel: Kernel,
-    memory: alloc::vec::Vec<f32>,
-    timesteps: alloc::vec::Vec<u32>,
-    state: (usize, u32, f32),
-}
-
-#[cfg(feature = "alloc")]
-impl<'m> OwnedPolicy<'m> {
-    /// A policy for `model` conditioned on `target_return`.
-    pub fn new(model: Model<'m>, target_return: f32) -> Result<Self, Error> {
-        if !target_return.is_finite() {
-            return Err(Error::NonFiniteInput);
+    /// The context the model reads: every timestep in the window, oldest first.
+    pub fn context(&self) -> Context<'_> {
+        let (sd, ad, n) = (self.state_dim, self.act_dim, self.len);
+        let (s0, a0, r0) = self.regions();
+        let memory = self.memory.as_ref();
+        Context {
+            states: &memory[s0..s0 + n * sd],
+            actions: &memory[a0..a0 + n * ad],
+            returns_to_go: &memory[r0..r0 + n],
+            timesteps: &self.timesteps.as_ref()[..n],
         }
-        Ok(OwnedPolicy {
+    }
+
+    /// Keeps `action` as the newest timestep's action (the model reads it from the next step
+    /// on). `action` holds `act_dim` values.
+    pub fn record(&mut self, action: &[f32]) {
+        let (ad, i) = (self.act_dim, self.len.saturating_sub(1));
+        let (_, a0, _) = self.regions();
+        self.memory.as_mut()[a0 + i * ad..a0 + (i + 1) * ad].copy_from_slice(action);
+    }
+}
+
+/// Runs a model step by step over an episode, in memory the caller provides.
+///
+/// Each [`Policy::act`] pushes the observation into its [`Window`], runs the model on the
+/// window and records the action it returns.
+#[derive(Debug)]
+pub struct Policy<'m, 'b> {
+    model: Model<'m>,
+    plan: Plan,
+    scratch: &'b mut [f32],
+    window: Window<&'b mut [f32], &'b mut [u32]>,
+}
+
+impl<'m, 'b> Policy<'m, 'b> {
+    /// f32 values of `memory` a policy for `model` needs: its scratch plus the window.
+    pub fn memory_len(model: &Model<'_>) -> usize {
+        model.scratch_len() + Window::<&mut [f32], &mut [u32]>::memory_len(model.config())
+    }
+
+    /// A policy over `memory` ([`Policy::memory_len`] values) and `timesteps` (K values),
+    /// conditioned on `target_return`, using the fastest kernel of this CPU.
+    pub fn new(
+        model: Model<'m>,
+        memory: &'b mut [f32],
+        timesteps: &'b mut [u32],
+        target_return: f32,
+    ) -> Result<Self, Error> {
+        let needed = Self::memory_len(&model);
+        if memory.len() < needed {
+            return Err(Error::ScratchTooSmall {
+                needed,
+                got: memory.len(),
+            });
+        }
+        let (scratch, rest) = memory.split_at_mut(model.scratch_len());
+        let window = Window::new(model.config(), rest, timesteps, target_return)?;
+        Ok(Policy {
             model,
-            kernel: Kernel::best(),
-            memory: alloc::vec![0.0; Policy::memory_len(&model)],
-            timesteps: alloc::vec![0; model.config().context],
-            state: (0, 0, target_return),
+            plan: Plan::new(Kernel::best()),
+            scratch,
+            window,
         })
     }
 
-    /// Uses `kernel` for the matrix products.
+    /// Uses `kernel` for the matrix products (one whose scratch fits this policy's memory:
+    /// every kernel's does unless it is the int8 mode).
     pub fn with_kernel(mut self, kernel: Kernel) -> Self {
-        self.kernel = kernel;
+        self.plan.kernel = kernel;
         self
     }
 
     /// Starts a new episode conditioned on `target_return`.
     pub fn reset(&mut self, target_return: f32) {
-        self.state = (0, 0, target_return);
+        self.window.reset(target_return);
     }
 
-    /// See [`Policy::act`].
+    /// The return-to-go the last step was conditioned on (before any step: the target).
+    pub fn return_to_go(&self) -> f32 {
+        self.window.return_to_go()
+    }
+
+    /// The next action for `observation` into `action`; `last_reward` is the reward the
+    /// previous action earned (ignored on the first step of an episode).
     pub fn act(
         &mut self,
         observation: &[f32],
         last_reward: f32,
         action: &mut [f32],
     ) -> Result<(), Error> {
-        let (len, step, rtg) = self.state;
-        let mut p = Policy::new(self.model, &mut self.memory, &mut self.timesteps, rtg)?
-            .with_kernel(self.kernel);
-        p.len = len;
-        p.step = step;
-        p.act(observation, last_reward, action)?;
-        self.state = (p.len, p.step, p.return_to_go);
-        Ok(())
+        act_one(
+            &self.model,
+            &self.plan,
+            &mut self.window,
+            self.scratch,
+            &mut [],
+            (observation, last_reward, action),
+        )
     }
 }
+
+/// One step of one window: push, infer, record.
+fn act_one<M, T>(
+    model: &Model<'_>,
+    plan: &Plan,
+    window: &mut Window<M, T>,
+    scratch: &mut [f32],
+    qscratch: &mut [i8],
+    (observation, last_reward, action): (&[f32], f32, &mut [f32]),
+) -> Result<(), Error>
+where
+    M: AsRef<[f32]> + AsMut<[f32]>,
+    T: AsRef<[u32]> + AsMut<[u32]>,
+{
+    if action.len() != model.config().act_dim {
+        return Err(Error::BadInput(
+            "the action buffer must hold act_dim values",
+        ));
+    }
+    window.push(observation, last_reward)?;
+    let ctx = window.context();
+    model.infer_batch(plan, &[ctx], scratch, qscratch, action)?;
+    window.record(action);
+    Ok(())
+}
+
+#[cfg(feature = "alloc")]
+mod owned {
+    use alloc::vec;
+    use alloc::vec::Vec;
+
+    use super::{act_one, Window};
+    use crate::forward::{Context, Plan};
+    use crate::kernels::Kernel;
+    use crate::model::Model;
+    use crate::Error;
+
+    type OwnedWindow = Window<Vec<f32>, Vec<u32>>;
+
+    fn owned_window(model: &Model<'_>, target_return: f32) -> Result<OwnedWindow, Error> {
+        let c = model.config();
+        Window::new(
+            c,
+            vec![0.0; OwnedWindow::memory_len(c)],
+            vec![0; c.context],
+            target_return,
+        )
+    }
+
+    /// A [`super::Policy`] that allocates its own memory, for a plan of one context.
+    #[derive(Debug)]
+    pub struct OwnedPolicy<'m> {
+        model: Model<'m>,
+        plan: Plan,
+        scratch: Vec<f32>,
+        qscratch: Vec<i8>,
+        window: OwnedWindow,
+    }
+
+    impl<'m> OwnedPolicy<'m> {
+        /// A policy for `model` conditioned on `target_return`, with the fastest kernel.
+        pub fn new(model: Model<'m>, target_return: f32) -> Result<Self, Error> {
+            Self::with_plan(model, Plan::new(Kernel::best()), target_return)
+        }
+
+        /// A policy running `plan` (its batch size is ignored: one context).
+        pub fn with_plan(model: Model<'m>, plan: Plan, target_return: f32) -> Result<Self, Error> {
+            let plan = plan.with_batch(1);
+            Ok(OwnedPolicy {
+                model,
+                plan,
+                scratch: vec![0.0; model.scratch_len_for(&plan)],
+                qscratch: vec![0; model.qscratch_len_for(&plan)],
+                window: owned_window(&model, target_return)?,
+            })
+        }
+
+        /// Uses `kernel` for the matrix products.
+        pub fn with_kernel(mut self, kernel: Kernel) -> Self {
+            self.plan.kernel = kernel;
+            self.scratch
+                .resize(self.model.scratch_len_for(&self.plan), 0.0);
+            self.qscratch
+                .resize(self.model.qscratch_len_for(&self.plan), 0);
+            self
+        }
+
+        /// Starts a new episode conditioned on `target_return`.
+        pub fn reset(&mut self, target_return: f32) {
+            self.window.reset(target_return);
+        }
+
+        /// See [`super::Policy::act`].
+        pub fn act(
+            &mut self,
+            observation: &[f32],
+            last_reward: f32,
+            action: &mut [f32],
+        ) -> Result<(), Error> {
+            act_one(
+                &self.model,
+                &self.plan,
+                &mut self.window,
+                &mut self.scratch,
+                &mut self.qscratch,
+                (observation, last_reward, action),
+            )
+        }
+    }
+
+    /// Many episodes served together: one window per slot, one forward pass for every slot
+    /// asked in a step (each weight decoded once for all of them). A slot's actions are bit
+    /// for bit those an [`OwnedPolicy`] with the same plan gives the same episode.
+    #[derive(Debug)]
+    pub struct BatchPolicy<'m> {
+        model: Model<'m>,
+        plan: Plan,
+        scratch: Vec<f32>,
+        qscratch: Vec<i8>,
+        windows: Vec<OwnedWindow>,
+    }
+
+    impl<'m> BatchPolicy<'m> {
+        /// `plan.batch` slots for `model`, each conditioned on `target_return`.
+        pub fn new(model: Model<'m>, plan: Plan, target_return: f32) -> Result<Self, Error> {
+            let plan = plan.with_batch(plan.batch.max(1));
+            let windows = (0..plan.batch)
+                .map(|_| owned_window(&model, target_return))
+                .collect::<Result<_, _>>()?;
+            Ok(BatchPolicy {
+                model,
+                plan,
+                scratch: vec![0.0; model.scratch_len_for(&plan)],
+                qscratch: vec![0; model.qscratch_len_for(&plan)],
+                windows,
+            })
+        }
+
+        /// Number of slots.
+        pub fn slots(&self) -> usize {
+            self.windows.len()
+        }
+
+        /// Starts a new episode in `slot`, conditioned on `target_return`.
+        pub fn reset(&mut self, slot: usize, target_return: f32) {
+            self.windows[slot].reset(target_return);
+        }
+
+        /// One step for each slot of `slots` (distinct, each below [`BatchPolicy::slots`]):
+        /// slot `slots[i]` sees
+        /// `observations[i]` (`state_dim` values) and `rewards[i]`, and its action goes to
+        /// `actions[i·act_dim ..]`. Slots whose windows hold the same number of timesteps
+        /// share one forward pass (in lockstep evaluation, all of them).
+        pub fn act(
+            &mut self,
+            slots: &[usize],
+            observations: &[&[f32]],
+            rewards: &[f32],
+            actions: &mut [f32],
+        ) -> Result<(), Error> {
+            let ad = self.model.config().act_dim;
+            if observations.len() != slots.len() || rewards.len() != slots.len() {
+                return Err(Error::BadInput("one observation and one reward per slot"));
+            }
+            if actions.len() != slots.len() * ad {
+                return Err(Error::BadInput(
+                    "the action buffer must hold act_dim values per slot",
+                ));
+            }
+            if slots.iter().any(|&s| s >= self.windows.len()) {
+                return Err(Error::BadInput("a slot past the batch"));
+            }
+            for (k, &s) in slots.iter().enumerate() {
+                if slots[..k].contains(&s) {
+                    return Err(Error::BadInput("a slot asked twice in one step"));
+                }
+                self.windows[s].push(observations[k], rewards[k])?;
+            }
+            // One pass per context length (slots that started their episodes at other times).
+            let mut lengths: Vec<usize> = slots.iter().map(|&s| self.windows[s].len()).collect();
+            lengths.sort_unstable();
+            lengths.dedup();
+            let plan = self.plan;
+            let mut out = vec![0.0; actions.len()];
+            for n in lengths {
+                let group: Vec<usize> = (0..slots.len())
+                    .filter(|&k| self.windows[slots[k]].len() == n)
+                    .collect();
+                let contexts: Vec<Context<'_>> = group
+                    .iter()
+                    .map(|&k| self.windows[slots[k]].context())
+                    .collect();
+                let out = &mut out[..group.len() * ad];
+                self.model.infer_batch(
+                    &plan,
+                    &contexts,
+                    &mut self.scratch,
+                    &mut self.qscratch,
+                    out,
+                )?;
+                for (i, &k) in group.iter().enumerate() {
+                    actions[k * ad..(k + 1) * ad].copy_from_slice(&out[i * ad..(i + 1) * ad]);
+                }
+            }
+            for (k, &s) in slots.iter().enumerate() {
+                self.windows[s].record(&actions[k * ad..(k + 1) * ad]);
+            }
+            Ok(())
+        }
+    }
+}
+
+#[cfg(feature = "alloc")]
+pub use owned::{BatchPolicy, OwnedPolicy};
