@@ -4,7 +4,7 @@
 //! kernels, every context length.
 
 use dt_compress::{fake_quantize, to_blob, ExportOptions};
-use dt_model::{DtConfig, RawContext};
+use dt_model::DtConfig;
 use dt_runtime::{Context, Granularity, Kernel, Model, Scheme};
 use tinydt_tests::{random_checkpoint, random_context};
 
@@ -28,7 +28,7 @@ fn check(cfg: &DtConfig, opts: &ExportOptions, seed: u64, lengths: &[usize]) {
         let want = candle
             .act(
                 &ck.normalization,
-                &RawContext {
+                &dt_runtime::Context {
                     states: &s,
                     actions: &a,
                     returns_to_go: &r,

@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::bail;
 use clap::Args;
 use dt_compress::{import_blob, to_blob, ExportOptions};
-use dt_model::{Checkpoint, DtConfig, Normalization, RawContext};
+use dt_model::{Checkpoint, DtConfig, Normalization};
 use dt_runtime::{Context, Granularity, Kernel, Model};
 use serde_json::json;
 
@@ -149,7 +149,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             let base = Checkpoint::init(&cfg, norm.clone(), 0)?;
             let ck = import_blob(&bytes, &base)?;
             let candle = ck.model()?;
-            let raw = RawContext {
+            let raw = dt_runtime::Context {
                 states: &states,
                 actions: &actions,
                 returns_to_go: &returns,

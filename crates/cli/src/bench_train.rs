@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use dt_model::{Checkpoint, Dataset, DtConfig, RawContext, TrainConfig, Trainer, Trajectory};
+use dt_model::{Checkpoint, Dataset, DtConfig, TrainConfig, Trainer, Trajectory};
 use dt_sim::{ACTION_DIM, STATE_DIM};
 use rand::{Rng, SeedableRng};
 use serde_json::{json, Value};
@@ -60,7 +60,6 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     if args.steps == 0 || args.batch_size == 0 {
         bail!("--steps and --batch-size must be positive");
     }
-    crate::train::single_threaded_ops();
     let cfg = DtConfig::preset(&args.preset)?;
     let data = Dataset::new(synthetic(20, cfg.max_ep_len), STATE_DIM, ACTION_DIM)?;
     let norm = data.normalization();
@@ -90,7 +89,7 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let actions = vec![0.0f32; (k - 1) * ACTION_DIM];
     let returns: Vec<f32> = (0..k).map(|i| 100.0 - i as f32).collect();
     let timesteps: Vec<u32> = (0..k as u32).map(|t| 500 + t).collect();
-    let ctx = RawContext {
+    let ctx = dt_runtime::Context {
         states: &states,
         actions: &actions,
         returns_to_go: &returns,

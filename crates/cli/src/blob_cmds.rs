@@ -225,7 +225,6 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
     variant.validate()?;
     let data = match (&args.data, steps) {
         (Some(dir), n) if n > 0 => {
-            crate::train::single_threaded_ops();
             let name = dir.display().to_string();
             Some(
                 Dataset::new(

@@ -76,7 +76,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     let cfg = CollectConfig {
         episodes: args.episodes as usize,
         seed: args.seed,
-        threads: args.threads,
+        threads: crate::eval::threads_for(args.threads, args.episodes as usize),
         gaits,
         velocity: parse_range(&args.velocity)?,
         action_noise_max: args.noise,

@@ -2,13 +2,16 @@
 
 use anyhow::Context;
 use clap::Args;
-use dt_sim::{evaluate, EpisodeResult, EvalConfig, EvalSummary, Stand, Summary, Trot};
+use dt_sim::{
+    evaluate, evaluate_batched, EpisodeResult, EvalConfig, EvalSummary, RuntimeBatch, Stand,
+    Summary, Threads, Trot,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 
 use crate::model_policy::{
     blob_normalization, check_sizes, default_target, parse_blob, read_any_checkpoint, read_blob,
-    AnyCheckpoint, BcPolicy, CandlePolicy, PolicySource, RuntimePolicy,
+    AnyCheckpoint, BcPolicy, CandlePolicy, PolicySource,
 };
 use crate::robot_args::RobotArgs;
 use dt_model::Normalization;
@@ -38,9 +41,14 @@ pub struct EvalArgs {
     /// Run seed: episode i uses a seed derived from it and i.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Worker threads (0: every core). Results do not depend on it.
+    /// Worker threads (0: every core; at most 4 per core and one per episode). Results do
+    /// not depend on it.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Episodes each worker advances together, a `.tdt` blob serving them all with one
+    /// forward pass per step (0: the fastest, 16). Results do not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub batch: usize,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -115,13 +123,10 @@ pub fn evaluate_policy(
             let c = blob.config();
             check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
             let target = target(&blob_normalization(&blob))?;
-            evaluate(
-                model,
-                env_config,
-                config,
-                |_| RuntimePolicy::new(blob, target),
-                on_done,
-            )
+            let plan = |batch| dt_runtime::Plan::new(dt_runtime::Kernel::best()).with_batch(batch);
+            // The model was checked above: making a batch cannot fail.
+            let make = |batch| RuntimeBatch::new(blob, plan(batch), target).expect("checked model");
+            evaluate_batched(model, env_config, config, make, on_done)
         }
         PolicySource::Checkpoint(path) => match read_any_checkpoint(path)? {
             AnyCheckpoint::Dt(ck) => {
@@ -135,11 +140,12 @@ pub fn evaluate_policy(
                     .model()
                     .with_context(|| format!("{}: cannot build the model", path.display()))?;
                 let norm = &ck.normalization;
+                CandlePolicy::new(&dt, norm, target)?;
                 evaluate(
                     model,
                     env_config,
                     config,
-                    |_| CandlePolicy::new(&dt, norm, target),
+                    |_| CandlePolicy::new(&dt, norm, target).expect("checked target"),
                     on_done,
                 )
             }
@@ -171,9 +177,9 @@ pub fn evaluate_policy(
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let (model, env_config) = args.robot.load()?;
     let config = EvalConfig {
-        episodes: args.episodes as usize,
-        seed: args.seed,
-        threads: args.threads,
+        threads: threads_for(args.threads, args.episodes as usize),
+        batch: batch_or_default(args.batch),
+        ..EvalConfig::new(args.episodes as usize, args.seed)
     };
     let what = PolicyRun {
         policy: args.policy.clone(),
@@ -192,6 +198,33 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         print_table(&args.policy, &summary);
     }
     Ok(())
+}
+
+/// Episodes a worker serves together when `--batch` is 0: the fastest measured
+/// (BENCHMARKS.md, `tinydt eval --batch`).
+pub const DEFAULT_BATCH: usize = 16;
+
+/// `--batch`, 0 meaning [`DEFAULT_BATCH`].
+pub fn batch_or_default(batch: usize) -> usize {
+    if batch == 0 {
+        DEFAULT_BATCH
+    } else {
+        batch
+    }
+}
+
+/// `--threads` for `work` items, lowered (with a note on stderr) past 4 per core or past the
+/// work.
+pub fn threads_for(requested: usize, work: usize) -> usize {
+    let t = Threads::resolve(requested, work);
+    if let Some(asked) = t.clamped_from {
+        eprintln!(
+            "note: --threads {asked} lowered to {} ({} cores, {work} items of work)",
+            t.count,
+            dt_sim::parallel::available_cores()
+        );
+    }
+    t.count
 }
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).

@@ -46,7 +46,7 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
         args.velocity,
         args.episodes as usize,
         args.seed,
-        args.threads,
+        crate::eval::threads_for(args.threads, 6 * args.episodes as usize),
         args.keep,
     )?;
     if args.json {

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use dt_model::bc::is_bc_checkpoint;
-use dt_model::{BcCheckpoint, BcModel, Checkpoint, DecisionTransformer, Normalization, RawContext};
+use dt_model::{BcCheckpoint, BcModel, Checkpoint, DecisionTransformer, Normalization};
+use dt_runtime::{Window, WindowShape};
 use dt_sim::{Action, History, Policy, PolicyError, ACTION_DIM, STATE_DIM};
 
 /// A policy given on the command line.
@@ -85,45 +86,6 @@ pub fn default_target(norm_return_scale: f32, identity: bool) -> Option<f32> {
     (!identity).then_some(norm_return_scale)
 }
 
-/// The last `k` steps of `history` as a raw context (the current action not yet known),
-/// with returns-to-go decremented by each reward from `target`.
-fn window(history: &History, k: usize, target: f32, max_ep_len: usize) -> Window {
-    let t = history.t();
-    let n = (t + 1).min(k);
-    let first = t + 1 - n;
-    let mut rtg = target;
-    let mut returns = Vec::with_capacity(n);
-    for step in 0..=t {
-        if step > 0 {
-            rtg -= history.rewards[step - 1];
-        }
-        if step >= first {
-            returns.push(rtg);
-        }
-    }
-    Window {
-        states: history.states[first..=t]
-            .iter()
-            .flatten()
-            .copied()
-            .collect(),
-        actions: history.actions[first..t]
-            .iter()
-            .flatten()
-            .copied()
-            .collect(),
-        returns,
-        timesteps: (first..=t).map(|s| s.min(max_ep_len - 1) as u32).collect(),
-    }
-}
-
-struct Window {
-    states: Vec<f32>,
-    actions: Vec<f32>,
-    returns: Vec<f32>,
-    timesteps: Vec<u32>,
-}
-
 fn to_action(v: &[f32]) -> Result<Action, PolicyError> {
     let mut a = [0.0; ACTION_DIM];
     if v.len() != ACTION_DIM {
@@ -157,77 +119,55 @@ pub fn blob_normalization(model: &dt_runtime::Model<'_>) -> Normalization {
     }
 }
 
-/// A blob run by dt-runtime.
-#[derive(Debug)]
-pub struct RuntimePolicy<'a> {
-    model: dt_runtime::Model<'a>,
-    target: f32,
-    scratch: Vec<f32>,
-}
-
-impl<'a> RuntimePolicy<'a> {
-    /// A policy for the parsed `model` conditioned on `target`.
-    pub fn new(model: dt_runtime::Model<'a>, target: f32) -> Self {
-        RuntimePolicy {
-            model,
-            target,
-            scratch: vec![0.0; model.scratch_len()],
-        }
-    }
-}
-
-impl Policy for RuntimePolicy<'_> {
-    fn act(&mut self, history: &History) -> Result<Action, PolicyError> {
-        let c = *self.model.config();
-        let w = window(history, c.context, self.target, c.max_ep_len);
-        let ctx = dt_runtime::Context {
-            states: &w.states,
-            actions: &w.actions,
-            returns_to_go: &w.returns,
-            timesteps: &w.timesteps,
-        };
-        let mut out = [0.0; ACTION_DIM];
-        self.model
-            .infer(&ctx, &mut self.scratch, &mut out)
-            .map_err(|e| PolicyError(e.to_string()))?;
-        Ok(out)
-    }
-}
-
-/// A checkpoint run by candle.
+/// A checkpoint run by candle, its context kept by dt-runtime's [`Window`] (the same window
+/// a robot keeps), so candle and a blob see the same context.
 #[derive(Debug)]
 pub struct CandlePolicy<'a> {
     model: &'a DecisionTransformer,
     norm: &'a Normalization,
-    target: f32,
+    window: Window<Vec<f32>, Vec<u32>>,
 }
 
 impl<'a> CandlePolicy<'a> {
-    /// A policy for `model` conditioned on `target`.
-    pub fn new(model: &'a DecisionTransformer, norm: &'a Normalization, target: f32) -> Self {
-        CandlePolicy {
+    /// A policy for `model` conditioned on `target` (finite).
+    pub fn new(
+        model: &'a DecisionTransformer,
+        norm: &'a Normalization,
+        target: f32,
+    ) -> anyhow::Result<Self> {
+        let c = model.config();
+        let shape = WindowShape {
+            state_dim: c.state_dim,
+            act_dim: c.act_dim,
+            context: c.context,
+            max_ep_len: c.max_ep_len,
+        };
+        let memory = vec![0.0; Window::<Vec<f32>, Vec<u32>>::memory_len(shape)];
+        let window = Window::new(shape, memory, vec![0; c.context], target)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(CandlePolicy {
             model,
             norm,
-            target,
-        }
+            window,
+        })
     }
 }
 
 impl Policy for CandlePolicy<'_> {
     fn act(&mut self, history: &History) -> Result<Action, PolicyError> {
-        let c = self.model.config();
-        let w = window(history, c.context, self.target, c.max_ep_len);
-        let ctx = RawContext {
-            states: &w.states,
-            actions: &w.actions,
-            returns_to_go: &w.returns,
-            timesteps: &w.timesteps,
-        };
+        let fail = |e: &dyn std::fmt::Display| PolicyError(e.to_string());
+        let observation = history.states.last().map_or(&[][..], |s| &s[..]);
+        let reward = history.rewards.last().copied().unwrap_or(0.0);
+        self.window
+            .push(observation, reward)
+            .map_err(|e| fail(&e))?;
         let a = self
             .model
-            .act(self.norm, &ctx)
-            .map_err(|e| PolicyError(e.to_string()))?;
-        to_action(&a)
+            .act(self.norm, &self.window.context())
+            .map_err(|e| fail(&e))?;
+        let action = to_action(&a)?;
+        self.window.record(&action);
+        Ok(action)
     }
 }
 
@@ -266,28 +206,6 @@ impl Policy for BcPolicy<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn window_keeps_the_last_k_steps_and_decrements_the_return() {
-        let mut h = History {
-            dt: 0.02,
-            ..History::default()
-        };
-        for i in 0..5 {
-            h.states.push([i as f32; STATE_DIM]);
-            if i < 4 {
-                h.actions.push([i as f32; ACTION_DIM]);
-                h.rewards.push(1.0 + i as f32);
-            }
-        }
-        let w = window(&h, 3, 100.0, 1000);
-        assert_eq!(w.timesteps, vec![2, 3, 4]);
-        assert_eq!(w.returns, vec![97.0, 94.0, 90.0]);
-        assert_eq!(w.states.len(), 3 * STATE_DIM);
-        assert_eq!(w.states[0], 2.0);
-        assert_eq!(w.actions.len(), 2 * ACTION_DIM);
-        assert_eq!(w.actions[0], 2.0);
-    }
 
     #[test]
     fn policy_names_parse() {

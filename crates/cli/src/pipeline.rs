@@ -460,7 +460,6 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
             cfg.train_steps
         ),
         |r| {
-            crate::train::single_threaded_ops();
             let data = Dataset::new(load_trajectories(&demos)?, STATE_DIM, ACTION_DIM)?;
             for (kind, name) in [(ModelKind::Dt, "dt"), (ModelKind::Bc, "bc")] {
                 let t = TrainArgs {
@@ -490,7 +489,6 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
 
     let all = variants(&cfg);
     run.stage("compress", &format!("{} variants", all.len()), |_| {
-        crate::train::single_threaded_ops();
         let dt = crate::model_policy::read_checkpoint(&models.join("dt.safetensors"))?;
         let fp32_bytes = std::fs::metadata(models.join("dt.safetensors"))?.len();
         let data = Dataset::new(load_trajectories(&demos)?, STATE_DIM, ACTION_DIM)?;
@@ -533,9 +531,9 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         |r| {
             std::fs::create_dir_all(&eval_dir)?;
             let config = EvalConfig {
-                episodes: r.cfg.eval_episodes,
-                seed: eval_seed(r.cfg.seed),
-                threads: r.cfg.threads,
+                threads: crate::eval::threads_for(r.cfg.threads, r.cfg.eval_episodes),
+                batch: crate::eval::DEFAULT_BATCH,
+                ..EvalConfig::new(r.cfg.eval_episodes, eval_seed(r.cfg.seed))
             };
             let mut policies = vec![
                 ("expert".to_string(), "expert".to_string()),
@@ -709,7 +707,9 @@ fn record(
                 let bytes = crate::model_policy::read_blob(p)?;
                 let blob = crate::model_policy::parse_blob(p, &bytes)?;
                 let target = blob.config().return_scale;
-                let mut policy = crate::model_policy::RuntimePolicy::new(blob, target);
+                let plan = dt_runtime::Plan::new(dt_runtime::Kernel::best());
+                let mut policy = dt_sim::RuntimePolicy::new(blob, plan, target)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
                 dt_expert::record_episode(
                     &mut env,
                     &mut policy,

@@ -4,7 +4,6 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use dt_model::RawContext;
 use serde::Deserialize;
 use serde_json::json;
 
@@ -99,7 +98,7 @@ pub fn run(args: &PredictArgs) -> anyhow::Result<()> {
             let model = ck
                 .model()
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-            let rc = RawContext {
+            let rc = dt_runtime::Context {
                 states: &states,
                 actions: &actions,
                 returns_to_go: &ctx.returns_to_go,

@@ -120,15 +120,8 @@ pub fn sibling(out: &Path, suffix: &str) -> PathBuf {
     out.with_file_name(format!("{stem}.{suffix}"))
 }
 
-/// Makes candle's operations single-threaded: the trainer already runs one shard of the
-/// batch per core, and candle's own threads on top of those made a step 1.8x slower.
-pub fn single_threaded_ops() {
-    std::env::set_var("RAYON_NUM_THREADS", "1");
-}
-
 /// Runs `tinydt train`.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
-    single_threaded_ops();
     let name = args.data.display().to_string();
     let data = Dataset::new(load_trajectories(&args.data)?, STATE_DIM, ACTION_DIM)
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;

@@ -4,7 +4,7 @@
 
 use dt_compress::prune::{sparsity, units_to_prune};
 use dt_compress::{import_blob, prune, to_blob, ExportOptions, PruneSpec};
-use dt_model::{Checkpoint, DtConfig, Normalization, RawContext};
+use dt_model::{Checkpoint, DtConfig, Normalization};
 
 fn model() -> Checkpoint {
     let cfg = DtConfig {
@@ -73,7 +73,7 @@ fn the_smaller_blob_acts_like_the_masked_model() {
         .unwrap()
         .act(
             &pruned.normalization,
-            &RawContext {
+            &dt_runtime::Context {
                 states: &s,
                 actions: &a,
                 returns_to_go: &r,
@@ -86,7 +86,7 @@ fn the_smaller_blob_acts_like_the_masked_model() {
         .unwrap()
         .act(
             &ck.normalization,
-            &RawContext {
+            &dt_runtime::Context {
                 states: &s,
                 actions: &a,
                 returns_to_go: &r,

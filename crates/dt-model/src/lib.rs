@@ -29,6 +29,6 @@ pub use config::{Activation, DtConfig};
 pub use dataset::{Dataset, Sample, Trajectory};
 pub use dropout::Dropout;
 pub use error::{ModelError, Result};
-pub use model::{Batch, DecisionTransformer, RawContext};
+pub use model::{Batch, DecisionTransformer};
 pub use norm::Normalization;
 pub use train::{LossPoint, TrainConfig, Trainer};

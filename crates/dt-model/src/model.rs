@@ -3,6 +3,7 @@
 
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{Init, VarBuilder};
+use dt_runtime::Context;
 
 use crate::block::Block;
 use crate::config::DtConfig;
@@ -24,19 +25,6 @@ pub struct Batch {
     pub timesteps: Tensor,
     /// `[b, n]` f32: 1 for real steps, 0 for padding.
     pub mask: Tensor,
-}
-
-/// A single raw context, oldest first, as a policy sees it (not normalised).
-#[derive(Debug, Clone, Copy)]
-pub struct RawContext<'c> {
-    /// `n · state_dim` observations.
-    pub states: &'c [f32],
-    /// `n · act_dim` or `(n − 1) · act_dim` actions (the current one, if given, is ignored).
-    pub actions: &'c [f32],
-    /// `n` returns-to-go.
-    pub returns_to_go: &'c [f32],
-    /// `n` timesteps.
-    pub timesteps: &'c [u32],
 }
 
 /// The decision transformer.
@@ -140,7 +128,7 @@ impl DecisionTransformer {
     }
 
     /// The raw action for one raw context (normalising inputs and the output with `norm`).
-    pub fn act(&self, norm: &Normalization, ctx: &RawContext<'_>) -> Result<Vec<f32>> {
+    pub fn act(&self, norm: &Normalization, ctx: &Context<'_>) -> Result<Vec<f32>> {
         let c = &self.cfg;
         let (sd, ad) = (c.state_dim, c.act_dim);
         let n = ctx.returns_to_go.len();

@@ -220,6 +220,26 @@ pub struct Trainer<L: Learner> {
     log: Vec<LossPoint>,
     masks: Vec<(usize, Tensor)>,
     transform: Option<WeightTransform>,
+    pools: ShardPools,
+}
+
+/// One single-thread pool per shard (one pool in all on a one-core machine), made on first
+/// use: the explicit home of candle's threads during a step.
+#[derive(Default)]
+struct ShardPools(std::sync::OnceLock<Vec<rayon::ThreadPool>>);
+
+impl ShardPools {
+    fn get_or_try_init(&self) -> Result<&[rayon::ThreadPool]> {
+        if let Some(p) = self.0.get() {
+            return Ok(p);
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let pools = (0..SHARDS.min(cores))
+            .map(|_| rayon::ThreadPoolBuilder::new().num_threads(1).build())
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(|e| ModelError::Config(format!("cannot start a training thread: {e}")))?;
+        Ok(self.0.get_or_init(|| pools))
+    }
 }
 
 impl<L: Learner> std::fmt::Debug for Trainer<L> {
@@ -262,6 +282,7 @@ impl<L: Learner> Trainer<L> {
             log: Vec::new(),
             masks: Vec::new(),
             transform: None,
+            pools: ShardPools::default(),
         })
     }
 
@@ -368,6 +389,7 @@ impl<L: Learner> Trainer<L> {
             log: meta.log,
             masks: Vec::new(),
             transform: None,
+            pools: ShardPools::default(),
         })
     }
 
@@ -425,10 +447,16 @@ impl<L: Learner> Trainer<L> {
             let loss = (L::loss_sum(&self.model, &part, &mut drop)? / total)?;
             Ok((loss.to_scalar::<f32>()?, loss.backward()?))
         };
-        let parallel = std::thread::available_parallelism().map_or(1, |n| n.get()) > 1;
-        let results: Vec<Result<(f32, GradStore)>> = if parallel {
+        // Each shard runs in its own one-thread pool, so candle's matrix products (which ask
+        // rayon for as many threads as there are cores) stay on that shard's thread.
+        let pools = self.pools.get_or_try_init()?;
+        let results: Vec<Result<(f32, GradStore)>> = if pools.len() > 1 {
             std::thread::scope(|scope| {
-                let handles: Vec<_> = parts.iter().map(|p| scope.spawn(move || run(*p))).collect();
+                let handles: Vec<_> = parts
+                    .iter()
+                    .zip(pools)
+                    .map(|(p, pool)| scope.spawn(move || pool.install(|| run(*p))))
+                    .collect();
                 handles
                     .into_iter()
                     .map(|h| {
@@ -439,7 +467,7 @@ impl<L: Learner> Trainer<L> {
                     .collect()
             })
         } else {
-            parts.iter().map(|p| run(*p)).collect()
+            parts.iter().map(|p| pools[0].install(|| run(*p))).collect()
         };
         let mut value = 0.0f32;
         let mut grads: Option<GradStore> = None;

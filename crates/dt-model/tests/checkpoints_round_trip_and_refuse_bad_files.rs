@@ -3,7 +3,7 @@
 //! normalisation.
 
 use dt_model::checkpoint::config_path;
-use dt_model::{Checkpoint, DtConfig, ModelError, Normalization, RawContext};
+use dt_model::{Checkpoint, DtConfig, ModelError, Normalization};
 
 fn tiny() -> DtConfig {
     DtConfig {
@@ -55,7 +55,7 @@ fn save_then_load_is_exact_and_deterministic() {
         back.to_safetensors().unwrap(),
         std::fs::read(&path).unwrap()
     );
-    let ctx = RawContext {
+    let ctx = dt_runtime::Context {
         states: &[0.3; 17],
         actions: &[],
         returns_to_go: &[10.0],
@@ -160,7 +160,7 @@ fn bad_contexts_are_errors_not_panics() {
     let ck = Checkpoint::init(&cfg, norm(&cfg), 5).unwrap();
     let m = ck.model().unwrap();
     let n = &ck.normalization;
-    let ok = RawContext {
+    let ok = dt_runtime::Context {
         states: &[0.0; 17],
         actions: &[],
         returns_to_go: &[1.0],
@@ -170,7 +170,7 @@ fn bad_contexts_are_errors_not_panics() {
     assert!(m
         .act(
             n,
-            &RawContext {
+            &dt_runtime::Context {
                 states: &[0.0; 16],
                 ..ok
             }
@@ -179,7 +179,7 @@ fn bad_contexts_are_errors_not_panics() {
     assert!(m
         .act(
             n,
-            &RawContext {
+            &dt_runtime::Context {
                 timesteps: &[50],
                 ..ok
             }
@@ -188,7 +188,7 @@ fn bad_contexts_are_errors_not_panics() {
     assert!(m
         .act(
             n,
-            &RawContext {
+            &dt_runtime::Context {
                 returns_to_go: &[f32::NAN],
                 ..ok
             }
@@ -197,7 +197,7 @@ fn bad_contexts_are_errors_not_panics() {
     assert!(m
         .act(
             n,
-            &RawContext {
+            &dt_runtime::Context {
                 returns_to_go: &[],
                 states: &[],
                 timesteps: &[],

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use dt_sim::{episode_seed, run_episode, Env, EnvConfig, Rng, RobotModel};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -214,27 +213,20 @@ pub fn collect(
 ) -> Result<Vec<EpisodeMeta>, ExpertError> {
     cfg.validate()?;
     std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.threads)
-        .build()
-        .map_err(|e| ExpertError::Command(format!("cannot start {} threads: {e}", cfg.threads)))?;
-    let metas: Vec<Result<EpisodeMeta, ExpertError>> = pool.install(|| {
-        (0..cfg.episodes)
-            .into_par_iter()
-            .map_init(
-                || Env::new(model.clone(), env_config.clone()),
-                |env, index| {
-                    let env = env
-                        .as_mut()
-                        .map_err(|e| ExpertError::Command(e.to_string()))?;
-                    let meta = collect_episode(env, urdf, cfg, index, dir)?;
-                    on_done(&meta);
-                    Ok(meta)
-                },
-            )
-            .collect()
-    });
-    let metas = metas.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let metas: Result<Vec<EpisodeMeta>, ExpertError> = dt_sim::map_indexed(
+        cfg.threads,
+        cfg.episodes,
+        || Env::new(model.clone(), env_config.clone()),
+        |env, index| {
+            let env = env
+                .as_mut()
+                .map_err(|e| ExpertError::Command(e.to_string()))?;
+            let meta = collect_episode(env, urdf, cfg, index, dir)?;
+            on_done(&meta);
+            Ok(meta)
+        },
+    );
+    let metas = metas?;
     write_dataset_index(dir, cfg, &metas)?;
     Ok(metas)
 }

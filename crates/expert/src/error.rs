@@ -28,6 +28,9 @@ pub enum ExpertError {
     /// A rollout failed.
     #[error(transparent)]
     Rollout(#[from] dt_sim::RolloutError),
+    /// The worker threads could not be started.
+    #[error(transparent)]
+    Pool(#[from] dt_sim::PoolError),
     /// An episode file is malformed (the text names the file and the problem).
     #[error("{path}: {what}")]
     BadFile {

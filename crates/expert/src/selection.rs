@@ -4,7 +4,6 @@
 use std::sync::Arc;
 
 use dt_sim::{episode_seed, run_episode, Env, EnvConfig, RobotModel};
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::ExpertError;
@@ -15,6 +14,16 @@ use crate::gait::{Gait, GaitKind};
 pub const BITTLE_TROT: [f32; 3] = [0.063, 0.008, 0.6];
 /// Bittle's stock walk.
 pub const BITTLE_WALK: [f32; 3] = [0.075, 0.009, 1.45];
+
+/// One episode of one candidate.
+struct Outcome {
+    gait: GaitKind,
+    fell: bool,
+    roll_pitch_variance: f64,
+    episode_return: f64,
+    forward_speed: f64,
+    stride: f32,
+}
 
 /// How a candidate did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -86,58 +95,57 @@ pub fn select(
     threads: usize,
     keep: usize,
 ) -> Result<Vec<GaitScore>, ExpertError> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| ExpertError::Command(format!("cannot start {threads} threads: {e}")))?;
     let jobs: Vec<(GaitKind, usize)> = GaitKind::ALL
         .iter()
         .flat_map(|g| (0..episodes).map(move |i| (*g, i)))
         .collect();
-    type Outcome = (GaitKind, bool, f64, f64, f64, f32);
-    let outcomes: Vec<Result<Outcome, ExpertError>> = pool.install(|| {
-        jobs.par_iter()
-            .map_init(
-                || Env::new(model.clone(), env_config.clone()),
-                |env, &(gait, i)| {
-                    let env = env
-                        .as_mut()
-                        .map_err(|e| ExpertError::Command(e.to_string()))?;
-                    let seed = episode_seed(seed, i as u64);
-                    let command = Command {
-                        gait: gait.gait(),
-                        velocity,
-                        action_noise: 0.0,
-                        seed,
-                    };
-                    let mut expert = Expert::new(model, command)?;
-                    let stride = expert.stride();
-                    let (mut rolls, mut pitches) = (Vec::new(), Vec::new());
-                    let r = run_episode(env, &mut expert, i, seed, &mut |_, t| {
-                        let (roll, pitch) = roll_pitch(t.step.info.base_orientation);
-                        rolls.push(roll);
-                        pitches.push(pitch);
-                    })?;
-                    let var = variance(&rolls) + variance(&pitches);
-                    Ok((gait, r.fell, var, r.episode_return, r.forward_speed, stride))
-                },
-            )
-            .collect()
-    });
-    let outcomes = outcomes.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let outcomes: Vec<Outcome> = dt_sim::map_indexed(
+        threads,
+        jobs.len(),
+        || Env::new(model.clone(), env_config.clone()),
+        |env, job| {
+            let (gait, i) = jobs[job];
+            let env = env
+                .as_mut()
+                .map_err(|e| ExpertError::Command(e.to_string()))?;
+            let seed = episode_seed(seed, i as u64);
+            let command = Command {
+                gait: gait.gait(),
+                velocity,
+                action_noise: 0.0,
+                seed,
+            };
+            let mut expert = Expert::new(model, command)?;
+            let stride = expert.stride();
+            let (mut rolls, mut pitches) = (Vec::new(), Vec::new());
+            let r = run_episode(env, &mut expert, i, seed, &mut |_, t| {
+                let (roll, pitch) = roll_pitch(t.step.info.base_orientation);
+                rolls.push(roll);
+                pitches.push(pitch);
+            })?;
+            Ok::<_, ExpertError>(Outcome {
+                gait,
+                fell: r.fell,
+                roll_pitch_variance: variance(&rolls) + variance(&pitches),
+                episode_return: r.episode_return,
+                forward_speed: r.forward_speed,
+                stride,
+            })
+        },
+    )?;
     let mut scores: Vec<GaitScore> = GaitKind::ALL
         .iter()
         .map(|&g| {
-            let mine: Vec<_> = outcomes.iter().filter(|o| o.0 == g).collect();
+            let mine: Vec<_> = outcomes.iter().filter(|o| o.gait == g).collect();
             let n = mine.len().max(1) as f64;
-            let stride = mine.first().map_or(0.0, |o| o.5);
+            let stride = mine.first().map_or(0.0, |o| o.stride);
             GaitScore {
                 gait: g,
                 episodes: mine.len(),
-                fall_rate: mine.iter().filter(|o| o.1).count() as f64 / n,
-                roll_pitch_variance: mine.iter().map(|o| o.2).sum::<f64>() / n,
-                mean_return: mine.iter().map(|o| o.3).sum::<f64>() / n,
-                forward_speed: mine.iter().map(|o| o.4).sum::<f64>() / n,
+                fall_rate: mine.iter().filter(|o| o.fell).count() as f64 / n,
+                roll_pitch_variance: mine.iter().map(|o| o.roll_pitch_variance).sum::<f64>() / n,
+                mean_return: mine.iter().map(|o| o.episode_return).sum::<f64>() / n,
+                forward_speed: mine.iter().map(|o| o.forward_speed).sum::<f64>() / n,
                 stride,
                 similarity: similarity(&g.gait(), stride),
                 score: 0.0,

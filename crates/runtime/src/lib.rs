@@ -138,6 +138,6 @@ pub use model::{shape_of, Model};
 pub use names::Slot;
 #[cfg(feature = "alloc")]
 pub use policy::{BatchPolicy, OwnedPolicy};
-pub use policy::{Policy, Window};
+pub use policy::{Policy, Window, WindowShape};
 pub use quant::Scheme;
 pub use tensor::{RowDecoder, Tensor};

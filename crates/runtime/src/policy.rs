@@ -7,6 +7,30 @@ use crate::model::Model;
 use crate::Config;
 use crate::Error;
 
+/// What a [`Window`] holds per timestep and how many timesteps: a model's sizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WindowShape {
+    /// Observation size.
+    pub state_dim: usize,
+    /// Action size.
+    pub act_dim: usize,
+    /// Timesteps kept (the model's K).
+    pub context: usize,
+    /// Rows of the model's timestep embedding: later timesteps reuse the last.
+    pub max_ep_len: usize,
+}
+
+impl From<&Config> for WindowShape {
+    fn from(c: &Config) -> WindowShape {
+        WindowShape {
+            state_dim: c.state_dim,
+            act_dim: c.act_dim,
+            context: c.context,
+            max_ep_len: c.max_ep_len,
+        }
+    }
+}
+
 /// The last K timesteps of an episode, as the model reads them, in memory `M` (f32 values)
 /// and `T` (timesteps): `&mut [f32]` and `&mut [u32]` on a microcontroller, `Vec`s with
 /// `alloc`.
@@ -29,23 +53,27 @@ pub struct Window<M, T> {
 }
 
 impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T> {
-    /// f32 values of memory a window for `config` needs.
-    pub fn memory_len(config: &Config) -> usize {
-        config.context * (config.state_dim + config.act_dim + 1)
+    /// f32 values of memory a window of `shape` needs.
+    pub fn memory_len(shape: WindowShape) -> usize {
+        shape.context * (shape.state_dim + shape.act_dim + 1)
     }
 
-    /// A window for a model of `config` in `memory` ([`Window::memory_len`] values) and
-    /// `timesteps` (K values), conditioned on `target_return`.
+    /// A window of `shape` in `memory` ([`Window::memory_len`] values) and `timesteps`
+    /// (K values), conditioned on `target_return`. `max_ep_len` must be at least 1.
     pub fn new(
-        config: &Config,
+        shape: WindowShape,
         memory: M,
         timesteps: T,
         target_return: f32,
     ) -> Result<Self, Error> {
-        let needed = Self::memory_len(config);
+        let config = shape;
+        let needed = Self::memory_len(shape);
         let got = memory.as_ref().len();
         if got < needed {
             return Err(Error::ScratchTooSmall { needed, got });
+        }
+        if config.max_ep_len == 0 {
+            return Err(Error::BadInput("max_ep_len must be at least 1"));
         }
         if timesteps.as_ref().len() < config.context {
             return Err(Error::BadInput("timesteps must hold K values"));
@@ -171,7 +199,7 @@ pub struct Policy<'m, 'b> {
 impl<'m, 'b> Policy<'m, 'b> {
     /// f32 values of `memory` a policy for `model` needs: its scratch plus the window.
     pub fn memory_len(model: &Model<'_>) -> usize {
-        model.scratch_len() + Window::<&mut [f32], &mut [u32]>::memory_len(model.config())
+        model.scratch_len() + Window::<&mut [f32], &mut [u32]>::memory_len(model.config().into())
     }
 
     /// A policy over `memory` ([`Policy::memory_len`] values) and `timesteps` (K values),
@@ -190,7 +218,7 @@ impl<'m, 'b> Policy<'m, 'b> {
             });
         }
         let (scratch, rest) = memory.split_at_mut(model.scratch_len());
-        let window = Window::new(model.config(), rest, timesteps, target_return)?;
+        let window = Window::new(model.config().into(), rest, timesteps, target_return)?;
         Ok(Policy {
             model,
             plan: Plan::new(Kernel::best()),
@@ -276,8 +304,8 @@ mod owned {
     fn owned_window(model: &Model<'_>, target_return: f32) -> Result<OwnedWindow, Error> {
         let c = model.config();
         Window::new(
-            c,
-            vec![0.0; OwnedWindow::memory_len(c)],
+            c.into(),
+            vec![0.0; OwnedWindow::memory_len(c.into())],
             vec![0; c.context],
             target_return,
         )

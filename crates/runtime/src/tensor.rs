@@ -45,6 +45,25 @@ fn popcount_prefix(mask: &[u8], bits: usize) -> usize {
     n
 }
 
+/// Number of set bits of `mask` among bits `start .. start + len`.
+fn popcount_range(mask: &[u8], start: usize, len: usize) -> usize {
+    let mut n = 0;
+    let mut i = start;
+    let end = start + len;
+    while i < end && i % 8 != 0 {
+        n += bit(mask, i) as usize;
+        i += 1;
+    }
+    let whole = (end - i) / 8 * 8;
+    n += popcount_prefix(&mask[i / 8..], whole);
+    i += whole;
+    while i < end {
+        n += bit(mask, i) as usize;
+        i += 1;
+    }
+    n
+}
+
 #[inline(always)]
 fn bit(mask: &[u8], i: usize) -> bool {
     mask[i / 8] >> (i % 8) & 1 == 1
@@ -201,42 +220,6 @@ impl<'a> Tensor<'a> {
         self.mask.len() + self.scales.len() + self.zeros.len() + self.values.len()
     }
 
-    /// Rows and columns of the dense list of stored values.
-    fn value_shape(&self) -> (usize, usize) {
-        if self.encoding.sparse {
-            (1, self.stored)
-        } else {
-            (self.rows, self.cols)
-        }
-    }
-
-    /// The stored value at `(v_row, v_col)` of the value list.
-    #[inline]
-    fn value(&self, v_row: usize, v_col: usize) -> f32 {
-        let (_, v_cols) = self.value_shape();
-        match self.encoding.values {
-            Values::F32 => f32_at(self.values, v_row * v_cols + v_col),
-            Values::F16 => f16_to_f32(u16_at(self.values, v_row * v_cols + v_col)),
-            Values::Quant {
-                bits,
-                scheme,
-                granularity,
-            } => {
-                let g = match granularity {
-                    Granularity::Tensor => 0,
-                    Granularity::Channel => v_row,
-                    Granularity::Group(size) => {
-                        v_row * v_cols.div_ceil(size as usize) + v_col / size as usize
-                    }
-                };
-                let (s, z) = self.group(g);
-                let row_bytes = packed_len(v_cols, bits);
-                let code = unpack(&self.values[v_row * row_bytes..], v_col, bits);
-                dequantize_with(code, s, z, bits, scheme)
-            }
-        }
-    }
-
     #[inline]
     fn group(&self, g: usize) -> (f32, u8) {
         let s = f16_to_f32(u16_at(self.scales, g));
@@ -329,6 +312,21 @@ impl<'a> Tensor<'a> {
 }
 
 impl Tensor<'_> {
+    /// Decodes the stored values `first .. first + out.len()` of a sparse tensor (its list
+    /// of non-zeros, one row with groups running along it).
+    fn decode_values(&self, kernel: Kernel, first: usize, out: &mut [f32]) {
+        let list = Tensor {
+            rows: 1,
+            cols: self.stored,
+            encoding: Encoding {
+                sparse: false,
+                ..self.encoding
+            },
+            ..*self
+        };
+        list.decode_dense(kernel, 0, first, out);
+    }
+
     /// Whether columns `k0 .. k0 + k_len` can feed the int8 kernel: dense codes whose value
     /// `code − zero` fits an i8, one scale per 32-column block, blocks aligned.
     pub(crate) fn q8_eligible(&self, k0: usize, k_len: usize) -> bool {
@@ -423,14 +421,37 @@ fn decode_codes(
         };
         let bytes = &packed[col / 2..(col + out.len()).div_ceil(2)];
         kernel.nibbles(bytes, zero, s, out);
-    } else if bits == 8 {
-        for (o, &c) in out.iter_mut().zip(&packed[col..]) {
-            *o = dequantize_with(c, s, z, bits, scheme);
+        return;
+    }
+    // value = (code · step − offset) · s, exactly `dequantize_with` (small integers are exact
+    // in f32): 1-bit symmetric codes mean ±s, the others code − zero.
+    let (step, offset) = match (scheme, bits) {
+        (Scheme::Symmetric, 1) => (2.0, 1.0),
+        (Scheme::Symmetric, _) => (1.0, (1u32 << (bits - 1)) as f32),
+        (Scheme::Asymmetric, _) => (1.0, z as f32),
+    };
+    let value = |code: u8| (code as f32 * step - offset) * s;
+    // Codes one at a time up to a multiple of 8 (8 codes of `bits` bits fill `bits` whole
+    // bytes), then 8 at a time from one little-endian word, then the rest.
+    let head = ((8 - col % 8) % 8).min(out.len());
+    for (j, o) in out[..head].iter_mut().enumerate() {
+        *o = value(unpack(packed, col + j, bits));
+    }
+    let b = bits as usize;
+    let mask = (1u64 << b) - 1;
+    let body = (out.len() - head) / 8 * 8;
+    let first_byte = (col + head) * b / 8;
+    for (c, chunk) in out[head..head + body].chunks_exact_mut(8).enumerate() {
+        let bytes = &packed[first_byte + c * b..first_byte + (c + 1) * b];
+        let mut word = [0u8; 8];
+        word[..b].copy_from_slice(bytes);
+        let word = u64::from_le_bytes(word);
+        for (j, o) in chunk.iter_mut().enumerate() {
+            *o = value(((word >> (j * b)) & mask) as u8);
         }
-    } else {
-        for (j, o) in out.iter_mut().enumerate() {
-            *o = dequantize_with(unpack(packed, col + j, bits), s, z, bits, scheme);
-        }
+    }
+    for j in head + body..out.len() {
+        out[j] = value(unpack(packed, col + j, bits));
     }
 }
 
@@ -476,15 +497,21 @@ impl RowDecoder<'_> {
                 self.bit += 1;
             }
         }
-        let mut nz = self.nz;
-        for (j, o) in out.iter_mut().enumerate() {
+        // The run's non-zeros are consecutive in the value list: decode them into the front
+        // of `out`, then spread them to their places from the back (the k-th non-zero's
+        // place is at or after k, so nothing is overwritten before it is read).
+        let count = popcount_range(t.mask, start, out.len());
+        t.decode_values(self.kernel, self.nz, &mut out[..count]);
+        let mut k = count;
+        for j in (0..out.len()).rev() {
             if bit(t.mask, start + j) {
-                *o = t.value(0, nz);
-                nz += 1;
+                k -= 1;
+                out[j] = out[k];
             } else {
-                *o = 0.0;
+                out[j] = 0.0;
             }
         }
+        let nz = self.nz + count;
         self.bit = start + out.len();
         self.nz = nz;
     }
@@ -502,5 +529,171 @@ impl Tensor<'_> {
             d.decode(r, 0, row);
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::encoding::{group_count, layout};
+    use crate::f16::f32_to_f16;
+    use crate::names::{Global, Slot};
+    use crate::quant::{max_code, pack};
+
+    /// Pseudo-random bytes.
+    fn noise(n: usize, seed: u32) -> impl Iterator<Item = u8> {
+        let mut s = seed | 1;
+        (0..n).map(move |_| {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            (s >> 24) as u8
+        })
+    }
+
+    /// A `rows × cols` quantized tensor's bytes (sparse: every third element zero) and the
+    /// values every element must decode to, element by element.
+    fn tensor_bytes(
+        rows: usize,
+        cols: usize,
+        encoding: Encoding,
+        data: &mut [u8],
+        want: &mut [f32],
+    ) -> usize {
+        let Values::Quant {
+            bits,
+            scheme,
+            granularity,
+        } = encoding.values
+        else {
+            unreachable!()
+        };
+        let count = rows * cols;
+        let keep = |i: usize| !encoding.sparse || i % 3 != 1;
+        let nnz = (0..count).filter(|&i| keep(i)).count();
+        let l = layout(rows, cols, encoding, nnz);
+        let (v_rows, v_cols) = if encoding.sparse {
+            (1, nnz)
+        } else {
+            (rows, cols)
+        };
+        let groups = group_count(v_rows, v_cols, granularity);
+        data[..l.total()].fill(0);
+        for i in 0..count {
+            if keep(i) {
+                data[i / 8] |= (encoding.sparse as u8) << (i % 8);
+            }
+        }
+        let (scales, rest) = data[l.mask..].split_at_mut(l.scales);
+        let (zeros, values) = rest.split_at_mut(l.zeros);
+        for g in 0..groups {
+            let h = f32_to_f16(0.25 + g as f32 * 0.125);
+            scales[2 * g..2 * g + 2].copy_from_slice(&h.to_le_bytes());
+        }
+        for (z, r) in zeros.iter_mut().zip(noise(groups, 7)) {
+            *z = (r as u16 % (max_code(bits) as u16 + 1)) as u8;
+        }
+        let row_bytes = packed_len(v_cols, bits);
+        let mut codes = [0u8; 512];
+        for r in 0..v_rows {
+            for (c, n) in codes[..v_cols].iter_mut().zip(noise(v_cols, 3 + r as u32)) {
+                *c = n & max_code(bits);
+            }
+            pack(
+                &codes[..v_cols],
+                bits,
+                &mut values[r * row_bytes..(r + 1) * row_bytes],
+            );
+        }
+        let mut nz = 0;
+        for i in 0..count {
+            want[i] = if keep(i) {
+                let (vr, vc) = if encoding.sparse {
+                    (0, nz)
+                } else {
+                    (i / cols, i % cols)
+                };
+                nz += 1;
+                let g = match granularity {
+                    Granularity::Tensor => 0,
+                    Granularity::Channel => vr,
+                    Granularity::Group(s) => vr * v_cols.div_ceil(s as usize) + vc / s as usize,
+                };
+                let sc = f16_to_f32(u16::from_le_bytes([scales[2 * g], scales[2 * g + 1]]));
+                let z = zeros.get(g).copied().unwrap_or(0);
+                let code = unpack(&values[vr * row_bytes..], vc, bits);
+                dequantize_with(code, sc, z, bits, scheme)
+            } else {
+                0.0
+            };
+        }
+        l.total()
+    }
+
+    #[test]
+    fn every_width_decodes_any_run_as_element_by_element() {
+        let (rows, cols) = (3, 45);
+        let mut data = [0u8; 2048];
+        let mut want = [0.0f32; 135];
+        let slot = Slot::Global(Global::StateWeight);
+        for bits in 1..=8u8 {
+            for scheme in [Scheme::Symmetric, Scheme::Asymmetric] {
+                for granularity in [
+                    Granularity::Tensor,
+                    Granularity::Channel,
+                    Granularity::Group(16),
+                ] {
+                    for sparse in [false, true] {
+                        if sparse && granularity == Granularity::Channel {
+                            continue;
+                        }
+                        let mut encoding = Encoding::quant(bits, scheme, granularity);
+                        encoding.sparse = sparse;
+                        let n = tensor_bytes(rows, cols, encoding, &mut data, &mut want);
+                        let nnz = if sparse {
+                            (0..rows * cols).filter(|i| i % 3 != 1).count()
+                        } else {
+                            rows * cols
+                        };
+                        let t =
+                            Tensor::new(slot, rows, cols, encoding, nnz, &data[..n], true).unwrap();
+                        for kernel in [Kernel::portable()].into_iter().chain(Kernel::avx2()) {
+                            let mut d = t.decoder_with(kernel);
+                            for row in 0..rows {
+                                for col0 in 0..cols {
+                                    for len in [1, 7, 8, 9, 17, cols - col0] {
+                                        let len = len.min(cols - col0);
+                                        let mut out = [f32::NAN; 45];
+                                        d.decode(row, col0, &mut out[..len]);
+                                        let w = &want[row * cols + col0..row * cols + col0 + len];
+                                        assert_eq!(
+                                            out[..len].iter().map(|v| v.to_bits()).collect::<heapless_vec::V>(),
+                                            w.iter().map(|v| v.to_bits()).collect::<heapless_vec::V>(),
+                                            "bits {bits} {scheme:?} {granularity:?} sparse {sparse} row {row} col {col0} len {len}"
+                                        );
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// A fixed-capacity vector of bits for comparisons without `alloc`.
+    mod heapless_vec {
+        #[derive(Debug, PartialEq)]
+        pub struct V([u32; 64], usize);
+        impl FromIterator<u32> for V {
+            fn from_iter<I: IntoIterator<Item = u32>>(it: I) -> V {
+                let mut v = V([0; 64], 0);
+                for x in it {
+                    v.0[v.1] = x;
+                    v.1 += 1;
+                }
+                v
+            }
+        }
     }
 }

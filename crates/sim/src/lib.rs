@@ -12,6 +12,7 @@
 pub mod env;
 pub mod error;
 pub mod imu;
+pub mod parallel;
 pub mod physics;
 pub mod policy;
 pub mod randomization;
@@ -19,6 +20,8 @@ pub mod reward;
 pub mod rng;
 pub mod robot;
 pub mod rollout;
+#[cfg(feature = "runtime")]
+pub mod runtime_policy;
 pub mod servo;
 pub mod stats;
 
@@ -28,14 +31,18 @@ pub use env::{
 };
 pub use error::{SimError, UrdfError};
 pub use imu::{Imu, ImuConfig, ImuReading};
+pub use parallel::{map_indexed, PoolError, Threads};
 pub use physics::{Friction, Physics, PhysicsConfig};
-pub use policy::{History, Policy, PolicyError, Stand, Trot};
+pub use policy::{BatchPolicy, EachEpisode, History, Policy, PolicyError, Stand, Trot};
 pub use randomization::{EpisodeParams, Push, RandomizationConfig};
 pub use reward::RewardConfig;
 pub use rng::{episode_seed, Rng};
 pub use robot::{RobotModel, BITTLE_URDF};
 pub use rollout::{
-    evaluate, run_episode, EpisodeResult, EvalConfig, EvalSummary, RolloutError, Transition,
+    evaluate, evaluate_batched, run_episode, EpisodeResult, EvalConfig, EvalSummary, RolloutError,
+    Transition,
 };
+#[cfg(feature = "runtime")]
+pub use runtime_policy::{RuntimeBatch, RuntimePolicy};
 pub use servo::ServoConfig;
 pub use stats::Summary;

@@ -40,6 +40,67 @@ pub trait Policy {
     fn act(&mut self, history: &History) -> Result<Action, PolicyError>;
 }
 
+/// Chooses actions for several episodes at once, for lockstep evaluation
+/// ([`crate::evaluate_batched`]): each slot runs one episode at a time.
+pub trait BatchPolicy {
+    /// Starts episode `index` (its index in the run) in `slot`.
+    fn start(&mut self, slot: usize, index: usize) -> Result<(), PolicyError>;
+
+    /// The next action of the episode in each slot of `slots` (distinct), whose history is
+    /// `histories[i]`, into `actions[i]`.
+    fn act(
+        &mut self,
+        slots: &[usize],
+        histories: &[&History],
+        actions: &mut [Action],
+    ) -> Result<(), PolicyError>;
+}
+
+/// Any [`Policy`] as a [`BatchPolicy`]: a policy of its own for each episode, made by
+/// `make(index)` when the episode starts.
+#[derive(Debug)]
+pub struct EachEpisode<P, F> {
+    make: F,
+    slots: Vec<Option<P>>,
+}
+
+impl<P: Policy, F: Fn(usize) -> P> EachEpisode<P, F> {
+    /// Slots whose episodes get their policies from `make`.
+    pub fn new(make: F) -> Self {
+        EachEpisode {
+            make,
+            slots: Vec::new(),
+        }
+    }
+}
+
+impl<P: Policy, F: Fn(usize) -> P> BatchPolicy for EachEpisode<P, F> {
+    fn start(&mut self, slot: usize, index: usize) -> Result<(), PolicyError> {
+        if self.slots.len() <= slot {
+            self.slots.resize_with(slot + 1, || None);
+        }
+        self.slots[slot] = Some((self.make)(index));
+        Ok(())
+    }
+
+    fn act(
+        &mut self,
+        slots: &[usize],
+        histories: &[&History],
+        actions: &mut [Action],
+    ) -> Result<(), PolicyError> {
+        for ((&slot, history), action) in slots.iter().zip(histories).zip(actions.iter_mut()) {
+            let policy = self
+                .slots
+                .get_mut(slot)
+                .and_then(Option::as_mut)
+                .ok_or_else(|| PolicyError(format!("slot {slot} has no episode")))?;
+            *action = policy.act(history)?;
+        }
+        Ok(())
+    }
+}
+
 /// Holds the balance pose.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Stand;

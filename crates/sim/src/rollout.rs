@@ -2,11 +2,10 @@
 
 use std::sync::Arc;
 
-use rayon::prelude::*;
-
 use crate::env::{Action, Env, EnvConfig, State, Step, StepInfo};
 use crate::error::SimError;
-use crate::policy::{History, Policy, PolicyError};
+use crate::parallel::{map_indexed, PoolError, Threads};
+use crate::policy::{BatchPolicy, EachEpisode, History, Policy, PolicyError};
 use crate::rng::episode_seed;
 use crate::robot::RobotModel;
 use crate::stats::Summary;
@@ -47,9 +46,9 @@ pub enum RolloutError {
         seed: u64,
         source: PolicyError,
     },
-    /// The thread pool could not be built.
-    #[error("cannot start {0} threads")]
-    Threads(usize),
+    /// The worker pool could not be started.
+    #[error(transparent)]
+    Pool(#[from] PoolError),
 }
 
 /// One transition, as an observer sees it.
@@ -65,39 +64,58 @@ pub struct Transition<'a> {
     pub step: &'a Step,
 }
 
-/// Runs one episode of `policy` on `env` from `seed`, calling `observe` after every step.
-pub fn run_episode(
-    env: &mut Env,
-    policy: &mut dyn Policy,
+/// An episode under way: its identity, where it started and what its policy has seen.
+struct Episode {
     index: usize,
     seed: u64,
-    observe: &mut dyn FnMut(&Env, Transition<'_>),
-) -> Result<EpisodeResult, RolloutError> {
-    let first = env.reset(seed);
-    let start = env.info().base_position;
-    let yaw = env.episode().yaw;
-    let mut history = History {
-        states: vec![first],
-        actions: Vec::new(),
-        rewards: Vec::new(),
-        dt: env.config().control_dt(),
-    };
-    let mut episode_return = 0.0f64;
-    loop {
-        let action = policy
-            .act(&history)
-            .map_err(|source| RolloutError::Policy {
-                index,
-                seed,
-                source,
-            })?;
-        let before = *env.info();
-        let step = env.step(&action).map_err(|source| RolloutError::Sim {
+    start: [f32; 3],
+    yaw: f32,
+    history: History,
+    episode_return: f64,
+}
+
+impl Episode {
+    /// Resets `env` to episode `index` of seed `seed`.
+    fn begin(env: &mut Env, index: usize, seed: u64) -> Episode {
+        let first = env.reset(seed);
+        Episode {
             index,
             seed,
+            start: env.info().base_position,
+            yaw: env.episode().yaw,
+            history: History {
+                states: vec![first],
+                actions: Vec::new(),
+                rewards: Vec::new(),
+                dt: env.config().control_dt(),
+            },
+            episode_return: 0.0,
+        }
+    }
+
+    fn policy_error(&self, source: PolicyError) -> RolloutError {
+        RolloutError::Policy {
+            index: self.index,
+            seed: self.seed,
+            source,
+        }
+    }
+
+    /// Takes `action` in `env`, tells `observe`, and returns the result if the episode ended.
+    fn advance(
+        &mut self,
+        env: &mut Env,
+        action: Action,
+        observe: &mut dyn FnMut(&Env, Transition<'_>),
+    ) -> Result<Option<EpisodeResult>, RolloutError> {
+        let before = *env.info();
+        let step = env.step(&action).map_err(|source| RolloutError::Sim {
+            index: self.index,
+            seed: self.seed,
             source,
         })?;
-        episode_return += step.reward as f64;
+        self.episode_return += step.reward as f64;
+        let history = &mut self.history;
         let state = *history.states.last().expect("history starts with a state");
         observe(
             env,
@@ -111,20 +129,43 @@ pub fn run_episode(
         history.actions.push(action);
         history.rewards.push(step.reward);
         history.states.push(step.observation);
-        if step.done {
-            let end = step.info.base_position;
-            let (dx, dy) = ((end[0] - start[0]) as f64, (end[1] - start[1]) as f64);
-            let duration = history.actions.len() as f64 * history.dt as f64;
-            let along = dx * (yaw as f64).cos() + dy * (yaw as f64).sin();
-            return Ok(EpisodeResult {
-                index,
-                seed,
-                episode_return,
-                length: history.actions.len(),
-                fell: step.info.fell,
-                distance: (dx * dx + dy * dy).sqrt(),
-                forward_speed: along / duration,
-            });
+        if !step.done {
+            return Ok(None);
+        }
+        let end = step.info.base_position;
+        let (dx, dy) = (
+            (end[0] - self.start[0]) as f64,
+            (end[1] - self.start[1]) as f64,
+        );
+        let duration = history.actions.len() as f64 * history.dt as f64;
+        let along = dx * (self.yaw as f64).cos() + dy * (self.yaw as f64).sin();
+        Ok(Some(EpisodeResult {
+            index: self.index,
+            seed: self.seed,
+            episode_return: self.episode_return,
+            length: history.actions.len(),
+            fell: step.info.fell,
+            distance: (dx * dx + dy * dy).sqrt(),
+            forward_speed: along / duration,
+        }))
+    }
+}
+
+/// Runs one episode of `policy` on `env` from `seed`, calling `observe` after every step.
+pub fn run_episode(
+    env: &mut Env,
+    policy: &mut dyn Policy,
+    index: usize,
+    seed: u64,
+    observe: &mut dyn FnMut(&Env, Transition<'_>),
+) -> Result<EpisodeResult, RolloutError> {
+    let mut episode = Episode::begin(env, index, seed);
+    loop {
+        let action = policy
+            .act(&episode.history)
+            .map_err(|e| episode.policy_error(e))?;
+        if let Some(result) = episode.advance(env, action, observe)? {
+            return Ok(result);
         }
     }
 }
@@ -136,8 +177,33 @@ pub struct EvalConfig {
     pub episodes: usize,
     /// Run seed; episode `i` uses [`episode_seed`]`(seed, i)`.
     pub seed: u64,
-    /// Worker threads; 0 uses every core. Results do not depend on it.
+    /// Worker threads; 0 uses every core (see [`Threads::resolve`]). Results do not depend
+    /// on it.
     pub threads: usize,
+    /// Episodes each worker advances together, in lockstep, serving them with one call of
+    /// the policy per step (at least 1; lowered so every worker has episodes). Results do not
+    /// depend on it.
+    pub batch: usize,
+}
+
+impl EvalConfig {
+    /// `episodes` episodes from `seed` on every core, one at a time per worker.
+    pub fn new(episodes: usize, seed: u64) -> EvalConfig {
+        EvalConfig {
+            episodes,
+            seed,
+            threads: 0,
+            batch: 1,
+        }
+    }
+
+    /// The batch each worker runs: `batch`, but no more than an even share of the episodes.
+    pub fn effective_batch(&self) -> usize {
+        let workers = Threads::resolve(self.threads, self.episodes).count;
+        self.batch
+            .max(1)
+            .min(self.episodes.div_ceil(workers).max(1))
+    }
 }
 
 /// Runs `config.episodes` episodes in parallel, a fresh policy from `make_policy(index)` for
@@ -154,35 +220,110 @@ where
     P: Policy,
     F: Fn(usize) -> P + Sync,
 {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.threads)
-        .build()
-        .map_err(|_| RolloutError::Threads(config.threads))?;
-    pool.install(|| {
-        (0..config.episodes)
-            .into_par_iter()
-            .map_init(
-                || None::<Env>,
-                |env, index| {
-                    let seed = episode_seed(config.seed, index as u64);
-                    if env.is_none() {
-                        *env = Some(Env::new(model.clone(), env_config.clone()).map_err(
-                            |source| RolloutError::Sim {
-                                index,
-                                seed,
-                                source,
-                            },
-                        )?);
-                    }
-                    let env = env.as_mut().expect("just built");
-                    let mut policy = make_policy(index);
-                    let result = run_episode(env, &mut policy, index, seed, &mut |_, _| {})?;
+    let make_batch = |_| EachEpisode::new(&make_policy);
+    evaluate_batched(model, env_config, config, make_batch, on_done)
+}
+
+/// [`evaluate`] with a policy that serves a batch of episodes at a time: each worker makes
+/// one with `make_batch(batch)` and runs its episodes in groups of `batch` (consecutive
+/// indices), advancing a group in lockstep, all its unfinished episodes served by one
+/// [`BatchPolicy::act`] per step. Results are in index order and do not depend on the batch
+/// size or the thread count as long as the policy gives each episode the actions it would
+/// give it alone.
+pub fn evaluate_batched<B, F>(
+    model: &Arc<RobotModel>,
+    env_config: &EnvConfig,
+    config: EvalConfig,
+    make_batch: F,
+    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+) -> Result<Vec<EpisodeResult>, RolloutError>
+where
+    B: BatchPolicy,
+    F: Fn(usize) -> B + Sync,
+{
+    let batch = config.effective_batch();
+    let groups = config.episodes.div_ceil(batch);
+    let results = map_indexed(
+        config.threads,
+        groups,
+        || None::<Worker<B>>,
+        |worker, group| {
+            let indices = group * batch..((group + 1) * batch).min(config.episodes);
+            if worker.is_none() {
+                let envs = (0..batch)
+                    .map(|_| Env::new(model.clone(), env_config.clone()))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(|source| RolloutError::Sim {
+                        index: indices.start,
+                        seed: episode_seed(config.seed, indices.start as u64),
+                        source,
+                    })?;
+                *worker = Some(Worker {
+                    envs,
+                    policy: make_batch(batch),
+                });
+            }
+            let worker = worker.as_mut().expect("just made");
+            run_lockstep(worker, config.seed, indices, on_done)
+        },
+    )?;
+    Ok(results.into_iter().flatten().collect())
+}
+
+/// A worker's environments (one per slot) and batch policy.
+struct Worker<B> {
+    envs: Vec<Env>,
+    policy: B,
+}
+
+/// Runs the episodes `indices` together, one slot each, until all have ended.
+fn run_lockstep<B: BatchPolicy>(
+    worker: &mut Worker<B>,
+    seed: u64,
+    indices: std::ops::Range<usize>,
+    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+) -> Result<Vec<EpisodeResult>, RolloutError> {
+    let mut episodes = Vec::with_capacity(indices.len());
+    for (slot, index) in indices.clone().enumerate() {
+        let episode = Episode::begin(
+            &mut worker.envs[slot],
+            index,
+            episode_seed(seed, index as u64),
+        );
+        worker
+            .policy
+            .start(slot, index)
+            .map_err(|e| episode.policy_error(e))?;
+        episodes.push(episode);
+    }
+    let mut results: Vec<Option<EpisodeResult>> = vec![None; indices.len()];
+    let mut live: Vec<usize> = (0..indices.len()).collect();
+    let mut actions = Vec::new();
+    while !live.is_empty() {
+        actions.clear();
+        actions.resize(live.len(), [0.0; crate::env::ACTION_DIM]);
+        let histories: Vec<&History> = live.iter().map(|&s| &episodes[s].history).collect();
+        worker
+            .policy
+            .act(&live, &histories, &mut actions)
+            .map_err(|e| episodes[live[0]].policy_error(e))?;
+        let mut still = Vec::with_capacity(live.len());
+        for (&slot, action) in live.iter().zip(&actions) {
+            let env = &mut worker.envs[slot];
+            match episodes[slot].advance(env, *action, &mut |_, _| {})? {
+                Some(result) => {
                     on_done(&result);
-                    Ok(result)
-                },
-            )
-            .collect()
-    })
+                    results[slot] = Some(result);
+                }
+                None => still.push(slot),
+            }
+        }
+        live = still;
+    }
+    Ok(results
+        .into_iter()
+        .map(|r| r.expect("every episode ended"))
+        .collect())
 }
 
 /// Statistics of a set of episodes.
