@@ -13,6 +13,7 @@ const TOLERANCE: f32 = 1e-5;
 fn kernels() -> Vec<Kernel> {
     let mut k = vec![Kernel::portable()];
     k.extend(Kernel::avx2());
+    k.extend(Kernel::avx512());
     k.extend(Kernel::neon());
     k
 }

@@ -86,6 +86,8 @@ struct Sizes {
     /// Query rows computed at a time.
     q_rows: usize,
     wbuf_k: usize,
+    /// f32 values of the weight decode buffer.
+    wbuf: usize,
     int8: bool,
 }
 
@@ -98,6 +100,17 @@ impl Sizes {
         let att = model.max_attention();
         let mlp_chunk = model.max_mlp().min(2 * att);
         let q_rows = if b == 1 { QUERY_CHUNK } else { rows };
+        let wbuf_k = c
+            .hidden
+            .max(att)
+            .max(mlp_chunk)
+            .max(c.state_dim)
+            .max(c.act_dim);
+        // A panel kernel needs the panel and one decoded row; the row kernel NR rows.
+        let wbuf = match plan.kernel.panel_width() {
+            Some(p) => ((p + 1) * wbuf_k).max(NR * wbuf_k),
+            None => NR * wbuf_k,
+        };
         Sizes {
             tokens,
             rows,
@@ -106,20 +119,15 @@ impl Sizes {
             kv: rows * 2 * att,
             q: (q_rows * att).max(c.hidden).max(b * c.act_dim),
             q_rows,
-            wbuf_k: c
-                .hidden
-                .max(att)
-                .max(mlp_chunk)
-                .max(c.state_dim)
-                .max(c.act_dim),
+            wbuf_k,
+            wbuf,
             int8: plan.int8,
         }
     }
 
     /// f32 values in all.
     fn total(&self) -> usize {
-        let float =
-            self.rows * self.hidden + self.xn + self.kv + self.q + self.tokens + NR * self.wbuf_k;
+        let float = self.rows * self.hidden + self.xn + self.kv + self.q + self.tokens + self.wbuf;
         float + if self.int8 { self.q8_scales() } else { 0 }
     }
 
@@ -175,7 +183,7 @@ impl<'s> Scratch<'s> {
         let (kv, rest) = rest.split_at_mut(sizes.kv);
         let (q, rest) = rest.split_at_mut(sizes.q);
         let (scores, rest) = rest.split_at_mut(sizes.tokens);
-        let (wbuf, rest) = rest.split_at_mut(NR * sizes.wbuf_k);
+        let (wbuf, rest) = rest.split_at_mut(sizes.wbuf);
         let q8 = sizes.int8.then(|| {
             let blocks = sizes.wbuf_k.div_ceil(32);
             let (da, rest) = rest.split_at_mut(sizes.rows * blocks);
@@ -281,6 +289,11 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
         _ => None,
     };
     let (ldc, accumulate) = (dest.ldc, dest.accumulate);
+    #[cfg(target_arch = "x86_64")]
+    if let (None, Some(width)) = (q8.as_ref(), kernel.panel_width()) {
+        linear_panels(exec, input, weights, dest, width);
+        return;
+    }
     let mut n = n0;
     while n < n1 {
         let nr = NR.min(n1 - n);
@@ -310,6 +323,62 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
             let wrows = &exec.wbuf[..nr * k_len];
             kernel.block(a, lda, m, k_len, wrows, nr, &bv, out, ldc, accumulate);
         }
+        n += nr;
+    }
+}
+
+/// [`linear`] on a panel kernel: `width` weight rows decoded at a time and laid out
+/// `[k][width]` (columns past the last row zero), multiplied with every input row.
+#[cfg(target_arch = "x86_64")]
+fn linear_panels(
+    exec: &mut Exec<'_>,
+    input: Input<'_>,
+    weights: Weights<'_>,
+    dest: Dest<'_>,
+    width: usize,
+) {
+    use crate::kernels::avx512::{PanelProduct, PANEL};
+    debug_assert_eq!(width, PANEL);
+    let kernel = exec.kernel;
+    let Weights {
+        w,
+        k0,
+        k_len,
+        outputs: (n0, n1),
+        bias,
+    } = weights;
+    let mut wd = w.decoder_with(kernel);
+    let mut bd = bias.map(|b| b.decoder_with(kernel));
+    let (panel, row) = exec.wbuf.split_at_mut(PANEL * k_len);
+    let row = &mut row[..k_len];
+    let mut n = n0;
+    while n < n1 {
+        let nr = PANEL.min(n1 - n);
+        let mut bv = [0.0f32; PANEL];
+        if let Some(bd) = bd.as_mut() {
+            bd.decode(0, n, &mut bv[..nr]);
+        }
+        for j in 0..nr {
+            wd.decode(n + j, k0, row);
+            for (k, v) in row.iter().enumerate() {
+                panel[k * PANEL + j] = *v;
+            }
+        }
+        if nr < PANEL {
+            for k in 0..k_len {
+                panel[k * PANEL + nr..(k + 1) * PANEL].fill(0.0);
+            }
+        }
+        let product = PanelProduct {
+            a: input.a,
+            lda: input.lda,
+            m: input.m,
+            k_len,
+            panel,
+            bias: &bv,
+            nr,
+        };
+        kernel.panel(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
         n += nr;
     }
 }

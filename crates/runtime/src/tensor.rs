@@ -5,7 +5,7 @@ use crate::encoding::{layout, Encoding, Granularity, Values};
 use crate::f16::f16_to_f32;
 use crate::kernels::Kernel;
 use crate::names::Slot;
-use crate::quant::{dequantize_with, max_code, packed_len, unpack, Scheme};
+use crate::quant::{max_code, packed_len, unpack, Scheme};
 use crate::Error;
 
 /// One tensor of a parsed blob: shape, encoding and borrowed bytes.
@@ -538,7 +538,7 @@ mod tests {
     use crate::encoding::{group_count, layout};
     use crate::f16::f32_to_f16;
     use crate::names::{Global, Slot};
-    use crate::quant::{max_code, pack};
+    use crate::quant::{dequantize_with, max_code, pack};
 
     /// Pseudo-random bytes.
     fn noise(n: usize, seed: u32) -> impl Iterator<Item = u8> {

@@ -12,6 +12,7 @@ use dt_runtime::{
 fn plans() -> Vec<Plan> {
     let mut kernels = vec![Kernel::portable()];
     kernels.extend(Kernel::avx2());
+    kernels.extend(Kernel::avx512());
     kernels.extend(Kernel::neon());
     kernels
         .into_iter()

@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use dt_runtime::names::{Global, Part};
 use dt_runtime::{
-    Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Scheme, Slot, Values,
+    Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Plan, Scheme, Slot, Values,
 };
 
 fn run(model: &Model<'_>, kernel: Kernel, ctx: &Ctx) -> Vec<f32> {
@@ -21,6 +21,7 @@ fn run(model: &Model<'_>, kernel: Kernel, ctx: &Ctx) -> Vec<f32> {
 fn kernels() -> Vec<Kernel> {
     let mut k = vec![Kernel::portable()];
     k.extend(Kernel::avx2());
+    k.extend(Kernel::avx512());
     k.extend(Kernel::neon());
     k
 }
@@ -213,11 +214,9 @@ fn paper_sized_model_matches_reference_on_both_kernels() {
         }
     });
     let model = Model::parse(&bytes).unwrap();
-    assert!(
-        model.scratch_bytes() <= 128 * 1024,
-        "scratch {}",
-        model.scratch_bytes()
-    );
+    // What a microcontroller (the portable kernel) needs; host SIMD kernels may take more.
+    let device = 4 * model.scratch_len_for(&Plan::new(Kernel::portable()));
+    assert!(device <= 128 * 1024, "scratch {device}");
     let ctx = random_context(&config, 20, 700, 13);
     let want = reference(&decoded(&model, &w.spec), &ctx);
     for kernel in kernels() {

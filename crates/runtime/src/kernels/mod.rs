@@ -6,6 +6,8 @@
 //! and the kernel multiplies them with every token's row, so each weight is decoded once per
 //! call and used by every token.
 
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx512;
 #[cfg(any(target_arch = "aarch64", test))]
 mod neon;
 #[cfg(all(test, not(target_arch = "aarch64")))]
@@ -22,6 +24,9 @@ enum Isa {
     Portable,
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    /// AVX-512F panels for the f32 products; the AVX2 code for the rest.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
     #[cfg(any(target_arch = "aarch64", test))]
     Neon,
 }
@@ -53,6 +58,18 @@ impl Kernel {
         None
     }
 
+    /// The AVX-512F kernel, if this CPU has it (and AVX2, FMA and F16C): the f32 products
+    /// with output channels along 16-lane vectors, everything else as the AVX2 kernel.
+    pub fn avx512() -> Option<Kernel> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if avx512::available() {
+                return Some(Kernel(Isa::Avx512));
+            }
+        }
+        None
+    }
+
     /// The NEON kernel, on aarch64 targets with NEON (all of them but the soft-float ones).
     pub fn neon() -> Option<Kernel> {
         #[cfg(target_arch = "aarch64")]
@@ -66,7 +83,8 @@ impl Kernel {
 
     /// The fastest kernel this CPU runs.
     pub fn best() -> Kernel {
-        Kernel::avx2()
+        Kernel::avx512()
+            .or_else(Kernel::avx2)
             .or_else(Kernel::neon)
             .unwrap_or(Kernel::portable())
     }
@@ -77,6 +95,8 @@ impl Kernel {
             Isa::Portable => "portable",
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => "avx2",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => "avx512",
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => "neon",
         }
@@ -103,7 +123,9 @@ impl Kernel {
         match self.0 {
             Isa::Portable => portable::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
+            Isa::Avx2 | Isa::Avx512 => {
+                x86::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate)
+            }
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => neon::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
         }
@@ -115,7 +137,7 @@ impl Kernel {
     pub(crate) fn nibbles(&self, bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::nibbles(bytes, zero, s, out),
+            Isa::Avx2 | Isa::Avx512 => x86::nibbles(bytes, zero, s, out),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibbles(bytes, zero, s, out),
         }
@@ -134,7 +156,7 @@ impl Kernel {
     ) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::nibble_groups(bytes, scales, zeros, group, out),
+            Isa::Avx2 | Isa::Avx512 => x86::nibble_groups(bytes, scales, zeros, group, out),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibble_groups(bytes, scales, zeros, group, out),
         }
@@ -145,7 +167,7 @@ impl Kernel {
     pub(crate) fn halves(&self, bytes: &[u8], out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::halves(bytes, out),
+            Isa::Avx2 | Isa::Avx512 => x86::halves(bytes, out),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::halves(bytes, out),
         }
@@ -158,7 +180,7 @@ impl Kernel {
     pub(crate) fn quantize_q8(&self, x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::quantize_q8(x, codes, scales),
+            Isa::Avx2 | Isa::Avx512 => x86::quantize_q8(x, codes, scales),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::quantize_q8(x, codes, scales),
         }
@@ -169,7 +191,7 @@ impl Kernel {
     pub(crate) fn nibbles_i8(&self, bytes: &[u8], zero: i8, out: &mut [i8]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::nibbles_i8(bytes, zero, out),
+            Isa::Avx2 | Isa::Avx512 => x86::nibbles_i8(bytes, zero, out),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibbles_i8(bytes, zero, out),
         }
@@ -195,7 +217,9 @@ impl Kernel {
     ) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
+            Isa::Avx2 | Isa::Avx512 => {
+                x86::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate)
+            }
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
         }
@@ -209,6 +233,8 @@ impl Kernel {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => (rounds * 12 * 8, x86::peak_probe(rounds)),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => (rounds * 24 * 16, avx512::peak_probe(rounds)),
             _ => {
                 let mut acc = [1.0f32; 12];
                 for _ in 0..rounds {
@@ -221,13 +247,40 @@ impl Kernel {
         }
     }
 
+    /// Output channels the f32 products compute at once from a panel of decoded weights
+    /// (`[k][width]`), or `None` when this kernel multiplies [`NR`] decoded rows instead.
+    #[inline]
+    pub(crate) fn panel_width(&self) -> Option<usize> {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => Some(avx512::PANEL),
+            _ => None,
+        }
+    }
+
+    /// A panel product (only for kernels with a [`Kernel::panel_width`]).
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    pub(crate) fn panel(
+        &self,
+        p: &avx512::PanelProduct<'_>,
+        c: &mut [f32],
+        ldc: usize,
+        accumulate: bool,
+    ) {
+        match self.0 {
+            Isa::Avx512 => avx512::panel(p, c, ldc, accumulate),
+            _ => unreachable!("only panel kernels are asked for panels"),
+        }
+    }
+
     /// Dot product of two equal-length slices.
     #[inline]
     pub(crate) fn dot(&self, a: &[f32], b: &[f32]) -> f32 {
         match self.0 {
             Isa::Portable => portable::dot(a, b),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::dot(a, b),
+            Isa::Avx2 | Isa::Avx512 => x86::dot(a, b),
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => neon::dot(a, b),
         }
