@@ -82,6 +82,9 @@ fn dt_config(model: &Model<'_>) -> Option<DtConfig> {
 }
 
 /// Runs `tinydt bench runtime`.
+/// Contexts per pass in the batched measurement (the evaluation's default batch).
+const BENCH_BATCH: usize = crate::eval::DEFAULT_BATCH;
+
 pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let (bytes, source) = match &args.model {
         Some(path) => (read_blob(path)?, path.display().to_string()),
@@ -137,6 +140,25 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             .infer_q8(fast, &ctx, &mut q8_scratch, &mut qscratch, &mut out)
             .map_err(anyhow::Error::from)
     })?;
+    // Lockstep evaluation's path: BATCH full contexts in one pass, time per action.
+    let plan = dt_runtime::Plan::new(fast).with_batch(BENCH_BATCH);
+    let mut batch_scratch = vec![0.0; model.scratch_len_for(&plan)];
+    let contexts = vec![ctx; BENCH_BATCH];
+    let mut batch_out = vec![0.0; BENCH_BATCH * c.act_dim];
+    let batched_us = time_per_call(args.iterations.div_ceil(BENCH_BATCH).max(5), || {
+        model
+            .infer_batch(
+                &plan,
+                &contexts,
+                &mut batch_scratch,
+                &mut [],
+                &mut batch_out,
+            )
+            .map_err(anyhow::Error::from)
+    })? / BENCH_BATCH as f64;
+    if batch_out[..c.act_dim] != runtime_action[..] {
+        bail!("a batched action differs from the single one: a bug, please report it");
+    }
     let q8_diff = out
         .iter()
         .zip(&runtime_action)
@@ -189,6 +211,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         "model": source,
         "kernel": fast.name(),
         "us_per_action": fast_us,
+        "batch": BENCH_BATCH,
+        "batched_us_per_action": batched_us,
+        "batched_fraction_of_peak": peak_bound_us / batched_us,
         "portable_us_per_action": portable_us,
         "q8_us_per_action": q8_us,
         "q8_scratch_bytes": 4 * model.scratch_len_q8() + model.qscratch_len(),
@@ -217,6 +242,10 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         );
         println!(
             "runtime ({}): {fast_us:.0} µs per action; portable kernel: {portable_us:.0} µs",
+            fast.name()
+        );
+        println!(
+            "batches of {BENCH_BATCH} contexts ({}): {batched_us:.0} µs per action",
             fast.name()
         );
         println!(

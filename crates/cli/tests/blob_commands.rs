@@ -213,6 +213,39 @@ fn eval_runs_a_blob_and_a_checkpoint() {
         let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
         assert_eq!(v["reward"]["n"], 2);
     }
+    // Lockstep batches and threads change nothing: the same JSON, byte for byte.
+    let run = |batch: &str, threads: &str| {
+        ok(&tinydt(&[
+            "eval",
+            "--policy",
+            blob.to_str().unwrap(),
+            "--episodes",
+            "5",
+            "--seed",
+            "4",
+            "--batch",
+            batch,
+            "--threads",
+            threads,
+            "--json",
+        ]))
+    };
+    let one = run("1", "1");
+    assert_eq!(run("4", "2"), one);
+    assert_eq!(run("3", "2"), one);
+    // A silly thread count is lowered, with a note, not a crash.
+    let out = tinydt(&[
+        "eval",
+        "--policy",
+        blob.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--threads",
+        "99999",
+        "--json",
+    ]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--threads 99999 lowered to 2"));
     // Without --target-return: the model's return scale (training's best demonstration return).
     ok(&tinydt(&[
         "eval",

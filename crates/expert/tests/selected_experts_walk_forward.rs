@@ -12,6 +12,7 @@ fn check(gait: GaitKind) {
         episodes: 100,
         seed: 42,
         threads: 0,
+        batch: 1,
     };
     let make = |i: usize| {
         Expert::new(

@@ -45,25 +45,6 @@ fn popcount_prefix(mask: &[u8], bits: usize) -> usize {
     n
 }
 
-/// Number of set bits of `mask` among bits `start .. start + len`.
-fn popcount_range(mask: &[u8], start: usize, len: usize) -> usize {
-    let mut n = 0;
-    let mut i = start;
-    let end = start + len;
-    while i < end && i % 8 != 0 {
-        n += bit(mask, i) as usize;
-        i += 1;
-    }
-    let whole = (end - i) / 8 * 8;
-    n += popcount_prefix(&mask[i / 8..], whole);
-    i += whole;
-    while i < end {
-        n += bit(mask, i) as usize;
-        i += 1;
-    }
-    n
-}
-
 #[inline(always)]
 fn bit(mask: &[u8], i: usize) -> bool {
     mask[i / 8] >> (i % 8) & 1 == 1
@@ -437,21 +418,37 @@ fn decode_codes(
     for (j, o) in out[..head].iter_mut().enumerate() {
         *o = value(unpack(packed, col + j, bits));
     }
-    let b = bits as usize;
-    let mask = (1u64 << b) - 1;
     let body = (out.len() - head) / 8 * 8;
-    let first_byte = (col + head) * b / 8;
-    for (c, chunk) in out[head..head + body].chunks_exact_mut(8).enumerate() {
-        let bytes = &packed[first_byte + c * b..first_byte + (c + 1) * b];
-        let mut word = [0u8; 8];
-        word[..b].copy_from_slice(bytes);
-        let word = u64::from_le_bytes(word);
-        for (j, o) in chunk.iter_mut().enumerate() {
-            *o = value(((word >> (j * b)) & mask) as u8);
-        }
+    let first_byte = (col + head) * bits as usize / 8;
+    let dst = &mut out[head..head + body];
+    let src = &packed[first_byte..];
+    match bits {
+        1 => words::<1>(src, dst, value),
+        2 => words::<2>(src, dst, value),
+        3 => words::<3>(src, dst, value),
+        4 => words::<4>(src, dst, value),
+        5 => words::<5>(src, dst, value),
+        6 => words::<6>(src, dst, value),
+        7 => words::<7>(src, dst, value),
+        _ => words::<8>(src, dst, value),
     }
     for j in head + body..out.len() {
         out[j] = value(unpack(packed, col + j, bits));
+    }
+}
+
+/// Codes of `B` bits, 8 at a time (one `B`-byte little-endian word), into `out` (a multiple
+/// of 8 long) through `value`.
+#[inline(always)]
+fn words<const B: usize>(packed: &[u8], out: &mut [f32], value: impl Fn(u8) -> f32) {
+    let mask = (1u64 << B) - 1;
+    for (chunk, bytes) in out.chunks_exact_mut(8).zip(packed.chunks_exact(B)) {
+        let mut word = [0u8; 8];
+        word[..B].copy_from_slice(bytes);
+        let word = u64::from_le_bytes(word);
+        for (j, o) in chunk.iter_mut().enumerate() {
+            *o = value(((word >> (j * B)) & mask) as u8);
+        }
     }
 }
 
@@ -497,21 +494,40 @@ impl RowDecoder<'_> {
                 self.bit += 1;
             }
         }
-        // The run's non-zeros are consecutive in the value list: decode them into the front
-        // of `out`, then spread them to their places from the back (the k-th non-zero's
-        // place is at or after k, so nothing is overwritten before it is read).
-        let count = popcount_range(t.mask, start, out.len());
-        t.decode_values(self.kernel, self.nz, &mut out[..count]);
-        let mut k = count;
-        for j in (0..out.len()).rev() {
+        // The run's non-zeros are consecutive in the value list. Up to a byte boundary one
+        // at a time, then 64 positions at a time: their non-zeros decoded together, then put
+        // in place from the mask word's set bits.
+        let mut nz = self.nz;
+        let mut j = 0;
+        while j < out.len() && (start + j) % 8 != 0 {
+            out[j] = 0.0;
             if bit(t.mask, start + j) {
-                k -= 1;
-                out[j] = out[k];
-            } else {
-                out[j] = 0.0;
+                t.decode_values(self.kernel, nz, &mut out[j..j + 1]);
+                nz += 1;
             }
+            j += 1;
         }
-        let nz = self.nz + count;
+        let mut values = [0.0f32; 64];
+        while j < out.len() {
+            let n = (out.len() - j).min(64);
+            let first = (start + j) / 8;
+            let mut bytes = [0u8; 8];
+            bytes[..n.div_ceil(8)].copy_from_slice(&t.mask[first..first + n.div_ceil(8)]);
+            let mut word = u64::from_le_bytes(bytes);
+            if n < 64 {
+                word &= (1u64 << n) - 1;
+            }
+            let count = word.count_ones() as usize;
+            t.decode_values(self.kernel, nz, &mut values[..count]);
+            let chunk = &mut out[j..j + n];
+            chunk.fill(0.0);
+            for v in &values[..count] {
+                chunk[word.trailing_zeros() as usize] = *v;
+                word &= word - 1;
+            }
+            nz += count;
+            j += n;
+        }
         self.bit = start + out.len();
         self.nz = nz;
     }

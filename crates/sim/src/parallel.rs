@@ -104,26 +104,37 @@ mod tests {
 
     #[test]
     fn workers_really_run_in_parallel() {
-        use std::collections::HashSet;
-        use std::sync::Mutex;
         if available_cores() < 2 {
             eprintln!("skipped: one core");
             return;
         }
-        let seen = Mutex::new(HashSet::new());
-        let barrier = std::sync::Barrier::new(2);
-        let _: Vec<()> = map_indexed::<_, _, PoolError, _, _>(
-            2,
+        assert!(tests_support::both_items_run_at_once());
+    }
+}
+
+/// Checks for tests (here and in other crates) that workers really run at once.
+#[doc(hidden)]
+pub mod tests_support {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::time::{Duration, Instant};
+
+    /// Runs two items on a default pool, each waiting up to 10 s for the other to start;
+    /// true when both saw the other (they ran at the same time).
+    pub fn both_items_run_at_once() -> bool {
+        let started = AtomicUsize::new(0);
+        let seen: Result<Vec<bool>, super::PoolError> = super::map_indexed(
+            0,
             2,
             || (),
             |_, _| {
-                // Both items must be running at once to pass the barrier.
-                barrier.wait();
-                seen.lock().unwrap().insert(std::thread::current().id());
-                Ok(())
+                started.fetch_add(1, Ordering::SeqCst);
+                let t = Instant::now();
+                while started.load(Ordering::SeqCst) < 2 && t.elapsed() < Duration::from_secs(10) {
+                    std::hint::spin_loop();
+                }
+                Ok(started.load(Ordering::SeqCst) == 2)
             },
-        )
-        .unwrap();
-        assert_eq!(seen.lock().unwrap().len(), 2);
+        );
+        seen.is_ok_and(|v| v.iter().all(|b| *b))
     }
 }

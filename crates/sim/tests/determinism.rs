@@ -52,13 +52,13 @@ fn an_env_reused_across_episodes_gives_what_a_fresh_one_gives() {
 }
 
 #[test]
-fn results_do_not_depend_on_the_thread_count() {
+fn results_do_not_depend_on_the_thread_count_or_batch() {
     let model = Arc::new(RobotModel::bittle());
     let config = EnvConfig {
         max_steps: 100,
         ..EnvConfig::default()
     };
-    let run = |threads| {
+    let run = |threads, batch| {
         evaluate(
             &model,
             &config,
@@ -66,12 +66,15 @@ fn results_do_not_depend_on_the_thread_count() {
                 episodes: 6,
                 seed: 3,
                 threads,
+                batch,
             },
             |_| Trot::default(),
             &|_| {},
         )
         .unwrap()
     };
-    assert_eq!(run(1), run(2));
-    assert_eq!(run(1), run(3));
+    assert_eq!(run(1, 1), run(2, 1));
+    assert_eq!(run(1, 1), run(3, 1));
+    assert_eq!(run(1, 1), run(2, 4));
+    assert_eq!(run(1, 1), run(1, 6));
 }

@@ -76,6 +76,7 @@ fn the_open_loop_trot_survives_default_randomisation() {
             episodes: 8,
             seed: 11,
             threads: 2,
+            batch: 1,
         },
         |_| Trot::default(),
         &|_| {},
