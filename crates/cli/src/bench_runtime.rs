@@ -133,6 +133,11 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let fast_us = time_kernel(fast, &mut out)?;
     let runtime_action = out.clone();
     let portable_us = time_kernel(Kernel::portable(), &mut out)?;
+    // The AVX2 row kernel too when the fastest is another (the same-run baseline of AVX-512).
+    let avx2_us = match Kernel::avx2() {
+        Some(k) if k != fast => Some(time_kernel(k, &mut out)?),
+        _ => None,
+    };
     let mut q8_scratch = vec![0.0; model.scratch_len_q8()];
     let mut qscratch = vec![0i8; model.qscratch_len()];
     let q8_us = time_per_call(args.iterations, || {
@@ -145,7 +150,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let mut batch_scratch = vec![0.0; model.scratch_len_for(&plan)];
     let contexts = vec![ctx; BENCH_BATCH];
     let mut batch_out = vec![0.0; BENCH_BATCH * c.act_dim];
-    let batched_us = time_per_call(args.iterations.div_ceil(BENCH_BATCH).max(5), || {
+    let batched_us = time_per_call(args.iterations.div_ceil(BENCH_BATCH as u64).max(5), || {
         model
             .infer_batch(
                 &plan,
@@ -215,6 +220,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         "batched_us_per_action": batched_us,
         "batched_fraction_of_peak": peak_bound_us / batched_us,
         "portable_us_per_action": portable_us,
+        "avx2_us_per_action": avx2_us,
         "q8_us_per_action": q8_us,
         "q8_scratch_bytes": 4 * model.scratch_len_q8() + model.qscratch_len(),
         "q8_max_abs_diff_vs_f32": q8_diff,

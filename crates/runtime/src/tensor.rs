@@ -432,8 +432,8 @@ fn decode_codes(
         7 => words::<7>(src, dst, value),
         _ => words::<8>(src, dst, value),
     }
-    for j in head + body..out.len() {
-        out[j] = value(unpack(packed, col + j, bits));
+    for (j, o) in out.iter_mut().enumerate().skip(head + body) {
+        *o = value(unpack(packed, col + j, bits));
     }
 }
 
