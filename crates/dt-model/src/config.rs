@@ -155,7 +155,7 @@ impl DtConfig {
                 "{name} is {v}; at most {max} is supported"
             )));
         }
-        if self.hidden % self.n_head != 0 {
+        if !self.hidden.is_multiple_of(self.n_head) {
             return bad("hidden must be a multiple of n_head");
         }
         if !(0.0..1.0).contains(&self.dropout) {

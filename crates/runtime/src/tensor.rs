@@ -93,7 +93,7 @@ impl<'a> Tensor<'a> {
                 found: data.len(),
             })?;
             if full_check {
-                if count % 8 != 0 && mask[mask_len - 1] >> (count % 8) != 0 {
+                if !count.is_multiple_of(8) && mask[mask_len - 1] >> (count % 8) != 0 {
                     return Err(Error::MaskPadding(slot));
                 }
                 let population = popcount_prefix(mask, count);
@@ -250,7 +250,7 @@ impl<'a> Tensor<'a> {
                 };
                 if let (4, Granularity::Group(g)) = (bits, granularity) {
                     let g = g as usize;
-                    if g % 2 == 0 && col0 % g == 0 {
+                    if g.is_multiple_of(2) && col0.is_multiple_of(g) {
                         // The hot path: whole groups of 4-bit codes, one kernel call a row.
                         let first = first_group + col0 / g;
                         let groups = out.len().div_ceil(g);
@@ -327,7 +327,7 @@ impl Tensor<'_> {
             Granularity::Tensor | Granularity::Channel => true,
             Granularity::Group(g) => g % 32 == 0,
         };
-        !self.encoding.sparse && fits && blocks && k0 % 32 == 0 && k_len % 32 == 0
+        !self.encoding.sparse && fits && blocks && k0.is_multiple_of(32) && k_len.is_multiple_of(32)
     }
 
     /// Row `row`, columns `k0 .. k0 + out.len()`, as i8 values `code − zero` (1 bit: ±1)
@@ -394,7 +394,7 @@ fn decode_codes(
     z: u8,
     out: &mut [f32],
 ) {
-    if bits == 4 && col % 2 == 0 {
+    if bits == 4 && col.is_multiple_of(2) {
         // The hot path: two codes a byte.
         let zero = match scheme {
             Scheme::Symmetric => 8.0,
@@ -480,7 +480,7 @@ impl RowDecoder<'_> {
             self.nz = 0;
         }
         // Count the non-zeros between the last position and `start`.
-        while self.bit < start && self.bit % 8 != 0 {
+        while self.bit < start && !self.bit.is_multiple_of(8) {
             self.nz += bit(t.mask, self.bit) as usize;
             self.bit += 1;
         }
@@ -499,7 +499,7 @@ impl RowDecoder<'_> {
         // in place from the mask word's set bits.
         let mut nz = self.nz;
         let mut j = 0;
-        while j < out.len() && (start + j) % 8 != 0 {
+        while j < out.len() && !(start + j).is_multiple_of(8) {
             out[j] = 0.0;
             if bit(t.mask, start + j) {
                 t.decode_values(self.kernel, nz, &mut out[j..j + 1]);
@@ -622,8 +622,8 @@ mod tests {
             );
         }
         let mut nz = 0;
-        for i in 0..count {
-            want[i] = if keep(i) {
+        for (i, want) in want[..count].iter_mut().enumerate() {
+            *want = if keep(i) {
                 let (vr, vc) = if encoding.sparse {
                     (0, nz)
                 } else {
