@@ -58,7 +58,33 @@ enum Command {
     Predict(predict::PredictArgs),
 }
 
+/// candle 0.11 runs large elementwise operations on a process-wide pool of spinning threads
+/// sized from `CANDLE_NUM_THREADS` (else the number of cores) and has no API to size or turn it
+/// off. tinydt parallelises explicitly (training shards, evaluation workers); that pool
+/// competing with the shards made a training step twice as slow (BENCHMARKS.md). So unless the
+/// caller chose a value, the binary starts itself again with `CANDLE_NUM_THREADS=1` in its own
+/// environment, before any thread exists (nothing else reads that variable; this process never
+/// changes its environment).
+fn without_candles_pool() {
+    const VAR: &str = "CANDLE_NUM_THREADS";
+    if std::env::var_os(VAR).is_some() {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::CommandExt;
+        if let Ok(exe) = std::env::current_exe() {
+            let err = std::process::Command::new(exe)
+                .args(std::env::args_os().skip(1))
+                .env(VAR, "1")
+                .exec();
+            eprintln!("note: could not restart without candle's thread pool ({err}); training may be slower");
+        }
+    }
+}
+
 fn main() {
+    without_candles_pool();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(args) => eval::run(&args),

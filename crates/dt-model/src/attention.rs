@@ -63,9 +63,15 @@ impl Attention {
             (heads(qkv.narrow(2, 0, h)?, t)?, t)
         };
         // Masked with a finite floor, never -inf: a fully masked (padding) row stays finite.
-        let weights = masked_softmax(&q.matmul(&k.t()?)?, allowed, 1.0 / (hd as f64).sqrt())?;
+        let weights = masked_softmax(
+            &crate::matmul::matmul(&q, &k.t()?)?,
+            allowed,
+            1.0 / (hd as f64).sqrt(),
+        )?;
         let weights = drop.apply(&weights)?;
-        let y = weights.matmul(&v)?.transpose(1, 2)?.reshape((b, tq, h))?;
+        let y = crate::matmul::matmul(&weights, &v)?
+            .transpose(1, 2)?
+            .reshape((b, tq, h))?;
         drop.apply(&self.c_proj.forward(&y)?)
     }
 }

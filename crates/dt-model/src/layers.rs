@@ -76,7 +76,7 @@ fn affine_rows(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor
     let wa = Tensor::cat(&[w, &b.reshape((1, n))?], 0)?;
     let mut out = dims[..dims.len() - 1].to_vec();
     out.push(n);
-    xa.matmul(&wa)?.reshape(out)
+    crate::matmul::matmul(&xa, &wa)?.reshape(out)
 }
 
 /// GPT-2's `Conv1D`: weight `[in, out]`, `y = x·W + b`.

@@ -17,6 +17,7 @@ mod dropout;
 mod error;
 mod fused;
 mod layers;
+mod matmul;
 mod mlp;
 mod model;
 pub mod norm;
