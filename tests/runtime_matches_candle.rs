@@ -14,6 +14,7 @@ fn kernels() -> Vec<Kernel> {
     let mut k = vec![Kernel::portable()];
     k.extend(Kernel::avx2());
     k.extend(Kernel::avx512());
+    k.extend(Kernel::avx512_vnni());
     k.extend(Kernel::neon());
     k
 }

@@ -88,6 +88,8 @@ struct Sizes {
     wbuf_k: usize,
     /// f32 values of the weight decode buffer.
     wbuf: usize,
+    /// Rows of i8 weight codes and of their per-32 f32 values the int8 mode keeps.
+    q8_weight_rows: (usize, usize),
     int8: bool,
 }
 
@@ -111,7 +113,14 @@ impl Sizes {
             Some(p) => ((p + 1) * wbuf_k).max(NR * wbuf_k),
             None => NR * wbuf_k,
         };
+        let q8_weight_rows = if plan.kernel.int8_panels() {
+            let p = plan.kernel.panel_width().unwrap_or(NR);
+            (p + 1, 2 * p + 1)
+        } else {
+            (NR, NR)
+        };
         Sizes {
+            q8_weight_rows,
             tokens,
             rows,
             hidden: c.hidden,
@@ -131,15 +140,16 @@ impl Sizes {
         float + if self.int8 { self.q8_scales() } else { 0 }
     }
 
-    /// Extra f32 values of the int8 mode: one scale per 32 activations and weights.
+    /// Extra f32 values of the int8 mode: one scale per 32 activations, and per 32 weights of
+    /// the decoded rows (an int8 panel also keeps their scales and sums side by side).
     fn q8_scales(&self) -> usize {
-        (self.rows + NR) * self.wbuf_k.div_ceil(32)
+        (self.rows + self.q8_weight_rows.1) * self.wbuf_k.div_ceil(32)
     }
 
     /// i8 values of the int8 mode: quantized activations and weight rows.
     fn q8_codes(&self) -> usize {
         if self.int8 {
-            (self.rows + NR) * self.wbuf_k
+            (self.rows + self.q8_weight_rows.0) * self.wbuf_k
         } else {
             0
         }
@@ -187,9 +197,9 @@ impl<'s> Scratch<'s> {
         let q8 = sizes.int8.then(|| {
             let blocks = sizes.wbuf_k.div_ceil(32);
             let (da, rest) = rest.split_at_mut(sizes.rows * blocks);
-            let (dw, _) = rest.split_at_mut(NR * blocks);
+            let (dw, _) = rest.split_at_mut(sizes.q8_weight_rows.1 * blocks);
             let (qa, rest) = qscratch.split_at_mut(sizes.rows * sizes.wbuf_k);
-            let (qw, _) = rest.split_at_mut(NR * sizes.wbuf_k);
+            let (qw, _) = rest.split_at_mut(sizes.q8_weight_rows.0 * sizes.wbuf_k);
             Q8Buffers { qa, da, qw, dw }
         });
         Scratch {
@@ -290,9 +300,16 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
     };
     let (ldc, accumulate) = (dest.ldc, dest.accumulate);
     #[cfg(target_arch = "x86_64")]
-    if let (None, Some(width)) = (q8.as_ref(), kernel.panel_width()) {
-        linear_panels(exec, input, weights, dest, width);
-        return;
+    match (q8, kernel.panel_width()) {
+        (None, Some(width)) => {
+            linear_panels(exec, input, weights, dest, width);
+            return;
+        }
+        (Some(q), Some(_)) if kernel.int8_panels() => {
+            linear_q8_panels(kernel, q, input.m, weights, dest);
+            return;
+        }
+        (other, _) => q8 = other,
     }
     let mut n = n0;
     while n < n1 {
@@ -379,6 +396,71 @@ fn linear_panels(
             nr,
         };
         kernel.panel(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
+        n += nr;
+    }
+}
+
+/// [`linear`] in the int8 mode on a kernel with int8 panels: the activations are already
+/// quantized in `q`; `PANEL` weight rows at a time are decoded to i8 codes and laid out for
+/// `vpdpbusd`, with their per-32 scales and sums.
+#[cfg(target_arch = "x86_64")]
+fn linear_q8_panels(
+    kernel: Kernel,
+    q: &mut Q8Buffers<'_>,
+    m: usize,
+    weights: Weights<'_>,
+    dest: Dest<'_>,
+) {
+    use crate::kernels::avx512::{q8_panel_index, PanelQ8, PANEL};
+    let Weights {
+        w,
+        k0,
+        k_len,
+        outputs: (n0, n1),
+        bias,
+    } = weights;
+    let nb = k_len / 32;
+    let mut bd = bias.map(|b| b.decoder_with(kernel));
+    let (panel, row) = q.qw.split_at_mut(PANEL * k_len);
+    let row = &mut row[..k_len];
+    let (dw, rest) = q.dw.split_at_mut(PANEL * nb);
+    let (wsum128, rest) = rest.split_at_mut(PANEL * nb);
+    let row_scales = &mut rest[..nb];
+    let mut n = n0;
+    while n < n1 {
+        let nr = PANEL.min(n1 - n);
+        let mut bv = [0.0f32; PANEL];
+        if let Some(bd) = bd.as_mut() {
+            bd.decode(0, n, &mut bv[..nr]);
+        }
+        for j in 0..PANEL {
+            if j < nr {
+                w.decode_i8(kernel, n + j, k0, row, row_scales);
+            } else {
+                row.fill(0);
+                row_scales.fill(0.0);
+            }
+            for (k, v) in row.iter().enumerate() {
+                panel[q8_panel_index(k, j)] = *v;
+            }
+            for b in 0..nb {
+                let sum: i32 = row[32 * b..32 * b + 32].iter().map(|&v| v as i32).sum();
+                wsum128[b * PANEL + j] = (128 * sum) as f32;
+                dw[b * PANEL + j] = row_scales[b];
+            }
+        }
+        let product = PanelQ8 {
+            qa: &q.qa[..m * k_len],
+            da: &q.da[..m * nb],
+            m,
+            k_len,
+            panel,
+            dw,
+            wsum128,
+            bias: &bv,
+            nr,
+        };
+        kernel.panel_q8(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
         n += nr;
     }
 }

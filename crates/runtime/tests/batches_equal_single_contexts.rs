@@ -13,6 +13,7 @@ fn plans() -> Vec<Plan> {
     let mut kernels = vec![Kernel::portable()];
     kernels.extend(Kernel::avx2());
     kernels.extend(Kernel::avx512());
+    kernels.extend(Kernel::avx512_vnni());
     kernels.extend(Kernel::neon());
     kernels
         .into_iter()

@@ -22,6 +22,7 @@ fn kernels() -> Vec<Kernel> {
     let mut k = vec![Kernel::portable()];
     k.extend(Kernel::avx2());
     k.extend(Kernel::avx512());
+    k.extend(Kernel::avx512_vnni());
     k.extend(Kernel::neon());
     k
 }
@@ -376,7 +377,8 @@ fn int8_mode_leaves_float_weights_in_f32() {
         run_q8(&model, Kernel::portable(), &ctx),
         run(&model, Kernel::portable(), &ctx)
     );
-    let mut small = vec![0i8; model.qscratch_len() - 1];
+    let portable = Plan::new(Kernel::portable()).with_int8(true);
+    let mut small = vec![0i8; model.qscratch_len_for(&portable) - 1];
     let mut scratch = vec![0.0; model.scratch_len_q8()];
     let mut a = vec![0.0; 3];
     assert!(model

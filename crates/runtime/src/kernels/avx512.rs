@@ -9,8 +9,10 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    _mm512_add_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
-    _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
+    __m512i, _mm512_add_ps, _mm512_cvtepi32_ps, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
+    _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
+    _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps, _mm512_setzero_si512,
+    _mm512_storeu_ps, _mm512_sub_ps,
 };
 
 /// Output channels of a panel: two 16-lane vectors.
@@ -25,6 +27,157 @@ pub(crate) fn available() -> bool {
     #[cfg(not(feature = "std"))]
     {
         cfg!(target_feature = "avx512f") && super::x86::available()
+    }
+}
+
+/// Whether this CPU also runs AVX-512 VNNI (`vpdpbusd`: four u8 × i8 products summed into
+/// each i32 lane), for the int8 panels.
+pub(crate) fn vnni_available() -> bool {
+    #[cfg(feature = "std")]
+    {
+        available() && std::is_x86_feature_detected!("avx512vnni")
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        available() && cfg!(target_feature = "avx512vnni")
+    }
+}
+
+/// Codes of 4 consecutive inputs of one output channel, side by side for [`PANEL`] channels:
+/// the int8 panel's layout is `[k / 32][8][PANEL][4]` i8 values.
+pub(crate) const fn q8_panel_index(k: usize, j: usize) -> usize {
+    ((k / 4) * PANEL + j) * 4 + k % 4
+}
+
+/// One int8 panel product: for `i < m`, `j < nr`,
+/// `c[i·ldc + j] (+)= bias[j] + Σ_b da[i·nb + b] · dw[b·PANEL + j] · Σ_{t<32} qa[i][32b+t] · w[j][32b+t]`,
+/// `nb = k_len / 32`, the weights in `panel` ([`q8_panel_index`]) and
+/// `wsum128[b·PANEL + j] = 128 · Σ_t w[j][32b+t]` (the correction for feeding the activations
+/// to `vpdpbusd` as unsigned `qa + 128`).
+#[derive(Debug)]
+pub(crate) struct PanelQ8<'a> {
+    pub qa: &'a [i8],
+    pub da: &'a [f32],
+    pub m: usize,
+    pub k_len: usize,
+    pub panel: &'a [i8],
+    pub dw: &'a [f32],
+    pub wsum128: &'a [f32],
+    pub bias: &'a [f32; PANEL],
+    pub nr: usize,
+}
+
+/// Runs `p` into `c` (row stride `ldc`), adding to it when `accumulate`.
+pub(crate) fn panel_q8(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    let nb = p.k_len / 32;
+    assert!(p.k_len % 32 == 0 && p.nr <= PANEL);
+    assert!(p.qa.len() >= p.m * p.k_len && p.da.len() >= p.m * nb);
+    assert!(p.panel.len() >= p.k_len * PANEL);
+    assert!(p.dw.len() >= nb * PANEL && p.wsum128.len() >= nb * PANEL);
+    assert!(p.m == 0 || (p.m - 1) * ldc + p.nr <= c.len());
+    // SAFETY: AVX-512F and VNNI were detected before this kernel was handed out; the ranges
+    // every load and store touches were checked just above.
+    unsafe { panel_q8_vnni(p, c, ldc, accumulate) }
+}
+
+#[target_feature(enable = "avx512f,avx512vnni")]
+fn panel_q8_vnni(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    const MR: usize = 6;
+    let mut i = 0;
+    while i + MR <= p.m {
+        micro_q8::<MR>(p, i, c, ldc, accumulate);
+        i += MR;
+    }
+    match p.m - i {
+        5 => micro_q8::<5>(p, i, c, ldc, accumulate),
+        4 => micro_q8::<4>(p, i, c, ldc, accumulate),
+        3 => micro_q8::<3>(p, i, c, ldc, accumulate),
+        2 => micro_q8::<2>(p, i, c, ldc, accumulate),
+        1 => micro_q8::<1>(p, i, c, ldc, accumulate),
+        _ => {}
+    }
+}
+
+/// Rows `i .. i + R` of the int8 activations times the int8 panel into `c`.
+#[target_feature(enable = "avx512f,avx512vnni")]
+#[inline]
+fn micro_q8<const R: usize>(
+    p: &PanelQ8<'_>,
+    i: usize,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let nb = p.k_len / 32;
+    let mut acc = [[_mm512_setzero_ps(); 2]; R];
+    let (qa, w) = (p.qa.as_ptr(), p.panel.as_ptr());
+    for b in 0..nb {
+        let mut dots: [[__m512i; 2]; R] = [[_mm512_setzero_si512(); 2]; R];
+        for kk in 0..8 {
+            let at = (b * 8 + kk) * PANEL * 4;
+            // SAFETY: at + 128 <= k_len · PANEL <= panel.len() (checked by `panel_q8`).
+            let (w0, w1) = unsafe {
+                (
+                    _mm512_loadu_si512(w.add(at) as *const _),
+                    _mm512_loadu_si512(w.add(at + 64) as *const _),
+                )
+            };
+            for (r, dot) in dots.iter_mut().enumerate() {
+                let o = (i + r) * p.k_len + b * 32 + kk * 4;
+                // SAFETY: o + 4 <= m · k_len <= qa.len() (checked).
+                let four = unsafe { (qa.add(o) as *const [u8; 4]).read_unaligned() };
+                // The activations as unsigned bytes: code + 128.
+                let a = _mm512_set1_epi32((u32::from_le_bytes(four) ^ 0x8080_8080) as i32);
+                dot[0] = _mm512_dpbusd_epi32(dot[0], a, w0);
+                dot[1] = _mm512_dpbusd_epi32(dot[1], a, w1);
+            }
+        }
+        // SAFETY: b · PANEL + 32 <= nb · PANEL <= dw.len(), wsum128.len() (checked).
+        let (dw, ws) = unsafe {
+            (
+                [
+                    _mm512_loadu_ps(p.dw.as_ptr().add(b * PANEL)),
+                    _mm512_loadu_ps(p.dw.as_ptr().add(b * PANEL + 16)),
+                ],
+                [
+                    _mm512_loadu_ps(p.wsum128.as_ptr().add(b * PANEL)),
+                    _mm512_loadu_ps(p.wsum128.as_ptr().add(b * PANEL + 16)),
+                ],
+            )
+        };
+        for (r, (acc, dot)) in acc.iter_mut().zip(&dots).enumerate() {
+            let da = _mm512_set1_ps(p.da[(i + r) * nb + b]);
+            for h in 0..2 {
+                // Exact: |sums| < 2^24, so the i32 → f32 conversion and the subtraction are.
+                let exact = _mm512_sub_ps(_mm512_cvtepi32_ps(dot[h]), ws[h]);
+                acc[h] = _mm512_fmadd_ps(exact, _mm512_mul_ps(da, dw[h]), acc[h]);
+            }
+        }
+    }
+    store_rows(&acc, p.bias, p.nr, i, c, ldc, accumulate);
+}
+
+/// The scalar meaning of [`panel_q8`] (the same operations in the same order), for tests.
+#[cfg(test)]
+pub(crate) fn panel_q8_model(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    let nb = p.k_len / 32;
+    for i in 0..p.m {
+        for j in 0..p.nr {
+            let mut acc = 0.0f32;
+            for b in 0..nb {
+                let mut dot = 0i32;
+                for t in 0..32 {
+                    let k = b * 32 + t;
+                    let a = (p.qa[i * p.k_len + k] as u8 ^ 0x80) as i32;
+                    dot += a * p.panel[q8_panel_index(k, j)] as i32;
+                }
+                let exact = dot as f32 - p.wsum128[b * PANEL + j];
+                acc = libm::fmaf(exact, p.da[i * nb + b] * p.dw[b * PANEL + j], acc);
+            }
+            let v = acc + p.bias[j];
+            let o = &mut c[i * ldc + j];
+            *o = if accumulate { *o + v } else { v };
+        }
     }
 }
 
@@ -98,15 +251,31 @@ fn micro<const R: usize>(
             acc[1] = _mm512_fmadd_ps(x, w1, acc[1]);
         }
     }
+    store_rows(&acc, p.bias, p.nr, i, c, ldc, accumulate);
+}
+
+/// Adds the bias to rows `i ..` of sums (two 16-lane halves each) and stores their first `nr`
+/// lanes into `c` (row stride `ldc`), added to what is there when `accumulate`.
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn store_rows<const R: usize>(
+    acc: &[[core::arch::x86_64::__m512; 2]; R],
+    bias: &[f32; PANEL],
+    nr: usize,
+    i: usize,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
     let bias = [
         // SAFETY: `bias` holds PANEL = 32 values.
-        unsafe { _mm512_loadu_ps(p.bias.as_ptr()) },
-        unsafe { _mm512_loadu_ps(p.bias.as_ptr().add(16)) },
+        unsafe { _mm512_loadu_ps(bias.as_ptr()) },
+        unsafe { _mm512_loadu_ps(bias.as_ptr().add(16)) },
     ];
     for (r, acc) in acc.iter().enumerate() {
         let row = (i + r) * ldc;
         for half in 0..2 {
-            let lanes = p.nr.saturating_sub(16 * half).min(16);
+            let lanes = nr.saturating_sub(16 * half).min(16);
             if lanes == 0 {
                 continue;
             }
@@ -117,7 +286,8 @@ fn micro<const R: usize>(
             };
             let at = row + 16 * half;
             let mut v = _mm512_add_ps(acc[half], bias[half]);
-            // SAFETY: the lanes stored (masked to `lanes`) lie within row + nr <= c.len().
+            // SAFETY: the lanes stored (masked to `lanes`) lie within row + nr <= c.len()
+            // (every caller checks (m − 1) · ldc + nr <= c.len()).
             unsafe {
                 let dst = c.as_mut_ptr().add(at);
                 if accumulate {
@@ -178,6 +348,62 @@ pub(crate) fn panel_model(p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accum
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn int8_panels_are_their_scalar_model() {
+        if !vnni_available() {
+            std::eprintln!("skipped: this CPU has no AVX-512 VNNI");
+            return;
+        }
+        let mut s = 777u32;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            s
+        };
+        let (m, k_len) = (13, 96);
+        let nb = k_len / 32;
+        let qa: std::vec::Vec<i8> = (0..m * k_len).map(|_| (next() % 255) as i8).collect();
+        let da: std::vec::Vec<f32> = (0..m * nb).map(|_| (next() % 1000) as f32 * 1e-4).collect();
+        let panel: std::vec::Vec<i8> = (0..k_len * PANEL).map(|_| (next() % 255) as i8).collect();
+        let dw: std::vec::Vec<f32> = (0..nb * PANEL)
+            .map(|_| (next() % 1000) as f32 * 1e-3)
+            .collect();
+        let wsum128: std::vec::Vec<f32> = (0..nb * PANEL)
+            .map(|i| {
+                let (b, j) = (i / PANEL, i % PANEL);
+                128.0
+                    * (0..32)
+                        .map(|t| panel[q8_panel_index(b * 32 + t, j)] as i32)
+                        .sum::<i32>() as f32
+            })
+            .collect();
+        let bias: [f32; PANEL] = core::array::from_fn(|j| j as f32 * 0.01);
+        for nr in [1, 16, 17, 32] {
+            for rows in 1..=m {
+                for accumulate in [false, true] {
+                    let p = PanelQ8 {
+                        qa: &qa,
+                        da: &da,
+                        m: rows,
+                        k_len,
+                        panel: &panel,
+                        dw: &dw,
+                        wsum128: &wsum128,
+                        bias: &bias,
+                        nr,
+                    };
+                    let ldc = 33;
+                    let mut want = std::vec![0.25f32; rows * ldc];
+                    let mut got = want.clone();
+                    panel_q8_model(&p, &mut want, ldc, accumulate);
+                    super::panel_q8(&p, &mut got, ldc, accumulate);
+                    assert_eq!(got, want, "nr {nr} rows {rows}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn panels_are_fused_chains_in_order() {

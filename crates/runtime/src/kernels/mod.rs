@@ -27,6 +27,9 @@ enum Isa {
     /// AVX-512F panels for the f32 products; the AVX2 code for the rest.
     #[cfg(target_arch = "x86_64")]
     Avx512,
+    /// [`Isa::Avx512`] plus VNNI panels for the int8 products.
+    #[cfg(target_arch = "x86_64")]
+    Avx512Vnni,
     #[cfg(any(target_arch = "aarch64", test))]
     Neon,
 }
@@ -70,6 +73,18 @@ impl Kernel {
         None
     }
 
+    /// The AVX-512 kernel with VNNI, if this CPU has it: [`Kernel::avx512`] whose int8-mode
+    /// products run as `vpdpbusd` panels.
+    pub fn avx512_vnni() -> Option<Kernel> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if avx512::vnni_available() {
+                return Some(Kernel(Isa::Avx512Vnni));
+            }
+        }
+        None
+    }
+
     /// The NEON kernel, on aarch64 targets with NEON (all of them but the soft-float ones).
     pub fn neon() -> Option<Kernel> {
         #[cfg(target_arch = "aarch64")]
@@ -83,7 +98,8 @@ impl Kernel {
 
     /// The fastest kernel this CPU runs.
     pub fn best() -> Kernel {
-        Kernel::avx512()
+        Kernel::avx512_vnni()
+            .or_else(Kernel::avx512)
             .or_else(Kernel::avx2)
             .or_else(Kernel::neon)
             .unwrap_or(Kernel::portable())
@@ -97,6 +113,8 @@ impl Kernel {
             Isa::Avx2 => "avx2",
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 => "avx512",
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512Vnni => "avx512-vnni",
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => "neon",
         }
@@ -123,7 +141,7 @@ impl Kernel {
         match self.0 {
             Isa::Portable => portable::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => {
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => {
                 x86::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate)
             }
             #[cfg(any(target_arch = "aarch64", test))]
@@ -137,7 +155,7 @@ impl Kernel {
     pub(crate) fn nibbles(&self, bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => x86::nibbles(bytes, zero, s, out),
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::nibbles(bytes, zero, s, out),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibbles(bytes, zero, s, out),
         }
@@ -156,7 +174,9 @@ impl Kernel {
     ) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => x86::nibble_groups(bytes, scales, zeros, group, out),
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::nibble_groups(bytes, scales, zeros, group, out)
+            }
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibble_groups(bytes, scales, zeros, group, out),
         }
@@ -167,7 +187,7 @@ impl Kernel {
     pub(crate) fn halves(&self, bytes: &[u8], out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => x86::halves(bytes, out),
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::halves(bytes, out),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::halves(bytes, out),
         }
@@ -180,7 +200,7 @@ impl Kernel {
     pub(crate) fn quantize_q8(&self, x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => x86::quantize_q8(x, codes, scales),
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::quantize_q8(x, codes, scales),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::quantize_q8(x, codes, scales),
         }
@@ -191,7 +211,7 @@ impl Kernel {
     pub(crate) fn nibbles_i8(&self, bytes: &[u8], zero: i8, out: &mut [i8]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => x86::nibbles_i8(bytes, zero, out),
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::nibbles_i8(bytes, zero, out),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibbles_i8(bytes, zero, out),
         }
@@ -217,7 +237,7 @@ impl Kernel {
     ) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => {
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => {
                 x86::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate)
             }
             // Portable and NEON: the portable code (auto-vectorised).
@@ -234,7 +254,7 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => (rounds * 12 * 8, x86::peak_probe(rounds)),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => (rounds * 24 * 16, avx512::peak_probe(rounds)),
+            Isa::Avx512 | Isa::Avx512Vnni => (rounds * 24 * 16, avx512::peak_probe(rounds)),
             _ => {
                 let mut acc = [1.0f32; 12];
                 for _ in 0..rounds {
@@ -253,8 +273,33 @@ impl Kernel {
     pub(crate) fn panel_width(&self) -> Option<usize> {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => Some(avx512::PANEL),
+            Isa::Avx512 | Isa::Avx512Vnni => Some(avx512::PANEL),
             _ => None,
+        }
+    }
+
+    /// Whether the int8 mode's products run as int8 panels ([`Kernel::panel_q8`]).
+    #[inline]
+    pub(crate) fn int8_panels(&self) -> bool {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512Vnni => true,
+            _ => false,
+        }
+    }
+
+    /// An int8 panel product (only for kernels with [`Kernel::int8_panels`]).
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    pub(crate) fn panel_q8(
+        &self,
+        p: &avx512::PanelQ8<'_>,
+        c: &mut [f32],
+        ldc: usize,
+        accumulate: bool,
+    ) {
+        if let Isa::Avx512Vnni = self.0 {
+            avx512::panel_q8(p, c, ldc, accumulate);
         }
     }
 
@@ -268,9 +313,8 @@ impl Kernel {
         ldc: usize,
         accumulate: bool,
     ) {
-        match self.0 {
-            Isa::Avx512 => avx512::panel(p, c, ldc, accumulate),
-            _ => unreachable!("only panel kernels are asked for panels"),
+        if let Isa::Avx512 | Isa::Avx512Vnni = self.0 {
+            avx512::panel(p, c, ldc, accumulate);
         }
     }
 
@@ -280,7 +324,7 @@ impl Kernel {
         match self.0 {
             Isa::Portable => portable::dot(a, b),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => x86::dot(a, b),
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::dot(a, b),
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => neon::dot(a, b),
         }
@@ -307,6 +351,8 @@ mod tests {
         [Kernel::portable(), Kernel(Isa::Neon)]
             .into_iter()
             .chain(Kernel::avx2())
+            .chain(Kernel::avx512())
+            .chain(Kernel::avx512_vnni())
     }
 
     #[test]
