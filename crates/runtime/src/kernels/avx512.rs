@@ -9,10 +9,7 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m512i, _mm512_add_ps, _mm512_cvtepi32_ps, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
-    _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
-    _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps, _mm512_setzero_si512,
-    _mm512_storeu_ps, _mm512_sub_ps,
+    _mm512_add_ps, _mm512_fmadd_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
 };
 
 /// Output channels of a panel: two 16-lane vectors.
@@ -77,84 +74,7 @@ pub(crate) fn panel_q8(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: b
     assert!(p.m == 0 || (p.m - 1) * ldc + p.nr <= c.len());
     // SAFETY: AVX-512F and VNNI were detected before this kernel was handed out; the ranges
     // every load and store touches were checked just above.
-    unsafe { panel_q8_vnni(p, c, ldc, accumulate) }
-}
-
-#[target_feature(enable = "avx512f,avx512vnni")]
-fn panel_q8_vnni(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    const MR: usize = 6;
-    let mut i = 0;
-    while i + MR <= p.m {
-        micro_q8::<MR>(p, i, c, ldc, accumulate);
-        i += MR;
-    }
-    match p.m - i {
-        5 => micro_q8::<5>(p, i, c, ldc, accumulate),
-        4 => micro_q8::<4>(p, i, c, ldc, accumulate),
-        3 => micro_q8::<3>(p, i, c, ldc, accumulate),
-        2 => micro_q8::<2>(p, i, c, ldc, accumulate),
-        1 => micro_q8::<1>(p, i, c, ldc, accumulate),
-        _ => {}
-    }
-}
-
-/// Rows `i .. i + R` of the int8 activations times the int8 panel into `c`.
-#[target_feature(enable = "avx512f,avx512vnni")]
-#[inline]
-fn micro_q8<const R: usize>(
-    p: &PanelQ8<'_>,
-    i: usize,
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
-) {
-    let nb = p.k_len / 32;
-    let mut acc = [[_mm512_setzero_ps(); 2]; R];
-    let (qa, w) = (p.qa.as_ptr(), p.panel.as_ptr());
-    for b in 0..nb {
-        let mut dots: [[__m512i; 2]; R] = [[_mm512_setzero_si512(); 2]; R];
-        for kk in 0..8 {
-            let at = (b * 8 + kk) * PANEL * 4;
-            // SAFETY: at + 128 <= k_len · PANEL <= panel.len() (checked by `panel_q8`).
-            let (w0, w1) = unsafe {
-                (
-                    _mm512_loadu_si512(w.add(at) as *const _),
-                    _mm512_loadu_si512(w.add(at + 64) as *const _),
-                )
-            };
-            for (r, dot) in dots.iter_mut().enumerate() {
-                let o = (i + r) * p.k_len + b * 32 + kk * 4;
-                // SAFETY: o + 4 <= m · k_len <= qa.len() (checked).
-                let four = unsafe { (qa.add(o) as *const [u8; 4]).read_unaligned() };
-                // The activations as unsigned bytes: code + 128.
-                let a = _mm512_set1_epi32((u32::from_le_bytes(four) ^ 0x8080_8080) as i32);
-                dot[0] = _mm512_dpbusd_epi32(dot[0], a, w0);
-                dot[1] = _mm512_dpbusd_epi32(dot[1], a, w1);
-            }
-        }
-        // SAFETY: b · PANEL + 32 <= nb · PANEL <= dw.len(), wsum128.len() (checked).
-        let (dw, ws) = unsafe {
-            (
-                [
-                    _mm512_loadu_ps(p.dw.as_ptr().add(b * PANEL)),
-                    _mm512_loadu_ps(p.dw.as_ptr().add(b * PANEL + 16)),
-                ],
-                [
-                    _mm512_loadu_ps(p.wsum128.as_ptr().add(b * PANEL)),
-                    _mm512_loadu_ps(p.wsum128.as_ptr().add(b * PANEL + 16)),
-                ],
-            )
-        };
-        for (r, (acc, dot)) in acc.iter_mut().zip(&dots).enumerate() {
-            let da = _mm512_set1_ps(p.da[(i + r) * nb + b]);
-            for h in 0..2 {
-                // Exact: |sums| < 2^24, so the i32 → f32 conversion and the subtraction are.
-                let exact = _mm512_sub_ps(_mm512_cvtepi32_ps(dot[h]), ws[h]);
-                acc[h] = _mm512_fmadd_ps(exact, _mm512_mul_ps(da, dw[h]), acc[h]);
-            }
-        }
-    }
-    store_rows(&acc, p.bias, p.nr, i, c, ldc, accumulate);
+    unsafe { native::panel_q8_vnni(p, c, ldc, accumulate) }
 }
 
 /// The scalar meaning of [`panel_q8`] (the same operations in the same order), for tests.
@@ -202,11 +122,94 @@ pub(crate) fn panel(p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate:
     assert!(p.m == 0 || (p.m - 1) * ldc + p.nr <= c.len());
     // SAFETY: AVX-512F was detected before this kernel was handed out; the ranges every
     // load and store touches were checked just above.
-    unsafe { panel_avx512(p, c, ldc, accumulate) }
+    unsafe { native::panel_avx512(p, c, ldc, accumulate) }
 }
 
-#[target_feature(enable = "avx512f")]
-fn panel_avx512(p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+/// The kernels' bodies, compiled twice: against `core::arch::x86_64` with the target features
+/// (`$f32` for the f32 panels, `$q8` for the int8 ones), and in tests against
+/// `avx512_model.rs`, a scalar model of the same intrinsics, without them, so their logic is
+/// checked on CPUs that have no AVX-512 too.
+macro_rules! kernels {
+    (f32: $(#[$f32:meta])*; q8: $(#[$q8:meta])*;) => {
+$(#[$q8])*
+pub(crate) fn panel_q8_vnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    const MR: usize = 6;
+    let mut i = 0;
+    while i + MR <= p.m {
+        micro_q8::<MR>(p, i, c, ldc, accumulate);
+        i += MR;
+    }
+    match p.m - i {
+        5 => micro_q8::<5>(p, i, c, ldc, accumulate),
+        4 => micro_q8::<4>(p, i, c, ldc, accumulate),
+        3 => micro_q8::<3>(p, i, c, ldc, accumulate),
+        2 => micro_q8::<2>(p, i, c, ldc, accumulate),
+        1 => micro_q8::<1>(p, i, c, ldc, accumulate),
+        _ => {}
+    }
+}
+
+/// Rows `i .. i + R` of the int8 activations times the int8 panel into `c`.
+$(#[$q8])*
+#[inline]
+fn micro_q8<const R: usize>(
+    p: &super::PanelQ8<'_>,
+    i: usize,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let nb = p.k_len / 32;
+    let mut acc = [[_mm512_setzero_ps(); 2]; R];
+    let (qa, w) = (p.qa.as_ptr(), p.panel.as_ptr());
+    for b in 0..nb {
+        let mut dots: [[__m512i; 2]; R] = [[_mm512_setzero_si512(); 2]; R];
+        for kk in 0..8 {
+            let at = (b * 8 + kk) * super::PANEL * 4;
+            // SAFETY: at + 128 <= k_len · super::PANEL <= panel.len() (checked by `panel_q8`).
+            let (w0, w1) = unsafe {
+                (
+                    _mm512_loadu_si512(w.add(at) as *const _),
+                    _mm512_loadu_si512(w.add(at + 64) as *const _),
+                )
+            };
+            for (r, dot) in dots.iter_mut().enumerate() {
+                let o = (i + r) * p.k_len + b * 32 + kk * 4;
+                // SAFETY: o + 4 <= m · k_len <= qa.len() (checked).
+                let four = unsafe { (qa.add(o) as *const [u8; 4]).read_unaligned() };
+                // The activations as unsigned bytes: code + 128.
+                let a = _mm512_set1_epi32((u32::from_le_bytes(four) ^ 0x8080_8080) as i32);
+                dot[0] = _mm512_dpbusd_epi32(dot[0], a, w0);
+                dot[1] = _mm512_dpbusd_epi32(dot[1], a, w1);
+            }
+        }
+        // SAFETY: b · super::PANEL + 32 <= nb · super::PANEL <= dw.len(), wsum128.len() (checked).
+        let (dw, ws) = unsafe {
+            (
+                [
+                    _mm512_loadu_ps(p.dw.as_ptr().add(b * super::PANEL)),
+                    _mm512_loadu_ps(p.dw.as_ptr().add(b * super::PANEL + 16)),
+                ],
+                [
+                    _mm512_loadu_ps(p.wsum128.as_ptr().add(b * super::PANEL)),
+                    _mm512_loadu_ps(p.wsum128.as_ptr().add(b * super::PANEL + 16)),
+                ],
+            )
+        };
+        for (r, (acc, dot)) in acc.iter_mut().zip(&dots).enumerate() {
+            let da = _mm512_set1_ps(p.da[(i + r) * nb + b]);
+            for h in 0..2 {
+                // Exact: |sums| < 2^24, so the i32 → f32 conversion and the subtraction are.
+                let exact = _mm512_sub_ps(_mm512_cvtepi32_ps(dot[h]), ws[h]);
+                acc[h] = _mm512_fmadd_ps(exact, _mm512_mul_ps(da, dw[h]), acc[h]);
+            }
+        }
+    }
+    store_rows(&acc, p.bias, p.nr, i, c, ldc, accumulate);
+}
+
+$(#[$f32])*
+pub(crate) fn panel_avx512(p: &super::PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
     const MR: usize = 6;
     let mut i = 0;
     while i + MR <= p.m {
@@ -224,10 +227,10 @@ fn panel_avx512(p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: boo
 }
 
 /// Rows `i .. i + R` of `a` times the panel into `c`.
-#[target_feature(enable = "avx512f")]
+$(#[$f32])*
 #[inline]
 fn micro<const R: usize>(
-    p: &PanelProduct<'_>,
+    p: &super::PanelProduct<'_>,
     i: usize,
     c: &mut [f32],
     ldc: usize,
@@ -237,11 +240,11 @@ fn micro<const R: usize>(
     let a = p.a.as_ptr();
     let w = p.panel.as_ptr();
     for k in 0..p.k_len {
-        // SAFETY: k < k_len and the panel holds k_len · PANEL values (checked by `panel`).
+        // SAFETY: k < k_len and the panel holds k_len · super::PANEL values (checked by `panel`).
         let (w0, w1) = unsafe {
             (
-                _mm512_loadu_ps(w.add(k * PANEL)),
-                _mm512_loadu_ps(w.add(k * PANEL + 16)),
+                _mm512_loadu_ps(w.add(k * super::PANEL)),
+                _mm512_loadu_ps(w.add(k * super::PANEL + 16)),
             )
         };
         for (r, acc) in acc.iter_mut().enumerate() {
@@ -256,11 +259,11 @@ fn micro<const R: usize>(
 
 /// Adds the bias to rows `i ..` of sums (two 16-lane halves each) and stores their first `nr`
 /// lanes into `c` (row stride `ldc`), added to what is there when `accumulate`.
-#[target_feature(enable = "avx512f")]
+$(#[$f32])*
 #[inline]
 fn store_rows<const R: usize>(
-    acc: &[[core::arch::x86_64::__m512; 2]; R],
-    bias: &[f32; PANEL],
+    acc: &[[__m512; 2]; R],
+    bias: &[f32; super::PANEL],
     nr: usize,
     i: usize,
     c: &mut [f32],
@@ -268,7 +271,7 @@ fn store_rows<const R: usize>(
     accumulate: bool,
 ) {
     let bias = [
-        // SAFETY: `bias` holds PANEL = 32 values.
+        // SAFETY: `bias` holds super::PANEL = 32 values.
         unsafe { _mm512_loadu_ps(bias.as_ptr()) },
         unsafe { _mm512_loadu_ps(bias.as_ptr().add(16)) },
     ];
@@ -300,6 +303,39 @@ fn store_rows<const R: usize>(
                 }
             }
         }
+    }
+}
+
+    };
+}
+
+/// The kernels on the real intrinsics.
+mod native {
+    use core::arch::x86_64::{
+        __m512, __m512i, _mm512_add_ps, _mm512_cvtepi32_ps, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
+        _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
+        _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps, _mm512_setzero_si512,
+        _mm512_storeu_ps, _mm512_sub_ps,
+    };
+    kernels! {
+        f32: #[target_feature(enable = "avx512f")];
+        q8: #[target_feature(enable = "avx512f,avx512vnni")];
+    }
+}
+
+/// The kernels on the scalar model of the intrinsics (tests only).
+#[cfg(test)]
+pub(crate) mod on_model {
+    #![allow(unused_unsafe, clippy::missing_safety_doc)]
+    use super::super::avx512_model::{
+        __m512, __m512i, _mm512_add_ps, _mm512_cvtepi32_ps, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
+        _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
+        _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps, _mm512_setzero_si512,
+        _mm512_storeu_ps, _mm512_sub_ps,
+    };
+    kernels! {
+        f32: ;
+        q8: ;
     }
 }
 
@@ -347,14 +383,12 @@ pub(crate) fn panel_model(p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accum
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
+
     use super::*;
 
     #[test]
     fn int8_panels_are_their_scalar_model() {
-        if !vnni_available() {
-            std::eprintln!("skipped: this CPU has no AVX-512 VNNI");
-            return;
-        }
         let mut s = 777u32;
         let mut next = || {
             s ^= s << 13;
@@ -397,9 +431,14 @@ mod tests {
                     let ldc = 33;
                     let mut want = std::vec![0.25f32; rows * ldc];
                     let mut got = want.clone();
+                    let mut native = want.clone();
                     panel_q8_model(&p, &mut want, ldc, accumulate);
-                    super::panel_q8(&p, &mut got, ldc, accumulate);
-                    assert_eq!(got, want, "nr {nr} rows {rows}");
+                    on_model::panel_q8_vnni(&p, &mut got, ldc, accumulate);
+                    assert_eq!(got, want, "on the model: nr {nr} rows {rows}");
+                    if vnni_available() {
+                        super::panel_q8(&p, &mut native, ldc, accumulate);
+                        assert_eq!(native, want, "native: nr {nr} rows {rows}");
+                    }
                 }
             }
         }
@@ -407,10 +446,6 @@ mod tests {
 
     #[test]
     fn panels_are_fused_chains_in_order() {
-        let Some(_) = super::super::Kernel::avx512() else {
-            std::eprintln!("skipped: this CPU has no AVX-512F");
-            return;
-        };
         let mut s = 12345u32;
         let mut next = || {
             s ^= s << 13;
@@ -436,10 +471,14 @@ mod tests {
                     };
                     let ldc = 40;
                     let mut want = std::vec![0.5f32; rows * ldc];
-                    let mut got = want.clone();
+                    let (mut got, mut native) = (want.clone(), want.clone());
                     panel_model(&p, &mut want, ldc, accumulate);
-                    super::panel(&p, &mut got, ldc, accumulate);
-                    assert_eq!(got, want, "nr {nr} rows {rows}");
+                    on_model::panel_avx512(&p, &mut got, ldc, accumulate);
+                    assert_eq!(got, want, "on the model: nr {nr} rows {rows}");
+                    if available() {
+                        super::panel(&p, &mut native, ldc, accumulate);
+                        assert_eq!(native, want, "native: nr {nr} rows {rows}");
+                    }
                 }
             }
         }

@@ -8,6 +8,8 @@
 
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx512;
+#[cfg(all(test, target_arch = "x86_64"))]
+mod avx512_model;
 #[cfg(any(target_arch = "aarch64", test))]
 mod neon;
 #[cfg(all(test, not(target_arch = "aarch64")))]

@@ -1,0 +1,136 @@
+//! A scalar model of the AVX-512F and AVX-512 VNNI intrinsics `avx512.rs` uses, with the
+//! instructions' semantics (fused multiply-add rounded once, masked loads that do not touch
+//! masked-off lanes, `vpdpbusd`'s unsigned × signed bytes summed into wrapping i32 lanes), so
+//! that the AVX-512 kernels are compiled and tested on CPUs without AVX-512.
+#![allow(non_camel_case_types, unsafe_code)]
+
+/// Sixteen f32 lanes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct __m512([f32; 16]);
+
+/// Sixty-four bytes, read as sixteen i32 lanes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct __m512i([i32; 16]);
+
+fn map2(a: __m512, b: __m512, f: impl Fn(f32, f32) -> f32) -> __m512 {
+    __m512(core::array::from_fn(|i| f(a.0[i], b.0[i])))
+}
+
+/// `VXORPS` of a register with itself.
+pub(crate) fn _mm512_setzero_ps() -> __m512 {
+    __m512([0.0; 16])
+}
+
+/// `VPXORD` of a register with itself.
+pub(crate) fn _mm512_setzero_si512() -> __m512i {
+    __m512i([0; 16])
+}
+
+/// `VBROADCASTSS`.
+pub(crate) fn _mm512_set1_ps(v: f32) -> __m512 {
+    __m512([v; 16])
+}
+
+/// `VPBROADCASTD`.
+pub(crate) fn _mm512_set1_epi32(v: i32) -> __m512i {
+    __m512i([v; 16])
+}
+
+/// `VADDPS`.
+pub(crate) fn _mm512_add_ps(a: __m512, b: __m512) -> __m512 {
+    map2(a, b, |x, y| x + y)
+}
+
+/// `VSUBPS`.
+pub(crate) fn _mm512_sub_ps(a: __m512, b: __m512) -> __m512 {
+    map2(a, b, |x, y| x - y)
+}
+
+/// `VMULPS`.
+pub(crate) fn _mm512_mul_ps(a: __m512, b: __m512) -> __m512 {
+    map2(a, b, |x, y| x * y)
+}
+
+/// `VFMADD231PS`: `a · b + c` per lane, rounded once.
+pub(crate) fn _mm512_fmadd_ps(a: __m512, b: __m512, c: __m512) -> __m512 {
+    __m512(core::array::from_fn(|i| libm::fmaf(a.0[i], b.0[i], c.0[i])))
+}
+
+/// `VCVTDQ2PS`, round to nearest even (exact below 2²⁴).
+pub(crate) fn _mm512_cvtepi32_ps(a: __m512i) -> __m512 {
+    __m512(a.0.map(|v| v as f32))
+}
+
+/// `VPDPBUSD`: each i32 lane of `src` plus the four products of `a`'s unsigned bytes and
+/// `b`'s signed bytes in that lane, wrapping.
+pub(crate) fn _mm512_dpbusd_epi32(src: __m512i, a: __m512i, b: __m512i) -> __m512i {
+    __m512i(core::array::from_fn(|i| {
+        let (x, y) = (a.0[i].to_le_bytes(), b.0[i].to_le_bytes());
+        (0..4).fold(src.0[i], |acc, t| {
+            acc.wrapping_add(x[t] as i32 * y[t] as i8 as i32)
+        })
+    }))
+}
+
+/// `VMOVUPS` load, any alignment.
+///
+/// # Safety
+/// `p` points to sixteen readable f32.
+pub(crate) unsafe fn _mm512_loadu_ps(p: *const f32) -> __m512 {
+    // SAFETY: the caller guarantees sixteen readable f32 at `p`.
+    __m512(unsafe { core::ptr::read_unaligned(p as *const [f32; 16]) })
+}
+
+/// `VMOVDQU32` load, any alignment.
+///
+/// # Safety
+/// `p` points to sixty-four readable bytes.
+pub(crate) unsafe fn _mm512_loadu_si512(p: *const __m512i) -> __m512i {
+    // SAFETY: the caller guarantees sixty-four readable bytes at `p`.
+    let bytes = unsafe { core::ptr::read_unaligned(p as *const [u8; 64]) };
+    __m512i(core::array::from_fn(|i| {
+        i32::from_le_bytes([
+            bytes[4 * i],
+            bytes[4 * i + 1],
+            bytes[4 * i + 2],
+            bytes[4 * i + 3],
+        ])
+    }))
+}
+
+/// `VMOVUPS` masked load: lanes whose mask bit is 0 are zero and their memory is not read.
+///
+/// # Safety
+/// Every lane whose mask bit is 1 is readable at `p` plus its index.
+pub(crate) unsafe fn _mm512_maskz_loadu_ps(mask: u16, p: *const f32) -> __m512 {
+    __m512(core::array::from_fn(|i| {
+        if mask >> i & 1 == 1 {
+            // SAFETY: the caller guarantees the lanes the mask selects are readable.
+            unsafe { core::ptr::read_unaligned(p.add(i)) }
+        } else {
+            0.0
+        }
+    }))
+}
+
+/// `VMOVUPS` store, any alignment.
+///
+/// # Safety
+/// `p` points to sixteen writable f32.
+pub(crate) unsafe fn _mm512_storeu_ps(p: *mut f32, v: __m512) {
+    // SAFETY: the caller guarantees sixteen writable f32 at `p`.
+    unsafe { core::ptr::write_unaligned(p as *mut [f32; 16], v.0) }
+}
+
+/// `VMOVUPS` masked store: only the lanes whose mask bit is 1 are written.
+///
+/// # Safety
+/// Every lane whose mask bit is 1 is writable at `p` plus its index.
+pub(crate) unsafe fn _mm512_mask_storeu_ps(p: *mut f32, mask: u16, v: __m512) {
+    for (i, x) in v.0.iter().enumerate() {
+        if mask >> i & 1 == 1 {
+            // SAFETY: the caller guarantees the lanes the mask selects are writable.
+            unsafe { core::ptr::write_unaligned(p.add(i), *x) }
+        }
+    }
+}
