@@ -67,7 +67,7 @@ pub(crate) struct PanelQ8<'a> {
 /// Runs `p` into `c` (row stride `ldc`), adding to it when `accumulate`.
 pub(crate) fn panel_q8(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
     let nb = p.k_len / 32;
-    assert!(p.k_len % 32 == 0 && p.nr <= PANEL);
+    assert!(p.k_len.is_multiple_of(32) && p.nr <= PANEL);
     assert!(p.qa.len() >= p.m * p.k_len && p.da.len() >= p.m * nb);
     assert!(p.panel.len() >= p.k_len * PANEL);
     assert!(p.dw.len() >= nb * PANEL && p.wsum128.len() >= nb * PANEL);
