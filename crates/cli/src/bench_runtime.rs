@@ -161,6 +161,21 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             )
             .map_err(anyhow::Error::from)
     })? / BENCH_BATCH as f64;
+    let q8_plan = plan.with_int8(true);
+    let mut q8_batch_scratch = vec![0.0; model.scratch_len_for(&q8_plan)];
+    let mut q8_batch_codes = vec![0i8; model.qscratch_len_for(&q8_plan)];
+    let batched_q8_us = time_per_call(args.iterations.div_ceil(BENCH_BATCH as u64).max(5), || {
+        model
+            .infer_batch(
+                &q8_plan,
+                &contexts,
+                &mut q8_batch_scratch,
+                &mut q8_batch_codes,
+                &mut batch_out,
+            )
+            .map_err(anyhow::Error::from)
+    })? / BENCH_BATCH as f64;
+    model.infer_batch(&plan, &contexts, &mut batch_scratch, &mut [], &mut batch_out)?;
     if batch_out[..c.act_dim] != runtime_action[..] {
         bail!("a batched action differs from the single one: a bug, please report it");
     }
@@ -219,6 +234,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         "batch": BENCH_BATCH,
         "batched_us_per_action": batched_us,
         "batched_fraction_of_peak": peak_bound_us / batched_us,
+        "batched_q8_us_per_action": batched_q8_us,
         "portable_us_per_action": portable_us,
         "avx2_us_per_action": avx2_us,
         "q8_us_per_action": q8_us,
@@ -251,7 +267,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             fast.name()
         );
         println!(
-            "batches of {BENCH_BATCH} contexts ({}): {batched_us:.0} µs per action",
+            "batches of {BENCH_BATCH} contexts ({}): {batched_us:.0} µs per action, {batched_q8_us:.0} with int8 activations",
             fast.name()
         );
         println!(

@@ -49,6 +49,10 @@ pub struct EvalArgs {
     /// forward pass per step (0: the fastest, 16). Results do not depend on it.
     #[arg(long, default_value_t = 0)]
     pub batch: usize,
+    /// Run a `.tdt` blob in the int8-activation mode (ggml Q8_0 style: activations quantized
+    /// to int8 in blocks of 32 before the products with quantized weights; approximate).
+    #[arg(long)]
+    pub int8: bool,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -67,6 +71,8 @@ pub struct PolicyRun {
     pub velocity: f32,
     /// The return a decision transformer is conditioned on (default: the model's).
     pub target_return: Option<f32>,
+    /// A blob runs in the int8-activation mode.
+    pub int8: bool,
 }
 
 /// Runs `what` on `config.episodes` randomised episodes (results in index order).
@@ -123,7 +129,11 @@ pub fn evaluate_policy(
             let c = blob.config();
             check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
             let target = target(&blob_normalization(&blob))?;
-            let plan = |batch| dt_runtime::Plan::new(dt_runtime::Kernel::best()).with_batch(batch);
+            let plan = |batch| {
+                dt_runtime::Plan::new(dt_runtime::Kernel::best())
+                    .with_batch(batch)
+                    .with_int8(what.int8)
+            };
             // The model was checked above: making a batch cannot fail.
             let make = |batch| RuntimeBatch::new(blob, plan(batch), target).expect("checked model");
             evaluate_batched(model, env_config, config, make, on_done)
@@ -186,6 +196,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         gait: args.gait.clone(),
         velocity: args.velocity,
         target_return: args.target_return,
+        int8: args.int8,
     };
     let bar = progress(args.episodes, "episodes");
     let results = evaluate_policy(&model, &env_config, config, &what, &|_| bar.inc(1));

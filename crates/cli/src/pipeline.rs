@@ -554,6 +554,7 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
                     gait: gaits[0].name().to_string(),
                     velocity: 0.2,
                     target_return: None,
+                    int8: false,
                 };
                 let bar = progress(config.episodes as u64, &format!("episodes ({name})"));
                 let results = evaluate_policy(&model, &env_config, config, &what, &|_| bar.inc(1));
