@@ -175,7 +175,13 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             )
             .map_err(anyhow::Error::from)
     })? / BENCH_BATCH as f64;
-    model.infer_batch(&plan, &contexts, &mut batch_scratch, &mut [], &mut batch_out)?;
+    model.infer_batch(
+        &plan,
+        &contexts,
+        &mut batch_scratch,
+        &mut [],
+        &mut batch_out,
+    )?;
     if batch_out[..c.act_dim] != runtime_action[..] {
         bail!("a batched action differs from the single one: a bug, please report it");
     }

@@ -19,7 +19,7 @@ use crate::tensor::Tensor;
 use crate::Error;
 
 /// Queries computed at a time in the attention of a non-final block when serving one
-/// context (it keeps the scratch of a single context small; a batch computes them all).
+/// context with a row kernel (it keeps a microcontroller's scratch small).
 const QUERY_CHUNK: usize = 8;
 
 /// The context the model sees: the last `n ≤ K` timesteps, oldest first, raw (the model
@@ -101,7 +101,14 @@ impl Sizes {
         let rows = b * tokens;
         let att = model.max_attention();
         let mlp_chunk = model.max_mlp().min(2 * att);
-        let q_rows = if b == 1 { QUERY_CHUNK } else { rows };
+        // One context on a microcontroller's kernel computes its queries a few rows at a time
+        // (small scratch, the query weights decoded once per chunk); a batch, or any host
+        // kernel with panels (whose scratch is larger anyway), computes them all at once.
+        let q_rows = if b == 1 && plan.kernel.panel_width().is_none() {
+            QUERY_CHUNK
+        } else {
+            rows
+        };
         let wbuf_k = c
             .hidden
             .max(att)

@@ -507,23 +507,35 @@ impl RowDecoder<'_> {
             }
             j += 1;
         }
-        let mut values = [0.0f32; 64];
+        // SPAN positions at a time: their non-zeros decoded in one run, then placed word by
+        // word from the mask.
+        const SPAN: usize = 256;
+        let mut values = [0.0f32; SPAN];
         while j < out.len() {
-            let n = (out.len() - j).min(64);
+            let n = (out.len() - j).min(SPAN);
             let first = (start + j) / 8;
-            let mut bytes = [0u8; 8];
-            bytes[..n.div_ceil(8)].copy_from_slice(&t.mask[first..first + n.div_ceil(8)]);
-            let mut word = u64::from_le_bytes(bytes);
-            if n < 64 {
-                word &= (1u64 << n) - 1;
+            let mask = &t.mask[first..first + n.div_ceil(8)];
+            let mut words = [0u64; SPAN / 64];
+            for (w, bytes) in words.iter_mut().zip(mask.chunks(8)) {
+                let mut b = [0u8; 8];
+                b[..bytes.len()].copy_from_slice(bytes);
+                *w = u64::from_le_bytes(b);
             }
-            let count = word.count_ones() as usize;
+            let (full, rest) = (n / 64, n % 64);
+            if rest > 0 {
+                words[full] &= (1u64 << rest) - 1;
+            }
+            let count: usize = words.iter().map(|w| w.count_ones() as usize).sum();
             t.decode_values(self.kernel, nz, &mut values[..count]);
             let chunk = &mut out[j..j + n];
             chunk.fill(0.0);
-            for v in &values[..count] {
-                chunk[word.trailing_zeros() as usize] = *v;
-                word &= word - 1;
+            let mut k = 0;
+            for (w, mut word) in words.into_iter().enumerate() {
+                while word != 0 {
+                    chunk[64 * w + word.trailing_zeros() as usize] = values[k];
+                    k += 1;
+                    word &= word - 1;
+                }
             }
             nz += count;
             j += n;
