@@ -115,9 +115,9 @@ impl Sizes {
             .max(mlp_chunk)
             .max(c.state_dim)
             .max(c.act_dim);
-        // A panel kernel needs the panel and one decoded row; the row kernel NR rows.
+        // A panel kernel needs the panel and 8 decoded rows; the row kernel NR rows.
         let wbuf = match plan.kernel.panel_width() {
-            Some(p) => ((p + 1) * wbuf_k).max(NR * wbuf_k),
+            Some(p) => ((p + 8) * wbuf_k).max(NR * wbuf_k),
             None => NR * wbuf_k,
         };
         let q8_weight_rows = if plan.kernel.int8_panels() {
@@ -373,8 +373,11 @@ fn linear_panels(
     } = weights;
     let mut wd = w.decoder_with(kernel);
     let mut bd = bias.map(|b| b.decoder_with(kernel));
-    let (panel, row) = exec.wbuf.split_at_mut(PANEL * k_len);
-    let row = &mut row[..k_len];
+    // Rows are decoded GROUP at a time into `rows`, then written into the panel k by k: GROUP
+    // consecutive values per store instead of one.
+    const GROUP: usize = 8;
+    let (panel, rows) = exec.wbuf.split_at_mut(PANEL * k_len);
+    let rows = &mut rows[..GROUP * k_len];
     let mut n = n0;
     while n < n1 {
         let nr = PANEL.min(n1 - n);
@@ -382,11 +385,27 @@ fn linear_panels(
         if let Some(bd) = bd.as_mut() {
             bd.decode(0, n, &mut bv[..nr]);
         }
-        for j in 0..nr {
-            wd.decode(n + j, k0, row);
-            for (k, v) in row.iter().enumerate() {
-                panel[k * PANEL + j] = *v;
+        let mut j0 = 0;
+        while j0 < nr {
+            let g = GROUP.min(nr - j0);
+            for (j, row) in rows.chunks_exact_mut(k_len).take(g).enumerate() {
+                wd.decode(n + j0 + j, k0, row);
             }
+            if g == GROUP {
+                let rs: [&[f32]; GROUP] = core::array::from_fn(|j| &rows[j * k_len..][..k_len]);
+                for (k, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
+                    let d: &mut [f32; GROUP] =
+                        (&mut dst[j0..j0 + GROUP]).try_into().expect("GROUP values");
+                    *d = core::array::from_fn(|j| rs[j][k]);
+                }
+            } else {
+                for (k, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
+                    for (j, d) in dst[j0..j0 + g].iter_mut().enumerate() {
+                        *d = rows[j * k_len + k];
+                    }
+                }
+            }
+            j0 += g;
         }
         if nr < PANEL {
             for k in 0..k_len {
