@@ -2,7 +2,7 @@
 //!
 //! `#![no_std]`, no allocation on the inference path, no dependency but `libm` (so a host and
 //! a microcontroller compute the same transcendental functions), no `unsafe` outside the
-//! SIMD kernels (AVX2, NEON). A `.tdt` blob is parsed in place from `&[u8]` (an `include_bytes!`
+//! SIMD kernels (AVX-512 and VNNI, AVX2, NEON). A `.tdt` blob is parsed in place from `&[u8]` (an `include_bytes!`
 //! static works: nothing assumes alignment), and inference writes into caller-provided
 //! scratch:
 //!
@@ -22,11 +22,14 @@
 //! - 32-bit or 64-bit, with `f32` arithmetic (a hardware FPU such as the ESP32's or a
 //!   Cortex-M4F's makes it fast; soft-float works, slowly).
 //! - RAM for the scratch: [`Model::scratch_bytes`] (126 KiB for the paper's model: K 20,
-//!   hidden 128, 3 blocks, MLP 512) plus the window, [`Policy::memory_len`] f32s in all;
-//!   the blob itself can stay in flash.
-//! - Features: `alloc` adds the writer (module `writer`) and `OwnedPolicy`; `std` adds run-time
-//!   detection of AVX2 (without it, the AVX2 kernel is used when compiled with
-//!   `-C target-feature=+avx2,+fma`).
+//!   hidden 128, 3 blocks, MLP 512, with the portable kernel a microcontroller runs; host
+//!   SIMD kernels take more) plus the window, [`Policy::memory_len`] f32s in all; the blob
+//!   itself can stay in flash.
+//! - Features: `alloc` adds the writer (module `writer`), `OwnedPolicy` and `BatchPolicy`;
+//!   `std` adds run-time detection of AVX2, AVX-512F and AVX-512 VNNI (without it, a kernel is
+//!   used when compiled with its target features, e.g. `-C target-feature=+avx2,+fma,+f16c`).
+//! - Many episodes at once (a host evaluating): [`Model::infer_batch`] with a [`Plan`], or
+//!   `BatchPolicy` (feature `alloc`); each context's action is bit for bit what it gets alone.
 //!
 //! # The `.tdt` format, version 1
 //! Little-endian, byte-oriented, no padding or alignment anywhere.
