@@ -268,6 +268,27 @@ impl<'a> Tensor<'a> {
                         return;
                     }
                 }
+                if let Granularity::Group(g) = granularity {
+                    let g = g as usize;
+                    if g.is_multiple_of(8) && col0.is_multiple_of(g) {
+                        // Whole groups of any width (each starts on a byte): one kernel call.
+                        let first = first_group + col0 / g;
+                        let groups = out.len().div_ceil(g);
+                        let zeros = match scheme {
+                            Scheme::Symmetric => None,
+                            Scheme::Asymmetric => Some(&self.zeros[first..first + groups]),
+                        };
+                        let groups = crate::kernels::CodeGroups {
+                            bits,
+                            packed: &packed[col0 * bits as usize / 8..],
+                            scales: &self.scales[2 * first..2 * (first + groups)],
+                            zeros,
+                            group: g,
+                        };
+                        kernel.code_groups(&groups, out);
+                        return;
+                    }
+                }
                 let mut col = col0;
                 let mut done = 0;
                 while done < out.len() {
@@ -421,34 +442,9 @@ fn decode_codes(
     let body = (out.len() - head) / 8 * 8;
     let first_byte = (col + head) * bits as usize / 8;
     let dst = &mut out[head..head + body];
-    let src = &packed[first_byte..];
-    match bits {
-        1 => words::<1>(src, dst, value),
-        2 => words::<2>(src, dst, value),
-        3 => words::<3>(src, dst, value),
-        4 => words::<4>(src, dst, value),
-        5 => words::<5>(src, dst, value),
-        6 => words::<6>(src, dst, value),
-        7 => words::<7>(src, dst, value),
-        _ => words::<8>(src, dst, value),
-    }
+    kernel.codes(bits, &packed[first_byte..], (step, offset, s), dst);
     for (j, o) in out.iter_mut().enumerate().skip(head + body) {
         *o = value(unpack(packed, col + j, bits));
-    }
-}
-
-/// Codes of `B` bits, 8 at a time (one `B`-byte little-endian word), into `out` (a multiple
-/// of 8 long) through `value`.
-#[inline(always)]
-fn words<const B: usize>(packed: &[u8], out: &mut [f32], value: impl Fn(u8) -> f32) {
-    let mask = (1u64 << B) - 1;
-    for (chunk, bytes) in out.chunks_exact_mut(8).zip(packed.chunks_exact(B)) {
-        let mut word = [0u8; 8];
-        word[..B].copy_from_slice(bytes);
-        let word = u64::from_le_bytes(word);
-        for (j, o) in chunk.iter_mut().enumerate() {
-            *o = value(((word >> (j * B)) & mask) as u8);
-        }
     }
 }
 

@@ -18,6 +18,18 @@ mod portable;
 #[cfg(target_arch = "x86_64")]
 mod x86;
 
+/// A run of whole quantization groups of one row: codes of `bits` bits packed from the first
+/// group's first code, one f16 scale (little-endian bytes) and, asymmetric, one zero point per
+/// group of `group` codes (a multiple of 8, so every group starts on a byte).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CodeGroups<'a> {
+    pub bits: u8,
+    pub packed: &'a [u8],
+    pub scales: &'a [u8],
+    pub zeros: Option<&'a [u8]>,
+    pub group: usize,
+}
+
 /// Rows of `W` decoded and multiplied at a time.
 pub const NR: usize = 4;
 
@@ -181,6 +193,29 @@ impl Kernel {
             }
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibble_groups(bytes, scales, zeros, group, out),
+        }
+    }
+
+    /// Codes of `bits` bits packed LSB first, 8 at a time from whole bytes, as
+    /// `(code · step − offset) · scale` (`value`) into `out` (a multiple of 8 long); the
+    /// same values on every kernel.
+    #[inline]
+    pub(crate) fn codes(&self, bits: u8, packed: &[u8], value: (f32, f32, f32), out: &mut [f32]) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::codes(bits, packed, value, out),
+            _ => portable::codes(bits, packed, value, out),
+        }
+    }
+
+    /// Dequantizes the whole groups `groups` into `out` (the last group may be short):
+    /// exactly `quant::dequantize_with` for every code, on every kernel.
+    #[inline]
+    pub(crate) fn code_groups(&self, groups: &CodeGroups<'_>, out: &mut [f32]) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::code_groups(groups, out),
+            _ => portable::code_groups(groups, out),
         }
     }
 

@@ -160,3 +160,75 @@ pub(crate) fn block_q8(
         }
     }
 }
+
+/// Codes of `bits` bits (1–8), 8 at a time from one `bits`-byte little-endian word, as
+/// `(code · step − offset) · scale` into `out` (a multiple of 8 long).
+#[inline(always)]
+pub(crate) fn codes(
+    bits: u8,
+    packed: &[u8],
+    (step, offset, scale): (f32, f32, f32),
+    out: &mut [f32],
+) {
+    match bits {
+        1 => words::<1>(packed, out, step, offset, scale),
+        2 => words::<2>(packed, out, step, offset, scale),
+        3 => words::<3>(packed, out, step, offset, scale),
+        4 => words::<4>(packed, out, step, offset, scale),
+        5 => words::<5>(packed, out, step, offset, scale),
+        6 => words::<6>(packed, out, step, offset, scale),
+        7 => words::<7>(packed, out, step, offset, scale),
+        _ => words::<8>(packed, out, step, offset, scale),
+    }
+}
+
+#[inline(always)]
+fn words<const B: usize>(packed: &[u8], out: &mut [f32], step: f32, offset: f32, scale: f32) {
+    let mask = (1u64 << B) - 1;
+    for (chunk, bytes) in out.chunks_exact_mut(8).zip(packed.chunks_exact(B)) {
+        let mut word = [0u8; 8];
+        word[..B].copy_from_slice(bytes);
+        let word = u64::from_le_bytes(word);
+        for (j, o) in chunk.iter_mut().enumerate() {
+            let code = ((word >> (j * B)) & mask) as u8;
+            *o = (code as f32 * step - offset) * scale;
+        }
+    }
+}
+
+/// [`codes`] over consecutive groups, each with its f16 scale and (asymmetric) zero point:
+/// exactly `quant::dequantize_with` for every code.
+#[inline(always)]
+pub(crate) fn code_groups(groups: &super::CodeGroups<'_>, out: &mut [f32]) {
+    match groups.bits {
+        1 => walk_groups::<1>(groups, out),
+        2 => walk_groups::<2>(groups, out),
+        3 => walk_groups::<3>(groups, out),
+        4 => walk_groups::<4>(groups, out),
+        5 => walk_groups::<5>(groups, out),
+        6 => walk_groups::<6>(groups, out),
+        7 => walk_groups::<7>(groups, out),
+        _ => walk_groups::<8>(groups, out),
+    }
+}
+
+#[inline(always)]
+fn walk_groups<const B: usize>(groups: &super::CodeGroups<'_>, out: &mut [f32]) {
+    let g = groups.group;
+    for (i, chunk) in out.chunks_mut(g).enumerate() {
+        let h = u16::from_le_bytes([groups.scales[2 * i], groups.scales[2 * i + 1]]);
+        let scale = crate::f16::f16_to_f32(h);
+        let (step, offset) = match (groups.zeros, B) {
+            (None, 1) => (2.0, 1.0),
+            (None, _) => (1.0, (1u32 << (B - 1)) as f32),
+            (Some(z), _) => (1.0, z[i] as f32),
+        };
+        let bytes = &groups.packed[i * g * B / 8..];
+        let whole = chunk.len() / 8 * 8;
+        words::<B>(bytes, &mut chunk[..whole], step, offset, scale);
+        for (j, o) in chunk.iter_mut().enumerate().skip(whole) {
+            let code = crate::quant::unpack(bytes, j, B as u8);
+            *o = (code as f32 * step - offset) * scale;
+        }
+    }
+}

@@ -84,6 +84,29 @@ pub(crate) fn nibble_groups(
     unsafe { nibble_groups_avx2(bytes, scales, zeros, group, out) }
 }
 
+#[inline]
+pub(crate) fn codes(bits: u8, packed: &[u8], value: (f32, f32, f32), out: &mut [f32]) {
+    // SAFETY: as for `block`.
+    unsafe { codes_avx2(bits, packed, value, out) }
+}
+
+#[inline]
+pub(crate) fn code_groups(groups: &super::CodeGroups<'_>, out: &mut [f32]) {
+    // SAFETY: as for `block`.
+    unsafe { code_groups_avx2(groups, out) }
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn code_groups_avx2(groups: &super::CodeGroups<'_>, out: &mut [f32]) {
+    super::portable::code_groups(groups, out)
+}
+
+/// The portable code decoder compiled for AVX2 (variable shifts on whole vectors).
+#[target_feature(enable = "avx2,fma")]
+fn codes_avx2(bits: u8, packed: &[u8], value: (f32, f32, f32), out: &mut [f32]) {
+    super::portable::codes(bits, packed, value, out)
+}
+
 #[target_feature(enable = "avx2,fma,f16c")]
 fn nibble_groups_avx2(
     bytes: &[u8],
