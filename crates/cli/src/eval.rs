@@ -46,9 +46,9 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Episodes each worker advances together, a `.tdt` blob serving them all with one
-    /// forward pass per step (0: the fastest, 16). Results do not depend on it.
-    #[arg(long, default_value_t = 0)]
-    pub batch: usize,
+    /// forward pass per step (0: the fastest, 16; at most 4096). Results do not depend on it.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=4096))]
+    pub batch: u64,
     /// Run a `.tdt` blob in the int8-activation mode (ggml Q8_0 style: activations quantized
     /// to int8 in blocks of 32 before the products with quantized weights; approximate).
     #[arg(long)]
@@ -134,7 +134,9 @@ pub fn evaluate_policy(
                     .with_batch(batch)
                     .with_int8(what.int8)
             };
-            // The model was checked above: making a batch cannot fail.
+            RuntimeBatch::new(blob, plan(1), target)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            // Checked just above: a batch of the same model and target cannot fail to build.
             let make = |batch| RuntimeBatch::new(blob, plan(batch), target).expect("checked model");
             evaluate_batched(model, env_config, config, make, on_done)
         }
@@ -188,7 +190,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let (model, env_config) = args.robot.load()?;
     let config = EvalConfig {
         threads: threads_for(args.threads, args.episodes as usize),
-        batch: batch_or_default(args.batch),
+        batch: batch_or_default(args.batch as usize),
         ..EvalConfig::new(args.episodes as usize, args.seed)
     };
     let what = PolicyRun {
