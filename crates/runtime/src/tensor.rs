@@ -523,16 +523,8 @@ impl RowDecoder<'_> {
             }
             let count: usize = words.iter().map(|w| w.count_ones() as usize).sum();
             t.decode_values(self.kernel, nz, &mut values[..count]);
-            let chunk = &mut out[j..j + n];
-            chunk.fill(0.0);
-            let mut k = 0;
-            for (w, mut word) in words.into_iter().enumerate() {
-                while word != 0 {
-                    chunk[64 * w + word.trailing_zeros() as usize] = values[k];
-                    k += 1;
-                    word &= word - 1;
-                }
-            }
+            self.kernel
+                .expand(&values[..count], &words, &mut out[j..j + n]);
             nz += count;
             j += n;
         }

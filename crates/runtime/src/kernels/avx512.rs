@@ -306,6 +306,33 @@ fn store_rows<const R: usize>(
     }
 }
 
+
+/// `values` (consecutive) placed at the set bits of `words` (least significant first) in
+/// `out`, zeros elsewhere; `values` holds exactly as many as the bits set among `out`'s
+/// positions.
+$(#[$f32])*
+pub(crate) fn expand_avx512(values: &[f32], words: &[u64], out: &mut [f32]) {
+    let mut taken = 0usize;
+    let mut i = 0;
+    while i < out.len() {
+        let lanes = (out.len() - i).min(16);
+        let bits = ((words[i / 64] >> (i % 64)) & 0xffff) as u16;
+        let mask = if lanes == 16 { bits } else { bits & ((1u16 << lanes) - 1) };
+        // SAFETY: the expanding load reads `mask.count_ones()` values, all within `values`
+        // (its length is the number of set bits of the whole run); the store writes `lanes`
+        // values at out[i..i + lanes].
+        unsafe {
+            let v = _mm512_maskz_expandloadu_ps(mask, values.as_ptr().add(taken));
+            if lanes == 16 {
+                _mm512_storeu_ps(out.as_mut_ptr().add(i), v);
+            } else {
+                _mm512_mask_storeu_ps(out.as_mut_ptr().add(i), (1u16 << lanes) - 1, v);
+            }
+        }
+        taken += mask.count_ones() as usize;
+        i += lanes;
+    }
+}
     };
 }
 
@@ -313,9 +340,9 @@ fn store_rows<const R: usize>(
 mod native {
     use core::arch::x86_64::{
         __m512, __m512i, _mm512_add_ps, _mm512_cvtepi32_ps, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
-        _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
-        _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps, _mm512_setzero_si512,
-        _mm512_storeu_ps, _mm512_sub_ps,
+        _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_expandloadu_ps,
+        _mm512_maskz_loadu_ps, _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
+        _mm512_setzero_si512, _mm512_storeu_ps, _mm512_sub_ps,
     };
     kernels! {
         f32: #[target_feature(enable = "avx512f")];
@@ -329,14 +356,25 @@ pub(crate) mod on_model {
     #![allow(unused_unsafe, clippy::missing_safety_doc)]
     use super::super::avx512_model::{
         __m512, __m512i, _mm512_add_ps, _mm512_cvtepi32_ps, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
-        _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
-        _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps, _mm512_setzero_si512,
-        _mm512_storeu_ps, _mm512_sub_ps,
+        _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_expandloadu_ps,
+        _mm512_maskz_loadu_ps, _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
+        _mm512_setzero_si512, _mm512_storeu_ps, _mm512_sub_ps,
     };
     kernels! {
         f32: ;
         q8: ;
     }
+}
+
+/// Places `values` at the set bits of `words` in `out` (see `expand_avx512`): the runs of a
+/// sparse tensor, 16 positions per expanding load.
+pub(crate) fn expand(values: &[f32], words: &[u64], out: &mut [f32]) {
+    assert!(words.len() * 64 >= out.len());
+    let assert_fits = super::portable::set_bits(words, out.len());
+    assert!(values.len() >= assert_fits);
+    // SAFETY: AVX-512F was detected before this kernel was handed out; the expanding loads
+    // read at most `bits` values (checked above).
+    unsafe { native::expand_avx512(values, words, out) }
 }
 
 /// A throughput probe: `rounds` rounds of 24 independent 16-lane fused multiply-adds.
@@ -440,6 +478,29 @@ mod tests {
                         assert_eq!(native, want, "native: nr {nr} rows {rows}");
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn expanding_loads_place_values_as_the_portable_code() {
+        let words = [
+            0xdead_beef_0123_4567u64,
+            0x8000_0000_0000_0001,
+            0xffff_0000_ffff_0f0f,
+        ];
+        let values: std::vec::Vec<f32> = (0..200).map(|i| i as f32 + 0.5).collect();
+        for len in [1, 15, 16, 17, 63, 64, 100, 150, 192] {
+            let n = super::super::portable::set_bits(&words, len);
+            let mut want = std::vec![9.0f32; len];
+            super::super::portable::expand(&values[..n], &words, &mut want);
+            let mut got = std::vec![9.0f32; len];
+            on_model::expand_avx512(&values[..n], &words, &mut got);
+            assert_eq!(got, want, "on the model: {len}");
+            if available() {
+                let mut native = std::vec![9.0f32; len];
+                super::expand(&values[..n], &words, &mut native);
+                assert_eq!(native, want, "native: {len}");
             }
         }
     }

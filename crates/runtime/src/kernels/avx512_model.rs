@@ -134,3 +134,22 @@ pub(crate) unsafe fn _mm512_mask_storeu_ps(p: *mut f32, mask: u16, v: __m512) {
         }
     }
 }
+
+/// `VEXPANDPS` load: the lanes whose mask bit is 1 take consecutive values from `p`, in
+/// order; the others are zero. Only as many values as set bits are read.
+///
+/// # Safety
+/// `p` points to `mask.count_ones()` readable f32.
+pub(crate) unsafe fn _mm512_maskz_expandloadu_ps(mask: u16, p: *const f32) -> __m512 {
+    let mut taken = 0;
+    __m512(core::array::from_fn(|i| {
+        if mask >> i & 1 == 1 {
+            // SAFETY: the caller guarantees `mask.count_ones()` readable values at `p`.
+            let v = unsafe { core::ptr::read_unaligned(p.add(taken)) };
+            taken += 1;
+            v
+        } else {
+            0.0
+        }
+    }))
+}

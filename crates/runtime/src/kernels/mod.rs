@@ -219,6 +219,17 @@ impl Kernel {
         }
     }
 
+    /// Places `values` (consecutive) at the set bits of `words` (least significant first) in
+    /// `out`, zeros elsewhere: a sparse run's non-zeros put in place.
+    #[inline]
+    pub(crate) fn expand(&self, values: &[f32], words: &[u64], out: &mut [f32]) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 | Isa::Avx512Vnni => avx512::expand(values, words, out),
+            _ => portable::expand(values, words, out),
+        }
+    }
+
     /// Converts little-endian f16 values (`2 · out.len()` bytes) to f32, exactly.
     #[inline]
     pub(crate) fn halves(&self, bytes: &[u8], out: &mut [f32]) {

@@ -232,3 +232,33 @@ fn walk_groups<const B: usize>(groups: &super::CodeGroups<'_>, out: &mut [f32]) 
         }
     }
 }
+
+/// Set bits among the first `len` bits of `words` (least significant first).
+#[inline]
+pub(crate) fn set_bits(words: &[u64], len: usize) -> usize {
+    let (full, rest) = (len / 64, len % 64);
+    let mut n: usize = words[..full].iter().map(|w| w.count_ones() as usize).sum();
+    if rest > 0 {
+        n += (words[full] & ((1u64 << rest) - 1)).count_ones() as usize;
+    }
+    n
+}
+
+/// `values` (consecutive) placed at the set bits of `words` in `out`, zeros elsewhere.
+pub(crate) fn expand(values: &[f32], words: &[u64], out: &mut [f32]) {
+    out.fill(0.0);
+    let mut k = 0;
+    for (w, &word) in words.iter().enumerate().take(out.len().div_ceil(64)) {
+        let lanes = (out.len() - 64 * w).min(64);
+        let mut word = if lanes == 64 {
+            word
+        } else {
+            word & ((1u64 << lanes) - 1)
+        };
+        while word != 0 {
+            out[64 * w + word.trailing_zeros() as usize] = values[k];
+            k += 1;
+            word &= word - 1;
+        }
+    }
+}
