@@ -252,6 +252,25 @@ impl<'t> Weights<'t> {
     }
 }
 
+impl Weights<'_> {
+    /// Calls `f(n, nr, bias)` for each block of `W` consecutive outputs (`nr ≤ W` in the
+    /// last), in order, with the block's bias decoded (zeros past `nr`, and without a bias).
+    fn blocks<const W: usize>(&self, kernel: Kernel, mut f: impl FnMut(usize, usize, &[f32; W])) {
+        let (n0, n1) = self.outputs;
+        let mut bd = self.bias.map(|b| b.decoder_with(kernel));
+        let mut n = n0;
+        while n < n1 {
+            let nr = W.min(n1 - n);
+            let mut bias = [0.0f32; W];
+            if let Some(bd) = bd.as_mut() {
+                bd.decode(0, n, &mut bias[..nr]);
+            }
+            f(n, nr, &bias);
+            n += nr;
+        }
+    }
+}
+
 /// Where a product goes: `c[i·ldc + (n − n0)]`, added to what is there when `accumulate`.
 struct Dest<'c> {
     c: &'c mut [f32],
@@ -286,11 +305,9 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
         w,
         k0,
         k_len,
-        outputs: (n0, n1),
-        bias,
+        outputs: (n0, _),
+        ..
     } = weights;
-    let mut wd = w.decoder_with(kernel);
-    let mut bd = bias.map(|b| b.decoder_with(kernel));
     let mut q8 = match exec.q8.as_mut() {
         Some(q) if w.q8_eligible(k0, k_len) => {
             let nb = k_len / 32;
@@ -308,8 +325,8 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
     let (ldc, accumulate) = (dest.ldc, dest.accumulate);
     #[cfg(target_arch = "x86_64")]
     match (q8, kernel.panel_width()) {
-        (None, Some(width)) => {
-            linear_panels(exec, input, weights, dest, width);
+        (None, Some(_)) => {
+            linear_panels(exec, input, weights, dest);
             return;
         }
         (Some(q), Some(_)) if kernel.int8_panels() => {
@@ -318,13 +335,9 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
         }
         (other, _) => q8 = other,
     }
-    let mut n = n0;
-    while n < n1 {
-        let nr = NR.min(n1 - n);
-        let mut bv = [0.0f32; NR];
-        if let Some(bd) = bd.as_mut() {
-            bd.decode(0, n, &mut bv[..nr]);
-        }
+    let mut wd = w.decoder_with(kernel);
+    let wbuf = &mut *exec.wbuf;
+    weights.blocks::<NR>(kernel, |n, nr, bias| {
         let out = &mut dest.c[n - n0..];
         if let Some(q) = q8.as_mut() {
             let nb = k_len / 32;
@@ -339,52 +352,38 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
             }
             let (qa, da) = (&q.qa[..m * k_len], &q.da[..m * nb]);
             let (qw, dw) = (&q.qw[..nr * k_len], &q.dw[..nr * nb]);
-            kernel.block_q8(qa, da, m, k_len, qw, dw, nr, &bv, out, ldc, accumulate);
+            kernel.block_q8(qa, da, m, k_len, qw, dw, nr, bias, out, ldc, accumulate);
         } else {
             for j in 0..nr {
-                wd.decode(n + j, k0, &mut exec.wbuf[j * k_len..(j + 1) * k_len]);
+                wd.decode(n + j, k0, &mut wbuf[j * k_len..(j + 1) * k_len]);
             }
-            let wrows = &exec.wbuf[..nr * k_len];
-            kernel.block(a, lda, m, k_len, wrows, nr, &bv, out, ldc, accumulate);
+            let wrows = &wbuf[..nr * k_len];
+            kernel.block(a, lda, m, k_len, wrows, nr, bias, out, ldc, accumulate);
         }
-        n += nr;
-    }
+    });
 }
 
-/// [`linear`] on a panel kernel: `width` weight rows decoded at a time and laid out
-/// `[k][width]` (columns past the last row zero), multiplied with every input row.
+/// [`linear`] on a panel kernel: [`PANEL`](crate::kernels::avx512::PANEL) weight rows decoded
+/// at a time and laid out `[k][PANEL]` (columns past the last row zero), multiplied with every
+/// input row.
 #[cfg(target_arch = "x86_64")]
-fn linear_panels(
-    exec: &mut Exec<'_>,
-    input: Input<'_>,
-    weights: Weights<'_>,
-    dest: Dest<'_>,
-    width: usize,
-) {
+fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Dest<'_>) {
     use crate::kernels::avx512::{PanelProduct, PANEL};
-    debug_assert_eq!(width, PANEL);
     let kernel = exec.kernel;
     let Weights {
         w,
         k0,
         k_len,
-        outputs: (n0, n1),
-        bias,
+        outputs: (n0, _),
+        ..
     } = weights;
     let mut wd = w.decoder_with(kernel);
-    let mut bd = bias.map(|b| b.decoder_with(kernel));
     // Rows are decoded GROUP at a time into `rows`, then written into the panel k by k: GROUP
     // consecutive values per store instead of one.
     const GROUP: usize = 8;
     let (panel, rows) = exec.wbuf.split_at_mut(PANEL * k_len);
     let rows = &mut rows[..GROUP * k_len];
-    let mut n = n0;
-    while n < n1 {
-        let nr = PANEL.min(n1 - n);
-        let mut bv = [0.0f32; PANEL];
-        if let Some(bd) = bd.as_mut() {
-            bd.decode(0, n, &mut bv[..nr]);
-        }
+    weights.blocks::<PANEL>(kernel, |n, nr, bias| {
         let mut j0 = 0;
         while j0 < nr {
             let g = GROUP.min(nr - j0);
@@ -418,12 +417,11 @@ fn linear_panels(
             m: input.m,
             k_len,
             panel,
-            bias: &bv,
+            bias,
             nr,
         };
         kernel.panel(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
-        n += nr;
-    }
+    });
 }
 
 /// [`linear`] in the int8 mode on a kernel with int8 panels: the activations are already
@@ -442,23 +440,17 @@ fn linear_q8_panels(
         w,
         k0,
         k_len,
-        outputs: (n0, n1),
-        bias,
+        outputs: (n0, _),
+        ..
     } = weights;
     let nb = k_len / 32;
-    let mut bd = bias.map(|b| b.decoder_with(kernel));
+    let (qa, da) = (&q.qa[..m * k_len], &q.da[..m * nb]);
     let (panel, row) = q.qw.split_at_mut(PANEL * k_len);
     let row = &mut row[..k_len];
     let (dw, rest) = q.dw.split_at_mut(PANEL * nb);
     let (wsum128, rest) = rest.split_at_mut(PANEL * nb);
     let row_scales = &mut rest[..nb];
-    let mut n = n0;
-    while n < n1 {
-        let nr = PANEL.min(n1 - n);
-        let mut bv = [0.0f32; PANEL];
-        if let Some(bd) = bd.as_mut() {
-            bd.decode(0, n, &mut bv[..nr]);
-        }
+    weights.blocks::<PANEL>(kernel, |n, nr, bias| {
         for j in 0..PANEL {
             if j < nr {
                 w.decode_i8(kernel, n + j, k0, row, row_scales);
@@ -476,19 +468,18 @@ fn linear_q8_panels(
             }
         }
         let product = PanelQ8 {
-            qa: &q.qa[..m * k_len],
-            da: &q.da[..m * nb],
+            qa,
+            da,
             m,
             k_len,
             panel,
             dw,
             wsum128,
-            bias: &bv,
+            bias,
             nr,
         };
         kernel.panel_q8(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
-        n += nr;
-    }
+    });
 }
 
 /// Decodes a LayerNorm's weight and bias (`[1, n]` each) into `buf` (≥ 2n values).
