@@ -161,6 +161,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             )
             .map_err(anyhow::Error::from)
     })? / BENCH_BATCH as f64;
+    if batch_out[..c.act_dim] != runtime_action[..] {
+        bail!("a batched action differs from the single one: a bug, please report it");
+    }
     let q8_plan = plan.with_int8(true);
     let mut q8_batch_scratch = vec![0.0; model.scratch_len_for(&q8_plan)];
     let mut q8_batch_codes = vec![0i8; model.qscratch_len_for(&q8_plan)];
@@ -175,16 +178,6 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
             )
             .map_err(anyhow::Error::from)
     })? / BENCH_BATCH as f64;
-    model.infer_batch(
-        &plan,
-        &contexts,
-        &mut batch_scratch,
-        &mut [],
-        &mut batch_out,
-    )?;
-    if batch_out[..c.act_dim] != runtime_action[..] {
-        bail!("a batched action differs from the single one: a bug, please report it");
-    }
     let q8_diff = out
         .iter()
         .zip(&runtime_action)

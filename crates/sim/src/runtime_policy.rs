@@ -61,9 +61,6 @@ impl Policy for RuntimePolicy<'_> {
 pub struct RuntimeBatch<'m> {
     policy: RuntimeBatchPolicy<'m>,
     target_return: f32,
-    observations: Vec<[f32; STATE_DIM]>,
-    rewards: Vec<f32>,
-    flat: Vec<f32>,
 }
 
 impl<'m> RuntimeBatch<'m> {
@@ -74,9 +71,6 @@ impl<'m> RuntimeBatch<'m> {
         Ok(RuntimeBatch {
             policy,
             target_return,
-            observations: Vec::new(),
-            rewards: Vec::new(),
-            flat: Vec::new(),
         })
     }
 }
@@ -99,27 +93,12 @@ impl BatchPolicy for RuntimeBatch<'_> {
         histories: &[&History],
         actions: &mut [Action],
     ) -> Result<(), PolicyError> {
-        self.observations.clear();
-        self.rewards.clear();
-        for history in histories {
-            let (observation, reward) = newest(history);
-            let mut o = [0.0; STATE_DIM];
-            if observation.len() != STATE_DIM {
-                return Err(PolicyError("a history without an observation".into()));
-            }
-            o.copy_from_slice(observation);
-            self.observations.push(o);
-            self.rewards.push(reward);
-        }
-        let views: Vec<&[f32]> = self.observations.iter().map(|o| &o[..]).collect();
-        self.flat.clear();
-        self.flat.resize(slots.len() * ACTION_DIM, 0.0);
+        let (observations, rewards): (Vec<&[f32]>, Vec<f32>) =
+            histories.iter().map(|h| newest(h)).unzip();
+        // Bittle's actions are fixed-size arrays: the runtime writes them in place.
         self.policy
-            .act(slots, &views, &self.rewards, &mut self.flat)
+            .act(slots, &observations, &rewards, actions.as_flattened_mut())
             .map_err(runtime_error)?;
-        for (action, flat) in actions.iter_mut().zip(self.flat.chunks_exact(ACTION_DIM)) {
-            action.copy_from_slice(flat);
-        }
         Ok(())
     }
 }

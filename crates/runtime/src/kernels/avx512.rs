@@ -370,8 +370,7 @@ pub(crate) mod on_model {
 /// sparse tensor, 16 positions per expanding load.
 pub(crate) fn expand(values: &[f32], words: &[u64], out: &mut [f32]) {
     assert!(words.len() * 64 >= out.len());
-    let assert_fits = super::portable::set_bits(words, out.len());
-    assert!(values.len() >= assert_fits);
+    assert!(values.len() >= super::portable::set_bits(words, out.len()));
     // SAFETY: AVX-512F was detected before this kernel was handed out; the expanding loads
     // read at most `bits` values (checked above).
     unsafe { native::expand_avx512(values, words, out) }
