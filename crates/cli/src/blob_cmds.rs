@@ -7,7 +7,7 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use dt_compress::{ExportOptions, Order, PruneSpec, Targets, Variant};
 use dt_model::{Dataset, TrainConfig};
-use dt_runtime::{Encoding, Granularity, Model, Policy, Scheme, Values};
+use dt_runtime::{Granularity, Model, Policy, Scheme};
 use serde_json::{json, Value};
 
 use crate::model_policy::{parse_blob, read_blob, read_checkpoint};
@@ -181,7 +181,7 @@ fn finetune_steps(args: &CompressArgs) -> usize {
         (Some(n), _) => n,
         (None, None) => 0,
         (None, Some(_)) => {
-            let state = crate::train::sibling(&args.model, "state.safetensors");
+            let state = dt_model::sibling(&args.model, "state.safetensors");
             let trained = dt_model::train::saved_steps(&state).unwrap_or(1500);
             (trained / 5).max(1)
         }
@@ -252,7 +252,7 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
     let blob = made.blob;
     write_atomic(&args.out, &blob)?;
     let model = Model::parse(&blob).map_err(|e| anyhow::anyhow!("written blob: {e}"))?;
-    let stats = blob_stats(&model);
+    let stats = dt_compress::BlobStats::of(&model);
     let reduction = 1.0 - blob.len() as f64 / fp32_bytes as f64;
     let final_loss = made.log.last().map(|p| p.loss);
     if args.json {
@@ -306,67 +306,6 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Parameter counts of a blob.
-#[derive(Debug, Clone, Copy)]
-pub struct BlobStats {
-    /// Every element of every tensor.
-    pub params: usize,
-    /// Elements that are exactly zero.
-    pub zeros: usize,
-}
-
-impl BlobStats {
-    /// Fraction of parameters that are zero.
-    pub fn sparsity(&self) -> f64 {
-        self.zeros as f64 / self.params.max(1) as f64
-    }
-}
-
-/// Counts parameters and exact zeros (decoding every tensor).
-pub fn blob_stats(model: &Model<'_>) -> BlobStats {
-    let mut s = BlobStats {
-        params: 0,
-        zeros: 0,
-    };
-    for (_, t) in model.tensors() {
-        let mut v = vec![0.0; t.rows() * t.cols()];
-        if t.decode_into(&mut v).is_ok() {
-            s.params += v.len();
-            s.zeros += v.iter().filter(|x| **x == 0.0).count();
-        }
-    }
-    s
-}
-
-/// A short description of an encoding (`int4 sym g32`, `f16 sparse`, ...).
-pub fn describe(e: &Encoding) -> String {
-    let base = match e.values {
-        Values::F32 => "f32".to_string(),
-        Values::F16 => "f16".to_string(),
-        Values::Quant {
-            bits,
-            scheme,
-            granularity,
-        } => {
-            let s = match scheme {
-                Scheme::Symmetric => "sym",
-                Scheme::Asymmetric => "asym",
-            };
-            let g = match granularity {
-                Granularity::Tensor => "tensor".to_string(),
-                Granularity::Channel => "channel".to_string(),
-                Granularity::Group(n) => format!("g{n}"),
-            };
-            format!("int{bits} {s} {g}")
-        }
-    };
-    if e.sparse {
-        format!("{base} sparse")
-    } else {
-        base
-    }
-}
-
 /// The JSON description `tinydt inspect FILE.tdt --json` prints.
 pub fn inspect_json(path: &Path, model: &Model<'_>) -> Value {
     let c = model.config();
@@ -376,7 +315,7 @@ pub fn inspect_json(path: &Path, model: &Model<'_>) -> Value {
             json!({
                 "name": slot.to_string(),
                 "shape": [t.rows(), t.cols()],
-                "encoding": describe(&t.encoding()),
+                "encoding": t.encoding().to_string(),
                 "bits": t.encoding().bits(),
                 "sparse": t.encoding().sparse,
                 "stored": t.stored(),
@@ -390,7 +329,7 @@ pub fn inspect_json(path: &Path, model: &Model<'_>) -> Value {
             json!({"n_head": s.n_head, "mlp": s.mlp})
         })
         .collect();
-    let stats = blob_stats(model);
+    let stats = dt_compress::BlobStats::of(model);
     json!({
         "file": path.display().to_string(),
         "format_version": dt_runtime::format::VERSION,

@@ -1,7 +1,7 @@
 //! `tinydt gaits`: score the six candidate gaits and show which two are kept.
 
 use clap::Args;
-use dt_expert::select;
+use dt_expert::{select, SelectConfig};
 use serde_json::json;
 
 use crate::robot_args::RobotArgs;
@@ -40,15 +40,14 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
         );
     }
     let (model, env_config) = args.robot.load()?;
-    let scores = select(
-        &model,
-        &env_config,
-        args.velocity,
-        args.episodes as usize,
-        args.seed,
-        crate::eval::threads_for(args.threads, 6 * args.episodes as usize),
-        args.keep,
-    )?;
+    let cfg = SelectConfig {
+        velocity: args.velocity,
+        episodes: args.episodes as usize,
+        seed: args.seed,
+        threads: crate::eval::threads_for(args.threads, 6 * args.episodes as usize),
+        keep: args.keep,
+    };
+    let scores = select(&model, &env_config, &cfg)?;
     if args.json {
         let selected: Vec<_> = scores
             .iter()

@@ -11,9 +11,11 @@ mod model_policy;
 mod pipeline;
 mod plot;
 mod predict;
+mod records;
 mod render;
 mod report;
 mod robot_args;
+mod stamp;
 mod train;
 
 use clap::{Parser, Subcommand};

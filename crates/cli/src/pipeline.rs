@@ -7,21 +7,28 @@
 //! and its time) only when it finished, so a run stopped at any point resumes at the first
 //! stage whose stamp is missing or stale.
 
+use std::cell::OnceCell;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Args;
 use dt_compress::{ExportOptions, Order, PruneSpec, Variant};
-use dt_expert::{collect, select, Actor, CollectConfig, GaitKind};
-use dt_model::{Dataset, TrainConfig};
+use dt_expert::{collect, select, Actor, CollectConfig, GaitKind, Recording, SelectConfig};
+use dt_model::{Dataset, DtConfig, ModelKind, TrainConfig, TrainRun};
 use dt_runtime::Granularity;
-use dt_sim::{episode_seed, EvalConfig, EvalSummary, ACTION_DIM, STATE_DIM};
+use dt_sim::{episode_seed, EnvConfig, EvalConfig, EvalSummary, RobotModel, ACTION_DIM, STATE_DIM};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
+use serde_json::json;
 
 use crate::eval::{evaluate_policy, progress, PolicyRun};
-use crate::train::{load_trajectories, ModelKind, TrainArgs};
+use crate::records::{
+    read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, TrainRecord, VariantRecord,
+};
+use crate::stamp::{Digest, Stamp};
+use crate::train::load_trajectories;
 
 /// Run the whole study: demonstrations, training, compression, evaluation, report.
 #[derive(Debug, Args)]
@@ -197,27 +204,8 @@ pub fn resolve(args: &PipelineArgs) -> anyhow::Result<PipelineConfig> {
     Ok(cfg)
 }
 
-/// What a stage depends on, stored in its stamp.
-fn stage_inputs(cfg: &PipelineConfig, robot: &str, stage: &str) -> Value {
-    let gaits = json!({"seed": cfg.seed, "gait_episodes": cfg.gait_episodes, "robot": robot});
-    let collect = json!({"gaits": gaits, "demos": cfg.demos});
-    let train = json!({"collect": collect, "preset": cfg.preset, "train_steps": cfg.train_steps, "bc_top": cfg.bc_top});
-    let compress = json!({"train": train, "bits": cfg.bits, "group_size": cfg.group_size,
-        "prune_unstructured": cfg.prune_unstructured, "prune_structured": cfg.prune_structured,
-        "finetune_fraction": cfg.finetune_fraction});
-    let evaluate = json!({"compress": compress, "eval_episodes": cfg.eval_episodes, "mcap_episodes": cfg.mcap_episodes});
-    match stage {
-        "gaits" => gaits,
-        "collect" => collect,
-        "train" => train,
-        "compress" => compress,
-        "evaluate" => evaluate,
-        _ => json!({"evaluate": evaluate}),
-    }
-}
-
 /// One stage's timing for the report.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StageTime {
     /// Stage name.
     pub name: String,
@@ -227,74 +215,144 @@ pub struct StageTime {
     pub skipped: bool,
 }
 
-struct Run {
-    dir: PathBuf,
-    robot: String,
-    cfg: PipelineConfig,
-    force: bool,
-    times: Vec<StageTime>,
+/// The pipeline's stages, in order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stage {
+    Gaits,
+    Collect,
+    Train,
+    Compress,
+    Evaluate,
+    Report,
 }
 
-const STAGES: [&str; 6] = [
-    "gaits", "collect", "train", "compress", "evaluate", "report",
-];
+impl Stage {
+    const COUNT: usize = 6;
 
-impl Run {
-    fn stamp_path(&self, stage: &str) -> PathBuf {
-        self.dir.join(".stamps").join(format!("{stage}.json"))
+    fn name(self) -> &'static str {
+        match self {
+            Stage::Gaits => "gaits",
+            Stage::Collect => "collect",
+            Stage::Train => "train",
+            Stage::Compress => "compress",
+            Stage::Evaluate => "evaluate",
+            Stage::Report => "report",
+        }
     }
 
-    /// Runs `f` unless the stage's stamp matches; prints one line either way.
-    fn stage(
-        &mut self,
-        stage: &str,
-        what: &str,
-        f: impl FnOnce(&Run) -> anyhow::Result<()>,
-    ) -> anyhow::Result<()> {
-        let n = STAGES.iter().position(|s| *s == stage).unwrap_or(0) + 1;
-        let inputs = stage_inputs(&self.cfg, &self.robot, stage);
-        let path = self.stamp_path(stage);
-        let old: Option<Value> = std::fs::read(&path)
-            .ok()
-            .and_then(|b| serde_json::from_slice(&b).ok());
-        let fresh = old.as_ref().map(|o| o["inputs"] == inputs).unwrap_or(false);
-        // A stage is only up to date if every stage before it is.
-        let upstream_ran = self.times.iter().any(|t| !t.skipped);
-        if fresh && !self.force && !upstream_ran && stage != "report" {
-            let seconds = old
-                .as_ref()
-                .and_then(|o| o["seconds"].as_f64())
-                .unwrap_or(0.0);
-            eprintln!("[{n}/6] {stage}: up to date, skipped ({what})");
-            self.times.push(StageTime {
-                name: stage.into(),
-                seconds,
-                skipped: true,
-            });
-            return Ok(());
+    /// 1-based position, for `[n/6]`.
+    fn number(self) -> usize {
+        self as usize + 1
+    }
+}
+
+/// A variant the pipeline makes.
+#[derive(Debug, Clone)]
+pub struct NamedVariant {
+    /// File stem (`q4`).
+    pub name: String,
+    /// Display label (`Q4`).
+    pub label: String,
+    /// How it is made.
+    pub variant: Variant,
+}
+
+/// The robot every stage runs.
+struct Robot {
+    model: Arc<RobotModel>,
+    env: EnvConfig,
+    urdf: String,
+}
+
+/// A run in progress: where, with what, and the stages' times so far.
+struct Run {
+    dir: PathBuf,
+    cfg: PipelineConfig,
+    robot: Robot,
+    force: bool,
+    times: Vec<StageTime>,
+    demos_digest: OnceCell<String>,
+}
+
+impl Run {
+    fn demos(&self) -> PathBuf {
+        self.dir.join("demos")
+    }
+
+    fn models(&self) -> PathBuf {
+        self.dir.join("models")
+    }
+
+    fn eval_dir(&self) -> PathBuf {
+        self.dir.join("eval")
+    }
+
+    /// What the robot is: the URDF's text and every physics, servo and randomisation setting.
+    fn robot_digest(&self) -> Digest {
+        let mut d = Digest::default();
+        d.bytes(self.robot.urdf.as_bytes())
+            .bytes(format!("{:?}", self.robot.env).as_bytes());
+        d
+    }
+
+    /// The demonstrations' bytes, hashed once per run (the train and compress stages read them).
+    fn demos_digest(&self) -> anyhow::Result<String> {
+        if let Some(d) = self.demos_digest.get() {
+            return Ok(d.clone());
         }
-        eprintln!("[{n}/6] {stage}: {what}");
+        let d = Digest::default().files_in(&self.demos(), ".mcap")?.hex();
+        Ok(self.demos_digest.get_or_init(|| d).clone())
+    }
+
+    /// Runs `make` unless the stage's stamp holds `inputs` and `load` reads its record back;
+    /// prints one line either way.
+    fn stage<T>(
+        &mut self,
+        stage: Stage,
+        what: &str,
+        inputs: &Digest,
+        load: impl FnOnce(&Run) -> anyhow::Result<T>,
+        make: impl FnOnce(&Run) -> anyhow::Result<T>,
+    ) -> anyhow::Result<T> {
+        let (n, name) = (stage.number(), stage.name());
+        let path = self.dir.join(".stamps").join(format!("{name}.json"));
+        let inputs = inputs.hex();
+        let old = read_json::<Stamp>(&path)
+            .ok()
+            .filter(|s| s.inputs == inputs);
+        if let (Some(old), false) = (&old, self.force) {
+            if let Ok(record) = load(self) {
+                eprintln!(
+                    "[{n}/{}] {name}: up to date, skipped ({what})",
+                    Stage::COUNT
+                );
+                self.times.push(StageTime {
+                    name: name.into(),
+                    seconds: old.seconds,
+                    skipped: true,
+                });
+                return Ok(record);
+            }
+        }
+        eprintln!("[{n}/{}] {name}: {what}", Stage::COUNT);
         let start = Instant::now();
         let _ = std::fs::remove_file(&path);
-        f(self).with_context(|| format!("stage {stage}"))?;
+        let record = make(self).with_context(|| format!("stage {name}"))?;
         let seconds = start.elapsed().as_secs_f64();
-        eprintln!("[{n}/6] {stage}: done in {seconds:.1} s");
+        eprintln!("[{n}/{}] {name}: done in {seconds:.1} s", Stage::COUNT);
         std::fs::create_dir_all(self.dir.join(".stamps"))?;
-        crate::blob_cmds::write_atomic(
-            &path,
-            serde_json::to_vec_pretty(&json!({"inputs": inputs, "seconds": seconds}))?.as_slice(),
-        )?;
+        write_json(&path, &Stamp { inputs, seconds })?;
         self.times.push(StageTime {
-            name: stage.into(),
+            name: name.into(),
             seconds,
             skipped: false,
         });
-        Ok(())
+        Ok(record)
     }
 }
 
-/// The variants the pipeline makes: name, display label and how.
-pub fn variants(cfg: &PipelineConfig) -> Vec<(String, String, Variant)> {
+/// The variants the pipeline makes.
+pub fn variants(cfg: &PipelineConfig) -> Vec<NamedVariant> {
     let g = Granularity::Group(cfg.group_size);
     let train = TrainConfig {
         lr: 3e-4,
@@ -316,66 +374,69 @@ pub fn variants(cfg: &PipelineConfig) -> Vec<(String, String, Variant)> {
         heads: 0.0,
         global: false,
     };
-    let mut v = vec![(
-        "fp32".to_string(),
-        "fp32".to_string(),
-        plain(ExportOptions::fp32()),
-    )];
+    let q4 = ExportOptions::quantized(4, g);
+    let named = |name: &str, label: &str, variant: Variant| NamedVariant {
+        name: name.into(),
+        label: label.into(),
+        variant,
+    };
+    let mut v = vec![named("fp32", "fp32", plain(ExportOptions::fp32()))];
     for &b in &cfg.bits {
-        v.push((
-            format!("q{b}"),
-            format!("Q{b}"),
+        v.push(named(
+            &format!("q{b}"),
+            &format!("Q{b}"),
             plain(ExportOptions::quantized(b, g)),
         ));
     }
-    let q4 = ExportOptions::quantized(4, g);
-    v.push((
-        "p".into(),
-        "P".into(),
-        Variant {
-            prune: p,
-            ..plain(ExportOptions::fp32())
-        },
-    ));
-    v.push((
-        "p_q4".into(),
-        "P+Q4".into(),
-        Variant {
-            prune: p,
-            ..plain(q4)
-        },
-    ));
-    v.push((
-        "q4_p".into(),
-        "Q4+P".into(),
-        Variant {
-            prune: p,
-            order: Order::QuantizeThenPrune,
-            ..plain(q4)
-        },
-    ));
-    v.push((
-        "p_ft_q4".into(),
-        "P+FT+Q4".into(),
-        Variant {
-            prune: p,
-            finetune_steps: cfg.finetune_steps(),
-            ..plain(q4)
-        },
-    ));
-    v.push((
-        "qat4".into(),
-        "QAT-4".into(),
-        Variant {
-            finetune_steps: cfg.finetune_steps(),
-            qat: true,
-            ..plain(q4)
-        },
-    ));
+    v.extend([
+        named(
+            "p",
+            "P",
+            Variant {
+                prune: p,
+                ..plain(ExportOptions::fp32())
+            },
+        ),
+        named(
+            "p_q4",
+            "P+Q4",
+            Variant {
+                prune: p,
+                ..plain(q4)
+            },
+        ),
+        named(
+            "q4_p",
+            "Q4+P",
+            Variant {
+                prune: p,
+                order: Order::QuantizeThenPrune,
+                ..plain(q4)
+            },
+        ),
+        named(
+            "p_ft_q4",
+            "P+FT+Q4",
+            Variant {
+                prune: p,
+                finetune_steps: cfg.finetune_steps(),
+                ..plain(q4)
+            },
+        ),
+        named(
+            "qat4",
+            "QAT-4",
+            Variant {
+                finetune_steps: cfg.finetune_steps(),
+                qat: true,
+                ..plain(q4)
+            },
+        ),
+    ]);
     v
 }
 
-/// Runs `tinydt pipeline`.
+/// Runs `tinydt pipeline`: the list of stages.
 pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     let cfg = resolve(args)?;
     let dir = args
@@ -388,238 +449,350 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         toml::to_string_pretty(&cfg)?.as_bytes(),
     )?;
     let started = Instant::now();
+    let (model, env) = args.robot.load()?;
+    let robot = Robot {
+        model,
+        env,
+        urdf: args.robot.urdf_text()?,
+    };
     let mut run = Run {
         dir: dir.clone(),
-        robot: format!("{:?}", args.robot),
         cfg: cfg.clone(),
+        robot,
         force: args.force,
         times: Vec::new(),
+        demos_digest: OnceCell::new(),
     };
-    let (model, env_config) = args.robot.load()?;
-    let urdf = args.robot.urdf_text()?;
+    let all = variants(&cfg);
 
-    run.stage(
-        "gaits",
+    let gaits = run.stage(
+        Stage::Gaits,
         &format!("scoring 6 gaits on {} episodes each", cfg.gait_episodes),
-        |r| {
-            let scores = select(
-                &model,
-                &env_config,
-                0.2,
-                r.cfg.gait_episodes,
-                r.cfg.seed,
-                r.cfg.threads,
-                2,
-            )?;
-            let selected: Vec<_> = scores
-                .iter()
-                .filter(|s| s.selected)
-                .map(|s| s.gait)
-                .collect();
-            crate::blob_cmds::write_atomic(
-                &r.dir.join("gaits.json"),
-                serde_json::to_vec_pretty(&json!({"selected": selected, "gaits": scores}))?
-                    .as_slice(),
-            )
-        },
+        run.robot_digest()
+            .value(&("gaits", cfg.seed, cfg.gait_episodes)),
+        |r| load_record(&r.dir.join("gaits.json")),
+        select_gaits,
     )?;
-    let gaits: Vec<GaitKind> = {
-        let v: Value = serde_json::from_slice(&std::fs::read(dir.join("gaits.json"))?)?;
-        serde_json::from_value(v["selected"].clone())?
-    };
-    if gaits.is_empty() {
+    if gaits.selected.is_empty() {
         bail!("{}: no gait was selected", dir.join("gaits.json").display());
     }
-
-    let demos = dir.join("demos");
+    let gaits_file = dir.join("gaits.json");
     run.stage(
-        "collect",
-        &format!("{} demonstrations with {:?}", cfg.demos, gaits),
+        Stage::Collect,
+        &format!("{} demonstrations with {:?}", cfg.demos, gaits.selected),
+        run.robot_digest()
+            .file(&gaits_file)?
+            .value(&("collect", cfg.seed, cfg.demos)),
         |r| {
-            let _ = std::fs::remove_dir_all(&demos);
-            let c = CollectConfig {
-                episodes: r.cfg.demos,
-                seed: r.cfg.seed,
-                threads: r.cfg.threads,
-                gaits: gaits.clone(),
-                ..CollectConfig::default()
-            };
-            let bar = progress(c.episodes as u64, "episodes");
-            let out = collect(&model, &env_config, &urdf, &c, &demos, &|_| bar.inc(1));
-            bar.finish_and_clear();
-            out?;
+            r.demos_digest()?;
             Ok(())
         },
+        |r| collect_demos(r, &gaits.selected),
     )?;
-
-    let models = dir.join("models");
-    run.stage(
-        "train",
+    run.stage::<TrainRecord>(
+        Stage::Train,
         &format!(
             "decision transformer and BC, {} steps each",
             cfg.train_steps
         ),
-        |r| {
-            let data = Dataset::new(load_trajectories(&demos)?, STATE_DIM, ACTION_DIM)?;
-            for (kind, name) in [(ModelKind::Dt, "dt"), (ModelKind::Bc, "bc")] {
-                let t = TrainArgs {
-                    data: demos.clone(),
-                    out: models.join(format!("{name}.safetensors")),
-                    preset: r.cfg.preset.clone(),
-                    model: kind,
-                    steps: Some(r.cfg.train_steps),
-                    batch_size: 64,
-                    lr: None,
-                    seed: r.cfg.seed,
-                    bc_top: r.cfg.bc_top,
-                    checkpoint_every: 250,
-                    resume: false,
-                    json: false,
-                };
-                let v = crate::train::train_on(&t, &data, true)?;
-                eprintln!(
-                    "      {name}: final loss {:.5} in {:.1} s",
-                    v["final_loss"].as_f64().unwrap_or(f64::NAN),
-                    v["seconds"].as_f64().unwrap_or(0.0)
-                );
-            }
-            Ok(())
-        },
+        Digest::default().value(&(
+            "train",
+            run.demos_digest()?,
+            &cfg.preset,
+            cfg.seed,
+            cfg.train_steps,
+            cfg.bc_top,
+        )),
+        |r| load_record(&r.models().join("train.json")),
+        train_models,
     )?;
-
-    let all = variants(&cfg);
-    run.stage("compress", &format!("{} variants", all.len()), |_| {
-        let dt = crate::model_policy::read_checkpoint(&models.join("dt.safetensors"))?;
-        let fp32_bytes = std::fs::metadata(models.join("dt.safetensors"))?.len();
-        let data = Dataset::new(load_trajectories(&demos)?, STATE_DIM, ACTION_DIM)?;
-        let mut records = Vec::new();
-        for (name, label, v) in &all {
-            let bar = progress(v.finetune_steps as u64, "fine-tuning steps");
-            if v.finetune_steps == 0 {
-                bar.finish_and_clear();
-            }
-            let made = dt_compress::compress(&dt, v, Some(&data), |p| bar.set_position(p.step as u64));
-            bar.finish_and_clear();
-            let made = made.with_context(|| format!("variant {name}"))?;
-            let path = models.join(format!("{name}.tdt"));
-            crate::blob_cmds::write_atomic(&path, &made.blob)?;
-            let m = dt_runtime::Model::parse(&made.blob)?;
-            let stats = crate::blob_cmds::blob_stats(&m);
-            records.push(json!({
-                "name": name, "label": label, "bits": v.export.bits,
-                "prune": {"unstructured": v.prune.unstructured, "structured": v.prune.structured,
-                          "order": match v.order { Order::PruneThenQuantize => "pq", Order::QuantizeThenPrune => "qp" },
-                          "finetune_steps": v.finetune_steps, "qat": v.qat},
-                "file": path.file_name().map(|f| f.to_string_lossy().into_owned()),
-                "file_bytes": made.blob.len(), "params": stats.params, "sparsity": stats.sparsity(),
-                "size_reduction": 1.0 - made.blob.len() as f64 / fp32_bytes as f64,
-                "fp32_safetensors_bytes": fp32_bytes, "scratch_bytes": m.scratch_bytes(),
-            }));
-            eprintln!("      {label}: {} bytes", made.blob.len());
-        }
-        crate::blob_cmds::write_atomic(&models.join("variants.json"), serde_json::to_vec_pretty(&records)?.as_slice())
-    })?;
-
-    let eval_dir = dir.join("eval");
-    run.stage(
-        "evaluate",
+    let records = run.stage(
+        Stage::Compress,
+        &format!("{} variants", all.len()),
+        Digest::default()
+            .file(&run.models().join("dt.safetensors"))?
+            .value(&(
+                "compress",
+                run.demos_digest()?,
+                cfg.seed,
+                cfg.train_steps,
+                &cfg.bits,
+                cfg.group_size,
+                (cfg.prune_unstructured, cfg.prune_structured),
+                cfg.finetune_fraction,
+            )),
+        |r| load_record(&r.models().join("variants.json")),
+        |r| compress_variants(r, &all),
+    )?;
+    let evals = run.stage(
+        Stage::Evaluate,
         &format!(
             "expert, BC and {} variants on {} episodes each",
             all.len(),
             cfg.eval_episodes
         ),
+        run.robot_digest()
+            .file(&gaits_file)?
+            .file(&run.models().join("bc.safetensors"))?
+            .files_in(&run.models(), ".tdt")?
+            .value(&("evaluate", cfg.seed, cfg.eval_episodes, cfg.mcap_episodes)),
         |r| {
-            std::fs::create_dir_all(&eval_dir)?;
-            let config = EvalConfig {
-                threads: crate::eval::threads_for(r.cfg.threads, r.cfg.eval_episodes),
-                batch: crate::eval::DEFAULT_BATCH,
-                ..EvalConfig::new(r.cfg.eval_episodes, eval_seed(r.cfg.seed))
-            };
-            let mut policies = vec![
-                ("expert".to_string(), "expert".to_string()),
-                (
-                    "bc".to_string(),
-                    models.join("bc.safetensors").display().to_string(),
-                ),
-            ];
-            for (name, _, _) in &all {
-                policies.push((
-                    name.clone(),
-                    models.join(format!("{name}.tdt")).display().to_string(),
-                ));
-            }
-            for (name, policy) in &policies {
-                let what = PolicyRun {
-                    policy: policy.clone(),
-                    gait: gaits[0].name().to_string(),
-                    velocity: 0.2,
-                    target_return: None,
-                    int8: false,
-                };
-                let bar = progress(config.episodes as u64, &format!("episodes ({name})"));
-                let results = evaluate_policy(&model, &env_config, config, &what, &|_| bar.inc(1));
-                bar.finish_and_clear();
-                let results = results?;
-                let mut v = json!({
-                    "name": name,
-                    "policy": policy,
-                    "episodes": results.iter().map(|e| json!({"index": e.index, "seed": e.seed,
-                        "return": e.episode_return, "length": e.length, "fell": e.fell,
-                        "forward_speed": e.forward_speed})).collect::<Vec<_>>(),
-                    "summary": crate::eval::summary_json(&EvalSummary::of(&results)),
-                });
-                if policy.ends_with(".tdt") {
-                    let (us, scratch) = latency(Path::new(policy))?;
-                    v["us_per_action"] = json!(us);
-                    v["scratch_bytes"] = json!(scratch);
-                }
-                crate::blob_cmds::write_atomic(
-                    &eval_dir.join(format!("{name}.json")),
-                    serde_json::to_vec_pretty(&v)?.as_slice(),
-                )?;
-                eprintln!(
-                    "      {name}: mean return {:.1}",
-                    v["summary"]["reward"]["mean"].as_f64().unwrap_or(f64::NAN)
-                );
-                if ["expert", "fp32", "q4"].contains(&name.as_str()) {
-                    record(
-                        &model,
-                        &env_config,
-                        &urdf,
-                        &what,
-                        name,
-                        r.cfg.mcap_episodes,
-                        config.seed,
-                        &eval_dir,
-                    )?;
-                }
-            }
-            Ok(())
+            policies(r, &all)
+                .iter()
+                .map(|p| load_record(&eval_file(r, &p.name)))
+                .collect()
         },
+        |r| evaluate_policies(r, &all, gaits.selected[0]),
     )?;
 
+    let parts = crate::report::Parts {
+        cfg: &cfg,
+        gaits: &gaits,
+        variants: &all,
+        records: &records,
+        evals: &evals,
+    };
     let report_start = Instant::now();
     let mut times = run.times.clone();
     times.push(StageTime {
-        name: "report".into(),
+        name: Stage::Report.name().into(),
         seconds: 0.0,
         skipped: false,
     });
-    crate::report::write(&dir, &cfg, &times, &all, started.elapsed().as_secs_f64())?;
+    crate::report::write(&dir, &parts, &times, started.elapsed().as_secs_f64())?;
     // Written again with its own time, so the report states every stage's (it is cheap).
     let report_seconds = report_start.elapsed().as_secs_f64();
     if let Some(t) = times.last_mut() {
         t.seconds = report_seconds;
     }
-    let report = crate::report::write(&dir, &cfg, &times, &all, started.elapsed().as_secs_f64())?;
+    let report = crate::report::write(&dir, &parts, &times, started.elapsed().as_secs_f64())?;
     eprintln!("[6/6] report: done in {report_seconds:.1} s");
     if args.json {
-        println!("{report}");
+        println!("{}", crate::records::to_json_line(&report)?);
     } else {
         println!("{}", crate::report::summary(&report));
         println!("report: {}", dir.join("report.md").display());
     }
     Ok(())
+}
+
+fn load_record<T: DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+    read_json(path)
+}
+
+fn eval_file(r: &Run, name: &str) -> PathBuf {
+    r.eval_dir().join(format!("{name}.json"))
+}
+
+/// Stage 1: score every gait, keep the best two (`gaits.json`).
+fn select_gaits(r: &Run) -> anyhow::Result<GaitsRecord> {
+    let cfg = SelectConfig {
+        episodes: r.cfg.gait_episodes,
+        seed: r.cfg.seed,
+        threads: r.cfg.threads,
+        ..SelectConfig::default()
+    };
+    let scores = select(&r.robot.model, &r.robot.env, &cfg)?;
+    let record = GaitsRecord {
+        selected: scores
+            .iter()
+            .filter(|s| s.selected)
+            .map(|s| s.gait)
+            .collect(),
+        gaits: scores,
+    };
+    write_json(&r.dir.join("gaits.json"), &record)?;
+    Ok(record)
+}
+
+/// Stage 2: the demonstrations (`demos/`).
+fn collect_demos(r: &Run, gaits: &[GaitKind]) -> anyhow::Result<()> {
+    let demos = r.demos();
+    let _ = std::fs::remove_dir_all(&demos);
+    let c = CollectConfig {
+        episodes: r.cfg.demos,
+        seed: r.cfg.seed,
+        threads: r.cfg.threads,
+        gaits: gaits.to_vec(),
+        ..CollectConfig::default()
+    };
+    let bar = progress(c.episodes as u64, "episodes");
+    let out = collect(
+        &r.robot.model,
+        &r.robot.env,
+        &r.robot.urdf,
+        &c,
+        &demos,
+        &|_| bar.inc(1),
+    );
+    bar.finish_and_clear();
+    out?;
+    Ok(())
+}
+
+/// Stage 3: the decision transformer and the BC baseline (`models/`, `models/train.json`).
+fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
+    let data = Dataset::new(load_trajectories(&r.demos())?, STATE_DIM, ACTION_DIM)?;
+    let preset = &r.cfg.preset;
+    let train = |kind: ModelKind, name: &str| -> anyhow::Result<dt_model::TrainOutcome> {
+        let run = TrainRun {
+            kind,
+            model: DtConfig::preset(preset)?,
+            schedule: TrainConfig {
+                steps: r.cfg.train_steps,
+                seed: r.cfg.seed,
+                batch_size: 64,
+                ..TrainConfig::preset(preset)?
+            },
+            bc_top: r.cfg.bc_top,
+            out: r.models().join(format!("{name}.safetensors")),
+            checkpoint_every: 250,
+            resume: false,
+        };
+        let out = crate::train::train_on(&run, &data, true)?;
+        eprintln!(
+            "      {name}: final loss {:.5} in {:.1} s",
+            out.final_loss, out.seconds
+        );
+        Ok(out)
+    };
+    let record = TrainRecord {
+        dt: train(ModelKind::Dt, "dt")?,
+        bc: train(ModelKind::Bc, "bc")?,
+    };
+    write_json(&r.models().join("train.json"), &record)?;
+    Ok(record)
+}
+
+/// Stage 4: every variant as a `.tdt` blob (`models/variants.json`).
+fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<VariantRecord>> {
+    let models = r.models();
+    let dt = crate::model_policy::read_checkpoint(&models.join("dt.safetensors"))?;
+    let fp32_bytes = std::fs::metadata(models.join("dt.safetensors"))?.len();
+    let data = Dataset::new(load_trajectories(&r.demos())?, STATE_DIM, ACTION_DIM)?;
+    let mut records = Vec::new();
+    for NamedVariant {
+        name,
+        label,
+        variant: v,
+    } in all
+    {
+        let bar = progress(v.finetune_steps as u64, "fine-tuning steps");
+        if v.finetune_steps == 0 {
+            bar.finish_and_clear();
+        }
+        let made = dt_compress::compress(&dt, v, Some(&data), |p| bar.set_position(p.step as u64));
+        bar.finish_and_clear();
+        let made = made.with_context(|| format!("variant {name}"))?;
+        let file = format!("{name}.tdt");
+        crate::blob_cmds::write_atomic(&models.join(&file), &made.blob)?;
+        let m = dt_runtime::Model::parse(&made.blob)?;
+        let stats = dt_compress::BlobStats::of(&m);
+        records.push(VariantRecord {
+            name: name.clone(),
+            label: label.clone(),
+            bits: v.export.bits,
+            prune: PruneRecord {
+                unstructured: v.prune.unstructured,
+                structured: v.prune.structured,
+                order: match v.order {
+                    Order::PruneThenQuantize => "pq",
+                    Order::QuantizeThenPrune => "qp",
+                }
+                .into(),
+                finetune_steps: v.finetune_steps,
+                qat: v.qat,
+            },
+            file,
+            file_bytes: made.blob.len() as u64,
+            params: stats.params,
+            sparsity: stats.sparsity(),
+            size_reduction: 1.0 - made.blob.len() as f64 / fp32_bytes as f64,
+            fp32_safetensors_bytes: fp32_bytes,
+            scratch_bytes: m.scratch_bytes(),
+        });
+        eprintln!("      {label}: {} bytes", made.blob.len());
+    }
+    write_json(&models.join("variants.json"), &records)?;
+    Ok(records)
+}
+
+/// A policy the evaluate stage runs: its name and what `--policy` it is.
+struct Evaluated {
+    name: String,
+    policy: String,
+}
+
+/// The expert, BC and every variant, in the report's order.
+fn policies(r: &Run, all: &[NamedVariant]) -> Vec<Evaluated> {
+    let file = |f: String| r.models().join(f).display().to_string();
+    let mut out = vec![
+        Evaluated {
+            name: "expert".into(),
+            policy: "expert".into(),
+        },
+        Evaluated {
+            name: "bc".into(),
+            policy: file("bc.safetensors".into()),
+        },
+    ];
+    out.extend(all.iter().map(|v| Evaluated {
+        name: v.name.clone(),
+        policy: file(format!("{}.tdt", v.name)),
+    }));
+    out
+}
+
+/// Stage 5: every policy on the same episodes (`eval/NAME.json`, and MCAP of a few episodes
+/// of the expert, fp32 and Q4).
+fn evaluate_policies(
+    r: &Run,
+    all: &[NamedVariant],
+    gait: GaitKind,
+) -> anyhow::Result<Vec<EvalRecord>> {
+    std::fs::create_dir_all(r.eval_dir())?;
+    let config = EvalConfig {
+        threads: crate::eval::threads_for(r.cfg.threads, r.cfg.eval_episodes),
+        batch: crate::eval::DEFAULT_BATCH,
+        ..EvalConfig::new(r.cfg.eval_episodes, eval_seed(r.cfg.seed))
+    };
+    let mut records = Vec::new();
+    for Evaluated { name, policy } in policies(r, all) {
+        let what = PolicyRun {
+            policy: policy.clone(),
+            gait: gait.name().to_string(),
+            velocity: 0.2,
+            target_return: None,
+            int8: false,
+        };
+        let bar = progress(config.episodes as u64, &format!("episodes ({name})"));
+        let results = evaluate_policy(&r.robot.model, &r.robot.env, config, &what, &|_| bar.inc(1));
+        bar.finish_and_clear();
+        let results = results?;
+        let latency = if policy.ends_with(".tdt") {
+            Some(latency(Path::new(&policy))?)
+        } else {
+            None
+        };
+        let record = EvalRecord {
+            name: name.clone(),
+            policy,
+            episodes: results.iter().map(Into::into).collect(),
+            summary: (&EvalSummary::of(&results)).into(),
+            us_per_action: latency.map(|l| l.0),
+            scratch_bytes: latency.map(|l| l.1),
+        };
+        write_json(&eval_file(r, &name), &record)?;
+        eprintln!(
+            "      {name}: mean return {:.1}",
+            record.summary.reward.mean
+        );
+        if ["expert", "fp32", "q4"].contains(&name.as_str()) {
+            record_mcap(r, &what, &name, config.seed)?;
+        }
+        records.push(record);
+    }
+    Ok(records)
 }
 
 /// The evaluation seed of a run: apart from the demonstrations' seed.
@@ -654,78 +827,58 @@ fn latency(path: &Path) -> anyhow::Result<(f64, usize)> {
             times.push(t.elapsed().as_secs_f64() * 1e6);
         }
     }
-    times.sort_by(f64::total_cmp);
-    Ok((times[times.len() / 2], m.scratch_bytes()))
+    Ok((dt_sim::Summary::of(&times).median, m.scratch_bytes()))
 }
 
-/// Writes the first `n` evaluation episodes of `what` as MCAP (`eval/NAME-episode-NNNNNN.mcap`).
-#[allow(clippy::too_many_arguments)]
-fn record(
-    model: &std::sync::Arc<dt_sim::RobotModel>,
-    env_config: &dt_sim::EnvConfig,
-    urdf: &str,
-    what: &PolicyRun,
-    name: &str,
-    n: usize,
-    seed: u64,
-    dir: &Path,
-) -> anyhow::Result<()> {
-    let mut env = dt_sim::Env::new(model.clone(), env_config.clone())?;
-    let source = crate::model_policy::PolicySource::parse(&what.policy)?;
-    for i in 0..n {
-        let s = episode_seed(seed, i as u64);
-        let path = dir.join(format!("{name}-{}", dt_expert::episode_file_name(i)));
-        let actor = Actor {
-            name: name.to_string(),
-            velocity: what.velocity,
-            action_noise: 0.0,
-        };
+/// Writes the first `mcap_episodes` evaluation episodes of `what` as MCAP
+/// (`eval/NAME-episode-NNNNNN.mcap`).
+fn record_mcap(r: &Run, what: &PolicyRun, name: &str, seed: u64) -> anyhow::Result<()> {
+    use crate::model_policy::PolicySource;
+    let mut env = dt_sim::Env::new(r.robot.model.clone(), r.robot.env.clone())?;
+    let source = PolicySource::parse(&what.policy)?;
+    let blob_bytes = match &source {
+        PolicySource::Blob(p) => Some(crate::model_policy::read_blob(p)?),
+        _ => None,
+    };
+    let actor = Actor {
+        name: name.to_string(),
+        velocity: what.velocity,
+        action_noise: 0.0,
+    };
+    for i in 0..r.cfg.mcap_episodes {
+        let path = r
+            .eval_dir()
+            .join(format!("{name}-{}", dt_expert::episode_file_name(i)));
         let config = json!({"pipeline_policy": name, "policy": what.policy, "eval_seed": seed, "episode_index": i});
-        match &source {
-            crate::model_policy::PolicySource::Builtin(_) => {
-                let gait = GaitKind::parse(&what.gait)?.gait();
-                let mut expert = dt_expert::Expert::new(
-                    model,
-                    dt_expert::Command {
-                        gait,
-                        velocity: what.velocity,
-                        action_noise: 0.0,
-                        seed: 0,
-                    },
-                )?;
-                dt_expert::record_episode(
-                    &mut env,
-                    &mut expert,
-                    urdf,
-                    &config,
-                    &actor,
-                    i,
-                    s,
-                    &path,
-                )?;
+        let recording = Recording {
+            urdf: &r.robot.urdf,
+            config: &config,
+            actor: &actor,
+            index: i,
+            seed: episode_seed(seed, i as u64),
+        };
+        let mut policy: Box<dyn dt_sim::Policy + '_> = match (&source, &blob_bytes) {
+            (PolicySource::Builtin(_), _) => {
+                let command = dt_expert::Command {
+                    gait: GaitKind::parse(&what.gait)?.gait(),
+                    velocity: what.velocity,
+                    action_noise: 0.0,
+                    seed: 0,
+                };
+                Box::new(dt_expert::Expert::new(&r.robot.model, command)?)
             }
-            crate::model_policy::PolicySource::Blob(p) => {
-                let bytes = crate::model_policy::read_blob(p)?;
-                let blob = crate::model_policy::parse_blob(p, &bytes)?;
+            (PolicySource::Blob(p), Some(bytes)) => {
+                let blob = crate::model_policy::parse_blob(p, bytes)?;
                 let target = blob.config().return_scale;
                 let plan = dt_runtime::Plan::new(dt_runtime::Kernel::best());
-                let mut policy = dt_sim::RuntimePolicy::new(blob, plan, target)
-                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-                dt_expert::record_episode(
-                    &mut env,
-                    &mut policy,
-                    urdf,
-                    &config,
-                    &actor,
-                    i,
-                    s,
-                    &path,
-                )?;
+                Box::new(
+                    dt_sim::RuntimePolicy::new(blob, plan, target)
+                        .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+                )
             }
-            crate::model_policy::PolicySource::Checkpoint(_) => {
-                bail!("{name}: only the expert and blobs are recorded")
-            }
-        }
+            _ => bail!("{name}: only the expert and blobs are recorded"),
+        };
+        dt_expert::record_episode(&mut env, policy.as_mut(), &recording, &path)?;
     }
     Ok(())
 }

@@ -5,15 +5,157 @@ use std::fmt::Write;
 use std::path::Path;
 
 use anyhow::Context;
-use dt_compress::Variant;
-use serde_json::{json, Value};
+use dt_expert::GaitKind;
+use serde::{Deserialize, Serialize};
 
-use crate::pipeline::{PipelineConfig, StageTime};
+use crate::pipeline::{NamedVariant, PipelineConfig, StageTime};
 use crate::plot::{bar_chart, box_plot, line_chart, Series};
+use crate::records::{
+    write_json, EvalRecord, GaitsRecord, PruneRecord, StatsRecord, VariantRecord,
+};
 
-fn read_json(path: &Path) -> anyhow::Result<Value> {
-    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    serde_json::from_slice(&bytes).with_context(|| format!("{}: not JSON", path.display()))
+/// What the report is built from: the stages' records.
+#[derive(Debug, Clone, Copy)]
+pub struct Parts<'a> {
+    /// The run's configuration.
+    pub cfg: &'a PipelineConfig,
+    /// The gaits stage's record.
+    pub gaits: &'a GaitsRecord,
+    /// The variants the run makes, in order.
+    pub variants: &'a [NamedVariant],
+    /// The compress stage's records.
+    pub records: &'a [VariantRecord],
+    /// The evaluate stage's records: the expert, BC, then the variants.
+    pub evals: &'a [EvalRecord],
+}
+
+/// `report.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Report {
+    /// The preset.
+    pub preset: String,
+    /// The run seed.
+    pub seed: u64,
+    /// Every option of the run.
+    pub config: PipelineConfig,
+    /// Each stage's time.
+    pub stages: Vec<StageTime>,
+    /// Seconds of this invocation.
+    pub total_seconds: f64,
+    /// The gaits kept.
+    pub gaits: Vec<GaitKind>,
+    /// Bytes of the fp32 safetensors checkpoint.
+    pub fp32_safetensors_bytes: Option<u64>,
+    /// The expert's evaluation.
+    pub expert: PolicyResult,
+    /// The BC baseline's.
+    pub bc: PolicyResult,
+    /// Every variant's size, speed and evaluation.
+    pub variants: Vec<VariantResult>,
+}
+
+/// A policy's evaluation in the report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyResult {
+    /// Episode returns.
+    pub reward: StatsRecord,
+    /// Fraction of episodes that fell.
+    pub fall_rate: f64,
+    /// Forward speeds (m/s).
+    pub forward_speed: StatsRecord,
+}
+
+/// A variant in the report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VariantResult {
+    /// File stem.
+    pub name: String,
+    /// Display label.
+    pub label: String,
+    /// Bit width (`None`: float).
+    pub bits: Option<u8>,
+    /// Pruning and fine-tuning.
+    pub prune: PruneRecord,
+    /// The blob, relative to the run directory.
+    pub file: String,
+    /// Its bytes.
+    pub file_bytes: u64,
+    /// Parameters stored.
+    pub params: usize,
+    /// Fraction exactly zero.
+    pub sparsity: f64,
+    /// 1 − blob bytes / fp32 safetensors bytes.
+    pub size_reduction: f64,
+    /// Median µs per action on a full context.
+    pub us_per_action: Option<f64>,
+    /// Blob plus scratch bytes.
+    pub memory_bytes: u64,
+    /// Episode returns.
+    pub reward: StatsRecord,
+    /// Fraction of episodes that fell.
+    pub fall_rate: f64,
+}
+
+impl From<&EvalRecord> for PolicyResult {
+    fn from(e: &EvalRecord) -> Self {
+        PolicyResult {
+            reward: e.summary.reward,
+            fall_rate: e.summary.fall_rate,
+            forward_speed: e.summary.forward_speed,
+        }
+    }
+}
+
+impl Parts<'_> {
+    fn eval(&self, name: &str) -> anyhow::Result<&EvalRecord> {
+        self.evals
+            .iter()
+            .find(|e| e.name == name)
+            .with_context(|| format!("eval/{name}.json is missing from the run"))
+    }
+
+    /// `report.json`'s content.
+    pub fn report(&self, stages: &[StageTime], total_seconds: f64) -> anyhow::Result<Report> {
+        let mut variants = Vec::new();
+        for v in self.variants {
+            let rec = self
+                .records
+                .iter()
+                .find(|r| r.name == v.name)
+                .with_context(|| format!("models/variants.json has no `{}`", v.name))?;
+            let e = self.eval(&v.name)?;
+            variants.push(VariantResult {
+                name: v.name.clone(),
+                label: v.label.clone(),
+                bits: rec.bits,
+                prune: rec.prune.clone(),
+                file: format!("models/{}.tdt", v.name),
+                file_bytes: rec.file_bytes,
+                params: rec.params,
+                sparsity: rec.sparsity,
+                size_reduction: rec.size_reduction,
+                us_per_action: e.us_per_action,
+                memory_bytes: rec.file_bytes + e.scratch_bytes.unwrap_or(0) as u64,
+                reward: e.summary.reward,
+                fall_rate: e.summary.fall_rate,
+            });
+        }
+        Ok(Report {
+            preset: self.cfg.preset.clone(),
+            seed: self.cfg.seed,
+            config: self.cfg.clone(),
+            stages: stages.to_vec(),
+            total_seconds,
+            gaits: self.gaits.selected.clone(),
+            fp32_safetensors_bytes: self.records.first().map(|r| r.fp32_safetensors_bytes),
+            expert: self.eval("expert")?.into(),
+            bc: self.eval("bc")?.into(),
+            variants,
+        })
+    }
 }
 
 /// The paper's numbers where it gives them (Isaac Gym, fp32 pickle sizes).
@@ -28,99 +170,47 @@ fn paper_reference(name: &str) -> (&'static str, &'static str) {
     }
 }
 
-fn returns(eval: &Value) -> Vec<f64> {
-    eval["episodes"]
-        .as_array()
-        .map(|a| a.iter().filter_map(|e| e["return"].as_f64()).collect())
-        .unwrap_or_default()
-}
-
 fn loss_series(csv: &Path) -> Vec<(f64, f64)> {
     let Ok(text) = std::fs::read_to_string(csv) else {
         return Vec::new();
     };
-    let raw: Vec<(f64, f64)> = text
-        .lines()
-        .skip(1)
-        .filter_map(|l| {
-            let mut it = l.split(',');
-            Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
-        })
-        .collect();
     // A trailing mean over 50 steps: the batch loss is noisy.
-    crate::train::moving_mean(&raw, 50)
+    crate::train::moving_mean(&dt_model::read_loss_csv(&text), 50)
 }
 
-/// Writes the report into `dir` and returns `report.json`'s value.
+/// Writes the report into `dir` (`report.json`, `report.md`, `plots/`) and returns it.
 pub fn write(
     dir: &Path,
-    cfg: &PipelineConfig,
+    parts: &Parts<'_>,
     stages: &[StageTime],
-    variants: &[(String, String, Variant)],
     total_seconds: f64,
-) -> anyhow::Result<Value> {
-    let eval = dir.join("eval");
-    let records = read_json(&dir.join("models").join("variants.json"))?;
-    let records = records.as_array().cloned().unwrap_or_default();
-    let policy = |name: &str| -> anyhow::Result<Value> {
-        let e = read_json(&eval.join(format!("{name}.json")))?;
-        Ok(json!({
-            "reward": e["summary"]["reward"],
-            "fall_rate": e["summary"]["fall_rate"],
-            "forward_speed": e["summary"]["forward_speed"],
-        }))
-    };
-    let mut out_variants = Vec::new();
-    let mut evals = Vec::new();
-    for (name, label, _) in variants {
-        let rec = records
-            .iter()
-            .find(|r| r["name"] == name.as_str())
-            .with_context(|| format!("models/variants.json has no `{name}`"))?;
-        let e = read_json(&eval.join(format!("{name}.json")))?;
-        let blob_bytes = rec["file_bytes"].as_u64().unwrap_or(0);
-        out_variants.push(json!({
-            "name": name,
-            "label": label,
-            "bits": rec["bits"],
-            "prune": rec["prune"],
-            "file": format!("models/{name}.tdt"),
-            "file_bytes": blob_bytes,
-            "params": rec["params"],
-            "sparsity": rec["sparsity"],
-            "size_reduction": rec["size_reduction"],
-            "us_per_action": e["us_per_action"],
-            "memory_bytes": blob_bytes + e["scratch_bytes"].as_u64().unwrap_or(0),
-            "reward": e["summary"]["reward"],
-            "fall_rate": e["summary"]["fall_rate"],
-        }));
-        evals.push((name.clone(), label.clone(), e));
-    }
-    let gaits = read_json(&dir.join("gaits.json"))?;
-    let report = json!({
-        "preset": cfg.preset,
-        "seed": cfg.seed,
-        "config": cfg,
-        "stages": stages,
-        "total_seconds": total_seconds,
-        "gaits": gaits["selected"],
-        "fp32_safetensors_bytes": records.first().map(|r| r["fp32_safetensors_bytes"].clone()),
-        "expert": policy("expert")?,
-        "bc": policy("bc")?,
-        "variants": out_variants,
-    });
+) -> anyhow::Result<Report> {
+    let report = parts.report(stages, total_seconds)?;
+    let filmstrip = plots(dir, parts, &report)?;
+    write_json(&dir.join("report.json"), &report)?;
+    crate::blob_cmds::write_atomic(
+        &dir.join("report.md"),
+        markdown(&report, filmstrip).as_bytes(),
+    )?;
+    Ok(report)
+}
 
+/// Draws `plots/*.svg`; returns whether there is a filmstrip.
+fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool> {
+    let eval = dir.join("eval");
     let plots = dir.join("plots");
     std::fs::create_dir_all(&plots)?;
     let group = |names: &[&str]| -> Vec<(String, Vec<f64>)> {
         names
             .iter()
-            .filter_map(|n| evals.iter().find(|(name, _, _)| name == n))
-            .map(|(_, label, e)| (label.clone(), returns(e)))
+            .filter_map(|n| {
+                let label = parts.variants.iter().find(|v| v.name == *n)?.label.clone();
+                Some((label, parts.eval(n).ok()?.returns()))
+            })
             .collect()
     };
     let mut bit_names = vec!["fp32".to_string()];
-    bit_names.extend(cfg.bits.iter().map(|b| format!("q{b}")));
+    bit_names.extend(parts.cfg.bits.iter().map(|b| format!("q{b}")));
     let bit_refs: Vec<&str> = bit_names.iter().map(String::as_str).collect();
     let save =
         |name: &str, svg: String| crate::blob_cmds::write_atomic(&plots.join(name), svg.as_bytes());
@@ -140,19 +230,11 @@ pub fn write(
             &group(&["fp32", "q4", "p", "p_q4", "q4_p", "p_ft_q4", "qat4"]),
         ),
     )?;
-    let bars: Vec<(String, f64)> = report["variants"]
-        .as_array()
-        .map(|v| {
-            v.iter()
-                .map(|x| {
-                    (
-                        x["label"].as_str().unwrap_or("").to_string(),
-                        100.0 * x["size_reduction"].as_f64().unwrap_or(0.0),
-                    )
-                })
-                .collect()
-        })
-        .unwrap_or_default();
+    let bars: Vec<(String, f64)> = report
+        .variants
+        .iter()
+        .map(|v| (v.label.clone(), 100.0 * v.size_reduction))
+        .collect();
     save(
         "size_reduction.svg",
         bar_chart(
@@ -196,40 +278,35 @@ pub fn write(
     if !strips.is_empty() {
         save("filmstrip.svg", crate::render::filmstrip_of(&strips)?)?;
     }
-
-    crate::blob_cmds::write_atomic(
-        &dir.join("report.json"),
-        serde_json::to_vec_pretty(&report)?.as_slice(),
-    )?;
-    crate::blob_cmds::write_atomic(
-        &dir.join("report.md"),
-        markdown(&report, !strips.is_empty()).as_bytes(),
-    )?;
-    Ok(report)
+    Ok(!strips.is_empty())
 }
 
-fn stat(v: &Value, key: &str) -> String {
-    v["reward"][key]
-        .as_f64()
-        .map(|x| format!("{x:.1}"))
-        .unwrap_or_default()
+/// `{:.1}` of a statistic.
+fn one(x: f64) -> String {
+    format!("{x:.1}")
 }
 
-fn markdown(r: &Value, filmstrip: bool) -> String {
+/// The five return columns of a table row: mean, std, median, p25, p75.
+fn return_columns(r: &StatsRecord) -> String {
+    [r.mean, r.std, r.median, r.p25, r.p75].map(one).join(" | ")
+}
+
+fn or_null<T: std::fmt::Display>(v: Option<T>) -> String {
+    v.map(|v| v.to_string()).unwrap_or_else(|| "null".into())
+}
+
+fn markdown(r: &Report, filmstrip: bool) -> String {
     let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "# tinydt run: preset `{}`, seed {}\n",
-        r["preset"].as_str().unwrap_or(""),
-        r["seed"]
-    );
+    let _ = writeln!(s, "# tinydt run: preset `{}`, seed {}\n", r.preset, r.seed);
     let _ = writeln!(
         s,
         "Gaits kept: {}. Every policy below ran on the same {} randomised evaluation episodes. \
          Variants run through dt-runtime (the deployable path). Sizes are the bytes of each `.tdt` \
          file against the fp32 safetensors checkpoint ({} bytes); the paper's sizes were fp32 \
          pickles, so its reductions are not comparable byte for byte.\n",
-        r["gaits"], r["expert"]["reward"]["n"], r["fp32_safetensors_bytes"]
+        serde_json::to_string(&r.gaits).unwrap_or_default(),
+        r.expert.reward.n,
+        or_null(r.fp32_safetensors_bytes)
     );
     let _ = writeln!(s, "## Results\n");
     let _ = writeln!(
@@ -240,37 +317,28 @@ fn markdown(r: &Value, filmstrip: bool) -> String {
         s,
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
-    for (name, label) in [("expert", "expert (IK)"), ("bc", "BC baseline")] {
-        let v = &r[name];
+    for (label, v) in [("expert (IK)", &r.expert), ("BC baseline", &r.bc)] {
         let _ = writeln!(
             s,
-            "| {label} | | | | | | | {} | {} | {} | {} | {} | {:.1}% | | |",
-            stat(v, "mean"),
-            stat(v, "std"),
-            stat(v, "median"),
-            stat(v, "p25"),
-            stat(v, "p75"),
-            100.0 * v["fall_rate"].as_f64().unwrap_or(0.0)
+            "| {label} | | | | | | | {} | {:.1}% | | |",
+            return_columns(&v.reward),
+            100.0 * v.fall_rate
         );
     }
-    for v in r["variants"].as_array().into_iter().flatten() {
-        let (pr, ps) = paper_reference(v["name"].as_str().unwrap_or(""));
+    for v in &r.variants {
+        let (pr, ps) = paper_reference(&v.name);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.1}% | {:.0} | {} | {} | {} | {} | {} | {} | {:.1}% | {pr} | {ps} |",
-            v["label"].as_str().unwrap_or(""),
-            v["bits"].as_u64().map(|b| b.to_string()).unwrap_or_else(|| "32".into()),
-            v["file_bytes"],
-            v["params"],
-            100.0 * v["size_reduction"].as_f64().unwrap_or(0.0),
-            v["us_per_action"].as_f64().unwrap_or(f64::NAN),
-            v["memory_bytes"],
-            stat(v, "mean"),
-            stat(v, "std"),
-            stat(v, "median"),
-            stat(v, "p25"),
-            stat(v, "p75"),
-            100.0 * v["fall_rate"].as_f64().unwrap_or(0.0)
+            "| {} | {} | {} | {} | {:.1}% | {:.0} | {} | {} | {:.1}% | {pr} | {ps} |",
+            v.label,
+            v.bits.map(|b| b.to_string()).unwrap_or_else(|| "32".into()),
+            v.file_bytes,
+            v.params,
+            100.0 * v.size_reduction,
+            v.us_per_action.unwrap_or(f64::NAN),
+            v.memory_bytes,
+            return_columns(&v.reward),
+            100.0 * v.fall_rate
         );
     }
     let _ = writeln!(s, "\n## Plots\n");
@@ -291,78 +359,67 @@ fn markdown(r: &Value, filmstrip: bool) -> String {
         s,
         "## Time per stage\n\n| stage | seconds | |\n|---|---|---|"
     );
-    for st in r["stages"].as_array().into_iter().flatten() {
+    for st in &r.stages {
         let _ = writeln!(
             s,
             "| {} | {:.1} | {} |",
-            st["name"].as_str().unwrap_or(""),
-            st["seconds"].as_f64().unwrap_or(0.0),
-            if st["skipped"].as_bool() == Some(true) {
+            st.name,
+            st.seconds,
+            if st.skipped {
                 "up to date, skipped this run"
             } else {
                 ""
             }
         );
     }
+    let _ = writeln!(s, "\nTotal this run: {:.1} s.\n", r.total_seconds);
     let _ = writeln!(
         s,
-        "\nTotal this run: {:.1} s.\n",
-        r["total_seconds"].as_f64().unwrap_or(0.0)
-    );
-    let _ = writeln!(
-        s,
-        "## Files\n\n- `config.toml`: the resolved configuration of this run\n- `demos/`: the demonstrations (MCAP, open in Foxglove with `assets/foxglove-layout.json`)\n- `models/`: `dt.safetensors` (+ `config.json`, loads in transformers), `bc.safetensors`, one `.tdt` per variant, `variants.json`\n- `eval/`: per-policy results (`NAME.json`, every episode) and evaluation episodes of the expert, fp32 and Q4 as MCAP"
+        "## Files\n\n- `config.toml`: the resolved configuration of this run\n- `demos/`: the demonstrations (MCAP, open in Foxglove with `assets/foxglove-layout.json`)\n- `models/`: `dt.safetensors` (+ `config.json`, loads in transformers), `bc.safetensors`, one `.tdt` per variant, `variants.json`, `train.json`\n- `eval/`: per-policy results (`NAME.json`, every episode) and evaluation episodes of the expert, fp32 and Q4 as MCAP"
     );
     s
 }
 
 /// A few lines for the terminal.
-pub fn summary(r: &Value) -> String {
+pub fn summary(r: &Report) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
         "{:<10} {:>10} {:>9} {:>10} {:>9}",
         "policy", "bytes", "reduction", "return", "falls"
     );
-    for (name, v) in [("expert", &r["expert"]), ("bc", &r["bc"])] {
+    for (name, v) in [("expert", &r.expert), ("bc", &r.bc)] {
         let _ = writeln!(
             s,
             "{:<10} {:>10} {:>9} {:>10} {:>8.1}%",
             name,
             "",
             "",
-            stat(v, "mean"),
-            100.0 * v["fall_rate"].as_f64().unwrap_or(0.0)
+            one(v.reward.mean),
+            100.0 * v.fall_rate
         );
     }
-    for v in r["variants"].as_array().into_iter().flatten() {
+    for v in &r.variants {
         let _ = writeln!(
             s,
             "{:<10} {:>10} {:>8.1}% {:>10} {:>8.1}%",
-            v["label"].as_str().unwrap_or(""),
-            v["file_bytes"],
-            100.0 * v["size_reduction"].as_f64().unwrap_or(0.0),
-            stat(v, "mean"),
-            100.0 * v["fall_rate"].as_f64().unwrap_or(0.0)
+            v.label,
+            v.file_bytes,
+            100.0 * v.size_reduction,
+            one(v.reward.mean),
+            100.0 * v.fall_rate
         );
     }
-    let times: Vec<String> = r["stages"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .map(|t| {
-            format!(
-                "{} {:.1} s",
-                t["name"].as_str().unwrap_or(""),
-                t["seconds"].as_f64().unwrap_or(0.0)
-            )
-        })
+    let times: Vec<String> = r
+        .stages
+        .iter()
+        .map(|t| format!("{} {:.1} s", t.name, t.seconds))
         .collect();
     let _ = write!(
         s,
         "stages: {}; total {:.1} s",
         times.join(", "),
-        r["total_seconds"].as_f64().unwrap_or(0.0)
+        r.total_seconds
     );
     s
 }

@@ -1,6 +1,7 @@
 //! dt-compress: turns a checkpoint into a compressed `.tdt` blob for dt-runtime: uniform
 //! quantization (1–8 bits), pruning (unstructured L1, structured L2 on neurons and heads),
-//! fine-tuning after pruning and quantization-aware fine-tuning, in either order.
+//! fine-tuning after pruning and quantization-aware fine-tuning, in either order; and size
+//! accounting ([`BlobStats`]).
 //!
 //! Quantization itself is defined once, in `dt_runtime::quant`; this crate decides which
 //! tensors get which encoding, converts between transformers' layout and the runtime's, and
@@ -9,6 +10,7 @@
 mod error;
 pub mod export;
 pub mod prune;
+mod size;
 pub mod variant;
 
 pub use error::{CompressError, Result};
@@ -16,4 +18,5 @@ pub use export::{
     fake_quantize, import_blob, structure, to_blob, ExportOptions, Structure, Targets,
 };
 pub use prune::{prune, Masks, PruneSpec};
+pub use size::BlobStats;
 pub use variant::{compress, Compressed, Order, Variant};

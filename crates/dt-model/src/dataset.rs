@@ -8,33 +8,7 @@ use crate::error::{ModelError, Result};
 use crate::model::Batch;
 use crate::norm::Normalization;
 
-/// One episode as plain arrays, one row per control step.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Trajectory {
-    /// `len · state_dim` observations; row `t` is the state before action `t`.
-    pub states: Vec<f32>,
-    /// `len · act_dim` actions.
-    pub actions: Vec<f32>,
-    /// `len` rewards.
-    pub rewards: Vec<f32>,
-}
-
-impl Trajectory {
-    /// Number of steps.
-    pub fn len(&self) -> usize {
-        self.rewards.len()
-    }
-
-    /// Whether it has no step.
-    pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
-    }
-
-    /// The sum of the rewards.
-    pub fn total_return(&self) -> f32 {
-        self.rewards.iter().map(|r| *r as f64).sum::<f64>() as f32
-    }
-}
+pub use dt_runtime::Trajectory;
 
 /// Trajectories checked for sizes and finiteness, with their returns-to-go.
 #[derive(Debug, Clone)]

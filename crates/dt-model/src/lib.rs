@@ -2,8 +2,9 @@
 //! `DecisionTransformerModel` (same tensor names and shapes, so checkpoints load in both),
 //! and its checkpoints.
 //!
-//! Also the behaviour-cloning baseline ([`BcModel`]) and training ([`Trainer`]): seeded,
-//! deterministic and resumable.
+//! Also the behaviour-cloning baseline ([`BcModel`]) and training: [`Trainer`] step by step
+//! (seeded, deterministic and resumable), or [`train`] for a whole run with its checkpoints,
+//! training state and loss log on disk.
 //!
 //! It takes plain trajectories and knows nothing of MCAP or the simulator.
 
@@ -15,6 +16,7 @@ pub mod config;
 pub mod dataset;
 mod dropout;
 mod error;
+mod fit;
 mod fused;
 mod layers;
 mod matmul;
@@ -30,6 +32,7 @@ pub use config::{Activation, DtConfig};
 pub use dataset::{Dataset, Sample, Trajectory};
 pub use dropout::Dropout;
 pub use error::{ModelError, Result};
+pub use fit::{loss_csv, read_loss_csv, sibling, train, ModelKind, TrainOutcome, TrainRun};
 pub use model::{Batch, DecisionTransformer};
 pub use norm::Normalization;
 pub use train::{LossPoint, TrainConfig, Trainer};

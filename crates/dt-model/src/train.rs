@@ -79,6 +79,25 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// The training schedule of a model preset (`quick`, `paper`), seed 0, batch 64.
+    pub fn preset(name: &str) -> Result<TrainConfig> {
+        let (steps, lr) = match name {
+            "quick" => (1500, 1e-3),
+            "paper" => (4000, 6e-4),
+            other => {
+                return Err(ModelError::Config(format!(
+                    "unknown preset `{other}` (paper, quick)"
+                )))
+            }
+        };
+        Ok(TrainConfig {
+            steps,
+            lr,
+            warmup_steps: steps / 10,
+            ..TrainConfig::default()
+        })
+    }
+
     /// Whether a run saved with `self` may continue under `other` (only the step count may
     /// change).
     fn resumable_as(&self, other: &TrainConfig) -> bool {
@@ -121,6 +140,8 @@ pub trait Learner: Sized + std::fmt::Debug + Sync {
     fn max_ep_len(&self) -> usize;
     /// The initial weights.
     fn weights(&self) -> &Weights;
+    /// Writes this model with `weights` instead of its own as its kind of checkpoint.
+    fn save_with(&self, weights: &Weights, path: &Path) -> Result<()>;
 }
 
 impl Learner for Checkpoint {
@@ -152,6 +173,13 @@ impl Learner for Checkpoint {
     fn weights(&self) -> &Weights {
         &self.weights
     }
+    fn save_with(&self, weights: &Weights, path: &Path) -> Result<()> {
+        Checkpoint {
+            weights: weights.clone(),
+            ..self.clone()
+        }
+        .save(path)
+    }
 }
 
 impl Learner for BcCheckpoint {
@@ -176,6 +204,13 @@ impl Learner for BcCheckpoint {
     }
     fn weights(&self) -> &Weights {
         &self.weights
+    }
+    fn save_with(&self, weights: &Weights, path: &Path) -> Result<()> {
+        BcCheckpoint {
+            weights: weights.clone(),
+            ..self.clone()
+        }
+        .save(path)
     }
 }
 

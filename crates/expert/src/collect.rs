@@ -108,16 +108,14 @@ pub fn collect_episode(
         action_noise: command.action_noise,
     };
     let path = dir.join(episode_file_name(index));
-    record_episode(
-        env,
-        &mut expert,
+    let what = Recording {
         urdf,
-        &config,
-        &actor,
+        config: &config,
+        actor: &actor,
         index,
-        command.seed,
-        &path,
-    )
+        seed: command.seed,
+    };
+    record_episode(env, &mut expert, &what, &path)
 }
 
 /// Who acted in a recorded episode, as its metadata says.
@@ -131,19 +129,36 @@ pub struct Actor {
     pub action_noise: f32,
 }
 
-/// Runs episode `index` (seed `seed`) of any policy on `env` and writes it to `path` as MCAP
-/// (through a `.partial` file renamed once complete); `config` goes in as an attachment.
-#[allow(clippy::too_many_arguments)]
+/// What goes into a recorded episode besides its steps.
+#[derive(Debug, Clone, Copy)]
+pub struct Recording<'a> {
+    /// The robot's URDF text (on `/robot_description`).
+    pub urdf: &'a str,
+    /// The run's configuration, attached to the file.
+    pub config: &'a serde_json::Value,
+    /// Who acts.
+    pub actor: &'a Actor,
+    /// The episode's index in its run.
+    pub index: usize,
+    /// Its seed.
+    pub seed: u64,
+}
+
+/// Runs episode `what.index` (seed `what.seed`) of any policy on `env` and writes it to `path`
+/// as MCAP (through a `.partial` file renamed once complete).
 pub fn record_episode(
     env: &mut Env,
     policy: &mut dyn dt_sim::Policy,
-    urdf: &str,
-    config: &serde_json::Value,
-    actor: &Actor,
-    index: usize,
-    seed: u64,
+    what: &Recording<'_>,
     path: &Path,
 ) -> Result<EpisodeMeta, ExpertError> {
+    let Recording {
+        urdf,
+        config,
+        actor,
+        index,
+        seed,
+    } = *what;
     let mut partial = path.as_os_str().to_owned();
     partial.push(".partial");
     let partial = std::path::PathBuf::from(partial);

@@ -20,6 +20,7 @@ use std::fmt::Write as _;
 use std::io::{Seek, Write};
 use std::path::Path;
 
+use dt_runtime::Trajectory;
 use dt_sim::{Action, RobotModel, State, StepInfo, ACTION_DIM, BITTLE_JOINTS, STATE_DIM};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -98,17 +99,13 @@ pub struct StepRecord {
     pub reward: f32,
 }
 
-/// A demonstration read back: what training needs.
+/// A demonstration read back: its facts and what training needs.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Trajectory {
+pub struct Episode {
     /// The episode's facts.
     pub meta: EpisodeMeta,
-    /// States s_0 … s_{T−1}.
-    pub states: Vec<State>,
-    /// Actions a_0 … a_{T−1}.
-    pub actions: Vec<Action>,
-    /// Rewards r_0 … r_{T−1}.
-    pub rewards: Vec<f32>,
+    /// States s_0 … s_{T−1}, actions a_0 … a_{T−1} and rewards r_0 … r_{T−1}, flat.
+    pub trajectory: Trajectory,
 }
 
 const SCHEMAS: [(&str, &str); 6] = [
@@ -629,7 +626,7 @@ fn scan_file(bytes: &[u8], path: &str, scan: &mut Scan) -> Result<(), ExpertErro
 /// One pass over the records. Chunks are decompressed here, within a bound on their stated
 /// size, and CRC-checked before any record inside them is parsed: mcap's own message stream
 /// trusts the record lengths inside a chunk and allocates whatever a corrupted one claims.
-pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError> {
+pub fn read_episode(bytes: &[u8], path: &str) -> Result<Episode, ExpertError> {
     let mut scan = Scan::default();
     scan_file(bytes, path, &mut scan)?;
     let Scan { records, meta, .. } = scan;
@@ -655,16 +652,18 @@ pub fn read_episode(bytes: &[u8], path: &str) -> Result<Trajectory, ExpertError>
             ),
         ));
     }
-    Ok(Trajectory {
+    Ok(Episode {
         meta,
-        states: records.iter().map(|r| r.state).collect(),
-        actions: records.iter().map(|r| r.action).collect(),
-        rewards: records.iter().map(|r| r.reward).collect(),
+        trajectory: Trajectory {
+            states: records.iter().flat_map(|r| r.state).collect(),
+            actions: records.iter().flat_map(|r| r.action).collect(),
+            rewards: records.iter().map(|r| r.reward).collect(),
+        },
     })
 }
 
 /// Reads an episode file.
-pub fn read_episode_file(path: &Path) -> Result<Trajectory, ExpertError> {
+pub fn read_episode_file(path: &Path) -> Result<Episode, ExpertError> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|source| ExpertError::Io {
         path: name.clone(),
@@ -683,13 +682,13 @@ pub enum OnBadFile {
 }
 
 /// The episode files of `dir` (`*.mcap`, sorted by name), read one at a time: a streaming
-/// iterator of trajectories. With [`OnBadFile::Skip`] a bad file is passed to `on_skip` and
+/// iterator of episodes. With [`OnBadFile::Skip`] a bad file is passed to `on_skip` and
 /// left out; with [`OnBadFile::Refuse`] it ends the iteration with its error.
 pub fn episodes_in(
     dir: &Path,
     on_bad: OnBadFile,
     mut on_skip: impl FnMut(&ExpertError),
-) -> Result<impl Iterator<Item = Result<Trajectory, ExpertError>>, ExpertError> {
+) -> Result<impl Iterator<Item = Result<Episode, ExpertError>>, ExpertError> {
     let name = dir.display().to_string();
     let mut files: Vec<_> = std::fs::read_dir(dir)
         .map_err(|source| ExpertError::Io {
@@ -717,4 +716,19 @@ pub fn episodes_in(
             }
         }
     }))
+}
+
+/// Every episode of `dir` as a plain trajectory, in file-name order (MCAP → trajectories, what
+/// training reads). A bad file is an error naming it, and so is a directory without episodes.
+pub fn load_trajectories(dir: &Path) -> Result<Vec<Trajectory>, ExpertError> {
+    let out = episodes_in(dir, OnBadFile::Refuse, |_| {})?
+        .map(|e| e.map(|e| e.trajectory))
+        .collect::<Result<Vec<_>, _>>()?;
+    if out.is_empty() {
+        return Err(bad(
+            &dir.display().to_string(),
+            "no episode files (*.mcap) to read; collect demonstrations into it first",
+        ));
+    }
+    Ok(out)
 }

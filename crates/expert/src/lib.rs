@@ -10,14 +10,15 @@ pub mod kinematics;
 pub mod selection;
 
 pub use collect::{
-    collect, collect_episode, episode_file_name, record_episode, Actor, CollectConfig,
+    collect, collect_episode, episode_file_name, record_episode, Actor, CollectConfig, Recording,
 };
+pub use dt_runtime::Trajectory;
 pub use episode_file::{
-    episodes_in, read_episode, read_episode_file, read_poses, EpisodeMeta, EpisodeWriter,
-    OnBadFile, Pose, StepRecord, Trajectory,
+    episodes_in, load_trajectories, read_episode, read_episode_file, read_poses, Episode,
+    EpisodeMeta, EpisodeWriter, OnBadFile, Pose, StepRecord,
 };
 pub use error::ExpertError;
 pub use expert::{Command, Expert};
 pub use gait::{Gait, GaitKind};
 pub use kinematics::{bittle_legs, Leg, LegSolution};
-pub use selection::{select, GaitScore};
+pub use selection::{select, GaitScore, SelectConfig};

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use dt_sim::{episode_seed, run_episode, Env, EnvConfig, RobotModel};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::ExpertError;
 use crate::expert::{Command, Expert};
@@ -26,7 +26,7 @@ struct Outcome {
 }
 
 /// How a candidate did.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GaitScore {
     /// The gait.
     pub gait: GaitKind,
@@ -81,20 +81,50 @@ fn variance(v: &[f64]) -> f64 {
     v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64
 }
 
-/// Runs every candidate at `velocity` (m/s) for `episodes` randomised episodes each and scores
-/// them: `score = 0.4·stability + 0.3·reward + 0.3·similarity`, where stability is
+/// How gait selection runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SelectConfig {
+    /// Commanded forward speed (m/s). Default 0.2.
+    pub velocity: f32,
+    /// Randomised episodes per candidate. Default 10.
+    pub episodes: usize,
+    /// Run seed (episode `i` of every candidate uses the same derived seed). Default 0.
+    pub seed: u64,
+    /// Worker threads (0: every core). Results do not depend on it. Default 0.
+    pub threads: usize,
+    /// How many gaits to keep. Default 2.
+    pub keep: usize,
+}
+
+impl Default for SelectConfig {
+    fn default() -> Self {
+        SelectConfig {
+            velocity: 0.2,
+            episodes: 10,
+            seed: 0,
+            threads: 0,
+            keep: 2,
+        }
+    }
+}
+
+/// Runs every candidate at `cfg.velocity` (m/s) for `cfg.episodes` randomised episodes each and
+/// scores them: `score = 0.4·stability + 0.3·reward + 0.3·similarity`, where stability is
 /// `(1 − fall_rate) / (1 + var/0.01)`, reward the mean return over the best candidate's, and a
 /// candidate slower than 0.03 m/s forward gets a fifth of its score (it does not walk). The
-/// best `keep` are marked selected. Results are sorted best first.
+/// best `cfg.keep` are marked selected. Results are sorted best first.
 pub fn select(
     model: &Arc<RobotModel>,
     env_config: &EnvConfig,
-    velocity: f32,
-    episodes: usize,
-    seed: u64,
-    threads: usize,
-    keep: usize,
+    cfg: &SelectConfig,
 ) -> Result<Vec<GaitScore>, ExpertError> {
+    let SelectConfig {
+        velocity,
+        episodes,
+        seed,
+        threads,
+        keep,
+    } = *cfg;
     let jobs: Vec<(GaitKind, usize)> = GaitKind::ALL
         .iter()
         .flat_map(|g| (0..episodes).map(move |i| (*g, i)))

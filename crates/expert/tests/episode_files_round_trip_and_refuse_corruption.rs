@@ -66,9 +66,9 @@ fn read_back_is_exactly_what_the_episode_produced() {
             rewards.push(tr.step.reward);
         })
         .unwrap();
-        assert_eq!(t.states, states);
-        assert_eq!(t.actions, actions);
-        assert_eq!(t.rewards, rewards);
+        assert_eq!(t.trajectory.states, states.concat());
+        assert_eq!(t.trajectory.actions, actions.concat());
+        assert_eq!(t.trajectory.rewards, rewards);
         assert_eq!(t.meta.length, r.length);
         assert_eq!(t.meta.episode_return, r.episode_return);
         assert_eq!(t.meta.gait, command.gait.kind.name());
@@ -133,7 +133,7 @@ fn truncated_corrupted_and_foreign_files_are_refused_by_name() {
             }
             Ok(t) => panic!(
                 "a flipped byte at {at} was read as {} steps",
-                t.states.len()
+                t.trajectory.len()
             ),
         }
     }

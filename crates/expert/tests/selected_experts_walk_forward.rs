@@ -59,7 +59,16 @@ fn selection_keeps_two_gaits_that_move_forward() {
         max_steps: 250,
         ..EnvConfig::default()
     };
-    let scores = dt_expert::select(&model, &cfg, 0.2, 3, 1, 0, 2).unwrap();
+    let scores = dt_expert::select(
+        &model,
+        &cfg,
+        &dt_expert::SelectConfig {
+            episodes: 3,
+            seed: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(scores.len(), 6);
     let kept: Vec<_> = scores.iter().filter(|s| s.selected).collect();
     assert_eq!(kept.len(), 2);

@@ -145,6 +145,37 @@ pub fn layout(rows: usize, cols: usize, encoding: Encoding, nnz: usize) -> Layou
     }
 }
 
+/// A short description: `f32`, `f16`, `int4 sym g32`, `int8 asym channel`, with ` sparse`
+/// appended for sparse storage.
+impl core::fmt::Display for Encoding {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.values {
+            Values::F32 => f.write_str("f32")?,
+            Values::F16 => f.write_str("f16")?,
+            Values::Quant {
+                bits,
+                scheme,
+                granularity,
+            } => {
+                let s = match scheme {
+                    Scheme::Symmetric => "sym",
+                    Scheme::Asymmetric => "asym",
+                };
+                write!(f, "int{bits} {s} ")?;
+                match granularity {
+                    Granularity::Tensor => f.write_str("tensor")?,
+                    Granularity::Channel => f.write_str("channel")?,
+                    Granularity::Group(n) => write!(f, "g{n}")?,
+                }
+            }
+        }
+        if self.sparse {
+            f.write_str(" sparse")?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -183,5 +214,19 @@ mod tests {
                 values: 60
             }
         );
+    }
+
+    #[cfg(feature = "alloc")]
+    #[test]
+    fn encodings_describe_themselves() {
+        use alloc::string::ToString;
+        let q = Encoding::quant(4, Scheme::Symmetric, Granularity::Group(32));
+        assert_eq!(q.to_string(), "int4 sym g32");
+        let a = Encoding {
+            sparse: true,
+            ..Encoding::quant(8, Scheme::Asymmetric, Granularity::Channel)
+        };
+        assert_eq!(a.to_string(), "int8 asym channel sparse");
+        assert_eq!(Encoding::F16.to_string(), "f16");
     }
 }

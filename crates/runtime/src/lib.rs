@@ -25,7 +25,8 @@
 //!   hidden 128, 3 blocks, MLP 512, with the portable kernel a microcontroller runs; host
 //!   SIMD kernels take more) plus the window, [`Policy::memory_len`] f32s in all; the blob
 //!   itself can stay in flash.
-//! - Features: `alloc` adds the writer (module `writer`), `OwnedPolicy` and `BatchPolicy`;
+//! - Features: `alloc` adds the writer (module `writer`), `OwnedPolicy`, `BatchPolicy` and
+//!   [`Trajectory`] (one episode as plain arrays, shared by the episode reader and training);
 //!   `std` adds run-time detection of AVX2, AVX-512F and AVX-512 VNNI (without it, a kernel is
 //!   used when compiled with its target features, e.g. `-C target-feature=+avx2,+fma,+f16c`).
 //! - Many episodes at once (a host evaluating): [`Model::infer_batch`] with a [`Plan`], or
@@ -130,6 +131,8 @@ mod policy;
 pub mod quant;
 mod tensor;
 #[cfg(feature = "alloc")]
+mod trajectory;
+#[cfg(feature = "alloc")]
 pub mod writer;
 
 pub use config::{Activation, Config, LayerShape};
@@ -144,3 +147,5 @@ pub use policy::{BatchPolicy, OwnedPolicy};
 pub use policy::{Policy, Window, WindowShape};
 pub use quant::Scheme;
 pub use tensor::{RowDecoder, Tensor};
+#[cfg(feature = "alloc")]
+pub use trajectory::Trajectory;

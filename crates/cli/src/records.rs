@@ -1,0 +1,258 @@
+//! The typed records a run's stages write and read back: `gaits.json`, `models/train.json`,
+//! `models/variants.json`, `eval/NAME.json` (and `tinydt eval --json`). Each is a serde struct
+//! written atomically and read back as that type; a missing or wrong field is an error naming
+//! the file, never a silent default.
+//!
+//! Files are pretty JSON with keys in alphabetical order (written through
+//! [`serde_json::Value`]), the layout every run directory has had.
+
+use std::path::Path;
+
+use anyhow::Context;
+use dt_expert::{GaitKind, GaitScore};
+use dt_sim::{EpisodeResult, EvalSummary, Summary};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// `value` as pretty JSON, keys sorted.
+pub fn to_json_pretty(value: &impl Serialize) -> anyhow::Result<Vec<u8>> {
+    Ok(serde_json::to_vec_pretty(&serde_json::to_value(value)?)?)
+}
+
+/// `value` as one line of JSON, keys sorted (what `--json` prints).
+pub fn to_json_line(value: &impl Serialize) -> anyhow::Result<String> {
+    Ok(serde_json::to_value(value)?.to_string())
+}
+
+/// Writes `value` to `path` atomically as pretty JSON.
+pub fn write_json(path: &Path, value: &impl Serialize) -> anyhow::Result<()> {
+    crate::blob_cmds::write_atomic(path, &to_json_pretty(value)?)
+}
+
+/// Reads `path` as a `T`.
+pub fn read_json<T: DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    serde_json::from_slice(&bytes)
+        .with_context(|| format!("{}: not the expected record", path.display()))
+}
+
+/// `gaits.json`: every candidate gait's score and the ones kept.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GaitsRecord {
+    /// The kept gaits, best first.
+    pub selected: Vec<GaitKind>,
+    /// Every candidate's score.
+    pub gaits: Vec<GaitScore>,
+}
+
+/// `models/train.json`: what the train stage trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainRecord {
+    /// The decision transformer.
+    pub dt: dt_model::TrainOutcome,
+    /// The BC baseline.
+    pub bc: dt_model::TrainOutcome,
+}
+
+/// How a variant was pruned and fine-tuned.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PruneRecord {
+    /// Unstructured (L1) fraction.
+    pub unstructured: f32,
+    /// Structured (MLP neurons) fraction.
+    pub structured: f32,
+    /// `pq` (prune, then quantize) or `qp`.
+    pub order: String,
+    /// Fine-tuning steps after pruning (or of QAT).
+    pub finetune_steps: usize,
+    /// Quantization-aware fine-tuning.
+    pub qat: bool,
+}
+
+/// One entry of `models/variants.json`: a compressed variant and its size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VariantRecord {
+    /// File stem (`q4`, `p_ft_q4`).
+    pub name: String,
+    /// Display label (`Q4`, `P+FT+Q4`).
+    pub label: String,
+    /// Bit width of the quantized tensors; `None` for float.
+    pub bits: Option<u8>,
+    /// Pruning and fine-tuning.
+    pub prune: PruneRecord,
+    /// The blob's file name in `models/`.
+    pub file: String,
+    /// The blob's bytes.
+    pub file_bytes: u64,
+    /// Parameters stored (after structured pruning).
+    pub params: usize,
+    /// Fraction of those that are exactly zero.
+    pub sparsity: f64,
+    /// 1 − blob bytes / fp32 safetensors bytes.
+    pub size_reduction: f64,
+    /// Bytes of the fp32 checkpoint it came from.
+    pub fp32_safetensors_bytes: u64,
+    /// Scratch the runtime needs for it (fastest kernel).
+    pub scratch_bytes: usize,
+}
+
+/// Summary statistics as every record stores them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StatsRecord {
+    /// Sample size.
+    pub n: usize,
+    /// Mean.
+    pub mean: f64,
+    /// Population standard deviation.
+    pub std: f64,
+    /// Median.
+    pub median: f64,
+    /// 25th percentile.
+    pub p25: f64,
+    /// 75th percentile.
+    pub p75: f64,
+    /// Minimum.
+    pub min: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+impl From<&Summary> for StatsRecord {
+    fn from(s: &Summary) -> Self {
+        StatsRecord {
+            n: s.n,
+            mean: s.mean,
+            std: s.std,
+            median: s.median,
+            p25: s.p25,
+            p75: s.p75,
+            min: s.min,
+            max: s.max,
+        }
+    }
+}
+
+/// An evaluation's statistics (`tinydt eval --json` prints this).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SummaryRecord {
+    /// Episode returns.
+    pub reward: StatsRecord,
+    /// Episode lengths (control steps).
+    pub length: StatsRecord,
+    /// Forward speeds (m/s).
+    pub forward_speed: StatsRecord,
+    /// Fraction of episodes that fell.
+    pub fall_rate: f64,
+}
+
+impl From<&EvalSummary> for SummaryRecord {
+    fn from(s: &EvalSummary) -> Self {
+        SummaryRecord {
+            reward: (&s.reward).into(),
+            length: (&s.length).into(),
+            forward_speed: (&s.forward_speed).into(),
+            fall_rate: s.fall_rate,
+        }
+    }
+}
+
+/// One evaluation episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeRecord {
+    /// Index in the run.
+    pub index: usize,
+    /// Its seed.
+    pub seed: u64,
+    /// Sum of rewards.
+    #[serde(rename = "return")]
+    pub episode_return: f64,
+    /// Control steps.
+    pub length: usize,
+    /// Ended by a fall.
+    pub fell: bool,
+    /// Forward speed (m/s).
+    pub forward_speed: f64,
+}
+
+impl From<&EpisodeResult> for EpisodeRecord {
+    fn from(e: &EpisodeResult) -> Self {
+        EpisodeRecord {
+            index: e.index,
+            seed: e.seed,
+            episode_return: e.episode_return,
+            length: e.length,
+            fell: e.fell,
+            forward_speed: e.forward_speed,
+        }
+    }
+}
+
+/// `eval/NAME.json`: one policy on the run's evaluation episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalRecord {
+    /// The policy's name in the run (`expert`, `bc`, a variant).
+    pub name: String,
+    /// What `--policy` it was (`expert` or a file).
+    pub policy: String,
+    /// Every episode, in index order.
+    pub episodes: Vec<EpisodeRecord>,
+    /// Their statistics.
+    pub summary: SummaryRecord,
+    /// Blobs only: median µs per action on a full context (fastest kernel).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub us_per_action: Option<f64>,
+    /// Blobs only: the runtime's scratch bytes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scratch_bytes: Option<usize>,
+}
+
+impl EvalRecord {
+    /// The episodes' returns.
+    pub fn returns(&self) -> Vec<f64> {
+        self.episodes.iter().map(|e| e.episode_return).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_record_missing_a_field_is_refused_by_name() {
+        let dir = std::env::temp_dir().join(format!("tinydt-records-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("gaits.json");
+        std::fs::write(&path, br#"{"selected": ["trot"]}"#).unwrap();
+        let err = read_json::<GaitsRecord>(&path).unwrap_err();
+        assert!(format!("{err:#}").contains("gaits.json"), "{err:#}");
+        assert!(
+            format!("{err:#}").contains("missing field `gaits`"),
+            "{err:#}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn keys_are_written_in_alphabetical_order() {
+        let e = EpisodeRecord {
+            index: 1,
+            seed: 2,
+            episode_return: 3.5,
+            length: 4,
+            fell: false,
+            forward_speed: 0.25,
+        };
+        assert_eq!(
+            to_json_line(&e).unwrap(),
+            r#"{"fell":false,"forward_speed":0.25,"index":1,"length":4,"return":3.5,"seed":2}"#
+        );
+    }
+}
