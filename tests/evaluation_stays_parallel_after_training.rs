@@ -43,13 +43,13 @@ fn evaluation_workers_run_in_parallel_after_training() {
         std::env::var_os("RAYON_NUM_THREADS").is_none(),
         "training set RAYON_NUM_THREADS"
     );
-    if dt_sim::parallel::available_cores() < 2 {
+    if dt_sim::available_cores() < 2 {
         eprintln!("skipped: this machine has one core, nothing can run in parallel");
         return;
     }
     // Each item waits (10 s at most) for the other to start: both see it only if they run
     // at the same time.
-    let both = dt_sim::parallel::tests_support::both_items_run_at_once();
+    let both = dt_sim::tests_support::both_items_run_at_once();
     assert!(
         both,
         "two items on two workers did not run at the same time"

@@ -171,7 +171,7 @@ impl CompressArgs {
 
 /// Writes `bytes` to `path` through `path.partial`, renamed once complete.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    dt_model::checkpoint::write_atomic(path, bytes).map_err(|e| anyhow::anyhow!("{e}"))
+    dt_model::write_atomic(path, bytes).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// The fine-tuning steps `args` ask for: `--finetune-steps`, or with `--data` 20% of the
@@ -182,9 +182,36 @@ fn finetune_steps(args: &CompressArgs) -> usize {
         (None, None) => 0,
         (None, Some(_)) => {
             let state = dt_model::sibling(&args.model, "state.safetensors");
-            let trained = dt_model::train::saved_steps(&state).unwrap_or(1500);
+            let trained = dt_model::saved_steps(&state).unwrap_or(1500);
             (trained / 5).max(1)
         }
+    }
+}
+
+/// dt-compress's option errors in `tinydt compress`'s flags.
+fn flag_error(e: &dt_compress::CompressError) -> anyhow::Error {
+    use dt_compress::{BadOption as B, CompressError};
+    let CompressError::Options(o) = e else {
+        return anyhow::anyhow!("{e}");
+    };
+    match *o {
+        B::PruneFraction { which, value } => {
+            let flag = match which {
+                "unstructured" => "--prune-unstructured",
+                "structured" => "--prune-structured",
+                _ => "--prune-heads",
+            };
+            anyhow::anyhow!("{flag} {value}: must be a fraction in [0, 1]")
+        }
+        B::Bits(b) => anyhow::anyhow!("--bits {b}: must be 1 to 8"),
+        B::GroupSize => anyhow::anyhow!("--group-size must be at least 1"),
+        B::QatNeedsBits => anyhow::anyhow!("--qat needs --bits"),
+        B::QatNeedsSteps => anyhow::anyhow!("--qat needs --finetune-steps N (and --data DIR)"),
+        B::OrderNeedsBits => {
+            anyhow::anyhow!("--order qp needs --bits (there is nothing to quantize first)")
+        }
+        B::FinetuneNeedsData => anyhow::anyhow!("--finetune-steps needs --data DIR"),
+        _ => anyhow::anyhow!("{e}"),
     }
 }
 
@@ -222,7 +249,7 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
             ..TrainConfig::default()
         },
     };
-    variant.validate()?;
+    variant.validate().map_err(|e| flag_error(&e))?;
     let data = match (&args.data, steps) {
         (Some(dir), n) if n > 0 => {
             let name = dir.display().to_string();
@@ -246,7 +273,10 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
         bar.set_position(p.step as u64);
         bar.set_message(format!("loss {:.5}", p.loss));
     })
-    .map_err(|e| anyhow::anyhow!("{}: {e}", args.model.display()));
+    .map_err(|e| match e {
+        dt_compress::CompressError::Options(_) => flag_error(&e),
+        e => anyhow::anyhow!("{}: {e}", args.model.display()),
+    });
     bar.finish_and_clear();
     let made = made?;
     let blob = made.blob;

@@ -234,7 +234,7 @@ pub fn threads_for(requested: usize, work: usize) -> usize {
         eprintln!(
             "note: --threads {asked} lowered to {} ({} cores, {work} items of work)",
             t.count,
-            dt_sim::parallel::available_cores()
+            dt_sim::available_cores()
         );
     }
     t.count

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use dt_model::bc::is_bc_checkpoint;
+use dt_model::is_bc_checkpoint;
 use dt_model::{BcCheckpoint, BcModel, Checkpoint, DecisionTransformer, Normalization};
 use dt_runtime::{Window, WindowShape};
 use dt_sim::{Action, History, Policy, PolicyError, ACTION_DIM, STATE_DIM};

@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::Args;
-use dt_expert::{bittle_legs, read_poses, Leg, Pose};
+use dt_expert::{read_poses, Pose};
+use dt_sim::{Legs, RobotModel};
 
 use crate::plot::escape;
 
@@ -37,60 +38,21 @@ const LABEL_W: f64 = 70.0;
 const SCALE: f64 = 600.0;
 
 /// Side view (x forward, z up) of the body and the four legs at `pose`: lines in metres,
-/// relative to the base position.
-fn stick(legs: &[Leg; 4], pose: &Pose) -> Vec<[(f64, f64); 2]> {
-    let [x, y, z, w] = pose.base_orientation;
-    // Rotate a body-frame point into the world, keep its x and z.
-    let rot = |p: [f64; 3]| -> (f64, f64) {
-        let cross = |a: [f64; 3], b: [f64; 3]| {
-            [
-                a[1] * b[2] - a[2] * b[1],
-                a[2] * b[0] - a[0] * b[2],
-                a[0] * b[1] - a[1] * b[0],
-            ]
-        };
-        // v' = v + w·t + u × t with t = 2 u × v (u the vector part).
-        let u = [x, y, z];
-        let t = cross(u, p).map(|c| 2.0 * c);
-        let ut = cross(u, t);
-        (p[0] + w * t[0] + ut[0], p[2] + w * t[2] + ut[2])
-    };
-    let mut lines = Vec::new();
-    let shoulders: Vec<(f64, f64)> = legs
-        .iter()
-        .map(|l| {
-            rot([
-                l.shoulder[0] as f64,
-                l.shoulder[1] as f64,
-                l.shoulder[2] as f64,
-            ])
-        })
-        .collect();
+/// relative to the base position, by dt-sim's forward kinematics through the URDF.
+fn stick(model: &RobotModel, legs: &Legs, pose: &Pose) -> Vec<[(f64, f64); 2]> {
+    let angles = pose.joints.map(|q| q as f32);
+    let points = legs.points(
+        model,
+        [0.0; 3],
+        pose.base_orientation.map(|q| q as f32),
+        &angles,
+    );
+    let side = |p: [f32; 3]| (p[0] as f64, p[2] as f64);
     // Body: front shoulders to back shoulders (LF, RF are 0, 1; RB, LB are 2, 3).
-    lines.push([shoulders[0], shoulders[3]]);
-    for (i, leg) in legs.iter().enumerate() {
-        let q = [pose.joints[i] as f32, pose.joints[i + 4] as f32];
-        let s = leg.shoulder;
-        let knee_rel = {
-            let (c, sn) = (q[0].cos(), q[0].sin());
-            [
-                leg.knee[0] * c + leg.knee[1] * sn,
-                -leg.knee[0] * sn + leg.knee[1] * c,
-            ]
-        };
-        let toe_rel = leg.forward(q);
-        let knee = rot([
-            (s[0] + knee_rel[0]) as f64,
-            s[1] as f64,
-            (s[2] + knee_rel[1]) as f64,
-        ]);
-        let toe = rot([
-            (s[0] + toe_rel[0]) as f64,
-            s[1] as f64,
-            (s[2] + toe_rel[1]) as f64,
-        ]);
-        lines.push([shoulders[i], knee]);
-        lines.push([knee, toe]);
+    let mut lines = vec![[side(points[0].shoulder), side(points[3].shoulder)]];
+    for leg in &points {
+        lines.push([side(leg.shoulder), side(leg.knee)]);
+        lines.push([side(leg.knee), side(leg.toe)]);
     }
     lines
 }
@@ -102,8 +64,8 @@ pub fn filmstrip(
     start: f64,
     every: f64,
 ) -> anyhow::Result<String> {
-    let model = dt_sim::RobotModel::bittle();
-    let legs = bittle_legs(&model)?;
+    let model = RobotModel::bittle();
+    let legs = Legs::of(&model)?;
     let width = LABEL_W + FRAME_W * frames as f64;
     let height = 30.0 + FRAME_H * rows.len() as f64;
     let mut out = String::new();
@@ -145,7 +107,7 @@ pub fn filmstrip(
                 i as f64 * dt
             );
             let bz = pose.base_position[2];
-            for [(ax, az), (bx, bzz)] in stick(&legs, pose) {
+            for [(ax, az), (bx, bzz)] in stick(&model, &legs, pose) {
                 let px = |x: f64| cx + SCALE * x;
                 let pz = |z: f64| ground - SCALE * (bz + z);
                 let _ = writeln!(

@@ -180,7 +180,7 @@ pub fn train_on(run: &TrainRun, data: &Dataset, progress: bool) -> anyhow::Resul
         },
         &mut |log| {
             let svg = loss_plot(log);
-            dt_model::checkpoint::write_atomic(&sibling(&run.out, "loss.svg"), svg.as_bytes())
+            dt_model::write_atomic(&sibling(&run.out, "loss.svg"), svg.as_bytes())
         },
     );
     bar.finish_and_clear();

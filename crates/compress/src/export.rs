@@ -3,11 +3,11 @@
 //! checkpoint whose weights are exactly what the runtime computes with).
 
 use dt_model::{Checkpoint, DtConfig, Param};
-use dt_runtime::names::{tensor_count, Global, Part};
 use dt_runtime::writer::{encode_tensor, write_blob, BlobSpec, EncodedTensor};
+use dt_runtime::{tensor_count, Global, Part};
 use dt_runtime::{Activation, Config, Encoding, Granularity, LayerShape, Model, Scheme, Slot};
 
-use crate::error::{CompressError, Result};
+use crate::error::{BadOption, CompressError, Result};
 
 /// Which tensors are quantized when a bit width is given.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,15 +80,11 @@ impl ExportOptions {
     fn validate(&self) -> Result<()> {
         if let Some(b) = self.bits {
             if !(1..=8).contains(&b) {
-                return Err(CompressError::Options(format!(
-                    "--bits {b}: must be 1 to 8"
-                )));
+                return Err(BadOption::Bits(b).into());
             }
         }
         if self.granularity == Granularity::Group(0) {
-            return Err(CompressError::Options(
-                "--group-size must be at least 1".into(),
-            ));
+            return Err(BadOption::GroupSize.into());
         }
         Ok(())
     }

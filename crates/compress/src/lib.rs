@@ -8,15 +8,17 @@
 //! gives the fake-quantized checkpoint whose weights are bit for bit the runtime's.
 
 mod error;
-pub mod export;
-pub mod prune;
+mod export;
+mod prune;
 mod size;
-pub mod variant;
+mod variant;
 
-pub use error::{CompressError, Result};
+pub use error::{BadOption, CompressError, Result};
 pub use export::{
     fake_quantize, import_blob, structure, to_blob, ExportOptions, Structure, Targets,
 };
-pub use prune::{prune, Masks, PruneSpec};
+pub use prune::{
+    l1_unstructured, l2_structured, prune, sparsity, units_to_prune, Masks, PruneSpec,
+};
 pub use size::BlobStats;
 pub use variant::{compress, Compressed, Order, Variant};

@@ -14,7 +14,7 @@ use std::collections::BTreeMap;
 
 use dt_model::{Checkpoint, Param};
 
-use crate::error::{CompressError, Result};
+use crate::error::{BadOption, CompressError, Result};
 
 /// Keep masks (1 keep, 0 pruned) by tensor name, same length as the tensor.
 pub type Masks = BTreeMap<String, Vec<f32>>;
@@ -39,15 +39,13 @@ pub struct PruneSpec {
 impl PruneSpec {
     /// Checks every fraction is in [0, 1].
     pub fn validate(&self) -> Result<()> {
-        for (v, name) in [
-            (self.unstructured, "--prune-unstructured"),
-            (self.structured, "--prune-structured"),
-            (self.heads, "--prune-heads"),
+        for (value, which) in [
+            (self.unstructured, "unstructured"),
+            (self.structured, "structured"),
+            (self.heads, "head"),
         ] {
-            if !(0.0..=1.0).contains(&v) {
-                return Err(CompressError::Options(format!(
-                    "{name} {v}: must be a fraction in [0, 1]"
-                )));
+            if !(0.0..=1.0).contains(&value) {
+                return Err(BadOption::PruneFraction { which, value }.into());
             }
         }
         Ok(())
@@ -255,11 +253,11 @@ pub fn apply_masks(ck: &Checkpoint, masks: &Masks) -> Result<Checkpoint> {
             CompressError::Model(dt_model::ModelError::MissingTensor(name.clone()))
         })?;
         if p.data.len() != mask.len() {
-            return Err(CompressError::Options(format!(
-                "the mask of `{name}` has {} values, the tensor {}",
-                mask.len(),
-                p.data.len()
-            )));
+            return Err(CompressError::MaskSize {
+                name: name.clone(),
+                mask: mask.len(),
+                tensor: p.data.len(),
+            });
         }
         for (v, k) in p.data.iter_mut().zip(mask) {
             if *k == 0.0 {

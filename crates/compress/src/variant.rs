@@ -1,10 +1,10 @@
 //! A compression variant end to end: pruning and quantization in either order, fine-tuning
 //! after pruning (masks held) and quantization-aware fine-tuning, then the blob.
 
-use dt_model::train::WeightTransform;
+use dt_model::WeightTransform;
 use dt_model::{Checkpoint, Dataset, LossPoint, ModelError, TrainConfig, Trainer};
 
-use crate::error::{CompressError, Result};
+use crate::error::{BadOption, Result};
 use crate::export::{fake_quantize, to_blob, ExportOptions};
 use crate::prune::{apply_masks, prune, Masks, PruneSpec};
 
@@ -42,19 +42,13 @@ impl Variant {
     pub fn validate(&self) -> Result<()> {
         self.prune.validate()?;
         if self.qat && self.export.bits.is_none() {
-            return Err(CompressError::Options(
-                "quantization-aware fine-tuning needs --bits".into(),
-            ));
+            return Err(BadOption::QatNeedsBits.into());
         }
         if self.qat && self.finetune_steps == 0 {
-            return Err(CompressError::Options(
-                "quantization-aware fine-tuning needs --finetune-steps N (and --data)".into(),
-            ));
+            return Err(BadOption::QatNeedsSteps.into());
         }
         if self.order == Order::QuantizeThenPrune && self.export.bits.is_none() {
-            return Err(CompressError::Options(
-                "--order qp needs --bits (there is nothing to quantize first)".into(),
-            ));
+            return Err(BadOption::OrderNeedsBits.into());
         }
         Ok(())
     }
@@ -94,9 +88,7 @@ pub fn compress(
     }
     let mut log = Vec::new();
     if variant.finetune_steps > 0 {
-        let data = data.ok_or_else(|| {
-            CompressError::Options("fine-tuning needs the demonstrations (--data DIR)".into())
-        })?;
+        let data = data.ok_or(BadOption::FinetuneNeedsData)?;
         let cfg = TrainConfig {
             steps: variant.finetune_steps,
             ..variant.train.clone()

@@ -2,7 +2,7 @@
 //! `l1_unstructured`, `ln_structured(n=2)` along either dimension and `global_unstructured`
 //! (fixtures written by `fixtures/make_torch_prune.py` with torch 2.15).
 
-use dt_compress::prune::{l1_unstructured, l2_structured};
+use dt_compress::{l1_unstructured, l2_structured};
 
 fn fixture() -> serde_json::Value {
     serde_json::from_str(include_str!("fixtures/torch_prune.json")).unwrap()

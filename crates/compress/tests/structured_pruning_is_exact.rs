@@ -2,8 +2,8 @@
 //! masked (zeroed, full-size) model in candle; counts follow PyTorch's rounding; importing the
 //! blob back gives the masked weights at their own positions.
 
-use dt_compress::prune::{sparsity, units_to_prune};
 use dt_compress::{import_blob, prune, to_blob, ExportOptions, PruneSpec};
+use dt_compress::{sparsity, units_to_prune};
 use dt_model::{Checkpoint, DtConfig, Normalization};
 
 fn model() -> Checkpoint {

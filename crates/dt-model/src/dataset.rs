@@ -8,7 +8,7 @@ use crate::error::{ModelError, Result};
 use crate::model::Batch;
 use crate::norm::Normalization;
 
-pub use dt_runtime::Trajectory;
+use dt_runtime::Trajectory;
 
 /// Trajectories checked for sizes and finiteness, with their returns-to-go.
 #[derive(Debug, Clone)]

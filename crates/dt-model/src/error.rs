@@ -2,6 +2,7 @@
 
 /// What can go wrong building, loading or running a model.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ModelError {
     /// A tensor the config needs is not in the checkpoint.
     #[error("tensor `{0}` is missing from the checkpoint")]

@@ -9,11 +9,11 @@
 //! It takes plain trajectories and knows nothing of MCAP or the simulator.
 
 mod attention;
-pub mod bc;
+mod bc;
 mod block;
-pub mod checkpoint;
-pub mod config;
-pub mod dataset;
+mod checkpoint;
+mod config;
+mod dataset;
 mod dropout;
 mod error;
 mod fit;
@@ -22,17 +22,18 @@ mod layers;
 mod matmul;
 mod mlp;
 mod model;
-pub mod norm;
-pub mod optim;
-pub mod train;
+mod norm;
+mod optim;
+mod train;
 
-pub use bc::{BcCheckpoint, BcConfig, BcModel};
-pub use checkpoint::{Checkpoint, Param, Weights};
+pub use bc::{is_bc_checkpoint, BcCheckpoint, BcConfig, BcModel};
+pub use checkpoint::{config_path, write_atomic, Checkpoint, Param, Weights};
 pub use config::{Activation, DtConfig};
-pub use dataset::{Dataset, Sample, Trajectory};
+pub use dataset::{Dataset, Sample};
 pub use dropout::Dropout;
+pub use dt_runtime::Trajectory;
 pub use error::{ModelError, Result};
 pub use fit::{loss_csv, read_loss_csv, sibling, train, ModelKind, TrainOutcome, TrainRun};
 pub use model::{Batch, DecisionTransformer};
 pub use norm::Normalization;
-pub use train::{LossPoint, TrainConfig, Trainer};
+pub use train::{saved_steps, Learner, LossPoint, TrainConfig, Trainer, WeightTransform};

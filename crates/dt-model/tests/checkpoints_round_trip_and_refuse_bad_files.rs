@@ -2,7 +2,7 @@
 //! tensor or field named; transformers-style files (no tinydt metadata) load with identity
 //! normalisation.
 
-use dt_model::checkpoint::config_path;
+use dt_model::config_path;
 use dt_model::{Checkpoint, DtConfig, ModelError, Normalization};
 
 fn tiny() -> DtConfig {

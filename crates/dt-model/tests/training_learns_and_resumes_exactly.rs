@@ -184,7 +184,7 @@ fn masks_hold_pruned_weights_at_zero_and_a_transform_is_seen_by_the_forward_pass
 
     // An identity transform changes nothing; a transform the forward pass sees changes the
     // loss, while the update still lands on the untransformed weights.
-    let run = |f: Option<dt_model::train::WeightTransform>| {
+    let run = |f: Option<dt_model::WeightTransform>| {
         let mut t = Trainer::new(init.clone(), norm.clone(), schedule(5)).unwrap();
         if let Some(f) = f {
             t.train_through(f);

@@ -2,6 +2,7 @@
 
 /// What can go wrong with gaits, demonstrations or their files.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum ExpertError {
     /// The robot description does not have a two-link planar leg where one is expected.
     #[error("leg geometry: {0}")]

@@ -86,7 +86,7 @@ impl Leg {
                 )));
             }
         }
-        let limits = |j: &dt_sim::robot::Joint| {
+        let limits = |j: &dt_sim::Joint| {
             j.limits
                 .ok_or_else(|| bad(format!("joint `{}` has no limits", j.name)))
         };
@@ -99,7 +99,7 @@ impl Leg {
             .find(|s| s.name.as_deref() == Some("toe"))
             .ok_or_else(|| bad(format!("link `{shank}` has no collision named `toe`")))?;
         let radius = match toe.shape {
-            dt_sim::robot::Shape::Ball { radius } => radius,
+            dt_sim::Shape::Ball { radius } => radius,
             _ => return Err(bad(format!("the toe of `{shank}` is not a sphere"))),
         };
         let t = toe.pose.translation;

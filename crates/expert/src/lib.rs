@@ -1,13 +1,13 @@
 //! dt-expert: expert gaits from leg inverse kinematics, gait selection, demonstration
 //! collection and the MCAP episode writer and reader.
 
-pub mod collect;
-pub mod episode_file;
+mod collect;
+mod episode_file;
 mod error;
-pub mod expert;
-pub mod gait;
-pub mod kinematics;
-pub mod selection;
+mod expert;
+mod gait;
+mod kinematics;
+mod selection;
 
 pub use collect::{
     collect, collect_episode, episode_file_name, record_episode, Actor, CollectConfig, Recording,
@@ -19,6 +19,6 @@ pub use episode_file::{
 };
 pub use error::ExpertError;
 pub use expert::{Command, Expert};
-pub use gait::{Gait, GaitKind};
+pub use gait::{Gait, GaitKind, MAX_STRIDE};
 pub use kinematics::{bittle_legs, Leg, LegSolution};
 pub use selection::{select, GaitScore, SelectConfig};

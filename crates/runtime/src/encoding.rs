@@ -1,6 +1,15 @@
 //! How a tensor's values are stored, and the byte layout that follows from it.
 
-use crate::quant::{packed_len, Scheme};
+use crate::quant::packed_len;
+
+/// How a group's range maps to codes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    /// Codes centred on zero, no zero point (1 bit: sign times mean magnitude).
+    Symmetric,
+    /// Codes over `[min(0, min), max(0, max)]` with a per-group zero point.
+    Asymmetric,
+}
 
 /// Which values share a scale.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -8,6 +8,7 @@ use crate::names::Slot;
 ///
 /// Every variant is precise enough to say what to fix; `Display` gives one line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Error {
     /// The blob ends before the field it was reading (`at`: byte offset, `needed`: bytes).
     Truncated {

@@ -1,8 +1,8 @@
 //! Constants and field codes of the `.tdt` format (documented in the crate docs).
 
+use crate::encoding::Scheme;
 use crate::encoding::{Encoding, Granularity, Values};
 use crate::names::{Slot, NAME_BYTES};
-use crate::quant::Scheme;
 use crate::Error;
 
 /// The first six bytes of every blob.

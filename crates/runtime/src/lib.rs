@@ -70,7 +70,7 @@
 //! scale (`act_dim`, > 0). The model sees `(s − mean)/std` and `(a − offset)/scale`, and its
 //! action is `offset + scale · y` for the head's output `y`.
 //!
-//! Tensor table: one 76-byte entry per tensor, in the fixed order of [`names::Slot::at`]
+//! Tensor table: one 76-byte entry per tensor, in the fixed order of [`Slot::at`]
 //! (globals `embed_timestep`, `embed_return`, `embed_state`, `embed_action`, `embed_ln`,
 //! then each block's `ln_1`, `attn.c_attn`, `attn.c_proj`, `ln_2`, `mlp.c_fc`, `mlp.c_proj`,
 //! then `encoder.ln_f` and `predict_action.0`; weight before bias), named as Hugging Face's
@@ -117,16 +117,16 @@ extern crate alloc;
 extern crate std;
 
 mod bytes;
-pub mod config;
+mod config;
 pub mod crc32;
-pub mod encoding;
+mod encoding;
 mod error;
 pub mod f16;
 pub mod format;
 mod forward;
-pub mod kernels;
+mod kernels;
 mod model;
-pub mod names;
+mod names;
 mod policy;
 pub mod quant;
 mod tensor;
@@ -136,16 +136,15 @@ mod trajectory;
 pub mod writer;
 
 pub use config::{Activation, Config, LayerShape};
-pub use encoding::{Encoding, Granularity, Values};
+pub use encoding::{Encoding, Granularity, Scheme, Values};
 pub use error::Error;
 pub use forward::{Context, Plan};
 pub use kernels::Kernel;
 pub use model::{shape_of, Model};
-pub use names::Slot;
+pub use names::{tensor_count, Global, Part, Slot};
 #[cfg(feature = "alloc")]
 pub use policy::{BatchPolicy, OwnedPolicy};
 pub use policy::{Policy, Window, WindowShape};
-pub use quant::Scheme;
 pub use tensor::{RowDecoder, Tensor};
 #[cfg(feature = "alloc")]
 pub use trajectory::Trajectory;

@@ -18,17 +18,9 @@
 //! A zero scale (an all-zero group) gives codes that dequantize to 0. The asymmetric range
 //! always holds 0, so pruned weights stay exactly 0.
 
+use crate::encoding::Scheme;
 use crate::f16::{f16_to_f32, f32_to_f16};
 use crate::Error;
-
-/// How a group's range maps to codes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Scheme {
-    /// Codes centred on zero, no zero point (1 bit: sign times mean magnitude).
-    Symmetric,
-    /// Codes over `[min(0, min), max(0, max)]` with a per-group zero point.
-    Asymmetric,
-}
 
 /// The scale (as f16 bits) and zero point of one group.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -5,8 +5,9 @@ use crate::encoding::{layout, Encoding, Granularity, Values};
 use crate::f16::f16_to_f32;
 use crate::kernels::Kernel;
 use crate::names::Slot;
-use crate::quant::{max_code, packed_len, unpack, Scheme};
+use crate::quant::{max_code, packed_len, unpack};
 use crate::Error;
+use crate::Scheme;
 
 /// One tensor of a parsed blob: shape, encoding and borrowed bytes.
 ///

@@ -10,8 +10,9 @@ use crate::f16::f32_to_f16;
 use crate::format::{Entry, CONFIG_BYTES, ENTRY_BYTES, HEADER_BYTES, MAGIC, VERSION};
 use crate::model::Model;
 use crate::names::{tensor_count, NameBuf, Slot};
-use crate::quant::{choose_params, pack, packed_len, quantize, Scheme};
+use crate::quant::{choose_params, pack, packed_len, quantize};
 use crate::Error;
+use crate::Scheme;
 
 /// One tensor, encoded: what goes into the data section.
 #[derive(Debug, Clone, PartialEq)]

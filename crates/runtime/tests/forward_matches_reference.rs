@@ -4,10 +4,10 @@
 mod common;
 
 use common::*;
-use dt_runtime::names::{Global, Part};
 use dt_runtime::{
     Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Plan, Scheme, Slot, Values,
 };
+use dt_runtime::{Global, Part};
 
 fn run(model: &Model<'_>, kernel: Kernel, ctx: &Ctx) -> Vec<f32> {
     let mut scratch = vec![f32::NAN; model.scratch_len()];

@@ -8,7 +8,7 @@ mod common;
 use common::mixed::mixed_blob;
 use common::*;
 use dt_runtime::format::{CONFIG_BYTES, ENTRY_BYTES, HEADER_BYTES};
-use dt_runtime::names::{tensor_count, Global, Part};
+use dt_runtime::{tensor_count, Global, Part};
 use dt_runtime::{Error, Model, Slot};
 
 /// Rewrites the header's length and CRC so the payload's own validation is what answers.

@@ -4,6 +4,7 @@ use thiserror::Error;
 
 /// Why a URDF cannot be used. Each message names the element at fault.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum UrdfError {
     /// The file could not be read.
     #[error("cannot read the URDF: {0}")]
@@ -67,6 +68,7 @@ pub enum UrdfError {
 
 /// Why an environment cannot be built or stepped.
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum SimError {
     /// The URDF is unusable.
     #[error(transparent)]

@@ -1,6 +1,6 @@
 //! dt-sim: the simulated Petoi Bittle quadruped.
 //!
-//! A URDF ([`RobotModel`], the bundled one written from `shared/bittle-facts.md`) becomes a
+//! A URDF ([`RobotModel`], the bundled one written from `assets/bittle.urdf`, written from the robot's published geometry and masses) becomes a
 //! rapier3d reduced-coordinate multibody ([`Physics`]) with PD position servos
 //! ([`ServoConfig`]: the paper's gains or realistic P1S ones). [`Env`] wraps it as the
 //! paper's task: 8 joint targets in at 50 Hz, a 17-value IMU state and the paper's reward out
@@ -9,21 +9,22 @@
 //! [`Policy`] runs in it, one episode at a time ([`run_episode`]) or many in parallel with
 //! results independent of the thread count ([`evaluate`]).
 
-pub mod env;
-pub mod error;
-pub mod imu;
-pub mod parallel;
-pub mod physics;
-pub mod policy;
-pub mod randomization;
-pub mod reward;
-pub mod rng;
-pub mod robot;
-pub mod rollout;
+mod env;
+mod error;
+mod imu;
+mod legs;
+mod parallel;
+mod physics;
+mod policy;
+mod randomization;
+mod reward;
+mod rng;
+mod robot;
+mod rollout;
 #[cfg(feature = "runtime")]
-pub mod runtime_policy;
-pub mod servo;
-pub mod stats;
+mod runtime_policy;
+mod servo;
+mod stats;
 
 pub use env::{
     make_state, Action, Env, EnvConfig, State, Step, StepInfo, TerminationConfig, ACTION_DIM,
@@ -31,13 +32,18 @@ pub use env::{
 };
 pub use error::{SimError, UrdfError};
 pub use imu::{Imu, ImuConfig, ImuReading};
-pub use parallel::{map_indexed, PoolError, Threads};
+pub use legs::{LegPoints, Legs};
+pub use parallel::{
+    available_cores, map_indexed, tests_support, PoolError, Threads, MAX_THREADS_PER_CORE,
+};
 pub use physics::{Friction, Physics, PhysicsConfig};
 pub use policy::{BatchPolicy, EachEpisode, History, Policy, PolicyError, Stand, Trot};
 pub use randomization::{EpisodeParams, Push, RandomizationConfig};
 pub use reward::RewardConfig;
 pub use rng::{episode_seed, Rng};
-pub use robot::{RobotModel, BITTLE_URDF};
+pub use robot::{
+    pose_from_urdf, Body, CollisionShape, Joint, JointKind, RobotModel, Shape, BITTLE_URDF,
+};
 pub use rollout::{
     evaluate, evaluate_batched, run_episode, EpisodeResult, EvalConfig, EvalSummary, RolloutError,
     Transition,

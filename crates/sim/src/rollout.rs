@@ -31,6 +31,7 @@ pub struct EpisodeResult {
 
 /// Why an episode could not be run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum RolloutError {
     /// The simulation failed.
     #[error("episode {index} (seed {seed}): {source}")]

@@ -61,7 +61,7 @@ fn rrbot_loads_with_a_fixed_base_and_its_pendulum_swings_down_without_gaining_en
 fn cartpole_with_a_prismatic_joint_respects_its_limits() {
     let model = load(include_str!("fixtures/cartpole.urdf")).unwrap();
     assert!(!model.fixed_base);
-    assert_eq!(model.joints[0].kind, dt_sim::robot::JointKind::Prismatic);
+    assert_eq!(model.joints[0].kind, dt_sim::JointKind::Prismatic);
     let mut physics = passive(&model, &[0.0, 0.3]);
     let mut q = [0.0; 2];
     for _ in 0..1000 {

@@ -1,7 +1,7 @@
 //! A tiny model stored with a mix of every kind of encoding: the golden file and the fuzz seed.
 
 use super::*;
-use dt_runtime::names::{Global, Part};
+use dt_runtime::{Global, Part};
 use dt_runtime::{Granularity, Scheme, Values};
 
 pub fn mixed_weights() -> Weights {

@@ -4,8 +4,8 @@
 
 pub mod mixed;
 
-use dt_runtime::names::{tensor_count, Global, Part};
 use dt_runtime::writer::{encode_tensor, write_blob, BlobSpec, EncodedTensor};
+use dt_runtime::{tensor_count, Global, Part};
 use dt_runtime::{Activation, Config, Encoding, LayerShape, Model, Slot};
 
 /// Deterministic xorshift numbers in [-1, 1).
