@@ -1,5 +1,10 @@
 //! Support for the workspace-level tests: checkpoints with random, non-trivial weights.
 
+/// README.md's Rust snippets, compiled as doctests so they cannot drift from the API.
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+pub struct ReadmeSnippets;
+
 use dt_model::{Checkpoint, DtConfig, Normalization};
 
 /// Deterministic xorshift numbers in [-1, 1).

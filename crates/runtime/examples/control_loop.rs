@@ -11,9 +11,10 @@ use dt_runtime::{Model, Policy};
 /// The model: here the tiny golden test blob (5 observations, 3 actions, K 4).
 static BLOB: &[u8] = include_bytes!("../tests/golden/tiny.tdt");
 
-/// f32 values of working memory (scratch plus the context window); 32 Ki values = 128 KiB
-/// covers the paper's model. A firmware would put this in a `static`.
-const MEMORY: usize = 32 * 1024;
+/// f32 values of working memory (scratch plus the context window); 33 Ki values = 132 KiB
+/// covers the paper's model with the portable kernel a microcontroller runs (32,835 f32; a
+/// test pins it). A firmware would put this in a `static`.
+const MEMORY: usize = 33 * 1024;
 /// Longest context this firmware supports.
 const MAX_K: usize = 64;
 

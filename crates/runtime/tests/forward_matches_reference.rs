@@ -218,6 +218,10 @@ fn paper_sized_model_matches_reference_on_both_kernels() {
     // What a microcontroller (the portable kernel) needs; host SIMD kernels may take more.
     let device = 4 * model.scratch_len_for(&Plan::new(Kernel::portable()));
     assert!(device <= 128 * 1024, "scratch {device}");
+    // README's control loop gives the policy 33 Ki f32: scratch plus the context window.
+    let window = config.context * (config.state_dim + config.act_dim + 1);
+    let memory = device / 4 + window;
+    assert!(memory <= 33 * 1024, "policy memory {memory} f32");
     let ctx = random_context(&config, 20, 700, 13);
     let want = reference(&decoded(&model, &w.spec), &ctx);
     for kernel in kernels() {

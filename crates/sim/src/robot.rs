@@ -13,7 +13,8 @@ use rapier3d::math::{Mat3, Pose, Rot3, Vec3};
 
 use crate::error::UrdfError;
 
-/// The Bittle URDF written for this project from `shared/bittle-facts.md`, embedded so the
+/// The Bittle URDF written for this project from Petoi's published geometry and masses
+/// (`assets/bittle.urdf`), embedded so the
 /// binary runs from any folder.
 pub const BITTLE_URDF: &str = include_str!("../../../assets/bittle.urdf");
 

@@ -13,11 +13,17 @@ fn panic(_: &PanicInfo<'_>) -> ! {
     loop {}
 }
 
-/// Parses `blob` and computes one action into `action`; returns 0 on success, 1 on error.
+/// Parses `blob` and computes one action into `action`; returns 0 on success, 1 on error
+/// (a null pointer among them).
 ///
 /// Exported with the C ABI so that a firmware's C code could call it.
+///
+/// # Safety
+/// Unless null, `blob` must point to `blob_len` readable bytes, `observation` to 17 readable
+/// `f32`s and `action` to 8 writable `f32`s that no other reference aliases, all valid for
+/// the duration of the call.
 #[no_mangle]
-pub extern "C" fn tinydt_canary_act(
+pub unsafe extern "C" fn tinydt_canary_act(
     blob: *const u8,
     blob_len: usize,
     observation: *const f32,
@@ -26,7 +32,7 @@ pub extern "C" fn tinydt_canary_act(
     if blob.is_null() || observation.is_null() || action.is_null() {
         return 1;
     }
-    // A canary only has to link, but keep it honest: the pointers are the caller's contract.
+    // SAFETY: non-null, and the sizes and lifetimes are the caller's contract (# Safety).
     #[allow(unsafe_code)]
     let (blob, observation, action) = unsafe {
         (
