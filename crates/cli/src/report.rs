@@ -423,3 +423,64 @@ pub fn summary(r: &Report) -> String {
     );
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::records::read_json;
+
+    /// Fixed records (a quick run's, four episodes kept per policy) and fixed times in,
+    /// `report.json` and `report.md` out, byte for byte as the golden files say: the report's
+    /// layout and numbers cannot drift unnoticed. A change that means to alter the report
+    /// updates the golden files (the failing run writes `*.actual` beside them).
+    #[test]
+    fn the_report_matches_its_golden_files() {
+        let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/report");
+        let cfg = PipelineConfig::preset("quick").unwrap();
+        let all = crate::pipeline::variants(&cfg);
+        let gaits: GaitsRecord = read_json(&golden.join("gaits.json")).unwrap();
+        let records: Vec<VariantRecord> = read_json(&golden.join("variants.json")).unwrap();
+        let names = ["expert", "bc"]
+            .into_iter()
+            .map(String::from)
+            .chain(all.iter().map(|v| v.name.clone()));
+        let evals: Vec<EvalRecord> = names
+            .map(|n| read_json(&golden.join("eval").join(format!("{n}.json"))).unwrap())
+            .collect();
+        let parts = Parts {
+            cfg: &cfg,
+            gaits: &gaits,
+            variants: &all,
+            records: &records,
+            evals: &evals,
+        };
+        let stages: Vec<StageTime> = [
+            "gaits", "collect", "train", "compress", "evaluate", "report",
+        ]
+        .iter()
+        .enumerate()
+        .map(|(i, name)| StageTime {
+            name: name.to_string(),
+            seconds: 1.5 * i as f64,
+            skipped: i == 1,
+        })
+        .collect();
+        let dir = std::env::temp_dir().join(format!("tinydt-report-golden-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write(&dir, &parts, &stages, 42.0).unwrap();
+        let mut differ = Vec::new();
+        for name in ["report.json", "report.md"] {
+            let got = std::fs::read(dir.join(name)).unwrap();
+            let want = std::fs::read(golden.join(name)).unwrap_or_default();
+            if got != want {
+                std::fs::write(golden.join(format!("{name}.actual")), &got).unwrap();
+                differ.push(name);
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(
+            differ.is_empty(),
+            "{differ:?} differ from tests/golden/report (see *.actual)"
+        );
+    }
+}
