@@ -5,10 +5,10 @@ use std::time::Instant;
 
 use anyhow::bail;
 use clap::Args;
-use dt_compress::{import_blob, to_blob, ExportOptions};
+use dt_compress::{checkpoint_config, import_blob, to_blob, ExportOptions};
 use dt_model::{Checkpoint, DtConfig, Normalization};
-use dt_runtime::{Context, Granularity, Kernel, Model};
-use serde_json::json;
+use dt_runtime::{Context, Granularity, Kernel, Model, Plan};
+use serde::Serialize;
 
 use crate::model_policy::{blob_normalization, read_blob};
 
@@ -47,46 +47,79 @@ fn time_per_call(n: u64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::R
         }
         runs.push(start.elapsed().as_secs_f64() * 1e6 / per_run as f64);
     }
-    runs.sort_by(f64::total_cmp);
-    Ok(runs[3])
+    Ok(dt_sim::Summary::of(&runs).median)
 }
 
-/// The checkpoint config a blob's model corresponds to, when candle can represent it
-/// (every block the same size).
-fn dt_config(model: &Model<'_>) -> Option<DtConfig> {
-    let c = model.config();
-    let first = model.layer(0);
-    let uniform = (0..c.n_layer).all(|l| model.layer(l) == first);
-    if !uniform || first.n_head * c.head_dim != c.hidden {
-        return None;
-    }
-    Some(DtConfig {
-        state_dim: c.state_dim,
-        act_dim: c.act_dim,
-        context: c.context,
-        hidden: c.hidden,
-        n_layer: c.n_layer,
-        n_head: first.n_head,
-        mlp: first.mlp,
-        dropout: 0.0,
-        activation: match c.activation {
-            dt_runtime::Activation::Relu => dt_model::Activation::Relu,
-            dt_runtime::Activation::GeluNew => dt_model::Activation::GeluNew,
-            dt_runtime::Activation::Gelu => dt_model::Activation::Gelu,
-        },
-        max_ep_len: c.max_ep_len,
-        action_tanh: c.action_tanh,
-        ln_eps: c.ln_eps,
-        positions: None,
-    })
-}
-
-/// Runs `tinydt bench runtime`.
 /// Contexts per pass in the batched measurement (the evaluation's default batch).
 const BENCH_BATCH: usize = crate::eval::DEFAULT_BATCH;
 
-pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
-    let (bytes, source) = match &args.model {
+/// A full context (the worst case: every step of an episode after the first K), owned.
+struct FullContext {
+    states: Vec<f32>,
+    actions: Vec<f32>,
+    returns: Vec<f32>,
+    timesteps: Vec<u32>,
+}
+
+impl FullContext {
+    fn of(c: &dt_runtime::Config) -> FullContext {
+        let k = c.context;
+        let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
+        FullContext {
+            states: (0..k * c.state_dim)
+                .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
+                .collect(),
+            actions: (0..(k - 1) * c.act_dim)
+                .map(|i| ((i * 104_729) % 200) as f32 / 200.0 - 0.5)
+                .collect(),
+            returns: (0..k).map(|i| 200.0 - i as f32).collect(),
+            timesteps: (0..k as u32)
+                .map(|i| (first + i).min(c.max_ep_len as u32 - 1))
+                .collect(),
+        }
+    }
+
+    fn context(&self) -> Context<'_> {
+        Context {
+            states: &self.states,
+            actions: &self.actions,
+            returns_to_go: &self.returns,
+            timesteps: &self.timesteps,
+        }
+    }
+}
+
+/// What `tinydt bench runtime --json` prints.
+#[derive(Debug, Serialize)]
+struct RuntimeBench {
+    model: String,
+    kernel: &'static str,
+    us_per_action: f64,
+    batch: usize,
+    batched_us_per_action: f64,
+    batched_fraction_of_peak: f64,
+    batched_q8_us_per_action: f64,
+    portable_us_per_action: f64,
+    avx2_us_per_action: Option<f64>,
+    q8_us_per_action: f64,
+    q8_scratch_bytes: usize,
+    q8_max_abs_diff_vs_f32: f32,
+    candle_us_per_action: Option<f64>,
+    speedup_vs_candle: Option<f64>,
+    blob_bytes: usize,
+    scratch_bytes: usize,
+    macs_per_action: u64,
+    peak_gmacs_per_sec: f64,
+    peak_bound_us_per_action: f64,
+    fraction_of_peak: f64,
+    esp32_cycles_estimate: f64,
+    esp32_ms_estimate: f64,
+    max_abs_diff_vs_candle: Option<f32>,
+}
+
+/// The blob to measure and how to name it.
+fn load(args: &RuntimeBenchArgs) -> anyhow::Result<(Vec<u8>, String)> {
+    Ok(match &args.model {
         Some(path) => (read_blob(path)?, path.display().to_string()),
         None => {
             let cfg = DtConfig::paper();
@@ -98,40 +131,36 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
                 "paper-size model, int4 per-group 32 (random weights)".to_string(),
             )
         }
-    };
-    let model = Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
-    let c = *model.config();
-    let k = c.context;
-    // A full context (the worst case: every step of an episode after the first K).
-    let states: Vec<f32> = (0..k * c.state_dim)
-        .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
-        .collect();
-    let actions: Vec<f32> = (0..(k - 1) * c.act_dim)
-        .map(|i| ((i * 104_729) % 200) as f32 / 200.0 - 0.5)
-        .collect();
-    let returns: Vec<f32> = (0..k).map(|i| 200.0 - i as f32).collect();
-    let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
-    let timesteps: Vec<u32> = (0..k as u32)
-        .map(|i| (first + i).min(c.max_ep_len as u32 - 1))
-        .collect();
-    let ctx = Context {
-        states: &states,
-        actions: &actions,
-        returns_to_go: &returns,
-        timesteps: &timesteps,
-    };
-    let mut scratch = vec![0.0; model.scratch_len()];
-    let mut out = vec![0.0; c.act_dim];
-    let mut time_kernel = |kernel: Kernel, out: &mut Vec<f32>| {
-        time_per_call(args.iterations, || {
-            model
-                .infer_with(kernel, &ctx, &mut scratch, out)
-                .map_err(anyhow::Error::from)
-        })
-    };
+    })
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max)
+}
+
+/// One context at a time: the fastest kernel (its action returned), portable, AVX2 (when the
+/// fastest is another) and int8 activations.
+struct SingleTimes {
+    fast_us: f64,
+    action: Vec<f32>,
+    portable_us: f64,
+    avx2_us: Option<f64>,
+    q8_us: f64,
+    q8_diff: f32,
+}
+
+fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<SingleTimes> {
     let fast = Kernel::best();
+    let mut scratch = vec![0.0; model.scratch_len()];
+    let mut out = vec![0.0; model.config().act_dim];
+    let mut time_kernel = |kernel: Kernel, out: &mut Vec<f32>| {
+        time_per_call(n, || Ok(model.infer_with(kernel, ctx, &mut scratch, out)?))
+    };
     let fast_us = time_kernel(fast, &mut out)?;
-    let runtime_action = out.clone();
+    let action = out.clone();
     let portable_us = time_kernel(Kernel::portable(), &mut out)?;
     // The AVX2 row kernel too when the fastest is another (the same-run baseline of AVX-512).
     let avx2_us = match Kernel::avx2() {
@@ -140,158 +169,165 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     };
     let mut q8_scratch = vec![0.0; model.scratch_len_q8()];
     let mut qscratch = vec![0i8; model.qscratch_len()];
-    let q8_us = time_per_call(args.iterations, || {
-        model
-            .infer_q8(fast, &ctx, &mut q8_scratch, &mut qscratch, &mut out)
-            .map_err(anyhow::Error::from)
+    let q8_us = time_per_call(n, || {
+        Ok(model.infer_q8(fast, ctx, &mut q8_scratch, &mut qscratch, &mut out)?)
     })?;
-    // Lockstep evaluation's path: BATCH full contexts in one pass, time per action.
-    let plan = dt_runtime::Plan::new(fast).with_batch(BENCH_BATCH);
-    let mut batch_scratch = vec![0.0; model.scratch_len_for(&plan)];
-    let contexts = vec![ctx; BENCH_BATCH];
-    let mut batch_out = vec![0.0; BENCH_BATCH * c.act_dim];
-    let batched_us = time_per_call(args.iterations.div_ceil(BENCH_BATCH as u64).max(5), || {
-        model
-            .infer_batch(
-                &plan,
-                &contexts,
-                &mut batch_scratch,
-                &mut [],
-                &mut batch_out,
-            )
-            .map_err(anyhow::Error::from)
-    })? / BENCH_BATCH as f64;
-    if batch_out[..c.act_dim] != runtime_action[..] {
+    Ok(SingleTimes {
+        fast_us,
+        q8_diff: max_abs_diff(&out, &action),
+        action,
+        portable_us,
+        avx2_us,
+        q8_us,
+    })
+}
+
+/// Lockstep evaluation's path: [`BENCH_BATCH`] full contexts in one pass, µs per action.
+/// Checks the batch's first action is `single` (bit for bit).
+fn time_batched(
+    model: &Model<'_>,
+    plan: &Plan,
+    ctx: &Context<'_>,
+    n: u64,
+    single: Option<&[f32]>,
+) -> anyhow::Result<f64> {
+    let act_dim = model.config().act_dim;
+    let mut scratch = vec![0.0; model.scratch_len_for(plan)];
+    let mut codes = vec![0i8; model.qscratch_len_for(plan)];
+    let contexts = vec![*ctx; plan.batch];
+    let mut out = vec![0.0; plan.batch * act_dim];
+    let us = time_per_call(n.div_ceil(plan.batch as u64).max(5), || {
+        Ok(model.infer_batch(plan, &contexts, &mut scratch, &mut codes, &mut out)?)
+    })? / plan.batch as f64;
+    if single.is_some_and(|a| out[..act_dim] != *a) {
         bail!("a batched action differs from the single one: a bug, please report it");
     }
-    let q8_plan = plan.with_int8(true);
-    let mut q8_batch_scratch = vec![0.0; model.scratch_len_for(&q8_plan)];
-    let mut q8_batch_codes = vec![0i8; model.qscratch_len_for(&q8_plan)];
-    let batched_q8_us = time_per_call(args.iterations.div_ceil(BENCH_BATCH as u64).max(5), || {
-        model
-            .infer_batch(
-                &q8_plan,
-                &contexts,
-                &mut q8_batch_scratch,
-                &mut q8_batch_codes,
-                &mut batch_out,
-            )
-            .map_err(anyhow::Error::from)
-    })? / BENCH_BATCH as f64;
-    let q8_diff = out
-        .iter()
-        .zip(&runtime_action)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    Ok(us)
+}
 
-    let (candle_us, parity) = match dt_config(&model) {
-        Some(cfg) => {
-            let norm = blob_normalization(&model);
-            let base = Checkpoint::init(&cfg, norm.clone(), 0)?;
-            let ck = import_blob(&bytes, &base)?;
-            let candle = ck.model()?;
-            let raw = dt_runtime::Context {
-                states: &states,
-                actions: &actions,
-                returns_to_go: &returns,
-                timesteps: &timesteps,
-            };
-            let mut candle_action = Vec::new();
-            let us = time_per_call(args.iterations.min(140), || {
-                candle_action = candle.act(&norm, &raw)?;
-                Ok(())
-            })?;
-            let diff = candle_action
-                .iter()
-                .zip(&runtime_action)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0f32, f32::max);
-            (Some(us), Some(diff))
-        }
-        None => (None, None),
+/// candle's f32 forward of the same model: µs per action and the largest difference from
+/// the runtime's `action` (`None` when candle cannot represent the model).
+fn candle_parity(
+    bytes: &[u8],
+    model: &Model<'_>,
+    ctx: &Context<'_>,
+    action: &[f32],
+    n: u64,
+) -> anyhow::Result<Option<(f64, f32)>> {
+    let Some(cfg) = checkpoint_config(model) else {
+        return Ok(None);
     };
-    if parity.is_some_and(|d| d.is_nan() || d > 1e-4) {
-        bail!(
-            "the runtime and candle disagree by {parity:?} on this model: a bug, please report it"
-        );
+    let norm = blob_normalization(model);
+    let base = Checkpoint::init(&cfg, norm.clone(), 0)?;
+    let candle = import_blob(bytes, &base)?.model()?;
+    let mut candle_action = Vec::new();
+    let us = time_per_call(n.min(140), || {
+        candle_action = candle.act(&norm, ctx)?;
+        Ok(())
+    })?;
+    let diff = max_abs_diff(&candle_action, action);
+    if diff.is_nan() || diff > 1e-4 {
+        bail!("the runtime and candle disagree by {diff} on this model: a bug, please report it");
     }
-    let macs = model.macs_per_action();
-    // What this core's FMA units do at best, measured now: the floor for `macs` in f32.
-    let peak_rounds = 20_000_000u64;
+    Ok(Some((us, diff)))
+}
+
+/// What this core's FMA units do at best, measured now (MAC/s).
+fn peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<f64> {
     let start = Instant::now();
-    let (probe_macs, checksum) = fast.peak_probe(peak_rounds);
-    let peak_macs_per_sec = probe_macs as f64 / start.elapsed().as_secs_f64();
-    let peak_bound_us = macs as f64 / peak_macs_per_sec * 1e6;
-    let esp32_cycles = macs as f64 * ESP32_CYCLES_PER_MAC;
+    let (probe_macs, checksum) = kernel.peak_probe(20_000_000);
     if !checksum.is_finite() {
         bail!("the peak probe overflowed");
     }
-    let report = json!({
-        "model": source,
-        "kernel": fast.name(),
-        "us_per_action": fast_us,
-        "batch": BENCH_BATCH,
-        "batched_us_per_action": batched_us,
-        "batched_fraction_of_peak": peak_bound_us / batched_us,
-        "batched_q8_us_per_action": batched_q8_us,
-        "portable_us_per_action": portable_us,
-        "avx2_us_per_action": avx2_us,
-        "q8_us_per_action": q8_us,
-        "q8_scratch_bytes": 4 * model.scratch_len_q8() + model.qscratch_len(),
-        "q8_max_abs_diff_vs_f32": q8_diff,
-        "candle_us_per_action": candle_us,
-        "speedup_vs_candle": candle_us.map(|c| c / fast_us),
-        "blob_bytes": bytes.len(),
-        "scratch_bytes": model.scratch_bytes(),
-        "macs_per_action": macs,
-        "peak_gmacs_per_sec": peak_macs_per_sec / 1e9,
-        "peak_bound_us_per_action": peak_bound_us,
-        "fraction_of_peak": peak_bound_us / fast_us,
-        "esp32_cycles_estimate": esp32_cycles,
-        "esp32_ms_estimate": esp32_cycles / ESP32_HZ * 1e3,
-        "max_abs_diff_vs_candle": parity,
-    });
+    Ok(probe_macs as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Runs `tinydt bench runtime`.
+pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
+    let (bytes, source) = load(args)?;
+    let model = Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
+    let full = FullContext::of(model.config());
+    let ctx = full.context();
+    let n = args.iterations;
+    let fast = Kernel::best();
+    let single = time_single(&model, &ctx, n)?;
+    let plan = Plan::new(fast).with_batch(BENCH_BATCH);
+    let batched_us = time_batched(&model, &plan, &ctx, n, Some(&single.action))?;
+    let batched_q8_us = time_batched(&model, &plan.with_int8(true), &ctx, n, None)?;
+    let candle = candle_parity(&bytes, &model, &ctx, &single.action, n)?;
+    let macs = model.macs_per_action();
+    let peak = peak_macs_per_sec(fast)?;
+    let peak_bound_us = macs as f64 / peak * 1e6;
+    let esp32_cycles = macs as f64 * ESP32_CYCLES_PER_MAC;
+    let report = RuntimeBench {
+        model: source,
+        kernel: fast.name(),
+        us_per_action: single.fast_us,
+        batch: BENCH_BATCH,
+        batched_us_per_action: batched_us,
+        batched_fraction_of_peak: peak_bound_us / batched_us,
+        batched_q8_us_per_action: batched_q8_us,
+        portable_us_per_action: single.portable_us,
+        avx2_us_per_action: single.avx2_us,
+        q8_us_per_action: single.q8_us,
+        q8_scratch_bytes: 4 * model.scratch_len_q8() + model.qscratch_len(),
+        q8_max_abs_diff_vs_f32: single.q8_diff,
+        candle_us_per_action: candle.map(|c| c.0),
+        speedup_vs_candle: candle.map(|c| c.0 / single.fast_us),
+        blob_bytes: bytes.len(),
+        scratch_bytes: model.scratch_bytes(),
+        macs_per_action: macs as u64,
+        peak_gmacs_per_sec: peak / 1e9,
+        peak_bound_us_per_action: peak_bound_us,
+        fraction_of_peak: peak_bound_us / single.fast_us,
+        esp32_cycles_estimate: esp32_cycles,
+        esp32_ms_estimate: esp32_cycles / ESP32_HZ * 1e3,
+        max_abs_diff_vs_candle: candle.map(|c| c.1),
+    };
     if args.json {
-        println!("{report}");
+        println!("{}", crate::records::to_json_line(&report)?);
     } else {
-        println!("model: {source}");
-        println!(
-            "blob {} bytes, scratch {} bytes, {} MACs per action",
-            bytes.len(),
-            model.scratch_bytes(),
-            macs
-        );
-        println!(
-            "runtime ({}): {fast_us:.0} µs per action; portable kernel: {portable_us:.0} µs",
-            fast.name()
-        );
-        println!(
-            "batches of {BENCH_BATCH} contexts ({}): {batched_us:.0} µs per action, {batched_q8_us:.0} with int8 activations",
-            fast.name()
-        );
-        println!(
-            "int8 activations ({}): {q8_us:.0} µs per action, {} bytes of scratch, actions within {q8_diff:.1e} of f32",
-            fast.name(),
-            4 * model.scratch_len_q8() + model.qscratch_len()
-        );
-        println!(
-            "this core's f32 FMA peak ({}): {:.1} GMAC/s, so {macs} MACs take at least {peak_bound_us:.0} µs ({:.0}% of peak reached)",
-            fast.name(),
-            peak_macs_per_sec / 1e9,
-            100.0 * peak_bound_us / fast_us
-        );
-        match candle_us {
-            Some(cu) => println!(
-                "candle f32 forward of the same model: {cu:.0} µs per action ({:.2}x slower)",
-                cu / fast_us
-            ),
-            None => println!("candle: not comparable (blocks of different sizes)"),
-        }
-        println!(
-            "ESP32 estimate: {:.0} Mcycles, {:.0} ms per action at 240 MHz ({ESP32_CYCLES_PER_MAC} cycles per MAC)",
-            esp32_cycles / 1e6,
-            esp32_cycles / ESP32_HZ * 1e3
-        );
+        print_human(&report);
     }
     Ok(())
+}
+
+fn print_human(r: &RuntimeBench) {
+    let kernel = r.kernel;
+    println!("model: {}", r.model);
+    println!(
+        "blob {} bytes, scratch {} bytes, {} MACs per action",
+        r.blob_bytes, r.scratch_bytes, r.macs_per_action
+    );
+    println!(
+        "runtime ({kernel}): {:.0} µs per action; portable kernel: {:.0} µs",
+        r.us_per_action, r.portable_us_per_action
+    );
+    println!(
+        "batches of {} contexts ({kernel}): {:.0} µs per action, {:.0} with int8 activations",
+        r.batch, r.batched_us_per_action, r.batched_q8_us_per_action
+    );
+    println!(
+        "int8 activations ({kernel}): {:.0} µs per action, {} bytes of scratch, actions within {:.1e} of f32",
+        r.q8_us_per_action, r.q8_scratch_bytes, r.q8_max_abs_diff_vs_f32
+    );
+    println!(
+        "this core's f32 FMA peak ({kernel}): {:.1} GMAC/s, so {} MACs take at least {:.0} µs ({:.0}% of peak reached)",
+        r.peak_gmacs_per_sec,
+        r.macs_per_action,
+        r.peak_bound_us_per_action,
+        100.0 * r.fraction_of_peak
+    );
+    match r.candle_us_per_action {
+        Some(cu) => println!(
+            "candle f32 forward of the same model: {cu:.0} µs per action ({:.2}x slower)",
+            cu / r.us_per_action
+        ),
+        None => println!("candle: not comparable (blocks of different sizes)"),
+    }
+    println!(
+        "ESP32 estimate: {:.0} Mcycles, {:.0} ms per action at 240 MHz ({ESP32_CYCLES_PER_MAC} cycles per MAC)",
+        r.esp32_cycles_estimate / 1e6,
+        r.esp32_ms_estimate
+    );
 }

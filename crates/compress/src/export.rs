@@ -5,7 +5,7 @@
 use dt_model::{Checkpoint, DtConfig, Param};
 use dt_runtime::writer::{encode_tensor, write_blob, BlobSpec, EncodedTensor};
 use dt_runtime::{tensor_count, Global, Part};
-use dt_runtime::{Activation, Config, Encoding, Granularity, LayerShape, Model, Scheme, Slot};
+use dt_runtime::{Config, Encoding, Granularity, LayerShape, Model, Scheme, Slot};
 
 use crate::error::{BadOption, CompressError, Result};
 
@@ -131,14 +131,36 @@ pub fn runtime_config(cfg: &DtConfig, return_scale: f32) -> Result<Config> {
         n_layer: cfg.n_layer,
         head_dim: cfg.head_dim(),
         max_ep_len: cfg.max_ep_len,
-        activation: match cfg.activation {
-            dt_model::Activation::Relu => Activation::Relu,
-            dt_model::Activation::GeluNew => Activation::GeluNew,
-            dt_model::Activation::Gelu => Activation::Gelu,
-        },
+        activation: cfg.activation.into(),
         action_tanh: cfg.action_tanh,
         ln_eps: cfg.ln_eps,
         return_scale,
+    })
+}
+
+/// The checkpoint config a blob's model corresponds to, when candle can represent it (every
+/// block the same size, heads covering the hidden width); the inverse of [`runtime_config`].
+pub fn checkpoint_config(model: &Model<'_>) -> Option<DtConfig> {
+    let c = model.config();
+    let first = model.layer(0);
+    let uniform = (0..c.n_layer).all(|l| model.layer(l) == first);
+    if !uniform || first.n_head * c.head_dim != c.hidden {
+        return None;
+    }
+    Some(DtConfig {
+        state_dim: c.state_dim,
+        act_dim: c.act_dim,
+        context: c.context,
+        hidden: c.hidden,
+        n_layer: c.n_layer,
+        n_head: first.n_head,
+        mlp: first.mlp,
+        dropout: 0.0,
+        activation: c.activation.into(),
+        max_ep_len: c.max_ep_len,
+        action_tanh: c.action_tanh,
+        ln_eps: c.ln_eps,
+        positions: None,
     })
 }
 

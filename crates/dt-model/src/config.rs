@@ -40,6 +40,27 @@ impl Activation {
     }
 }
 
+/// The runtime's name for the same activation.
+impl From<Activation> for dt_runtime::Activation {
+    fn from(a: Activation) -> Self {
+        match a {
+            Activation::Relu => dt_runtime::Activation::Relu,
+            Activation::GeluNew => dt_runtime::Activation::GeluNew,
+            Activation::Gelu => dt_runtime::Activation::Gelu,
+        }
+    }
+}
+
+impl From<dt_runtime::Activation> for Activation {
+    fn from(a: dt_runtime::Activation) -> Self {
+        match a {
+            dt_runtime::Activation::Relu => Activation::Relu,
+            dt_runtime::Activation::GeluNew => Activation::GeluNew,
+            dt_runtime::Activation::Gelu => Activation::Gelu,
+        }
+    }
+}
+
 /// Shape and hyper-parameters of a decision transformer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DtConfig {

@@ -158,6 +158,185 @@ impl std::fmt::Debug for Physics {
     }
 }
 
+/// The floor: a thick fixed slab rather than a half-space, so its bounded AABB lets the broad
+/// phase drop the legs and body while they are off the floor (a half-space pairs with
+/// everything).
+fn insert_ground(
+    bodies: &mut RigidBodySet,
+    colliders: &mut ColliderSet,
+    friction: Friction,
+) -> ColliderHandle {
+    let ground_body = bodies.insert(RigidBodyBuilder::fixed());
+    colliders.insert_with_parent(
+        ColliderBuilder::cuboid(FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, 0.5)
+            .translation(Vec3::new(0.0, 0.0, -0.5))
+            .friction(friction.static_coefficient)
+            .friction_combine_rule(CoefficientCombineRule::Multiply)
+            .restitution(0.0)
+            .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS),
+        ground_body,
+        bodies,
+    )
+}
+
+/// A collision shape as a rapier collider in its body's frame (rapier's cylinders and capsules
+/// run along y, URDF's along z).
+fn collider(shape: &crate::robot::CollisionShape) -> ColliderBuilder {
+    let builder = match shape.shape {
+        Shape::Cuboid { half_extents } => {
+            ColliderBuilder::cuboid(half_extents.x, half_extents.y, half_extents.z)
+        }
+        Shape::Ball { radius } => ColliderBuilder::ball(radius),
+        Shape::Cylinder {
+            radius,
+            half_length,
+        } => ColliderBuilder::cylinder(half_length, radius),
+        Shape::Capsule {
+            radius,
+            half_length,
+        } => ColliderBuilder::capsule_y(half_length, radius),
+    };
+    let pose = match shape.shape {
+        Shape::Cylinder { .. } | Shape::Capsule { .. } => {
+            shape.pose * Pose::from_rotation(Rot3::from_rotation_arc(Vec3::Y, Vec3::Z))
+        }
+        _ => shape.pose,
+    };
+    builder
+        .position(pose)
+        .density(0.0)
+        .friction(1.0)
+        .friction_combine_rule(CoefficientCombineRule::Multiply)
+        .restitution(0.0)
+}
+
+/// Every body of `model` at `root_pose` with its colliders: the body handles and, per body, its
+/// collider handles.
+fn insert_bodies(
+    model: &RobotModel,
+    root_pose: Pose,
+    bodies: &mut RigidBodySet,
+    colliders: &mut ColliderSet,
+) -> (Vec<RigidBodyHandle>, Vec<Vec<ColliderHandle>>) {
+    let mut body_handles = Vec::with_capacity(model.bodies.len());
+    let mut body_colliders = Vec::with_capacity(model.bodies.len());
+    for (i, body) in model.bodies.iter().enumerate() {
+        let builder = if i == 0 && model.fixed_base {
+            RigidBodyBuilder::fixed()
+        } else {
+            RigidBodyBuilder::dynamic()
+        };
+        let mprops = MassProperties::with_inertia_matrix(body.com, body.mass, body.inertia);
+        let handle = bodies.insert(
+            builder
+                .pose(root_pose)
+                .additional_mass_properties(mprops)
+                .can_sleep(false),
+        );
+        let handles = body
+            .shapes
+            .iter()
+            .map(|shape| colliders.insert_with_parent(collider(shape), handle, bodies))
+            .collect();
+        body_handles.push(handle);
+        body_colliders.push(handles);
+    }
+    (body_handles, body_colliders)
+}
+
+/// The robot's joints in rapier's multibody.
+struct Inserted {
+    /// Each joint's free axis.
+    axes: Vec<JointAxis>,
+    /// Each joint's link index (its child body's) within the multibody.
+    links: Vec<usize>,
+    /// The first joint, through which the (one) multibody is reached.
+    first: Option<MultibodyJointHandle>,
+}
+
+/// Every joint of `model` in one multibody.
+fn insert_joints(
+    model: &RobotModel,
+    body_handles: &[RigidBodyHandle],
+    multibody_joints: &mut MultibodyJointSet,
+) -> Inserted {
+    let mut joint_axes = Vec::with_capacity(model.joints.len());
+    let mut joint_handles = Vec::with_capacity(model.joints.len());
+    for joint in &model.joints {
+        let (locked, axis) = match joint.kind {
+            JointKind::Revolute => (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX),
+            JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
+        };
+        let align = Pose::from_rotation(Rot3::from_rotation_arc(Vec3::X, joint.axis));
+        let mut builder = GenericJointBuilder::new(locked)
+            .local_frame1(joint.origin * align)
+            .local_frame2(align)
+            .contacts_enabled(false);
+        if let Some(limits) = joint.limits {
+            builder = builder.limits(axis, limits);
+        }
+        let handle = multibody_joints
+            .insert(
+                body_handles[joint.parent],
+                body_handles[joint.child],
+                builder.build(),
+                true,
+            )
+            .expect("a tree of joints always forms a valid multibody");
+        joint_axes.push(axis);
+        joint_handles.push(handle);
+    }
+    let joint_links = joint_handles
+        .iter()
+        .map(|&h| multibody_joints.get(h).expect("joint just inserted").1)
+        .collect();
+    Inserted {
+        axes: joint_axes,
+        links: joint_links,
+        first: joint_handles.first().copied(),
+    }
+}
+
+/// Damping, armature and friction of every degree of freedom (rapier gives each new one a
+/// damping of 0.1, the floating base's too: all are set), and the initial joint positions `q0`.
+/// Returns each joint's passive damping.
+fn set_up_dofs(
+    model: &RobotModel,
+    servos: &[Option<ServoConfig>],
+    q0: &[f32],
+    joints: &Inserted,
+    multibody_joints: &mut MultibodyJointSet,
+    bodies: &mut RigidBodySet,
+) -> Vec<f32> {
+    let mut passive = vec![0.0; model.joints.len()];
+    let Some(first) = joints.first else {
+        return passive;
+    };
+    let mb = multibody_joints
+        .get_mut(first)
+        .expect("joint just inserted")
+        .0;
+    mb.set_self_contacts_enabled(false);
+    let mut displacement = vec![0.0; mb.ndofs()];
+    mb.damping_mut().fill(0.0);
+    mb.armature_mut().fill(0.0);
+    for (j, &link) in joints.links.iter().enumerate() {
+        let dof = mb.link(link).expect("link exists").assembly_id();
+        let servo = servos[j].as_ref();
+        passive[j] = servo
+            .map_or(0.0, |s| s.joint_damping)
+            .max(model.joints[j].damping);
+        mb.damping_mut()[dof] = passive[j] + servo.map_or(0.0, |s| s.damping);
+        mb.armature_mut()[dof] = servo.map_or(0.0, |s| s.armature);
+        mb.frictions_mut()[dof] = model.joints[j].friction;
+        displacement[dof] = q0[j];
+    }
+    mb.apply_displacements(&displacement);
+    mb.forward_kinematics(bodies, true);
+    mb.update_rigid_bodies(bodies, true);
+    passive
+}
+
 impl Physics {
     /// Builds the world. `servos[j]` drives model joint `j` (`None` leaves it passive); `q0` is
     /// the initial joint position of every model joint and `root_pose` the pose of the root
@@ -187,134 +366,18 @@ impl Physics {
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
         let mut multibody_joints = MultibodyJointSet::new();
-
-        let ground_body = bodies.insert(RigidBodyBuilder::fixed());
-        let ground = colliders.insert_with_parent(
-            // A thick slab rather than a half-space: its bounded AABB lets the broad phase drop
-            // the legs and body while they are off the floor (a half-space pairs with everything).
-            ColliderBuilder::cuboid(FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, 0.5)
-                .translation(Vec3::new(0.0, 0.0, -0.5))
-                .friction(friction.static_coefficient)
-                .friction_combine_rule(CoefficientCombineRule::Multiply)
-                .restitution(0.0)
-                .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS),
-            ground_body,
+        let ground = insert_ground(&mut bodies, &mut colliders, friction);
+        let (body_handles, body_colliders) =
+            insert_bodies(model, root_pose, &mut bodies, &mut colliders);
+        let joints = insert_joints(model, &body_handles, &mut multibody_joints);
+        let passive = set_up_dofs(
+            model,
+            servos,
+            q0,
+            &joints,
+            &mut multibody_joints,
             &mut bodies,
         );
-
-        let mut body_handles = Vec::with_capacity(model.bodies.len());
-        let mut body_colliders = Vec::with_capacity(model.bodies.len());
-        for (i, body) in model.bodies.iter().enumerate() {
-            let builder = if i == 0 && model.fixed_base {
-                RigidBodyBuilder::fixed()
-            } else {
-                RigidBodyBuilder::dynamic()
-            };
-            let mprops = MassProperties::with_inertia_matrix(body.com, body.mass, body.inertia);
-            let handle = bodies.insert(
-                builder
-                    .pose(root_pose)
-                    .additional_mass_properties(mprops)
-                    .can_sleep(false),
-            );
-            let mut handles = Vec::with_capacity(body.shapes.len());
-            for shape in &body.shapes {
-                let collider = match shape.shape {
-                    Shape::Cuboid { half_extents } => {
-                        ColliderBuilder::cuboid(half_extents.x, half_extents.y, half_extents.z)
-                    }
-                    Shape::Ball { radius } => ColliderBuilder::ball(radius),
-                    Shape::Cylinder {
-                        radius,
-                        half_length,
-                    } => ColliderBuilder::cylinder(half_length, radius),
-                    Shape::Capsule {
-                        radius,
-                        half_length,
-                    } => ColliderBuilder::capsule_y(half_length, radius),
-                };
-                // rapier's cylinders and capsules run along y, URDF's along z.
-                let pose = match shape.shape {
-                    Shape::Cylinder { .. } | Shape::Capsule { .. } => {
-                        shape.pose * Pose::from_rotation(Rot3::from_rotation_arc(Vec3::Y, Vec3::Z))
-                    }
-                    _ => shape.pose,
-                };
-                handles.push(
-                    colliders.insert_with_parent(
-                        collider
-                            .position(pose)
-                            .density(0.0)
-                            .friction(1.0)
-                            .friction_combine_rule(CoefficientCombineRule::Multiply)
-                            .restitution(0.0),
-                        handle,
-                        &mut bodies,
-                    ),
-                );
-            }
-            body_handles.push(handle);
-            body_colliders.push(handles);
-        }
-
-        let mut joint_axes = Vec::with_capacity(model.joints.len());
-        let mut joint_handles = Vec::with_capacity(model.joints.len());
-        for joint in &model.joints {
-            let (locked, axis) = match joint.kind {
-                JointKind::Revolute => (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX),
-                JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
-            };
-            let align = Pose::from_rotation(Rot3::from_rotation_arc(Vec3::X, joint.axis));
-            let mut builder = GenericJointBuilder::new(locked)
-                .local_frame1(joint.origin * align)
-                .local_frame2(align)
-                .contacts_enabled(false);
-            if let Some(limits) = joint.limits {
-                builder = builder.limits(axis, limits);
-            }
-            let handle = multibody_joints
-                .insert(
-                    body_handles[joint.parent],
-                    body_handles[joint.child],
-                    builder.build(),
-                    true,
-                )
-                .expect("a tree of joints always forms a valid multibody");
-            joint_axes.push(axis);
-            joint_handles.push(handle);
-        }
-
-        // Each joint's handle is its child body's: its link index within the one multibody.
-        let joint_links: Vec<usize> = joint_handles
-            .iter()
-            .map(|&h| multibody_joints.get(h).expect("joint just inserted").1)
-            .collect();
-        let mut passive = vec![0.0; model.joints.len()];
-        if let Some(&first) = joint_handles.first() {
-            let mb = multibody_joints
-                .get_mut(first)
-                .expect("joint just inserted")
-                .0;
-            mb.set_self_contacts_enabled(false);
-            let mut displacement = vec![0.0; mb.ndofs()];
-            // Rapier gives every new DoF a damping of 0.1, the floating base too: set them all.
-            mb.damping_mut().fill(0.0);
-            mb.armature_mut().fill(0.0);
-            for (j, &link) in joint_links.iter().enumerate() {
-                let dof = mb.link(link).expect("link exists").assembly_id();
-                let servo = servos[j].as_ref();
-                passive[j] = servo
-                    .map_or(0.0, |s| s.joint_damping)
-                    .max(model.joints[j].damping);
-                mb.damping_mut()[dof] = passive[j] + servo.map_or(0.0, |s| s.damping);
-                mb.armature_mut()[dof] = servo.map_or(0.0, |s| s.armature);
-                mb.frictions_mut()[dof] = model.joints[j].friction;
-                displacement[dof] = q0[j];
-            }
-            mb.apply_displacements(&displacement);
-            mb.forward_kinematics(&bodies, true);
-            mb.update_rigid_bodies(&mut bodies, true);
-        }
 
         Self {
             gravity: Vec3::new(0.0, 0.0, -config.gravity),
@@ -341,8 +404,8 @@ impl Physics {
                 .iter()
                 .enumerate()
                 .map(|(j, joint)| JointSlot {
-                    link: joint_links[j],
-                    axis: joint_axes[j],
+                    link: joints.links[j],
+                    axis: joints.axes[j],
                     kind: joint.kind,
                     local_axis: joint.axis,
                     parent: joint.parent,
