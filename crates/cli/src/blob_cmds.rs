@@ -215,6 +215,48 @@ fn flag_error(e: &dt_compress::CompressError) -> anyhow::Error {
     }
 }
 
+impl CompressArgs {
+    /// The variant these flags describe, fine-tuning for `steps`.
+    fn variant(&self, steps: usize) -> Variant {
+        Variant {
+            export: self.options(),
+            prune: PruneSpec {
+                unstructured: self.prune_unstructured,
+                structured: self.prune_structured,
+                heads: self.prune_heads,
+                global: self.prune_global,
+            },
+            order: match self.order {
+                OrderArg::Pq => Order::PruneThenQuantize,
+                OrderArg::Qp => Order::QuantizeThenPrune,
+            },
+            finetune_steps: steps,
+            qat: self.qat,
+            train: TrainConfig {
+                lr: self.lr,
+                warmup_steps: steps / 10,
+                seed: self.seed,
+                ..TrainConfig::default()
+            },
+        }
+    }
+
+    /// The demonstrations to fine-tune on, when there are steps to do.
+    fn finetune_data(&self, steps: usize) -> anyhow::Result<Option<Dataset>> {
+        match (&self.data, steps) {
+            (_, 0) => Ok(None),
+            (None, _) => bail!("--finetune-steps needs --data DIR (the demonstrations)"),
+            (Some(dir), _) => {
+                let name = dir.display().to_string();
+                let trajectories = crate::train::load_trajectories(dir)?;
+                Dataset::new(trajectories, dt_sim::STATE_DIM, dt_sim::ACTION_DIM)
+                    .map(Some)
+                    .map_err(|e| anyhow::anyhow!("{name}: {e}"))
+            }
+        }
+    }
+}
+
 /// Runs `tinydt compress`.
 pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
     if args.out.extension().and_then(|e| e.to_str()) != Some("tdt") {
@@ -228,43 +270,9 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
         .with_context(|| format!("{}: cannot read", args.model.display()))?
         .len();
     let steps = finetune_steps(args);
-    let variant = Variant {
-        export: args.options(),
-        prune: PruneSpec {
-            unstructured: args.prune_unstructured,
-            structured: args.prune_structured,
-            heads: args.prune_heads,
-            global: args.prune_global,
-        },
-        order: match args.order {
-            OrderArg::Pq => Order::PruneThenQuantize,
-            OrderArg::Qp => Order::QuantizeThenPrune,
-        },
-        finetune_steps: steps,
-        qat: args.qat,
-        train: TrainConfig {
-            lr: args.lr,
-            warmup_steps: steps / 10,
-            seed: args.seed,
-            ..TrainConfig::default()
-        },
-    };
+    let variant = args.variant(steps);
     variant.validate().map_err(|e| flag_error(&e))?;
-    let data = match (&args.data, steps) {
-        (Some(dir), n) if n > 0 => {
-            let name = dir.display().to_string();
-            Some(
-                Dataset::new(
-                    crate::train::load_trajectories(dir)?,
-                    dt_sim::STATE_DIM,
-                    dt_sim::ACTION_DIM,
-                )
-                .map_err(|e| anyhow::anyhow!("{name}: {e}"))?,
-            )
-        }
-        (None, n) if n > 0 => bail!("--finetune-steps needs --data DIR (the demonstrations)"),
-        _ => None,
-    };
+    let data = args.finetune_data(steps)?;
     let bar = crate::eval::progress(steps as u64, "fine-tuning steps");
     if steps == 0 {
         bar.finish_and_clear();
@@ -279,61 +287,94 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
     });
     bar.finish_and_clear();
     let made = made?;
-    let blob = made.blob;
-    write_atomic(&args.out, &blob)?;
-    let model = Model::parse(&blob).map_err(|e| anyhow::anyhow!("written blob: {e}"))?;
-    let stats = dt_compress::BlobStats::of(&model);
-    let reduction = 1.0 - blob.len() as f64 / fp32_bytes as f64;
-    let final_loss = made.log.last().map(|p| p.loss);
+    write_atomic(&args.out, &made.blob)?;
+    let model = Model::parse(&made.blob).map_err(|e| anyhow::anyhow!("written blob: {e}"))?;
+    let written = Written {
+        model: &model,
+        fp32_bytes,
+        steps,
+        final_loss: made.log.last().map(|p| p.loss),
+    };
     if args.json {
-        println!(
-            "{}",
-            json!({
-                "out": args.out.display().to_string(),
-                "file_bytes": blob.len(),
-                "fp32_safetensors_bytes": fp32_bytes,
-                "size_reduction": reduction,
-                "size_ratio": blob.len() as f64 / fp32_bytes as f64,
-                "params": stats.params,
-                "sparsity": stats.sparsity(),
-                "scratch_bytes": model.scratch_bytes(),
-                "bits": args.bits,
-                "prune": {
-                    "unstructured": args.prune_unstructured,
-                    "structured": args.prune_structured,
-                    "heads": args.prune_heads,
-                    "global": args.prune_global,
-                    "order": match args.order { OrderArg::Pq => "pq", OrderArg::Qp => "qp" },
-                },
-                "finetune_steps": steps,
-                "qat": args.qat,
-                "finetune_final_loss": final_loss,
-                "layers": (0..model.config().n_layer).map(|l| {
-                    let s = model.layer(l);
-                    json!({"n_head": s.n_head, "mlp": s.mlp})
-                }).collect::<Vec<_>>(),
-            })
-        );
+        println!("{}", written.json(args));
     } else {
+        written.print(args);
+    }
+    Ok(())
+}
+
+/// A blob `tinydt compress` wrote, for its summary.
+struct Written<'a> {
+    model: &'a Model<'a>,
+    fp32_bytes: u64,
+    steps: usize,
+    final_loss: Option<f32>,
+}
+
+impl Written<'_> {
+    fn bytes(&self) -> usize {
+        self.model.blob_bytes()
+    }
+
+    fn json(&self, args: &CompressArgs) -> Value {
+        let model = self.model;
+        let stats = dt_compress::BlobStats::of(model);
+        let ratio = self.bytes() as f64 / self.fp32_bytes as f64;
+        json!({
+            "out": args.out.display().to_string(),
+            "file_bytes": self.bytes(),
+            "fp32_safetensors_bytes": self.fp32_bytes,
+            "size_reduction": 1.0 - ratio,
+            "size_ratio": ratio,
+            "params": stats.params,
+            "sparsity": stats.sparsity(),
+            "scratch_bytes": model.scratch_bytes(),
+            "bits": args.bits,
+            "prune": {
+                "unstructured": args.prune_unstructured,
+                "structured": args.prune_structured,
+                "heads": args.prune_heads,
+                "global": args.prune_global,
+                "order": match args.order { OrderArg::Pq => "pq", OrderArg::Qp => "qp" },
+            },
+            "finetune_steps": self.steps,
+            "qat": args.qat,
+            "finetune_final_loss": self.final_loss,
+            "layers": layers_json(model),
+        })
+    }
+
+    fn print(&self, args: &CompressArgs) {
+        let stats = dt_compress::BlobStats::of(self.model);
+        let ratio = self.bytes() as f64 / self.fp32_bytes as f64;
         println!(
             "wrote {}: {} bytes, {:.1}% of the fp32 checkpoint ({} bytes), {:.1}% smaller",
             args.out.display(),
-            blob.len(),
-            100.0 * blob.len() as f64 / fp32_bytes as f64,
-            fp32_bytes,
-            100.0 * reduction
+            self.bytes(),
+            100.0 * ratio,
+            self.fp32_bytes,
+            100.0 * (1.0 - ratio)
         );
         println!(
             "{} parameters, {:.1}% zero; inference needs {} bytes of scratch",
             stats.params,
             100.0 * stats.sparsity(),
-            model.scratch_bytes()
+            self.model.scratch_bytes()
         );
-        if let Some(l) = final_loss {
-            println!("fine-tuned {steps} steps, final loss {l:.5}");
+        if let Some(l) = self.final_loss {
+            println!("fine-tuned {} steps, final loss {l:.5}", self.steps);
         }
     }
-    Ok(())
+}
+
+/// Every block's heads and MLP width.
+fn layers_json(model: &Model<'_>) -> Vec<Value> {
+    (0..model.config().n_layer)
+        .map(|l| {
+            let s = model.layer(l);
+            json!({"n_head": s.n_head, "mlp": s.mlp})
+        })
+        .collect()
 }
 
 /// The JSON description `tinydt inspect FILE.tdt --json` prints.
@@ -353,12 +394,7 @@ pub fn inspect_json(path: &Path, model: &Model<'_>) -> Value {
             })
         })
         .collect();
-    let layers: Vec<Value> = (0..c.n_layer)
-        .map(|l| {
-            let s = model.layer(l);
-            json!({"n_head": s.n_head, "mlp": s.mlp})
-        })
-        .collect();
+    let layers = layers_json(model);
     let stats = dt_compress::BlobStats::of(model);
     json!({
         "file": path.display().to_string(),

@@ -75,22 +75,25 @@ pub struct PolicyRun {
     pub int8: bool,
 }
 
-/// Runs `what` on `config.episodes` randomised episodes (results in index order).
-pub fn evaluate_policy(
-    model: &std::sync::Arc<dt_sim::RobotModel>,
-    env_config: &dt_sim::EnvConfig,
+/// The robot and what to run on it.
+struct Job<'a> {
+    model: &'a std::sync::Arc<dt_sim::RobotModel>,
+    env_config: &'a dt_sim::EnvConfig,
     config: EvalConfig,
-    what: &PolicyRun,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
-) -> anyhow::Result<Vec<EpisodeResult>> {
-    let source = PolicySource::parse(&what.policy)?;
-    // The return to condition on: --target-return, or the best demonstration return that
-    // training recorded as the model's return scale.
-    let target = |norm: &Normalization| -> anyhow::Result<f32> {
+    what: &'a PolicyRun,
+    on_done: &'a (dyn Fn(&EpisodeResult) + Sync),
+}
+
+type Results = Result<Vec<EpisodeResult>, dt_sim::RolloutError>;
+
+impl Job<'_> {
+    /// The return to condition on: `--target-return`, or the best demonstration return that
+    /// training recorded as the model's return scale.
+    fn target(&self, norm: &Normalization) -> anyhow::Result<f32> {
         let identity =
             *norm == Normalization::identity(norm.state_mean.len(), norm.action_offset.len());
         match (
-            what.target_return,
+            self.what.target_return,
             default_target(norm.return_scale, identity),
         ) {
             (Some(r), _) if r.is_finite() => Ok(r),
@@ -99,90 +102,103 @@ pub fn evaluate_policy(
             (None, None) => anyhow::bail!(
                 "{}: the model carries no normalisation (saved by transformers?), so it has no \
                  default target return; pass --target-return R",
-                what.policy
+                self.what.policy
             ),
         }
-    };
-    let results = match &source {
-        PolicySource::Builtin(name) if name == "stand" => {
-            evaluate(model, env_config, config, |_| Stand, on_done)
-        }
-        PolicySource::Builtin(name) if name == "expert" => {
-            let gait = dt_expert::GaitKind::parse(&what.gait)?.gait();
-            // No action noise, so every episode's expert is the same: built (legs, stride
-            // scan) once and cloned.
-            let command = dt_expert::Command {
-                gait,
-                velocity: what.velocity,
-                action_noise: 0.0,
-                seed: 0,
-            };
-            let expert = dt_expert::Expert::new(model, command)?;
-            evaluate(model, env_config, config, |_| expert.clone(), on_done)
-        }
-        PolicySource::Builtin(_) => {
-            evaluate(model, env_config, config, |_| Trot::default(), on_done)
-        }
-        PolicySource::Blob(path) => {
-            let bytes = read_blob(path)?;
-            let blob = parse_blob(path, &bytes)?;
-            let c = blob.config();
-            check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
-            let target = target(&blob_normalization(&blob))?;
-            let plan = |batch| {
-                dt_runtime::Plan::new(dt_runtime::Kernel::best())
-                    .with_batch(batch)
-                    .with_int8(what.int8)
-            };
-            RuntimeBatch::new(blob, plan(1), target)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-            // Checked just above: a batch of the same model and target cannot fail to build.
-            let make = |batch| RuntimeBatch::new(blob, plan(batch), target).expect("checked model");
-            evaluate_batched(model, env_config, config, make, on_done)
-        }
-        PolicySource::Checkpoint(path) => match read_any_checkpoint(path)? {
+    }
+
+    fn each<P: dt_sim::Policy>(&self, make: impl Fn(usize) -> P + Sync) -> Results {
+        evaluate(self.model, self.env_config, self.config, make, self.on_done)
+    }
+
+    fn builtin(&self, name: &str) -> anyhow::Result<Results> {
+        Ok(match name {
+            "stand" => self.each(|_| Stand),
+            "expert" => {
+                // No action noise, so every episode's expert is the same: built (legs, stride
+                // scan) once and cloned.
+                let command = dt_expert::Command {
+                    gait: dt_expert::GaitKind::parse(&self.what.gait)?.gait(),
+                    velocity: self.what.velocity,
+                    action_noise: 0.0,
+                    seed: 0,
+                };
+                let expert = dt_expert::Expert::new(self.model, command)?;
+                self.each(|_| expert.clone())
+            }
+            _ => self.each(|_| Trot::default()),
+        })
+    }
+
+    /// A `.tdt` blob through dt-runtime, episodes served in lockstep batches.
+    fn blob(&self, path: &std::path::Path) -> anyhow::Result<Results> {
+        let bytes = read_blob(path)?;
+        let blob = parse_blob(path, &bytes)?;
+        let c = blob.config();
+        check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
+        let target = self.target(&blob_normalization(&blob))?;
+        let plan = |batch| {
+            dt_runtime::Plan::new(dt_runtime::Kernel::best())
+                .with_batch(batch)
+                .with_int8(self.what.int8)
+        };
+        RuntimeBatch::new(blob, plan(1), target)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        // Checked just above: a batch of the same model and target cannot fail to build.
+        let make = |batch| RuntimeBatch::new(blob, plan(batch), target).expect("checked model");
+        Ok(evaluate_batched(
+            self.model,
+            self.env_config,
+            self.config,
+            make,
+            self.on_done,
+        ))
+    }
+
+    /// A `.safetensors` checkpoint through candle.
+    fn checkpoint(&self, path: &std::path::Path) -> anyhow::Result<Results> {
+        let name = path.display().to_string();
+        let build = |e| anyhow::anyhow!("{name}: cannot build the model: {e}");
+        Ok(match read_any_checkpoint(path)? {
             AnyCheckpoint::Dt(ck) => {
-                let target = target(&ck.normalization)?;
-                check_sizes(
-                    &path.display().to_string(),
-                    ck.config.state_dim,
-                    ck.config.act_dim,
-                )?;
-                let dt = ck
-                    .model()
-                    .with_context(|| format!("{}: cannot build the model", path.display()))?;
+                let target = self.target(&ck.normalization)?;
+                check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
+                let dt = ck.model().map_err(build)?;
                 let norm = &ck.normalization;
                 CandlePolicy::new(&dt, norm, target)?;
-                evaluate(
-                    model,
-                    env_config,
-                    config,
-                    |_| CandlePolicy::new(&dt, norm, target).expect("checked target"),
-                    on_done,
-                )
+                self.each(|_| CandlePolicy::new(&dt, norm, target).expect("checked target"))
             }
             AnyCheckpoint::Bc(ck) => {
-                check_sizes(
-                    &path.display().to_string(),
-                    ck.config.state_dim,
-                    ck.config.act_dim,
-                )?;
-                let bc = ck
-                    .model()
-                    .with_context(|| format!("{}: cannot build the model", path.display()))?;
+                check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
+                let bc = ck.model().map_err(build)?;
                 let norm = &ck.normalization;
-                evaluate(
-                    model,
-                    env_config,
-                    config,
-                    |_| BcPolicy::new(&bc, norm),
-                    on_done,
-                )
+                self.each(|_| BcPolicy::new(&bc, norm))
             }
-        },
+        })
     }
-    .context("evaluation failed");
-    results
+}
+
+/// Runs `what` on `config.episodes` randomised episodes (results in index order).
+pub fn evaluate_policy(
+    model: &std::sync::Arc<dt_sim::RobotModel>,
+    env_config: &dt_sim::EnvConfig,
+    config: EvalConfig,
+    what: &PolicyRun,
+    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+) -> anyhow::Result<Vec<EpisodeResult>> {
+    let job = Job {
+        model,
+        env_config,
+        config,
+        what,
+        on_done,
+    };
+    let results = match PolicySource::parse(&what.policy)? {
+        PolicySource::Builtin(name) => job.builtin(&name)?,
+        PolicySource::Blob(path) => job.blob(&path)?,
+        PolicySource::Checkpoint(path) => job.checkpoint(&path)?,
+    };
+    results.context("evaluation failed")
 }
 
 /// Runs `tinydt eval`.

@@ -19,7 +19,6 @@ use dt_expert::{collect, select, Actor, CollectConfig, GaitKind, Recording, Sele
 use dt_model::{Dataset, DtConfig, ModelKind, TrainConfig, TrainRun};
 use dt_runtime::Granularity;
 use dt_sim::{episode_seed, EnvConfig, EvalConfig, EvalSummary, RobotModel, ACTION_DIM, STATE_DIM};
-use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -275,6 +274,112 @@ struct Run {
 }
 
 impl Run {
+    /// The run `args` describe: its configuration resolved and written to `config.toml`, its
+    /// directory made, its robot loaded.
+    fn start(args: &PipelineArgs) -> anyhow::Result<Run> {
+        let cfg = resolve(args)?;
+        let dir = args
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("runs").join(&cfg.preset));
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        crate::blob_cmds::write_atomic(
+            &dir.join("config.toml"),
+            toml::to_string_pretty(&cfg)?.as_bytes(),
+        )?;
+        let (model, env) = args.robot.load()?;
+        Ok(Run {
+            dir,
+            cfg,
+            robot: Robot {
+                model,
+                env,
+                urdf: args.robot.urdf_text()?,
+            },
+            force: args.force,
+            times: Vec::new(),
+            demos_digest: OnceCell::new(),
+        })
+    }
+
+    fn gaits_inputs(&self) -> Digest {
+        let mut d = self.robot_digest();
+        d.value(&("gaits", self.cfg.seed, self.cfg.gait_episodes));
+        d
+    }
+
+    fn collect_inputs(&self) -> anyhow::Result<Digest> {
+        let mut d = self.robot_digest();
+        d.file(&self.dir.join("gaits.json"))?
+            .value(&("collect", self.cfg.seed, self.cfg.demos));
+        Ok(d)
+    }
+
+    fn train_inputs(&self) -> anyhow::Result<Digest> {
+        let c = &self.cfg;
+        let mut d = Digest::default();
+        d.value(&(
+            "train",
+            self.demos_digest()?,
+            &c.preset,
+            c.seed,
+            c.train_steps,
+            c.bc_top,
+        ));
+        Ok(d)
+    }
+
+    fn compress_inputs(&self) -> anyhow::Result<Digest> {
+        let c = &self.cfg;
+        let mut d = Digest::default();
+        d.file(&self.models().join("dt.safetensors"))?.value(&(
+            "compress",
+            self.demos_digest()?,
+            c.seed,
+            c.train_steps,
+            &c.bits,
+            c.group_size,
+            (c.prune_unstructured, c.prune_structured),
+            c.finetune_fraction,
+        ));
+        Ok(d)
+    }
+
+    fn evaluate_inputs(&self) -> anyhow::Result<Digest> {
+        let c = &self.cfg;
+        let mut d = self.robot_digest();
+        d.file(&self.dir.join("gaits.json"))?
+            .file(&self.models().join("bc.safetensors"))?
+            .files_in(&self.models(), ".tdt")?
+            .value(&("evaluate", c.seed, c.eval_episodes, c.mcap_episodes));
+        Ok(d)
+    }
+
+    /// The report, written twice: the second time with its own time, so it states every
+    /// stage's (it is cheap).
+    fn report(
+        &mut self,
+        parts: &crate::report::Parts<'_>,
+        started: Instant,
+    ) -> anyhow::Result<crate::report::Report> {
+        let report_start = Instant::now();
+        self.times.push(StageTime {
+            name: Stage::Report.name().into(),
+            seconds: 0.0,
+            skipped: false,
+        });
+        crate::report::write(&self.dir, parts, &self.times, started.elapsed().as_secs_f64())?;
+        let report_seconds = report_start.elapsed().as_secs_f64();
+        if let Some(t) = self.times.last_mut() {
+            t.seconds = report_seconds;
+        }
+        let report =
+            crate::report::write(&self.dir, parts, &self.times, started.elapsed().as_secs_f64())?;
+        eprintln!("[6/6] report: done in {report_seconds:.1} s");
+        Ok(report)
+    }
+
     fn demos(&self) -> PathBuf {
         self.dir.join("demos")
     }
@@ -438,55 +543,26 @@ pub fn variants(cfg: &PipelineConfig) -> Vec<NamedVariant> {
 
 /// Runs `tinydt pipeline`: the list of stages.
 pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
-    let cfg = resolve(args)?;
-    let dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(&cfg.preset));
-    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    crate::blob_cmds::write_atomic(
-        &dir.join("config.toml"),
-        toml::to_string_pretty(&cfg)?.as_bytes(),
-    )?;
     let started = Instant::now();
-    let (model, env) = args.robot.load()?;
-    let robot = Robot {
-        model,
-        env,
-        urdf: args.robot.urdf_text()?,
-    };
-    let mut run = Run {
-        dir: dir.clone(),
-        cfg: cfg.clone(),
-        robot,
-        force: args.force,
-        times: Vec::new(),
-        demos_digest: OnceCell::new(),
-    };
+    let mut run = Run::start(args)?;
+    let cfg = run.cfg.clone();
     let all = variants(&cfg);
 
     let gaits = run.stage(
         Stage::Gaits,
         &format!("scoring 6 gaits on {} episodes each", cfg.gait_episodes),
-        run.robot_digest()
-            .value(&("gaits", cfg.seed, cfg.gait_episodes)),
-        |r| load_record(&r.dir.join("gaits.json")),
+        &run.gaits_inputs(),
+        |r| read_json(&r.dir.join("gaits.json")),
         select_gaits,
     )?;
     if gaits.selected.is_empty() {
-        bail!("{}: no gait was selected", dir.join("gaits.json").display());
+        bail!("{}: no gait was selected", run.dir.join("gaits.json").display());
     }
-    let gaits_file = dir.join("gaits.json");
     run.stage(
         Stage::Collect,
         &format!("{} demonstrations with {:?}", cfg.demos, gaits.selected),
-        run.robot_digest()
-            .file(&gaits_file)?
-            .value(&("collect", cfg.seed, cfg.demos)),
-        |r| {
-            r.demos_digest()?;
-            Ok(())
-        },
+        &run.collect_inputs()?,
+        |r| r.demos_digest().map(|_| ()),
         |r| collect_demos(r, &gaits.selected),
     )?;
     run.stage::<TrainRecord>(
@@ -495,33 +571,15 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
             "decision transformer and BC, {} steps each",
             cfg.train_steps
         ),
-        Digest::default().value(&(
-            "train",
-            run.demos_digest()?,
-            &cfg.preset,
-            cfg.seed,
-            cfg.train_steps,
-            cfg.bc_top,
-        )),
-        |r| load_record(&r.models().join("train.json")),
+        &run.train_inputs()?,
+        |r| read_json(&r.models().join("train.json")),
         train_models,
     )?;
     let records = run.stage(
         Stage::Compress,
         &format!("{} variants", all.len()),
-        Digest::default()
-            .file(&run.models().join("dt.safetensors"))?
-            .value(&(
-                "compress",
-                run.demos_digest()?,
-                cfg.seed,
-                cfg.train_steps,
-                &cfg.bits,
-                cfg.group_size,
-                (cfg.prune_unstructured, cfg.prune_structured),
-                cfg.finetune_fraction,
-            )),
-        |r| load_record(&r.models().join("variants.json")),
+        &run.compress_inputs()?,
+        |r| read_json(&r.models().join("variants.json")),
         |r| compress_variants(r, &all),
     )?;
     let evals = run.stage(
@@ -531,15 +589,11 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
             all.len(),
             cfg.eval_episodes
         ),
-        run.robot_digest()
-            .file(&gaits_file)?
-            .file(&run.models().join("bc.safetensors"))?
-            .files_in(&run.models(), ".tdt")?
-            .value(&("evaluate", cfg.seed, cfg.eval_episodes, cfg.mcap_episodes)),
+        &run.evaluate_inputs()?,
         |r| {
             policies(r, &all)
                 .iter()
-                .map(|p| load_record(&eval_file(r, &p.name)))
+                .map(|p| read_json(&eval_file(r, &p.name)))
                 .collect()
         },
         |r| evaluate_policies(r, &all, gaits.selected[0]),
@@ -552,32 +606,14 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         records: &records,
         evals: &evals,
     };
-    let report_start = Instant::now();
-    let mut times = run.times.clone();
-    times.push(StageTime {
-        name: Stage::Report.name().into(),
-        seconds: 0.0,
-        skipped: false,
-    });
-    crate::report::write(&dir, &parts, &times, started.elapsed().as_secs_f64())?;
-    // Written again with its own time, so the report states every stage's (it is cheap).
-    let report_seconds = report_start.elapsed().as_secs_f64();
-    if let Some(t) = times.last_mut() {
-        t.seconds = report_seconds;
-    }
-    let report = crate::report::write(&dir, &parts, &times, started.elapsed().as_secs_f64())?;
-    eprintln!("[6/6] report: done in {report_seconds:.1} s");
+    let report = run.report(&parts, started)?;
     if args.json {
         println!("{}", crate::records::to_json_line(&report)?);
     } else {
         println!("{}", crate::report::summary(&report));
-        println!("report: {}", dir.join("report.md").display());
+        println!("report: {}", run.dir.join("report.md").display());
     }
     Ok(())
-}
-
-fn load_record<T: DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
-    read_json(path)
 }
 
 fn eval_file(r: &Run, name: &str) -> PathBuf {
