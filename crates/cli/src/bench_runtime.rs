@@ -157,7 +157,9 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
     let mut scratch = vec![0.0; model.scratch_len()];
     let mut out = vec![0.0; model.config().act_dim];
     let mut time_kernel = |kernel: Kernel, out: &mut Vec<f32>| {
-        time_per_call(n, || Ok(model.infer_with(kernel, ctx, &mut scratch, out)?))
+        time_per_call(n, || {
+            Ok(model.infer_with(kernel, ctx, &mut scratch, out)?)
+        })
     };
     let fast_us = time_kernel(fast, &mut out)?;
     let action = out.clone();

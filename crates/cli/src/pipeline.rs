@@ -369,13 +369,22 @@ impl Run {
             seconds: 0.0,
             skipped: false,
         });
-        crate::report::write(&self.dir, parts, &self.times, started.elapsed().as_secs_f64())?;
+        crate::report::write(
+            &self.dir,
+            parts,
+            &self.times,
+            started.elapsed().as_secs_f64(),
+        )?;
         let report_seconds = report_start.elapsed().as_secs_f64();
         if let Some(t) = self.times.last_mut() {
             t.seconds = report_seconds;
         }
-        let report =
-            crate::report::write(&self.dir, parts, &self.times, started.elapsed().as_secs_f64())?;
+        let report = crate::report::write(
+            &self.dir,
+            parts,
+            &self.times,
+            started.elapsed().as_secs_f64(),
+        )?;
         eprintln!("[6/6] report: done in {report_seconds:.1} s");
         Ok(report)
     }
@@ -493,46 +502,32 @@ pub fn variants(cfg: &PipelineConfig) -> Vec<NamedVariant> {
             plain(ExportOptions::quantized(b, g)),
         ));
     }
+    let pruned = |v: Variant| Variant { prune: p, ..v };
+    let ft = cfg.finetune_steps();
     v.extend([
-        named(
-            "p",
-            "P",
-            Variant {
-                prune: p,
-                ..plain(ExportOptions::fp32())
-            },
-        ),
-        named(
-            "p_q4",
-            "P+Q4",
-            Variant {
-                prune: p,
-                ..plain(q4)
-            },
-        ),
+        named("p", "P", pruned(plain(ExportOptions::fp32()))),
+        named("p_q4", "P+Q4", pruned(plain(q4))),
         named(
             "q4_p",
             "Q4+P",
             Variant {
-                prune: p,
                 order: Order::QuantizeThenPrune,
-                ..plain(q4)
+                ..pruned(plain(q4))
             },
         ),
         named(
             "p_ft_q4",
             "P+FT+Q4",
             Variant {
-                prune: p,
-                finetune_steps: cfg.finetune_steps(),
-                ..plain(q4)
+                finetune_steps: ft,
+                ..pruned(plain(q4))
             },
         ),
         named(
             "qat4",
             "QAT-4",
             Variant {
-                finetune_steps: cfg.finetune_steps(),
+                finetune_steps: ft,
                 qat: true,
                 ..plain(q4)
             },
@@ -556,7 +551,10 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         select_gaits,
     )?;
     if gaits.selected.is_empty() {
-        bail!("{}: no gait was selected", run.dir.join("gaits.json").display());
+        bail!(
+            "{}: no gait was selected",
+            run.dir.join("gaits.json").display()
+        );
     }
     run.stage(
         Stage::Collect,

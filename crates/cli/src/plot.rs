@@ -84,17 +84,7 @@ pub fn line_chart(
     let sx = |x: f64| LEFT + (x - x0) / (x1 - x0) * pw;
     let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
     let mut out = String::new();
-    let _ = writeln!(
-        out,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(out, r#"<rect width="{W}" height="{H}" fill="white"/>"#);
-    let _ = writeln!(
-        out,
-        r#"<text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
-        W / 2.0,
-        escape(title)
-    );
+    header(&mut out, title);
     for t in ticks(x0, x1, 6) {
         let x = sx(t);
         let _ = writeln!(
@@ -105,26 +95,13 @@ pub fn line_chart(
             label(t)
         );
     }
-    for t in ticks(y0, y1, 5) {
-        let y = sy(t);
-        let text = if log_y {
+    y_axis(&mut out, (y0, y1), |t| {
+        if log_y {
             label(10f64.powf(t))
         } else {
             label(t)
-        };
-        let _ = writeln!(
-            out,
-            r##"<line x1="{LEFT}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
-            LEFT + pw,
-            LEFT - 6.0,
-            y + 4.0,
-            text
-        );
-    }
-    let _ = writeln!(
-        out,
-        r##"<rect x="{LEFT}" y="{TOP}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##
-    );
+        }
+    });
     let _ = writeln!(
         out,
         r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
@@ -132,13 +109,7 @@ pub fn line_chart(
         H - 12.0,
         escape(x_label)
     );
-    let _ = writeln!(
-        out,
-        r#"<text x="16" y="{:.1}" text-anchor="middle" transform="rotate(-90 16 {:.1})">{}</text>"#,
-        TOP + ph / 2.0,
-        TOP + ph / 2.0,
-        escape(y_label)
-    );
+    y_title(&mut out, y_label);
     for (i, s) in series.iter().enumerate() {
         let path: Vec<String> = s
             .points
@@ -175,12 +146,8 @@ pub fn box_stats(v: &[f64]) -> (f64, f64, f64, f64, f64) {
     if s.is_empty() {
         return (0.0, 0.0, 0.0, 0.0, 0.0);
     }
-    let q = |p: f64| {
-        let x = p * (s.len() - 1) as f64;
-        let (i, f) = (x.floor() as usize, x - x.floor());
-        s[i] + f * (s[(i + 1).min(s.len() - 1)] - s[i])
-    };
-    let (q1, med, q3) = (q(0.25), q(0.5), q(0.75));
+    let q = dt_sim::Summary::of(&s);
+    let (q1, med, q3) = (q.p25, q.median, q.p75);
     let iqr = q3 - q1;
     let lo = s
         .iter()
@@ -196,9 +163,8 @@ pub fn box_stats(v: &[f64]) -> (f64, f64, f64, f64, f64) {
     (lo, q1, med, q3, hi)
 }
 
-fn frame(out: &mut String, title: &str, y_label: &str, y0: f64, y1: f64) -> (f64, f64) {
-    let pw = W - LEFT - RIGHT;
-    let ph = H - TOP - BOTTOM;
+/// The SVG element, its background and the title.
+fn header(out: &mut String, title: &str) {
     let _ = writeln!(
         out,
         r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="12">"#
@@ -210,6 +176,12 @@ fn frame(out: &mut String, title: &str, y_label: &str, y0: f64, y1: f64) -> (f64
         W / 2.0,
         escape(title)
     );
+}
+
+/// Horizontal grid lines with their labels over `y0..y1`, then the plot's frame.
+fn y_axis(out: &mut String, (y0, y1): (f64, f64), text: impl Fn(f64) -> String) {
+    let pw = W - LEFT - RIGHT;
+    let ph = H - TOP - BOTTOM;
     for t in ticks(y0, y1, 5) {
         let y = TOP + ph - (t - y0) / (y1 - y0) * ph;
         let _ = writeln!(
@@ -218,13 +190,18 @@ fn frame(out: &mut String, title: &str, y_label: &str, y0: f64, y1: f64) -> (f64
             LEFT + pw,
             LEFT - 6.0,
             y + 4.0,
-            label(t)
+            text(t)
         );
     }
     let _ = writeln!(
         out,
         r##"<rect x="{LEFT}" y="{TOP}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##
     );
+}
+
+/// The y axis' title, turned.
+fn y_title(out: &mut String, y_label: &str) {
+    let ph = H - TOP - BOTTOM;
     let _ = writeln!(
         out,
         r#"<text x="16" y="{:.1}" text-anchor="middle" transform="rotate(-90 16 {:.1})">{}</text>"#,
@@ -232,7 +209,14 @@ fn frame(out: &mut String, title: &str, y_label: &str, y0: f64, y1: f64) -> (f64
         TOP + ph / 2.0,
         escape(y_label)
     );
-    (pw, ph)
+}
+
+/// A chart's frame with a linear y axis over `y0..y1`: returns the plot's width and height.
+fn frame(out: &mut String, title: &str, y_label: &str, y0: f64, y1: f64) -> (f64, f64) {
+    header(out, title);
+    y_axis(out, (y0, y1), label);
+    y_title(out, y_label);
+    (W - LEFT - RIGHT, H - TOP - BOTTOM)
 }
 
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {

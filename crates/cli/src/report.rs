@@ -195,6 +195,28 @@ pub fn write(
     Ok(report)
 }
 
+/// Both models' training loss.
+fn loss_chart(models: &Path) -> String {
+    line_chart(
+        "Training loss (moving mean over 50 steps)",
+        "step",
+        "action MSE, normalised (log scale)",
+        &[
+            Series {
+                label: "decision transformer",
+                points: loss_series(&models.join("dt.loss.csv")),
+                colour: "#08519c",
+            },
+            Series {
+                label: "BC baseline",
+                points: loss_series(&models.join("bc.loss.csv")),
+                colour: "#e6550d",
+            },
+        ],
+        true,
+    )
+}
+
 /// Draws `plots/*.svg`; returns whether there is a filmstrip.
 fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool> {
     let eval = dir.join("eval");
@@ -243,28 +265,7 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
             &bars,
         ),
     )?;
-    let models = dir.join("models");
-    save(
-        "training_loss.svg",
-        line_chart(
-            "Training loss (moving mean over 50 steps)",
-            "step",
-            "action MSE, normalised (log scale)",
-            &[
-                Series {
-                    label: "decision transformer",
-                    points: loss_series(&models.join("dt.loss.csv")),
-                    colour: "#08519c",
-                },
-                Series {
-                    label: "BC baseline",
-                    points: loss_series(&models.join("bc.loss.csv")),
-                    colour: "#e6550d",
-                },
-            ],
-            true,
-        ),
-    )?;
+    save("training_loss.svg", loss_chart(&dir.join("models")))?;
     let strips: Vec<(String, std::path::PathBuf)> = ["expert", "fp32", "q4"]
         .iter()
         .map(|n| {
@@ -295,19 +296,8 @@ fn or_null<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map(|v| v.to_string()).unwrap_or_else(|| "null".into())
 }
 
-fn markdown(r: &Report, filmstrip: bool) -> String {
-    let mut s = String::new();
-    let _ = writeln!(s, "# tinydt run: preset `{}`, seed {}\n", r.preset, r.seed);
-    let _ = writeln!(
-        s,
-        "Gaits kept: {}. Every policy below ran on the same {} randomised evaluation episodes. \
-         Variants run through dt-runtime (the deployable path). Sizes are the bytes of each `.tdt` \
-         file against the fp32 safetensors checkpoint ({} bytes); the paper's sizes were fp32 \
-         pickles, so its reductions are not comparable byte for byte.\n",
-        serde_json::to_string(&r.gaits).unwrap_or_default(),
-        r.expert.reward.n,
-        or_null(r.fp32_safetensors_bytes)
-    );
+/// The results table: the expert, BC and every variant.
+fn results_table(s: &mut String, r: &Report) {
     let _ = writeln!(s, "## Results\n");
     let _ = writeln!(
         s,
@@ -341,6 +331,22 @@ fn markdown(r: &Report, filmstrip: bool) -> String {
             100.0 * v.fall_rate
         );
     }
+}
+
+fn markdown(r: &Report, filmstrip: bool) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# tinydt run: preset `{}`, seed {}\n", r.preset, r.seed);
+    let _ = writeln!(
+        s,
+        "Gaits kept: {}. Every policy below ran on the same {} randomised evaluation episodes. \
+         Variants run through dt-runtime (the deployable path). Sizes are the bytes of each `.tdt` \
+         file against the fp32 safetensors checkpoint ({} bytes); the paper's sizes were fp32 \
+         pickles, so its reductions are not comparable byte for byte.\n",
+        serde_json::to_string(&r.gaits).unwrap_or_default(),
+        r.expert.reward.n,
+        or_null(r.fp32_safetensors_bytes)
+    );
+    results_table(&mut s, r);
     let _ = writeln!(s, "\n## Plots\n");
     let _ = writeln!(s, "Return per bit width (the paper's Fig. 2):\n\n![reward per bit width](plots/reward_per_bits.svg)\n");
     let _ = writeln!(s, "Quantization and pruning combined (Fig. 3):\n\n![reward per combination](plots/reward_per_combination.svg)\n");

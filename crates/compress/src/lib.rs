@@ -15,8 +15,8 @@ mod variant;
 
 pub use error::{BadOption, CompressError, Result};
 pub use export::{
-    checkpoint_config, fake_quantize, import_blob, runtime_config, structure, to_blob, ExportOptions,
-    Structure, Targets,
+    checkpoint_config, fake_quantize, import_blob, runtime_config, structure, to_blob,
+    ExportOptions, Structure, Targets,
 };
 pub use prune::{
     l1_unstructured, l2_structured, prune, sparsity, units_to_prune, Masks, PruneSpec,
