@@ -137,75 +137,48 @@ impl RobotModel {
 
     /// Validates an already parsed URDF.
     pub fn from_urdf(robot: &urdf_rs::Robot) -> Result<Self, UrdfError> {
-        let mut link_index = HashMap::new();
-        for (i, link) in robot.links.iter().enumerate() {
-            if link_index.insert(link.name.as_str(), i).is_some() {
-                return Err(UrdfError::DuplicateLink(link.name.clone()));
-            }
-        }
-        if robot.links.is_empty() {
-            return Err(UrdfError::NoLinks);
-        }
-        let mut joint_names = std::collections::HashSet::new();
-        for joint in &robot.joints {
-            if !joint_names.insert(joint.name.as_str()) {
-                return Err(UrdfError::DuplicateJoint(joint.name.clone()));
-            }
-        }
-        let mut parent_of: Vec<Option<usize>> = vec![None; robot.links.len()];
-        let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
-        for (j, joint) in robot.joints.iter().enumerate() {
-            let parent = *link_index.get(joint.parent.link.as_str()).ok_or_else(|| {
-                UrdfError::MissingLink {
-                    joint: joint.name.clone(),
-                    link: joint.parent.link.clone(),
-                }
-            })?;
-            let child = *link_index.get(joint.child.link.as_str()).ok_or_else(|| {
-                UrdfError::MissingLink {
-                    joint: joint.name.clone(),
-                    link: joint.child.link.clone(),
-                }
-            })?;
-            if parent == child {
-                return Err(UrdfError::Cycle(joint.child.link.clone()));
-            }
-            if let Some(first) = parent_of[child] {
-                return Err(UrdfError::TwoParents {
-                    link: joint.child.link.clone(),
-                    first: robot.joints[first].name.clone(),
-                    second: joint.name.clone(),
-                });
-            }
-            parent_of[child] = Some(j);
-            children[parent].push(j);
-        }
-        let roots: Vec<usize> = (0..robot.links.len())
-            .filter(|&l| parent_of[l].is_none())
-            .collect();
-        let root = match roots.as_slice() {
-            [] => return Err(UrdfError::Cycle(robot.links[0].name.clone())),
-            [r] => *r,
-            [a, b, ..] => {
-                return Err(UrdfError::SeveralRoots(
-                    robot.links[*a].name.clone(),
-                    robot.links[*b].name.clone(),
-                ))
-            }
-        };
-
+        let tree = LinkTree::of(robot)?;
         let mut model = RobotModel {
             name: robot.name.clone(),
             bodies: Vec::new(),
             joints: Vec::new(),
-            fixed_base: robot.links[root].name == "world",
+            fixed_base: robot.links[tree.root].name == "world",
         };
+        let mass_acc = model.place_links(robot, &tree)?;
+        for (body, acc) in model.bodies.iter_mut().zip(mass_acc) {
+            let skip_root_mass = model.fixed_base && body.name == "world";
+            let (mass, com, inertia) = acc.finish();
+            if !skip_root_mass && (mass <= 0.0 || !mass.is_finite()) {
+                return Err(UrdfError::ZeroMass(body.name.clone()));
+            }
+            body.mass = mass as f32;
+            body.com = com.as_vec3();
+            body.inertia = inertia.as_mat3();
+        }
+        // Joints were pushed in breadth-first order; give them back in document order.
+        let order: HashMap<&str, usize> = robot
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| (j.name.as_str(), i))
+            .collect();
+        model.joints.sort_by_key(|j| order[j.name.as_str()]);
+        Ok(model)
+    }
+
+    /// Walks the links breadth-first from the root (a parent body is always created before
+    /// its children), merging links joined by fixed joints into one body and making a joint
+    /// of every movable one. Returns each body's mass accumulator.
+    fn place_links(
+        &mut self,
+        robot: &urdf_rs::Robot,
+        tree: &LinkTree<'_>,
+    ) -> Result<Vec<MassAccumulator>, UrdfError> {
         let mut placement: Vec<Option<Placement>> = vec![None; robot.links.len()];
         let mut mass_acc: Vec<MassAccumulator> = Vec::new();
-        // Breadth-first from the root: a parent body is always created before its children.
-        let mut queue = std::collections::VecDeque::from([root]);
-        new_body(&mut model, &mut mass_acc, &robot.links[root].name);
-        placement[root] = Some(Placement {
+        let mut queue = std::collections::VecDeque::from([tree.root]);
+        new_body(self, &mut mass_acc, &robot.links[tree.root].name);
+        placement[tree.root] = Some(Placement {
             body: 0,
             pose: Pose::IDENTITY,
         });
@@ -213,10 +186,10 @@ impl RobotModel {
         while let Some(l) = queue.pop_front() {
             visited += 1;
             let here = placement[l].expect("placed before queued");
-            add_link_contents(&robot.links[l], here, &mut model, &mut mass_acc)?;
-            for &j in &children[l] {
+            add_link_contents(&robot.links[l], here, self, &mut mass_acc)?;
+            for &j in &tree.children[l] {
                 let joint = &robot.joints[j];
-                let child = link_index[joint.child.link.as_str()];
+                let child = tree.link_index[joint.child.link.as_str()];
                 let origin = here.pose * pose_from_urdf(&joint.origin, &joint.name)?;
                 let child_place = match &joint.joint_type {
                     urdf_rs::JointType::Fixed => Placement {
@@ -226,9 +199,8 @@ impl RobotModel {
                     urdf_rs::JointType::Revolute
                     | urdf_rs::JointType::Continuous
                     | urdf_rs::JointType::Prismatic => {
-                        let body = new_body(&mut model, &mut mass_acc, &joint.child.link);
-                        model
-                            .joints
+                        let body = new_body(self, &mut mass_acc, &joint.child.link);
+                        self.joints
                             .push(movable_joint(joint, here.body, body, origin)?);
                         Placement {
                             body,
@@ -252,25 +224,7 @@ impl RobotModel {
                 .expect("some link was not reached");
             return Err(UrdfError::Cycle(robot.links[stray].name.clone()));
         }
-        for (body, acc) in model.bodies.iter_mut().zip(mass_acc) {
-            let skip_root_mass = model.fixed_base && body.name == "world";
-            let (mass, com, inertia) = acc.finish();
-            if !skip_root_mass && (mass <= 0.0 || !mass.is_finite()) {
-                return Err(UrdfError::ZeroMass(body.name.clone()));
-            }
-            body.mass = mass as f32;
-            body.com = com.as_vec3();
-            body.inertia = inertia.as_mat3();
-        }
-        // Joints were pushed in breadth-first order; give them back in document order.
-        let order: HashMap<&str, usize> = robot
-            .joints
-            .iter()
-            .enumerate()
-            .map(|(i, j)| (j.name.as_str(), i))
-            .collect();
-        model.joints.sort_by_key(|j| order[j.name.as_str()]);
-        Ok(model)
+        Ok(mass_acc)
     }
 
     /// Index of the movable joint with this name.
@@ -306,6 +260,82 @@ impl RobotModel {
     /// Total mass (kg).
     pub fn total_mass(&self) -> f32 {
         self.bodies.iter().map(|b| b.mass).sum()
+    }
+}
+
+/// A URDF's links as a tree, checked: unique names, joints between existing links, one
+/// parent a link, one root.
+struct LinkTree<'a> {
+    /// Link name → index in the document.
+    link_index: HashMap<&'a str, usize>,
+    /// The joints whose parent each link is.
+    children: Vec<Vec<usize>>,
+    /// The one link without a parent.
+    root: usize,
+}
+
+impl<'a> LinkTree<'a> {
+    fn of(robot: &'a urdf_rs::Robot) -> Result<Self, UrdfError> {
+        let mut link_index = HashMap::new();
+        for (i, link) in robot.links.iter().enumerate() {
+            if link_index.insert(link.name.as_str(), i).is_some() {
+                return Err(UrdfError::DuplicateLink(link.name.clone()));
+            }
+        }
+        if robot.links.is_empty() {
+            return Err(UrdfError::NoLinks);
+        }
+        let mut joint_names = std::collections::HashSet::new();
+        for joint in &robot.joints {
+            if !joint_names.insert(joint.name.as_str()) {
+                return Err(UrdfError::DuplicateJoint(joint.name.clone()));
+            }
+        }
+        let link = |joint: &urdf_rs::Joint, name: &str| {
+            link_index
+                .get(name)
+                .copied()
+                .ok_or_else(|| UrdfError::MissingLink {
+                    joint: joint.name.clone(),
+                    link: name.to_string(),
+                })
+        };
+        let mut parent_of: Vec<Option<usize>> = vec![None; robot.links.len()];
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
+        for (j, joint) in robot.joints.iter().enumerate() {
+            let parent = link(joint, &joint.parent.link)?;
+            let child = link(joint, &joint.child.link)?;
+            if parent == child {
+                return Err(UrdfError::Cycle(joint.child.link.clone()));
+            }
+            if let Some(first) = parent_of[child] {
+                return Err(UrdfError::TwoParents {
+                    link: joint.child.link.clone(),
+                    first: robot.joints[first].name.clone(),
+                    second: joint.name.clone(),
+                });
+            }
+            parent_of[child] = Some(j);
+            children[parent].push(j);
+        }
+        let roots: Vec<usize> = (0..robot.links.len())
+            .filter(|&l| parent_of[l].is_none())
+            .collect();
+        let root = match roots.as_slice() {
+            [] => return Err(UrdfError::Cycle(robot.links[0].name.clone())),
+            [r] => *r,
+            [a, b, ..] => {
+                return Err(UrdfError::SeveralRoots(
+                    robot.links[*a].name.clone(),
+                    robot.links[*b].name.clone(),
+                ))
+            }
+        };
+        Ok(LinkTree {
+            link_index,
+            children,
+            root,
+        })
     }
 }
 
