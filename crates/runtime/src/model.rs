@@ -60,111 +60,24 @@ impl<'a> Model<'a> {
 
     fn parse_payload(payload: &'a [u8], blob_bytes: usize) -> Result<Model<'a>, Error> {
         let mut r = Reader::new(payload, HEADER_BYTES);
-        let state_dim = r.u16()? as usize;
-        let act_dim = r.u16()? as usize;
-        let context = r.u16()? as usize;
-        let hidden = r.u16()? as usize;
-        let n_layer = r.u16()? as usize;
-        let head_dim = r.u16()? as usize;
-        let max_ep_len = r.u32()? as usize;
-        let activation = r.u8()?;
-        let flags = r.u8()?;
-        let reserved = r.u16()?;
-        let ln_eps = r.f32()?;
-        let return_scale = r.f32()?;
+        let config = read_config(&mut r)?;
         let n_tensors = r.u32()? as usize;
         debug_assert_eq!(r.pos(), CONFIG_BYTES);
-
-        check(
-            (1..=limits::STATE_DIM).contains(&state_dim),
-            "state_dim must be 1 to 1024",
-        )?;
-        check(
-            (1..=limits::ACT_DIM).contains(&act_dim),
-            "act_dim must be 1 to 256",
-        )?;
-        check(
-            (1..=limits::CONTEXT).contains(&context),
-            "context must be 1 to 1024",
-        )?;
-        check(
-            (1..=limits::HIDDEN).contains(&hidden),
-            "hidden must be 1 to 4096",
-        )?;
-        check(
-            (1..=limits::LAYERS).contains(&n_layer),
-            "n_layer must be 1 to 64",
-        )?;
-        check(
-            (1..=hidden).contains(&head_dim),
-            "head_dim must be 1 to hidden",
-        )?;
-        check(
-            (1..=limits::MAX_EP_LEN).contains(&max_ep_len),
-            "max_ep_len must be 1 to 2^20",
-        )?;
-        let activation =
-            Activation::from_code(activation).ok_or(Error::BadConfig("unknown activation code"))?;
-        check(flags & !1 == 0, "unknown flag bits")?;
-        check(reserved == 0, "reserved config bytes are not zero")?;
-        if !(ln_eps.is_finite() && ln_eps > 0.0) {
-            return Err(Error::BadNumber("ln_eps must be positive and finite"));
-        }
-        if !(return_scale.is_finite() && return_scale > 0.0) {
-            return Err(Error::BadNumber("return_scale must be positive and finite"));
-        }
-        let expected = tensor_count(n_layer);
+        let expected = tensor_count(config.n_layer);
         if n_tensors != expected {
             return Err(Error::TensorCount {
                 expected,
                 found: n_tensors,
             });
         }
-
-        let layers = r.take(n_layer * LAYER_BYTES)?;
-        for l in layers.chunks_exact(LAYER_BYTES) {
-            let n_head = u16::from_le_bytes([l[0], l[1]]) as usize;
-            let mlp = u16::from_le_bytes([l[2], l[3]]) as usize;
-            check(
-                n_head >= 1 && n_head * head_dim <= hidden,
-                "a block's heads times head_dim must be 1 to hidden",
-            )?;
-            check(
-                (1..=limits::MLP_RATIO * hidden).contains(&mlp),
-                "a block's MLP width must be 1 to 16 times hidden",
-            )?;
-        }
-        let norm = r.take(4 * (2 * state_dim + 2 * act_dim))?;
-        for i in 0..2 * (state_dim + act_dim) {
-            let v = f32_at(norm, i);
-            if !v.is_finite() {
-                return Err(Error::BadNumber("a normalisation value is NaN or infinite"));
-            }
-            let is_std = (state_dim..2 * state_dim).contains(&i);
-            let is_scale = i >= 2 * state_dim + act_dim;
-            if (is_std || is_scale) && v <= 0.0 {
-                return Err(Error::BadNumber(
-                    "state_std and action_scale must be positive",
-                ));
-            }
-        }
+        let layers = r.take(config.n_layer * LAYER_BYTES)?;
+        check_layers(layers, &config)?;
+        let norm = r.take(4 * (2 * config.state_dim + 2 * config.act_dim))?;
+        check_normalisation(norm, &config)?;
         let table = r.take(n_tensors * ENTRY_BYTES)?;
         let data = &payload[r.pos()..];
-
         let model = Model {
-            config: Config {
-                state_dim,
-                act_dim,
-                context,
-                hidden,
-                n_layer,
-                head_dim,
-                max_ep_len,
-                activation,
-                action_tanh: flags & 1 == 1,
-                ln_eps,
-                return_scale,
-            },
+            config,
             blob_bytes,
             layers,
             norm,
@@ -172,7 +85,7 @@ impl<'a> Model<'a> {
             data,
         };
         for i in 0..n_tensors {
-            let slot = Slot::at(i, n_layer).ok_or(Error::TensorCount {
+            let slot = Slot::at(i, config.n_layer).ok_or(Error::TensorCount {
                 expected,
                 found: n_tensors,
             })?;
@@ -332,4 +245,87 @@ pub fn shape_of(config: &Config, slot: Slot, layer: impl Fn(usize) -> LayerShape
             }
         }
     }
+}
+
+/// The config block (all but the tensor count), every field checked against its rule.
+fn read_config(r: &mut Reader<'_>) -> Result<Config, Error> {
+    let state_dim = r.u16()? as usize;
+    let act_dim = r.u16()? as usize;
+    let context = r.u16()? as usize;
+    let hidden = r.u16()? as usize;
+    let n_layer = r.u16()? as usize;
+    let head_dim = r.u16()? as usize;
+    let max_ep_len = r.u32()? as usize;
+    let activation = r.u8()?;
+    let flags = r.u8()?;
+    let reserved = r.u16()?;
+    let ln_eps = r.f32()?;
+    let return_scale = r.f32()?;
+    let within = |v: usize, max: usize, what| check((1..=max).contains(&v), what);
+    within(state_dim, limits::STATE_DIM, "state_dim must be 1 to 1024")?;
+    within(act_dim, limits::ACT_DIM, "act_dim must be 1 to 256")?;
+    within(context, limits::CONTEXT, "context must be 1 to 1024")?;
+    within(hidden, limits::HIDDEN, "hidden must be 1 to 4096")?;
+    within(n_layer, limits::LAYERS, "n_layer must be 1 to 64")?;
+    within(head_dim, hidden, "head_dim must be 1 to hidden")?;
+    within(max_ep_len, limits::MAX_EP_LEN, "max_ep_len must be 1 to 2^20")?;
+    let activation =
+        Activation::from_code(activation).ok_or(Error::BadConfig("unknown activation code"))?;
+    check(flags & !1 == 0, "unknown flag bits")?;
+    check(reserved == 0, "reserved config bytes are not zero")?;
+    if !(ln_eps.is_finite() && ln_eps > 0.0) {
+        return Err(Error::BadNumber("ln_eps must be positive and finite"));
+    }
+    if !(return_scale.is_finite() && return_scale > 0.0) {
+        return Err(Error::BadNumber("return_scale must be positive and finite"));
+    }
+    Ok(Config {
+        state_dim,
+        act_dim,
+        context,
+        hidden,
+        n_layer,
+        head_dim,
+        max_ep_len,
+        activation,
+        action_tanh: flags & 1 == 1,
+        ln_eps,
+        return_scale,
+    })
+}
+
+/// Each block's record: heads and MLP width within the config's bounds.
+fn check_layers(layers: &[u8], c: &Config) -> Result<(), Error> {
+    for l in layers.chunks_exact(LAYER_BYTES) {
+        let n_head = u16::from_le_bytes([l[0], l[1]]) as usize;
+        let mlp = u16::from_le_bytes([l[2], l[3]]) as usize;
+        check(
+            n_head >= 1 && n_head * c.head_dim <= c.hidden,
+            "a block's heads times head_dim must be 1 to hidden",
+        )?;
+        check(
+            (1..=limits::MLP_RATIO * c.hidden).contains(&mlp),
+            "a block's MLP width must be 1 to 16 times hidden",
+        )?;
+    }
+    Ok(())
+}
+
+/// The normalisation arrays: finite, with positive standard deviations and scales.
+fn check_normalisation(norm: &[u8], c: &Config) -> Result<(), Error> {
+    let (sd, ad) = (c.state_dim, c.act_dim);
+    for i in 0..2 * (sd + ad) {
+        let v = f32_at(norm, i);
+        if !v.is_finite() {
+            return Err(Error::BadNumber("a normalisation value is NaN or infinite"));
+        }
+        let is_std = (sd..2 * sd).contains(&i);
+        let is_scale = i >= 2 * sd + ad;
+        if (is_std || is_scale) && v <= 0.0 {
+            return Err(Error::BadNumber(
+                "state_std and action_scale must be positive",
+            ));
+        }
+    }
+    Ok(())
 }
