@@ -896,6 +896,21 @@ impl Model<'_> {
         q_rows: usize,
         s: &mut Scratch<'_>,
     ) -> Result<(), Error> {
+        self.attention(layer, (tokens, b), rows, q_rows, s)?;
+        self.mlp(layer, rows, s)
+    }
+
+    /// `x += attention(ln_1(x))` for `rows`: keys and values of every row of the `b` contexts
+    /// of `tokens` rows, then queries `q_rows` at a time; each chunk's output overwrites its
+    /// own (already consumed) rows of `xn`.
+    fn attention(
+        &self,
+        layer: u16,
+        (tokens, b): (usize, usize),
+        rows: RowSet,
+        q_rows: usize,
+        s: &mut Scratch<'_>,
+    ) -> Result<(), Error> {
         let c = self.config();
         let (h, hd) = (c.hidden, c.head_dim);
         let kernel = s.exec.kernel;
@@ -908,9 +923,6 @@ impl Model<'_> {
             count: b * tokens,
         };
         let (first, lda) = (rows.first * h, rows.step * h);
-
-        // Attention: keys and values of every row, then queries a chunk at a time; each
-        // chunk's output overwrites its own (already consumed) rows of xn.
         let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
         let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
         layer_norm_rows(s.x, s.xn, all, ln, c.ln_eps);
@@ -963,14 +975,21 @@ impl Model<'_> {
         };
         let dest = Dest::add(&mut s.x[first..], lda);
         linear(&mut s.exec, input, Weights::all(w, bias), dest);
+        Ok(())
+    }
 
-        // MLP, a chunk of neurons at a time: x += act(ln_2(x) · Wfc) · Wproj.
+    /// `x += act(ln_2(x) · Wfc) · Wproj` for `rows`, a chunk of neurons at a time.
+    fn mlp(&self, layer: u16, rows: RowSet, s: &mut Scratch<'_>) -> Result<(), Error> {
+        let c = self.config();
+        let h = c.hidden;
+        let t = |p: Part| self.tensor(Slot::Layer(layer, p));
+        let (first, lda) = (rows.first * h, rows.step * h);
         let (ln_w, ln_b) = (t(Part::Ln2Weight)?, t(Part::Ln2Bias)?);
-        let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
+        let ln = ln_params(s.exec.kernel, &ln_w, &ln_b, s.exec.wbuf);
         layer_norm_rows(s.x, s.xn, rows, ln, c.ln_eps);
         let (fc_w, fc_b) = (t(Part::FcWeight)?, t(Part::FcBias)?);
         let (pj_w, pj_b) = (t(Part::MlpProjWeight)?, t(Part::MlpProjBias)?);
-        let mlp = shape.mlp;
+        let mlp = self.layer(layer as usize).mlp;
         let chunk = self.max_mlp().min(2 * self.max_attention()).min(mlp);
         let mut n0 = 0;
         while n0 < mlp {
