@@ -19,7 +19,7 @@ pub use export::{
     ExportOptions, Structure, Targets,
 };
 pub use prune::{
-    l1_unstructured, l2_structured, prune, sparsity, units_to_prune, Masks, PruneSpec,
+    l1_unstructured, l2_structured, prune, sparsity, units_to_prune, Masks, PruneSpec, Pruned,
 };
 pub use size::BlobStats;
 pub use variant::{compress, Compressed, Order, Variant};

@@ -134,115 +134,147 @@ fn param<'a>(ck: &'a Checkpoint, name: &str) -> Result<&'a Param> {
         .ok_or_else(|| CompressError::Model(dt_model::ModelError::MissingTensor(name.into())))
 }
 
-/// Prunes `ck` as `spec` says: the pruned checkpoint (zeros in place) and the masks of every
-/// tensor it touched.
-pub fn prune(ck: &Checkpoint, spec: &PruneSpec) -> Result<(Checkpoint, Masks)> {
+/// A pruned checkpoint and the masks that made it.
+#[derive(Debug, Clone)]
+pub struct Pruned {
+    /// The checkpoint with every pruned weight set to zero.
+    pub checkpoint: Checkpoint,
+    /// 1 (kept) or 0 (pruned) for every value of every tensor pruning touched.
+    pub masks: Masks,
+}
+
+/// The mask of `name` so far: its entry in `masks`, or all ones.
+fn mask_of(masks: &Masks, ck: &Checkpoint, name: &str) -> Result<Vec<f32>> {
+    Ok(match masks.get(name) {
+        Some(m) => m.clone(),
+        None => vec![1.0; param(ck, name)?.data.len()],
+    })
+}
+
+/// Prunes `ck` as `spec` says: MLP neurons and attention heads block by block, then single
+/// connections among those still present.
+pub fn prune(ck: &Checkpoint, spec: &PruneSpec) -> Result<Pruned> {
     spec.validate()?;
     ck.validate()?;
-    let cfg = &ck.config;
-    let (h, m, nh, hd) = (cfg.hidden, cfg.mlp, cfg.n_head, cfg.head_dim());
     let mut masks = Masks::new();
-    let mask_of = |masks: &Masks, ck: &Checkpoint, name: &str| -> Result<Vec<f32>> {
-        Ok(match masks.get(name) {
-            Some(m) => m.clone(),
-            None => vec![1.0; param(ck, name)?.data.len()],
-        })
-    };
-    for i in 0..cfg.n_layer {
+    for i in 0..ck.config.n_layer {
         let p = format!("encoder.h.{i}.");
         if spec.structured > 0.0 {
-            // A neuron j: column j of c_fc [h, m], its bias, and row j of c_proj [m, h].
-            let fc = param(ck, &format!("{p}mlp.c_fc.weight"))?;
-            let mut keep = l2_structured(&fc.data, h, m, 1, spec.structured);
-            if !keep.contains(&true) {
-                keep[0] = true;
-            }
-            let mut w = mask_of(&masks, ck, &format!("{p}mlp.c_fc.weight"))?;
-            let mut b = mask_of(&masks, ck, &format!("{p}mlp.c_fc.bias"))?;
-            let mut proj = mask_of(&masks, ck, &format!("{p}mlp.c_proj.weight"))?;
-            for (j, k) in keep.iter().enumerate() {
-                if !k {
-                    (0..h).for_each(|r| w[r * m + j] = 0.0);
-                    b[j] = 0.0;
-                    (0..h).for_each(|c| proj[j * h + c] = 0.0);
-                }
-            }
-            masks.insert(format!("{p}mlp.c_fc.weight"), w);
-            masks.insert(format!("{p}mlp.c_fc.bias"), b);
-            masks.insert(format!("{p}mlp.c_proj.weight"), proj);
+            prune_neurons(ck, &p, spec.structured, &mut masks)?;
         }
-        if spec.heads > 0.0 && nh > 1 {
-            // Head k: its q, k and v columns of c_attn [h, 3h], their biases, and its rows of
-            // c_proj [h, h].
-            let attn = param(ck, &format!("{p}attn.c_attn.weight"))?;
-            let mut norms = vec![0.0f64; nh];
-            for r in 0..h {
-                for part in 0..3 {
-                    for (k, n) in norms.iter_mut().enumerate() {
-                        for d in 0..hd {
-                            *n += (attn.data[r * 3 * h + part * h + k * hd + d] as f64).powi(2);
-                        }
-                    }
-                }
-            }
-            let prune = units_to_prune(spec.heads, nh).min(nh - 1);
-            let gone = smallest(&norms, prune);
-            let mut w = mask_of(&masks, ck, &format!("{p}attn.c_attn.weight"))?;
-            let mut b = mask_of(&masks, ck, &format!("{p}attn.c_attn.bias"))?;
-            let mut proj = mask_of(&masks, ck, &format!("{p}attn.c_proj.weight"))?;
-            for k in gone {
-                for part in 0..3 {
-                    for d in 0..hd {
-                        let col = part * h + k * hd + d;
-                        (0..h).for_each(|r| w[r * 3 * h + col] = 0.0);
-                        b[col] = 0.0;
-                    }
-                }
-                for d in 0..hd {
-                    (0..h).for_each(|c| proj[(k * hd + d) * h + c] = 0.0);
-                }
-            }
-            masks.insert(format!("{p}attn.c_attn.weight"), w);
-            masks.insert(format!("{p}attn.c_attn.bias"), b);
-            masks.insert(format!("{p}attn.c_proj.weight"), proj);
+        if spec.heads > 0.0 && ck.config.n_head > 1 {
+            prune_heads(ck, &p, spec.heads, &mut masks)?;
         }
     }
     let mut pruned = apply_masks(ck, &masks)?;
     if spec.unstructured > 0.0 {
-        let names = linear_weights(ck);
-        // Only connections still present compete (PyTorch's iterative pruning).
-        let mut current: Vec<(String, Vec<f32>)> = Vec::new();
-        for n in &names {
-            current.push((n.clone(), mask_of(&masks, &pruned, n)?));
-        }
-        let groups: Vec<Vec<usize>> = if spec.global {
-            vec![(0..names.len()).collect()]
-        } else {
-            (0..names.len()).map(|i| vec![i]).collect()
-        };
-        for g in groups {
-            let mut scores = Vec::new();
-            let mut at = Vec::new();
-            for &t in &g {
-                let data = &param(&pruned, &names[t])?.data;
-                for (j, (v, keep)) in data.iter().zip(&current[t].1).enumerate() {
-                    if *keep != 0.0 {
-                        scores.push(v.abs() as f64);
-                        at.push((t, j));
-                    }
-                }
-            }
-            for i in smallest(&scores, units_to_prune(spec.unstructured, scores.len())) {
-                let (t, j) = at[i];
-                current[t].1[j] = 0.0;
-            }
-        }
-        for (n, m) in current {
-            masks.insert(n, m);
-        }
+        prune_connections(&pruned, spec, &mut masks)?;
         pruned = apply_masks(ck, &masks)?;
     }
-    Ok((pruned, masks))
+    Ok(Pruned {
+        checkpoint: pruned,
+        masks,
+    })
+}
+
+/// The `fraction` of block `p`'s MLP neurons with the smallest L2 norm (at least one kept):
+/// neuron j is column j of c_fc [h, m], its bias, and row j of c_proj [m, h].
+fn prune_neurons(ck: &Checkpoint, p: &str, fraction: f32, masks: &mut Masks) -> Result<()> {
+    let (h, m) = (ck.config.hidden, ck.config.mlp);
+    let fc = param(ck, &format!("{p}mlp.c_fc.weight"))?;
+    let mut keep = l2_structured(&fc.data, h, m, 1, fraction);
+    if !keep.contains(&true) {
+        keep[0] = true;
+    }
+    let mut w = mask_of(masks, ck, &format!("{p}mlp.c_fc.weight"))?;
+    let mut b = mask_of(masks, ck, &format!("{p}mlp.c_fc.bias"))?;
+    let mut proj = mask_of(masks, ck, &format!("{p}mlp.c_proj.weight"))?;
+    for (j, k) in keep.iter().enumerate() {
+        if !k {
+            (0..h).for_each(|r| w[r * m + j] = 0.0);
+            b[j] = 0.0;
+            (0..h).for_each(|c| proj[j * h + c] = 0.0);
+        }
+    }
+    masks.insert(format!("{p}mlp.c_fc.weight"), w);
+    masks.insert(format!("{p}mlp.c_fc.bias"), b);
+    masks.insert(format!("{p}mlp.c_proj.weight"), proj);
+    Ok(())
+}
+
+/// The `fraction` of block `p`'s attention heads with the smallest L2 norm (at least one
+/// kept): head k is its q, k and v columns of c_attn [h, 3h], their biases, and its rows of
+/// c_proj [h, h].
+fn prune_heads(ck: &Checkpoint, p: &str, fraction: f32, masks: &mut Masks) -> Result<()> {
+    let (h, nh, hd) = (ck.config.hidden, ck.config.n_head, ck.config.head_dim());
+    let attn = param(ck, &format!("{p}attn.c_attn.weight"))?;
+    let mut norms = vec![0.0f64; nh];
+    for r in 0..h {
+        for part in 0..3 {
+            for (k, n) in norms.iter_mut().enumerate() {
+                for d in 0..hd {
+                    *n += (attn.data[r * 3 * h + part * h + k * hd + d] as f64).powi(2);
+                }
+            }
+        }
+    }
+    let gone = smallest(&norms, units_to_prune(fraction, nh).min(nh - 1));
+    let mut w = mask_of(masks, ck, &format!("{p}attn.c_attn.weight"))?;
+    let mut b = mask_of(masks, ck, &format!("{p}attn.c_attn.bias"))?;
+    let mut proj = mask_of(masks, ck, &format!("{p}attn.c_proj.weight"))?;
+    for k in gone {
+        for part in 0..3 {
+            for d in 0..hd {
+                let col = part * h + k * hd + d;
+                (0..h).for_each(|r| w[r * 3 * h + col] = 0.0);
+                b[col] = 0.0;
+            }
+        }
+        for d in 0..hd {
+            (0..h).for_each(|c| proj[(k * hd + d) * h + c] = 0.0);
+        }
+    }
+    masks.insert(format!("{p}attn.c_attn.weight"), w);
+    masks.insert(format!("{p}attn.c_attn.bias"), b);
+    masks.insert(format!("{p}attn.c_proj.weight"), proj);
+    Ok(())
+}
+
+/// The `spec.unstructured` fraction of the linear weights with the smallest magnitude, per
+/// tensor or (`spec.global`) over all of them; only connections still present compete
+/// (PyTorch's iterative pruning).
+fn prune_connections(pruned: &Checkpoint, spec: &PruneSpec, masks: &mut Masks) -> Result<()> {
+    let names = linear_weights(pruned);
+    let mut current: Vec<(String, Vec<f32>)> = Vec::new();
+    for n in &names {
+        current.push((n.clone(), mask_of(masks, pruned, n)?));
+    }
+    let groups: Vec<Vec<usize>> = if spec.global {
+        vec![(0..names.len()).collect()]
+    } else {
+        (0..names.len()).map(|i| vec![i]).collect()
+    };
+    for g in groups {
+        let mut scores = Vec::new();
+        let mut at = Vec::new();
+        for &t in &g {
+            let data = &param(pruned, &names[t])?.data;
+            for (j, (v, keep)) in data.iter().zip(&current[t].1).enumerate() {
+                if *keep != 0.0 {
+                    scores.push(v.abs() as f64);
+                    at.push((t, j));
+                }
+            }
+        }
+        for i in smallest(&scores, units_to_prune(spec.unstructured, scores.len())) {
+            let (t, j) = at[i];
+            current[t].1[j] = 0.0;
+        }
+    }
+    for (n, m) in current {
+        masks.insert(n, m);
+    }
+    Ok(())
 }
 
 /// `ck` with every masked weight set to zero.

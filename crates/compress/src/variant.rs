@@ -6,7 +6,7 @@ use dt_model::{Checkpoint, Dataset, LossPoint, ModelError, TrainConfig, Trainer}
 
 use crate::error::{BadOption, Result};
 use crate::export::{fake_quantize, to_blob, ExportOptions};
-use crate::prune::{apply_masks, prune, Masks, PruneSpec};
+use crate::prune::{apply_masks, prune, Masks, PruneSpec, Pruned};
 
 /// Whether pruning or quantization comes first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -82,7 +82,10 @@ pub fn compress(
     };
     let mut masks = Masks::new();
     if variant.prune.is_some() {
-        let (p, m) = prune(&work, &variant.prune)?;
+        let Pruned {
+            checkpoint: p,
+            masks: m,
+        } = prune(&work, &variant.prune)?;
         work = p;
         masks = m;
     }

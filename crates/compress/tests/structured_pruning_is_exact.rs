@@ -46,7 +46,10 @@ fn the_smaller_blob_acts_like_the_masked_model() {
         heads: 0.5,
         global: false,
     };
-    let (pruned, masks) = prune(&ck, &spec).unwrap();
+    let dt_compress::Pruned {
+        checkpoint: pruned,
+        masks,
+    } = prune(&ck, &spec).unwrap();
     assert!(masks.contains_key("encoder.h.0.mlp.c_fc.weight"));
     let blob = to_blob(&pruned, &ExportOptions::fp32()).unwrap();
     let rt = dt_runtime::Model::parse(&blob).unwrap();
@@ -130,14 +133,15 @@ fn the_smaller_blob_acts_like_the_masked_model() {
 #[test]
 fn pruning_counts_and_keeps_what_is_asked() {
     let ck = model();
-    let (p, _) = prune(
+    let p = prune(
         &ck,
         &PruneSpec {
             unstructured: 0.5,
             ..PruneSpec::default()
         },
     )
-    .unwrap();
+    .unwrap()
+    .checkpoint;
     let w = &p.weights["encoder.h.1.mlp.c_proj.weight"].data;
     assert_eq!(
         w.iter().filter(|v| **v == 0.0).count(),
@@ -155,7 +159,7 @@ fn pruning_counts_and_keeps_what_is_asked() {
     );
 
     // Global: one threshold for all, so tensors end up unequally sparse.
-    let (g, _) = prune(
+    let g = prune(
         &ck,
         &PruneSpec {
             unstructured: 0.5,
@@ -163,7 +167,8 @@ fn pruning_counts_and_keeps_what_is_asked() {
             ..PruneSpec::default()
         },
     )
-    .unwrap();
+    .unwrap()
+    .checkpoint;
     assert!((sparsity(&g) - 0.5).abs() < 0.01);
     let share = |name: &str| {
         let d = &g.weights[name].data;
@@ -181,7 +186,7 @@ fn pruning_counts_and_keeps_what_is_asked() {
     )
     .is_err());
     // Never the last neuron or head.
-    let (all, _) = prune(
+    let all = prune(
         &ck,
         &PruneSpec {
             structured: 1.0,
@@ -189,7 +194,8 @@ fn pruning_counts_and_keeps_what_is_asked() {
             ..PruneSpec::default()
         },
     )
-    .unwrap();
+    .unwrap()
+    .checkpoint;
     let rt_blob = to_blob(&all, &ExportOptions::fp32()).unwrap();
     let rt = dt_runtime::Model::parse(&rt_blob).unwrap();
     assert_eq!((rt.layer(0).mlp, rt.layer(0).n_head), (1, 1));

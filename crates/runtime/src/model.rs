@@ -268,7 +268,11 @@ fn read_config(r: &mut Reader<'_>) -> Result<Config, Error> {
     within(hidden, limits::HIDDEN, "hidden must be 1 to 4096")?;
     within(n_layer, limits::LAYERS, "n_layer must be 1 to 64")?;
     within(head_dim, hidden, "head_dim must be 1 to hidden")?;
-    within(max_ep_len, limits::MAX_EP_LEN, "max_ep_len must be 1 to 2^20")?;
+    within(
+        max_ep_len,
+        limits::MAX_EP_LEN,
+        "max_ep_len must be 1 to 2^20",
+    )?;
     let activation =
         Activation::from_code(activation).ok_or(Error::BadConfig("unknown activation code"))?;
     check(flags & !1 == 0, "unknown flag bits")?;
