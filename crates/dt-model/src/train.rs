@@ -448,28 +448,10 @@ impl<L: Learner> Trainer<L> {
         &self.model
     }
 
-    /// One optimizer step on a batch from `data`.
-    pub fn step(&mut self, data: &Dataset) -> Result<LossPoint> {
-        let i = self.step_count();
-        let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.seed);
-        rng.set_stream(i as u64);
-        let sample = data.sample(
-            &self.norm,
-            self.learner.window(),
-            self.cfg.batch_size,
-            self.learner.max_ep_len(),
-            &mut rng,
-        )?;
-        let seeds: Vec<u64> = (0..SHARDS).map(|_| rng.next_u64()).collect();
-        let latent = match &self.transform {
-            Some(f) => {
-                let w = self.weights()?;
-                self.set_weights(&f(&w)?)?;
-                Some(w)
-            }
-            None => None,
-        };
-        let total = self.learner.targets(&sample)?;
+    /// The loss of `sample` and its gradients, summed over [`SHARDS`] slices of the batch
+    /// run in parallel, each with its own dropout seed.
+    fn loss_and_gradients(&self, sample: &Sample, seeds: &[u64]) -> Result<(f32, GradStore)> {
+        let total = self.learner.targets(sample)?;
         let b = self.cfg.batch_size;
         let per = b.div_ceil(SHARDS);
         let parts: Vec<(usize, usize, u64)> = (0..SHARDS)
@@ -477,7 +459,7 @@ impl<L: Learner> Trainer<L> {
             .filter(|(_, len, _)| *len > 0)
             .collect();
         let run = |(start, len, seed): (usize, usize, u64)| -> Result<(f32, GradStore)> {
-            let part = shard(&sample, start, len)?;
+            let part = shard(sample, start, len)?;
             let mut drop = Dropout::seeded(self.learner.dropout(), seed);
             let loss = (L::loss_sum(&self.model, &part, &mut drop)? / total)?;
             Ok((loss.to_scalar::<f32>()?, loss.backward()?))
@@ -511,21 +493,50 @@ impl<L: Learner> Trainer<L> {
             value += v;
             grads = Some(match grads {
                 None => g,
-                Some(mut acc) => {
-                    for (_, var) in &self.vars {
-                        if let Some(x) = g.get(var.as_tensor()) {
-                            let sum = match acc.get(var.as_tensor()) {
-                                Some(a) => (a + x)?,
-                                None => x.clone(),
-                            };
-                            acc.insert(var.as_tensor(), sum);
-                        }
-                    }
-                    acc
-                }
+                Some(acc) => self.add_gradients(acc, &g)?,
             });
         }
         let grads = grads.ok_or_else(|| ModelError::Config("empty batch".into()))?;
+        Ok((value, grads))
+    }
+
+    /// `acc + g`, variable by variable.
+    fn add_gradients(&self, mut acc: GradStore, g: &GradStore) -> Result<GradStore> {
+        for (_, var) in &self.vars {
+            if let Some(x) = g.get(var.as_tensor()) {
+                let sum = match acc.get(var.as_tensor()) {
+                    Some(a) => (a + x)?,
+                    None => x.clone(),
+                };
+                acc.insert(var.as_tensor(), sum);
+            }
+        }
+        Ok(acc)
+    }
+
+    /// One optimizer step on a batch from `data`.
+    pub fn step(&mut self, data: &Dataset) -> Result<LossPoint> {
+        let i = self.step_count();
+        let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.seed);
+        rng.set_stream(i as u64);
+        let sample = data.sample(
+            &self.norm,
+            self.learner.window(),
+            self.cfg.batch_size,
+            self.learner.max_ep_len(),
+            &mut rng,
+        )?;
+        let seeds: Vec<u64> = (0..SHARDS).map(|_| rng.next_u64()).collect();
+        let latent = match &self.transform {
+            Some(f) => {
+                let w = self.weights()?;
+                self.set_weights(&f(&w)?)?;
+                Some(w)
+            }
+            None => None,
+        };
+        let (value, grads) = self.loss_and_gradients(&sample, &seeds)?;
+
         if let Some(w) = latent {
             self.set_weights(&w)?;
         }
