@@ -5,18 +5,13 @@
 
 use dt_compress::{fake_quantize, to_blob, ExportOptions};
 use dt_model::DtConfig;
-use dt_runtime::{Context, Granularity, Kernel, Model, Scheme};
+use dt_runtime::{Granularity, Kernel, Model, Scheme};
 use tinydt_tests::{random_checkpoint, random_context};
 
 const TOLERANCE: f32 = 1e-5;
 
-fn kernels() -> Vec<Kernel> {
-    let mut k = vec![Kernel::portable()];
-    k.extend(Kernel::avx2());
-    k.extend(Kernel::avx512());
-    k.extend(Kernel::avx512_vnni());
-    k.extend(Kernel::neon());
-    k
+fn kernels() -> impl Iterator<Item = Kernel> {
+    Kernel::available()
 }
 
 fn check(cfg: &DtConfig, opts: &ExportOptions, seed: u64, lengths: &[usize]) {
@@ -26,26 +21,11 @@ fn check(cfg: &DtConfig, opts: &ExportOptions, seed: u64, lengths: &[usize]) {
     let candle = fake_quantize(&ck, opts).unwrap().model().unwrap();
     let mut scratch = vec![0.0; model.scratch_len()];
     for &n in lengths {
-        let (s, a, r, t) = random_context(cfg, n, 40 + n as u32, seed + n as u64);
-        let want = candle
-            .act(
-                &ck.normalization,
-                &dt_runtime::Context {
-                    states: &s,
-                    actions: &a,
-                    returns_to_go: &r,
-                    timesteps: &t,
-                },
-            )
-            .unwrap();
+        let owned = random_context(cfg, n, 40 + n as u32, seed + n as u64);
+        let ctx = owned.view();
+        let want = candle.act(&ck.normalization, &ctx).unwrap();
         for kernel in kernels() {
             let mut got = vec![0.0; cfg.act_dim];
-            let ctx = Context {
-                states: &s,
-                actions: &a,
-                returns_to_go: &r,
-                timesteps: &t,
-            };
             model
                 .infer_with(kernel, &ctx, &mut scratch, &mut got)
                 .unwrap();

@@ -7,7 +7,7 @@ use anyhow::bail;
 use clap::Args;
 use dt_compress::{checkpoint_config, import_blob, to_blob, ExportOptions};
 use dt_model::{Checkpoint, DtConfig, Normalization};
-use dt_runtime::{Context, Granularity, Kernel, Model, Plan};
+use dt_runtime::{Context, Granularity, Kernel, Model, OwnedContext, Plan};
 use serde::Serialize;
 
 use crate::model_policy::{blob_normalization, read_blob};
@@ -53,39 +53,21 @@ fn time_per_call(n: u64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::R
 /// Contexts per pass in the batched measurement (the evaluation's default batch).
 const BENCH_BATCH: usize = crate::eval::DEFAULT_BATCH;
 
-/// A full context (the worst case: every step of an episode after the first K), owned.
-struct FullContext {
-    states: Vec<f32>,
-    actions: Vec<f32>,
-    returns: Vec<f32>,
-    timesteps: Vec<u32>,
-}
-
-impl FullContext {
-    fn of(c: &dt_runtime::Config) -> FullContext {
-        let k = c.context;
-        let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
-        FullContext {
-            states: (0..k * c.state_dim)
-                .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
-                .collect(),
-            actions: (0..(k - 1) * c.act_dim)
-                .map(|i| ((i * 104_729) % 200) as f32 / 200.0 - 0.5)
-                .collect(),
-            returns: (0..k).map(|i| 200.0 - i as f32).collect(),
-            timesteps: (0..k as u32)
-                .map(|i| (first + i).min(c.max_ep_len as u32 - 1))
-                .collect(),
-        }
-    }
-
-    fn context(&self) -> Context<'_> {
-        Context {
-            states: &self.states,
-            actions: &self.actions,
-            returns_to_go: &self.returns,
-            timesteps: &self.timesteps,
-        }
+/// A full context (the worst case: every step of an episode after the first K).
+fn full_context(c: &dt_runtime::Config) -> OwnedContext {
+    let k = c.context;
+    let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
+    OwnedContext {
+        states: (0..k * c.state_dim)
+            .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
+            .collect(),
+        actions: (0..(k - 1) * c.act_dim)
+            .map(|i| ((i * 104_729) % 200) as f32 / 200.0 - 0.5)
+            .collect(),
+        returns_to_go: (0..k).map(|i| 200.0 - i as f32).collect(),
+        timesteps: (0..k as u32)
+            .map(|i| (first + i).min(c.max_ep_len as u32 - 1))
+            .collect(),
     }
 }
 
@@ -248,8 +230,8 @@ fn peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<f64> {
 pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let (bytes, source) = load(args)?;
     let model = Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
-    let full = FullContext::of(model.config());
-    let ctx = full.context();
+    let full = full_context(model.config());
+    let ctx = full.view();
     let n = args.iterations;
     let fast = Kernel::best();
     let single = time_single(&model, &ctx, n)?;

@@ -2,58 +2,14 @@
 //! them, on a small checkpoint, including the bad-input paths.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
+use std::process::Output;
+
+use common::{
+    compress, eval_json, fails, int4_blob, ok_text as ok, small_checkpoint, tinydt, workdir,
+};
 use dt_model::{Checkpoint, DtConfig, Normalization};
-
-fn tinydt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tinydt"))
-        .args(args)
-        .output()
-        .expect("tinydt runs")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
-
-/// One line on stderr, naming what is wrong, exit code 1.
-fn fails(out: &Output, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
-    assert!(err.contains(needle), "expected `{needle}` in: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
-}
-
-fn workdir(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn small_checkpoint(dir: &Path) -> PathBuf {
-    let cfg = DtConfig {
-        context: 4,
-        hidden: 32,
-        n_layer: 2,
-        n_head: 2,
-        mlp: 64,
-        max_ep_len: 1000,
-        ..DtConfig::quick()
-    };
-    let mut norm = Normalization::identity(17, 8);
-    norm.return_scale = 100.0;
-    let ck = Checkpoint::init(&cfg, norm, 3).unwrap();
-    let path = dir.join("model.safetensors");
-    ck.save(&path).unwrap();
-    path
-}
 
 fn context_file(dir: &Path) -> PathBuf {
     let states: Vec<Vec<f32>> = (0..3)
@@ -88,30 +44,14 @@ fn compress_inspect_predict_agree() {
     let ck = small_checkpoint(&d);
     let (fp32, int4) = (d.join("fp32.tdt"), d.join("int4.tdt"));
     let ck_s = ck.to_str().unwrap();
-    let v: serde_json::Value = serde_json::from_str(&ok(&tinydt(&[
-        "compress",
-        "--model",
-        ck_s,
-        "--out",
-        fp32.to_str().unwrap(),
-        "--json",
-    ])))
-    .unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&compress(&ck, &fp32, &["--json"]))).unwrap();
     assert_eq!(
         v["file_bytes"].as_u64().unwrap(),
         std::fs::metadata(&fp32).unwrap().len()
     );
-    let w: serde_json::Value = serde_json::from_str(&ok(&tinydt(&[
-        "compress",
-        "--model",
-        ck_s,
-        "--out",
-        int4.to_str().unwrap(),
-        "--bits",
-        "4",
-        "--json",
-    ])))
-    .unwrap();
+    let w: serde_json::Value =
+        serde_json::from_str(&ok(&compress(&ck, &int4, &["--bits", "4", "--json"]))).unwrap();
     assert!(w["size_reduction"].as_f64().unwrap() > 0.7, "{w}");
     assert!(w["file_bytes"].as_u64() < v["file_bytes"].as_u64());
     assert_eq!(w["params"], v["params"]);
@@ -187,38 +127,22 @@ fn compress_inspect_predict_agree() {
 #[test]
 fn eval_runs_a_blob_and_a_checkpoint() {
     let d = workdir("eval_models");
-    let ck = small_checkpoint(&d);
-    let blob = d.join("m.tdt");
-    ok(&tinydt(&[
-        "compress",
-        "--model",
-        ck.to_str().unwrap(),
-        "--out",
-        blob.to_str().unwrap(),
-        "--bits",
-        "4",
-    ]));
-    for policy in [blob.to_str().unwrap(), ck.to_str().unwrap()] {
-        let out = tinydt(&[
-            "eval",
-            "--policy",
-            policy,
+    let (ck, blob) = int4_blob(&d);
+    let blob_s = blob.to_str().unwrap();
+    for policy in [blob_s, ck.to_str().unwrap()] {
+        let args = [
             "--episodes",
             "2",
             "--target-return",
             "150",
-            "--json",
             "--no-randomization",
-        ]);
-        let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
+        ];
+        let v: serde_json::Value = serde_json::from_str(&eval_json(policy, &args)).unwrap();
         assert_eq!(v["reward"]["n"], 2);
     }
     // Lockstep batches and threads change nothing: the same JSON, byte for byte.
     let run = |batch: &str, threads: &str| {
-        ok(&tinydt(&[
-            "eval",
-            "--policy",
-            blob.to_str().unwrap(),
+        let args = [
             "--episodes",
             "5",
             "--seed",
@@ -227,8 +151,8 @@ fn eval_runs_a_blob_and_a_checkpoint() {
             batch,
             "--threads",
             threads,
-            "--json",
-        ]))
+        ];
+        eval_json(blob_s, &args)
     };
     let one = run("1", "1");
     assert_eq!(run("4", "2"), one);
@@ -247,14 +171,7 @@ fn eval_runs_a_blob_and_a_checkpoint() {
     ok(&out);
     assert!(String::from_utf8_lossy(&out.stderr).contains("--threads 99999 lowered to 2"));
     // Without --target-return: the model's return scale (training's best demonstration return).
-    ok(&tinydt(&[
-        "eval",
-        "--policy",
-        blob.to_str().unwrap(),
-        "--episodes",
-        "1",
-        "--json",
-    ]));
+    eval_json(blob_s, &["--episodes", "1"]);
     // A model without normalisation (as transformers saves one) has no default.
     let bare_dir = workdir("eval_bare");
     let cfg = DtConfig {
@@ -285,17 +202,7 @@ fn eval_runs_a_blob_and_a_checkpoint() {
 #[test]
 fn bench_runtime_reports_every_field() {
     let d = workdir("bench_runtime");
-    let ck = small_checkpoint(&d);
-    let blob = d.join("m.tdt");
-    ok(&tinydt(&[
-        "compress",
-        "--model",
-        ck.to_str().unwrap(),
-        "--out",
-        blob.to_str().unwrap(),
-        "--bits",
-        "4",
-    ]));
+    let (_, blob) = int4_blob(&d);
     let v: serde_json::Value = serde_json::from_str(&ok(&tinydt(&[
         "bench",
         "runtime",
@@ -323,17 +230,7 @@ fn bench_runtime_reports_every_field() {
 #[test]
 fn bad_files_and_arguments_get_one_clear_line() {
     let d = workdir("bad_inputs");
-    let ck = small_checkpoint(&d);
-    let blob = d.join("m.tdt");
-    ok(&tinydt(&[
-        "compress",
-        "--model",
-        ck.to_str().unwrap(),
-        "--out",
-        blob.to_str().unwrap(),
-        "--bits",
-        "4",
-    ]));
+    let (ck, blob) = int4_blob(&d);
     let mut bytes = std::fs::read(&blob).unwrap();
     let mid = bytes.len() / 2;
     bytes[mid] ^= 0x40;
@@ -351,16 +248,7 @@ fn bad_files_and_arguments_get_one_clear_line() {
     let cut = d.join("cut.safetensors");
     std::fs::write(&cut, &ck_bytes[..ck_bytes.len() - 10]).unwrap();
     let out = d.join("never.tdt");
-    fails(
-        &tinydt(&[
-            "compress",
-            "--model",
-            cut.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]),
-        "cut.safetensors",
-    );
+    fails(&compress(&cut, &out, &[]), "cut.safetensors");
     assert!(!out.exists(), "no output is left behind");
 
     let ctx = d.join("bad_context.json");
@@ -369,47 +257,16 @@ fn bad_files_and_arguments_get_one_clear_line() {
         r#"{"states": [[1.0, 2.0]], "actions": [], "returns_to_go": [1.0], "timesteps": [0]}"#,
     )
     .unwrap();
-    fails(
-        &tinydt(&[
-            "predict",
-            "--model",
-            blob.to_str().unwrap(),
-            "--context",
-            ctx.to_str().unwrap(),
-        ]),
-        "bad_context.json: states[0] has 2 values",
-    );
+    let predict = || {
+        let (model, context) = (blob.to_str().unwrap(), ctx.to_str().unwrap());
+        tinydt(&["predict", "--model", model, "--context", context])
+    };
+    fails(&predict(), "bad_context.json: states[0] has 2 values");
     std::fs::write(&ctx, r#"{"states": [[1.0]], "oops": 1}"#).unwrap();
-    fails(
-        &tinydt(&[
-            "predict",
-            "--model",
-            blob.to_str().unwrap(),
-            "--context",
-            ctx.to_str().unwrap(),
-        ]),
-        "bad_context.json",
-    );
+    fails(&predict(), "bad_context.json");
 
-    fails(
-        &tinydt(&[
-            "compress",
-            "--model",
-            ck.to_str().unwrap(),
-            "--out",
-            d.join("x.bin").to_str().unwrap(),
-        ]),
-        ".tdt",
-    );
-    let clap = tinydt(&[
-        "compress",
-        "--model",
-        ck.to_str().unwrap(),
-        "--out",
-        blob.to_str().unwrap(),
-        "--bits",
-        "9",
-    ]);
+    fails(&compress(&ck, &d.join("x.bin"), &[]), ".tdt");
+    let clap = compress(&ck, &blob, &["--bits", "9"]);
     assert_eq!(clap.status.code(), Some(2));
     fails(&tinydt(&["eval", "--policy", "walk"]), "--policy walk");
 }

@@ -1,13 +1,8 @@
 //! The `tinydt` binary as a user runs it.
 
-use std::process::Command;
+mod common;
 
-fn tinydt(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_tinydt"))
-        .args(args)
-        .output()
-        .expect("tinydt runs")
-}
+use common::tinydt;
 
 #[test]
 fn eval_json_prints_the_statistics_object() {
@@ -29,28 +24,8 @@ fn eval_json_prints_the_statistics_object() {
 
 #[test]
 fn eval_gives_the_same_numbers_on_one_thread_and_two() {
-    let one = tinydt(&[
-        "eval",
-        "--policy",
-        "trot",
-        "--episodes",
-        "3",
-        "--threads",
-        "1",
-        "--json",
-    ]);
-    let two = tinydt(&[
-        "eval",
-        "--policy",
-        "trot",
-        "--episodes",
-        "3",
-        "--threads",
-        "2",
-        "--json",
-    ]);
-    assert!(one.status.success() && two.status.success());
-    assert_eq!(one.stdout, two.stdout);
+    let run = |threads| common::eval_json("trot", &["--episodes", "3", "--threads", threads]);
+    assert_eq!(run("1"), run("2"));
 }
 
 /// Runs `tinydt eval --policy stand` on a URDF with the given text, in a scratch folder.

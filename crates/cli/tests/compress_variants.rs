@@ -7,7 +7,7 @@ mod common;
 
 use std::process::Output;
 
-use common::{fails_with, ok, tinydt};
+use common::{collected, fails_with, ok, tinydt};
 
 /// Two demonstrations and a decision transformer trained a few steps on them, made once.
 fn setup() -> (PathBuf, PathBuf) {
@@ -16,14 +16,7 @@ fn setup() -> (PathBuf, PathBuf) {
     let (data, model) = (d.join("demos"), d.join("models").join("dt.safetensors"));
     ONCE.call_once(|| {
         let _ = std::fs::remove_dir_all(&d);
-        ok(&tinydt(&[
-            "collect",
-            "--episodes",
-            "2",
-            "--out",
-            data.to_str().unwrap(),
-            "--json",
-        ]));
+        collected(&data, "2");
         ok(&tinydt(&[
             "train",
             "--data",
@@ -41,16 +34,7 @@ fn setup() -> (PathBuf, PathBuf) {
 }
 
 fn compress(model: &Path, out: &Path, extra: &[&str]) -> Output {
-    let mut args = vec![
-        "compress",
-        "--model",
-        model.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ];
-    args.extend_from_slice(extra);
-    tinydt(&args)
+    common::compress(model, out, &[&["--json"], extra].concat())
 }
 
 #[test]

@@ -1,23 +1,9 @@
 //! `collect`, `inspect EPISODE.mcap`, `eval --policy expert` and `gaits` as a user runs them.
 
 use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn tinydt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tinydt"))
-        .args(args)
-        .output()
-        .expect("tinydt runs")
-}
-
-fn ok(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
+use common::{ok, tinydt};
 
 #[test]
 fn collect_then_inspect_an_episode() {
@@ -47,27 +33,12 @@ fn collect_then_inspect_an_episode() {
         .iter()
         .any(|t| t["topic"] == "/tf" && t["schema"] == "foxglove.FrameTransforms"));
 
-    let bad = tinydt(&[
-        "collect",
-        "--episodes",
-        "1",
-        "--out",
-        d.to_str().unwrap(),
-        "--gaits",
-        "moonwalk",
-    ]);
-    assert_eq!(bad.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("moonwalk"));
-    let bad = tinydt(&[
-        "collect",
-        "--episodes",
-        "1",
-        "--out",
-        d.to_str().unwrap(),
-        "--velocity",
-        "0.3..0.1",
-    ]);
-    assert_eq!(bad.status.code(), Some(1));
+    let collect = |flag, value| {
+        let out = d.to_str().unwrap();
+        tinydt(&["collect", "--episodes", "1", "--out", out, flag, value])
+    };
+    common::fails(&collect("--gaits", "moonwalk"), "moonwalk");
+    common::fails(&collect("--velocity", "0.3..0.1"), "0.3..0.1");
     let cut = d.join("cut.mcap");
     let bytes = std::fs::read(&ep).unwrap();
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();

@@ -6,31 +6,14 @@ mod common;
 
 use std::process::Output;
 
-use common::{fails_with, ok, tinydt};
+use common::{collected, fails_with, ok, tinydt, workdir as fresh};
 
 /// Two demonstrations, collected once for the whole test binary.
 fn demos() -> PathBuf {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("train_demos");
-    ONCE.call_once(|| {
-        let _ = std::fs::remove_dir_all(&d);
-        ok(&tinydt(&[
-            "collect",
-            "--episodes",
-            "2",
-            "--out",
-            d.to_str().unwrap(),
-            "--json",
-        ]));
-    });
-    d
-}
-
-fn fresh(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    collected(
+        &Path::new(env!("CARGO_TARGET_TMPDIR")).join("train_demos"),
+        "2",
+    )
 }
 
 fn train(data: &Path, out: &Path, extra: &[&str]) -> Output {

@@ -26,15 +26,16 @@ fn model() -> Checkpoint {
     ck
 }
 
-fn context() -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<u32>) {
+fn context() -> dt_runtime::OwnedContext {
     let n = 4;
-    let s = (0..n * 17).map(|i| (i as f32 * 0.37).sin()).collect();
-    let a = (0..(n - 1) * 8)
-        .map(|i| (i as f32 * 0.21).cos() * 0.5)
-        .collect();
-    let r = (0..n).map(|i| 2.0 - 0.1 * i as f32).collect();
-    let t = (10..10 + n as u32).collect();
-    (s, a, r, t)
+    dt_runtime::OwnedContext {
+        states: (0..n * 17).map(|i| (i as f32 * 0.37).sin()).collect(),
+        actions: (0..(n - 1) * 8)
+            .map(|i| (i as f32 * 0.21).cos() * 0.5)
+            .collect(),
+        returns_to_go: (0..n).map(|i| 2.0 - 0.1 * i as f32).collect(),
+        timesteps: (10..10 + n as u32).collect(),
+    }
 }
 
 #[test]
@@ -70,46 +71,13 @@ fn the_smaller_blob_acts_like_the_masked_model() {
         full.len()
     );
 
-    let (s, a, r, t) = context();
-    let candle = pruned
-        .model()
-        .unwrap()
-        .act(
-            &pruned.normalization,
-            &dt_runtime::Context {
-                states: &s,
-                actions: &a,
-                returns_to_go: &r,
-                timesteps: &t,
-            },
-        )
-        .unwrap();
-    let unpruned = ck
-        .model()
-        .unwrap()
-        .act(
-            &ck.normalization,
-            &dt_runtime::Context {
-                states: &s,
-                actions: &a,
-                returns_to_go: &r,
-                timesteps: &t,
-            },
-        )
-        .unwrap();
+    let owned = context();
+    let ctx = owned.view();
+    let act = |ck: &dt_model::Checkpoint| ck.model().unwrap().act(&ck.normalization, &ctx).unwrap();
+    let (candle, unpruned) = (act(&pruned), act(&ck));
     let mut scratch = vec![0.0; rt.scratch_len()];
     let mut out = [0.0f32; 8];
-    rt.infer(
-        &dt_runtime::Context {
-            states: &s,
-            actions: &a,
-            returns_to_go: &r,
-            timesteps: &t,
-        },
-        &mut scratch,
-        &mut out,
-    )
-    .unwrap();
+    rt.infer(&ctx, &mut scratch, &mut out).unwrap();
     for j in 0..8 {
         assert!(
             (out[j] - candle[j]).abs() <= 1e-5 * candle[j].abs().max(1.0),

@@ -147,4 +147,4 @@ pub use policy::{BatchPolicy, OwnedPolicy};
 pub use policy::{Policy, Window, WindowShape};
 pub use tensor::{RowDecoder, Tensor};
 #[cfg(feature = "alloc")]
-pub use trajectory::Trajectory;
+pub use trajectory::{OwnedContext, Trajectory};

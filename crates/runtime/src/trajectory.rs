@@ -1,7 +1,36 @@
-//! One episode as plain arrays: what the episode reader (dt-expert) produces and training
-//! (dt-model) consumes, defined here so neither needs the other.
+//! Owned data: one episode as plain arrays (what the episode reader, dt-expert, produces and
+//! training, dt-model, consumes, defined here so neither needs the other), and an owned
+//! context window.
 
 use alloc::vec::Vec;
+
+use crate::Context;
+
+/// A [`Context`] that owns its arrays (for tools and tests; the robot's window is
+/// [`crate::Window`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct OwnedContext {
+    /// `n · state_dim` observations.
+    pub states: Vec<f32>,
+    /// `n · act_dim` or `(n − 1) · act_dim` actions.
+    pub actions: Vec<f32>,
+    /// `n` returns-to-go.
+    pub returns_to_go: Vec<f32>,
+    /// `n` timesteps.
+    pub timesteps: Vec<u32>,
+}
+
+impl OwnedContext {
+    /// The borrowed view the model reads.
+    pub fn view(&self) -> Context<'_> {
+        Context {
+            states: &self.states,
+            actions: &self.actions,
+            returns_to_go: &self.returns_to_go,
+            timesteps: &self.timesteps,
+        }
+    }
+}
 
 /// One episode as plain arrays, one row per control step.
 #[derive(Debug, Clone, PartialEq, Default)]

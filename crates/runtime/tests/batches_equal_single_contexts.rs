@@ -10,13 +10,7 @@ use dt_runtime::{
 };
 
 fn plans() -> Vec<Plan> {
-    let mut kernels = vec![Kernel::portable()];
-    kernels.extend(Kernel::avx2());
-    kernels.extend(Kernel::avx512());
-    kernels.extend(Kernel::avx512_vnni());
-    kernels.extend(Kernel::neon());
-    kernels
-        .into_iter()
+    Kernel::available()
         .flat_map(|k| [Plan::new(k), Plan::new(k).with_int8(true)])
         .collect()
 }

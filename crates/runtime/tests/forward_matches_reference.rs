@@ -18,13 +18,8 @@ fn run(model: &Model<'_>, kernel: Kernel, ctx: &Ctx) -> Vec<f32> {
     action
 }
 
-fn kernels() -> Vec<Kernel> {
-    let mut k = vec![Kernel::portable()];
-    k.extend(Kernel::avx2());
-    k.extend(Kernel::avx512());
-    k.extend(Kernel::avx512_vnni());
-    k.extend(Kernel::neon());
-    k
+fn kernels() -> impl Iterator<Item = Kernel> {
+    Kernel::available()
 }
 
 #[test]
@@ -243,7 +238,7 @@ fn policy_runs_the_sliding_window() {
     let mut hist = Ctx {
         states: vec![],
         actions: vec![],
-        rtg: vec![],
+        returns_to_go: vec![],
         timesteps: vec![],
     };
     let mut rtg = target;
@@ -257,14 +252,14 @@ fn policy_runs_the_sliding_window() {
         }
         hist.states.extend(&obs);
         hist.actions.extend(vec![0.0; ad]);
-        hist.rtg.push(rtg);
+        hist.returns_to_go.push(rtg);
         hist.timesteps.push(step);
-        let n = hist.rtg.len().min(k);
-        let from = hist.rtg.len() - n;
+        let n = hist.returns_to_go.len().min(k);
+        let from = hist.returns_to_go.len() - n;
         let ctx = Ctx {
             states: hist.states[from * sd..].to_vec(),
             actions: hist.actions[from * ad..].to_vec(),
-            rtg: hist.rtg[from..].to_vec(),
+            returns_to_go: hist.returns_to_go[from..].to_vec(),
             timesteps: hist.timesteps[from..].to_vec(),
         };
         let want = run(&model, Kernel::best(), &ctx);

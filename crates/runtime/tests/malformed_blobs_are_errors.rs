@@ -29,7 +29,7 @@ fn exercise(blob: &[u8]) -> Result<(), Error> {
     let ctx = Ctx {
         states: vec![0.5; n * c.state_dim],
         actions: vec![0.1; n * c.act_dim],
-        rtg: vec![10.0; n],
+        returns_to_go: vec![10.0; n],
         timesteps: (0..n as u32)
             .map(|t| t.min(c.max_ep_len as u32 - 1))
             .collect(),

@@ -110,6 +110,20 @@ impl Kernel {
         None
     }
 
+    /// Every kernel this CPU runs, portable first (each gives the same actions to within
+    /// rounding; tests run them all).
+    pub fn available() -> impl Iterator<Item = Kernel> {
+        [
+            Some(Kernel::portable()),
+            Kernel::avx2(),
+            Kernel::avx512(),
+            Kernel::avx512_vnni(),
+            Kernel::neon(),
+        ]
+        .into_iter()
+        .flatten()
+    }
+
     /// The fastest kernel this CPU runs.
     pub fn best() -> Kernel {
         Kernel::avx512_vnni()

@@ -147,12 +147,7 @@ pub fn decoded(model: &Model<'_>, spec: &BlobSpec) -> Weights {
 }
 
 /// A random context of `n` timesteps ending at timestep `t_last`.
-pub struct Ctx {
-    pub states: Vec<f32>,
-    pub actions: Vec<f32>,
-    pub rtg: Vec<f32>,
-    pub timesteps: Vec<u32>,
-}
+pub type Ctx = dt_runtime::OwnedContext;
 
 pub fn random_context(config: &Config, n: usize, t_last: u32, seed: u64) -> Ctx {
     let mut rng = Rng::new(seed);
@@ -161,19 +156,8 @@ pub fn random_context(config: &Config, n: usize, t_last: u32, seed: u64) -> Ctx 
             .map(|_| 2.0 * rng.uniform())
             .collect(),
         actions: (0..n * config.act_dim).map(|_| rng.uniform()).collect(),
-        rtg: (0..n).map(|i| 50.0 - 3.0 * i as f32).collect(),
+        returns_to_go: (0..n).map(|i| 50.0 - 3.0 * i as f32).collect(),
         timesteps: (0..n as u32).map(|i| t_last + 1 + i - n as u32).collect(),
-    }
-}
-
-impl Ctx {
-    pub fn view(&self) -> dt_runtime::Context<'_> {
-        dt_runtime::Context {
-            states: &self.states,
-            actions: &self.actions,
-            returns_to_go: &self.rtg,
-            timesteps: &self.timesteps,
-        }
     }
 }
 
@@ -217,7 +201,7 @@ fn act(a: Activation, x: f64) -> f64 {
 pub fn reference(w: &Weights, ctx: &Ctx) -> Vec<f64> {
     let c = &w.spec.config;
     let (sd, ad, k, h) = (c.state_dim, c.act_dim, c.context, c.hidden);
-    let n = ctx.rtg.len();
+    let n = ctx.returns_to_go.len();
     let pad = k - n;
     let t = |slot: Slot| &w.tensors[slot.index(c.n_layer)];
     let g = |gl: Global| t(Slot::Global(gl));
@@ -245,7 +229,7 @@ pub fn reference(w: &Weights, ctx: &Ctx) -> Vec<f64> {
             (
                 s,
                 a,
-                (ctx.rtg[j] / c.return_scale) as f64,
+                (ctx.returns_to_go[j] / c.return_scale) as f64,
                 ctx.timesteps[j] as usize,
             )
         } else {
