@@ -9,7 +9,7 @@ use dt_expert::{collect, CollectConfig, EpisodeMeta, GaitKind};
 use dt_sim::Summary;
 use serde_json::json;
 
-use crate::eval::{progress, stats_json};
+use crate::eval::progress;
 use crate::robot_args::RobotArgs;
 
 /// Run the experts in randomised environments and write one MCAP file per episode.
@@ -111,7 +111,7 @@ fn print_summary(args: &CollectArgs, metas: &[EpisodeMeta], seconds: f64, bytes:
             "{}",
             json!({
                 "out": args.out.display().to_string(), "episodes": metas.len(), "falls": falls,
-                "return": stats_json(&r), "forward_speed": stats_json(&v), "seconds": seconds,
+                "return": r, "forward_speed": v, "seconds": seconds,
                 "episodes_per_sec": metas.len() as f64 / seconds, "mb_per_episode": mb_per_episode,
             })
         );

@@ -4,10 +4,9 @@ use anyhow::Context;
 use clap::Args;
 use dt_sim::{
     evaluate, evaluate_batched, EpisodeResult, EvalConfig, EvalSummary, RuntimeBatch, Stand,
-    Summary, Threads, Trot,
+    Threads, Trot,
 };
 use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::{json, Value};
 
 use crate::model_policy::{
     blob_normalization, check_sizes, default_target, parse_blob, read_any_checkpoint, read_blob,
@@ -222,7 +221,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let results = results?;
     let summary = EvalSummary::of(&results);
     if args.json {
-        println!("{}", summary_json(&summary));
+        let record: crate::records::SummaryRecord = (&summary).into();
+        println!("{}", crate::records::to_json_line(&record)?);
     } else {
         print_table(&args.policy, &summary);
     }
@@ -266,24 +266,6 @@ pub fn progress(len: u64, unit: &str) -> ProgressBar {
         .expect("valid template"),
     );
     bar
-}
-
-/// A [`Summary`] as the JSON statistics object every report uses.
-pub fn stats_json(s: &Summary) -> Value {
-    json!({
-        "n": s.n, "mean": s.mean, "std": s.std, "median": s.median,
-        "p25": s.p25, "p75": s.p75, "min": s.min, "max": s.max,
-    })
-}
-
-/// The JSON form of an evaluation.
-pub fn summary_json(s: &EvalSummary) -> Value {
-    json!({
-        "reward": stats_json(&s.reward),
-        "length": stats_json(&s.length),
-        "forward_speed": stats_json(&s.forward_speed),
-        "fall_rate": s.fall_rate,
-    })
 }
 
 fn print_table(name: &str, s: &EvalSummary) {

@@ -24,7 +24,8 @@ use serde_json::json;
 
 use crate::eval::{evaluate_policy, progress, PolicyRun};
 use crate::records::{
-    read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, TrainRecord, VariantRecord,
+    read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, SizeRecord, TrainRecord,
+    VariantId, VariantRecord,
 };
 use crate::stamp::{Digest, Stamp};
 use crate::train::load_trajectories;
@@ -723,25 +724,29 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
         let m = dt_runtime::Model::parse(&made.blob)?;
         let stats = dt_compress::BlobStats::of(&m);
         records.push(VariantRecord {
-            name: name.clone(),
-            label: label.clone(),
-            bits: v.export.bits,
-            prune: PruneRecord {
-                unstructured: v.prune.unstructured,
-                structured: v.prune.structured,
-                order: match v.order {
-                    Order::PruneThenQuantize => "pq",
-                    Order::QuantizeThenPrune => "qp",
-                }
-                .into(),
-                finetune_steps: v.finetune_steps,
-                qat: v.qat,
+            id: VariantId {
+                name: name.clone(),
+                label: label.clone(),
+                bits: v.export.bits,
+                prune: PruneRecord {
+                    unstructured: v.prune.unstructured,
+                    structured: v.prune.structured,
+                    order: match v.order {
+                        Order::PruneThenQuantize => "pq",
+                        Order::QuantizeThenPrune => "qp",
+                    }
+                    .into(),
+                    finetune_steps: v.finetune_steps,
+                    qat: v.qat,
+                },
             },
             file,
-            file_bytes: made.blob.len() as u64,
-            params: stats.params,
-            sparsity: stats.sparsity(),
-            size_reduction: 1.0 - made.blob.len() as f64 / fp32_bytes as f64,
+            size: SizeRecord {
+                file_bytes: made.blob.len() as u64,
+                params: stats.params,
+                sparsity: stats.sparsity(),
+                size_reduction: 1.0 - made.blob.len() as f64 / fp32_bytes as f64,
+            },
             fp32_safetensors_bytes: fp32_bytes,
             scratch_bytes: m.scratch_bytes(),
         });

@@ -7,6 +7,8 @@ use clap::Args;
 use serde::Deserialize;
 use serde_json::json;
 
+use dt_runtime::OwnedContext;
+
 use crate::model_policy::{parse_blob, read_blob, read_checkpoint, PolicySource};
 
 /// Print the action a model takes for a context.
@@ -36,41 +38,65 @@ struct ContextFile {
     timesteps: Vec<u32>,
 }
 
+impl ContextFile {
+    /// Reads and checks the lengths of `path`.
+    fn read(path: &std::path::Path) -> anyhow::Result<ContextFile> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).with_context(|| format!("{name}: cannot read"))?;
+        let ctx: ContextFile =
+            serde_json::from_str(&text).with_context(|| format!("{name}: not a context file"))?;
+        let n = ctx.states.len();
+        if ctx.returns_to_go.len() != n || ctx.timesteps.len() != n {
+            bail!(
+                "{name}: states, returns_to_go and timesteps must have the same length ({n}, {}, {})",
+                ctx.returns_to_go.len(),
+                ctx.timesteps.len()
+            );
+        }
+        if ctx.actions.len() != n && ctx.actions.len() + 1 != n {
+            bail!("{name}: actions must have as many entries as states, or one fewer");
+        }
+        Ok(ctx)
+    }
+
+    /// The context for a model of `state_dim` and `act_dim` (`name` is the file, for errors);
+    /// the action of the current step, if given, is left out.
+    fn for_model(
+        &self,
+        name: &str,
+        state_dim: usize,
+        act_dim: usize,
+    ) -> anyhow::Result<OwnedContext> {
+        let flat = |rows: &[Vec<f32>], dim: usize, what: &str| -> anyhow::Result<Vec<f32>> {
+            if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != dim) {
+                bail!(
+                    "{name}: {what}[{i}] has {} values, the model needs {dim}",
+                    r.len()
+                );
+            }
+            Ok(rows.iter().flatten().copied().collect())
+        };
+        let mut actions = flat(&self.actions, act_dim, "actions")?;
+        actions.truncate(self.states.len().saturating_sub(1) * act_dim);
+        Ok(OwnedContext {
+            states: flat(&self.states, state_dim, "states")?,
+            actions,
+            returns_to_go: self.returns_to_go.clone(),
+            timesteps: self.timesteps.clone(),
+        })
+    }
+}
+
 /// Runs `tinydt predict`.
 pub fn run(args: &PredictArgs) -> anyhow::Result<()> {
     let name = args.context.display().to_string();
-    let text =
-        std::fs::read_to_string(&args.context).with_context(|| format!("{name}: cannot read"))?;
-    let ctx: ContextFile =
-        serde_json::from_str(&text).with_context(|| format!("{name}: not a context file"))?;
-    let n = ctx.states.len();
-    if ctx.returns_to_go.len() != n || ctx.timesteps.len() != n {
-        bail!(
-            "{name}: states, returns_to_go and timesteps must have the same length ({n}, {}, {})",
-            ctx.returns_to_go.len(),
-            ctx.timesteps.len()
-        );
-    }
-    if ctx.actions.len() != n && ctx.actions.len() + 1 != n {
-        bail!("{name}: actions must have as many entries as states, or one fewer");
-    }
-    let flat = |rows: &[Vec<f32>], dim: usize, what: &str| -> anyhow::Result<Vec<f32>> {
-        if let Some((i, r)) = rows.iter().enumerate().find(|(_, r)| r.len() != dim) {
-            bail!(
-                "{name}: {what}[{i}] has {} values, the model needs {dim}",
-                r.len()
-            );
-        }
-        Ok(rows.iter().flatten().copied().collect())
-    };
+    let ctx = ContextFile::read(&args.context)?;
     let action = match PolicySource::parse(&args.model.display().to_string())? {
         PolicySource::Blob(path) => {
             let bytes = read_blob(&path)?;
             let model = parse_blob(&path, &bytes)?;
             let c = *model.config();
-            let states = flat(&ctx.states, c.state_dim, "states")?;
-            let mut actions = flat(&ctx.actions, c.act_dim, "actions")?;
-            actions.truncate(n.saturating_sub(1) * c.act_dim);
+            let rc = ctx.for_model(&name, c.state_dim, c.act_dim)?;
             let mut scratch = vec![0.0; model.scratch_len()];
             let mut out = vec![0.0; c.act_dim];
             let kernel = if args.portable {
@@ -78,34 +104,19 @@ pub fn run(args: &PredictArgs) -> anyhow::Result<()> {
             } else {
                 dt_runtime::Kernel::best()
             };
-            let rc = dt_runtime::Context {
-                states: &states,
-                actions: &actions,
-                returns_to_go: &ctx.returns_to_go,
-                timesteps: &ctx.timesteps,
-            };
             model
-                .infer_with(kernel, &rc, &mut scratch, &mut out)
+                .infer_with(kernel, &rc.view(), &mut scratch, &mut out)
                 .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
             out
         }
         PolicySource::Checkpoint(path) => {
             let ck = read_checkpoint(&path)?;
-            let c = &ck.config;
-            let states = flat(&ctx.states, c.state_dim, "states")?;
-            let mut actions = flat(&ctx.actions, c.act_dim, "actions")?;
-            actions.truncate(n.saturating_sub(1) * c.act_dim);
+            let rc = ctx.for_model(&name, ck.config.state_dim, ck.config.act_dim)?;
             let model = ck
                 .model()
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-            let rc = dt_runtime::Context {
-                states: &states,
-                actions: &actions,
-                returns_to_go: &ctx.returns_to_go,
-                timesteps: &ctx.timesteps,
-            };
             model
-                .act(&ck.normalization, &rc)
+                .act(&ck.normalization, &rc.view())
                 .map_err(|e| anyhow::anyhow!("{name}: {e}"))?
         }
         PolicySource::Builtin(_) => {

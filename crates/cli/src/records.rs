@@ -72,10 +72,9 @@ pub struct PruneRecord {
     pub qat: bool,
 }
 
-/// One entry of `models/variants.json`: a compressed variant and its size.
+/// Which variant: its names, bit width and pruning.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct VariantRecord {
+pub struct VariantId {
     /// File stem (`q4`, `p_ft_q4`).
     pub name: String,
     /// Display label (`Q4`, `P+FT+Q4`).
@@ -84,8 +83,11 @@ pub struct VariantRecord {
     pub bits: Option<u8>,
     /// Pruning and fine-tuning.
     pub prune: PruneRecord,
-    /// The blob's file name in `models/`.
-    pub file: String,
+}
+
+/// How big a variant's blob is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SizeRecord {
     /// The blob's bytes.
     pub file_bytes: u64,
     /// Parameters stored (after structured pruning).
@@ -94,48 +96,28 @@ pub struct VariantRecord {
     pub sparsity: f64,
     /// 1 − blob bytes / fp32 safetensors bytes.
     pub size_reduction: f64,
+}
+
+/// One entry of `models/variants.json`: a compressed variant and its size. (Flattened
+/// records cannot refuse unknown fields; a missing one is still an error.)
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VariantRecord {
+    /// Which variant.
+    #[serde(flatten)]
+    pub id: VariantId,
+    /// The blob's file name in `models/`.
+    pub file: String,
+    /// Its size.
+    #[serde(flatten)]
+    pub size: SizeRecord,
     /// Bytes of the fp32 checkpoint it came from.
     pub fp32_safetensors_bytes: u64,
     /// Scratch the runtime needs for it (fastest kernel).
     pub scratch_bytes: usize,
 }
 
-/// Summary statistics as every record stores them.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct StatsRecord {
-    /// Sample size.
-    pub n: usize,
-    /// Mean.
-    pub mean: f64,
-    /// Population standard deviation.
-    pub std: f64,
-    /// Median.
-    pub median: f64,
-    /// 25th percentile.
-    pub p25: f64,
-    /// 75th percentile.
-    pub p75: f64,
-    /// Minimum.
-    pub min: f64,
-    /// Maximum.
-    pub max: f64,
-}
-
-impl From<&Summary> for StatsRecord {
-    fn from(s: &Summary) -> Self {
-        StatsRecord {
-            n: s.n,
-            mean: s.mean,
-            std: s.std,
-            median: s.median,
-            p25: s.p25,
-            p75: s.p75,
-            min: s.min,
-            max: s.max,
-        }
-    }
-}
+/// Summary statistics as every record stores them (dt-sim's, serialized field by field).
+pub type StatsRecord = Summary;
 
 /// An evaluation's statistics (`tinydt eval --json` prints this).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -154,9 +136,9 @@ pub struct SummaryRecord {
 impl From<&EvalSummary> for SummaryRecord {
     fn from(s: &EvalSummary) -> Self {
         SummaryRecord {
-            reward: (&s.reward).into(),
-            length: (&s.length).into(),
-            forward_speed: (&s.forward_speed).into(),
+            reward: s.reward,
+            length: s.length,
+            forward_speed: s.forward_speed,
             fall_rate: s.fall_rate,
         }
     }

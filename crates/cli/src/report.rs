@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::pipeline::{NamedVariant, PipelineConfig, StageTime};
 use crate::plot::{bar_chart, box_plot, line_chart, Series};
 use crate::records::{
-    write_json, EvalRecord, GaitsRecord, PruneRecord, StatsRecord, VariantRecord,
+    write_json, EvalRecord, GaitsRecord, SizeRecord, StatsRecord, VariantId, VariantRecord,
 };
 
 /// What the report is built from: the stages' records.
@@ -69,26 +69,15 @@ pub struct PolicyResult {
 
 /// A variant in the report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct VariantResult {
-    /// File stem.
-    pub name: String,
-    /// Display label.
-    pub label: String,
-    /// Bit width (`None`: float).
-    pub bits: Option<u8>,
-    /// Pruning and fine-tuning.
-    pub prune: PruneRecord,
+    /// Which variant.
+    #[serde(flatten)]
+    pub id: VariantId,
     /// The blob, relative to the run directory.
     pub file: String,
-    /// Its bytes.
-    pub file_bytes: u64,
-    /// Parameters stored.
-    pub params: usize,
-    /// Fraction exactly zero.
-    pub sparsity: f64,
-    /// 1 − blob bytes / fp32 safetensors bytes.
-    pub size_reduction: f64,
+    /// Its size.
+    #[serde(flatten)]
+    pub size: SizeRecord,
     /// Median µs per action on a full context.
     pub us_per_action: Option<f64>,
     /// Blob plus scratch bytes.
@@ -124,21 +113,15 @@ impl Parts<'_> {
             let rec = self
                 .records
                 .iter()
-                .find(|r| r.name == v.name)
+                .find(|r| r.id.name == v.name)
                 .with_context(|| format!("models/variants.json has no `{}`", v.name))?;
             let e = self.eval(&v.name)?;
             variants.push(VariantResult {
-                name: v.name.clone(),
-                label: v.label.clone(),
-                bits: rec.bits,
-                prune: rec.prune.clone(),
+                id: rec.id.clone(),
                 file: format!("models/{}.tdt", v.name),
-                file_bytes: rec.file_bytes,
-                params: rec.params,
-                sparsity: rec.sparsity,
-                size_reduction: rec.size_reduction,
+                size: rec.size,
                 us_per_action: e.us_per_action,
-                memory_bytes: rec.file_bytes + e.scratch_bytes.unwrap_or(0) as u64,
+                memory_bytes: rec.size.file_bytes + e.scratch_bytes.unwrap_or(0) as u64,
                 reward: e.summary.reward,
                 fall_rate: e.summary.fall_rate,
             });
@@ -255,7 +238,7 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
     let bars: Vec<(String, f64)> = report
         .variants
         .iter()
-        .map(|v| (v.label.clone(), 100.0 * v.size_reduction))
+        .map(|v| (v.id.label.clone(), 100.0 * v.size.size_reduction))
         .collect();
     save(
         "size_reduction.svg",
@@ -316,15 +299,17 @@ fn results_table(s: &mut String, r: &Report) {
         );
     }
     for v in &r.variants {
-        let (pr, ps) = paper_reference(&v.name);
+        let (pr, ps) = paper_reference(&v.id.name);
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {:.1}% | {:.0} | {} | {} | {:.1}% | {pr} | {ps} |",
-            v.label,
-            v.bits.map(|b| b.to_string()).unwrap_or_else(|| "32".into()),
-            v.file_bytes,
-            v.params,
-            100.0 * v.size_reduction,
+            v.id.label,
+            v.id.bits
+                .map(|b| b.to_string())
+                .unwrap_or_else(|| "32".into()),
+            v.size.file_bytes,
+            v.size.params,
+            100.0 * v.size.size_reduction,
             v.us_per_action.unwrap_or(f64::NAN),
             v.memory_bytes,
             return_columns(&v.reward),
@@ -409,9 +394,9 @@ pub fn summary(r: &Report) -> String {
         let _ = writeln!(
             s,
             "{:<10} {:>10} {:>8.1}% {:>10} {:>8.1}%",
-            v.label,
-            v.file_bytes,
-            100.0 * v.size_reduction,
+            v.id.label,
+            v.size.file_bytes,
+            100.0 * v.size.size_reduction,
             one(v.reward.mean),
             100.0 * v.fall_rate
         );

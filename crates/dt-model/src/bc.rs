@@ -184,10 +184,7 @@ impl BcModel {
             )?
             .flatten_all()?
             .to_vec1::<f32>()?;
-        Ok(y.iter()
-            .enumerate()
-            .map(|(j, v)| norm.action_offset[j] + norm.action_scale[j] * v)
-            .collect())
+        Ok(norm.denormalize_action(&y))
     }
 }
 
@@ -250,13 +247,7 @@ impl BcCheckpoint {
     /// The candle model on the CPU.
     pub fn model(&self) -> Result<BcModel> {
         let device = Device::Cpu;
-        let mut map = HashMap::new();
-        for (name, p) in &self.weights {
-            map.insert(
-                name.clone(),
-                Tensor::from_slice(&p.data, p.shape.as_slice(), &device)?,
-            );
-        }
+        let map = crate::checkpoint::tensors(&self.weights, &device)?;
         BcModel::new(
             &self.config,
             VarBuilder::from_tensors(map, DType::F32, &device),

@@ -144,14 +144,7 @@ impl Checkpoint {
     /// Builds the candle model on the CPU.
     pub fn model(&self) -> Result<DecisionTransformer> {
         let device = Device::Cpu;
-        let mut map = HashMap::new();
-        for (name, p) in &self.weights {
-            map.insert(
-                name.clone(),
-                Tensor::from_slice(&p.data, p.shape.as_slice(), &device)?,
-            );
-        }
-        let vb = VarBuilder::from_tensors(map, DType::F32, &device);
+        let vb = VarBuilder::from_tensors(tensors(&self.weights, &device)?, DType::F32, &device);
         DecisionTransformer::new(&self.config, vb)
     }
 
@@ -262,6 +255,18 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     };
     std::fs::write(&partial, bytes).map_err(io)?;
     std::fs::rename(&partial, path).map_err(io)
+}
+
+/// `weights` as candle tensors on `device`, by name (what a `VarBuilder` reads).
+pub(crate) fn tensors(weights: &Weights, device: &Device) -> Result<HashMap<String, Tensor>> {
+    let mut map = HashMap::new();
+    for (name, p) in weights {
+        map.insert(
+            name.clone(),
+            Tensor::from_slice(&p.data, p.shape.as_slice(), device)?,
+        );
+    }
+    Ok(map)
 }
 
 /// safetensors bytes for `weights` (in name order, 8-byte aligned data) with `format: pt`

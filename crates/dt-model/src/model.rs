@@ -189,9 +189,6 @@ impl DecisionTransformer {
             .narrow(1, n - 1, 1)?
             .flatten_all()?
             .to_vec1::<f32>()?;
-        Ok(y.iter()
-            .enumerate()
-            .map(|(j, v)| norm.action_offset[j] + norm.action_scale[j] * v)
-            .collect())
+        Ok(norm.denormalize_action(&y))
     }
 }

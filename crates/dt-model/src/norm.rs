@@ -24,6 +24,14 @@ pub struct Normalization {
 }
 
 impl Normalization {
+    /// The model's normalised output `y` as actions: `offset + scale · y`.
+    pub fn denormalize_action(&self, y: &[f32]) -> Vec<f32> {
+        y.iter()
+            .enumerate()
+            .map(|(j, v)| self.action_offset[j] + self.action_scale[j] * v)
+            .collect()
+    }
+
     /// No normalisation: what a checkpoint saved by transformers implies.
     pub fn identity(state_dim: usize, act_dim: usize) -> Normalization {
         Normalization {

@@ -5,10 +5,10 @@ use crate::quant::packed_len;
 /// How a group's range maps to codes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scheme {
-    /// Codes centred on zero, no zero point (1 bit: sign times mean magnitude).
-    Symmetric,
-    /// Codes over `[min(0, min), max(0, max)]` with a per-group zero point.
-    Asymmetric,
+    /// Codes centred on zero, no zero point (1 bit: sign times mean magnitude). Stored as 0.
+    Symmetric = 0,
+    /// Codes over `[min(0, min), max(0, max)]` with a per-group zero point. Stored as 1.
+    Asymmetric = 1,
 }
 
 /// Which values share a scale.
@@ -166,10 +166,7 @@ impl core::fmt::Display for Encoding {
                 scheme,
                 granularity,
             } => {
-                let s = match scheme {
-                    Scheme::Symmetric => "sym",
-                    Scheme::Asymmetric => "asym",
-                };
+                let s = ["sym", "asym"][scheme as usize];
                 write!(f, "int{bits} {s} ")?;
                 match granularity {
                     Granularity::Tensor => f.write_str("tensor")?,

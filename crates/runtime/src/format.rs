@@ -120,10 +120,7 @@ impl Entry {
                 scheme,
                 granularity,
             } => {
-                let s = match scheme {
-                    Scheme::Symmetric => 0,
-                    Scheme::Asymmetric => 1,
-                };
+                let s = scheme as u8;
                 let (g, size) = match granularity {
                     Granularity::Tensor => (0, 0),
                     Granularity::Channel => (1, 0),

@@ -3,6 +3,7 @@
 /// n, mean, standard deviation (population, as numpy's default), median, quartiles, extremes.
 /// Quantiles interpolate linearly between order statistics (numpy's default "linear" method).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct Summary {
     /// Sample size.
     pub n: usize,
