@@ -36,10 +36,7 @@ fn blob() -> Vec<u8> {
 }
 
 fn env() -> (Arc<RobotModel>, EnvConfig) {
-    let env = EnvConfig {
-        max_steps: 60,
-        ..EnvConfig::default()
-    };
+    let env = EnvConfig::default().with_max_steps(60);
     (Arc::new(RobotModel::bittle()), env)
 }
 

@@ -16,10 +16,7 @@ fn dir(name: &str) -> PathBuf {
 }
 
 fn short_env() -> EnvConfig {
-    EnvConfig {
-        max_steps: 60,
-        ..EnvConfig::default()
-    }
+    EnvConfig::default().with_max_steps(60)
 }
 
 fn config(episodes: usize, threads: usize) -> CollectConfig {

@@ -12,10 +12,7 @@ fn episode(name: &str) -> Vec<u8> {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
     let _ = std::fs::remove_dir_all(&d);
     let model = Arc::new(RobotModel::bittle());
-    let env = EnvConfig {
-        max_steps: 20,
-        ..EnvConfig::default()
-    };
+    let env = EnvConfig::default().with_max_steps(20);
     let cfg = CollectConfig {
         episodes: 1,
         ..CollectConfig::default()

@@ -55,10 +55,7 @@ fn the_walk_expert_walks_forward() {
 #[test]
 fn selection_keeps_two_gaits_that_move_forward() {
     let model = Arc::new(RobotModel::bittle());
-    let cfg = EnvConfig {
-        max_steps: 250,
-        ..EnvConfig::default()
-    };
+    let cfg = EnvConfig::default().with_max_steps(250);
     let scores = dt_expert::select(
         &model,
         &cfg,

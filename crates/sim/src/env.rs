@@ -109,6 +109,11 @@ impl Default for EnvConfig {
 }
 
 impl EnvConfig {
+    /// The same configuration with episodes of at most `max_steps` control steps.
+    pub fn with_max_steps(self, max_steps: usize) -> Self {
+        EnvConfig { max_steps, ..self }
+    }
+
     /// No noise, no randomisation: for tests and for looking at a gait as it is.
     pub fn deterministic() -> Self {
         Self {

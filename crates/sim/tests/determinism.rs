@@ -5,11 +5,7 @@ use std::sync::Arc;
 use dt_sim::{evaluate, run_episode, Env, EnvConfig, EvalConfig, RobotModel, StepInfo, Trot};
 
 fn trajectory(seed: u64) -> Vec<(Vec<u32>, StepInfo)> {
-    let mut env = Env::bittle(EnvConfig {
-        max_steps: 150,
-        ..EnvConfig::default()
-    })
-    .unwrap();
+    let mut env = Env::bittle(EnvConfig::default().with_max_steps(150)).unwrap();
     let mut out = Vec::new();
     run_episode(&mut env, &mut Trot::default(), 0, seed, &mut |_, t| {
         let bits = t
@@ -40,11 +36,7 @@ fn the_same_seed_gives_the_same_trajectory_bit_for_bit() {
 
 #[test]
 fn an_env_reused_across_episodes_gives_what_a_fresh_one_gives() {
-    let mut env = Env::bittle(EnvConfig {
-        max_steps: 100,
-        ..EnvConfig::default()
-    })
-    .unwrap();
+    let mut env = Env::bittle(EnvConfig::default().with_max_steps(100)).unwrap();
     let first = run_episode(&mut env, &mut Trot::default(), 0, 7, &mut |_, _| {}).unwrap();
     run_episode(&mut env, &mut Trot::default(), 1, 8, &mut |_, _| {}).unwrap();
     let again = run_episode(&mut env, &mut Trot::default(), 0, 7, &mut |_, _| {}).unwrap();
@@ -54,10 +46,7 @@ fn an_env_reused_across_episodes_gives_what_a_fresh_one_gives() {
 #[test]
 fn results_do_not_depend_on_the_thread_count_or_batch() {
     let model = Arc::new(RobotModel::bittle());
-    let config = EnvConfig {
-        max_steps: 100,
-        ..EnvConfig::default()
-    };
+    let config = EnvConfig::default().with_max_steps(100);
     let run = |threads, batch| {
         evaluate(
             &model,

@@ -53,11 +53,7 @@ fn a_nan_action_is_an_error_at_once() {
 
 #[test]
 fn stepping_after_the_end_is_an_error() {
-    let mut env = Env::bittle(EnvConfig {
-        max_steps: 2,
-        ..EnvConfig::deterministic()
-    })
-    .unwrap();
+    let mut env = Env::bittle(EnvConfig::deterministic().with_max_steps(2)).unwrap();
     env.step(&BALANCE_POSE).unwrap();
     assert!(env.step(&BALANCE_POSE).unwrap().done);
     assert_eq!(env.step(&BALANCE_POSE), Err(SimError::EpisodeOver));

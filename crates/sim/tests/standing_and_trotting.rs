@@ -65,10 +65,7 @@ fn the_open_loop_trot_moves_forward_without_falling() {
 #[test]
 fn the_open_loop_trot_survives_default_randomisation() {
     let model = Arc::new(RobotModel::bittle());
-    let config = EnvConfig {
-        max_steps: 250,
-        ..EnvConfig::default()
-    };
+    let config = EnvConfig::default().with_max_steps(250);
     let results = evaluate(
         &model,
         &config,
