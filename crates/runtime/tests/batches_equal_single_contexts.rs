@@ -108,10 +108,8 @@ fn batched_paper_model_at_int4_is_bit_identical_too() {
 
 #[test]
 fn a_batch_policy_acts_as_one_policy_per_episode() {
-    let config = tiny_config();
-    let w = random_weights(config, uniform_layers(&config, 2, 24), 33);
-    let bytes = blob(&w, |_| Encoding::F32);
-    let model = Model::parse(&bytes).unwrap();
+    let tiny = Tiny::new(33);
+    let (config, model) = (tiny.config, tiny.model());
     let plan = Plan::new(Kernel::best()).with_batch(3);
     let mut batch = BatchPolicy::new(model, plan, 40.0).unwrap();
     let mut singles: Vec<OwnedPolicy<'_>> = (0..3)
@@ -153,10 +151,8 @@ fn a_batch_policy_acts_as_one_policy_per_episode() {
 
 #[test]
 fn bad_batches_are_errors() {
-    let config = tiny_config();
-    let w = random_weights(config, uniform_layers(&config, 2, 24), 34);
-    let bytes = blob(&w, |_| Encoding::F32);
-    let model = Model::parse(&bytes).unwrap();
+    let tiny = Tiny::new(34);
+    let (config, model) = (tiny.config, tiny.model());
     let plan = Plan::new(Kernel::portable()).with_batch(2);
     let mut scratch = vec![0.0; model.scratch_len_for(&plan)];
     let mut actions = vec![0.0; 3 * config.act_dim];

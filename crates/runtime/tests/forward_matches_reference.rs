@@ -24,10 +24,9 @@ fn kernels() -> impl Iterator<Item = Kernel> {
 
 #[test]
 fn f32_blob_matches_reference_at_every_context_length() {
-    let config = tiny_config();
-    let w = random_weights(config, uniform_layers(&config, 2, 24), 1);
-    let bytes = blob(&w, |_| Encoding::F32);
-    let model = Model::parse(&bytes).unwrap();
+    let tiny = Tiny::new(1);
+    let (config, model) = (tiny.config, tiny.model());
+    let w = &tiny.weights;
     for n in 1..=config.context {
         for seed in 0..3 {
             let ctx = random_context(&config, n, 10 + n as u32, seed);
@@ -47,10 +46,8 @@ fn f32_blob_matches_reference_at_every_context_length() {
 
 #[test]
 fn actions_given_for_the_current_step_are_ignored() {
-    let config = tiny_config();
-    let w = random_weights(config, uniform_layers(&config, 2, 24), 2);
-    let bytes = blob(&w, |_| Encoding::F32);
-    let model = Model::parse(&bytes).unwrap();
+    let tiny = Tiny::new(2);
+    let (config, model) = (tiny.config, tiny.model());
     let mut ctx = random_context(&config, 3, 5, 9);
     let a = run(&model, Kernel::portable(), &ctx);
     let ad = config.act_dim;
@@ -227,10 +224,8 @@ fn paper_sized_model_matches_reference_on_both_kernels() {
 
 #[test]
 fn policy_runs_the_sliding_window() {
-    let config = tiny_config();
-    let w = random_weights(config, uniform_layers(&config, 2, 24), 14);
-    let bytes = blob(&w, |_| Encoding::F32);
-    let model = Model::parse(&bytes).unwrap();
+    let tiny = Tiny::new(14);
+    let (config, model) = (tiny.config, tiny.model());
     let target = 40.0f32;
     let mut policy = OwnedPolicy::new(model, target).unwrap();
     let mut rng = Rng::new(15);
@@ -272,10 +267,8 @@ fn policy_runs_the_sliding_window() {
 
 #[test]
 fn bad_inputs_are_errors() {
-    let config = tiny_config();
-    let w = random_weights(config, uniform_layers(&config, 2, 24), 16);
-    let bytes = blob(&w, |_| Encoding::F32);
-    let model = Model::parse(&bytes).unwrap();
+    let tiny = Tiny::new(16);
+    let (config, model) = (tiny.config, tiny.model());
     let mut scratch = vec![0.0; model.scratch_len()];
     let mut action = vec![0.0; 3];
     let ctx = random_context(&config, 2, 3, 1);
@@ -367,10 +360,8 @@ fn int8_activations_stay_close_to_f32() {
 
 #[test]
 fn int8_mode_leaves_float_weights_in_f32() {
-    let config = tiny_config();
-    let w = random_weights(config, uniform_layers(&config, 2, 24), 22);
-    let bytes = blob(&w, |_| Encoding::F32);
-    let model = Model::parse(&bytes).unwrap();
+    let tiny = Tiny::new(22);
+    let (config, model) = (tiny.config, tiny.model());
     let ctx = random_context(&config, 4, 9, 1);
     assert_eq!(
         run_q8(&model, Kernel::portable(), &ctx),

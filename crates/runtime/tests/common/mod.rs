@@ -33,6 +33,30 @@ pub struct Weights {
     pub tensors: Vec<(usize, usize, Vec<f32>)>,
 }
 
+/// A tiny random model (2 heads, MLP 24) stored as f32: its config, weights and blob.
+pub struct Tiny {
+    pub config: Config,
+    pub weights: Weights,
+    pub bytes: Vec<u8>,
+}
+
+impl Tiny {
+    pub fn new(seed: u64) -> Tiny {
+        let config = tiny_config();
+        let weights = random_weights(config, uniform_layers(&config, 2, 24), seed);
+        let bytes = blob(&weights, |_| Encoding::F32);
+        Tiny {
+            config,
+            weights,
+            bytes,
+        }
+    }
+
+    pub fn model(&self) -> Model<'_> {
+        Model::parse(&self.bytes).unwrap()
+    }
+}
+
 pub fn tiny_config() -> Config {
     Config {
         state_dim: 5,
