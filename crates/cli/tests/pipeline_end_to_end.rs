@@ -2,7 +2,7 @@
 //! artefact exists and parses, the report's numbers are the files' numbers, a second run
 //! skips every stage, and a changed option redoes only the stages after it.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 mod common;
 
 use std::process::Output;
@@ -32,9 +32,7 @@ fn pipeline(dir: &Path, config: &Path) -> Output {
 
 #[test]
 fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
-    let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pipeline_e2e");
-    let _ = std::fs::remove_dir_all(&root);
-    std::fs::create_dir_all(&root).unwrap();
+    let root = common::workdir("pipeline_e2e");
     let config = root.join("mini.toml");
     std::fs::write(&config, MINI).unwrap();
     let dir = root.join("run");
@@ -188,9 +186,7 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
 
 #[test]
 fn bad_pipeline_input_is_one_clear_error() {
-    let root = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("pipeline_bad");
-    let _ = std::fs::remove_dir_all(&root);
-    std::fs::create_dir_all(&root).unwrap();
+    let root = common::workdir("pipeline_bad");
     let config = root.join("bad.toml");
     std::fs::write(&config, "demos = 3\nnot_an_option = 1\n").unwrap();
     let out = pipeline(&root.join("run"), &config);

@@ -6,7 +6,7 @@ mod common;
 
 use std::process::Output;
 
-use common::{collected, fails_with, ok, tinydt, workdir as fresh};
+use common::{collected, eval_json, fails_with, ok, tinydt, workdir as fresh};
 
 /// Two demonstrations, collected once for the whole test binary.
 fn demos() -> PathBuf {
@@ -70,14 +70,8 @@ fn train_writes_a_checkpoint_log_and_plot_and_resumes_exactly() {
     );
 
     // The trained model drives the simulator, conditioned on the best demonstration return.
-    let e = ok(&tinydt(&[
-        "eval",
-        "--policy",
-        straight.to_str().unwrap(),
-        "--episodes",
-        "1",
-        "--json",
-    ]));
+    let e: serde_json::Value =
+        serde_json::from_str(&eval_json(straight.to_str().unwrap(), &["--episodes", "1"])).unwrap();
     assert_eq!(e["reward"]["n"], 1);
 }
 
@@ -97,14 +91,8 @@ fn the_bc_baseline_trains_and_evaluates() {
         !d.join("config.json").exists(),
         "BC is not a transformers model"
     );
-    let e = ok(&tinydt(&[
-        "eval",
-        "--policy",
-        out.to_str().unwrap(),
-        "--episodes",
-        "1",
-        "--json",
-    ]));
+    let e: serde_json::Value =
+        serde_json::from_str(&eval_json(out.to_str().unwrap(), &["--episodes", "1"])).unwrap();
     assert_eq!(e["reward"]["n"], 1);
     // predict needs a decision transformer, and says so.
     let ctx = d.join("ctx.json");
