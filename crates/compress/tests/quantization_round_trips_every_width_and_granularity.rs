@@ -8,7 +8,7 @@
 use dt_compress::{to_blob, ExportOptions, Targets};
 use dt_model::{Checkpoint, DtConfig, Normalization};
 use dt_runtime::quant::{choose_params, dequantize, quantize};
-use dt_runtime::{Granularity, Model, Scheme, Slot};
+use dt_runtime::{Encoding, Granularity, Model, Scheme, Slot, Values};
 
 fn checkpoint() -> Checkpoint {
     let cfg = DtConfig {
@@ -110,53 +110,52 @@ fn dense_tensors_decode_to_the_reference_quantization_and_stay_in_bounds() {
     let ck = checkpoint();
     let reference = decoded(&to_blob(&ck, &ExportOptions::fp32()).unwrap());
     let mut checked = 0;
-    for bits in 1..=8u8 {
-        for scheme in [Scheme::Symmetric, Scheme::Asymmetric] {
-            for granularity in [
-                Granularity::Tensor,
-                Granularity::Channel,
-                Granularity::Group(32),
-                Granularity::Group(5),
-            ] {
-                let opts = ExportOptions {
-                    bits: Some(bits),
-                    scheme,
-                    granularity,
-                    targets: Targets {
-                        linear: true,
-                        embedding: true,
-                        vectors: false,
-                    },
-                    float16: false,
-                    sparse: false,
-                };
-                let got = decoded(&to_blob(&ck, &opts).unwrap());
-                for ((slot, rows, cols, w), (_, _, _, d)) in reference.iter().zip(&got) {
-                    if !matches!(
-                        opts.encoding(*slot).values,
-                        dt_runtime::Values::Quant { .. }
-                    ) {
-                        assert_eq!(w, d, "{slot}: float tensors are stored exactly");
-                        continue;
-                    }
-                    for idx in groups(*rows, *cols, granularity) {
-                        let wg: Vec<f32> = idx.iter().map(|&i| w[i]).collect();
-                        let dg: Vec<f32> = idx.iter().map(|&i| d[i]).collect();
-                        let p = choose_params(&wg, bits, scheme).unwrap();
-                        let want: Vec<f32> = wg
-                            .iter()
-                            .map(|&x| dequantize(quantize(x, p, bits, scheme), p, bits, scheme))
-                            .collect();
-                        let what = format!("{slot} {bits} bits {scheme:?} {granularity:?}");
-                        assert_eq!(
-                            dg.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                            want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                            "{what}: decoded values are the reference's, bit for bit"
-                        );
-                        check_bound(&wg, &dg, bits, scheme, &what);
-                        checked += 1;
-                    }
-                }
+    for encoding in Encoding::every_quantized(&[32, 5]) {
+        let Values::Quant {
+            bits,
+            scheme,
+            granularity,
+        } = encoding.values
+        else {
+            unreachable!("every_quantized gives quantized encodings")
+        };
+        let opts = ExportOptions {
+            bits: Some(bits),
+            scheme,
+            granularity,
+            targets: Targets {
+                linear: true,
+                embedding: true,
+                vectors: false,
+            },
+            float16: false,
+            sparse: false,
+        };
+        let got = decoded(&to_blob(&ck, &opts).unwrap());
+        for ((slot, rows, cols, w), (_, _, _, d)) in reference.iter().zip(&got) {
+            if !matches!(
+                opts.encoding(*slot).values,
+                dt_runtime::Values::Quant { .. }
+            ) {
+                assert_eq!(w, d, "{slot}: float tensors are stored exactly");
+                continue;
+            }
+            for idx in groups(*rows, *cols, granularity) {
+                let wg: Vec<f32> = idx.iter().map(|&i| w[i]).collect();
+                let dg: Vec<f32> = idx.iter().map(|&i| d[i]).collect();
+                let p = choose_params(&wg, bits, scheme).unwrap();
+                let want: Vec<f32> = wg
+                    .iter()
+                    .map(|&x| dequantize(quantize(x, p, bits, scheme), p, bits, scheme))
+                    .collect();
+                let what = format!("{slot} {bits} bits {scheme:?} {granularity:?}");
+                assert_eq!(
+                    dg.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "{what}: decoded values are the reference's, bit for bit"
+                );
+                check_bound(&wg, &dg, bits, scheme, &what);
+                checked += 1;
             }
         }
     }

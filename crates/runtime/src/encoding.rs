@@ -62,6 +62,23 @@ impl Encoding {
         sparse: false,
     };
 
+    /// Every dense quantized encoding: 1 to 8 bits, both schemes, per tensor, per channel
+    /// and per group of each of `group_sizes` (for tests and sweeps over what a blob can hold).
+    pub fn every_quantized(group_sizes: &[u16]) -> impl Iterator<Item = Encoding> + '_ {
+        let granularities = [Granularity::Tensor, Granularity::Channel]
+            .into_iter()
+            .chain(group_sizes.iter().map(|&g| Granularity::Group(g)));
+        let schemes = [Scheme::Symmetric, Scheme::Asymmetric];
+        (1..=8u8).flat_map(move |bits| {
+            let granularities = granularities.clone();
+            schemes.into_iter().flat_map(move |scheme| {
+                granularities
+                    .clone()
+                    .map(move |g| Encoding::quant(bits, scheme, g))
+            })
+        })
+    }
+
     /// Dense uniform quantization.
     pub fn quant(bits: u8, scheme: Scheme, granularity: Granularity) -> Encoding {
         Encoding {

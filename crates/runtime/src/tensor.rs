@@ -653,43 +653,44 @@ mod tests {
         let mut data = [0u8; 2048];
         let mut want = [0.0f32; 135];
         let slot = Slot::Global(Global::StateWeight);
-        for bits in 1..=8u8 {
-            for scheme in [Scheme::Symmetric, Scheme::Asymmetric] {
-                for granularity in [
-                    Granularity::Tensor,
-                    Granularity::Channel,
-                    Granularity::Group(16),
-                ] {
-                    for sparse in [false, true] {
-                        if sparse && granularity == Granularity::Channel {
-                            continue;
+        for dense in Encoding::every_quantized(&[16]) {
+            for sparse in [false, true] {
+                if sparse
+                    && matches!(
+                        dense.values,
+                        Values::Quant {
+                            granularity: Granularity::Channel,
+                            ..
                         }
-                        let mut encoding = Encoding::quant(bits, scheme, granularity);
-                        encoding.sparse = sparse;
-                        let n = tensor_bytes(rows, cols, encoding, &mut data, &mut want);
-                        let nnz = if sparse {
-                            (0..rows * cols).filter(|i| i % 3 != 1).count()
-                        } else {
-                            rows * cols
-                        };
-                        let t =
-                            Tensor::new(slot, rows, cols, encoding, nnz, &data[..n], true).unwrap();
-                        for kernel in [Kernel::portable()].into_iter().chain(Kernel::avx2()) {
-                            let mut d = t.decoder_with(kernel);
-                            for row in 0..rows {
-                                for col0 in 0..cols {
-                                    for len in [1, 7, 8, 9, 17, cols - col0] {
-                                        let len = len.min(cols - col0);
-                                        let mut out = [f32::NAN; 45];
-                                        d.decode(row, col0, &mut out[..len]);
-                                        let w = &want[row * cols + col0..row * cols + col0 + len];
-                                        assert_eq!(
-                                            out[..len].iter().map(|v| v.to_bits()).collect::<heapless_vec::V>(),
-                                            w.iter().map(|v| v.to_bits()).collect::<heapless_vec::V>(),
-                                            "bits {bits} {scheme:?} {granularity:?} sparse {sparse} row {row} col {col0} len {len}"
-                                        );
-                                    }
-                                }
+                    )
+                {
+                    continue;
+                }
+                let encoding = Encoding { sparse, ..dense };
+                let n = tensor_bytes(rows, cols, encoding, &mut data, &mut want);
+                let nnz = if sparse {
+                    (0..rows * cols).filter(|i| i % 3 != 1).count()
+                } else {
+                    rows * cols
+                };
+                let t = Tensor::new(slot, rows, cols, encoding, nnz, &data[..n], true).unwrap();
+                for kernel in [Kernel::portable()].into_iter().chain(Kernel::avx2()) {
+                    let mut d = t.decoder_with(kernel);
+                    for row in 0..rows {
+                        for col0 in 0..cols {
+                            for len in [1, 7, 8, 9, 17, cols - col0] {
+                                let len = len.min(cols - col0);
+                                let mut out = [f32::NAN; 45];
+                                d.decode(row, col0, &mut out[..len]);
+                                let w = &want[row * cols + col0..row * cols + col0 + len];
+                                assert_eq!(
+                                    out[..len]
+                                        .iter()
+                                        .map(|v| v.to_bits())
+                                        .collect::<heapless_vec::V>(),
+                                    w.iter().map(|v| v.to_bits()).collect::<heapless_vec::V>(),
+                                    "{encoding:?} row {row} col {col0} len {len}"
+                                );
                             }
                         }
                     }

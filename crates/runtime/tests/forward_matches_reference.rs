@@ -62,19 +62,7 @@ fn every_encoding_matches_the_reference_on_its_dequantized_weights() {
     let config = tiny_config();
     let w = random_weights(config, uniform_layers(&config, 2, 24), 3);
     let ctx = random_context(&config, 4, 30, 4);
-    let mut encodings = vec![Encoding::F16];
-    for bits in 1..=8 {
-        for scheme in [Scheme::Symmetric, Scheme::Asymmetric] {
-            for granularity in [
-                Granularity::Tensor,
-                Granularity::Channel,
-                Granularity::Group(8),
-                Granularity::Group(5),
-            ] {
-                encodings.push(Encoding::quant(bits, scheme, granularity));
-            }
-        }
-    }
+    let encodings = std::iter::once(Encoding::F16).chain(Encoding::every_quantized(&[8, 5]));
     for enc in encodings {
         let bytes = blob(&w, |slot| {
             if slot.is_linear_weight() || slot == Slot::Global(Global::TimestepEmbedding) {
