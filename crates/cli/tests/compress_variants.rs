@@ -17,18 +17,10 @@ fn setup() -> (PathBuf, PathBuf) {
     ONCE.call_once(|| {
         let _ = std::fs::remove_dir_all(&d);
         collected(&data, "2");
-        ok(&tinydt(&[
-            "train",
-            "--data",
-            data.to_str().unwrap(),
-            "--out",
-            model.to_str().unwrap(),
-            "--steps",
-            "10",
-            "--batch-size",
-            "8",
-            "--json",
-        ]));
+        let (data, out) = (data.to_str().unwrap(), model.to_str().unwrap());
+        let mut args = vec!["train", "--data", data, "--out", out];
+        args.extend(["--steps", "10", "--batch-size", "8", "--json"]);
+        ok(&tinydt(&args));
     });
     (data, model)
 }

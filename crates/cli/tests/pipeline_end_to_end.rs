@@ -20,14 +20,8 @@ const MINI: &str =
     "gait_episodes = 1\ndemos = 3\ntrain_steps = 8\neval_episodes = 2\nbits = [4, 1]\n";
 
 fn pipeline(dir: &Path, config: &Path) -> Output {
-    tinydt(&[
-        "pipeline",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-        "--json",
-    ])
+    let (config, dir) = (config.to_str().unwrap(), dir.to_str().unwrap());
+    tinydt(&["pipeline", "--config", config, "--out", dir, "--json"])
 }
 
 #[test]

@@ -17,18 +17,9 @@ fn demos() -> PathBuf {
 }
 
 fn train(data: &Path, out: &Path, extra: &[&str]) -> Output {
-    let mut args = vec![
-        "train",
-        "--data",
-        data.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--batch-size",
-        "8",
-        "--checkpoint-every",
-        "5",
-        "--json",
-    ];
+    let (data, out) = (data.to_str().unwrap(), out.to_str().unwrap());
+    let mut args = vec!["train", "--data", data, "--out", out];
+    args.extend(["--batch-size", "8", "--checkpoint-every", "5", "--json"]);
     args.extend_from_slice(extra);
     tinydt(&args)
 }
@@ -101,16 +92,9 @@ fn the_bc_baseline_trains_and_evaluates() {
         r#"{"states": [[0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,9.8]], "actions": [], "returns_to_go": [1], "timesteps": [0]}"#,
     )
     .unwrap();
-    fails_with(
-        &tinydt(&[
-            "predict",
-            "--model",
-            out.to_str().unwrap(),
-            "--context",
-            ctx.to_str().unwrap(),
-        ]),
-        "behaviour-cloning checkpoint",
-    );
+    let (model, context) = (out.to_str().unwrap(), ctx.to_str().unwrap());
+    let predict = tinydt(&["predict", "--model", model, "--context", context]);
+    fails_with(&predict, "behaviour-cloning checkpoint");
 }
 
 #[test]

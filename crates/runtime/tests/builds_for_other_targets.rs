@@ -73,18 +73,15 @@ fn the_neon_kernel_compiles_for_aarch64() {
     }
     let manifest = concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml");
     let target_dir = concat!(env!("CARGO_TARGET_TMPDIR"), "/aarch64");
-    let args = [
+    let mut args = vec![
         "check",
         "--locked",
         "--features",
         "std",
         "--target",
         AARCH64,
-        "--manifest-path",
-        manifest,
-        "--target-dir",
-        target_dir,
     ];
+    args.extend(["--manifest-path", manifest, "--target-dir", target_dir]);
     let what = format!("dt-runtime does not compile for {AARCH64}");
     cargo_succeeds(&what, &args, Some("-D warnings"));
 }

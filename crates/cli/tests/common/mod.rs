@@ -78,13 +78,8 @@ pub fn small_checkpoint(dir: &Path) -> PathBuf {
 
 /// `tinydt compress --model MODEL --out OUT EXTRA...`.
 pub fn compress(model: &Path, out: &Path, extra: &[&str]) -> Output {
-    let mut args = vec![
-        "compress",
-        "--model",
-        model.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
+    let (model, out) = (model.to_str().unwrap(), out.to_str().unwrap());
+    let mut args = vec!["compress", "--model", model, "--out", out];
     args.extend_from_slice(extra);
     tinydt(&args)
 }
@@ -112,12 +107,13 @@ pub fn collected(dir: &Path, episodes: &str) -> PathBuf {
     let mut done = DONE.lock().unwrap_or_else(|e| e.into_inner());
     if !done.iter().any(|d| d == dir) {
         let _ = std::fs::remove_dir_all(dir);
+        let out = dir.to_str().unwrap();
         ok(&tinydt(&[
             "collect",
             "--episodes",
             episodes,
             "--out",
-            dir.to_str().unwrap(),
+            out,
             "--json",
         ]));
         done.push(dir.to_path_buf());
