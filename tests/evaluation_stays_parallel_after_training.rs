@@ -3,26 +3,16 @@
 //! (the round in which `RAYON_NUM_THREADS=1` leaked from training into evaluation is what
 //! this guards against).
 
-use dt_model::{Checkpoint, Dataset, DtConfig, TrainConfig, Trainer, Trajectory};
+use dt_model::{Checkpoint, Dataset, TrainConfig, Trainer, Trajectory};
 
 fn train_a_little() {
-    let cfg = DtConfig {
-        state_dim: 3,
-        act_dim: 2,
-        context: 4,
-        hidden: 16,
-        n_layer: 1,
-        n_head: 2,
-        mlp: 32,
-        max_ep_len: 64,
-        ..DtConfig::quick()
-    };
+    let cfg = tinydt_tests::small_config();
     let traj = Trajectory {
-        states: (0..36).map(|i| (i as f32 * 0.1).sin()).collect(),
-        actions: (0..24).map(|i| (i as f32 * 0.2).cos()).collect(),
+        states: (0..12 * 17).map(|i| (i as f32 * 0.1).sin()).collect(),
+        actions: (0..12 * 8).map(|i| (i as f32 * 0.2).cos()).collect(),
         rewards: vec![1.0; 12],
     };
-    let data = Dataset::new(vec![traj], 3, 2).unwrap();
+    let data = Dataset::new(vec![traj], 17, 8).unwrap();
     let norm = data.normalization();
     let init = Checkpoint::init(&cfg, norm.clone(), 1).unwrap();
     let schedule = TrainConfig {

@@ -11,15 +11,12 @@ use dt_sim::{
     evaluate, evaluate_batched, EnvConfig, EpisodeResult, EvalConfig, RobotModel, RuntimeBatch,
     RuntimePolicy,
 };
-use tinydt_tests::random_checkpoint;
+use tinydt_tests::{random_checkpoint, small_config};
 
 fn blob() -> Vec<u8> {
     let cfg = DtConfig {
         context: 5,
-        hidden: 32,
-        n_layer: 2,
-        n_head: 2,
-        ..DtConfig::quick()
+        ..small_config()
     };
     let mut ck = random_checkpoint(&cfg, 21);
     // Small weights, so the robot is not thrown over at once and episodes last a while.

@@ -6,7 +6,7 @@
 use dt_compress::{fake_quantize, to_blob, ExportOptions};
 use dt_model::DtConfig;
 use dt_runtime::{Granularity, Kernel, Model, Scheme};
-use tinydt_tests::{random_checkpoint, random_context};
+use tinydt_tests::{random_checkpoint, random_context, small_config};
 
 const TOLERANCE: f32 = 1e-5;
 
@@ -49,13 +49,7 @@ fn fp32_blob_matches_candle_at_every_context_length() {
 
 #[test]
 fn every_bit_width_and_granularity_matches_candle() {
-    let cfg = DtConfig {
-        context: 4,
-        hidden: 32,
-        n_head: 2,
-        mlp: 64,
-        ..DtConfig::quick()
-    };
+    let cfg = small_config();
     for bits in 1..=8 {
         for granularity in [
             Granularity::Tensor,

@@ -8,6 +8,19 @@ pub struct ReadmeSnippets;
 use dt_model::{Checkpoint, DtConfig, Normalization};
 use dt_runtime::OwnedContext;
 
+/// A small decision transformer for the workspace tests: Bittle's 17 observations and 8
+/// actions, K 4, hidden 32, 2 blocks of 2 heads, MLP 64.
+pub fn small_config() -> DtConfig {
+    DtConfig {
+        context: 4,
+        hidden: 32,
+        n_layer: 2,
+        n_head: 2,
+        mlp: 64,
+        ..DtConfig::quick()
+    }
+}
+
 /// A checkpoint of `cfg` whose weights are uniform with fan-in scaling (so activations are
 /// of order one, unlike GPT-2's 0.02 init), LayerNorm weights near 1, and a normalisation that
 /// is not the identity.

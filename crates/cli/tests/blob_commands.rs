@@ -74,31 +74,14 @@ fn compress_inspect_predict_agree() {
 
     let ctx = context_file(&d);
     let ctx_s = ctx.to_str().unwrap();
-    let candle = action(&tinydt(&[
-        "predict",
-        "--model",
-        ck_s,
-        "--context",
-        ctx_s,
-        "--json",
-    ]));
-    let runtime = action(&tinydt(&[
-        "predict",
-        "--model",
-        fp32.to_str().unwrap(),
-        "--context",
-        ctx_s,
-        "--json",
-    ]));
-    let portable = action(&tinydt(&[
-        "predict",
-        "--model",
-        fp32.to_str().unwrap(),
-        "--context",
-        ctx_s,
-        "--json",
-        "--portable",
-    ]));
+    let predict = |model: &str, extra: &[&str]| {
+        let mut args = vec!["predict", "--model", model, "--context", ctx_s, "--json"];
+        args.extend_from_slice(extra);
+        action(&tinydt(&args))
+    };
+    let candle = predict(ck_s, &[]);
+    let runtime = predict(fp32.to_str().unwrap(), &[]);
+    let portable = predict(fp32.to_str().unwrap(), &["--portable"]);
     assert_eq!(candle.len(), 8);
     for ((c, r), p) in candle.iter().zip(&runtime).zip(&portable) {
         assert!(
@@ -110,18 +93,7 @@ fn compress_inspect_predict_agree() {
             "{candle:?} vs {portable:?}"
         );
     }
-    assert_eq!(
-        action(&tinydt(&[
-            "predict",
-            "--model",
-            int4.to_str().unwrap(),
-            "--context",
-            ctx_s,
-            "--json"
-        ]))
-        .len(),
-        8
-    );
+    assert_eq!(predict(int4.to_str().unwrap(), &[]).len(), 8);
 }
 
 #[test]

@@ -58,18 +58,16 @@ fn every_variant_writes_a_blob_that_runs() {
     assert_eq!(pftq["layers"], pq4["layers"]);
     assert!(pftq["sparsity"].as_f64().unwrap() >= pq4["sparsity"].as_f64().unwrap() - 1e-9);
     // Without --finetune-steps, --data means 20% of the model's own 10 training steps.
-    let default_ft = ok(&compress(
-        &model,
-        &dir.join("pft_default.tdt"),
-        &[
-            "--bits",
-            "4",
-            "--prune-unstructured",
-            "0.2",
-            "--data",
-            data.to_str().unwrap(),
-        ],
-    ));
+    let data_s = data.to_str().unwrap();
+    let args = [
+        "--bits",
+        "4",
+        "--prune-unstructured",
+        "0.2",
+        "--data",
+        data_s,
+    ];
+    let default_ft = ok(&compress(&model, &dir.join("pft_default.tdt"), &args));
     assert_eq!(default_ft["finetune_steps"], 2);
     let qat = ok(&compress(
         &model,
@@ -79,7 +77,7 @@ fn every_variant_writes_a_blob_that_runs() {
             "4",
             "--qat",
             "--data",
-            data.to_str().unwrap(),
+            data_s,
             "--finetune-steps",
             "3",
         ],

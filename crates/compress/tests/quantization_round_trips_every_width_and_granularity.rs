@@ -8,7 +8,7 @@
 use dt_compress::{to_blob, ExportOptions, Targets};
 use dt_model::{Checkpoint, DtConfig, Normalization};
 use dt_runtime::quant::{choose_params, dequantize, quantize};
-use dt_runtime::{Encoding, Granularity, Model, Scheme, Slot, Values};
+use dt_runtime::{Encoding, Granularity, Model, Scheme, Slot};
 
 fn checkpoint() -> Checkpoint {
     let cfg = DtConfig {
@@ -111,14 +111,8 @@ fn dense_tensors_decode_to_the_reference_quantization_and_stay_in_bounds() {
     let reference = decoded(&to_blob(&ck, &ExportOptions::fp32()).unwrap());
     let mut checked = 0;
     for encoding in Encoding::every_quantized(&[32, 5]) {
-        let Values::Quant {
-            bits,
-            scheme,
-            granularity,
-        } = encoding.values
-        else {
-            unreachable!("every_quantized gives quantized encodings")
-        };
+        let bits = encoding.bits();
+        let (scheme, granularity) = encoding.quantization().expect("quantized");
         let opts = ExportOptions {
             bits: Some(bits),
             scheme,

@@ -34,32 +34,29 @@ fn layer_norm(x: &[f64], g: &[f32], b: &[f32], eps: f64) -> Vec<f64> {
         .collect()
 }
 
-/// `y = x·W + b` with `W` stored `[in, out]` (Conv1D).
-fn conv1d(x: &[f64], wt: &[f32], b: &[f32]) -> Vec<f64> {
-    let out = b.len();
-    (0..out)
-        .map(|o| {
-            b[o] as f64
-                + x.iter()
-                    .enumerate()
-                    .map(|(i, v)| v * wt[i * out + o] as f64)
-                    .sum::<f64>()
-        })
-        .collect()
-}
-
-/// `y = W·x + b` with `W` stored `[out, in]` (nn.Linear).
-fn linear(x: &[f64], wt: &[f32], b: &[f32]) -> Vec<f64> {
-    let inp = x.len();
+/// `y_o = b_o + Σ_i x_i · weight(i, o)`.
+fn affine(x: &[f64], b: &[f32], weight: impl Fn(usize, usize) -> f32) -> Vec<f64> {
     (0..b.len())
         .map(|o| {
             b[o] as f64
                 + x.iter()
                     .enumerate()
-                    .map(|(i, v)| v * wt[o * inp + i] as f64)
+                    .map(|(i, v)| v * weight(i, o) as f64)
                     .sum::<f64>()
         })
         .collect()
+}
+
+/// `y = x·W + b` with `W` stored `[in, out]` (Conv1D).
+fn conv1d(x: &[f64], wt: &[f32], b: &[f32]) -> Vec<f64> {
+    let out = b.len();
+    affine(x, b, |i, o| wt[i * out + o])
+}
+
+/// `y = W·x + b` with `W` stored `[out, in]` (nn.Linear).
+fn linear(x: &[f64], wt: &[f32], b: &[f32]) -> Vec<f64> {
+    let inp = x.len();
+    affine(x, b, |i, o| wt[o * inp + i])
 }
 
 /// One sequence: rows of states, actions, rtg, timesteps, mask. Returns the tanh action of

@@ -41,6 +41,14 @@ fn data() -> Dataset {
     Dataset::new(vec![traj(0.0), traj(1.0)], 3, 2).unwrap()
 }
 
+/// The data, its normalisation and a fresh decision transformer from `seed`.
+fn start(seed: u64) -> (Dataset, dt_model::Normalization, Checkpoint) {
+    let d = data();
+    let norm = d.normalization();
+    let init = Checkpoint::init(&tiny(), norm.clone(), seed).unwrap();
+    (d, norm, init)
+}
+
 fn schedule(steps: usize) -> TrainConfig {
     TrainConfig {
         steps,
@@ -55,9 +63,7 @@ fn schedule(steps: usize) -> TrainConfig {
 
 #[test]
 fn a_tiny_decision_transformer_overfits_a_fixed_dataset() {
-    let d = data();
-    let norm = d.normalization();
-    let init = Checkpoint::init(&tiny(), norm.clone(), 1).unwrap();
+    let (d, norm, init) = start(1);
     let mut t = Trainer::new(init, norm, schedule(400)).unwrap();
     while !t.is_done() {
         t.step(&d).unwrap();
@@ -139,9 +145,7 @@ fn a_resumed_run_ends_where_the_uninterrupted_one_does() {
 
 #[test]
 fn a_diverging_run_stops_with_an_error() {
-    let d = data();
-    let norm = d.normalization();
-    let init = Checkpoint::init(&tiny(), norm.clone(), 1).unwrap();
+    let (d, norm, init) = start(1);
     let cfg = TrainConfig {
         lr: 1e30,
         warmup_steps: 0,
@@ -157,9 +161,7 @@ fn a_diverging_run_stops_with_an_error() {
 
 #[test]
 fn masks_hold_pruned_weights_at_zero_and_a_transform_is_seen_by_the_forward_pass() {
-    let d = data();
-    let norm = d.normalization();
-    let init = Checkpoint::init(&tiny(), norm.clone(), 4).unwrap();
+    let (d, norm, init) = start(4);
     let name = "encoder.h.0.mlp.c_fc.weight".to_string();
     let n = init.weights[&name].data.len();
     let mask: Vec<f32> = (0..n).map(|i| (i % 3 != 0) as u8 as f32).collect();

@@ -99,6 +99,18 @@ impl Encoding {
             Values::Quant { bits, .. } => bits,
         }
     }
+
+    /// The scheme and granularity of a quantized encoding (`None` for floats).
+    pub fn quantization(&self) -> Option<(Scheme, Granularity)> {
+        match self.values {
+            Values::Quant {
+                scheme,
+                granularity,
+                ..
+            } => Some((scheme, granularity)),
+            Values::F32 | Values::F16 => None,
+        }
+    }
 }
 
 /// Byte lengths of the parts of a tensor's data, in the order they are stored:

@@ -577,14 +577,8 @@ mod tests {
         data: &mut [u8],
         want: &mut [f32],
     ) -> usize {
-        let Values::Quant {
-            bits,
-            scheme,
-            granularity,
-        } = encoding.values
-        else {
-            unreachable!()
-        };
+        let bits = encoding.bits();
+        let (scheme, granularity) = encoding.quantization().expect("a quantized encoding");
         let count = rows * cols;
         let keep = |i: usize| !encoding.sparse || i % 3 != 1;
         let nnz = (0..count).filter(|&i| keep(i)).count();
