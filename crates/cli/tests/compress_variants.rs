@@ -59,14 +59,8 @@ fn every_variant_writes_a_blob_that_runs() {
     assert!(pftq["sparsity"].as_f64().unwrap() >= pq4["sparsity"].as_f64().unwrap() - 1e-9);
     // Without --finetune-steps, --data means 20% of the model's own 10 training steps.
     let data_s = data.to_str().unwrap();
-    let args = [
-        "--bits",
-        "4",
-        "--prune-unstructured",
-        "0.2",
-        "--data",
-        data_s,
-    ];
+    let args = ["--bits", "4", "--prune-unstructured", "0.2"];
+    let args = [&args[..], &["--data", data_s]].concat();
     let default_ft = ok(&compress(&model, &dir.join("pft_default.tdt"), &args));
     assert_eq!(default_ft["finetune_steps"], 2);
     let qat = ok(&compress(

@@ -41,10 +41,16 @@ fn data() -> Dataset {
     Dataset::new(vec![traj(0.0), traj(1.0)], 3, 2).unwrap()
 }
 
-/// The data, its normalisation and a fresh decision transformer from `seed`.
-fn start(seed: u64) -> (Dataset, dt_model::Normalization, Checkpoint) {
+/// The data and its normalisation.
+fn normalized_data() -> (Dataset, dt_model::Normalization) {
     let d = data();
     let norm = d.normalization();
+    (d, norm)
+}
+
+/// The data, its normalisation and a fresh decision transformer from `seed`.
+fn start(seed: u64) -> (Dataset, dt_model::Normalization, Checkpoint) {
+    let (d, norm) = normalized_data();
     let init = Checkpoint::init(&tiny(), norm.clone(), seed).unwrap();
     (d, norm, init)
 }
@@ -77,8 +83,7 @@ fn a_tiny_decision_transformer_overfits_a_fixed_dataset() {
 
 #[test]
 fn the_bc_baseline_overfits_a_fixed_dataset() {
-    let d = data();
-    let norm = d.normalization();
+    let (d, norm) = normalized_data();
     let cfg = BcConfig {
         state_dim: 3,
         act_dim: 2,
@@ -98,8 +103,7 @@ fn the_bc_baseline_overfits_a_fixed_dataset() {
 
 #[test]
 fn a_resumed_run_ends_where_the_uninterrupted_one_does() {
-    let d = data();
-    let norm = d.normalization();
+    let (d, norm) = normalized_data();
     let cfg = DtConfig {
         dropout: 0.1,
         ..tiny()

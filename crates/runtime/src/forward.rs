@@ -778,35 +778,28 @@ impl Model<'_> {
         let n = ctx.returns_to_go.len();
         let tokens = 3 * n - 1;
         let g = |g: Global| self.tensor(Slot::Global(g));
-        let x = &mut s.x[base * h..];
         for i in 0..n {
             for j in 0..sd {
                 let (mean, std) = self.state_norm(j);
                 s.xn[i * sd + j] = (ctx.states[i * sd + j] - mean) / std;
             }
         }
-        let (w, b) = (g(Global::StateWeight)?, g(Global::StateBias)?);
-        let input = Input {
-            a: s.xn,
-            lda: sd,
-            m: n,
+        // Token 3i is the return, 3i + 1 the state, 3i + 2 the action of step i.
+        let project = |s: &mut Scratch<'_>, (w, b): (Global, Global), width, rows, token| {
+            let input = Input {
+                a: s.xn,
+                lda: width,
+                m: rows,
+            };
+            let dest = Dest::set(&mut s.x[(base + token) * h..], 3 * h);
+            linear(&mut s.exec, input, Weights::all(g(w)?, g(b)?), dest);
+            Ok::<(), Error>(())
         };
-        linear(
-            &mut s.exec,
-            input,
-            Weights::all(w, b),
-            Dest::set(&mut x[h..], 3 * h),
-        );
+        project(s, (Global::StateWeight, Global::StateBias), sd, n, 1)?;
         for i in 0..n {
             s.xn[i] = ctx.returns_to_go[i] / c.return_scale;
         }
-        let (w, b) = (g(Global::ReturnWeight)?, g(Global::ReturnBias)?);
-        let input = Input {
-            a: s.xn,
-            lda: 1,
-            m: n,
-        };
-        linear(&mut s.exec, input, Weights::all(w, b), Dest::set(x, 3 * h));
+        project(s, (Global::ReturnWeight, Global::ReturnBias), 1, n, 0)?;
         if n > 1 {
             for i in 0..n - 1 {
                 for j in 0..ad {
@@ -814,16 +807,10 @@ impl Model<'_> {
                     s.xn[i * ad + j] = (ctx.actions[i * ad + j] - offset) / scale;
                 }
             }
-            let (w, b) = (g(Global::ActionWeight)?, g(Global::ActionBias)?);
-            let input = Input {
-                a: s.xn,
-                lda: ad,
-                m: n - 1,
-            };
-            let dest = Dest::set(&mut x[2 * h..], 3 * h);
-            linear(&mut s.exec, input, Weights::all(w, b), dest);
+            project(s, (Global::ActionWeight, Global::ActionBias), ad, n - 1, 2)?;
         }
         let mut temb = g(Global::TimestepEmbedding)?.decoder_with(s.exec.kernel);
+        let x = &mut s.x[base * h..];
         for (i, &t) in ctx.timesteps.iter().enumerate() {
             let e = &mut s.q[..h];
             temb.decode(t as usize, 0, e);

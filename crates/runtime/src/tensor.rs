@@ -224,6 +224,21 @@ impl<'a> Tensor<'a> {
         }
     }
 
+    /// The f16 scales (as bytes) and, asymmetric only, the zero points of `groups` groups
+    /// from group `first`.
+    fn group_params(
+        &self,
+        scheme: Scheme,
+        first: usize,
+        groups: usize,
+    ) -> (&'a [u8], Option<&'a [u8]>) {
+        let zeros = match scheme {
+            Scheme::Symmetric => None,
+            Scheme::Asymmetric => Some(&self.zeros[first..first + groups]),
+        };
+        (&self.scales[2 * first..2 * (first + groups)], zeros)
+    }
+
     /// Decodes a dense run of row `row` starting at `col0` into `out`.
     fn decode_dense(&self, kernel: Kernel, row: usize, col0: usize, out: &mut [f32]) {
         match self.encoding.values {
@@ -249,44 +264,30 @@ impl<'a> Tensor<'a> {
                     Granularity::Channel => (row, usize::MAX),
                     Granularity::Group(g) => (row * self.cols.div_ceil(g as usize), g as usize),
                 };
-                if let (4, Granularity::Group(g)) = (bits, granularity) {
-                    let g = g as usize;
-                    if g.is_multiple_of(2) && col0.is_multiple_of(g) {
-                        // The hot path: whole groups of 4-bit codes, one kernel call a row.
-                        let first = first_group + col0 / g;
-                        let groups = out.len().div_ceil(g);
-                        let zeros = match scheme {
-                            Scheme::Symmetric => None,
-                            Scheme::Asymmetric => Some(&self.zeros[first..first + groups]),
-                        };
-                        kernel.nibble_groups(
-                            &packed[col0 / 2..(col0 + out.len()).div_ceil(2)],
-                            &self.scales[2 * first..2 * (first + groups)],
-                            zeros,
-                            g,
-                            out,
-                        );
-                        return;
-                    }
-                }
                 if let Granularity::Group(g) = granularity {
                     let g = g as usize;
-                    if g.is_multiple_of(8) && col0.is_multiple_of(g) {
-                        // Whole groups of any width (each starts on a byte): one kernel call.
-                        let first = first_group + col0 / g;
-                        let groups = out.len().div_ceil(g);
-                        let zeros = match scheme {
-                            Scheme::Symmetric => None,
-                            Scheme::Asymmetric => Some(&self.zeros[first..first + groups]),
-                        };
-                        let groups = crate::kernels::CodeGroups {
-                            bits,
-                            packed: &packed[col0 * bits as usize / 8..],
-                            scales: &self.scales[2 * first..2 * (first + groups)],
-                            zeros,
-                            group: g,
-                        };
-                        kernel.code_groups(&groups, out);
+                    let nibbles = bits == 4 && g.is_multiple_of(2);
+                    if col0.is_multiple_of(g) && (nibbles || g.is_multiple_of(8)) {
+                        // Whole groups (each starting on a byte): one kernel call a row, the
+                        // hot path for 4-bit codes.
+                        let (scales, zeros) = self.group_params(
+                            scheme,
+                            first_group + col0 / g,
+                            out.len().div_ceil(g),
+                        );
+                        if nibbles {
+                            let packed = &packed[col0 / 2..(col0 + out.len()).div_ceil(2)];
+                            kernel.nibble_groups(packed, scales, zeros, g, out);
+                        } else {
+                            let groups = crate::kernels::CodeGroups {
+                                bits,
+                                packed: &packed[col0 * bits as usize / 8..],
+                                scales,
+                                zeros,
+                                group: g,
+                            };
+                            kernel.code_groups(&groups, out);
+                        }
                         return;
                     }
                 }
@@ -333,12 +334,8 @@ impl Tensor<'_> {
     /// Whether columns `k0 .. k0 + k_len` can feed the int8 kernel: dense codes whose value
     /// `code − zero` fits an i8, one scale per 32-column block, blocks aligned.
     pub(crate) fn q8_eligible(&self, k0: usize, k_len: usize) -> bool {
-        let Values::Quant {
-            bits,
-            scheme,
-            granularity,
-        } = self.encoding.values
-        else {
+        let bits = self.encoding.bits();
+        let Some((scheme, granularity)) = self.encoding.quantization() else {
             return false;
         };
         let fits = match scheme {
@@ -363,12 +360,8 @@ impl Tensor<'_> {
         out: &mut [i8],
         scales: &mut [f32],
     ) {
-        let Values::Quant {
-            bits,
-            scheme,
-            granularity,
-        } = self.encoding.values
-        else {
+        let bits = self.encoding.bits();
+        let Some((scheme, granularity)) = self.encoding.quantization() else {
             return;
         };
         let row_bytes = packed_len(self.cols, bits);
