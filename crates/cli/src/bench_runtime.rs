@@ -260,7 +260,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         speedup_vs_candle: candle.map(|c| c.0 / single.fast_us),
         blob_bytes: bytes.len(),
         scratch_bytes: model.scratch_bytes(),
-        macs_per_action: macs as u64,
+        macs_per_action: macs,
         peak_gmacs_per_sec: peak / 1e9,
         peak_bound_us_per_action: peak_bound_us,
         fraction_of_peak: peak_bound_us / single.fast_us,

@@ -30,7 +30,7 @@ fn f32_blob_matches_reference_at_every_context_length() {
     for n in 1..=config.context {
         for seed in 0..3 {
             let ctx = random_context(&config, n, 10 + n as u32, seed);
-            let want = reference(&w, &ctx);
+            let want = reference(w, &ctx);
             for kernel in kernels() {
                 let got = run(&model, kernel, &ctx);
                 let err = max_rel_err(&got, &want);
