@@ -50,9 +50,46 @@ fn synthetic(episodes: usize, len: usize) -> Vec<Trajectory> {
         .collect()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+fn median(v: Vec<f64>) -> f64 {
+    dt_sim::Summary::of(&v).median
+}
+
+/// Median seconds per training step after 3 warm-up steps.
+fn time_training(
+    trainer: &mut Trainer<Checkpoint>,
+    data: &Dataset,
+    steps: usize,
+) -> anyhow::Result<f64> {
+    for _ in 0..3 {
+        trainer.step(data)?;
+    }
+    let mut times = Vec::with_capacity(steps);
+    while !trainer.is_done() {
+        let t = Instant::now();
+        trainer.step(data)?;
+        times.push(t.elapsed().as_secs_f64());
+    }
+    Ok(median(times))
+}
+
+/// Median seconds of candle's forward on one full K-step context, as a policy runs it.
+fn time_inference(init: &Checkpoint, norm: &dt_model::Normalization) -> anyhow::Result<f64> {
+    let model = init.model()?;
+    let k = init.config.context;
+    let ctx = dt_runtime::OwnedContext {
+        states: vec![0.1f32; k * STATE_DIM],
+        actions: vec![0.0f32; (k - 1) * ACTION_DIM],
+        returns_to_go: (0..k).map(|i| 100.0 - i as f32).collect(),
+        timesteps: (0..k as u32).map(|t| 500 + t).collect(),
+    };
+    model.act(norm, &ctx.view())?;
+    let mut inf = Vec::new();
+    for _ in 0..200 {
+        let t = Instant::now();
+        model.act(norm, &ctx.view())?;
+        inf.push(t.elapsed().as_secs_f64());
+    }
+    Ok(median(inf))
 }
 
 /// Runs `tinydt bench train`.
@@ -70,39 +107,10 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
         ..TrainConfig::default()
     };
     let mut trainer = Trainer::new(init.clone(), norm.clone(), schedule)?;
-    for _ in 0..3 {
-        trainer.step(&data)?;
-    }
-    let mut times = Vec::with_capacity(args.steps);
-    while !trainer.is_done() {
-        let t = Instant::now();
-        trainer.step(&data)?;
-        times.push(t.elapsed().as_secs_f64());
-    }
-    let step_s = median(times);
+    let step_s = time_training(&mut trainer, &data, args.steps)?;
     let tokens = (args.batch_size * 3 * cfg.context) as f64;
-
-    // Candle inference: one full K-step context, as a policy runs it.
-    let model = init.model()?;
+    let act_s = time_inference(&init, &norm)?;
     let k = cfg.context;
-    let states = vec![0.1f32; k * STATE_DIM];
-    let actions = vec![0.0f32; (k - 1) * ACTION_DIM];
-    let returns: Vec<f32> = (0..k).map(|i| 100.0 - i as f32).collect();
-    let timesteps: Vec<u32> = (0..k as u32).map(|t| 500 + t).collect();
-    let ctx = dt_runtime::Context {
-        states: &states,
-        actions: &actions,
-        returns_to_go: &returns,
-        timesteps: &timesteps,
-    };
-    model.act(&norm, &ctx)?;
-    let mut inf = Vec::new();
-    for _ in 0..200 {
-        let t = Instant::now();
-        model.act(&norm, &ctx)?;
-        inf.push(t.elapsed().as_secs_f64());
-    }
-    let act_s = median(inf);
 
     let mut out = json!({
         "preset": args.preset,

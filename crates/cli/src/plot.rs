@@ -86,14 +86,7 @@ pub fn line_chart(
     let mut out = String::new();
     header(&mut out, title);
     for t in ticks(x0, x1, 6) {
-        let x = sx(t);
-        let _ = writeln!(
-            out,
-            r##"<line x1="{x:.1}" y1="{TOP}" x2="{x:.1}" y2="{:.1}" stroke="#eee"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
-            TOP + ph,
-            TOP + ph + 16.0,
-            label(t)
-        );
+        x_tick(&mut out, sx(t), &label(t));
     }
     y_axis(&mut out, (y0, y1), |t| {
         if log_y {
@@ -175,6 +168,18 @@ fn header(out: &mut String, title: &str) {
         r#"<text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
         W / 2.0,
         escape(title)
+    );
+}
+
+/// A vertical grid line at `x` with its label under the plot.
+fn x_tick(out: &mut String, x: f64, text: &str) {
+    let ph = H - TOP - BOTTOM;
+    let _ = writeln!(
+        out,
+        r##"<line x1="{x:.1}" y1="{TOP}" x2="{x:.1}" y2="{:.1}" stroke="#eee"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
+        TOP + ph,
+        TOP + ph + 16.0,
+        text
     );
 }
 

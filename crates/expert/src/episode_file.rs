@@ -332,41 +332,13 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             .map_err(mcap_err)
     }
 
-    /// Writes control step `record` with the ground truth `info` observed when its state was.
-    pub fn write_step(&mut self, record: &StepRecord, info: &StepInfo) -> Result<(), ExpertError> {
-        let finite = record
-            .state
-            .iter()
-            .chain(&record.action)
-            .all(|v| v.is_finite())
-            && record.reward.is_finite();
-        if !finite {
-            return Err(ExpertError::BadFile {
-                path: "<episode>".into(),
-                what: format!("step {}: NaN or infinity in the record", record.step),
-            });
-        }
-        let t_ns = (record.step as f64 * self.dt as f64 * 1e9).round() as u64;
-        let truth = info
-            .base_position
-            .iter()
-            .chain(&info.base_orientation)
-            .chain(&info.joint_positions);
-        if !truth.into_iter().all(|v| v.is_finite()) {
-            return Err(ExpertError::BadFile {
-                path: "<episode>".into(),
-                what: format!("step {}: NaN or infinity in the robot's pose", record.step),
-            });
-        }
-        // Messages are formatted straight into one buffer (no JSON trees): this runs 5000
-        // times an episode. Rust prints floats in their shortest exact form.
+    /// `/tf`'s message: the floating base and every joint's frame at `t_ns`.
+    fn push_transforms(&self, out: &mut String, t_ns: u64, info: &StepInfo) {
         let (sec, nsec) = (t_ns / 1_000_000_000, t_ns % 1_000_000_000);
-        let mut out = std::mem::take(&mut self.buffer);
-        out.clear();
         out.push_str("{\"transforms\":[");
         let base = &self.frame_names[0];
         push_frame(
-            &mut out,
+            out,
             sec,
             nsec,
             "\"world\"",
@@ -386,8 +358,19 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 &self.frame_names[joint.parent],
                 &self.frame_names[joint.child],
             );
-            push_frame(&mut out, sec, nsec, parent, child, [t.x, t.y, t.z], rot);
+            push_frame(out, sec, nsec, parent, child, [t.x, t.y, t.z], rot);
         }
+    }
+
+    /// Writes control step `record` with the ground truth `info` observed when its state was.
+    pub fn write_step(&mut self, record: &StepRecord, info: &StepInfo) -> Result<(), ExpertError> {
+        check_step(record, info)?;
+        let t_ns = (record.step as f64 * self.dt as f64 * 1e9).round() as u64;
+        // Messages are formatted straight into one buffer (no JSON trees): this runs 5000
+        // times an episode. Rust prints floats in their shortest exact form.
+        let mut out = std::mem::take(&mut self.buffer);
+        out.clear();
+        self.push_transforms(&mut out, t_ns, info);
         out.push_str("]}");
         self.message_raw("/tf", t_ns, &out)?;
 
@@ -443,6 +426,34 @@ impl<W: Write + Seek> EpisodeWriter<W> {
 
 /// Largest uncompressed chunk a reader accepts (the writer's chunks are far smaller).
 const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// A step's record and pose must be finite: NaN is an error, never written.
+fn check_step(record: &StepRecord, info: &StepInfo) -> Result<(), ExpertError> {
+    let finite = record
+        .state
+        .iter()
+        .chain(&record.action)
+        .all(|v| v.is_finite())
+        && record.reward.is_finite();
+    if !finite {
+        return Err(ExpertError::BadFile {
+            path: "<episode>".into(),
+            what: format!("step {}: NaN or infinity in the record", record.step),
+        });
+    }
+    let truth = info
+        .base_position
+        .iter()
+        .chain(&info.base_orientation)
+        .chain(&info.joint_positions);
+    if !truth.into_iter().all(|v| v.is_finite()) {
+        return Err(ExpertError::BadFile {
+            path: "<episode>".into(),
+            what: format!("step {}: NaN or infinity in the robot's pose", record.step),
+        });
+    }
+    Ok(())
+}
 
 fn bad(path: &str, what: impl Into<String>) -> ExpertError {
     ExpertError::BadFile {

@@ -81,6 +81,26 @@ fn variance(v: &[f64]) -> f64 {
     v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64
 }
 
+/// A candidate's episodes summed up (its score is set later, against the others').
+fn summarize(g: GaitKind, outcomes: &[Outcome]) -> GaitScore {
+    let mine: Vec<_> = outcomes.iter().filter(|o| o.gait == g).collect();
+    let n = mine.len().max(1) as f64;
+    let mean = |f: fn(&Outcome) -> f64| mine.iter().map(|o| f(o)).sum::<f64>() / n;
+    let stride = mine.first().map_or(0.0, |o| o.stride);
+    GaitScore {
+        gait: g,
+        episodes: mine.len(),
+        fall_rate: mine.iter().filter(|o| o.fell).count() as f64 / n,
+        roll_pitch_variance: mean(|o| o.roll_pitch_variance),
+        mean_return: mean(|o| o.episode_return),
+        forward_speed: mean(|o| o.forward_speed),
+        stride,
+        similarity: similarity(&g.gait(), stride),
+        score: 0.0,
+        selected: false,
+    }
+}
+
 /// How gait selection runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SelectConfig {
@@ -165,23 +185,7 @@ pub fn select(
     )?;
     let mut scores: Vec<GaitScore> = GaitKind::ALL
         .iter()
-        .map(|&g| {
-            let mine: Vec<_> = outcomes.iter().filter(|o| o.gait == g).collect();
-            let n = mine.len().max(1) as f64;
-            let stride = mine.first().map_or(0.0, |o| o.stride);
-            GaitScore {
-                gait: g,
-                episodes: mine.len(),
-                fall_rate: mine.iter().filter(|o| o.fell).count() as f64 / n,
-                roll_pitch_variance: mine.iter().map(|o| o.roll_pitch_variance).sum::<f64>() / n,
-                mean_return: mine.iter().map(|o| o.episode_return).sum::<f64>() / n,
-                forward_speed: mine.iter().map(|o| o.forward_speed).sum::<f64>() / n,
-                stride,
-                similarity: similarity(&g.gait(), stride),
-                score: 0.0,
-                selected: false,
-            }
-        })
+        .map(|&g| summarize(g, &outcomes))
         .collect();
     let best_return = scores.iter().map(|s| s.mean_return).fold(1e-9, f64::max);
     for s in scores.iter_mut() {

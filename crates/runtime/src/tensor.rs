@@ -51,6 +51,56 @@ fn bit(mask: &[u8], i: usize) -> bool {
     mask[i / 8] >> (i % 8) & 1 == 1
 }
 
+/// The quantization parameters a tensor table entry may hold.
+fn check_encoding(slot: Slot, encoding: Encoding) -> Result<(), Error> {
+    let Values::Quant {
+        bits, granularity, ..
+    } = encoding.values
+    else {
+        return Ok(());
+    };
+    let bad = |what| Err(Error::BadQuantization { tensor: slot, what });
+    if !(1..=8).contains(&bits) {
+        return bad("bit width must be 1 to 8");
+    }
+    if granularity == Granularity::Group(0) {
+        return bad("group size is 0");
+    }
+    if encoding.sparse && granularity == Granularity::Channel {
+        return bad("a sparse tensor cannot have per-channel scales");
+    }
+    Ok(())
+}
+
+/// A sparse tensor's bitmask of `count` positions at the start of `data`; with
+/// `full_check`, its padding bits must be 0 and its population `stored`.
+fn sparse_mask(
+    slot: Slot,
+    data: &[u8],
+    count: usize,
+    stored: usize,
+    full_check: bool,
+) -> Result<&[u8], Error> {
+    let mask_len = count.div_ceil(8);
+    let mask = data.get(..mask_len).ok_or(Error::DataLength {
+        tensor: slot,
+        expected: mask_len,
+        found: data.len(),
+    })?;
+    if full_check {
+        if !count.is_multiple_of(8) && mask[mask_len - 1] >> (count % 8) != 0 {
+            return Err(Error::MaskPadding(slot));
+        }
+        if popcount_prefix(mask, count) != stored {
+            return Err(Error::BadQuantization {
+                tensor: slot,
+                what: "the mask's population differs from the stored count",
+            });
+        }
+    }
+    Ok(mask)
+}
+
 impl<'a> Tensor<'a> {
     /// Validates `data` as a `rows × cols` tensor with `encoding` and returns the view.
     pub(crate) fn new(
@@ -62,58 +112,17 @@ impl<'a> Tensor<'a> {
         data: &'a [u8],
         full_check: bool,
     ) -> Result<Self, Error> {
-        if let Values::Quant {
-            bits, granularity, ..
-        } = encoding.values
-        {
-            if !(1..=8).contains(&bits) {
-                return Err(Error::BadQuantization {
-                    tensor: slot,
-                    what: "bit width must be 1 to 8",
-                });
-            }
-            if granularity == Granularity::Group(0) {
-                return Err(Error::BadQuantization {
-                    tensor: slot,
-                    what: "group size is 0",
-                });
-            }
-            if encoding.sparse && granularity == Granularity::Channel {
-                return Err(Error::BadQuantization {
-                    tensor: slot,
-                    what: "a sparse tensor cannot have per-channel scales",
-                });
-            }
-        }
+        check_encoding(slot, encoding)?;
         let count = rows * cols;
-        let (mask, stored) = if encoding.sparse {
-            let mask_len = count.div_ceil(8);
-            let mask = data.get(..mask_len).ok_or(Error::DataLength {
+        let mask = if encoding.sparse {
+            sparse_mask(slot, data, count, stored, full_check)?
+        } else if stored != count {
+            return Err(Error::BadQuantization {
                 tensor: slot,
-                expected: mask_len,
-                found: data.len(),
-            })?;
-            if full_check {
-                if !count.is_multiple_of(8) && mask[mask_len - 1] >> (count % 8) != 0 {
-                    return Err(Error::MaskPadding(slot));
-                }
-                let population = popcount_prefix(mask, count);
-                if population != stored {
-                    return Err(Error::BadQuantization {
-                        tensor: slot,
-                        what: "the mask's population differs from the stored count",
-                    });
-                }
-            }
-            (mask, stored)
+                what: "a dense tensor's stored count differs from rows times columns",
+            });
         } else {
-            if stored != count {
-                return Err(Error::BadQuantization {
-                    tensor: slot,
-                    what: "a dense tensor's stored count differs from rows times columns",
-                });
-            }
-            (&data[..0], count)
+            &data[..0]
         };
         let l = layout(rows, cols, encoding, stored);
         if data.len() != l.total() {

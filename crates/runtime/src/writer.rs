@@ -176,6 +176,35 @@ pub struct BlobSpec {
     pub action_scale: Vec<f32>,
 }
 
+fn narrow(v: usize, what: &'static str) -> Result<u16, Error> {
+    u16::try_from(v).map_err(|_| Error::Unencodable(what))
+}
+
+/// The config block (see the format) for `c` and `n_tensors` tensors.
+fn config_block(c: &Config, n_tensors: usize) -> Result<Vec<u8>, Error> {
+    let mut p = Vec::with_capacity(CONFIG_BYTES);
+    for (v, what) in [
+        (c.state_dim, "state_dim"),
+        (c.act_dim, "act_dim"),
+        (c.context, "context"),
+        (c.hidden, "hidden"),
+        (c.n_layer, "n_layer"),
+        (c.head_dim, "head_dim"),
+    ] {
+        p.extend_from_slice(&narrow(v, what)?.to_le_bytes());
+    }
+    let max_ep = u32::try_from(c.max_ep_len).map_err(|_| Error::Unencodable("max_ep_len"))?;
+    p.extend_from_slice(&max_ep.to_le_bytes());
+    p.push(c.activation.code());
+    p.push(c.action_tanh as u8);
+    p.extend_from_slice(&[0, 0]);
+    p.extend_from_slice(&c.ln_eps.to_le_bytes());
+    p.extend_from_slice(&c.return_scale.to_le_bytes());
+    p.extend_from_slice(&(n_tensors as u32).to_le_bytes());
+    debug_assert_eq!(p.len(), CONFIG_BYTES);
+    Ok(p)
+}
+
 /// Assembles a blob from its spec and its tensors in table order (see [`Slot::at`]), and
 /// parses it back before returning it, so a written blob always loads.
 pub fn write_blob(spec: &BlobSpec, tensors: &[EncodedTensor]) -> Result<Vec<u8>, Error> {
@@ -195,28 +224,7 @@ pub fn write_blob(spec: &BlobSpec, tensors: &[EncodedTensor]) -> Result<Vec<u8>,
     if tensors.len() != tensor_count(c.n_layer) {
         return Err(Error::Unencodable("one tensor per table slot is needed"));
     }
-    let narrow =
-        |v: usize, what: &'static str| u16::try_from(v).map_err(|_| Error::Unencodable(what));
-    let mut p = Vec::new();
-    for (v, what) in [
-        (c.state_dim, "state_dim"),
-        (c.act_dim, "act_dim"),
-        (c.context, "context"),
-        (c.hidden, "hidden"),
-        (c.n_layer, "n_layer"),
-        (c.head_dim, "head_dim"),
-    ] {
-        p.extend_from_slice(&narrow(v, what)?.to_le_bytes());
-    }
-    let max_ep = u32::try_from(c.max_ep_len).map_err(|_| Error::Unencodable("max_ep_len"))?;
-    p.extend_from_slice(&max_ep.to_le_bytes());
-    p.push(c.activation.code());
-    p.push(c.action_tanh as u8);
-    p.extend_from_slice(&[0, 0]);
-    p.extend_from_slice(&c.ln_eps.to_le_bytes());
-    p.extend_from_slice(&c.return_scale.to_le_bytes());
-    p.extend_from_slice(&(tensors.len() as u32).to_le_bytes());
-    debug_assert_eq!(p.len(), CONFIG_BYTES);
+    let mut p = config_block(c, tensors.len())?;
     for l in &spec.layers {
         p.extend_from_slice(&narrow(l.n_head, "n_head")?.to_le_bytes());
         p.extend_from_slice(&narrow(l.mlp, "mlp width")?.to_le_bytes());
