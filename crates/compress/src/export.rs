@@ -8,6 +8,7 @@ use dt_runtime::{tensor_count, Global, Part};
 use dt_runtime::{Config, Encoding, Granularity, LayerShape, Model, Scheme, Slot};
 
 use crate::error::{BadOption, CompressError, Result};
+use crate::prune::name;
 
 /// Which tensors are quantized when a bit width is given.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -230,9 +231,9 @@ pub fn structure(ck: &Checkpoint) -> Result<Structure> {
     let mut heads = Vec::new();
     let mut neurons = Vec::new();
     for l in 0..c.n_layer {
-        let p = format!("encoder.h.{l}.");
-        let fc = get(format!("{p}mlp.c_fc.weight"))?;
-        let fb = get(format!("{p}mlp.c_fc.bias"))?;
+        let p = l as u16;
+        let fc = get(name(p, Part::FcWeight))?;
+        let fb = get(name(p, Part::FcBias))?;
         let mut keep: Vec<usize> = (0..m)
             .filter(|&j| fb.data[j] != 0.0 || (0..h).any(|r| fc.data[r * m + j] != 0.0))
             .collect();
@@ -240,8 +241,8 @@ pub fn structure(ck: &Checkpoint) -> Result<Structure> {
             keep.push(0);
         }
         neurons.push(keep);
-        let aw = get(format!("{p}attn.c_attn.weight"))?;
-        let ab = get(format!("{p}attn.c_attn.bias"))?;
+        let aw = get(name(p, Part::AttnWeight))?;
+        let ab = get(name(p, Part::AttnBias))?;
         let live = |k: usize| {
             (0..3).any(|part| {
                 (0..hd).any(|d| {

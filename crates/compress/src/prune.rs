@@ -13,6 +13,7 @@
 use std::collections::BTreeMap;
 
 use dt_model::{Checkpoint, Param};
+use dt_runtime::{Part, Slot};
 
 use crate::error::{BadOption, CompressError, Result};
 
@@ -120,9 +121,14 @@ pub fn linear_weights(ck: &Checkpoint) -> Vec<String> {
         "embed_action.weight".to_string(),
         "predict_action.0.weight".to_string(),
     ];
-    for i in 0..ck.config.n_layer {
-        for part in ["attn.c_attn", "attn.c_proj", "mlp.c_fc", "mlp.c_proj"] {
-            v.push(format!("encoder.h.{i}.{part}.weight"));
+    for i in 0..ck.config.n_layer as u16 {
+        for part in [
+            Part::AttnWeight,
+            Part::AttnProjWeight,
+            Part::FcWeight,
+            Part::MlpProjWeight,
+        ] {
+            v.push(name(i, part));
         }
     }
     v
@@ -143,6 +149,11 @@ pub struct Pruned {
     pub masks: Masks,
 }
 
+/// The checkpoint (and blob) name of block `layer`'s `part`.
+pub(crate) fn name(layer: u16, part: Part) -> String {
+    Slot::Layer(layer, part).to_string()
+}
+
 /// The mask of `name` so far: its entry in `masks`, or all ones.
 fn mask_of(masks: &Masks, ck: &Checkpoint, name: &str) -> Result<Vec<f32>> {
     Ok(match masks.get(name) {
@@ -158,12 +169,12 @@ pub fn prune(ck: &Checkpoint, spec: &PruneSpec) -> Result<Pruned> {
     ck.validate()?;
     let mut masks = Masks::new();
     for i in 0..ck.config.n_layer {
-        let p = format!("encoder.h.{i}.");
+        let p = i as u16;
         if spec.structured > 0.0 {
-            prune_neurons(ck, &p, spec.structured, &mut masks)?;
+            prune_neurons(ck, p, spec.structured, &mut masks)?;
         }
         if spec.heads > 0.0 && ck.config.n_head > 1 {
-            prune_heads(ck, &p, spec.heads, &mut masks)?;
+            prune_heads(ck, p, spec.heads, &mut masks)?;
         }
     }
     let mut pruned = apply_masks(ck, &masks)?;
@@ -179,16 +190,16 @@ pub fn prune(ck: &Checkpoint, spec: &PruneSpec) -> Result<Pruned> {
 
 /// The `fraction` of block `p`'s MLP neurons with the smallest L2 norm (at least one kept):
 /// neuron j is column j of c_fc [h, m], its bias, and row j of c_proj [m, h].
-fn prune_neurons(ck: &Checkpoint, p: &str, fraction: f32, masks: &mut Masks) -> Result<()> {
+fn prune_neurons(ck: &Checkpoint, p: u16, fraction: f32, masks: &mut Masks) -> Result<()> {
     let (h, m) = (ck.config.hidden, ck.config.mlp);
-    let fc = param(ck, &format!("{p}mlp.c_fc.weight"))?;
+    let fc = param(ck, &name(p, Part::FcWeight))?;
     let mut keep = l2_structured(&fc.data, h, m, 1, fraction);
     if !keep.contains(&true) {
         keep[0] = true;
     }
-    let mut w = mask_of(masks, ck, &format!("{p}mlp.c_fc.weight"))?;
-    let mut b = mask_of(masks, ck, &format!("{p}mlp.c_fc.bias"))?;
-    let mut proj = mask_of(masks, ck, &format!("{p}mlp.c_proj.weight"))?;
+    let mut w = mask_of(masks, ck, &name(p, Part::FcWeight))?;
+    let mut b = mask_of(masks, ck, &name(p, Part::FcBias))?;
+    let mut proj = mask_of(masks, ck, &name(p, Part::MlpProjWeight))?;
     for (j, k) in keep.iter().enumerate() {
         if !k {
             (0..h).for_each(|r| w[r * m + j] = 0.0);
@@ -196,18 +207,18 @@ fn prune_neurons(ck: &Checkpoint, p: &str, fraction: f32, masks: &mut Masks) -> 
             (0..h).for_each(|c| proj[j * h + c] = 0.0);
         }
     }
-    masks.insert(format!("{p}mlp.c_fc.weight"), w);
-    masks.insert(format!("{p}mlp.c_fc.bias"), b);
-    masks.insert(format!("{p}mlp.c_proj.weight"), proj);
+    masks.insert(name(p, Part::FcWeight), w);
+    masks.insert(name(p, Part::FcBias), b);
+    masks.insert(name(p, Part::MlpProjWeight), proj);
     Ok(())
 }
 
 /// The `fraction` of block `p`'s attention heads with the smallest L2 norm (at least one
 /// kept): head k is its q, k and v columns of c_attn [h, 3h], their biases, and its rows of
 /// c_proj [h, h].
-fn prune_heads(ck: &Checkpoint, p: &str, fraction: f32, masks: &mut Masks) -> Result<()> {
+fn prune_heads(ck: &Checkpoint, p: u16, fraction: f32, masks: &mut Masks) -> Result<()> {
     let (h, nh, hd) = (ck.config.hidden, ck.config.n_head, ck.config.head_dim());
-    let attn = param(ck, &format!("{p}attn.c_attn.weight"))?;
+    let attn = param(ck, &name(p, Part::AttnWeight))?;
     let mut norms = vec![0.0f64; nh];
     for r in 0..h {
         for part in 0..3 {
@@ -219,9 +230,9 @@ fn prune_heads(ck: &Checkpoint, p: &str, fraction: f32, masks: &mut Masks) -> Re
         }
     }
     let gone = smallest(&norms, units_to_prune(fraction, nh).min(nh - 1));
-    let mut w = mask_of(masks, ck, &format!("{p}attn.c_attn.weight"))?;
-    let mut b = mask_of(masks, ck, &format!("{p}attn.c_attn.bias"))?;
-    let mut proj = mask_of(masks, ck, &format!("{p}attn.c_proj.weight"))?;
+    let mut w = mask_of(masks, ck, &name(p, Part::AttnWeight))?;
+    let mut b = mask_of(masks, ck, &name(p, Part::AttnBias))?;
+    let mut proj = mask_of(masks, ck, &name(p, Part::AttnProjWeight))?;
     for k in gone {
         for part in 0..3 {
             for d in 0..hd {
@@ -234,9 +245,9 @@ fn prune_heads(ck: &Checkpoint, p: &str, fraction: f32, masks: &mut Masks) -> Re
             (0..h).for_each(|c| proj[(k * hd + d) * h + c] = 0.0);
         }
     }
-    masks.insert(format!("{p}attn.c_attn.weight"), w);
-    masks.insert(format!("{p}attn.c_attn.bias"), b);
-    masks.insert(format!("{p}attn.c_proj.weight"), proj);
+    masks.insert(name(p, Part::AttnWeight), w);
+    masks.insert(name(p, Part::AttnBias), b);
+    masks.insert(name(p, Part::AttnProjWeight), proj);
     Ok(())
 }
 
