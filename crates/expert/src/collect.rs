@@ -246,32 +246,99 @@ pub fn collect(
     Ok(metas)
 }
 
+/// One episode's line in `dataset.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IndexEntry {
+    /// Its file name in the directory.
+    pub file: String,
+    /// Its index in the run.
+    pub index: usize,
+    /// Its seed.
+    pub seed: u64,
+    /// The gait (or policy) that acted.
+    pub gait: String,
+    /// Commanded forward speed (m/s).
+    pub velocity: f32,
+    /// Action noise (rad).
+    pub action_noise: f32,
+    /// Its return.
+    #[serde(rename = "return")]
+    pub episode_return: f64,
+    /// Control steps.
+    pub length: usize,
+    /// Ended by a fall.
+    pub fell: bool,
+    /// Forward speed (m/s).
+    pub forward_speed: f64,
+}
+
 /// `dataset.json`: the run's config and every episode's facts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetIndex {
+    /// Episodes in the directory.
+    pub count: usize,
+    /// How they were collected.
+    pub config: CollectConfig,
+    /// How many fell.
+    pub falls: usize,
+    /// The best return.
+    pub best_return: f64,
+    /// Every episode, in index order.
+    pub episodes: Vec<IndexEntry>,
+}
+
+impl DatasetIndex {
+    /// The index of `metas`, collected with `cfg`.
+    pub fn of(cfg: &CollectConfig, metas: &[EpisodeMeta]) -> DatasetIndex {
+        DatasetIndex {
+            count: metas.len(),
+            config: cfg.clone(),
+            falls: metas.iter().filter(|m| m.fell).count(),
+            best_return: metas
+                .iter()
+                .map(|m| m.episode_return)
+                .fold(f64::NEG_INFINITY, f64::max),
+            episodes: metas
+                .iter()
+                .map(|m| IndexEntry {
+                    file: episode_file_name(m.index),
+                    index: m.index,
+                    seed: m.seed,
+                    gait: m.gait.clone(),
+                    velocity: m.velocity,
+                    action_noise: m.action_noise,
+                    episode_return: m.episode_return,
+                    length: m.length,
+                    fell: m.fell,
+                    forward_speed: m.forward_speed,
+                })
+                .collect(),
+        }
+    }
+
+    /// Reads `dir/dataset.json`.
+    pub fn read(dir: &Path) -> Result<DatasetIndex, ExpertError> {
+        let path = dir.join("dataset.json");
+        let bytes = std::fs::read(&path).map_err(io(&path))?;
+        serde_json::from_slice(&bytes).map_err(|e| ExpertError::BadFile {
+            path: path.display().to_string(),
+            what: format!("not a dataset index: {e}"),
+        })
+    }
+}
+
+/// Writes `dir/dataset.json` (through a `.partial` file renamed once complete), keys in
+/// alphabetical order.
 pub fn write_dataset_index(
     dir: &Path,
     cfg: &CollectConfig,
     metas: &[EpisodeMeta],
 ) -> Result<PathBuf, ExpertError> {
-    let episodes: Vec<_> = metas
-        .iter()
-        .map(|m| {
-            json!({
-                "file": episode_file_name(m.index), "index": m.index, "seed": m.seed, "gait": m.gait,
-                "velocity": m.velocity, "action_noise": m.action_noise, "return": m.episode_return,
-                "length": m.length, "fell": m.fell, "forward_speed": m.forward_speed,
-            })
-        })
-        .collect();
-    let v = json!({
-        "count": metas.len(),
-        "config": cfg,
-        "falls": metas.iter().filter(|m| m.fell).count(),
-        "best_return": metas.iter().map(|m| m.episode_return).fold(f64::NEG_INFINITY, f64::max),
-        "episodes": episodes,
-    });
     let path = dir.join("dataset.json");
     let partial = dir.join("dataset.json.partial");
-    let text = serde_json::to_vec_pretty(&v).map_err(|e| ExpertError::Command(e.to_string()))?;
+    let text = serde_json::to_value(DatasetIndex::of(cfg, metas))
+        .and_then(|v| serde_json::to_vec_pretty(&v))
+        .map_err(|e| ExpertError::Command(e.to_string()))?;
     std::fs::write(&partial, text).map_err(io(&partial))?;
     std::fs::rename(&partial, &path).map_err(io(&path))?;
     Ok(path)

@@ -70,10 +70,10 @@ fn read_back_is_exactly_what_the_episode_produced() {
         assert_eq!(t.meta.episode_return, r.episode_return);
         assert_eq!(t.meta.gait, command.gait.kind.name());
     }
-    let index: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(d.join("dataset.json")).unwrap()).unwrap();
-    assert_eq!(index["count"], 2);
-    assert_eq!(index["episodes"].as_array().unwrap().len(), 2);
+    let index = dt_expert::DatasetIndex::read(&d).unwrap();
+    assert_eq!(index.count, 2);
+    assert_eq!(index.episodes.len(), 2);
+    assert_eq!(index.episodes[1].file, dt_expert::episode_file_name(1));
     assert!(std::fs::read_dir(&d).unwrap().all(|e| !e
         .unwrap()
         .path()
