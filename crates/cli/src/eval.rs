@@ -282,10 +282,23 @@ fn print_table(name: &str, s: &EvalSummary) {
         ("return", &s.reward),
         ("length (steps)", &s.length),
         ("forward (m/s)", &s.forward_speed),
+        ("lateral drift (m)", &s.lateral_drift),
+        ("heading change", &s.heading_change),
+        ("distance (m)", &s.distance),
     ] {
         println!(
             "{:<18} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3}",
             label, x.mean, x.std, x.median, x.p25, x.p75, x.min, x.max
         );
     }
+    let t = &s.terms;
+    println!(
+        "return by term (mean per episode): 2·v_xy {:.1}, −v_z {:.1}, −0.05·ω_xy {:.1}, +0.5·ω_z {:+.1}, −0.01·δa {:.1}, clip {:.1}",
+        t.speed, t.vertical, t.tilt, t.yaw, t.smoothness, t.clip
+    );
+    let g = &s.gait;
+    println!(
+        "gait: {:.2} strides/s, duty factor {:.2?}, roll/pitch variance {:.4} rad², jerk {:.0} rad/s³, similarity to Bittle's gaits {:.2}",
+        g.stride_frequency, g.duty_factor, g.roll_pitch_variance, g.jerk, g.similarity
+    );
 }

@@ -292,21 +292,127 @@ pub fn bar_chart(title: &str, y_label: &str, bars: &[(String, f64)]) -> String {
     for (i, (name, v)) in bars.iter().enumerate() {
         let x = LEFT + slot * i as f64 + slot * 0.15;
         let (top, bottom) = (sy(v.max(0.0)), sy(v.min(0.0)));
-        let _ = writeln!(
+        let _ = write!(
             out,
-            r##"<rect x="{x:.1}" y="{top:.1}" width="{:.1}" height="{:.1}" fill="#3182bd"/><text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{}</text><text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
+            r##"<rect x="{x:.1}" y="{top:.1}" width="{:.1}" height="{:.1}" fill="#3182bd"/><text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="10">{}</text>"##,
             slot * 0.7,
             (bottom - top).max(0.5),
             x + slot * 0.35,
             top - 4.0,
-            label((v * 10.0).round() / 10.0),
-            x + slot * 0.35,
-            TOP + ph + 16.0,
-            escape(name)
+            label(bar_value(*v)),
+        );
+        group_label(&mut out, x + slot * 0.35, slot, name);
+    }
+    out.push_str("</svg>\n");
+    out
+}
+
+/// Two bar charts sharing their labels, one above the other in one SVG: for quantities in
+/// different units per group (return and forward speed per policy).
+pub fn paired_bars(
+    title: &str,
+    top: (&str, &[(String, f64)]),
+    bottom: (&str, &[(String, f64)]),
+) -> String {
+    let upper = bar_chart(title, top.0, top.1);
+    let lower = bar_chart("", bottom.0, bottom.1);
+    let inner = |svg: &str| {
+        let start = svg.find('>').map_or(0, |i| i + 1);
+        let end = svg.rfind("</svg>").unwrap_or(svg.len());
+        svg[start..end].to_string()
+    };
+    format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{W}\" height=\"{}\" viewBox=\"0 0 {W} {}\" font-family=\"sans-serif\" font-size=\"12\">\n<g>{}</g>\n<g transform=\"translate(0 {H})\">{}</g>\n</svg>\n",
+        2.0 * H,
+        2.0 * H,
+        inner(&upper),
+        inner(&lower)
+    )
+}
+
+/// Stacked bars, one per `(label, values)` row: each value a segment in its part's colour,
+/// positive ones stacked up from 0 and negative ones down, with a legend of `parts`.
+pub fn stacked_bars(
+    title: &str,
+    y_label: &str,
+    parts: &[(&str, &str)],
+    rows: &[(String, Vec<f64>)],
+) -> String {
+    let up = |v: &[f64]| v.iter().filter(|x| **x > 0.0).sum::<f64>();
+    let down = |v: &[f64]| v.iter().filter(|x| **x < 0.0).sum::<f64>();
+    let (_, y1) = range(rows.iter().map(|(_, v)| up(v)).chain([0.0]));
+    let (y0, _) = range(rows.iter().map(|(_, v)| down(v)).chain([0.0]));
+    let mut out = String::new();
+    let (pw, ph) = frame(&mut out, title, y_label, y0, y1);
+    let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
+    let slot = pw / rows.len().max(1) as f64;
+    for (i, (name, values)) in rows.iter().enumerate() {
+        let x = LEFT + slot * i as f64 + slot * 0.2;
+        let (mut pos, mut neg) = (0.0f64, 0.0f64);
+        for (v, (_, colour)) in values.iter().zip(parts) {
+            let (from, to) = if *v >= 0.0 {
+                pos += v;
+                (pos - v, pos)
+            } else {
+                neg += v;
+                (neg - v, neg)
+            };
+            let (top, bottom) = (sy(from.max(to)), sy(from.min(to)));
+            let _ = writeln!(
+                out,
+                r#"<rect x="{x:.1}" y="{top:.1}" width="{:.1}" height="{:.1}" fill="{colour}"/>"#,
+                slot * 0.6,
+                (bottom - top).max(0.0)
+            );
+        }
+        group_label(&mut out, x + slot * 0.3, slot, name);
+    }
+    // The legend in one row between the title and the plot, clear of the bars.
+    let step = pw / parts.len().max(1) as f64;
+    for (k, (part, colour)) in parts.iter().enumerate() {
+        let lx = LEFT + step * k as f64;
+        let _ = writeln!(
+            out,
+            r#"<rect x="{lx:.1}" y="{:.1}" width="10" height="8" fill="{colour}"/><text x="{:.1}" y="{:.1}" font-size="10">{}</text>"#,
+            TOP - 11.0,
+            lx + 13.0,
+            TOP - 3.0,
+            escape(part)
         );
     }
     out.push_str("</svg>\n");
     out
+}
+
+/// A bar's value as printed: one decimal from 1 up, three significant digits below.
+fn bar_value(v: f64) -> f64 {
+    if v.abs() >= 1.0 || v == 0.0 {
+        (v * 10.0).round() / 10.0
+    } else {
+        let scale = 10f64.powi(2 - v.abs().log10().floor() as i32);
+        (v * scale).round() / scale
+    }
+}
+
+/// A group's name under the plot at `x`: centred, or turned 35° when the slots are too narrow
+/// for it to fit.
+fn group_label(out: &mut String, x: f64, slot: f64, name: &str) {
+    let y = H - BOTTOM + 16.0;
+    if slot >= 7.0 * name.chars().count() as f64 {
+        let _ = writeln!(
+            out,
+            r#"<text x="{x:.1}" y="{y:.1}" text-anchor="middle">{}</text>"#,
+            escape(name)
+        );
+    } else {
+        let _ = writeln!(
+            out,
+            r#"<text x="{x:.1}" y="{:.1}" text-anchor="end" transform="rotate(-35 {x:.1} {:.1})">{}</text>"#,
+            y - 4.0,
+            y - 4.0,
+            escape(name)
+        );
+    }
 }
 
 /// Escapes text for SVG.
@@ -344,6 +450,21 @@ mod tests {
         assert_eq!(svg.matches("<circle").count(), 1);
         let bars = bar_chart("s", "%", &[("a".into(), 30.0), ("b".into(), -5.0)]);
         assert!(bars.contains(">30<") && bars.contains(">-5<"));
+        let two = paired_bars(
+            "r",
+            ("return", &[("a".into(), 3.0)]),
+            ("m/s", &[("a".into(), 0.1)]),
+        );
+        assert_eq!(two.matches("<svg").count(), 1, "one document");
+        assert!(two.contains("translate(0 400)") && two.contains(">3<") && two.contains(">0.1<"));
+        let parts = [("up", "#111"), ("down", "#222")];
+        let stacked = stacked_bars("t", "v", &parts, &[("p".into(), vec![2.0, -1.0])]);
+        assert_eq!(
+            stacked.matches(r##"fill="#111""##).count(),
+            2,
+            "a segment and its legend"
+        );
+        assert!(stacked.contains(">up<") && stacked.contains(">down<"));
     }
 
     #[test]

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use dt_expert::{GaitKind, GaitScore};
-use dt_sim::{EpisodeResult, EvalSummary, Summary};
+use dt_sim::{EpisodeResult, EvalSummary, GaitMetrics, RewardTerms, Summary};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -129,8 +129,18 @@ pub struct SummaryRecord {
     pub length: StatsRecord,
     /// Forward speeds (m/s).
     pub forward_speed: StatsRecord,
+    /// Lateral drifts (m, left positive).
+    pub lateral_drift: StatsRecord,
+    /// Heading changes (rad).
+    pub heading_change: StatsRecord,
+    /// Distances from start to end (m).
+    pub distance: StatsRecord,
     /// Fraction of episodes that fell.
     pub fall_rate: f64,
+    /// The return split by the reward's terms, mean per episode.
+    pub terms: RewardTerms,
+    /// How the policy walked, mean per episode.
+    pub gait: GaitMetrics,
 }
 
 impl From<&EvalSummary> for SummaryRecord {
@@ -139,7 +149,12 @@ impl From<&EvalSummary> for SummaryRecord {
             reward: s.reward,
             length: s.length,
             forward_speed: s.forward_speed,
+            lateral_drift: s.lateral_drift,
+            heading_change: s.heading_change,
+            distance: s.distance,
             fall_rate: s.fall_rate,
+            terms: s.terms,
+            gait: s.gait,
         }
     }
 }
@@ -161,6 +176,16 @@ pub struct EpisodeRecord {
     pub fell: bool,
     /// Forward speed (m/s).
     pub forward_speed: f64,
+    /// Lateral drift (m, left positive).
+    pub lateral_drift: f64,
+    /// Heading change (rad).
+    pub heading_change: f64,
+    /// Distance from start to end (m).
+    pub distance: f64,
+    /// The return split by the reward's terms.
+    pub terms: RewardTerms,
+    /// How it walked.
+    pub gait: GaitMetrics,
 }
 
 impl From<&EpisodeResult> for EpisodeRecord {
@@ -172,6 +197,11 @@ impl From<&EpisodeResult> for EpisodeRecord {
             length: e.length,
             fell: e.fell,
             forward_speed: e.forward_speed,
+            lateral_drift: e.lateral_drift,
+            heading_change: e.heading_change,
+            distance: e.distance,
+            terms: e.terms,
+            gait: e.gait,
         }
     }
 }
@@ -224,17 +254,14 @@ mod tests {
 
     #[test]
     fn keys_are_written_in_alphabetical_order() {
-        let e = EpisodeRecord {
-            index: 1,
-            seed: 2,
-            episode_return: 3.5,
-            length: 4,
-            fell: false,
-            forward_speed: 0.25,
+        let e = StatsRecord {
+            n: 1,
+            mean: 2.5,
+            ..StatsRecord::default()
         };
         assert_eq!(
             to_json_line(&e).unwrap(),
-            r#"{"fell":false,"forward_speed":0.25,"index":1,"length":4,"return":3.5,"seed":2}"#
+            r#"{"max":0.0,"mean":2.5,"median":0.0,"min":0.0,"n":1,"p25":0.0,"p75":0.0,"std":0.0}"#
         );
     }
 }

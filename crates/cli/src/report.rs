@@ -9,7 +9,7 @@ use dt_expert::GaitKind;
 use serde::{Deserialize, Serialize};
 
 use crate::pipeline::{NamedVariant, PipelineConfig, StageTime};
-use crate::plot::{bar_chart, box_plot, line_chart, Series};
+use crate::plot::{bar_chart, box_plot, line_chart, paired_bars, stacked_bars, Series};
 use crate::records::{
     write_json, EvalRecord, GaitsRecord, SizeRecord, StatsRecord, VariantId, VariantRecord,
 };
@@ -57,14 +57,45 @@ pub struct Report {
 
 /// A policy's evaluation in the report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct PolicyResult {
     /// Episode returns.
     pub reward: StatsRecord,
     /// Fraction of episodes that fell.
     pub fall_rate: f64,
+    /// How it moved.
+    #[serde(flatten)]
+    pub motion: Motion,
+}
+
+/// How a policy moved on the evaluation episodes: where it went, what earned its return, how
+/// it walked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Motion {
     /// Forward speeds (m/s).
     pub forward_speed: StatsRecord,
+    /// Lateral drifts (m, left positive).
+    pub lateral_drift: StatsRecord,
+    /// Heading changes (rad).
+    pub heading_change: StatsRecord,
+    /// Distances covered (m).
+    pub distance: StatsRecord,
+    /// The return split by the reward's terms, mean per episode.
+    pub terms: dt_sim::RewardTerms,
+    /// Gait metrics, mean per episode.
+    pub gait: dt_sim::GaitMetrics,
+}
+
+impl From<&crate::records::SummaryRecord> for Motion {
+    fn from(s: &crate::records::SummaryRecord) -> Self {
+        Motion {
+            forward_speed: s.forward_speed,
+            lateral_drift: s.lateral_drift,
+            heading_change: s.heading_change,
+            distance: s.distance,
+            terms: s.terms,
+            gait: s.gait,
+        }
+    }
 }
 
 /// A variant in the report.
@@ -86,6 +117,9 @@ pub struct VariantResult {
     pub reward: StatsRecord,
     /// Fraction of episodes that fell.
     pub fall_rate: f64,
+    /// How it moved.
+    #[serde(flatten)]
+    pub motion: Motion,
 }
 
 impl From<&EvalRecord> for PolicyResult {
@@ -93,7 +127,7 @@ impl From<&EvalRecord> for PolicyResult {
         PolicyResult {
             reward: e.summary.reward,
             fall_rate: e.summary.fall_rate,
-            forward_speed: e.summary.forward_speed,
+            motion: (&e.summary).into(),
         }
     }
 }
@@ -124,6 +158,7 @@ impl Parts<'_> {
                 memory_bytes: rec.size.file_bytes + e.scratch_bytes.unwrap_or(0) as u64,
                 reward: e.summary.reward,
                 fall_rate: e.summary.fall_rate,
+                motion: (&e.summary).into(),
             });
         }
         Ok(Report {
@@ -249,6 +284,9 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
         ),
     )?;
     save("training_loss.svg", loss_chart(&dir.join("models")))?;
+    let (paired, stacked) = movement_plots(report);
+    save("return_and_speed.svg", paired)?;
+    save("reward_terms.svg", stacked)?;
     let strips: Vec<(String, std::path::PathBuf)> = ["expert", "fp32", "q4"]
         .iter()
         .map(|n| {
@@ -279,8 +317,194 @@ fn or_null<T: std::fmt::Display>(v: Option<T>) -> String {
     v.map(|v| v.to_string()).unwrap_or_else(|| "null".into())
 }
 
+/// One policy's line in the movement tables.
+struct Row<'a> {
+    label: &'a str,
+    reward: &'a StatsRecord,
+    fall_rate: f64,
+    motion: &'a Motion,
+}
+
+/// The expert, BC and every variant, in the report's order.
+fn rows(r: &Report) -> Vec<Row<'_>> {
+    let mut out = vec![
+        Row {
+            label: "expert (IK)",
+            reward: &r.expert.reward,
+            fall_rate: r.expert.fall_rate,
+            motion: &r.expert.motion,
+        },
+        Row {
+            label: "BC baseline",
+            reward: &r.bc.reward,
+            fall_rate: r.bc.fall_rate,
+            motion: &r.bc.motion,
+        },
+    ];
+    out.extend(r.variants.iter().map(|v| Row {
+        label: &v.id.label,
+        reward: &v.reward,
+        fall_rate: v.fall_rate,
+        motion: &v.motion,
+    }));
+    out
+}
+
+/// `a → b (±x%)`.
+fn change(a: f64, b: f64, digits: usize) -> String {
+    let pct = if a.abs() > 1e-12 {
+        format!(" ({:+.0}%)", 100.0 * (b - a) / a.abs())
+    } else {
+        String::new()
+    };
+    format!("{a:.digits$} → {b:.digits$}{pct}")
+}
+
+/// Whether return and forward speed moved together from `a` to `b`, in words.
+fn together(a: (f64, f64), b: (f64, f64)) -> &'static str {
+    match (b.0 >= a.0, b.1 >= a.1) {
+        (true, true) => "both higher",
+        (false, false) => "both lower",
+        (true, false) => "more return but less forward progress: the extra return comes from other terms (sideways speed, turning, the clip)",
+        (false, true) => "less return but more forward progress",
+    }
+}
+
+/// The opening lines: Q4 against fp32 and against the expert, return and forward speed together.
+fn headline(s: &mut String, r: &Report) {
+    let find = |name: &str| r.variants.iter().find(|v| v.id.name == name);
+    let (Some(q4), Some(fp32)) = (find("q4"), find("fp32")) else {
+        return;
+    };
+    let pair = |reward: &StatsRecord, m: &Motion| (reward.mean, m.forward_speed.mean);
+    let q = pair(&q4.reward, &q4.motion);
+    for (name, base) in [
+        ("fp32", pair(&fp32.reward, &fp32.motion)),
+        ("the expert", pair(&r.expert.reward, &r.expert.motion)),
+    ] {
+        let _ = writeln!(
+            s,
+            "**Q4 against {name}**: return {}, forward speed {} m/s: {}.\n",
+            change(base.0, q.0, 1),
+            change(base.1, q.1, 3),
+            together(base, q)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "The reward pays horizontal speed in any direction and yaw rate, so return and forward progress can part ways; the movement tables and plots below show both.\n"
+    );
+}
+
+/// Where each policy went, what earned its return, and how it walked.
+fn movement_tables(s: &mut String, r: &Report) {
+    let rows = rows(r);
+    let _ = writeln!(s, "## How each policy moves\n");
+    let _ = writeln!(s, "Means over the evaluation episodes; forward speed is the displacement along the start heading over the episode's duration, lateral drift the displacement across it (left positive).\n");
+    let _ = writeln!(s, "| policy | mean return | forward speed (m/s) | p25 | p75 | distance (m) | lateral drift (m) | heading change (rad) | fall rate |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    for row in &rows {
+        let m = row.motion;
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} | {:.3} | {:.3} | {:.3} | {:.2} | {:+.2} | {:+.2} | {:.1}% |",
+            row.label,
+            row.reward.mean,
+            m.forward_speed.mean,
+            m.forward_speed.p25,
+            m.forward_speed.p75,
+            m.distance.mean,
+            m.lateral_drift.mean,
+            m.heading_change.mean,
+            100.0 * row.fall_rate
+        );
+    }
+    let _ = writeln!(s, "\n## Return by reward term\n");
+    let _ = writeln!(s, "Each term's sum per episode, mean over episodes; they add up to the return (`clip` is what the clip at 0 gave back).\n");
+    let _ = writeln!(
+        s,
+        "| policy | 2·v_xy | −v_z | −0.05·ω_xy | +0.5·ω_z | −0.01·δa | clip | return |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    for row in &rows {
+        let t = &row.motion.terms;
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} | {:.1} | {:.1} | {:+.1} | {:.1} | {:.1} | {:.1} |",
+            row.label,
+            t.speed,
+            t.vertical,
+            t.tilt,
+            t.yaw,
+            t.smoothness,
+            t.clip,
+            t.total()
+        );
+    }
+    let _ = writeln!(s, "\n## How each policy walks\n");
+    let _ = writeln!(s, "Stride frequency: toe touch-downs per second per leg; duty factor: the fraction of time each toe (LF, RF, RB, LB) is on the floor; jerk: RMS third derivative of the joint targets; stroke and lift: the toes' travel in the body frame; similarity: gait selection's closeness of stroke, lift and period to Bittle's stock trot or walk (0–1).\n");
+    let _ = writeln!(s, "| policy | stride (Hz) | duty LF | RF | RB | LB | roll/pitch variance (rad²) | jerk (rad/s³) | stroke (m) | lift (m) | similarity |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for row in &rows {
+        let g = &row.motion.gait;
+        let [lf, rf, rb, lb] = g.duty_factor;
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} | {lf:.2} | {rf:.2} | {rb:.2} | {lb:.2} | {:.4} | {:.0} | {:.3} | {:.3} | {:.2} |",
+            row.label, g.stride_frequency, g.roll_pitch_variance, g.jerk, g.stroke, g.lift, g.similarity
+        );
+    }
+    let _ = writeln!(s);
+}
+
+/// The terms' colours and names, in [`dt_sim::RewardTerms`]' order.
+const TERMS: [(&str, &str); 6] = [
+    ("2·v_xy", "#3182bd"),
+    ("−v_z", "#e6550d"),
+    ("−0.05·ω_xy", "#fd8d3c"),
+    ("+0.5·ω_z", "#31a354"),
+    ("−0.01·δa", "#756bb1"),
+    ("clip", "#969696"),
+];
+
+/// Return and forward speed per policy, and the return split by term per policy.
+fn movement_plots(report: &Report) -> (String, String) {
+    let rows = rows(report);
+    let returns: Vec<(String, f64)> = rows
+        .iter()
+        .map(|r| (r.label.to_string(), r.reward.mean))
+        .collect();
+    let speeds: Vec<(String, f64)> = rows
+        .iter()
+        .map(|r| (r.label.to_string(), r.motion.forward_speed.mean))
+        .collect();
+    let paired = paired_bars(
+        "Mean return (top) and forward speed (bottom) per policy",
+        ("mean return", &returns),
+        ("forward speed (m/s)", &speeds),
+    );
+    let terms: Vec<(String, Vec<f64>)> = rows
+        .iter()
+        .map(|r| {
+            let t = &r.motion.terms;
+            (
+                r.label.to_string(),
+                vec![t.speed, t.vertical, t.tilt, t.yaw, t.smoothness, t.clip],
+            )
+        })
+        .collect();
+    let stacked = stacked_bars(
+        "Return by reward term, mean per episode",
+        "reward",
+        &TERMS,
+        &terms,
+    );
+    (paired, stacked)
+}
+
 /// The results table: the expert, BC and every variant.
 fn results_table(s: &mut String, r: &Report) {
+    headline(s, r);
     let _ = writeln!(s, "## Results\n");
     let _ = writeln!(
         s,
@@ -332,12 +556,17 @@ fn markdown(r: &Report, filmstrip: bool) -> String {
         or_null(r.fp32_safetensors_bytes)
     );
     results_table(&mut s, r);
+    movement_tables(&mut s, r);
     let _ = writeln!(s, "\n## Plots\n");
     let _ = writeln!(s, "Return per bit width (the paper's Fig. 2):\n\n![reward per bit width](plots/reward_per_bits.svg)\n");
     let _ = writeln!(s, "Quantization and pruning combined (Fig. 3):\n\n![reward per combination](plots/reward_per_combination.svg)\n");
     let _ = writeln!(
         s,
         "Size reduction (Fig. 4):\n\n![size reduction](plots/size_reduction.svg)\n"
+    );
+    let _ = writeln!(
+        s,
+        "Return and forward speed per policy, and the return split by the reward's terms:\n\n![return and forward speed](plots/return_and_speed.svg)\n\n![reward terms](plots/reward_terms.svg)\n"
     );
     let _ = writeln!(
         s,

@@ -3,17 +3,12 @@
 
 use std::sync::Arc;
 
-use dt_sim::{episode_seed, run_episode, Env, EnvConfig, RobotModel};
+use dt_sim::{episode_seed, roll_pitch, run_episode, Env, EnvConfig, RobotModel};
 use serde::{Deserialize, Serialize};
 
 use crate::error::ExpertError;
 use crate::expert::{Command, Expert};
 use crate::gait::{Gait, GaitKind};
-
-/// Bittle's stock gaits as `bittle-facts.md` measures them: (stroke m, lift m, period s).
-pub const BITTLE_TROT: [f32; 3] = [0.063, 0.008, 0.6];
-/// Bittle's stock walk.
-pub const BITTLE_WALK: [f32; 3] = [0.075, 0.009, 1.45];
 
 /// One episode of one candidate.
 struct Outcome {
@@ -51,26 +46,15 @@ pub struct GaitScore {
     pub selected: bool,
 }
 
+/// Gait selection's similarity: [`dt_sim::stock_gait_similarity`] of the commanded stride,
+/// step height and period, halved for gaits Bittle's firmware does not have (pace, pronk).
 fn similarity(gait: &Gait, stride: f32) -> f64 {
-    let ours = [stride, gait.step_height, gait.period];
-    let closeness = |r: [f32; 3]| {
-        let d: f32 = (0..3).map(|i| ((ours[i] - r[i]) / r[i]).abs()).sum::<f32>() / 3.0;
-        (1.0 - d).max(0.0) as f64
-    };
-    let best = closeness(BITTLE_TROT).max(closeness(BITTLE_WALK));
-    let stock = !matches!(gait.kind, GaitKind::Pace | GaitKind::Pronk);
-    if stock {
-        best
-    } else {
+    let best = dt_sim::stock_gait_similarity(stride, gait.step_height, gait.period);
+    if matches!(gait.kind, GaitKind::Pace | GaitKind::Pronk) {
         0.5 * best
+    } else {
+        best
     }
-}
-
-fn roll_pitch(q: [f32; 4]) -> (f64, f64) {
-    let [x, y, z, w] = q.map(|v| v as f64);
-    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-    (roll, pitch)
 }
 
 fn variance(v: &[f64]) -> f64 {

@@ -9,7 +9,7 @@ use crate::error::SimError;
 use crate::imu::{Imu, ImuConfig, ImuReading};
 use crate::physics::{Physics, PhysicsConfig};
 use crate::randomization::{EpisodeParams, RandomizationConfig};
-use crate::reward::RewardConfig;
+use crate::reward::{RewardConfig, StepTerms};
 use crate::rng::Rng;
 use crate::robot::{RobotModel, Shape};
 use crate::servo::ServoConfig;
@@ -192,6 +192,8 @@ pub struct Step {
     pub observation: State,
     /// The step's reward.
     pub reward: f32,
+    /// Its terms before the clip.
+    pub terms: StepTerms,
     /// The episode is over (fell or time limit).
     pub done: bool,
     /// Ground truth.
@@ -395,7 +397,8 @@ impl Env {
         let acceleration = (v_after - v_before) / c.control_dt();
         let truth = self.imu_truth(acceleration);
         let reading = self.imu.read(&truth, &mut self.noise);
-        let reward = c.reward.reward(&reading, action, &self.previous_action);
+        let terms = c.reward.terms(&reading, action, &self.previous_action);
+        let reward = c.reward.total(&terms);
         self.previous_action = *action;
         self.observation = make_state(action, &reading);
         self.info = self.make_info(truth, applied, pushed.is_some());
@@ -405,6 +408,7 @@ impl Env {
         Ok(Step {
             observation: self.observation,
             reward,
+            terms,
             done: self.done,
             info: self.info,
         })

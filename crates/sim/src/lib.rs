@@ -13,6 +13,7 @@ mod env;
 mod error;
 mod imu;
 mod legs;
+mod metrics;
 mod parallel;
 mod physics;
 mod policy;
@@ -33,13 +34,16 @@ pub use env::{
 pub use error::{SimError, UrdfError};
 pub use imu::{Imu, ImuConfig, ImuReading};
 pub use legs::{LegPoints, Legs};
+pub use metrics::{
+    roll_pitch, stock_gait_similarity, yaw, GaitMetrics, RewardTerms, BITTLE_TROT, BITTLE_WALK,
+};
 pub use parallel::{
     available_cores, map_indexed, tests_support, PoolError, Threads, MAX_THREADS_PER_CORE,
 };
 pub use physics::{Friction, Physics, PhysicsConfig};
 pub use policy::{BatchPolicy, EachEpisode, History, Policy, PolicyError, Stand, Trot};
 pub use randomization::{EpisodeParams, Push, RandomizationConfig};
-pub use reward::RewardConfig;
+pub use reward::{RewardConfig, StepTerms};
 pub use rng::{episode_seed, Rng};
 pub use robot::{
     pose_from_urdf, Body, CollisionShape, Joint, JointKind, RobotModel, Shape, BITTLE_URDF,

@@ -37,9 +37,32 @@ impl Default for RewardConfig {
     }
 }
 
+/// One step's reward split by the terms of the paper's equation, each with its sign.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepTerms {
+    /// `+w · v_xy`.
+    pub speed: f32,
+    /// `−w · |v_z|`.
+    pub vertical: f32,
+    /// `−w · |ω_xy|`.
+    pub tilt: f32,
+    /// `+w · ω_z`.
+    pub yaw: f32,
+    /// `−w · ‖Δa‖`.
+    pub smoothness: f32,
+}
+
+impl StepTerms {
+    /// The sum before the clip, added in the equation's order (so the reward is bit for bit
+    /// the equation's).
+    pub fn unclipped(&self) -> f32 {
+        self.speed + self.vertical + self.tilt + self.yaw + self.smoothness
+    }
+}
+
 impl RewardConfig {
-    /// The reward for one control step.
-    pub fn reward(&self, imu: &ImuReading, action: &[f32], previous_action: &[f32]) -> f32 {
+    /// The terms of one control step's reward.
+    pub fn terms(&self, imu: &ImuReading, action: &[f32], previous_action: &[f32]) -> StepTerms {
         let [vx, vy, vz] = imu.linear_velocity;
         let [wx, wy, wz] = imu.angular_velocity;
         let delta = action
@@ -48,16 +71,28 @@ impl RewardConfig {
             .map(|(a, b)| (a - b) * (a - b))
             .sum::<f32>()
             .sqrt();
-        let r = self.horizontal_speed * (vx * vx + vy * vy).sqrt()
-            - self.vertical_speed * vz.abs()
-            - self.roll_pitch_rate * (wx * wx + wy * wy).sqrt()
-            + self.yaw_rate * wz
-            - self.action_change * delta;
+        StepTerms {
+            speed: self.horizontal_speed * (vx * vx + vy * vy).sqrt(),
+            vertical: -(self.vertical_speed * vz.abs()),
+            tilt: -(self.roll_pitch_rate * (wx * wx + wy * wy).sqrt()),
+            yaw: self.yaw_rate * wz,
+            smoothness: -(self.action_change * delta),
+        }
+    }
+
+    /// The reward of a step with these terms: their sum, clipped at 0 if configured.
+    pub fn total(&self, terms: &StepTerms) -> f32 {
+        let r = terms.unclipped();
         if self.clip_at_zero {
             r.max(0.0)
         } else {
             r
         }
+    }
+
+    /// The reward for one control step.
+    pub fn reward(&self, imu: &ImuReading, action: &[f32], previous_action: &[f32]) -> f32 {
+        self.total(&self.terms(imu, action, previous_action))
     }
 }
 

@@ -4,6 +4,7 @@ use std::sync::Arc;
 
 use crate::env::{Action, Env, EnvConfig, State, Step, StepInfo};
 use crate::error::SimError;
+use crate::metrics::{yaw, GaitMetrics, GaitTracker, RewardTerms};
 use crate::parallel::{map_indexed, PoolError, Threads};
 use crate::policy::{BatchPolicy, EachEpisode, History, Policy, PolicyError};
 use crate::rng::episode_seed;
@@ -27,6 +28,14 @@ pub struct EpisodeResult {
     pub distance: f64,
     /// Displacement along the initial heading divided by the episode's duration (m/s).
     pub forward_speed: f64,
+    /// Displacement across the initial heading, left positive (m).
+    pub lateral_drift: f64,
+    /// Final heading minus the initial one, in (−π, π] (rad).
+    pub heading_change: f64,
+    /// The return split by the reward's terms.
+    pub terms: RewardTerms,
+    /// How it walked.
+    pub gait: GaitMetrics,
 }
 
 /// Why an episode could not be run.
@@ -73,6 +82,9 @@ struct Episode {
     yaw: f32,
     history: History,
     episode_return: f64,
+    terms: RewardTerms,
+    gait: GaitTracker,
+    start_heading: f64,
 }
 
 impl Episode {
@@ -91,6 +103,9 @@ impl Episode {
                 dt: env.config().control_dt(),
             },
             episode_return: 0.0,
+            terms: RewardTerms::default(),
+            gait: GaitTracker::new(env.model().clone(), env.config().control_dt()),
+            start_heading: yaw(env.info().base_orientation),
         }
     }
 
@@ -116,6 +131,8 @@ impl Episode {
             source,
         })?;
         self.episode_return += step.reward as f64;
+        self.terms.add(&step.terms, step.reward);
+        self.gait.add(&action, &step);
         let history = &mut self.history;
         let state = *history.states.last().expect("history starts with a state");
         observe(
@@ -139,7 +156,10 @@ impl Episode {
             (end[1] - self.start[1]) as f64,
         );
         let duration = history.actions.len() as f64 * history.dt as f64;
-        let along = dx * (self.yaw as f64).cos() + dy * (self.yaw as f64).sin();
+        let (sin, cos) = (self.yaw as f64).sin_cos();
+        let along = dx * cos + dy * sin;
+        let turned = yaw(step.info.base_orientation) - self.start_heading;
+        let pi = std::f64::consts::PI;
         Ok(Some(EpisodeResult {
             index: self.index,
             seed: self.seed,
@@ -148,6 +168,10 @@ impl Episode {
             fell: step.info.fell,
             distance: (dx * dx + dy * dy).sqrt(),
             forward_speed: along / duration,
+            lateral_drift: dy * cos - dx * sin,
+            heading_change: pi - (pi - turned).rem_euclid(2.0 * pi),
+            terms: self.terms,
+            gait: self.gait.finish(),
         }))
     }
 }
@@ -336,8 +360,18 @@ pub struct EvalSummary {
     pub length: Summary,
     /// Mean forward speeds (m/s).
     pub forward_speed: Summary,
+    /// Lateral drifts (m, left positive).
+    pub lateral_drift: Summary,
+    /// Heading changes (rad).
+    pub heading_change: Summary,
+    /// Distances from start to end (m).
+    pub distance: Summary,
     /// Fraction of episodes that ended in a fall.
     pub fall_rate: f64,
+    /// The return split by the reward's terms, mean per episode.
+    pub terms: RewardTerms,
+    /// How they walked, mean per episode.
+    pub gait: GaitMetrics,
 }
 
 impl EvalSummary {
@@ -348,11 +382,16 @@ impl EvalSummary {
             reward: Summary::of(&pick(|r| r.episode_return)),
             length: Summary::of(&pick(|r| r.length as f64)),
             forward_speed: Summary::of(&pick(|r| r.forward_speed)),
+            lateral_drift: Summary::of(&pick(|r| r.lateral_drift)),
+            heading_change: Summary::of(&pick(|r| r.heading_change)),
+            distance: Summary::of(&pick(|r| r.distance)),
             fall_rate: if results.is_empty() {
                 0.0
             } else {
                 results.iter().filter(|r| r.fell).count() as f64 / results.len() as f64
             },
+            terms: RewardTerms::mean(&results.iter().map(|r| r.terms).collect::<Vec<_>>()),
+            gait: GaitMetrics::mean(&results.iter().map(|r| r.gait).collect::<Vec<_>>()),
         }
     }
 }
