@@ -281,14 +281,24 @@ pub fn box_plot(title: &str, y_label: &str, groups: &[(String, Vec<f64>)]) -> St
     out
 }
 
+/// A chart's frame for `n` bars over `y0..y1`: the y scale and each bar's slot width.
+fn bar_frame(
+    out: &mut String,
+    (title, y_label): (&str, &str),
+    (y0, y1): (f64, f64),
+    n: usize,
+) -> (impl Fn(f64) -> f64, f64) {
+    let (pw, ph) = frame(out, title, y_label, y0, y1);
+    let sy = move |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
+    (sy, pw / n.max(1) as f64)
+}
+
 /// A bar per `(label, value)`, value printed above the bar.
 pub fn bar_chart(title: &str, y_label: &str, bars: &[(String, f64)]) -> String {
     let (_, y1) = range(bars.iter().map(|(_, v)| *v).chain([0.0]));
     let y0 = 0.0f64.min(bars.iter().map(|(_, v)| *v).fold(0.0, f64::min));
     let mut out = String::new();
-    let (pw, ph) = frame(&mut out, title, y_label, y0, y1);
-    let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
-    let slot = pw / bars.len().max(1) as f64;
+    let (sy, slot) = bar_frame(&mut out, (title, y_label), (y0, y1), bars.len());
     for (i, (name, v)) in bars.iter().enumerate() {
         let x = LEFT + slot * i as f64 + slot * 0.15;
         let (top, bottom) = (sy(v.max(0.0)), sy(v.min(0.0)));
@@ -343,9 +353,7 @@ pub fn stacked_bars(
     let (_, y1) = range(rows.iter().map(|(_, v)| up(v)).chain([0.0]));
     let (y0, _) = range(rows.iter().map(|(_, v)| down(v)).chain([0.0]));
     let mut out = String::new();
-    let (pw, ph) = frame(&mut out, title, y_label, y0, y1);
-    let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0) * ph;
-    let slot = pw / rows.len().max(1) as f64;
+    let (sy, slot) = bar_frame(&mut out, (title, y_label), (y0, y1), rows.len());
     for (i, (name, values)) in rows.iter().enumerate() {
         let x = LEFT + slot * i as f64 + slot * 0.2;
         let (mut pos, mut neg) = (0.0f64, 0.0f64);
@@ -368,7 +376,7 @@ pub fn stacked_bars(
         group_label(&mut out, x + slot * 0.3, slot, name);
     }
     // The legend in one row between the title and the plot, clear of the bars.
-    let step = pw / parts.len().max(1) as f64;
+    let step = (W - LEFT - RIGHT) / parts.len().max(1) as f64;
     for (k, (part, colour)) in parts.iter().enumerate() {
         let lx = LEFT + step * k as f64;
         let _ = writeln!(

@@ -8,15 +8,18 @@ use dt_sim::{evaluate, EnvConfig, EvalConfig, EvalSummary, RobotModel, Stand, Tr
 #[test]
 fn the_terms_add_up_to_every_return_and_the_trot_walks_like_a_gait() {
     let model = Arc::new(RobotModel::bittle());
-    let config = EnvConfig::default().with_max_steps(300);
+    let (noisy, still) = (
+        EnvConfig::default().with_max_steps(300),
+        EnvConfig::deterministic().with_max_steps(300),
+    );
     let trot = evaluate(
         &model,
-        &config,
+        &noisy,
         EvalConfig::new(4, 3),
         |_| Trot::default(),
         &|_| {},
-    )
-    .unwrap();
+    );
+    let trot = trot.unwrap();
     for r in &trot {
         let total = r.terms.total();
         assert!(
@@ -37,7 +40,6 @@ fn the_terms_add_up_to_every_return_and_the_trot_walks_like_a_gait() {
         assert!(r.heading_change.abs() <= std::f64::consts::PI);
     }
     // Standing still, nothing random: the toes stay down, no strides, barely any motion.
-    let still = EnvConfig::deterministic().with_max_steps(300);
     let stand = evaluate(&model, &still, EvalConfig::new(2, 3), |_| Stand, &|_| {}).unwrap();
     let s = EvalSummary::of(&stand);
     assert!(
