@@ -117,6 +117,41 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
         let eval = json_file(&dir.join("eval").join(format!("{who}.json")));
         assert_eq!(report[who]["reward"], eval["summary"]["reward"]);
     }
+    // Every policy says how it moved, and its terms add up to its mean return.
+    let policies = [&report["expert"], &report["bc"]]
+        .into_iter()
+        .chain(variants);
+    for p in policies {
+        for key in [
+            "forward_speed",
+            "lateral_drift",
+            "heading_change",
+            "distance",
+        ] {
+            assert!(p[key]["p25"].is_number(), "{key} in {p}");
+        }
+        let t = &p["terms"];
+        let total: f64 = ["speed", "vertical", "tilt", "yaw", "smoothness", "clip"]
+            .iter()
+            .map(|k| t[*k].as_f64().unwrap())
+            .sum();
+        assert!(
+            (total - p["reward"]["mean"].as_f64().unwrap()).abs() < 1e-6,
+            "{t}"
+        );
+        assert_eq!(p["gait"]["duty_factor"].as_array().unwrap().len(), 4);
+    }
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for heading in [
+        "**Q4 against fp32**",
+        "## How each policy moves",
+        "## Return by reward term",
+    ] {
+        assert!(md.contains(heading), "report.md lacks {heading}");
+    }
+    for plot in ["return_and_speed.svg", "reward_terms.svg"] {
+        assert!(dir.join("plots").join(plot).exists(), "{plot}");
+    }
 
     // Evaluation episodes as MCAP, readable by inspect and render.
     for who in ["expert", "fp32", "q4"] {
