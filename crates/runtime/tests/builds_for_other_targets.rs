@@ -1,16 +1,22 @@
 //! dt-runtime builds where the robot's code runs, not only on this host:
-//! - without std: the canary crate (`canary/`, `#![no_std]`, its own panic handler, its own
+//! - without std: the C ABI library (`capi/`, `#![no_std]`, its own panic handler, its own
 //!   workspace so no feature of another crate unifies in) must build; if anything in
 //!   dt-runtime's dependency tree linked std, it would fail with a duplicate `panic_impl`;
+//! - for a microcontroller: the same library for `thumbv7em-none-eabihf` (Cortex-M4F);
 //! - for aarch64: the NEON kernel is compiled for real (warnings denied), not only through the
-//!   scalar model of its intrinsics. That needs rustup's aarch64 standard library; the test
-//!   installs it with `rustup target add` when it is missing, and says loudly that it skipped
-//!   when it cannot (.ci/run installs it).
+//!   scalar model of its intrinsics.
+//!
+//! The cross targets need rustup's standard library for them; the test installs it with
+//! `rustup target add` when it is missing, and says loudly that it skipped when it cannot
+//! (.ci/run installs both).
 
 use std::path::Path;
 use std::process::Command;
 
 const AARCH64: &str = "aarch64-unknown-linux-gnu";
+const CORTEX_M4F: &str = "thumbv7em-none-eabihf";
+const CAPI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/capi/Cargo.toml");
+const CAPI_TARGET_DIR: &str = concat!(env!("CARGO_TARGET_TMPDIR"), "/capi");
 
 /// Runs cargo with `args` (and `rustflags`, replacing the caller's) and asserts it succeeds.
 fn cargo_succeeds(what: &str, args: &[&str], rustflags: Option<&str>) {
@@ -27,60 +33,64 @@ fn cargo_succeeds(what: &str, args: &[&str], rustflags: Option<&str>) {
     );
 }
 
-#[test]
-fn canary_builds_without_std() {
-    let manifest = concat!(env!("CARGO_MANIFEST_DIR"), "/canary/Cargo.toml");
-    let target = concat!(env!("CARGO_TARGET_TMPDIR"), "/canary");
-    let args = [
-        "build",
-        "--locked",
-        "--manifest-path",
-        manifest,
-        "--target-dir",
-        target,
-    ];
-    cargo_succeeds("the no_std canary does not build", &args, None);
-}
-
-fn aarch64_installed() -> bool {
+fn installed(target: &str) -> bool {
     let Ok(out) = Command::new("rustc").args(["--print", "sysroot"]).output() else {
         return false;
     };
     let sysroot = String::from_utf8_lossy(&out.stdout).trim().to_string();
-    Path::new(&sysroot)
+    let lib = Path::new(&sysroot)
         .join("lib/rustlib")
-        .join(AARCH64)
-        .join("lib")
-        .is_dir()
+        .join(target)
+        .join("lib");
+    lib.is_dir()
+}
+
+/// Whether rustup's standard library for `target` is there, adding it if it can; says why
+/// `test` skips if not.
+fn installed_or_added(target: &str, test: &str) -> bool {
+    if installed(target) {
+        return true;
+    }
+    let added = Command::new("rustup")
+        .args(["target", "add", target])
+        .status()
+        .is_ok_and(|s| s.success());
+    if added && installed(target) {
+        return true;
+    }
+    eprintln!(
+        "SKIPPED {test}: the {target} standard library is not installed and `rustup target add \
+         {target}` failed (offline, or no rustup); .ci/run installs it"
+    );
+    false
+}
+
+#[test]
+fn the_c_library_builds_without_std() {
+    let mut args = vec!["build", "--locked"];
+    args.extend(["--manifest-path", CAPI, "--target-dir", CAPI_TARGET_DIR]);
+    cargo_succeeds("the no_std C library does not build", &args, None);
+}
+
+#[test]
+fn the_c_library_builds_for_a_cortex_m4f() {
+    if !installed_or_added(CORTEX_M4F, "the_c_library_builds_for_a_cortex_m4f") {
+        return;
+    }
+    let mut args = vec!["build", "--locked", "--release", "--target", CORTEX_M4F];
+    args.extend(["--manifest-path", CAPI, "--target-dir", CAPI_TARGET_DIR]);
+    cargo_succeeds("the C library does not build for a Cortex-M4F", &args, None);
 }
 
 #[test]
 fn the_neon_kernel_compiles_for_aarch64() {
-    if !aarch64_installed() {
-        let added = Command::new("rustup")
-            .args(["target", "add", AARCH64])
-            .status()
-            .map(|s| s.success())
-            .unwrap_or(false);
-        if !added || !aarch64_installed() {
-            eprintln!(
-                "SKIPPED the_neon_kernel_compiles_for_aarch64: the {AARCH64} standard library is \
-                 not installed and `rustup target add {AARCH64}` failed (offline, or no rustup); \
-                 .ci/run installs it"
-            );
-            return;
-        }
+    if !installed_or_added(AARCH64, "the_neon_kernel_compiles_for_aarch64") {
+        return;
     }
     let manifest = concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml");
     let target_dir = concat!(env!("CARGO_TARGET_TMPDIR"), "/aarch64");
-    let mut args = vec![
-        "check",
-        "--locked",
-        "--features",
-        "std",
-        "--target",
-        AARCH64,
-    ];
+    let mut args = vec!["check", "--locked", "--features", "std"];
+    args.extend(["--target", AARCH64]);
     args.extend(["--manifest-path", manifest, "--target-dir", target_dir]);
     let what = format!("dt-runtime does not compile for {AARCH64}");
     cargo_succeeds(&what, &args, Some("-D warnings"));

@@ -1,0 +1,89 @@
+/* dt_runtime.h: the C ABI of dt-runtime (tinydt), a decision-transformer policy for firmware.
+ *
+ * Link libdt_runtime_capi.a (built with `cargo build --release --manifest-path
+ * crates/runtime/capi/Cargo.toml`, or for your target with `--target`). It allocates nothing,
+ * needs no operating system and calls one C library function, abort(), only on an internal bug.
+ *
+ * Use:
+ *   size_t n = dt_policy_memory_bytes(blob, blob_len);        // 0: not a valid blob
+ *   static uint8_t memory[N] __attribute__((aligned(16)));    // N >= n
+ *   struct dt_policy *p;
+ *   int32_t rc = dt_policy_init(memory, sizeof memory, blob, blob_len, 300.0f, &p);
+ *   if (rc < 0) { puts(dt_error_message(rc)); }
+ *   for (;;) { rc = dt_policy_act(p, observation, last_reward, action); ... }
+ *
+ * The blob (a `.tdt` file from `tinydt compress`, e.g. in flash) and the memory must stay valid,
+ * and unchanged, while the policy is used. Every function checks its pointers: NULL or a
+ * misaligned memory block is an error code, never a crash. Errors are negative; 0 is success. */
+#ifndef DT_RUNTIME_H
+#define DT_RUNTIME_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* A policy: the model, its scratch and its context window, inside caller memory. */
+struct dt_policy;
+
+/* Errors of the blob or of an inference (one per dt_runtime::Error variant). */
+#define DT_ERR_TRUNCATED            (-1)
+#define DT_ERR_BAD_MAGIC            (-2)
+#define DT_ERR_UNSUPPORTED_VERSION  (-3)
+#define DT_ERR_LENGTH_MISMATCH      (-4)
+#define DT_ERR_CRC_MISMATCH         (-5)
+#define DT_ERR_BAD_CONFIG           (-6)
+#define DT_ERR_BAD_NUMBER           (-7)
+#define DT_ERR_TENSOR_COUNT         (-8)
+#define DT_ERR_TENSOR_NAME          (-9)
+#define DT_ERR_BAD_SHAPE            (-10)
+#define DT_ERR_UNKNOWN_ENCODING     (-11)
+#define DT_ERR_BAD_QUANTIZATION     (-12)
+#define DT_ERR_DATA_OUT_OF_BOUNDS   (-13)
+#define DT_ERR_DATA_LENGTH          (-14)
+#define DT_ERR_NON_FINITE_TENSOR    (-15)
+#define DT_ERR_MASK_PADDING         (-16)
+#define DT_ERR_SCRATCH_TOO_SMALL    (-17)
+#define DT_ERR_BAD_INPUT            (-18)
+#define DT_ERR_NON_FINITE_INPUT     (-19)
+#define DT_ERR_TIMESTEP_OUT_OF_RANGE (-20)
+#define DT_ERR_UNENCODABLE          (-21)
+#define DT_ERR_OTHER                (-22)
+/* Errors of the call itself. */
+#define DT_ERR_NULL                 (-100) /* a pointer argument is NULL */
+#define DT_ERR_MISALIGNED           (-101) /* memory is not 16-byte aligned */
+#define DT_ERR_MEMORY_TOO_SMALL     (-102) /* memory_bytes < dt_policy_memory_bytes(...) */
+
+/* 0 if `blob` is a valid model, else a negative error code. */
+int32_t dt_check(const uint8_t *blob, size_t blob_len);
+
+/* Bytes of memory dt_policy_init needs for this model; 0 if the blob is invalid. */
+size_t dt_policy_memory_bytes(const uint8_t *blob, size_t blob_len);
+
+/* Builds a policy in `memory` (16-byte aligned, dt_policy_memory_bytes(...) bytes or more)
+ * conditioned on `target_return`, and stores it in *out. */
+int32_t dt_policy_init(void *memory, size_t memory_bytes, const uint8_t *blob, size_t blob_len,
+                       float target_return, struct dt_policy **out);
+
+/* The next action (act_dim floats) for `observation` (state_dim floats); `last_reward` is what
+ * the previous action earned (ignored on an episode's first step). */
+int32_t dt_policy_act(struct dt_policy *policy, const float *observation, float last_reward,
+                      float *action);
+
+/* Starts a new episode conditioned on `target_return`. */
+int32_t dt_policy_reset(struct dt_policy *policy, float target_return);
+
+/* The model's observation and action sizes (0 for a NULL policy). */
+size_t dt_policy_state_dim(const struct dt_policy *policy);
+size_t dt_policy_act_dim(const struct dt_policy *policy);
+
+/* A static, NUL-terminated English description of `code` (also for 0 and unknown codes). */
+const char *dt_error_message(int32_t code);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DT_RUNTIME_H */

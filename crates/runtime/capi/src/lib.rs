@@ -1,0 +1,290 @@
+//! The C ABI of dt-runtime (`include/dt_runtime.h`): check a blob, size and build a policy in
+//! caller memory, act, reset. `#![no_std]`, no allocation; a panic (a bug: every input is
+//! checked) calls the C library's `abort()`, it never unwinds into C.
+//!
+//! Memory layout of a policy, from the caller's 16-byte aligned block: the [`Handle`] (the
+//! `dt_runtime::Policy` and the model's sizes), then the policy's f32 memory, then its K u32
+//! timesteps.
+#![no_std]
+#![allow(non_camel_case_types)]
+
+use core::ffi::c_char;
+use core::mem::{align_of, size_of};
+use core::panic::PanicInfo;
+
+use dt_runtime::{Error, Model, Policy};
+
+extern "C" {
+    fn abort() -> !;
+}
+
+#[panic_handler]
+fn panic(_: &PanicInfo<'_>) -> ! {
+    // SAFETY: abort() takes nothing and never returns; every C library has it.
+    unsafe { abort() }
+}
+
+/// The precompiled `core` of hosted targets refers to the unwinder's personality routine even
+/// though this library aborts on panic and never unwinds: give the linker the symbol. It is
+/// never called.
+#[cfg(all(not(test), target_os = "linux"))]
+#[no_mangle]
+pub extern "C" fn rust_eh_personality() {}
+
+/// What `struct dt_policy *` points at.
+pub struct Handle {
+    policy: Policy<'static, 'static>,
+    state_dim: usize,
+    act_dim: usize,
+}
+
+/// The opaque C type.
+pub type dt_policy = Handle;
+
+const ERR_NULL: i32 = -100;
+const ERR_MISALIGNED: i32 = -101;
+const ERR_MEMORY_TOO_SMALL: i32 = -102;
+const ALIGN: usize = 16;
+
+/// Each `dt_runtime::Error` variant's code (`DT_ERR_*` in the header).
+fn code(e: &Error) -> i32 {
+    match e {
+        Error::Truncated { .. } => -1,
+        Error::BadMagic => -2,
+        Error::UnsupportedVersion(_) => -3,
+        Error::LengthMismatch { .. } => -4,
+        Error::CrcMismatch { .. } => -5,
+        Error::BadConfig(_) => -6,
+        Error::BadNumber(_) => -7,
+        Error::TensorCount { .. } => -8,
+        Error::TensorName(_) => -9,
+        Error::BadShape { .. } => -10,
+        Error::UnknownEncoding { .. } => -11,
+        Error::BadQuantization { .. } => -12,
+        Error::DataOutOfBounds(_) => -13,
+        Error::DataLength { .. } => -14,
+        Error::NonFinite(_) => -15,
+        Error::MaskPadding(_) => -16,
+        Error::ScratchTooSmall { .. } => -17,
+        Error::BadInput(_) => -18,
+        Error::NonFiniteInput => -19,
+        Error::TimestepOutOfRange { .. } => -20,
+        Error::Unencodable(_) => -21,
+        _ => -22,
+    }
+}
+
+/// The message of each code, NUL-terminated.
+fn message(code: i32) -> &'static [u8] {
+    match code {
+        0 => b"ok\0",
+        -1 => b"the blob is truncated\0",
+        -2 => b"not a tinydt blob (bad magic; expected TINYDT)\0",
+        -3 => b"the blob's format version is not supported (this runtime reads 1)\0",
+        -4 => b"the payload length differs from the header's (truncated or padded file)\0",
+        -5 => b"CRC mismatch: the blob is corrupted\0",
+        -6 => b"bad config in the blob\0",
+        -7 => b"a number in the blob is out of range, NaN or infinite\0",
+        -8 => b"the tensor table has the wrong number of entries\0",
+        -9 => b"a tensor table entry has the wrong name\0",
+        -10 => b"a tensor has another shape than the config implies\0",
+        -11 => b"a tensor has an unknown encoding\0",
+        -12 => b"a tensor has a bad quantization\0",
+        -13 => b"a tensor's data lies outside the data section\0",
+        -14 => b"a tensor's data length does not fit its shape and encoding\0",
+        -15 => b"a tensor holds a NaN or an infinity\0",
+        -16 => b"a sparsity mask has bits past the last element\0",
+        -17 => b"the scratch memory is too small for this model\0",
+        -18 => b"bad input\0",
+        -19 => b"NaN or infinity in the observation or the reward\0",
+        -20 => b"the episode is longer than the model's timestep embedding\0",
+        -21 => b"the model cannot be encoded\0",
+        -22 => b"other runtime error\0",
+        ERR_NULL => b"a pointer argument is NULL\0",
+        ERR_MISALIGNED => b"the memory block is not 16-byte aligned\0",
+        ERR_MEMORY_TOO_SMALL => b"the memory block is smaller than dt_policy_memory_bytes()\0",
+        _ => b"unknown error code\0",
+    }
+}
+
+/// `blob` as a slice, or `None` when NULL.
+///
+/// # Safety
+/// Unless NULL, `blob` points to `len` readable bytes that stay valid and unchanged for `'a`.
+unsafe fn bytes<'a>(blob: *const u8, len: usize) -> Option<&'a [u8]> {
+    // SAFETY: the caller's contract.
+    (!blob.is_null()).then(|| unsafe { core::slice::from_raw_parts(blob, len) })
+}
+
+/// Bytes a [`Handle`] takes, rounded up so the f32 memory after it stays aligned.
+const fn handle_bytes() -> usize {
+    size_of::<Handle>().div_ceil(ALIGN) * ALIGN
+}
+
+/// (bytes in all, f32 values of policy memory, timesteps) for `model`.
+fn layout(model: &Model<'_>) -> (usize, usize, usize) {
+    let floats = Policy::memory_len(model);
+    let k = model.config().context;
+    (handle_bytes() + 4 * floats + 4 * k, floats, k)
+}
+
+/// 0 if `blob` is a valid model, else a negative error code.
+///
+/// # Safety
+/// Unless NULL, `blob` points to `blob_len` readable bytes.
+#[no_mangle]
+pub unsafe extern "C" fn dt_check(blob: *const u8, blob_len: usize) -> i32 {
+    // SAFETY: the caller's contract.
+    match unsafe { bytes(blob, blob_len) } {
+        None => ERR_NULL,
+        Some(b) => Model::parse(b).map_or_else(|e| code(&e), |_| 0),
+    }
+}
+
+/// Bytes of memory `dt_policy_init` needs for this model; 0 if the blob is invalid.
+///
+/// # Safety
+/// Unless NULL, `blob` points to `blob_len` readable bytes.
+#[no_mangle]
+pub unsafe extern "C" fn dt_policy_memory_bytes(blob: *const u8, blob_len: usize) -> usize {
+    // SAFETY: the caller's contract.
+    match unsafe { bytes(blob, blob_len) }.map(Model::parse) {
+        Some(Ok(model)) => layout(&model).0,
+        _ => 0,
+    }
+}
+
+/// Builds a policy in `memory` conditioned on `target_return` and stores it in `*out`.
+///
+/// # Safety
+/// Unless NULL: `memory` points to `memory_bytes` writable bytes, `blob` to `blob_len`
+/// readable ones, `out` to a writable pointer; the memory and the blob stay valid, and the
+/// blob unchanged, for as long as the policy is used, and nothing else uses the memory then.
+#[no_mangle]
+pub unsafe extern "C" fn dt_policy_init(
+    memory: *mut core::ffi::c_void,
+    memory_bytes: usize,
+    blob: *const u8,
+    blob_len: usize,
+    target_return: f32,
+    out: *mut *mut dt_policy,
+) -> i32 {
+    if memory.is_null() || out.is_null() {
+        return ERR_NULL;
+    }
+    if !(memory as usize).is_multiple_of(ALIGN) {
+        return ERR_MISALIGNED;
+    }
+    // SAFETY: the caller's contract; the blob outlives the policy ('static to Rust).
+    let Some(blob) = (unsafe { bytes::<'static>(blob, blob_len) }) else {
+        return ERR_NULL;
+    };
+    let model = match Model::parse(blob) {
+        Ok(m) => m,
+        Err(e) => return code(&e),
+    };
+    let (needed, floats, k) = layout(&model);
+    if memory_bytes < needed {
+        return ERR_MEMORY_TOO_SMALL;
+    }
+    let base = memory as *mut u8;
+    const _: () = assert!(align_of::<Handle>() <= ALIGN);
+    // SAFETY: `needed` bytes from `base` are the caller's, 16-byte aligned: the handle at the
+    // start, the f32 block at a multiple of 16 after it, the u32 block after that (4-aligned).
+    let (scratch, timesteps) = unsafe {
+        let floats_at = base.add(handle_bytes()) as *mut f32;
+        let steps_at = floats_at.add(floats) as *mut u32;
+        floats_at.write_bytes(0, floats);
+        steps_at.write_bytes(0, k);
+        (
+            core::slice::from_raw_parts_mut(floats_at, floats),
+            core::slice::from_raw_parts_mut(steps_at, k),
+        )
+    };
+    let c = *model.config();
+    let policy = match Policy::new(model, scratch, timesteps, target_return) {
+        Ok(p) => p,
+        Err(e) => return code(&e),
+    };
+    let handle = base as *mut Handle;
+    // SAFETY: aligned, writable, large enough (checked above), not aliased.
+    unsafe {
+        handle.write(Handle {
+            policy,
+            state_dim: c.state_dim,
+            act_dim: c.act_dim,
+        });
+        *out = handle;
+    }
+    0
+}
+
+/// The next action for `observation`; `last_reward` is what the previous action earned.
+///
+/// # Safety
+/// Unless NULL: `policy` comes from `dt_policy_init` and is used by one caller at a time,
+/// `observation` points to `dt_policy_state_dim(policy)` readable floats and `action` to
+/// `dt_policy_act_dim(policy)` writable ones.
+#[no_mangle]
+pub unsafe extern "C" fn dt_policy_act(
+    policy: *mut dt_policy,
+    observation: *const f32,
+    last_reward: f32,
+    action: *mut f32,
+) -> i32 {
+    if policy.is_null() || observation.is_null() || action.is_null() {
+        return ERR_NULL;
+    }
+    // SAFETY: the caller's contract.
+    let (h, observation, action) = unsafe {
+        let h = &mut *policy;
+        let obs = core::slice::from_raw_parts(observation, h.state_dim);
+        let act = core::slice::from_raw_parts_mut(action, h.act_dim);
+        (h, obs, act)
+    };
+    h.policy
+        .act(observation, last_reward, action)
+        .map_or_else(|e| code(&e), |()| 0)
+}
+
+/// Starts a new episode conditioned on `target_return`.
+///
+/// # Safety
+/// Unless NULL, `policy` comes from `dt_policy_init` and is used by one caller at a time.
+#[no_mangle]
+pub unsafe extern "C" fn dt_policy_reset(policy: *mut dt_policy, target_return: f32) -> i32 {
+    // SAFETY: the caller's contract.
+    match unsafe { policy.as_mut() } {
+        None => ERR_NULL,
+        Some(h) => {
+            h.policy.reset(target_return);
+            0
+        }
+    }
+}
+
+/// The model's observation size (0 for NULL).
+///
+/// # Safety
+/// Unless NULL, `policy` comes from `dt_policy_init`.
+#[no_mangle]
+pub unsafe extern "C" fn dt_policy_state_dim(policy: *const dt_policy) -> usize {
+    // SAFETY: the caller's contract.
+    unsafe { policy.as_ref() }.map_or(0, |h| h.state_dim)
+}
+
+/// The model's action size (0 for NULL).
+///
+/// # Safety
+/// Unless NULL, `policy` comes from `dt_policy_init`.
+#[no_mangle]
+pub unsafe extern "C" fn dt_policy_act_dim(policy: *const dt_policy) -> usize {
+    // SAFETY: the caller's contract.
+    unsafe { policy.as_ref() }.map_or(0, |h| h.act_dim)
+}
+
+/// A static description of `code`.
+#[no_mangle]
+pub extern "C" fn dt_error_message(code: i32) -> *const c_char {
+    message(code).as_ptr() as *const c_char
+}
