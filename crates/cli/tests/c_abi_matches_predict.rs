@@ -10,6 +10,16 @@ use std::process::Command;
 
 use common::{int4_blob, ok, tinydt, workdir};
 
+/// Asserts `out` succeeded, printing its stderr under `what` if not.
+fn succeeded(out: &std::process::Output, what: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "{what} ({:?}):\n{err}",
+        out.status.code()
+    );
+}
+
 fn have_cc() -> bool {
     Command::new("cc").arg("--version").output().is_ok()
 }
@@ -32,11 +42,7 @@ fn build_example(dir: &Path) -> PathBuf {
         .env_remove("RUSTFLAGS")
         .output()
         .expect("run cargo");
-    assert!(
-        out.status.success(),
-        "the C ABI library does not build:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out, "the C ABI library does not build");
     let program = dir.join("act");
     let (include, source) = (
         format!("-I{capi}/include"),
@@ -50,11 +56,7 @@ fn build_example(dir: &Path) -> PathBuf {
         .arg(&program)
         .output()
         .expect("run cc");
-    assert!(
-        out.status.success(),
-        "cc cannot build the example against the library:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out, "cc cannot build the example against the library");
     program
 }
 
@@ -72,12 +74,7 @@ fn a_c_program_acts_as_tinydt_predict_does() {
         .args([blob.to_str().unwrap(), "3", &target.to_string()])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "the C program failed ({:?}): {}",
-        out.status.code(),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out, "the C program failed");
     let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
         .unwrap()
         .lines()

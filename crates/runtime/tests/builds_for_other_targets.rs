@@ -65,21 +65,25 @@ fn installed_or_added(target: &str, test: &str) -> bool {
     false
 }
 
+/// Builds the C library with `extra` flags.
+fn build_capi(what: &str, extra: &[&str]) {
+    let mut args = vec!["build", "--locked", "--manifest-path", CAPI];
+    args.extend(["--target-dir", CAPI_TARGET_DIR]);
+    args.extend_from_slice(extra);
+    cargo_succeeds(what, &args, None);
+}
+
 #[test]
 fn the_c_library_builds_without_std() {
-    let mut args = vec!["build", "--locked"];
-    args.extend(["--manifest-path", CAPI, "--target-dir", CAPI_TARGET_DIR]);
-    cargo_succeeds("the no_std C library does not build", &args, None);
+    build_capi("the no_std C library does not build", &[]);
 }
 
 #[test]
 fn the_c_library_builds_for_a_cortex_m4f() {
-    if !installed_or_added(CORTEX_M4F, "the_c_library_builds_for_a_cortex_m4f") {
-        return;
+    if installed_or_added(CORTEX_M4F, "the_c_library_builds_for_a_cortex_m4f") {
+        let what = "the C library does not build for a Cortex-M4F";
+        build_capi(what, &["--release", "--target", CORTEX_M4F]);
     }
-    let mut args = vec!["build", "--locked", "--release", "--target", CORTEX_M4F];
-    args.extend(["--manifest-path", CAPI, "--target-dir", CAPI_TARGET_DIR]);
-    cargo_succeeds("the C library does not build for a Cortex-M4F", &args, None);
 }
 
 #[test]
