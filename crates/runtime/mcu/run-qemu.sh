@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# dt-runtime on a Cortex-M4F under QEMU: builds the bare-metal program of this folder for
+# thumbv7em-none-eabihf, runs MODEL.tdt's forward pass on a full context in QEMU's mps2-an386
+# machine (instructions counted with -icount shift=0: one per nanosecond of virtual time), runs
+# the same context through `tinydt predict --portable`, and prints one JSON line:
+#   target, machine, instructions_per_action, scratch_bytes, action, host_action, max_abs_diff.
+#
+#   crates/runtime/mcu/run-qemu.sh MODEL.tdt
+#
+# Needs: rustup's thumbv7em-none-eabihf target, qemu-system-arm (Debian: apt-get install
+# qemu-system-arm), python3, and the tinydt binary ($TINYDT, else target/release/tinydt, else
+# built with cargo). The context is the one `tinydt bench runtime` times (K steps, the steady
+# state of an episode); a context file is not read on the board yet.
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+root="$(cd "$here/../../.." && pwd)"
+if [ $# -ne 1 ]; then
+  echo "usage: $0 MODEL.tdt" >&2
+  exit 2
+fi
+model="$(cd "$(dirname "$1")" && pwd)/$(basename "$1")"
+[ -f "$model" ] || { echo "error: $1: no such file" >&2; exit 1; }
+command -v qemu-system-arm >/dev/null || {
+  echo "error: qemu-system-arm is not installed (Debian: apt-get install qemu-system-arm)" >&2
+  exit 1
+}
+command -v python3 >/dev/null || { echo "error: python3 is not installed" >&2; exit 1; }
+tinydt="${TINYDT:-$root/target/release/tinydt}"
+if [ ! -x "$tinydt" ]; then
+  env -u CARGO_TARGET_DIR cargo build --release --locked -q -p dt-cli --manifest-path "$root/Cargo.toml"
+  tinydt="$root/target/release/tinydt"
+fi
+target_dir="${CARGO_TARGET_DIR:-$here/target}"
+(cd "$here" && env -u RUSTFLAGS cargo build --release --locked -q --target-dir "$target_dir")
+firmware="$target_dir/thumbv7em-none-eabihf/release/dt-runtime-mcu"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+cp "$model" "$work/model.tdt"
+(cd "$work" && timeout 600 qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -nographic \
+  -monitor none -serial none -semihosting-config enable=on,target=native \
+  -icount shift=0,align=off,sleep=off -kernel "$firmware" < /dev/null > board.json)
+python3 - "$work/board.json" "$work/context.json" <<'PY'
+import json, sys
+board = json.load(open(sys.argv[1]))
+json.dump(board["context"], open(sys.argv[2], "w"))
+PY
+"$tinydt" predict --model "$model" --context "$work/context.json" --portable --json > "$work/host.json"
+python3 - "$work/board.json" "$work/host.json" <<'PY'
+import json, sys
+board = json.load(open(sys.argv[1]))
+host = json.load(open(sys.argv[2]))["action"]
+out = {k: board[k] for k in ["target", "machine", "instructions_per_action", "scratch_bytes", "action"]}
+out["host_action"] = host
+out["max_abs_diff"] = max(abs(a - b) for a, b in zip(board["action"], host))
+print(json.dumps(out))
+PY

@@ -1,0 +1,168 @@
+//! dt-runtime on a Cortex-M4F: reads `model.tdt` through semihosting, runs the forward pass on a
+//! full context (the steady state of an episode), and prints one JSON line with the action, the
+//! context and the instructions one action took, counted by QEMU's `-icount shift=0` (one
+//! instruction per nanosecond of virtual time) on the CMSDK timer clocked at 25 MHz: 40
+//! instructions per tick.
+#![no_std]
+#![no_main]
+
+use core::fmt::Write;
+
+use cortex_m_rt::entry;
+use cortex_m_semihosting::{debug, hio, syscall};
+use dt_runtime::{Context, Model};
+
+/// Instructions per tick of the 25 MHz timer under `-icount shift=0`.
+const INSTRUCTIONS_PER_TICK: u64 = 40;
+/// CMSDK APB timer 0 of the MPS2 boards.
+const TIMER0: usize = 0x4000_0000;
+
+const MAX_BLOB: usize = 1 << 20;
+const MAX_SCRATCH: usize = 256 * 1024;
+const MAX_K: usize = 64;
+const MAX_STATE: usize = 32;
+const MAX_ACT: usize = 16;
+
+static mut BLOB: [u8; MAX_BLOB] = [0; MAX_BLOB];
+static mut SCRATCH: [f32; MAX_SCRATCH] = [0.0; MAX_SCRATCH];
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
+    if let Ok(mut out) = hio::hstderr() {
+        let _ = writeln!(out, "panic: {info}");
+    }
+    stop(debug::EXIT_FAILURE)
+}
+
+/// Ends the emulation with `code`; on real hardware (no debugger to stop it) waits for interrupts.
+fn stop(code: debug::ExitStatus) -> ! {
+    debug::exit(code);
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+/// Stops with `message` on the host's stderr and a failing exit code.
+fn fail(message: &str) -> ! {
+    if let Ok(mut out) = hio::hstderr() {
+        let _ = writeln!(out, "error: {message}");
+    }
+    stop(debug::EXIT_FAILURE)
+}
+
+/// Reads the host file `name` (NUL-terminated) into `buf`; returns its length.
+fn read_host_file(name: &[u8], buf: &mut [u8]) -> usize {
+    // SAFETY: semihosting calls with valid pointers and lengths; QEMU serves them.
+    unsafe {
+        let fd = syscall!(OPEN, name.as_ptr(), 1usize, name.len() - 1) as isize;
+        if fd < 0 {
+            fail("cannot open model.tdt on the host (run from the folder that holds it)");
+        }
+        let len = syscall!(FLEN, fd) as usize;
+        if len > buf.len() {
+            fail("model.tdt is larger than the 1 MiB this program holds");
+        }
+        let left = syscall!(READ, fd, buf.as_mut_ptr(), len);
+        syscall!(CLOSE, fd);
+        if left != 0 {
+            fail("short read of model.tdt");
+        }
+        len
+    }
+}
+
+fn timer_start() {
+    // SAFETY: the MPS2 timer's registers; nothing else uses them.
+    unsafe {
+        core::ptr::write_volatile((TIMER0 + 0x08) as *mut u32, u32::MAX);
+        core::ptr::write_volatile((TIMER0 + 0x04) as *mut u32, u32::MAX);
+        core::ptr::write_volatile(TIMER0 as *mut u32, 1);
+    }
+}
+
+fn timer_value() -> u32 {
+    // SAFETY: reading the running timer's counter.
+    unsafe { core::ptr::read_volatile((TIMER0 + 0x04) as *const u32) }
+}
+
+fn print_floats(out: &mut impl Write, v: &[f32]) {
+    let _ = out.write_str("[");
+    for (i, x) in v.iter().enumerate() {
+        let _ = write!(out, "{}{x:?}", if i == 0 { "" } else { "," });
+    }
+    let _ = out.write_str("]");
+}
+
+#[entry]
+fn main() -> ! {
+    // SAFETY: single-threaded program; the statics are used here only.
+    let (blob, scratch) = unsafe {
+        let blob = &mut *core::ptr::addr_of_mut!(BLOB);
+        let scratch = &mut *core::ptr::addr_of_mut!(SCRATCH);
+        (blob, scratch)
+    };
+    let len = read_host_file(b"model.tdt\0", blob);
+    let model =
+        Model::parse(&blob[..len]).unwrap_or_else(|_| fail("model.tdt is not a valid blob"));
+    let c = *model.config();
+    let (k, sd, ad) = (c.context, c.state_dim, c.act_dim);
+    if k > MAX_K || sd > MAX_STATE || ad > MAX_ACT || model.scratch_len() > MAX_SCRATCH {
+        fail("the model is larger than this program's buffers");
+    }
+    // The full context `tinydt bench runtime` uses.
+    let mut states = [0.0f32; MAX_K * MAX_STATE];
+    let mut actions = [0.0f32; MAX_K * MAX_ACT];
+    let mut returns = [0.0f32; MAX_K];
+    let mut timesteps = [0u32; MAX_K];
+    let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
+    for (i, s) in states[..k * sd].iter_mut().enumerate() {
+        *s = ((i * 7919) % 200) as f32 / 100.0 - 1.0;
+    }
+    for (i, a) in actions[..(k - 1) * ad].iter_mut().enumerate() {
+        *a = ((i * 104_729) % 200) as f32 / 200.0 - 0.5;
+    }
+    for i in 0..k {
+        returns[i] = 200.0 - i as f32;
+        timesteps[i] = (first + i as u32).min(c.max_ep_len as u32 - 1);
+    }
+    let ctx = Context {
+        states: &states[..k * sd],
+        actions: &actions[..(k - 1) * ad],
+        returns_to_go: &returns[..k],
+        timesteps: &timesteps[..k],
+    };
+    let mut action = [0.0f32; MAX_ACT];
+    timer_start();
+    let t0 = timer_value();
+    model
+        .infer(&ctx, &mut scratch[..model.scratch_len()], &mut action[..ad])
+        .unwrap_or_else(|_| fail("inference failed"));
+    let ticks = t0 - timer_value();
+
+    let mut out = hio::hstdout().unwrap_or_else(|_| fail("no semihosting stdout"));
+    let _ = write!(
+        out,
+        "{{\"target\":\"thumbv7em-none-eabihf\",\"machine\":\"mps2-an386\",\"timer_ticks_per_action\":{ticks},\"instructions_per_action\":{},\"scratch_bytes\":{},\"action\":",
+        ticks as u64 * INSTRUCTIONS_PER_TICK,
+        4 * model.scratch_len()
+    );
+    print_floats(&mut out, &action[..ad]);
+    let _ = out.write_str(",\"context\":{\"states\":[");
+    for i in 0..k {
+        let _ = out.write_str(if i == 0 { "" } else { "," });
+        print_floats(&mut out, &states[i * sd..(i + 1) * sd]);
+    }
+    let _ = out.write_str("],\"actions\":[");
+    for i in 0..k - 1 {
+        let _ = out.write_str(if i == 0 { "" } else { "," });
+        print_floats(&mut out, &actions[i * ad..(i + 1) * ad]);
+    }
+    let _ = out.write_str("],\"returns_to_go\":");
+    print_floats(&mut out, &returns[..k]);
+    let _ = out.write_str(",\"timesteps\":[");
+    for (i, t) in timesteps[..k].iter().enumerate() {
+        let _ = write!(out, "{}{t}", if i == 0 { "" } else { "," });
+    }
+    let _ = out.write_str("]}}\n");
+    stop(debug::EXIT_SUCCESS)
+}
