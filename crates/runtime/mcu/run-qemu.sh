@@ -38,7 +38,10 @@ trap 'rm -rf "$work"' EXIT
 cp "$model" "$work/model.tdt"
 (cd "$work" && timeout 600 qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -nographic \
   -monitor none -serial none -semihosting-config enable=on,target=native \
-  -icount shift=0,align=off,sleep=off -kernel "$firmware" < /dev/null > board.json)
+  -icount shift=0,align=off,sleep=off -kernel "$firmware" < /dev/null > board.json) || {
+  echo "error: $1: the board program failed (its message is above)" >&2
+  exit 1
+}
 python3 - "$work/board.json" "$work/context.json" <<'PY'
 import json, sys
 board = json.load(open(sys.argv[1]))

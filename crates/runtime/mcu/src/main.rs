@@ -17,8 +17,8 @@ const INSTRUCTIONS_PER_TICK: u64 = 40;
 /// CMSDK APB timer 0 of the MPS2 boards.
 const TIMER0: usize = 0x4000_0000;
 
-const MAX_BLOB: usize = 1 << 20;
-const MAX_SCRATCH: usize = 256 * 1024;
+const MAX_BLOB: usize = 3 << 20;
+const MAX_SCRATCH: usize = 64 * 1024;
 const MAX_K: usize = 64;
 const MAX_STATE: usize = 32;
 const MAX_ACT: usize = 16;
@@ -60,7 +60,7 @@ fn read_host_file(name: &[u8], buf: &mut [u8]) -> usize {
         }
         let len = syscall!(FLEN, fd) as usize;
         if len > buf.len() {
-            fail("model.tdt is larger than the 1 MiB this program holds");
+            fail("model.tdt is larger than the 3 MiB this program holds");
         }
         let left = syscall!(READ, fd, buf.as_mut_ptr(), len);
         syscall!(CLOSE, fd);
