@@ -360,13 +360,33 @@ fn change(a: f64, b: f64, digits: usize) -> String {
     format!("{a:.digits$} → {b:.digits$}{pct}")
 }
 
-/// Whether return and forward speed moved together from `a` to `b`, in words.
-fn together(a: (f64, f64), b: (f64, f64)) -> &'static str {
-    match (b.0 >= a.0, b.1 >= a.1) {
-        (true, true) => "both higher",
-        (false, false) => "both lower",
-        (true, false) => "more return but less forward progress: the extra return comes from other terms (sideways speed, turning, the clip)",
-        (false, true) => "less return but more forward progress",
+/// The terms as `(name, value)` in [`TERMS`]' order.
+fn term_values(t: &dt_sim::RewardTerms) -> [(&'static str, f64); 6] {
+    let v = [t.speed, t.vertical, t.tilt, t.yaw, t.smoothness, t.clip];
+    std::array::from_fn(|i| (TERMS[i].0, v[i]))
+}
+
+/// How return and forward speed moved from `base` to `q4`, in words; when the return rose
+/// while the robot went forward more slowly, which term gave the most of the extra.
+fn together(base: (&StatsRecord, &Motion), q4: (&StatsRecord, &Motion)) -> String {
+    let (more_return, more_speed) = (
+        q4.0.mean >= base.0.mean,
+        q4.1.forward_speed.mean >= base.1.forward_speed.mean,
+    );
+    match (more_return, more_speed) {
+        (true, true) => "both higher".into(),
+        (false, false) => "both lower".into(),
+        (false, true) => "less return but more forward progress".into(),
+        (true, false) => {
+            let (b, q) = (term_values(&base.1.terms), term_values(&q4.1.terms));
+            let (name, gain) = (0..6)
+                .map(|i| (q[i].0, q[i].1 - b[i].1))
+                .max_by(|x, y| x.1.total_cmp(&y.1))
+                .expect("six terms");
+            format!(
+                "more return but less forward progress; the term that grew most is {name} ({gain:+.1} per episode)"
+            )
+        }
     }
 }
 
@@ -376,17 +396,16 @@ fn headline(s: &mut String, r: &Report) {
     let (Some(q4), Some(fp32)) = (find("q4"), find("fp32")) else {
         return;
     };
-    let pair = |reward: &StatsRecord, m: &Motion| (reward.mean, m.forward_speed.mean);
-    let q = pair(&q4.reward, &q4.motion);
+    let q = (&q4.reward, &q4.motion);
     for (name, base) in [
-        ("fp32", pair(&fp32.reward, &fp32.motion)),
-        ("the expert", pair(&r.expert.reward, &r.expert.motion)),
+        ("fp32", (&fp32.reward, &fp32.motion)),
+        ("the expert", (&r.expert.reward, &r.expert.motion)),
     ] {
         let _ = writeln!(
             s,
             "**Q4 against {name}**: return {}, forward speed {} m/s: {}.\n",
-            change(base.0, q.0, 1),
-            change(base.1, q.1, 3),
+            change(base.0.mean, q.0.mean, 1),
+            change(base.1.forward_speed.mean, q.1.forward_speed.mean, 3),
             together(base, q)
         );
     }
