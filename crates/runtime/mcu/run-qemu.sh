@@ -1,21 +1,22 @@
 #!/usr/bin/env bash
 # dt-runtime on a Cortex-M4F under QEMU: builds the bare-metal program of this folder for
-# thumbv7em-none-eabihf, runs MODEL.tdt's forward pass on a full context in QEMU's mps2-an386
+# thumbv7em-none-eabihf, runs MODEL.tdt's forward pass on CONTEXT.json (the format of `tinydt
+# predict --context`; default: a full context) in QEMU's mps2-an386
 # machine (instructions counted with -icount shift=0: one per nanosecond of virtual time), runs
 # the same context through `tinydt predict --portable`, and prints one JSON line:
 #   target, machine, instructions_per_action, scratch_bytes, action, host_action, max_abs_diff.
 #
-#   crates/runtime/mcu/run-qemu.sh MODEL.tdt
+#   crates/runtime/mcu/run-qemu.sh MODEL.tdt [CONTEXT.json]
 #
 # Needs: rustup's thumbv7em-none-eabihf target, qemu-system-arm (Debian: apt-get install
 # qemu-system-arm), python3, and the tinydt binary ($TINYDT, else target/release/tinydt, else
-# built with cargo). The context is the one `tinydt bench runtime` times (K steps, the steady
-# state of an episode); a context file is not read on the board yet.
+# built with cargo). Without CONTEXT.json the context is the one `tinydt bench runtime` times
+# (K steps, the steady state of an episode).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../../.." && pwd)"
-if [ $# -ne 1 ]; then
-  echo "usage: $0 MODEL.tdt" >&2
+if [ $# -lt 1 ] || [ $# -gt 2 ]; then
+  echo "usage: $0 MODEL.tdt [CONTEXT.json]" >&2
   exit 2
 fi
 model="$(cd "$(dirname "$1")" && pwd)/$(basename "$1")"
@@ -36,6 +37,23 @@ firmware="$target_dir/thumbv7em-none-eabihf/release/dt-runtime-mcu"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 cp "$model" "$work/model.tdt"
+if [ $# -eq 2 ]; then
+  # The context as the board reads it: u32 n, u32 action rows, f32 states, actions and
+  # returns-to-go, u32 timesteps, little-endian.
+  python3 - "$2" "$work/context.bin" <<'PY' || exit 1
+import json, struct, sys
+try:
+    c = json.load(open(sys.argv[1]))
+    states, actions = c["states"], c["actions"]
+    rtg, ts = c["returns_to_go"], c["timesteps"]
+except (OSError, ValueError, KeyError) as e:
+    sys.exit(f"error: {sys.argv[1]}: not a context file ({e})")
+flat = [v for row in states for v in row] + [v for row in actions for v in row] + list(rtg)
+data = struct.pack("<2I", len(states), len(actions)) + struct.pack(f"<{len(flat)}f", *flat)
+data += struct.pack(f"<{len(ts)}I", *ts)
+open(sys.argv[2], "wb").write(data)
+PY
+fi
 (cd "$work" && timeout 600 qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -nographic \
   -monitor none -serial none -semihosting-config enable=on,target=native \
   -icount shift=0,align=off,sleep=off -kernel "$firmware" < /dev/null > board.json) || {

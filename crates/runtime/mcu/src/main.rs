@@ -50,25 +50,32 @@ fn fail(message: &str) -> ! {
     stop(debug::EXIT_FAILURE)
 }
 
-/// Reads the host file `name` (NUL-terminated) into `buf`; returns its length.
-fn read_host_file(name: &[u8], buf: &mut [u8]) -> usize {
+/// Reads the host file `name` (NUL-terminated) into `buf`: its length, or `None` if the host
+/// has no such file.
+fn read_host_file(name: &[u8], buf: &mut [u8]) -> Option<usize> {
     // SAFETY: semihosting calls with valid pointers and lengths; QEMU serves them.
     unsafe {
         let fd = syscall!(OPEN, name.as_ptr(), 1usize, name.len() - 1) as isize;
         if fd < 0 {
-            fail("cannot open model.tdt on the host (run from the folder that holds it)");
+            return None;
         }
         let len = syscall!(FLEN, fd) as usize;
         if len > buf.len() {
-            fail("model.tdt is larger than the 3 MiB this program holds");
+            fail("a host file is larger than this program's buffer for it");
         }
         let left = syscall!(READ, fd, buf.as_mut_ptr(), len);
         syscall!(CLOSE, fd);
         if left != 0 {
-            fail("short read of model.tdt");
+            fail("short read of a host file");
         }
-        len
+        Some(len)
     }
+}
+
+/// The little-endian 32-bit word `i` of `bytes`.
+fn word(bytes: &[u8], i: usize) -> u32 {
+    let b = &bytes[4 * i..4 * i + 4];
+    u32::from_le_bytes([b[0], b[1], b[2], b[3]])
 }
 
 fn timer_start() {
@@ -101,7 +108,8 @@ fn main() -> ! {
         let scratch = &mut *core::ptr::addr_of_mut!(SCRATCH);
         (blob, scratch)
     };
-    let len = read_host_file(b"model.tdt\0", blob);
+    let len = read_host_file(b"model.tdt\0", blob)
+        .unwrap_or_else(|| fail("cannot open model.tdt on the host (run from its folder)"));
     let model =
         Model::parse(&blob[..len]).unwrap_or_else(|_| fail("model.tdt is not a valid blob"));
     let c = *model.config();
@@ -109,27 +117,57 @@ fn main() -> ! {
     if k > MAX_K || sd > MAX_STATE || ad > MAX_ACT || model.scratch_len() > MAX_SCRATCH {
         fail("the model is larger than this program's buffers");
     }
-    // The full context `tinydt bench runtime` uses.
     let mut states = [0.0f32; MAX_K * MAX_STATE];
     let mut actions = [0.0f32; MAX_K * MAX_ACT];
     let mut returns = [0.0f32; MAX_K];
     let mut timesteps = [0u32; MAX_K];
-    let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
-    for (i, s) in states[..k * sd].iter_mut().enumerate() {
-        *s = ((i * 7919) % 200) as f32 / 100.0 - 1.0;
-    }
-    for (i, a) in actions[..(k - 1) * ad].iter_mut().enumerate() {
-        *a = ((i * 104_729) % 200) as f32 / 200.0 - 0.5;
-    }
-    for i in 0..k {
-        returns[i] = 200.0 - i as f32;
-        timesteps[i] = (first + i as u32).min(c.max_ep_len as u32 - 1);
-    }
+    // `context.bin` (from run-qemu.sh): u32 n, u32 action rows, then the states, actions and
+    // returns-to-go as f32 and the timesteps as u32, little-endian. Without it, the full
+    // context `tinydt bench runtime` times.
+    let mut file = [0u8; 4 * (2 + MAX_K * (MAX_STATE + MAX_ACT + 2))];
+    let (n, n_act) = match read_host_file(b"context.bin\0", &mut file) {
+        Some(len) => {
+            let (n, na) = (word(&file, 0) as usize, word(&file, 1) as usize);
+            let words = 2 + n * sd + na * ad + 2 * n;
+            if n == 0 || n > k || (na != n && na + 1 != n) || len != 4 * words {
+                fail("context.bin does not fit this model");
+            }
+            let f = |i: usize| f32::from_bits(word(&file, i));
+            let mut at = 2;
+            for v in states[..n * sd].iter_mut().chain(&mut actions[..na * ad]) {
+                *v = f(at);
+                at += 1;
+            }
+            for r in returns[..n].iter_mut() {
+                *r = f(at);
+                at += 1;
+            }
+            for t in timesteps[..n].iter_mut() {
+                *t = word(&file, at);
+                at += 1;
+            }
+            (n, na)
+        }
+        None => {
+            let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
+            for (i, s) in states[..k * sd].iter_mut().enumerate() {
+                *s = ((i * 7919) % 200) as f32 / 100.0 - 1.0;
+            }
+            for (i, a) in actions[..(k - 1) * ad].iter_mut().enumerate() {
+                *a = ((i * 104_729) % 200) as f32 / 200.0 - 0.5;
+            }
+            for i in 0..k {
+                returns[i] = 200.0 - i as f32;
+                timesteps[i] = (first + i as u32).min(c.max_ep_len as u32 - 1);
+            }
+            (k, k - 1)
+        }
+    };
     let ctx = Context {
-        states: &states[..k * sd],
-        actions: &actions[..(k - 1) * ad],
-        returns_to_go: &returns[..k],
-        timesteps: &timesteps[..k],
+        states: &states[..n * sd],
+        actions: &actions[..n_act * ad],
+        returns_to_go: &returns[..n],
+        timesteps: &timesteps[..n],
     };
     let mut action = [0.0f32; MAX_ACT];
     timer_start();
@@ -148,19 +186,19 @@ fn main() -> ! {
     );
     print_floats(&mut out, &action[..ad]);
     let _ = out.write_str(",\"context\":{\"states\":[");
-    for i in 0..k {
+    for i in 0..n {
         let _ = out.write_str(if i == 0 { "" } else { "," });
         print_floats(&mut out, &states[i * sd..(i + 1) * sd]);
     }
     let _ = out.write_str("],\"actions\":[");
-    for i in 0..k - 1 {
+    for i in 0..n_act {
         let _ = out.write_str(if i == 0 { "" } else { "," });
         print_floats(&mut out, &actions[i * ad..(i + 1) * ad]);
     }
     let _ = out.write_str("],\"returns_to_go\":");
-    print_floats(&mut out, &returns[..k]);
+    print_floats(&mut out, &returns[..n]);
     let _ = out.write_str(",\"timesteps\":[");
-    for (i, t) in timesteps[..k].iter().enumerate() {
+    for (i, t) in timesteps[..n].iter().enumerate() {
         let _ = write!(out, "{}{t}", if i == 0 { "" } else { "," });
     }
     let _ = out.write_str("]}}\n");
