@@ -221,8 +221,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let results = results?;
     let summary = EvalSummary::of(&results);
     if args.json {
-        let record: crate::records::SummaryRecord = (&summary).into();
-        println!("{}", crate::records::to_json_line(&record)?);
+        println!("{}", crate::records::to_json_line(&summary)?);
     } else {
         print_table(&args.policy, &summary);
     }

@@ -272,6 +272,7 @@ struct Run {
     force: bool,
     times: Vec<StageTime>,
     demos_digest: OnceCell<String>,
+    dataset: OnceCell<Dataset>,
 }
 
 impl Run {
@@ -301,6 +302,7 @@ impl Run {
             force: args.force,
             times: Vec::new(),
             demos_digest: OnceCell::new(),
+            dataset: OnceCell::new(),
         })
     }
 
@@ -357,36 +359,24 @@ impl Run {
         Ok(d)
     }
 
-    /// The report, written twice: the second time with its own time, so it states every
-    /// stage's (it is cheap).
+    /// The report: the plots drawn (that is the stage's time), then `report.json` and
+    /// `report.md` written with every stage's time, this one's included.
     fn report(
         &mut self,
         parts: &crate::report::Parts<'_>,
         started: Instant,
     ) -> anyhow::Result<crate::report::Report> {
         let report_start = Instant::now();
+        let drawn = crate::report::draw(&self.dir, parts)?;
+        let seconds = report_start.elapsed().as_secs_f64();
         self.times.push(StageTime {
             name: Stage::Report.name().into(),
-            seconds: 0.0,
+            seconds,
             skipped: false,
         });
-        crate::report::write(
-            &self.dir,
-            parts,
-            &self.times,
-            started.elapsed().as_secs_f64(),
-        )?;
-        let report_seconds = report_start.elapsed().as_secs_f64();
-        if let Some(t) = self.times.last_mut() {
-            t.seconds = report_seconds;
-        }
-        let report = crate::report::write(
-            &self.dir,
-            parts,
-            &self.times,
-            started.elapsed().as_secs_f64(),
-        )?;
-        eprintln!("[6/6] report: done in {report_seconds:.1} s");
+        let total = started.elapsed().as_secs_f64();
+        let report = crate::report::write(&self.dir, parts, drawn, &self.times, total)?;
+        eprintln!("[6/6] report: done in {seconds:.1} s");
         Ok(report)
     }
 
@@ -417,6 +407,16 @@ impl Run {
         }
         let d = Digest::default().files_in(&self.demos(), ".mcap")?.hex();
         Ok(self.demos_digest.get_or_init(|| d).clone())
+    }
+
+    /// The demonstrations as a dataset, read once per run (train and compress both use it;
+    /// only after the collect stage is done).
+    fn dataset(&self) -> anyhow::Result<&Dataset> {
+        if let Some(d) = self.dataset.get() {
+            return Ok(d);
+        }
+        let d = Dataset::new(load_trajectories(&self.demos())?, STATE_DIM, ACTION_DIM)?;
+        Ok(self.dataset.get_or_init(|| d))
     }
 
     /// Runs `make` unless the stage's stamp holds `inputs` and `load` reads its record back;
@@ -667,7 +667,7 @@ fn collect_demos(r: &Run, gaits: &[GaitKind]) -> anyhow::Result<()> {
 
 /// Stage 3: the decision transformer and the BC baseline (`models/`, `models/train.json`).
 fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
-    let data = Dataset::new(load_trajectories(&r.demos())?, STATE_DIM, ACTION_DIM)?;
+    let data = r.dataset()?;
     let preset = &r.cfg.preset;
     let train = |kind: ModelKind, name: &str| -> anyhow::Result<dt_model::TrainOutcome> {
         let run = TrainRun {
@@ -684,7 +684,7 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
             checkpoint_every: 250,
             resume: false,
         };
-        let out = crate::train::train_on(&run, &data, true)?;
+        let out = crate::train::train_on(&run, data, true)?;
         eprintln!(
             "      {name}: final loss {:.5} in {:.1} s",
             out.final_loss, out.seconds
@@ -704,7 +704,7 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
     let models = r.models();
     let dt = crate::model_policy::read_checkpoint(&models.join("dt.safetensors"))?;
     let fp32_bytes = std::fs::metadata(models.join("dt.safetensors"))?.len();
-    let data = Dataset::new(load_trajectories(&r.demos())?, STATE_DIM, ACTION_DIM)?;
+    let data = r.dataset()?;
     let mut records = Vec::new();
     for NamedVariant {
         name,
@@ -716,7 +716,7 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
         if v.finetune_steps == 0 {
             bar.finish_and_clear();
         }
-        let made = dt_compress::compress(&dt, v, Some(&data), |p| bar.set_position(p.step as u64));
+        let made = dt_compress::compress(&dt, v, Some(data), |p| bar.set_position(p.step as u64));
         bar.finish_and_clear();
         let made = made.with_context(|| format!("variant {name}"))?;
         let file = format!("{name}.tdt");
@@ -816,8 +816,8 @@ fn evaluate_policies(
         let record = EvalRecord {
             name: name.clone(),
             policy,
-            episodes: results.iter().map(Into::into).collect(),
-            summary: (&EvalSummary::of(&results)).into(),
+            summary: EvalSummary::of(&results),
+            episodes: results,
             us_per_action: latency.map(|l| l.0),
             scratch_bytes: latency.map(|l| l.1),
         };

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use dt_expert::{GaitKind, GaitScore};
-use dt_sim::{EpisodeResult, EvalSummary, GaitMetrics, RewardTerms, Summary};
+use dt_sim::{EpisodeResult, EvalSummary, Summary};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -119,92 +119,13 @@ pub struct VariantRecord {
 /// Summary statistics as every record stores them (dt-sim's, serialized field by field).
 pub type StatsRecord = Summary;
 
-/// An evaluation's statistics (`tinydt eval --json` prints this).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SummaryRecord {
-    /// Episode returns.
-    pub reward: StatsRecord,
-    /// Episode lengths (control steps).
-    pub length: StatsRecord,
-    /// Forward speeds (m/s).
-    pub forward_speed: StatsRecord,
-    /// Lateral drifts (m, left positive).
-    pub lateral_drift: StatsRecord,
-    /// Heading changes (rad).
-    pub heading_change: StatsRecord,
-    /// Distances from start to end (m).
-    pub distance: StatsRecord,
-    /// Fraction of episodes that fell.
-    pub fall_rate: f64,
-    /// The return split by the reward's terms, mean per episode.
-    pub terms: RewardTerms,
-    /// How the policy walked, mean per episode.
-    pub gait: GaitMetrics,
-}
+/// An evaluation's statistics (`tinydt eval --json` prints this): dt-sim's, serialized field
+/// by field.
+pub type SummaryRecord = EvalSummary;
 
-impl From<&EvalSummary> for SummaryRecord {
-    fn from(s: &EvalSummary) -> Self {
-        SummaryRecord {
-            reward: s.reward,
-            length: s.length,
-            forward_speed: s.forward_speed,
-            lateral_drift: s.lateral_drift,
-            heading_change: s.heading_change,
-            distance: s.distance,
-            fall_rate: s.fall_rate,
-            terms: s.terms,
-            gait: s.gait,
-        }
-    }
-}
-
-/// One evaluation episode.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EpisodeRecord {
-    /// Index in the run.
-    pub index: usize,
-    /// Its seed.
-    pub seed: u64,
-    /// Sum of rewards.
-    #[serde(rename = "return")]
-    pub episode_return: f64,
-    /// Control steps.
-    pub length: usize,
-    /// Ended by a fall.
-    pub fell: bool,
-    /// Forward speed (m/s).
-    pub forward_speed: f64,
-    /// Lateral drift (m, left positive).
-    pub lateral_drift: f64,
-    /// Heading change (rad).
-    pub heading_change: f64,
-    /// Distance from start to end (m).
-    pub distance: f64,
-    /// The return split by the reward's terms.
-    pub terms: RewardTerms,
-    /// How it walked.
-    pub gait: GaitMetrics,
-}
-
-impl From<&EpisodeResult> for EpisodeRecord {
-    fn from(e: &EpisodeResult) -> Self {
-        EpisodeRecord {
-            index: e.index,
-            seed: e.seed,
-            episode_return: e.episode_return,
-            length: e.length,
-            fell: e.fell,
-            forward_speed: e.forward_speed,
-            lateral_drift: e.lateral_drift,
-            heading_change: e.heading_change,
-            distance: e.distance,
-            terms: e.terms,
-            gait: e.gait,
-        }
-    }
-}
+/// One evaluation episode: dt-sim's result, serialized field by field (the return as
+/// `return`).
+pub type EpisodeRecord = EpisodeResult;
 
 /// `eval/NAME.json`: one policy on the run's evaluation episodes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -196,15 +196,32 @@ fn loss_series(csv: &Path) -> Vec<(f64, f64)> {
     crate::train::moving_mean(&dt_model::read_loss_csv(&text), 50)
 }
 
-/// Writes the report into `dir` (`report.json`, `report.md`, `plots/`) and returns it.
+/// The plots the report shows, drawn into `dir/plots` (they do not depend on the stage times,
+/// so they are drawn once, before the report is timed and written).
+#[derive(Debug, Clone, Copy)]
+pub struct Drawn {
+    filmstrip: bool,
+}
+
+/// Draws `plots/*.svg` into `dir`.
+pub fn draw(dir: &Path, parts: &Parts<'_>) -> anyhow::Result<Drawn> {
+    let report = parts.report(&[], 0.0)?;
+    Ok(Drawn {
+        filmstrip: plots(dir, parts, &report)?,
+    })
+}
+
+/// Writes `report.json` and `report.md` into `dir` beside the plots `drawn`, and returns the
+/// report.
 pub fn write(
     dir: &Path,
     parts: &Parts<'_>,
+    drawn: Drawn,
     stages: &[StageTime],
     total_seconds: f64,
 ) -> anyhow::Result<Report> {
     let report = parts.report(stages, total_seconds)?;
-    let filmstrip = plots(dir, parts, &report)?;
+    let filmstrip = drawn.filmstrip;
     write_json(&dir.join("report.json"), &report)?;
     crate::blob_cmds::write_atomic(
         &dir.join("report.md"),
@@ -706,7 +723,8 @@ mod tests {
         .collect();
         let dir = std::env::temp_dir().join(format!("tinydt-report-golden-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        write(&dir, &parts, &stages, 42.0).unwrap();
+        let drawn = draw(&dir, &parts).unwrap();
+        write(&dir, &parts, drawn, &stages, 42.0).unwrap();
         let mut differ = Vec::new();
         for name in ["report.json", "report.md"] {
             let got = std::fs::read(dir.join(name)).unwrap();

@@ -147,8 +147,8 @@ pub(crate) struct GaitTracker {
     was_down: [bool; 4],
     /// (sum, sum of squares) of roll and of pitch.
     sway: [(f64, f64); 2],
-    /// The last three actions, newest last.
-    recent: Vec<Action>,
+    /// The last three actions, newest last, once three were seen.
+    recent: [Action; 3],
     jerk_squares: f64,
     jerk_count: usize,
     /// Per leg: toe x range on the floor, toe z range (min, max).
@@ -169,7 +169,7 @@ impl GaitTracker {
             touchdowns: [0; 4],
             was_down: [false; 4],
             sway: [(0.0, 0.0); 2],
-            recent: Vec::with_capacity(3),
+            recent: [[0.0; crate::env::ACTION_DIM]; 3],
             jerk_squares: 0.0,
             jerk_count: 0,
             toe_x: [(f32::INFINITY, f32::NEG_INFINITY); 4],
@@ -192,16 +192,16 @@ impl GaitTracker {
             acc.0 += v;
             acc.1 += v * v;
         }
-        if self.recent.len() == 3 {
-            let [a, b, c] = [self.recent[0], self.recent[1], self.recent[2]];
+        // The step count includes this one: three actions came before it from the fourth on.
+        if self.steps > 3 {
+            let [a, b, c] = self.recent;
             for j in 0..action.len() {
                 let d3 = action[j] as f64 - 3.0 * c[j] as f64 + 3.0 * b[j] as f64 - a[j] as f64;
                 self.jerk_squares += (d3 / self.dt.powi(3)).powi(2);
                 self.jerk_count += 1;
             }
-            self.recent.remove(0);
         }
-        self.recent.push(*action);
+        self.recent = [self.recent[1], self.recent[2], *action];
         if let Some(legs) = &self.legs {
             let identity = [0.0, 0.0, 0.0, 1.0];
             let points = legs.points(&self.model, [0.0; 3], identity, &info.joint_positions);

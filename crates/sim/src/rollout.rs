@@ -13,12 +13,15 @@ use crate::stats::Summary;
 
 /// The outcome of one episode.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct EpisodeResult {
     /// Index of the episode in its run.
     pub index: usize,
     /// Its seed.
     pub seed: u64,
-    /// Sum of rewards.
+    /// Sum of rewards (`return` when serialized).
+    #[cfg_attr(feature = "serde", serde(rename = "return"))]
     pub episode_return: f64,
     /// Control steps taken.
     pub length: usize,
@@ -353,6 +356,8 @@ fn run_lockstep<B: BatchPolicy>(
 
 /// Statistics of a set of episodes.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
 pub struct EvalSummary {
     /// Episode returns.
     pub reward: Summary,
