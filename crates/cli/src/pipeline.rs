@@ -571,14 +571,21 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
             cfg.train_steps
         ),
         &run.train_inputs()?,
-        |r| read_json(&r.models().join("train.json")),
+        |r| {
+            present(&r.models(), ["dt.safetensors", "bc.safetensors"])?;
+            read_json(&r.models().join("train.json"))
+        },
         train_models,
     )?;
     let records = run.stage(
         Stage::Compress,
         &format!("{} variants", all.len()),
         &run.compress_inputs()?,
-        |r| read_json(&r.models().join("variants.json")),
+        |r| {
+            let records: Vec<VariantRecord> = read_json(&r.models().join("variants.json"))?;
+            present(&r.models(), records.iter().map(|v| v.file.as_str()))?;
+            Ok(records)
+        },
         |r| compress_variants(r, &all),
     )?;
     let evals = run.stage(
@@ -611,6 +618,18 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     } else {
         println!("{}", crate::report::summary(&report));
         println!("report: {}", run.dir.join("report.md").display());
+    }
+    Ok(())
+}
+
+/// An error unless every one of `files` is in `dir`: a skipped stage's outputs must still be
+/// there (someone may have deleted one), or the stage runs again.
+fn present<'a>(dir: &Path, files: impl IntoIterator<Item = &'a str>) -> anyhow::Result<()> {
+    for f in files {
+        let path = dir.join(f);
+        if !path.is_file() {
+            bail!("{}: missing", path.display());
+        }
     }
     Ok(())
 }

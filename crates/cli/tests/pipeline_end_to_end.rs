@@ -211,6 +211,17 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     let err = String::from_utf8_lossy(&more.stderr).into_owned();
     assert_eq!(err.matches("up to date, skipped").count(), 4, "{err}");
     assert_eq!(ok(&more)["variants"][0]["reward"]["n"], 3);
+
+    // A deleted blob: compress runs again, makes the same bytes, so evaluation stays skipped.
+    let q1 = dir.join("models").join("q1.tdt");
+    let before = std::fs::read(&q1).unwrap();
+    std::fs::remove_file(&q1).unwrap();
+    let redo = pipeline(&dir, &config);
+    let err = String::from_utf8_lossy(&redo.stderr).into_owned();
+    ok(&redo);
+    assert!(err.contains("[4/6] compress: done"), "{err}");
+    assert!(err.contains("[5/6] evaluate: up to date"), "{err}");
+    assert_eq!(std::fs::read(&q1).unwrap(), before);
 }
 
 #[test]
