@@ -24,10 +24,10 @@ fn panic(_: &PanicInfo<'_>) -> ! {
     unsafe { abort() }
 }
 
-/// The precompiled `core` of hosted targets refers to the unwinder's personality routine even
-/// though this library aborts on panic and never unwinds: give the linker the symbol. It is
-/// never called.
-#[cfg(all(not(test), target_os = "linux"))]
+/// The precompiled `core` of hosted targets (an operating system's, unlike bare metal's) refers
+/// to the unwinder's personality routine even though this library aborts on panic and never
+/// unwinds: give the linker the symbol. It is never called.
+#[cfg(not(target_os = "none"))]
 #[no_mangle]
 pub extern "C" fn rust_eh_personality() {}
 
