@@ -53,24 +53,6 @@ fn time_per_call(n: u64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::R
 /// Contexts per pass in the batched measurement (the evaluation's default batch).
 const BENCH_BATCH: usize = crate::eval::DEFAULT_BATCH;
 
-/// A full context (the worst case: every step of an episode after the first K).
-fn full_context(c: &dt_runtime::Config) -> OwnedContext {
-    let k = c.context;
-    let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
-    OwnedContext {
-        states: (0..k * c.state_dim)
-            .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
-            .collect(),
-        actions: (0..(k - 1) * c.act_dim)
-            .map(|i| ((i * 104_729) % 200) as f32 / 200.0 - 0.5)
-            .collect(),
-        returns_to_go: (0..k).map(|i| 200.0 - i as f32).collect(),
-        timesteps: (0..k as u32)
-            .map(|i| (first + i).min(c.max_ep_len as u32 - 1))
-            .collect(),
-    }
-}
-
 /// What `tinydt bench runtime --json` prints.
 #[derive(Debug, Serialize)]
 struct RuntimeBench {
@@ -230,7 +212,7 @@ fn peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<f64> {
 pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let (bytes, source) = load(args)?;
     let model = Model::parse(&bytes).map_err(|e| anyhow::anyhow!("{source}: {e}"))?;
-    let full = full_context(model.config());
+    let full = OwnedContext::full(model.config());
     let ctx = full.view();
     let n = args.iterations;
     let fast = Kernel::best();

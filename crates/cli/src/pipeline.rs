@@ -862,20 +862,10 @@ pub fn eval_seed(seed: u64) -> u64 {
 fn latency(path: &Path) -> anyhow::Result<(f64, usize)> {
     let bytes = crate::model_policy::read_blob(path)?;
     let m = crate::model_policy::parse_blob(path, &bytes)?;
-    let c = *m.config();
-    let k = c.context;
-    let states = vec![0.1f32; k * c.state_dim];
-    let actions = vec![0.0f32; (k - 1) * c.act_dim];
-    let rtg: Vec<f32> = (0..k).map(|i| 100.0 - i as f32).collect();
-    let ts: Vec<u32> = (0..k as u32).map(|t| t + 100).collect();
-    let ctx = dt_runtime::Context {
-        states: &states,
-        actions: &actions,
-        returns_to_go: &rtg,
-        timesteps: &ts,
-    };
+    let full = dt_runtime::OwnedContext::full(m.config());
+    let ctx = full.view();
     let mut scratch = vec![0.0; m.scratch_len()];
-    let mut out = vec![0.0; c.act_dim];
+    let mut out = vec![0.0; m.config().act_dim];
     let mut times = Vec::new();
     for i in 0..40 {
         let t = Instant::now();

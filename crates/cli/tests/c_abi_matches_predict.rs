@@ -114,7 +114,11 @@ fn a_c_program_acts_as_tinydt_predict_does() {
         ];
         let want = floats(&ok(&tinydt(&args))["action"]);
         let got = floats(&line["action"]);
-        assert_eq!((got.len(), want.len()), (8, 8), "step {t}: {got:?} vs {want:?}");
+        assert_eq!(
+            (got.len(), want.len()),
+            (8, 8),
+            "step {t}: {got:?} vs {want:?}"
+        );
         for (g, w) in got.iter().zip(&want) {
             assert!(
                 (g - w).abs() <= 1e-5 * w.abs().max(1.0),

@@ -4,7 +4,7 @@
 
 use alloc::vec::Vec;
 
-use crate::Context;
+use crate::{Config, Context};
 
 /// A [`Context`] that owns its arrays (for tools and tests; the robot's window is
 /// [`crate::Window`]).
@@ -21,6 +21,26 @@ pub struct OwnedContext {
 }
 
 impl OwnedContext {
+    /// A full context of `config`'s K steps with fixed, varied values: the steady state of an
+    /// episode, what timings use (`tinydt bench runtime`, the pipeline's µs per action).
+    /// Timesteps end 500 steps in, or earlier when the model's episodes are shorter.
+    pub fn full(config: &Config) -> OwnedContext {
+        let (k, sd, ad) = (config.context, config.state_dim, config.act_dim);
+        let first = config.max_ep_len.saturating_sub(k).min(500) as u32;
+        OwnedContext {
+            states: (0..k * sd)
+                .map(|i| ((i * 7919) % 200) as f32 / 100.0 - 1.0)
+                .collect(),
+            actions: (0..(k - 1) * ad)
+                .map(|i| ((i * 104_729) % 200) as f32 / 200.0 - 0.5)
+                .collect(),
+            returns_to_go: (0..k).map(|i| 200.0 - i as f32).collect(),
+            timesteps: (0..k as u32)
+                .map(|i| (first + i).min(config.max_ep_len as u32 - 1))
+                .collect(),
+        }
+    }
+
     /// The borrowed view the model reads.
     pub fn view(&self) -> Context<'_> {
         Context {
@@ -74,5 +94,33 @@ mod tests {
         };
         assert_eq!((t.len(), t.is_empty(), t.total_return()), (2, false, 4.0));
         assert!(Trajectory::default().is_empty());
+    }
+
+    #[test]
+    fn a_full_context_fits_short_episodes_too() {
+        let config = Config {
+            state_dim: 3,
+            act_dim: 2,
+            context: 5,
+            hidden: 8,
+            n_layer: 1,
+            head_dim: 8,
+            max_ep_len: 4,
+            activation: crate::Activation::Relu,
+            action_tanh: true,
+            ln_eps: 1e-5,
+            return_scale: 1.0,
+        };
+        let c = OwnedContext::full(&config);
+        assert_eq!(
+            (c.states.len(), c.actions.len(), c.returns_to_go.len()),
+            (15, 8, 5)
+        );
+        assert!(c.timesteps.iter().all(|t| *t < 4), "{:?}", c.timesteps);
+        let long = OwnedContext::full(&Config {
+            max_ep_len: 1000,
+            ..config
+        });
+        assert_eq!(long.timesteps, [500, 501, 502, 503, 504]);
     }
 }

@@ -123,7 +123,8 @@ fn main() -> ! {
     let mut timesteps = [0u32; MAX_K];
     // `context.bin` (from run-qemu.sh): u32 n, u32 action rows, then the states, actions and
     // returns-to-go as f32 and the timesteps as u32, little-endian. Without it, the full
-    // context `tinydt bench runtime` times.
+    // context `tinydt bench runtime` times (`OwnedContext::full`, written out here: this
+    // program has no allocator).
     let mut file = [0u8; 4 * (2 + MAX_K * (MAX_STATE + MAX_ACT + 2))];
     let (n, n_act) = match read_host_file(b"context.bin\0", &mut file) {
         Some(len) => {
