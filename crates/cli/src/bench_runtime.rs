@@ -7,7 +7,7 @@ use anyhow::bail;
 use clap::Args;
 use dt_compress::{checkpoint_config, import_blob, to_blob, ExportOptions};
 use dt_model::{Checkpoint, DtConfig, Normalization};
-use dt_runtime::{Context, Granularity, Kernel, Model, OwnedContext, Plan};
+use dt_runtime::{Context, Granularity, Kernel, Model, OwnedContext, PackedModel, Plan};
 use serde::Serialize;
 
 use crate::model_policy::{blob_normalization, read_blob};
@@ -59,6 +59,8 @@ struct RuntimeBench {
     model: String,
     kernel: &'static str,
     us_per_action: f64,
+    decoded_us_per_action: f64,
+    packed_bytes: usize,
     batch: usize,
     batched_us_per_action: f64,
     batched_fraction_of_peak: f64,
@@ -66,6 +68,9 @@ struct RuntimeBench {
     portable_us_per_action: f64,
     avx2_us_per_action: Option<f64>,
     q8_us_per_action: f64,
+    q8_peak_gmacs_per_sec: Option<f64>,
+    q8_fraction_of_peak: Option<f64>,
+    q8_packed_bytes: usize,
     q8_scratch_bytes: usize,
     q8_max_abs_diff_vs_f32: f32,
     candle_us_per_action: Option<f64>,
@@ -105,51 +110,70 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0f32, f32::max)
 }
 
-/// One context at a time: the fastest kernel (its action returned), portable, AVX2 (when the
-/// fastest is another) and int8 activations.
+/// One context at a time: the fastest kernel with its weights packed (what a host policy
+/// runs; its action returned), the same decoding weights per product (a microcontroller's
+/// way), portable, AVX2 (when the fastest is another) and int8 activations (packed).
 struct SingleTimes {
     fast_us: f64,
     action: Vec<f32>,
+    decoded_us: f64,
     portable_us: f64,
     avx2_us: Option<f64>,
     q8_us: f64,
     q8_diff: f32,
 }
 
+/// µs per action of `packed` on one context, its action into `out`.
+fn time_packed(
+    packed: &PackedModel<'_>,
+    ctx: &Context<'_>,
+    n: u64,
+    out: &mut [f32],
+) -> anyhow::Result<f64> {
+    let mut scratch = vec![0.0; packed.scratch_len()];
+    let mut qscratch = vec![0i8; packed.qscratch_len()];
+    time_per_call(n, || {
+        Ok(packed.infer_batch(std::slice::from_ref(ctx), &mut scratch, &mut qscratch, out)?)
+    })
+}
+
 fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<SingleTimes> {
     let fast = Kernel::best();
-    let mut scratch = vec![0.0; model.scratch_len()];
     let mut out = vec![0.0; model.config().act_dim];
+    let packed = PackedModel::new(*model, Plan::new(fast))?;
+    let fast_us = time_packed(&packed, ctx, n, &mut out)?;
+    let action = out.clone();
+    let mut scratch = vec![0.0; model.scratch_len()];
     let mut time_kernel = |kernel: Kernel, out: &mut Vec<f32>| {
         time_per_call(n, || {
             Ok(model.infer_with(kernel, ctx, &mut scratch, out)?)
         })
     };
-    let fast_us = time_kernel(fast, &mut out)?;
-    let action = out.clone();
+    let decoded_us = time_kernel(fast, &mut out)?;
+    if out != action {
+        bail!("packed and decoded weights gave different actions: a bug, please report it");
+    }
     let portable_us = time_kernel(Kernel::portable(), &mut out)?;
     // The AVX2 row kernel too when the fastest is another (the same-run baseline of AVX-512).
     let avx2_us = match Kernel::avx2() {
         Some(k) if k != fast => Some(time_kernel(k, &mut out)?),
         _ => None,
     };
-    let mut q8_scratch = vec![0.0; model.scratch_len_q8()];
-    let mut qscratch = vec![0i8; model.qscratch_len()];
-    let q8_us = time_per_call(n, || {
-        Ok(model.infer_q8(fast, ctx, &mut q8_scratch, &mut qscratch, &mut out)?)
-    })?;
+    let q8 = PackedModel::new(*model, Plan::new(fast).with_int8(true))?;
+    let q8_us = time_packed(&q8, ctx, n, &mut out)?;
     Ok(SingleTimes {
         fast_us,
         q8_diff: max_abs_diff(&out, &action),
         action,
+        decoded_us,
         portable_us,
         avx2_us,
         q8_us,
     })
 }
 
-/// Lockstep evaluation's path: [`BENCH_BATCH`] full contexts in one pass, µs per action.
-/// Checks the batch's first action is `single` (bit for bit).
+/// Lockstep evaluation's path: [`BENCH_BATCH`] full contexts in one pass of the packed
+/// model, µs per action. Checks the batch's first action is `single` (bit for bit).
 fn time_batched(
     model: &Model<'_>,
     plan: &Plan,
@@ -158,12 +182,13 @@ fn time_batched(
     single: Option<&[f32]>,
 ) -> anyhow::Result<f64> {
     let act_dim = model.config().act_dim;
-    let mut scratch = vec![0.0; model.scratch_len_for(plan)];
-    let mut codes = vec![0i8; model.qscratch_len_for(plan)];
+    let packed = PackedModel::new(*model, *plan)?;
+    let mut scratch = vec![0.0; packed.scratch_len()];
+    let mut codes = vec![0i8; packed.qscratch_len()];
     let contexts = vec![*ctx; plan.batch];
     let mut out = vec![0.0; plan.batch * act_dim];
     let us = time_per_call(n.div_ceil(plan.batch as u64).max(5), || {
-        Ok(model.infer_batch(plan, &contexts, &mut scratch, &mut codes, &mut out)?)
+        Ok(packed.infer_batch(&contexts, &mut scratch, &mut codes, &mut out)?)
     })? / plan.batch as f64;
     if single.is_some_and(|a| out[..act_dim] != *a) {
         bail!("a batched action differs from the single one: a bug, please report it");
@@ -208,6 +233,14 @@ fn peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<f64> {
     Ok(probe_macs as f64 / start.elapsed().as_secs_f64())
 }
 
+/// What this core's int8 dot-product units do at best (MAC/s), on a kernel with int8 panels.
+fn int8_peak_macs_per_sec(kernel: Kernel) -> Option<f64> {
+    let start = Instant::now();
+    let (macs, checksum) = kernel.int8_peak_probe(20_000_000)?;
+    std::hint::black_box(checksum);
+    Some(macs as f64 / start.elapsed().as_secs_f64())
+}
+
 /// Runs `tinydt bench runtime`.
 pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let (bytes, source) = load(args)?;
@@ -224,11 +257,17 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let macs = model.macs_per_action();
     let peak = peak_macs_per_sec(fast)?;
     let peak_bound_us = macs as f64 / peak * 1e6;
+    let q8_peak = int8_peak_macs_per_sec(fast);
+    let packed_bytes = |int8| -> anyhow::Result<usize> {
+        Ok(PackedModel::new(model, Plan::new(fast).with_int8(int8))?.packed_bytes())
+    };
     let esp32_cycles = macs as f64 * ESP32_CYCLES_PER_MAC;
     let report = RuntimeBench {
         model: source,
         kernel: fast.name(),
         us_per_action: single.fast_us,
+        decoded_us_per_action: single.decoded_us,
+        packed_bytes: packed_bytes(false)?,
         batch: BENCH_BATCH,
         batched_us_per_action: batched_us,
         batched_fraction_of_peak: peak_bound_us / batched_us,
@@ -236,6 +275,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         portable_us_per_action: single.portable_us,
         avx2_us_per_action: single.avx2_us,
         q8_us_per_action: single.q8_us,
+        q8_peak_gmacs_per_sec: q8_peak.map(|p| p / 1e9),
+        q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8_us),
+        q8_packed_bytes: packed_bytes(true)?,
         q8_scratch_bytes: 4 * model.scratch_len_q8() + model.qscratch_len(),
         q8_max_abs_diff_vs_f32: single.q8_diff,
         candle_us_per_action: candle.map(|c| c.0),
@@ -266,8 +308,9 @@ fn print_human(r: &RuntimeBench) {
         r.blob_bytes, r.scratch_bytes, r.macs_per_action
     );
     println!(
-        "runtime ({kernel}): {:.0} µs per action; portable kernel: {:.0} µs",
-        r.us_per_action, r.portable_us_per_action
+        "runtime ({kernel}, {} bytes of packed weights): {:.0} µs per action; decoding the \
+         weights per product: {:.0} µs; portable kernel: {:.0} µs",
+        r.packed_bytes, r.us_per_action, r.decoded_us_per_action, r.portable_us_per_action
     );
     println!(
         "batches of {} contexts ({kernel}): {:.0} µs per action, {:.0} with int8 activations",
@@ -277,6 +320,12 @@ fn print_human(r: &RuntimeBench) {
         "int8 activations ({kernel}): {:.0} µs per action, {} bytes of scratch, actions within {:.1e} of f32",
         r.q8_us_per_action, r.q8_scratch_bytes, r.q8_max_abs_diff_vs_f32
     );
+    if let (Some(p), Some(f)) = (r.q8_peak_gmacs_per_sec, r.q8_fraction_of_peak) {
+        println!(
+            "this core's int8 dot-product peak ({kernel}): {p:.1} GMAC/s ({:.0}% of it reached)",
+            100.0 * f
+        );
+    }
     println!(
         "this core's f32 FMA peak ({kernel}): {:.1} GMAC/s, so {} MACs take at least {:.0} µs ({:.0}% of peak reached)",
         r.peak_gmacs_per_sec,

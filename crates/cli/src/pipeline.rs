@@ -858,19 +858,24 @@ pub fn eval_seed(seed: u64) -> u64 {
     seed ^ 0x5eed_e7a1
 }
 
-/// Median µs per action of a blob on a full context (fastest kernel), and its scratch bytes.
+/// Median µs per action of a blob on a full context, as a host policy runs it (fastest
+/// kernel, weights packed once), and its scratch bytes.
 fn latency(path: &Path) -> anyhow::Result<(f64, usize)> {
     let bytes = crate::model_policy::read_blob(path)?;
     let m = crate::model_policy::parse_blob(path, &bytes)?;
+    let at = |e: dt_runtime::Error| anyhow::anyhow!("{}: {e}", path.display());
+    let packed = dt_runtime::PackedModel::new(m, dt_runtime::Plan::new(dt_runtime::Kernel::best()))
+        .map_err(at)?;
     let full = dt_runtime::OwnedContext::full(m.config());
-    let ctx = full.view();
-    let mut scratch = vec![0.0; m.scratch_len()];
+    let ctx = [full.view()];
+    let mut scratch = vec![0.0; packed.scratch_len()];
     let mut out = vec![0.0; m.config().act_dim];
     let mut times = Vec::new();
     for i in 0..40 {
         let t = Instant::now();
-        m.infer(&ctx, &mut scratch, &mut out)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        packed
+            .infer_batch(&ctx, &mut scratch, &mut [], &mut out)
+            .map_err(at)?;
         if i >= 5 {
             times.push(t.elapsed().as_secs_f64() * 1e6);
         }

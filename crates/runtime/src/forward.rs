@@ -75,8 +75,6 @@ impl Plan {
 /// Sizes of the scratch regions for a plan, in f32 values (i8 for the int8 codes).
 #[derive(Debug, Clone, Copy)]
 struct Sizes {
-    /// Tokens of one full context (3K − 1).
-    tokens: usize,
     /// Rows of every context together.
     rows: usize,
     hidden: usize,
@@ -88,6 +86,8 @@ struct Sizes {
     wbuf_k: usize,
     /// f32 values of the weight decode buffer.
     wbuf: usize,
+    /// f32 values of attention scores.
+    scores: usize,
     /// Rows of i8 weight codes and of their per-32 f32 values the int8 mode keeps.
     q8_weight_rows: (usize, usize),
     int8: bool,
@@ -116,9 +116,18 @@ impl Sizes {
             .max(c.state_dim)
             .max(c.act_dim);
         // A panel kernel needs the panel and 8 decoded rows; the row kernel NR rows.
+        // A panel kernel needs the panel and 8 decoded rows, and its attention a panel of
+        // keys or values (`[hd or tokens][p]`); the row kernel NR rows.
         let wbuf = match plan.kernel.panel_width() {
-            Some(p) => ((p + 8) * wbuf_k).max(NR * wbuf_k),
+            Some(p) => ((p + 8) * wbuf_k)
+                .max(NR * wbuf_k)
+                .max(p * tokens.max(c.head_dim)),
             None => NR * wbuf_k,
+        };
+        // A panel kernel's attention keeps a context's scores, every query by every key.
+        let scores = match plan.kernel.panel_width() {
+            Some(_) => tokens * tokens,
+            None => tokens,
         };
         let q8_weight_rows = if plan.kernel.int8_panels() {
             let p = plan.kernel.panel_width().unwrap_or(NR);
@@ -128,7 +137,6 @@ impl Sizes {
         };
         Sizes {
             q8_weight_rows,
-            tokens,
             rows,
             hidden: c.hidden,
             xn: rows * c.hidden.max(c.state_dim).max(c.act_dim),
@@ -137,13 +145,14 @@ impl Sizes {
             q_rows,
             wbuf_k,
             wbuf,
+            scores,
             int8: plan.int8,
         }
     }
 
     /// f32 values in all.
     fn total(&self) -> usize {
-        let float = self.rows * self.hidden + self.xn + self.kv + self.q + self.tokens + self.wbuf;
+        let float = self.rows * self.hidden + self.xn + self.kv + self.q + self.scores + self.wbuf;
         float + if self.int8 { self.q8_scales() } else { 0 }
     }
 
@@ -179,6 +188,23 @@ struct Exec<'s> {
     kernel: Kernel,
     wbuf: &'s mut [f32],
     q8: Option<Q8Buffers<'s>>,
+    #[cfg_attr(not(all(feature = "alloc", target_arch = "x86_64")), allow(dead_code))]
+    pack: PackRef<'s>,
+}
+
+/// A model's packed weights, when it has them.
+#[cfg(feature = "alloc")]
+pub(crate) type PackRef<'p> = Option<&'p crate::packed::Pack>;
+/// Without `alloc` nothing is packed.
+#[cfg(not(feature = "alloc"))]
+pub(crate) type PackRef<'p> = Option<&'p core::convert::Infallible>;
+
+impl<'s> Exec<'s> {
+    /// The packed form of the weight in `slot`, if the model has one.
+    #[cfg(all(feature = "alloc", target_arch = "x86_64"))]
+    fn packed(&self, slot: Slot) -> Option<&'s crate::packed::PackedTensor> {
+        self.pack?.get(slot)
+    }
 }
 
 struct Q8Buffers<'s> {
@@ -191,7 +217,7 @@ struct Q8Buffers<'s> {
 impl<'s> Scratch<'s> {
     fn split(
         sizes: &Sizes,
-        kernel: Kernel,
+        (kernel, pack): (Kernel, PackRef<'s>),
         scratch: &'s mut [f32],
         qscratch: &'s mut [i8],
     ) -> Scratch<'s> {
@@ -199,7 +225,7 @@ impl<'s> Scratch<'s> {
         let (xn, rest) = rest.split_at_mut(sizes.xn);
         let (kv, rest) = rest.split_at_mut(sizes.kv);
         let (q, rest) = rest.split_at_mut(sizes.q);
-        let (scores, rest) = rest.split_at_mut(sizes.tokens);
+        let (scores, rest) = rest.split_at_mut(sizes.scores);
         let (wbuf, rest) = rest.split_at_mut(sizes.wbuf);
         let q8 = sizes.int8.then(|| {
             let blocks = sizes.wbuf_k.div_ceil(32);
@@ -215,7 +241,12 @@ impl<'s> Scratch<'s> {
             kv,
             q,
             scores,
-            exec: Exec { kernel, wbuf, q8 },
+            exec: Exec {
+                kernel,
+                wbuf,
+                q8,
+                pack,
+            },
         }
     }
 }
@@ -232,6 +263,9 @@ struct Input<'a> {
 /// columns `k0 .. k0 + k_len`, and the bias of those outputs.
 #[derive(Clone, Copy)]
 struct Weights<'t> {
+    /// Where `w` sits in the table (to find its packed form).
+    #[cfg_attr(not(all(feature = "alloc", target_arch = "x86_64")), allow(dead_code))]
+    slot: Slot,
     w: Tensor<'t>,
     k0: usize,
     k_len: usize,
@@ -240,9 +274,15 @@ struct Weights<'t> {
 }
 
 impl<'t> Weights<'t> {
-    /// All of `w` (every output, every column) with `bias`.
-    fn all(w: Tensor<'t>, bias: Tensor<'t>) -> Weights<'t> {
+    /// All of the weight in slot `w` (every output, every column) with the bias in `b`.
+    fn all(model: &Model<'t>, w: Slot, b: Slot) -> Result<Weights<'t>, Error> {
+        Ok(Weights::of(w, model.tensor(w)?, model.tensor(b)?))
+    }
+
+    /// All of `w`, the tensor in `slot` (every output, every column), with `bias`.
+    fn of(slot: Slot, w: Tensor<'t>, bias: Tensor<'t>) -> Weights<'t> {
         Weights {
+            slot,
             w,
             k0: 0,
             k_len: w.cols(),
@@ -308,33 +348,39 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
         outputs: (n0, _),
         ..
     } = weights;
-    let mut q8 = match exec.q8.as_mut() {
+    let int8 = match exec.q8.as_mut() {
         Some(q) if w.q8_eligible(k0, k_len) => {
             let nb = k_len / 32;
             for i in 0..m {
-                kernel.quantize_q8(
+                let (x, codes) = (
                     &a[i * lda..i * lda + k_len],
-                    &mut q.qa[i * k_len..(i + 1) * k_len],
-                    &mut q.da[i * nb..(i + 1) * nb],
+                    &mut q.qa[i * k_len..][..k_len],
                 );
+                let scales = &mut q.da[i * nb..(i + 1) * nb];
+                // The int8 panels take the codes as unsigned bytes.
+                if kernel.int8_panels() {
+                    kernel.quantize_q8_biased(x, codes, scales);
+                } else {
+                    kernel.quantize_q8(x, codes, scales);
+                }
             }
-            Some(q)
+            true
         }
-        _ => None,
+        _ => false,
     };
     let (ldc, accumulate) = (dest.ldc, dest.accumulate);
     #[cfg(target_arch = "x86_64")]
-    match (q8, kernel.panel_width()) {
-        (None, Some(_)) => {
+    if kernel.panel_width().is_some() {
+        if !int8 {
             linear_panels(exec, input, weights, dest);
             return;
         }
-        (Some(q), Some(_)) if kernel.int8_panels() => {
-            linear_q8_panels(kernel, q, input.m, weights, dest);
+        if kernel.int8_panels() {
+            linear_q8_panels(exec, input.m, weights, dest);
             return;
         }
-        (other, _) => q8 = other,
     }
+    let mut q8 = if int8 { exec.q8.as_mut() } else { None };
     let mut wd = w.decoder_with(kernel);
     let wbuf = &mut *exec.wbuf;
     weights.blocks::<NR>(kernel, |n, nr, bias| {
@@ -363,12 +409,14 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
     });
 }
 
-/// [`linear`] on a panel kernel: [`PANEL`](crate::kernels::avx512::PANEL) weight rows decoded
-/// at a time and laid out `[k][PANEL]` (columns past the last row zero), multiplied with every
-/// input row.
+/// [`linear`] on a panel kernel: [`PANEL`](crate::kernels::avx512::PANEL) weight rows at a
+/// time as a panel `[k][PANEL]` (columns past the last row zero), multiplied with every input
+/// row. The panels come packed when the model is ([`crate::PackedModel`]) and the outputs
+/// start on a panel, else are decoded here.
 #[cfg(target_arch = "x86_64")]
 fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Dest<'_>) {
     use crate::kernels::avx512::{PanelProduct, PANEL};
+    use crate::packed::fill_f32_panel;
     let kernel = exec.kernel;
     let Weights {
         w,
@@ -377,40 +425,7 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
         outputs: (n0, _),
         ..
     } = weights;
-    let mut wd = w.decoder_with(kernel);
-    // Rows are decoded GROUP at a time into `rows`, then written into the panel k by k: GROUP
-    // consecutive values per store instead of one.
-    const GROUP: usize = 8;
-    let (panel, rows) = exec.wbuf.split_at_mut(PANEL * k_len);
-    let rows = &mut rows[..GROUP * k_len];
-    weights.blocks::<PANEL>(kernel, |n, nr, bias| {
-        let mut j0 = 0;
-        while j0 < nr {
-            let g = GROUP.min(nr - j0);
-            for (j, row) in rows.chunks_exact_mut(k_len).take(g).enumerate() {
-                wd.decode(n + j0 + j, k0, row);
-            }
-            if g == GROUP {
-                let rs: [&[f32]; GROUP] = core::array::from_fn(|j| &rows[j * k_len..][..k_len]);
-                for (k, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
-                    let d: &mut [f32; GROUP] =
-                        (&mut dst[j0..j0 + GROUP]).try_into().expect("GROUP values");
-                    *d = core::array::from_fn(|j| rs[j][k]);
-                }
-            } else {
-                for (k, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
-                    for (j, d) in dst[j0..j0 + g].iter_mut().enumerate() {
-                        *d = rows[j * k_len + k];
-                    }
-                }
-            }
-            j0 += g;
-        }
-        if nr < PANEL {
-            for k in 0..k_len {
-                panel[k * PANEL + nr..(k + 1) * PANEL].fill(0.0);
-            }
-        }
+    let product = |panel: &[f32], nr: usize, bias: &[f32; PANEL], dest: &mut Dest<'_>, n: usize| {
         let product = PanelProduct {
             a: input.a,
             lda: input.lda,
@@ -421,21 +436,39 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
             nr,
         };
         kernel.panel(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
+    };
+    let mut dest = dest;
+    #[cfg(feature = "alloc")]
+    if let Some(crate::packed::PackedTensor::F32 { cols, panels }) = exec.packed(weights.slot) {
+        if n0 % PANEL == 0 {
+            weights.blocks::<PANEL>(kernel, |n, nr, bias| {
+                let panel = &panels[(n / PANEL) * cols * PANEL + k0 * PANEL..][..k_len * PANEL];
+                product(panel, nr, bias, &mut dest, n);
+            });
+            return;
+        }
+    }
+    let mut wd = w.decoder_with(kernel);
+    let (panel, rows) = exec.wbuf.split_at_mut(PANEL * k_len);
+    weights.blocks::<PANEL>(kernel, |n, nr, bias| {
+        fill_f32_panel(&mut wd, (n, nr), (k0, k_len), rows, panel);
+        product(panel, nr, bias, &mut dest, n);
     });
 }
 
 /// [`linear`] in the int8 mode on a kernel with int8 panels: the activations are already
-/// quantized in `q`; `PANEL` weight rows at a time are decoded to i8 codes and laid out for
-/// `vpdpbusd`, with their per-32 scales and sums.
+/// quantized in `q`; `PANEL` weight rows at a time as i8 codes laid out for `vpdpbusd`, with
+/// their per-32 scales and sums, packed or decoded here (as [`linear_panels`]).
 #[cfg(target_arch = "x86_64")]
-fn linear_q8_panels(
-    kernel: Kernel,
-    q: &mut Q8Buffers<'_>,
-    m: usize,
-    weights: Weights<'_>,
-    dest: Dest<'_>,
-) {
-    use crate::kernels::avx512::{q8_panel_index, PanelQ8, PANEL};
+fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: Dest<'_>) {
+    use crate::kernels::avx512::{PanelQ8, PANEL};
+    use crate::packed::fill_q8_panel;
+    let kernel = exec.kernel;
+    #[cfg(feature = "alloc")]
+    let pack = exec.packed(weights.slot);
+    let Some(q) = exec.q8.as_mut() else {
+        return;
+    };
     let Weights {
         w,
         k0,
@@ -445,28 +478,11 @@ fn linear_q8_panels(
     } = weights;
     let nb = k_len / 32;
     let (qa, da) = (&q.qa[..m * k_len], &q.da[..m * nb]);
-    let (panel, row) = q.qw.split_at_mut(PANEL * k_len);
-    let row = &mut row[..k_len];
-    let (dw, rest) = q.dw.split_at_mut(PANEL * nb);
-    let (wsum128, rest) = rest.split_at_mut(PANEL * nb);
-    let row_scales = &mut rest[..nb];
-    weights.blocks::<PANEL>(kernel, |n, nr, bias| {
-        for j in 0..PANEL {
-            if j < nr {
-                w.decode_i8(kernel, n + j, k0, row, row_scales);
-            } else {
-                row.fill(0);
-                row_scales.fill(0.0);
-            }
-            for (k, v) in row.iter().enumerate() {
-                panel[q8_panel_index(k, j)] = *v;
-            }
-            for b in 0..nb {
-                let sum: i32 = row[32 * b..32 * b + 32].iter().map(|&v| v as i32).sum();
-                wsum128[b * PANEL + j] = (128 * sum) as f32;
-                dw[b * PANEL + j] = row_scales[b];
-            }
-        }
+    let product = |(panel, dw, wsum128): (&[i8], &[f32], &[f32]),
+                   nr: usize,
+                   bias: &[f32; PANEL],
+                   dest: &mut Dest<'_>,
+                   n: usize| {
         let product = PanelQ8 {
             qa,
             da,
@@ -479,6 +495,43 @@ fn linear_q8_panels(
             nr,
         };
         kernel.panel_q8(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
+    };
+    let mut dest = dest;
+    #[cfg(feature = "alloc")]
+    if let Some(crate::packed::PackedTensor::Q8 {
+        cols,
+        panels,
+        dw,
+        wsum128,
+    }) = pack
+    {
+        if n0 % PANEL == 0 {
+            let cb = cols / 32;
+            weights.blocks::<PANEL>(kernel, |n, nr, bias| {
+                let p = n / PANEL;
+                let panel = &panels[p * cols * PANEL + k0 * PANEL..][..k_len * PANEL];
+                let at = (p * cb + k0 / 32) * PANEL;
+                let (dw, ws) = (&dw[at..at + nb * PANEL], &wsum128[at..at + nb * PANEL]);
+                product((panel, dw, ws), nr, bias, &mut dest, n);
+            });
+            return;
+        }
+    }
+    let (panel, row) = q.qw.split_at_mut(PANEL * k_len);
+    let (dw, rest) = q.dw.split_at_mut(PANEL * nb);
+    let (wsum128, rest) = rest.split_at_mut(PANEL * nb);
+    weights.blocks::<PANEL>(kernel, |n, nr, bias| {
+        fill_q8_panel(
+            kernel,
+            &w,
+            (n, nr),
+            (k0, k_len),
+            (row, rest),
+            panel,
+            dw,
+            wsum128,
+        );
+        product((panel, dw, wsum128), nr, bias, &mut dest, n);
     });
 }
 
@@ -494,17 +547,6 @@ fn ln_params<'b>(
     w.decoder_with(kernel).decode(0, 0, wv);
     b.decoder_with(kernel).decode(0, 0, &mut rest[..n]);
     (wv, &rest[..n])
-}
-
-/// LayerNorm of `x` (one row) into `out` with decoded weight `w` and bias `b`.
-fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
-    let n = x.len() as f32;
-    let mean = x.iter().sum::<f32>() / n;
-    let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
-    let inv = 1.0 / libm::sqrtf(var + eps);
-    for (((o, v), w), b) in out.iter_mut().zip(x).zip(w).zip(b) {
-        *o = (v - mean) * inv * w + b;
-    }
 }
 
 /// A set of token rows of the stacked contexts: row `i` of the set is row
@@ -523,47 +565,147 @@ impl RowSet {
 }
 
 /// LayerNorm of the rows `rows` of `x` (width `h`) into the same rows of `out`.
-fn layer_norm_rows(x: &[f32], out: &mut [f32], rows: RowSet, ln: (&[f32], &[f32]), eps: f32) {
+fn layer_norm_rows(
+    kernel: Kernel,
+    (x, out): (&[f32], &mut [f32]),
+    rows: RowSet,
+    ln: (&[f32], &[f32]),
+    eps: f32,
+) {
     let h = ln.0.len();
     for i in 0..rows.count {
         let r = rows.row(i);
         let (src, dst) = (&x[r * h..(r + 1) * h], &mut out[r * h..(r + 1) * h]);
-        layer_norm(src, ln.0, ln.1, eps, dst);
+        kernel.layer_norm(src, ln.0, ln.1, eps, dst);
     }
 }
 
-/// Causal attention of one query over the keys and values `kv` (rows `0 ..= last`, each
-/// `2·att` wide: keys then values) of one head, into `out` (`hd` values).
-fn attend(kernel: Kernel, q: &[f32], kv: &[f32], head: Head, scores: &mut [f32], out: &mut [f32]) {
-    let Head { offset, hd, att } = head;
-    let scale = libm::sqrtf(hd as f32);
-    let mut max = f32::NEG_INFINITY;
-    for (key, sc) in scores.iter_mut().enumerate() {
-        let k = &kv[key * 2 * att + offset..][..hd];
-        *sc = kernel.dot(q, k) / scale;
-        max = max.max(*sc);
-    }
-    let mut sum = 0.0f32;
-    for sc in scores.iter_mut() {
-        *sc = libm::expf(*sc - max);
-        sum += *sc;
-    }
-    out.fill(0.0);
-    for (key, sc) in scores.iter().enumerate() {
-        let p = sc / sum;
-        let v = &kv[key * 2 * att + att + offset..][..hd];
-        for (o, v) in out.iter_mut().zip(v) {
-            *o += p * v;
+/// Where the queries of one attention chunk are: rows `chunk.0 .. chunk.1` of `rows`, in
+/// contexts of `tokens` rows, with `heads.0` heads of `heads.1` values in rows `hidden` wide.
+#[cfg(target_arch = "x86_64")]
+struct AttentionRows {
+    rows: RowSet,
+    chunk: (usize, usize),
+    tokens: usize,
+    heads: (usize, usize),
+    hidden: usize,
+}
+
+/// Causal attention of a chunk of queries as panel products, context by context and head by
+/// head: the scores of every query by every key up to the last query's (`Q·Kᵀ`, keys laid out
+/// 32 at a time as panels), a softmax per query over its own keys (the later ones zero),
+/// then `P·V` (values 32 columns at a time) into the queries' rows of `out`.
+#[cfg(target_arch = "x86_64")]
+fn attend_panels(
+    kernel: Kernel,
+    at: &AttentionRows,
+    (q, kv): (&[f32], &[f32]),
+    scores: &mut [f32],
+    panel: &mut [f32],
+    out: &mut [f32],
+) {
+    use crate::kernels::avx512::{PanelProduct, PANEL};
+    let (n_head, hd) = at.heads;
+    let (att, tokens) = (n_head * hd, at.tokens);
+    let zero = [0.0f32; PANEL];
+    let inv_scale = 1.0 / libm::sqrtf(hd as f32);
+    let (i0, i1) = at.chunk;
+    let mut ia = i0;
+    while ia < i1 {
+        // The chunk's queries of this context: ia .. ib.
+        let context = at.rows.row(ia) / tokens;
+        let mut ib = ia + 1;
+        while ib < i1 && at.rows.row(ib) / tokens == context {
+            ib += 1;
         }
+        let m = ib - ia;
+        let keys = at.rows.row(ib - 1) % tokens + 1;
+        let kv = &kv[context * tokens * 2 * att..];
+        for head in 0..n_head {
+            let off = head * hd;
+            // scores[i][j] = q_i · k_j for j < keys.
+            for k0 in (0..keys).step_by(PANEL) {
+                let nr = PANEL.min(keys - k0);
+                // Queries before key k0 see none of these keys (causal): skip their rows.
+                let skip = (0..m)
+                    .take_while(|&i| at.rows.row(ia + i) % tokens < k0)
+                    .count();
+                let p = &mut panel[..hd * PANEL];
+                if nr < PANEL {
+                    p.fill(0.0);
+                }
+                for j in 0..nr {
+                    let key = &kv[(k0 + j) * 2 * att + off..][..hd];
+                    for (d, v) in key.iter().enumerate() {
+                        p[d * PANEL + j] = *v;
+                    }
+                }
+                let product = PanelProduct {
+                    a: &q[(ia - i0 + skip) * att + off..],
+                    lda: att,
+                    m: m - skip,
+                    k_len: hd,
+                    panel: p,
+                    bias: &zero,
+                    nr,
+                };
+                kernel.panel(&product, &mut scores[skip * tokens + k0..], tokens, false);
+            }
+            for i in 0..m {
+                let pos = at.rows.row(ia + i) % tokens;
+                let row = &mut scores[i * tokens..i * tokens + keys];
+                let mut max = f32::NEG_INFINITY;
+                for sc in row[..=pos].iter_mut() {
+                    *sc *= inv_scale;
+                    max = max.max(*sc);
+                }
+                let mut total = 0.0f32;
+                for sc in row[..=pos].iter_mut() {
+                    *sc = libm::expf(*sc - max);
+                    total += *sc;
+                }
+                let inv_total = 1.0 / total;
+                for sc in row[..=pos].iter_mut() {
+                    *sc *= inv_total;
+                }
+                row[pos + 1..].fill(0.0);
+            }
+            // out_i = Σ_j p_ij · v_j, 32 value columns at a time, for the queries whose keys
+            // end in one block of 32 together (each sums over the keys up to that block's end:
+            // the later ones are zeros, which add nothing).
+            for c0 in (0..hd).step_by(PANEL) {
+                let nr = PANEL.min(hd - c0);
+                let p = &mut panel[..keys * PANEL];
+                for (j, dst) in p.chunks_exact_mut(PANEL).enumerate() {
+                    let v = &kv[j * 2 * att + att + off + c0..][..nr];
+                    dst[..nr].copy_from_slice(v);
+                    dst[nr..].fill(0.0);
+                }
+                let mut g0 = 0;
+                while g0 < m {
+                    let end = (at.rows.row(ia + g0) % tokens / PANEL + 1) * PANEL;
+                    let g1 = g0
+                        + (g0..m)
+                            .take_while(|&i| at.rows.row(ia + i) % tokens < end)
+                            .count();
+                    let product = PanelProduct {
+                        a: &scores[g0 * tokens..],
+                        lda: tokens,
+                        m: g1 - g0,
+                        k_len: end.min(keys),
+                        panel: p,
+                        bias: &zero,
+                        nr,
+                    };
+                    let first = at.rows.row(ia + g0) * at.hidden + off + c0;
+                    let ldc = at.rows.step * at.hidden;
+                    kernel.panel(&product, &mut out[first..], ldc, false);
+                    g0 = g1;
+                }
+            }
+        }
+        ia = ib;
     }
-}
-
-/// One attention head's place in a row of keys and values.
-#[derive(Clone, Copy)]
-struct Head {
-    offset: usize,
-    hd: usize,
-    att: usize,
 }
 
 impl Model<'_> {
@@ -677,6 +819,20 @@ impl Model<'_> {
         qscratch: &mut [i8],
         actions: &mut [f32],
     ) -> Result<(), Error> {
+        self.run(plan, None, contexts, scratch, qscratch, actions)
+    }
+
+    /// [`Model::infer_batch`] with the weights packed in `pack` (made for this model and
+    /// plan), where it has them.
+    pub(crate) fn run(
+        &self,
+        plan: &Plan,
+        pack: PackRef<'_>,
+        contexts: &[Context<'_>],
+        scratch: &mut [f32],
+        qscratch: &mut [i8],
+        actions: &mut [f32],
+    ) -> Result<(), Error> {
         let c = *self.config();
         let b = contexts.len();
         if b == 0 || b > plan.batch.max(1) {
@@ -706,7 +862,7 @@ impl Model<'_> {
         if got < needed {
             return Err(Error::ScratchTooSmall { needed, got });
         }
-        let mut s = Scratch::split(&sizes, plan.kernel, scratch, qscratch);
+        let mut s = Scratch::split(&sizes, (plan.kernel, pack), scratch, qscratch);
         let tokens = 3 * n - 1;
         for (e, ctx) in contexts.iter().enumerate() {
             self.embed(ctx, e * tokens, &mut s)?;
@@ -718,7 +874,8 @@ impl Model<'_> {
         for r in 0..b * tokens {
             let row = &mut s.q[..h];
             row.copy_from_slice(&s.x[r * h..(r + 1) * h]);
-            layer_norm(row, wv, bv, c.ln_eps, &mut s.x[r * h..(r + 1) * h]);
+            let out = &mut s.x[r * h..(r + 1) * h];
+            plan.kernel.layer_norm(row, wv, bv, c.ln_eps, out);
         }
         for layer in 0..c.n_layer {
             let last = layer + 1 == c.n_layer;
@@ -792,7 +949,8 @@ impl Model<'_> {
                 m: rows,
             };
             let dest = Dest::set(&mut s.x[(base + token) * h..], 3 * h);
-            linear(&mut s.exec, input, Weights::all(g(w)?, g(b)?), dest);
+            let weights = Weights::all(self, Slot::Global(w), Slot::Global(b))?;
+            linear(&mut s.exec, input, weights, dest);
             Ok::<(), Error>(())
         };
         project(s, (Global::StateWeight, Global::StateBias), sd, n, 1)?;
@@ -842,23 +1000,19 @@ impl Model<'_> {
                 &s.x[last * h..(last + 1) * h],
                 &mut s.xn[e * h..(e + 1) * h],
             );
-            layer_norm(src, wv, bv, c.ln_eps, dst);
+            s.exec.kernel.layer_norm(src, wv, bv, c.ln_eps, dst);
         }
-        let (w, bias) = (
-            g(Global::PredictActionWeight)?,
-            g(Global::PredictActionBias)?,
-        );
+        let head = Weights::all(
+            self,
+            Slot::Global(Global::PredictActionWeight),
+            Slot::Global(Global::PredictActionBias),
+        )?;
         let input = Input {
             a: s.xn,
             lda: h,
             m: b,
         };
-        linear(
-            &mut s.exec,
-            input,
-            Weights::all(w, bias),
-            Dest::set(s.q, ad),
-        );
+        linear(&mut s.exec, input, head, Dest::set(s.q, ad));
         for (i, out) in actions.iter_mut().enumerate() {
             let y = if c.action_tanh {
                 libm::tanhf(s.q[i])
@@ -912,11 +1066,12 @@ impl Model<'_> {
         let (first, lda) = (rows.first * h, rows.step * h);
         let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
         let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
-        layer_norm_rows(s.x, s.xn, all, ln, c.ln_eps);
-        let (w, bias) = (t(Part::AttnWeight)?, t(Part::AttnBias)?);
+        layer_norm_rows(kernel, (s.x, s.xn), all, ln, c.ln_eps);
+        let slot = |p: Part| Slot::Layer(layer, p);
+        let qkv = Weights::all(self, slot(Part::AttnWeight), slot(Part::AttnBias))?;
         let kv_weights = Weights {
             outputs: (att, 3 * att),
-            ..Weights::all(w, bias)
+            ..qkv
         };
         let input = Input {
             a: s.xn,
@@ -934,9 +1089,22 @@ impl Model<'_> {
             };
             let q_weights = Weights {
                 outputs: (0, att),
-                ..Weights::all(w, bias)
+                ..qkv
             };
             linear(&mut s.exec, input, q_weights, Dest::set(s.q, att));
+            #[cfg(target_arch = "x86_64")]
+            if kernel.panel_width().is_some() {
+                let geometry = AttentionRows {
+                    rows,
+                    chunk: (i0, i1),
+                    tokens,
+                    heads: (shape.n_head, hd),
+                    hidden: h,
+                };
+                attend_panels(kernel, &geometry, (s.q, s.kv), s.scores, s.exec.wbuf, s.xn);
+                i0 = i1;
+                continue;
+            }
             for i in i0..i1 {
                 let r = rows.row(i);
                 let (context, pos) = (r / tokens, r % tokens);
@@ -944,24 +1112,20 @@ impl Model<'_> {
                 for head in 0..shape.n_head {
                     let q = &s.q[(i - i0) * att + head * hd..][..hd];
                     let out = &mut s.xn[r * h + head * hd..][..hd];
-                    let head = Head {
-                        offset: head * hd,
-                        hd,
-                        att,
-                    };
-                    attend(kernel, q, kv, head, &mut s.scores[..=pos], out);
+                    let scores = &mut s.scores[..=pos];
+                    kernel.attend(q, kv, (head * hd, att), scores, out);
                 }
             }
             i0 = i1;
         }
-        let (w, bias) = (t(Part::AttnProjWeight)?, t(Part::AttnProjBias)?);
+        let proj = Weights::all(self, slot(Part::AttnProjWeight), slot(Part::AttnProjBias))?;
         let input = Input {
             a: &s.xn[first..],
             lda,
             m: rows.count,
         };
         let dest = Dest::add(&mut s.x[first..], lda);
-        linear(&mut s.exec, input, Weights::all(w, bias), dest);
+        linear(&mut s.exec, input, proj, dest);
         Ok(())
     }
 
@@ -973,9 +1137,10 @@ impl Model<'_> {
         let (first, lda) = (rows.first * h, rows.step * h);
         let (ln_w, ln_b) = (t(Part::Ln2Weight)?, t(Part::Ln2Bias)?);
         let ln = ln_params(s.exec.kernel, &ln_w, &ln_b, s.exec.wbuf);
-        layer_norm_rows(s.x, s.xn, rows, ln, c.ln_eps);
-        let (fc_w, fc_b) = (t(Part::FcWeight)?, t(Part::FcBias)?);
-        let (pj_w, pj_b) = (t(Part::MlpProjWeight)?, t(Part::MlpProjBias)?);
+        layer_norm_rows(s.exec.kernel, (s.x, s.xn), rows, ln, c.ln_eps);
+        let slot = |p: Part| Slot::Layer(layer, p);
+        let fc_all = Weights::all(self, slot(Part::FcWeight), slot(Part::FcBias))?;
+        let proj_all = Weights::all(self, slot(Part::MlpProjWeight), slot(Part::MlpProjBias))?;
         let mlp = self.layer(layer as usize).mlp;
         let chunk = self.max_mlp().min(2 * self.max_attention()).min(mlp);
         let mut n0 = 0;
@@ -989,18 +1154,17 @@ impl Model<'_> {
             };
             let fc = Weights {
                 outputs: (n0, n1),
-                ..Weights::all(fc_w, fc_b)
+                ..fc_all
             };
             linear(&mut s.exec, input, fc, Dest::set(s.kv, width));
             for v in s.kv[..rows.count * width].iter_mut() {
                 *v = c.activation.apply(*v);
             }
             let proj = Weights {
-                w: pj_w,
                 k0: n0,
                 k_len: width,
-                outputs: (0, h),
-                bias: (n0 == 0).then_some(pj_b),
+                bias: proj_all.bias.filter(|_| n0 == 0),
+                ..proj_all
             };
             let input = Input {
                 a: s.kv,

@@ -127,6 +127,7 @@ mod forward;
 mod kernels;
 mod model;
 mod names;
+mod packed;
 mod policy;
 pub mod quant;
 mod tensor;
@@ -142,6 +143,8 @@ pub use forward::{Context, Plan};
 pub use kernels::Kernel;
 pub use model::{shape_of, Model};
 pub use names::{tensor_count, Global, Part, Slot};
+#[cfg(feature = "alloc")]
+pub use packed::PackedModel;
 #[cfg(feature = "alloc")]
 pub use policy::{BatchPolicy, OwnedPolicy};
 pub use policy::{Policy, Window, WindowShape};

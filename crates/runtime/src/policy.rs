@@ -1,7 +1,7 @@
 //! Stateful policies: the window of the last K timesteps, and the policies that run a model
 //! over it (one episode in caller memory, one that owns its memory, a batch of episodes).
 
-use crate::forward::{Context, Plan};
+use crate::forward::{Context, PackRef, Plan};
 use crate::kernels::Kernel;
 use crate::model::Model;
 use crate::Config;
@@ -253,8 +253,7 @@ impl<'m, 'b> Policy<'m, 'b> {
         action: &mut [f32],
     ) -> Result<(), Error> {
         act_one(
-            &self.model,
-            &self.plan,
+            (&self.model, &self.plan, None),
             &mut self.window,
             self.scratch,
             &mut [],
@@ -265,8 +264,7 @@ impl<'m, 'b> Policy<'m, 'b> {
 
 /// One step of one window: push, infer, record.
 fn act_one<M, T>(
-    model: &Model<'_>,
-    plan: &Plan,
+    (model, plan, pack): (&Model<'_>, &Plan, PackRef<'_>),
     window: &mut Window<M, T>,
     scratch: &mut [f32],
     qscratch: &mut [i8],
@@ -283,7 +281,7 @@ where
     }
     window.push(observation, last_reward)?;
     let ctx = window.context();
-    model.infer_batch(plan, &[ctx], scratch, qscratch, action)?;
+    model.run(plan, pack, &[ctx], scratch, qscratch, action)?;
     window.record(action);
     Ok(())
 }
@@ -297,6 +295,7 @@ mod owned {
     use crate::forward::{Context, Plan};
     use crate::kernels::Kernel;
     use crate::model::Model;
+    use crate::packed::PackedModel;
     use crate::Error;
 
     type OwnedWindow = Window<Vec<f32>, Vec<u32>>;
@@ -311,11 +310,11 @@ mod owned {
         )
     }
 
-    /// A [`super::Policy`] that allocates its own memory, for a plan of one context.
+    /// A [`super::Policy`] that allocates its own memory, for a plan of one context, with
+    /// its weights packed for the plan's kernel ([`PackedModel`]).
     #[derive(Debug)]
     pub struct OwnedPolicy<'m> {
-        model: Model<'m>,
-        plan: Plan,
+        model: PackedModel<'m>,
         scratch: Vec<f32>,
         qscratch: Vec<i8>,
         window: OwnedWindow,
@@ -329,24 +328,28 @@ mod owned {
 
         /// A policy running `plan` (its batch size is ignored: one context).
         pub fn with_plan(model: Model<'m>, plan: Plan, target_return: f32) -> Result<Self, Error> {
-            let plan = plan.with_batch(1);
+            let model = PackedModel::new(model, plan.with_batch(1))?;
             Ok(OwnedPolicy {
+                scratch: vec![0.0; model.scratch_len()],
+                qscratch: vec![0; model.qscratch_len()],
+                window: owned_window(model.model(), target_return)?,
                 model,
-                plan,
-                scratch: vec![0.0; model.scratch_len_for(&plan)],
-                qscratch: vec![0; model.qscratch_len_for(&plan)],
-                window: owned_window(&model, target_return)?,
             })
         }
 
-        /// Uses `kernel` for the matrix products.
-        pub fn with_kernel(mut self, kernel: Kernel) -> Self {
-            self.plan.kernel = kernel;
-            self.scratch
-                .resize(self.model.scratch_len_for(&self.plan), 0.0);
-            self.qscratch
-                .resize(self.model.qscratch_len_for(&self.plan), 0);
-            self
+        /// Uses `kernel` for the matrix products (the weights packed again for it).
+        pub fn with_kernel(self, kernel: Kernel) -> Result<Self, Error> {
+            let plan = Plan {
+                kernel,
+                ..*self.model.plan()
+            };
+            let model = PackedModel::new(*self.model.model(), plan)?;
+            Ok(OwnedPolicy {
+                scratch: vec![0.0; model.scratch_len()],
+                qscratch: vec![0; model.qscratch_len()],
+                model,
+                ..self
+            })
         }
 
         /// Starts a new episode conditioned on `target_return`.
@@ -362,8 +365,7 @@ mod owned {
             action: &mut [f32],
         ) -> Result<(), Error> {
             act_one(
-                &self.model,
-                &self.plan,
+                (self.model.model(), self.model.plan(), self.model.pack()),
                 &mut self.window,
                 &mut self.scratch,
                 &mut self.qscratch,
@@ -377,8 +379,7 @@ mod owned {
     /// for bit those an [`OwnedPolicy`] with the same plan gives the same episode.
     #[derive(Debug)]
     pub struct BatchPolicy<'m> {
-        model: Model<'m>,
-        plan: Plan,
+        model: PackedModel<'m>,
         scratch: Vec<f32>,
         qscratch: Vec<i8>,
         windows: Vec<OwnedWindow>,
@@ -387,15 +388,14 @@ mod owned {
     impl<'m> BatchPolicy<'m> {
         /// `plan.batch` slots for `model`, each conditioned on `target_return`.
         pub fn new(model: Model<'m>, plan: Plan, target_return: f32) -> Result<Self, Error> {
-            let plan = plan.with_batch(plan.batch.max(1));
-            let windows = (0..plan.batch)
-                .map(|_| owned_window(&model, target_return))
+            let model = PackedModel::new(model, plan)?;
+            let windows = (0..model.plan().batch)
+                .map(|_| owned_window(model.model(), target_return))
                 .collect::<Result<_, _>>()?;
             Ok(BatchPolicy {
+                scratch: vec![0.0; model.scratch_len()],
+                qscratch: vec![0; model.qscratch_len()],
                 model,
-                plan,
-                scratch: vec![0.0; model.scratch_len_for(&plan)],
-                qscratch: vec![0; model.qscratch_len_for(&plan)],
                 windows,
             })
         }
@@ -422,7 +422,7 @@ mod owned {
             rewards: &[f32],
             actions: &mut [f32],
         ) -> Result<(), Error> {
-            let ad = self.model.config().act_dim;
+            let ad = self.model.model().config().act_dim;
             if observations.len() != slots.len() || rewards.len() != slots.len() {
                 return Err(Error::BadInput("one observation and one reward per slot"));
             }
@@ -444,7 +444,6 @@ mod owned {
             let mut lengths: Vec<usize> = slots.iter().map(|&s| self.windows[s].len()).collect();
             lengths.sort_unstable();
             lengths.dedup();
-            let plan = self.plan;
             let mut out = vec![0.0; actions.len()];
             for n in lengths {
                 let group: Vec<usize> = (0..slots.len())
@@ -455,13 +454,8 @@ mod owned {
                     .map(|&k| self.windows[slots[k]].context())
                     .collect();
                 let out = &mut out[..group.len() * ad];
-                self.model.infer_batch(
-                    &plan,
-                    &contexts,
-                    &mut self.scratch,
-                    &mut self.qscratch,
-                    out,
-                )?;
+                self.model
+                    .infer_batch(&contexts, &mut self.scratch, &mut self.qscratch, out)?;
                 for (i, &k) in group.iter().enumerate() {
                     actions[k * ad..(k + 1) * ad].copy_from_slice(&out[i * ad..(i + 1) * ad]);
                 }

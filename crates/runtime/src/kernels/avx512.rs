@@ -50,7 +50,8 @@ pub(crate) const fn q8_panel_index(k: usize, j: usize) -> usize {
 /// `c[i·ldc + j] (+)= bias[j] + Σ_b da[i·nb + b] · dw[b·PANEL + j] · Σ_{t<32} qa[i][32b+t] · w[j][32b+t]`,
 /// `nb = k_len / 32`, the weights in `panel` ([`q8_panel_index`]) and
 /// `wsum128[b·PANEL + j] = 128 · Σ_t w[j][32b+t]` (the correction for feeding the activations
-/// to `vpdpbusd` as unsigned `qa + 128`).
+/// to `vpdpbusd` as unsigned `qa + 128`). `qa` holds those unsigned bytes, `code + 128`
+/// (`code ^ 0x80` as bits), as [`quantize_q8_biased`] writes them.
 #[derive(Debug)]
 pub(crate) struct PanelQ8<'a> {
     pub qa: &'a [i8],
@@ -88,7 +89,7 @@ pub(crate) fn panel_q8_model(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumul
                 let mut dot = 0i32;
                 for t in 0..32 {
                     let k = b * 32 + t;
-                    let a = (p.qa[i * p.k_len + k] as u8 ^ 0x80) as i32;
+                    let a = p.qa[i * p.k_len + k] as u8 as i32;
                     dot += a * p.panel[q8_panel_index(k, j)] as i32;
                 }
                 let exact = dot as f32 - p.wsum128[b * PANEL + j];
@@ -176,9 +177,9 @@ fn micro_q8<const R: usize>(
             for (r, dot) in dots.iter_mut().enumerate() {
                 let o = (i + r) * p.k_len + b * 32 + kk * 4;
                 // SAFETY: o + 4 <= m · k_len <= qa.len() (checked).
-                let four = unsafe { (qa.add(o) as *const [u8; 4]).read_unaligned() };
-                // The activations as unsigned bytes: code + 128.
-                let a = _mm512_set1_epi32((u32::from_le_bytes(four) ^ 0x8080_8080) as i32);
+                // The activations are unsigned bytes already (code + 128): one broadcast load.
+                let four = unsafe { (qa.add(o) as *const i32).read_unaligned() };
+                let a = _mm512_set1_epi32(four);
                 dot[0] = _mm512_dpbusd_epi32(dot[0], a, w0);
                 dot[1] = _mm512_dpbusd_epi32(dot[1], a, w1);
             }
@@ -306,6 +307,32 @@ fn store_rows<const R: usize>(
     }
 }
 
+/// [`super::portable::quantize_q8_biased`] with 16-lane vectors: the same codes, bit for bit
+/// (the maximum is exact in any order, the conversion rounds half to even as `round_even`).
+$(#[$f32])*
+pub(crate) fn quantize_q8_biased_avx512(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    let blocks = x.chunks_exact(32).zip(codes.chunks_exact_mut(32));
+    for ((block, q), d) in blocks.zip(scales.iter_mut()) {
+        // SAFETY: `block` holds 32 values.
+        let v = unsafe {
+            [
+                _mm512_loadu_ps(block.as_ptr()),
+                _mm512_loadu_ps(block.as_ptr().add(16)),
+            ]
+        };
+        let amax = _mm512_reduce_max_ps(_mm512_max_ps(_mm512_abs_ps(v[0]), _mm512_abs_ps(v[1])));
+        *d = amax / 127.0;
+        let id = _mm512_set1_ps(if *d > 0.0 { 1.0 / *d } else { 0.0 });
+        let (lo, hi) = (_mm512_set1_epi32(-127), _mm512_set1_epi32(127));
+        for (h, v) in v.into_iter().enumerate() {
+            let r = _mm512_cvtps_epi32(_mm512_mul_ps(v, id));
+            let r = _mm512_min_epi32(_mm512_max_epi32(r, lo), hi);
+            let bytes = _mm512_cvtepi32_epi8(_mm512_add_epi32(r, _mm512_set1_epi32(128)));
+            // SAFETY: `q` holds 32 bytes; this writes 16 of them from 16 · h.
+            unsafe { _mm_storeu_si128(q.as_mut_ptr().add(16 * h) as *mut _, bytes) };
+        }
+    }
+}
 
 /// `values` (consecutive) placed at the set bits of `words` (least significant first) in
 /// `out`, zeros elsewhere; `values` holds exactly as many as the bits set among `out`'s
@@ -339,10 +366,12 @@ pub(crate) fn expand_avx512(values: &[f32], words: &[u64], out: &mut [f32]) {
 /// The kernels on the real intrinsics.
 mod native {
     use core::arch::x86_64::{
-        __m512, __m512i, _mm512_add_ps, _mm512_cvtepi32_ps, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
+        __m512, __m512i, _mm512_abs_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_cvtepi32_epi8,
+        _mm512_cvtepi32_ps, _mm512_cvtps_epi32, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
         _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_expandloadu_ps,
-        _mm512_maskz_loadu_ps, _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
-        _mm512_setzero_si512, _mm512_storeu_ps, _mm512_sub_ps,
+        _mm512_maskz_loadu_ps, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32, _mm512_mul_ps,
+        _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
+        _mm512_setzero_si512, _mm512_storeu_ps, _mm512_sub_ps, _mm_storeu_si128,
     };
     kernels! {
         f32: #[target_feature(enable = "avx512f")];
@@ -355,10 +384,12 @@ mod native {
 pub(crate) mod on_model {
     #![allow(unused_unsafe, clippy::missing_safety_doc)]
     use super::super::avx512_model::{
-        __m512, __m512i, _mm512_add_ps, _mm512_cvtepi32_ps, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
+        __m512, __m512i, _mm512_abs_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_cvtepi32_epi8,
+        _mm512_cvtepi32_ps, _mm512_cvtps_epi32, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
         _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_expandloadu_ps,
-        _mm512_maskz_loadu_ps, _mm512_mul_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
-        _mm512_setzero_si512, _mm512_storeu_ps, _mm512_sub_ps,
+        _mm512_maskz_loadu_ps, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32, _mm512_mul_ps,
+        _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
+        _mm512_setzero_si512, _mm512_storeu_ps, _mm512_sub_ps, _mm_storeu_si128,
     };
     kernels! {
         f32: ;
@@ -376,10 +407,51 @@ pub(crate) fn expand(values: &[f32], words: &[u64], out: &mut [f32]) {
     unsafe { native::expand_avx512(values, words, out) }
 }
 
+/// Quantizes `x` (a multiple of 32 long) as [`super::portable::quantize_q8_biased`] does.
+pub(crate) fn quantize_q8_biased(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    assert!(codes.len() >= x.len() && scales.len() >= x.len() / 32);
+    // SAFETY: AVX-512F was detected before this kernel was handed out; each store writes
+    // within a 32-byte chunk of `codes`.
+    unsafe { native::quantize_q8_biased_avx512(x, codes, scales) }
+}
+
 /// A throughput probe: `rounds` rounds of 24 independent 16-lane fused multiply-adds.
 pub(crate) fn peak_probe(rounds: u64) -> f32 {
     // SAFETY: as for `panel`.
     unsafe { peak_probe_avx512(rounds) }
+}
+
+/// A throughput probe of the int8 panels: `rounds` rounds of 24 independent `vpdpbusd`
+/// (64 u8 × i8 multiply-accumulates each). Returns a value that depends on them all.
+pub(crate) fn int8_peak_probe(rounds: u64) -> i32 {
+    // SAFETY: only called on a kernel handed out after `vnni_available` said yes.
+    unsafe { int8_peak_probe_vnni(rounds) }
+}
+
+#[target_feature(enable = "avx512f,avx512vnni")]
+fn int8_peak_probe_vnni(rounds: u64) -> i32 {
+    use core::arch::x86_64::{
+        _mm512_add_epi32, _mm512_dpbusd_epi32, _mm512_set1_epi32, _mm512_setzero_si512,
+        _mm512_storeu_si512,
+    };
+    let mut acc = [_mm512_setzero_si512(); 24];
+    let (a, b) = (
+        _mm512_set1_epi32(0x0101_0101),
+        _mm512_set1_epi32(0x01ff_01ff),
+    );
+    for _ in 0..rounds {
+        for acc in acc.iter_mut() {
+            *acc = _mm512_dpbusd_epi32(*acc, a, b);
+        }
+    }
+    let mut s = _mm512_setzero_si512();
+    for acc in acc {
+        s = _mm512_add_epi32(s, acc);
+    }
+    let mut lanes = [0i32; 16];
+    // SAFETY: `lanes` holds 16 values.
+    unsafe { _mm512_storeu_si512(lanes.as_mut_ptr() as *mut _, s) };
+    lanes.iter().fold(0i32, |a, b| a.wrapping_add(*b))
 }
 
 #[target_feature(enable = "avx512f")]
@@ -478,6 +550,34 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_quantizer_gives_the_portable_codes() {
+        let mut s = 99u32;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            (s as f32 / u32::MAX as f32) * 2.0 - 1.0
+        };
+        // Random blocks, a block of zeros, ties at .5 steps and a lone extreme value.
+        let mut x: std::vec::Vec<f32> = (0..32 * 6).map(|_| next() * 3.0).collect();
+        x[32..64].fill(0.0);
+        for (i, v) in x[64..96].iter_mut().enumerate() {
+            *v = (i as f32 - 16.0) * 0.5 * (127.0 / 15.5) / 127.0 * 8.0;
+        }
+        x[100] = -1e6;
+        let (mut want, mut wd) = (std::vec![0i8; x.len()], std::vec![0.0f32; 6]);
+        super::super::portable::quantize_q8_biased(&x, &mut want, &mut wd);
+        let (mut got, mut gd) = (std::vec![0i8; x.len()], std::vec![0.0f32; 6]);
+        on_model::quantize_q8_biased_avx512(&x, &mut got, &mut gd);
+        assert_eq!((&got, &gd), (&want, &wd), "on the model");
+        if available() {
+            let (mut native, mut nd) = (std::vec![0i8; x.len()], std::vec![0.0f32; 6]);
+            super::quantize_q8_biased(&x, &mut native, &mut nd);
+            assert_eq!((&native, &nd), (&want, &wd), "native");
         }
     }
 

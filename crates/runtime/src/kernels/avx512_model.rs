@@ -12,6 +12,10 @@ pub(crate) struct __m512([f32; 16]);
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct __m512i([i32; 16]);
 
+/// Sixteen bytes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct __m128i([u8; 16]);
+
 fn map2(a: __m512, b: __m512, f: impl Fn(f32, f32) -> f32) -> __m512 {
     __m512(core::array::from_fn(|i| f(a.0[i], b.0[i])))
 }
@@ -54,6 +58,56 @@ pub(crate) fn _mm512_mul_ps(a: __m512, b: __m512) -> __m512 {
 /// `VFMADD231PS`: `a · b + c` per lane, rounded once.
 pub(crate) fn _mm512_fmadd_ps(a: __m512, b: __m512, c: __m512) -> __m512 {
     __m512(core::array::from_fn(|i| libm::fmaf(a.0[i], b.0[i], c.0[i])))
+}
+
+/// `VANDPS` with the sign bit cleared: |a| per lane.
+pub(crate) fn _mm512_abs_ps(a: __m512) -> __m512 {
+    __m512(a.0.map(f32::abs))
+}
+
+/// `VMAXPS`: the second operand unless the first is greater (the values here are finite).
+pub(crate) fn _mm512_max_ps(a: __m512, b: __m512) -> __m512 {
+    map2(a, b, |x, y| if x > y { x } else { y })
+}
+
+/// The largest lane (a shuffle-and-`VMAXPS` sequence; exact in any order).
+pub(crate) fn _mm512_reduce_max_ps(a: __m512) -> f32 {
+    a.0.iter()
+        .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m })
+}
+
+/// `VCVTPS2DQ` with the default rounding, to nearest even (values far below 2³¹ here).
+pub(crate) fn _mm512_cvtps_epi32(a: __m512) -> __m512i {
+    __m512i(a.0.map(|v| super::portable::round_even(v) as i32))
+}
+
+/// `VPMAXSD`.
+pub(crate) fn _mm512_max_epi32(a: __m512i, b: __m512i) -> __m512i {
+    __m512i(core::array::from_fn(|i| a.0[i].max(b.0[i])))
+}
+
+/// `VPMINSD`.
+pub(crate) fn _mm512_min_epi32(a: __m512i, b: __m512i) -> __m512i {
+    __m512i(core::array::from_fn(|i| a.0[i].min(b.0[i])))
+}
+
+/// `VPADDD`, wrapping.
+pub(crate) fn _mm512_add_epi32(a: __m512i, b: __m512i) -> __m512i {
+    __m512i(core::array::from_fn(|i| a.0[i].wrapping_add(b.0[i])))
+}
+
+/// `VPMOVDB`: the low byte of each i32 lane.
+pub(crate) fn _mm512_cvtepi32_epi8(a: __m512i) -> __m128i {
+    __m128i(a.0.map(|v| v as u8))
+}
+
+/// `VMOVDQU` store of sixteen bytes, any alignment.
+///
+/// # Safety
+/// `p` points to sixteen writable bytes.
+pub(crate) unsafe fn _mm_storeu_si128(p: *mut __m128i, v: __m128i) {
+    // SAFETY: the caller guarantees sixteen writable bytes at `p`.
+    unsafe { core::ptr::write_unaligned(p as *mut [u8; 16], v.0) }
 }
 
 /// `VCVTDQ2PS`, round to nearest even (exact below 2²⁴).

@@ -268,6 +268,17 @@ impl Kernel {
         }
     }
 
+    /// [`Kernel::quantize_q8`] for the int8 panels: the same codes stored as unsigned bytes
+    /// `code + 128` (bits `code ^ 0x80`), `vpdpbusd`'s operand.
+    #[inline]
+    pub(crate) fn quantize_q8_biased(&self, x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 | Isa::Avx512Vnni => avx512::quantize_q8_biased(x, codes, scales),
+            _ => portable::quantize_q8_biased(x, codes, scales),
+        }
+    }
+
     /// `out[i] = code_i − zero` for the 4-bit codes packed two a byte in `bytes`.
     #[inline]
     pub(crate) fn nibbles_i8(&self, bytes: &[u8], zero: i8, out: &mut [i8]) {
@@ -329,6 +340,20 @@ impl Kernel {
         }
     }
 
+    /// The int8 products' throughput probe: `rounds` rounds of 24 independent `vpdpbusd` on
+    /// a kernel with int8 panels. Returns the multiply-accumulates done and a value that
+    /// depends on them all, or `None` on a kernel without int8 panels.
+    pub fn int8_peak_probe(&self, rounds: u64) -> Option<(u64, i32)> {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512Vnni => Some((rounds * 24 * 64, avx512::int8_peak_probe(rounds))),
+            _ => {
+                let _ = rounds;
+                None
+            }
+        }
+    }
+
     /// Output channels the f32 products compute at once from a panel of decoded weights
     /// (`[k][width]`), or `None` when this kernel multiplies [`NR`] decoded rows instead.
     #[inline]
@@ -377,6 +402,36 @@ impl Kernel {
     ) {
         if let Isa::Avx512 | Isa::Avx512Vnni = self.0 {
             avx512::panel(p, c, ldc, accumulate);
+        }
+    }
+
+    /// LayerNorm of one row `x` into `out` (weight `w`, bias `b`): the same values on every
+    /// kernel.
+    #[inline]
+    pub(crate) fn layer_norm(&self, x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::layer_norm(x, w, b, eps, out),
+            _ => portable::layer_norm(x, w, b, eps, out),
+        }
+    }
+
+    /// Causal attention of one query `q` over the keys and values `kv` of one head (at
+    /// `head = (offset, att)` in rows `2·att` wide, `scores.len()` of them) into `out`:
+    /// the scores are this kernel's dot products, the rest the same on every kernel.
+    #[inline]
+    pub(crate) fn attend(
+        &self,
+        q: &[f32],
+        kv: &[f32],
+        head: (usize, usize),
+        scores: &mut [f32],
+        out: &mut [f32],
+    ) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::attend(q, kv, head, scores, out),
+            _ => portable::attend(q, kv, head, scores, out, |a, b| self.dot(a, b)),
         }
     }
 

@@ -32,6 +32,95 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     (s4[0] + s4[2]) + (s4[1] + s4[3]) + tail
 }
 
+/// Sum of `f(x)` with 32 partial sums (independent chains a compiler keeps in vector
+/// registers), halved pairwise down to one, then the tail in order: the same on every target.
+#[inline]
+fn sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    const N: usize = 32;
+    let mut acc = [0.0f32; N];
+    let mut chunks = x.chunks_exact(N);
+    for c in &mut chunks {
+        for l in 0..N {
+            acc[l] += f(c[l]);
+        }
+    }
+    let mut width = N;
+    while width > 1 {
+        width /= 2;
+        for l in 0..width {
+            acc[l] += acc[l + width];
+        }
+    }
+    chunks.remainder().iter().fold(acc[0], |s, v| s + f(*v))
+}
+
+/// LayerNorm of one row `x` into `out` with weight `w` and bias `b`: the mean and the
+/// variance as 32 partial sums each, the same on every target.
+#[inline]
+pub(crate) fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
+    let n = x.len() as f32;
+    let mean = sum(x, |v| v) / n;
+    let var = sum(x, |v| (v - mean) * (v - mean)) / n;
+    let inv = 1.0 / libm::sqrtf(var + eps);
+    for (((o, v), w), b) in out.iter_mut().zip(x).zip(w).zip(b) {
+        *o = (v - mean) * inv * w + b;
+    }
+}
+
+/// Causal attention of one query `q` (`hd` values) over the keys and values `kv` (rows
+/// `0 .. scores.len()`, each `2·att` wide: keys then values; this head's at `offset`) into
+/// `out`, with `dot` the kernel's dot product.
+#[inline]
+pub(crate) fn attend(
+    q: &[f32],
+    kv: &[f32],
+    (offset, att): (usize, usize),
+    scores: &mut [f32],
+    out: &mut [f32],
+    dot: impl Fn(&[f32], &[f32]) -> f32,
+) {
+    let hd = q.len();
+    let scale = libm::sqrtf(hd as f32);
+    let mut max = f32::NEG_INFINITY;
+    for (key, sc) in scores.iter_mut().enumerate() {
+        let k = &kv[key * 2 * att + offset..][..hd];
+        *sc = dot(q, k) / scale;
+        max = max.max(*sc);
+    }
+    let mut total = 0.0f32;
+    for sc in scores.iter_mut() {
+        *sc = libm::expf(*sc - max);
+        total += *sc;
+    }
+    for sc in scores.iter_mut() {
+        *sc /= total;
+    }
+    // Each output is Σ_key p·v in key order from 0; COLS outputs at a time stay in registers.
+    const COLS: usize = 32;
+    for (c, out) in out.chunks_mut(COLS).enumerate() {
+        let mut acc = [0.0f32; COLS];
+        let (w, at) = (out.len(), att + offset + c * COLS);
+        if w == COLS {
+            for (key, p) in scores.iter().enumerate() {
+                let v: &[f32; COLS] = kv[key * 2 * att + at..][..COLS]
+                    .try_into()
+                    .expect("COLS values");
+                for l in 0..COLS {
+                    acc[l] += p * v[l];
+                }
+            }
+        } else {
+            for (key, p) in scores.iter().enumerate() {
+                let v = &kv[key * 2 * att + at..][..w];
+                for (a, v) in acc.iter_mut().zip(v) {
+                    *a += p * v;
+                }
+            }
+        }
+        out.copy_from_slice(&acc[..w]);
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn block(
     a: &[f32],
@@ -120,6 +209,15 @@ pub(crate) fn quantize_q8(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         for (q, v) in q.iter_mut().zip(block) {
             *q = round_even(v * id).clamp(-127.0, 127.0) as i8;
         }
+    }
+}
+
+/// [`quantize_q8`] with the codes stored as unsigned bytes `code + 128` (bits `code ^ 0x80`),
+/// the operand `vpdpbusd` takes.
+pub(crate) fn quantize_q8_biased(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    quantize_q8(x, codes, scales);
+    for q in codes[..x.len()].iter_mut() {
+        *q = (*q as u8 ^ 0x80) as i8;
     }
 }
 

@@ -7,12 +7,12 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, __m256i, _mm256_and_si256, _mm256_castps256_ps128, _mm256_cvtepi32_ps,
-    _mm256_cvtph_ps, _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_loadu_si256,
-    _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_mul_ps, _mm256_set1_epi16, _mm256_set1_epi32,
-    _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_sign_epi8, _mm256_srlv_epi32,
-    _mm256_storeu_ps, _mm256_sub_ps, _mm_add_ps, _mm_add_ss, _mm_and_si128, _mm_cvtss_f32,
-    _mm_loadu_si128, _mm_movehl_ps, _mm_set1_epi8, _mm_shuffle_ps, _mm_srli_epi16,
+    __m128i, __m256, __m256i, _mm256_add_ps, _mm256_and_si256, _mm256_castps256_ps128,
+    _mm256_cvtepi32_ps, _mm256_cvtph_ps, _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps,
+    _mm256_loadu_si256, _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_mul_ps, _mm256_set1_epi16,
+    _mm256_set1_epi32, _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_sign_epi8,
+    _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_sub_ps, _mm_add_ps, _mm_add_ss, _mm_and_si128,
+    _mm_cvtss_f32, _mm_loadu_si128, _mm_movehl_ps, _mm_set1_epi8, _mm_shuffle_ps, _mm_srli_epi16,
     _mm_storeu_si128, _mm_sub_epi8, _mm_unpackhi_epi8, _mm_unpacklo_epi8,
 };
 
@@ -58,6 +58,37 @@ pub(crate) fn block(
 pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     // SAFETY: as for `block`.
     unsafe { dot_avx2(a, b) }
+}
+
+/// The portable LayerNorm compiled for AVX2 (the same operations, so the same values).
+#[inline]
+pub(crate) fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
+    // SAFETY: as for `block`.
+    unsafe { layer_norm_avx2(x, w, b, eps, out) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn layer_norm_avx2(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
+    super::portable::layer_norm(x, w, b, eps, out)
+}
+
+/// The portable attention compiled for AVX2, with this kernel's dot product.
+#[inline]
+pub(crate) fn attend(
+    q: &[f32],
+    kv: &[f32],
+    head: (usize, usize),
+    scores: &mut [f32],
+    out: &mut [f32],
+) {
+    // SAFETY: as for `block`.
+    unsafe { attend_avx2(q, kv, head, scores, out) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn attend_avx2(q: &[f32], kv: &[f32], head: (usize, usize), scores: &mut [f32], out: &mut [f32]) {
+    // The closure inherits this function's target features, so it calls `dot_avx2` safely.
+    super::portable::attend(q, kv, head, scores, out, |a, b| dot_avx2(a, b))
 }
 
 #[inline]
@@ -190,15 +221,17 @@ fn dot_avx2(a: &[f32], b: &[f32]) -> f32 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
     let n8 = n & !7;
-    let mut acc = _mm256_setzero_ps();
+    // Two independent chains (even and odd groups of 8), so the adds overlap.
+    let mut acc = [_mm256_setzero_ps(); 2];
     let mut k = 0;
     while k < n8 {
         // SAFETY: k + 8 <= n8 <= len of both.
         let (x, y) = unsafe { (load(a, k), load(b, k)) };
-        acc = _mm256_fmadd_ps(x, y, acc);
+        let h = (k / 8) % 2;
+        acc[h] = _mm256_fmadd_ps(x, y, acc[h]);
         k += 8;
     }
-    let mut s = hsum(acc);
+    let mut s = hsum(_mm256_add_ps(acc[0], acc[1]));
     for i in n8..n {
         s += a[i] * b[i];
     }

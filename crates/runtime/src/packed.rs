@@ -1,0 +1,323 @@
+//! Weight panels: the layout the AVX-512 kernels multiply from, filled per product from the
+//! blob's bytes (a microcontroller's way, and any host's without `alloc`), or once for the
+//! whole model ([`PackedModel`], with `alloc`), so that a host decodes no weight per action.
+//!
+//! Both ways fill a panel with the same function, so a packed model's actions are bit for bit
+//! those of the same plan decoding per product.
+
+#[cfg(target_arch = "x86_64")]
+use crate::kernels::avx512::{q8_panel_index, PANEL};
+#[cfg(target_arch = "x86_64")]
+use crate::kernels::Kernel;
+#[cfg(target_arch = "x86_64")]
+use crate::tensor::{RowDecoder, Tensor};
+
+/// Fills `panel` (`k_len · PANEL` values, `[k][PANEL]`) with rows `n .. n + nr` of `wd`'s
+/// tensor, columns `k0 .. k0 + k_len`, zeros past `nr`; `rows` holds 8 decoded rows.
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn fill_f32_panel(
+    wd: &mut RowDecoder<'_>,
+    (n, nr): (usize, usize),
+    (k0, k_len): (usize, usize),
+    rows: &mut [f32],
+    panel: &mut [f32],
+) {
+    // Rows are decoded GROUP at a time into `rows`, then written into the panel k by k: GROUP
+    // consecutive values per store instead of one.
+    const GROUP: usize = 8;
+    let rows = &mut rows[..GROUP * k_len];
+    let panel = &mut panel[..PANEL * k_len];
+    let mut j0 = 0;
+    while j0 < nr {
+        let g = GROUP.min(nr - j0);
+        for (j, row) in rows.chunks_exact_mut(k_len).take(g).enumerate() {
+            wd.decode(n + j0 + j, k0, row);
+        }
+        if g == GROUP {
+            let rs: [&[f32]; GROUP] = core::array::from_fn(|j| &rows[j * k_len..][..k_len]);
+            for (k, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
+                let d: &mut [f32; GROUP] =
+                    (&mut dst[j0..j0 + GROUP]).try_into().expect("GROUP values");
+                *d = core::array::from_fn(|j| rs[j][k]);
+            }
+        } else {
+            for (k, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
+                for (j, d) in dst[j0..j0 + g].iter_mut().enumerate() {
+                    *d = rows[j * k_len + k];
+                }
+            }
+        }
+        j0 += g;
+    }
+    if nr < PANEL {
+        for dst in panel.chunks_exact_mut(PANEL) {
+            dst[nr..].fill(0.0);
+        }
+    }
+}
+
+/// The int8 panel of rows `n .. n + nr` of `w`, columns `k0 .. k0 + k_len` (a multiple of
+/// 32, [`Tensor::q8_eligible`]): codes laid out by [`q8_panel_index`] into `panel`, the
+/// per-32 scales into `dw` and `128 ·` the per-32 sums of codes into `wsum128` (both
+/// `[k_len / 32][PANEL]`); rows past `nr` zero. `row` and `row_scales` are a row's buffers.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn fill_q8_panel(
+    kernel: Kernel,
+    w: &Tensor<'_>,
+    (n, nr): (usize, usize),
+    (k0, k_len): (usize, usize),
+    (row, row_scales): (&mut [i8], &mut [f32]),
+    panel: &mut [i8],
+    dw: &mut [f32],
+    wsum128: &mut [f32],
+) {
+    let nb = k_len / 32;
+    let (row, row_scales) = (&mut row[..k_len], &mut row_scales[..nb]);
+    for j in 0..PANEL {
+        if j < nr {
+            w.decode_i8(kernel, n + j, k0, row, row_scales);
+        } else {
+            row.fill(0);
+            row_scales.fill(0.0);
+        }
+        for (k, v) in row.iter().enumerate() {
+            panel[q8_panel_index(k, j)] = *v;
+        }
+        for b in 0..nb {
+            let sum: i32 = row[32 * b..32 * b + 32].iter().map(|&v| v as i32).sum();
+            wsum128[b * PANEL + j] = (128 * sum) as f32;
+            dw[b * PANEL + j] = row_scales[b];
+        }
+    }
+}
+
+#[cfg(feature = "alloc")]
+pub(crate) use owned::Pack;
+#[cfg(feature = "alloc")]
+pub use owned::PackedModel;
+#[cfg(all(feature = "alloc", target_arch = "x86_64"))]
+pub(crate) use owned::PackedTensor;
+
+#[cfg(feature = "alloc")]
+mod owned {
+    // Only x86-64's AVX-512 kernels multiply from panels; elsewhere a pack stays empty.
+    #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code, unused_mut))]
+    #[cfg(target_arch = "x86_64")]
+    use alloc::vec;
+    use alloc::vec::Vec;
+
+    use crate::forward::{Context, Plan};
+    use crate::model::Model;
+    use crate::names::{tensor_count, Global, Part, Slot};
+    use crate::Error;
+
+    /// One weight tensor laid out for its kernel: panel `p` holds output rows
+    /// `p · PANEL .. (p + 1) · PANEL` over every column (rows past the tensor's end zero).
+    #[derive(Debug)]
+    pub(crate) enum PackedTensor {
+        /// f32 panels, `[cols][PANEL]` each.
+        F32 { cols: usize, panels: Vec<f32> },
+        /// int8 panels (`[cols / 32][8][PANEL][4]` codes each) with their per-32 scales and
+        /// code sums (`[cols / 32][PANEL]` each).
+        Q8 {
+            cols: usize,
+            panels: Vec<i8>,
+            dw: Vec<f32>,
+            wsum128: Vec<f32>,
+        },
+    }
+
+    impl PackedTensor {
+        /// Bytes it holds.
+        fn bytes(&self) -> usize {
+            match self {
+                PackedTensor::F32 { panels, .. } => 4 * panels.len(),
+                PackedTensor::Q8 {
+                    panels,
+                    dw,
+                    wsum128,
+                    ..
+                } => panels.len() + 4 * (dw.len() + wsum128.len()),
+            }
+        }
+    }
+
+    /// Every linear weight of a model packed for one plan, by table position.
+    #[derive(Debug)]
+    pub(crate) struct Pack {
+        n_layer: usize,
+        tensors: Vec<Option<PackedTensor>>,
+    }
+
+    /// The weights the forward pass multiplies (`[out, in]` matrices; the timestep
+    /// embedding is a lookup and the vectors are decoded per pass).
+    fn linear_slots(n_layer: usize) -> impl Iterator<Item = Slot> {
+        let globals = [
+            Global::ReturnWeight,
+            Global::StateWeight,
+            Global::ActionWeight,
+            Global::PredictActionWeight,
+        ]
+        .map(Slot::Global);
+        let parts = [
+            Part::AttnWeight,
+            Part::AttnProjWeight,
+            Part::FcWeight,
+            Part::MlpProjWeight,
+        ];
+        globals.into_iter().chain(
+            (0..n_layer as u16)
+                .flat_map(move |l| parts.into_iter().map(move |p| Slot::Layer(l, p))),
+        )
+    }
+
+    impl Pack {
+        /// Packs `model`'s weights for `plan` (nothing on a kernel without panels).
+        fn new(model: &Model<'_>, plan: &Plan) -> Result<Pack, Error> {
+            let n_layer = model.config().n_layer;
+            let mut tensors: Vec<Option<PackedTensor>> =
+                (0..tensor_count(n_layer)).map(|_| None).collect();
+            #[cfg(target_arch = "x86_64")]
+            if plan.kernel.panel_width().is_some() {
+                for slot in linear_slots(n_layer) {
+                    let w = model.tensor(slot)?;
+                    tensors[slot.index(n_layer)] = Some(pack_tensor(plan, &w));
+                }
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            let _ = (plan, linear_slots);
+            Ok(Pack { n_layer, tensors })
+        }
+
+        /// The packed form of the tensor in `slot`, if it has one.
+        pub(crate) fn get(&self, slot: Slot) -> Option<&PackedTensor> {
+            self.tensors.get(slot.index(self.n_layer))?.as_ref()
+        }
+
+        fn bytes(&self) -> usize {
+            self.tensors.iter().flatten().map(PackedTensor::bytes).sum()
+        }
+    }
+
+    /// `w` in panels for `plan`: int8 panels in the int8 mode when its codes allow them,
+    /// f32 panels otherwise.
+    #[cfg(target_arch = "x86_64")]
+    fn pack_tensor(plan: &Plan, w: &crate::tensor::Tensor<'_>) -> PackedTensor {
+        use super::{fill_f32_panel, fill_q8_panel};
+        use crate::kernels::avx512::PANEL;
+        let (rows, cols) = (w.rows(), w.cols());
+        let count = rows.div_ceil(PANEL);
+        let kernel = plan.kernel;
+        if plan.int8 && kernel.int8_panels() && w.q8_eligible(0, cols) {
+            let nb = cols / 32;
+            let mut panels = vec![0i8; count * cols * PANEL];
+            let mut dw = vec![0.0f32; count * nb * PANEL];
+            let mut wsum128 = vec![0.0f32; count * nb * PANEL];
+            let (mut row, mut row_scales) = (vec![0i8; cols], vec![0.0f32; nb]);
+            for p in 0..count {
+                let n = p * PANEL;
+                fill_q8_panel(
+                    kernel,
+                    w,
+                    (n, PANEL.min(rows - n)),
+                    (0, cols),
+                    (&mut row, &mut row_scales),
+                    &mut panels[p * cols * PANEL..][..cols * PANEL],
+                    &mut dw[p * nb * PANEL..][..nb * PANEL],
+                    &mut wsum128[p * nb * PANEL..][..nb * PANEL],
+                );
+            }
+            return PackedTensor::Q8 {
+                cols,
+                panels,
+                dw,
+                wsum128,
+            };
+        }
+        let mut panels = vec![0.0f32; count * cols * PANEL];
+        let mut rows_buf = vec![0.0f32; 8 * cols];
+        let mut wd = w.decoder_with(kernel);
+        for (p, panel) in panels.chunks_exact_mut(cols * PANEL).enumerate() {
+            let n = p * PANEL;
+            fill_f32_panel(
+                &mut wd,
+                (n, PANEL.min(rows - n)),
+                (0, cols),
+                &mut rows_buf,
+                panel,
+            );
+        }
+        PackedTensor::F32 { cols, panels }
+    }
+
+    /// A model with its weights laid out once for one plan's kernel: on a host (AVX-512),
+    /// no weight is decoded or transposed per action. Its actions are bit for bit those of
+    /// [`Model::infer_batch`] with the same plan; on kernels without panels it is that.
+    #[derive(Debug)]
+    pub struct PackedModel<'m> {
+        model: Model<'m>,
+        plan: Plan,
+        pack: Pack,
+    }
+
+    impl<'m> PackedModel<'m> {
+        /// Packs `model` for `plan` (its batch size is the most contexts a pass may serve).
+        pub fn new(model: Model<'m>, plan: Plan) -> Result<PackedModel<'m>, Error> {
+            let plan = plan.with_batch(plan.batch.max(1));
+            Ok(PackedModel {
+                pack: Pack::new(&model, &plan)?,
+                model,
+                plan,
+            })
+        }
+
+        /// The model.
+        pub fn model(&self) -> &Model<'m> {
+            &self.model
+        }
+
+        /// The plan it was packed for.
+        pub fn plan(&self) -> &Plan {
+            &self.plan
+        }
+
+        /// Its packed weights, for the forward pass.
+        pub(crate) fn pack(&self) -> crate::forward::PackRef<'_> {
+            Some(&self.pack)
+        }
+
+        /// Bytes of packed weights it holds (0 on a kernel without panels).
+        pub fn packed_bytes(&self) -> usize {
+            self.pack.bytes()
+        }
+
+        /// f32 values of scratch a pass needs ([`Model::scratch_len_for`] of the plan).
+        pub fn scratch_len(&self) -> usize {
+            self.model.scratch_len_for(&self.plan)
+        }
+
+        /// i8 values of the second scratch a pass needs ([`Model::qscratch_len_for`]).
+        pub fn qscratch_len(&self) -> usize {
+            self.model.qscratch_len_for(&self.plan)
+        }
+
+        /// [`Model::infer_batch`] with this model's plan and its packed weights.
+        pub fn infer_batch(
+            &self,
+            contexts: &[Context<'_>],
+            scratch: &mut [f32],
+            qscratch: &mut [i8],
+            actions: &mut [f32],
+        ) -> Result<(), Error> {
+            self.model.run(
+                &self.plan,
+                Some(&self.pack),
+                contexts,
+                scratch,
+                qscratch,
+                actions,
+            )
+        }
+    }
+}
