@@ -67,6 +67,7 @@ struct RuntimeBench {
     batched_q8_us_per_action: f64,
     portable_us_per_action: f64,
     avx2_us_per_action: Option<f64>,
+    avx2_q8_us_per_action: Option<f64>,
     q8_us_per_action: f64,
     q8_peak_gmacs_per_sec: Option<f64>,
     q8_fraction_of_peak: Option<f64>,
@@ -118,7 +119,8 @@ struct SingleTimes {
     action: Vec<f32>,
     decoded_us: f64,
     portable_us: f64,
-    avx2_us: Option<f64>,
+    /// AVX2, weights packed: f32 and int8 µs per action.
+    avx2: Option<(f64, f64)>,
     q8_us: f64,
     q8_diff: f32,
 }
@@ -154,9 +156,17 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
         bail!("packed and decoded weights gave different actions: a bug, please report it");
     }
     let portable_us = time_kernel(Kernel::portable(), &mut out)?;
-    // The AVX2 row kernel too when the fastest is another (the same-run baseline of AVX-512).
-    let avx2_us = match Kernel::avx2() {
-        Some(k) if k != fast => Some(time_kernel(k, &mut out)?),
+    // The AVX2 kernel too when the fastest is another (what a CPU without AVX-512 runs, in
+    // the same run): packed, f32 and int8.
+    let avx2 = match Kernel::avx2() {
+        Some(k) if k != fast => {
+            let f32 = PackedModel::new(*model, Plan::new(k))?;
+            let q8 = PackedModel::new(*model, Plan::new(k).with_int8(true))?;
+            Some((
+                time_packed(&f32, ctx, n, &mut out)?,
+                time_packed(&q8, ctx, n, &mut out)?,
+            ))
+        }
         _ => None,
     };
     let q8 = PackedModel::new(*model, Plan::new(fast).with_int8(true))?;
@@ -167,7 +177,7 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
         action,
         decoded_us,
         portable_us,
-        avx2_us,
+        avx2,
         q8_us,
     })
 }
@@ -273,7 +283,8 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         batched_fraction_of_peak: peak_bound_us / batched_us,
         batched_q8_us_per_action: batched_q8_us,
         portable_us_per_action: single.portable_us,
-        avx2_us_per_action: single.avx2_us,
+        avx2_us_per_action: single.avx2.map(|a| a.0),
+        avx2_q8_us_per_action: single.avx2.map(|a| a.1),
         q8_us_per_action: single.q8_us,
         q8_peak_gmacs_per_sec: q8_peak.map(|p| p / 1e9),
         q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8_us),

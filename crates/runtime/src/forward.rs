@@ -12,7 +12,7 @@
 //! operations in the same order whatever else shares its batch, so a context's action is bit
 //! for bit the same alone or in any batch.
 
-use crate::kernels::{Kernel, NR};
+use crate::kernels::{Kernel, MAX_PANEL, NR};
 use crate::model::Model;
 use crate::names::{Global, Part, Slot};
 use crate::tensor::Tensor;
@@ -257,6 +257,9 @@ struct Input<'a> {
     a: &'a [f32],
     lda: usize,
     m: usize,
+    /// The previous product read the same rows, unchanged, as its whole input: in the int8
+    /// mode their codes are still in the buffers and are not quantized again.
+    quantized: bool,
 }
 
 /// The part of a weight tensor a product uses: output rows `outputs.0 .. outputs.1`,
@@ -296,16 +299,23 @@ impl Weights<'_> {
     /// Calls `f(n, nr, bias)` for each block of `W` consecutive outputs (`nr ≤ W` in the
     /// last), in order, with the block's bias decoded (zeros past `nr`, and without a bias).
     fn blocks<const W: usize>(&self, kernel: Kernel, mut f: impl FnMut(usize, usize, &[f32; W])) {
+        self.blocks_of(kernel, W, |n, nr, bias| {
+            f(n, nr, bias.try_into().expect("W values"))
+        });
+    }
+
+    /// [`Weights::blocks`] for blocks of `width ≤ MAX_PANEL` outputs (`bias` holds `width`).
+    fn blocks_of(&self, kernel: Kernel, width: usize, mut f: impl FnMut(usize, usize, &[f32])) {
         let (n0, n1) = self.outputs;
         let mut bd = self.bias.map(|b| b.decoder_with(kernel));
         let mut n = n0;
         while n < n1 {
-            let nr = W.min(n1 - n);
-            let mut bias = [0.0f32; W];
+            let nr = width.min(n1 - n);
+            let mut bias = [0.0f32; MAX_PANEL];
             if let Some(bd) = bd.as_mut() {
                 bd.decode(0, n, &mut bias[..nr]);
             }
-            f(n, nr, &bias);
+            f(n, nr, &bias[..width]);
             n += nr;
         }
     }
@@ -340,7 +350,12 @@ impl<'c> Dest<'c> {
 /// weights' outputs: NR weight rows decoded at a time, each multiplied with every input row.
 fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Dest<'_>) {
     let kernel = exec.kernel;
-    let Input { a, lda, m } = input;
+    let Input {
+        a,
+        lda,
+        m,
+        quantized,
+    } = input;
     let Weights {
         w,
         k0,
@@ -348,17 +363,20 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
         outputs: (n0, _),
         ..
     } = weights;
+    // The int8 panels, where this kernel has them for these codes; else the row kernel's
+    // int8 products (or f32 ones for codes the int8 mode does not take).
+    let panels_q8 = exec.q8.is_some() && w.int8_panels_with(kernel, k0, k_len);
     let int8 = match exec.q8.as_mut() {
         Some(q) if w.q8_eligible(k0, k_len) => {
             let nb = k_len / 32;
-            for i in 0..m {
+            for i in (0..m).filter(|_| !quantized) {
                 let (x, codes) = (
                     &a[i * lda..i * lda + k_len],
                     &mut q.qa[i * k_len..][..k_len],
                 );
                 let scales = &mut q.da[i * nb..(i + 1) * nb];
                 // The int8 panels take the codes as unsigned bytes.
-                if kernel.int8_panels() {
+                if panels_q8 {
                     kernel.quantize_q8_biased(x, codes, scales);
                 } else {
                     kernel.quantize_q8(x, codes, scales);
@@ -375,7 +393,7 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
             linear_panels(exec, input, weights, dest);
             return;
         }
-        if kernel.int8_panels() {
+        if panels_q8 {
             linear_q8_panels(exec, input.m, weights, dest);
             return;
         }
@@ -409,15 +427,18 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
     });
 }
 
-/// [`linear`] on a panel kernel: [`PANEL`](crate::kernels::avx512::PANEL) weight rows at a
-/// time as a panel `[k][PANEL]` (columns past the last row zero), multiplied with every input
-/// row. The panels come packed when the model is ([`crate::PackedModel`]) and the outputs
-/// start on a panel, else are decoded here.
+/// [`linear`] on a panel kernel: `width` ([`Kernel::panel_width`]) weight rows at a time as a
+/// panel `[k][width]` (columns past the last row zero), multiplied with every input row. The
+/// panels come packed when the model is ([`crate::PackedModel`]) and the outputs start on a
+/// panel, else are decoded here.
 #[cfg(target_arch = "x86_64")]
 fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Dest<'_>) {
-    use crate::kernels::avx512::{PanelProduct, PANEL};
+    use crate::kernels::PanelProduct;
     use crate::packed::fill_f32_panel;
     let kernel = exec.kernel;
+    let Some(width) = kernel.panel_width() else {
+        return;
+    };
     let Weights {
         w,
         k0,
@@ -425,7 +446,7 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
         outputs: (n0, _),
         ..
     } = weights;
-    let product = |panel: &[f32], nr: usize, bias: &[f32; PANEL], dest: &mut Dest<'_>, n: usize| {
+    let product = |panel: &[f32], nr: usize, bias: &[f32], dest: &mut Dest<'_>, n: usize| {
         let product = PanelProduct {
             a: input.a,
             lda: input.lda,
@@ -440,30 +461,34 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
     let mut dest = dest;
     #[cfg(feature = "alloc")]
     if let Some(crate::packed::PackedTensor::F32 { cols, panels }) = exec.packed(weights.slot) {
-        if n0 % PANEL == 0 {
-            weights.blocks::<PANEL>(kernel, |n, nr, bias| {
-                let panel = &panels[(n / PANEL) * cols * PANEL + k0 * PANEL..][..k_len * PANEL];
+        if n0 % width == 0 {
+            weights.blocks_of(kernel, width, |n, nr, bias| {
+                let panel = &panels[(n / width) * cols * width + k0 * width..][..k_len * width];
                 product(panel, nr, bias, &mut dest, n);
             });
             return;
         }
     }
     let mut wd = w.decoder_with(kernel);
-    let (panel, rows) = exec.wbuf.split_at_mut(PANEL * k_len);
-    weights.blocks::<PANEL>(kernel, |n, nr, bias| {
-        fill_f32_panel(&mut wd, (n, nr), (k0, k_len), rows, panel);
+    let (panel, rows) = exec.wbuf.split_at_mut(width * k_len);
+    weights.blocks_of(kernel, width, |n, nr, bias| {
+        fill_f32_panel(&mut wd, width, (n, nr), (k0, k_len), rows, panel);
         product(panel, nr, bias, &mut dest, n);
     });
 }
 
 /// [`linear`] in the int8 mode on a kernel with int8 panels: the activations are already
-/// quantized in `q`; `PANEL` weight rows at a time as i8 codes laid out for `vpdpbusd`, with
-/// their per-32 scales and sums, packed or decoded here (as [`linear_panels`]).
+/// quantized in `q`; `width` weight rows at a time as i8 codes laid out for the kernel's
+/// integer products, with their per-32 scales and sums, packed or decoded here (as
+/// [`linear_panels`]).
 #[cfg(target_arch = "x86_64")]
 fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: Dest<'_>) {
-    use crate::kernels::avx512::{PanelQ8, PANEL};
+    use crate::kernels::PanelQ8;
     use crate::packed::fill_q8_panel;
     let kernel = exec.kernel;
+    let Some(width) = kernel.panel_width() else {
+        return;
+    };
     #[cfg(feature = "alloc")]
     let pack = exec.packed(weights.slot);
     let Some(q) = exec.q8.as_mut() else {
@@ -480,7 +505,7 @@ fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: D
     let (qa, da) = (&q.qa[..m * k_len], &q.da[..m * nb]);
     let product = |(panel, dw, wsum128): (&[i8], &[f32], &[f32]),
                    nr: usize,
-                   bias: &[f32; PANEL],
+                   bias: &[f32],
                    dest: &mut Dest<'_>,
                    n: usize| {
         let product = PanelQ8 {
@@ -493,6 +518,7 @@ fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: D
             wsum128,
             bias,
             nr,
+            max_code: w.largest_code(),
         };
         kernel.panel_q8(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
     };
@@ -505,31 +531,32 @@ fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: D
         wsum128,
     }) = pack
     {
-        if n0 % PANEL == 0 {
+        if n0 % width == 0 {
             let cb = cols / 32;
-            weights.blocks::<PANEL>(kernel, |n, nr, bias| {
-                let p = n / PANEL;
-                let panel = &panels[p * cols * PANEL + k0 * PANEL..][..k_len * PANEL];
-                let at = (p * cb + k0 / 32) * PANEL;
-                let (dw, ws) = (&dw[at..at + nb * PANEL], &wsum128[at..at + nb * PANEL]);
+            weights.blocks_of(kernel, width, |n, nr, bias| {
+                let p = n / width;
+                let panel = &panels[p * cols * width + k0 * width..][..k_len * width];
+                let at = (p * cb + k0 / 32) * width;
+                let (dw, ws) = (&dw[at..at + nb * width], &wsum128[at..at + nb * width]);
                 product((panel, dw, ws), nr, bias, &mut dest, n);
             });
             return;
         }
     }
-    let (panel, row) = q.qw.split_at_mut(PANEL * k_len);
-    let (dw, rest) = q.dw.split_at_mut(PANEL * nb);
-    let (wsum128, rest) = rest.split_at_mut(PANEL * nb);
-    weights.blocks::<PANEL>(kernel, |n, nr, bias| {
+    let (panel, row) = q.qw.split_at_mut(width * k_len);
+    let (dw, rest) = q.dw.split_at_mut(width * nb);
+    let (wsum128, rest) = rest.split_at_mut(width * nb);
+    weights.blocks_of(kernel, width, |n, nr, bias| {
+        let sums = (&mut *dw, &mut *wsum128);
         fill_q8_panel(
             kernel,
+            width,
             &w,
             (n, nr),
             (k0, k_len),
             (row, rest),
             panel,
-            dw,
-            wsum128,
+            sums,
         );
         product((panel, dw, wsum128), nr, bias, &mut dest, n);
     });
@@ -604,10 +631,13 @@ fn attend_panels(
     panel: &mut [f32],
     out: &mut [f32],
 ) {
-    use crate::kernels::avx512::{PanelProduct, PANEL};
+    use crate::kernels::PanelProduct;
+    let Some(width) = kernel.panel_width() else {
+        return;
+    };
     let (n_head, hd) = at.heads;
     let (att, tokens) = (n_head * hd, at.tokens);
-    let zero = [0.0f32; PANEL];
+    let zero = [0.0f32; MAX_PANEL];
     let inv_scale = 1.0 / libm::sqrtf(hd as f32);
     let (i0, i1) = at.chunk;
     let mut ia = i0;
@@ -624,20 +654,20 @@ fn attend_panels(
         for head in 0..n_head {
             let off = head * hd;
             // scores[i][j] = q_i · k_j for j < keys.
-            for k0 in (0..keys).step_by(PANEL) {
-                let nr = PANEL.min(keys - k0);
+            for k0 in (0..keys).step_by(width) {
+                let nr = width.min(keys - k0);
                 // Queries before key k0 see none of these keys (causal): skip their rows.
                 let skip = (0..m)
                     .take_while(|&i| at.rows.row(ia + i) % tokens < k0)
                     .count();
-                let p = &mut panel[..hd * PANEL];
-                if nr < PANEL {
+                let p = &mut panel[..hd * width];
+                if nr < width {
                     p.fill(0.0);
                 }
                 for j in 0..nr {
                     let key = &kv[(k0 + j) * 2 * att + off..][..hd];
                     for (d, v) in key.iter().enumerate() {
-                        p[d * PANEL + j] = *v;
+                        p[d * width + j] = *v;
                     }
                 }
                 let product = PanelProduct {
@@ -673,17 +703,17 @@ fn attend_panels(
             // out_i = Σ_j p_ij · v_j, 32 value columns at a time, for the queries whose keys
             // end in one block of 32 together (each sums over the keys up to that block's end:
             // the later ones are zeros, which add nothing).
-            for c0 in (0..hd).step_by(PANEL) {
-                let nr = PANEL.min(hd - c0);
-                let p = &mut panel[..keys * PANEL];
-                for (j, dst) in p.chunks_exact_mut(PANEL).enumerate() {
+            for c0 in (0..hd).step_by(width) {
+                let nr = width.min(hd - c0);
+                let p = &mut panel[..keys * width];
+                for (j, dst) in p.chunks_exact_mut(width).enumerate() {
                     let v = &kv[j * 2 * att + att + off + c0..][..nr];
                     dst[..nr].copy_from_slice(v);
                     dst[nr..].fill(0.0);
                 }
                 let mut g0 = 0;
                 while g0 < m {
-                    let end = (at.rows.row(ia + g0) % tokens / PANEL + 1) * PANEL;
+                    let end = (at.rows.row(ia + g0) % tokens / width + 1) * width;
                     let g1 = g0
                         + (g0..m)
                             .take_while(|&i| at.rows.row(ia + i) % tokens < end)
@@ -947,6 +977,7 @@ impl Model<'_> {
                 a: s.xn,
                 lda: width,
                 m: rows,
+                quantized: false,
             };
             let dest = Dest::set(&mut s.x[(base + token) * h..], 3 * h);
             let weights = Weights::all(self, Slot::Global(w), Slot::Global(b))?;
@@ -1011,6 +1042,7 @@ impl Model<'_> {
             a: s.xn,
             lda: h,
             m: b,
+            quantized: false,
         };
         linear(&mut s.exec, input, head, Dest::set(s.q, ad));
         for (i, out) in actions.iter_mut().enumerate() {
@@ -1077,6 +1109,7 @@ impl Model<'_> {
             a: s.xn,
             lda: h,
             m: b * tokens,
+            quantized: false,
         };
         linear(&mut s.exec, input, kv_weights, Dest::set(s.kv, 2 * att));
         let mut i0 = 0;
@@ -1086,6 +1119,8 @@ impl Model<'_> {
                 a: &s.xn[rows.row(i0) * h..],
                 lda,
                 m: i1 - i0,
+                // All rows at once: the keys' and values' input, codes already made.
+                quantized: rows.count == b * tokens && i0 == 0 && i1 == rows.count,
             };
             let q_weights = Weights {
                 outputs: (0, att),
@@ -1123,6 +1158,7 @@ impl Model<'_> {
             a: &s.xn[first..],
             lda,
             m: rows.count,
+            quantized: false,
         };
         let dest = Dest::add(&mut s.x[first..], lda);
         linear(&mut s.exec, input, proj, dest);
@@ -1151,6 +1187,7 @@ impl Model<'_> {
                 a: &s.xn[first..],
                 lda,
                 m: rows.count,
+                quantized: false,
             };
             let fc = Weights {
                 outputs: (n0, n1),
@@ -1170,6 +1207,7 @@ impl Model<'_> {
                 a: s.kv,
                 lda: width,
                 m: rows.count,
+                quantized: false,
             };
             linear(&mut s.exec, input, proj, Dest::add(&mut s.x[first..], lda));
             n0 = n1;

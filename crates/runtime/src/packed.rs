@@ -6,17 +6,18 @@
 //! those of the same plan decoding per product.
 
 #[cfg(target_arch = "x86_64")]
-use crate::kernels::avx512::{q8_panel_index, PANEL};
+use crate::kernels::q8_panel_index;
 #[cfg(target_arch = "x86_64")]
 use crate::kernels::Kernel;
 #[cfg(target_arch = "x86_64")]
 use crate::tensor::{RowDecoder, Tensor};
 
-/// Fills `panel` (`k_len · PANEL` values, `[k][PANEL]`) with rows `n .. n + nr` of `wd`'s
+/// Fills `panel` (`k_len · width` values, `[k][width]`) with rows `n .. n + nr` of `wd`'s
 /// tensor, columns `k0 .. k0 + k_len`, zeros past `nr`; `rows` holds 8 decoded rows.
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn fill_f32_panel(
     wd: &mut RowDecoder<'_>,
+    width: usize,
     (n, nr): (usize, usize),
     (k0, k_len): (usize, usize),
     rows: &mut [f32],
@@ -26,7 +27,7 @@ pub(crate) fn fill_f32_panel(
     // consecutive values per store instead of one.
     const GROUP: usize = 8;
     let rows = &mut rows[..GROUP * k_len];
-    let panel = &mut panel[..PANEL * k_len];
+    let panel = &mut panel[..width * k_len];
     let mut j0 = 0;
     while j0 < nr {
         let g = GROUP.min(nr - j0);
@@ -35,13 +36,13 @@ pub(crate) fn fill_f32_panel(
         }
         if g == GROUP {
             let rs: [&[f32]; GROUP] = core::array::from_fn(|j| &rows[j * k_len..][..k_len]);
-            for (k, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
+            for (k, dst) in panel.chunks_exact_mut(width).enumerate() {
                 let d: &mut [f32; GROUP] =
                     (&mut dst[j0..j0 + GROUP]).try_into().expect("GROUP values");
                 *d = core::array::from_fn(|j| rs[j][k]);
             }
         } else {
-            for (k, dst) in panel.chunks_exact_mut(PANEL).enumerate() {
+            for (k, dst) in panel.chunks_exact_mut(width).enumerate() {
                 for (j, d) in dst[j0..j0 + g].iter_mut().enumerate() {
                     *d = rows[j * k_len + k];
                 }
@@ -49,32 +50,33 @@ pub(crate) fn fill_f32_panel(
         }
         j0 += g;
     }
-    if nr < PANEL {
-        for dst in panel.chunks_exact_mut(PANEL) {
+    if nr < width {
+        for dst in panel.chunks_exact_mut(width) {
             dst[nr..].fill(0.0);
         }
     }
 }
 
-/// The int8 panel of rows `n .. n + nr` of `w`, columns `k0 .. k0 + k_len` (a multiple of
-/// 32, [`Tensor::q8_eligible`]): codes laid out by [`q8_panel_index`] into `panel`, the
-/// per-32 scales into `dw` and `128 ·` the per-32 sums of codes into `wsum128` (both
-/// `[k_len / 32][PANEL]`); rows past `nr` zero. `row` and `row_scales` are a row's buffers.
+/// The int8 panel (`width` lanes) of rows `n .. n + nr` of `w`, columns `k0 .. k0 + k_len` (a
+/// multiple of 32, [`Tensor::q8_eligible`]): codes laid out by [`q8_panel_index`] into
+/// `panel`, the per-32 scales into `dw` and `−128 ·` the per-32 sums of codes into `wsum128`
+/// (both `[k_len / 32][width]`; the sums as i32 bits in f32 slots); rows past `nr` zero.
+/// `row` and `row_scales` are a row's buffers.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn fill_q8_panel(
     kernel: Kernel,
+    width: usize,
     w: &Tensor<'_>,
     (n, nr): (usize, usize),
     (k0, k_len): (usize, usize),
     (row, row_scales): (&mut [i8], &mut [f32]),
     panel: &mut [i8],
-    dw: &mut [f32],
-    wsum128: &mut [f32],
+    (dw, wsum128): (&mut [f32], &mut [f32]),
 ) {
     let nb = k_len / 32;
     let (row, row_scales) = (&mut row[..k_len], &mut row_scales[..nb]);
-    for j in 0..PANEL {
+    for j in 0..width {
         if j < nr {
             w.decode_i8(kernel, n + j, k0, row, row_scales);
         } else {
@@ -82,12 +84,12 @@ pub(crate) fn fill_q8_panel(
             row_scales.fill(0.0);
         }
         for (k, v) in row.iter().enumerate() {
-            panel[q8_panel_index(k, j)] = *v;
+            panel[q8_panel_index(width, k, j)] = *v;
         }
         for b in 0..nb {
             let sum: i32 = row[32 * b..32 * b + 32].iter().map(|&v| v as i32).sum();
-            wsum128[b * PANEL + j] = (128 * sum) as f32;
-            dw[b * PANEL + j] = row_scales[b];
+            wsum128[b * width + j] = f32::from_bits((-128 * sum) as u32);
+            dw[b * width + j] = row_scales[b];
         }
     }
 }
@@ -113,10 +115,11 @@ mod owned {
     use crate::Error;
 
     /// One weight tensor laid out for its kernel: panel `p` holds output rows
-    /// `p · PANEL .. (p + 1) · PANEL` over every column (rows past the tensor's end zero).
+    /// `p · width .. (p + 1) · width` over every column (rows past the tensor's end zero),
+    /// `width` the kernel's panel width.
     #[derive(Debug)]
     pub(crate) enum PackedTensor {
-        /// f32 panels, `[cols][PANEL]` each.
+        /// f32 panels, `[cols][width]` each.
         F32 { cols: usize, panels: Vec<f32> },
         /// int8 panels (`[cols / 32][8][PANEL][4]` codes each) with their per-32 scales and
         /// code sums (`[cols / 32][PANEL]` each).
@@ -205,27 +208,28 @@ mod owned {
     #[cfg(target_arch = "x86_64")]
     fn pack_tensor(plan: &Plan, w: &crate::tensor::Tensor<'_>) -> PackedTensor {
         use super::{fill_f32_panel, fill_q8_panel};
-        use crate::kernels::avx512::PANEL;
         let (rows, cols) = (w.rows(), w.cols());
-        let count = rows.div_ceil(PANEL);
         let kernel = plan.kernel;
-        if plan.int8 && kernel.int8_panels() && w.q8_eligible(0, cols) {
+        let width = kernel.panel_width().unwrap_or(1);
+        let count = rows.div_ceil(width);
+        if plan.int8 && w.int8_panels_with(kernel, 0, cols) {
             let nb = cols / 32;
-            let mut panels = vec![0i8; count * cols * PANEL];
-            let mut dw = vec![0.0f32; count * nb * PANEL];
-            let mut wsum128 = vec![0.0f32; count * nb * PANEL];
+            let mut panels = vec![0i8; count * cols * width];
+            let mut dw = vec![0.0f32; count * nb * width];
+            let mut wsum128 = vec![0.0f32; count * nb * width];
             let (mut row, mut row_scales) = (vec![0i8; cols], vec![0.0f32; nb]);
             for p in 0..count {
-                let n = p * PANEL;
+                let n = p * width;
+                let sums = &mut wsum128[p * nb * width..][..nb * width];
                 fill_q8_panel(
                     kernel,
+                    width,
                     w,
-                    (n, PANEL.min(rows - n)),
+                    (n, width.min(rows - n)),
                     (0, cols),
                     (&mut row, &mut row_scales),
-                    &mut panels[p * cols * PANEL..][..cols * PANEL],
-                    &mut dw[p * nb * PANEL..][..nb * PANEL],
-                    &mut wsum128[p * nb * PANEL..][..nb * PANEL],
+                    &mut panels[p * cols * width..][..cols * width],
+                    (&mut dw[p * nb * width..][..nb * width], sums),
                 );
             }
             return PackedTensor::Q8 {
@@ -235,24 +239,19 @@ mod owned {
                 wsum128,
             };
         }
-        let mut panels = vec![0.0f32; count * cols * PANEL];
+        let mut panels = vec![0.0f32; count * cols * width];
         let mut rows_buf = vec![0.0f32; 8 * cols];
         let mut wd = w.decoder_with(kernel);
-        for (p, panel) in panels.chunks_exact_mut(cols * PANEL).enumerate() {
-            let n = p * PANEL;
-            fill_f32_panel(
-                &mut wd,
-                (n, PANEL.min(rows - n)),
-                (0, cols),
-                &mut rows_buf,
-                panel,
-            );
+        for (p, panel) in panels.chunks_exact_mut(cols * width).enumerate() {
+            let n = p * width;
+            let nr = width.min(rows - n);
+            fill_f32_panel(&mut wd, width, (n, nr), (0, cols), &mut rows_buf, panel);
         }
         PackedTensor::F32 { cols, panels }
     }
 
-    /// A model with its weights laid out once for one plan's kernel: on a host (AVX-512),
-    /// no weight is decoded or transposed per action. Its actions are bit for bit those of
+    /// A model with its weights laid out once for one plan's kernel: on a host (AVX2 or
+    /// AVX-512), no weight is decoded or transposed per action. Its actions are bit for bit those of
     /// [`Model::infer_batch`] with the same plan; on kernels without panels it is that.
     #[derive(Debug)]
     pub struct PackedModel<'m> {

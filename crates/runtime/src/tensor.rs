@@ -358,6 +358,24 @@ impl Tensor<'_> {
         !self.encoding.sparse && fits && blocks && k0.is_multiple_of(32) && k_len.is_multiple_of(32)
     }
 
+    /// Whether columns `k0 .. k0 + k_len` can feed `kernel`'s int8 panels: eligible for the
+    /// int8 mode, on a kernel with int8 panels, every `code − zero` within its limit.
+    pub(crate) fn int8_panels_with(&self, kernel: Kernel, k0: usize, k_len: usize) -> bool {
+        let largest = self.largest_code();
+        self.q8_eligible(k0, k_len) && largest > 0 && largest <= kernel.int8_code_limit()
+    }
+
+    /// The largest |code − zero| of a quantized tensor (0 for floats).
+    pub(crate) fn largest_code(&self) -> u32 {
+        let bits = self.encoding.bits() as u32;
+        match self.encoding.quantization() {
+            Some((_, _)) if bits == 1 => 1,
+            Some((Scheme::Symmetric, _)) => 1 << (bits - 1),
+            Some((Scheme::Asymmetric, _)) => (1 << bits) - 1,
+            None => 0,
+        }
+    }
+
     /// Row `row`, columns `k0 .. k0 + out.len()`, as i8 values `code − zero` (1 bit: ±1)
     /// and one f32 scale per 32 columns, so that value = `out[i] · scales[i / 32]` exactly
     /// as [`crate::quant::dequantize`] gives it. Only for [`Tensor::q8_eligible`] ranges.

@@ -76,8 +76,8 @@ fn check(bytes: &[u8], what: &str) {
                     kernel.name()
                 );
                 assert!(packed.iter().all(|v| v.is_finite()));
-                // The AVX-512 kernels multiply from panels: their packs hold every weight.
-                let panels = kernel.name().starts_with("avx512");
+                // The x86 kernels multiply from panels: their packs hold every weight.
+                let panels = kernel.name().starts_with("avx");
                 assert_eq!(packed_bytes > 0, panels, "{what}: {}", kernel.name());
             }
         }

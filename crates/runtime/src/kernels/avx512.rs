@@ -40,35 +40,12 @@ pub(crate) fn vnni_available() -> bool {
     }
 }
 
-/// Codes of 4 consecutive inputs of one output channel, side by side for [`PANEL`] channels:
-/// the int8 panel's layout is `[k / 32][8][PANEL][4]` i8 values.
-pub(crate) const fn q8_panel_index(k: usize, j: usize) -> usize {
-    ((k / 4) * PANEL + j) * 4 + k % 4
-}
-
-/// One int8 panel product: for `i < m`, `j < nr`,
-/// `c[i·ldc + j] (+)= bias[j] + Σ_b da[i·nb + b] · dw[b·PANEL + j] · Σ_{t<32} qa[i][32b+t] · w[j][32b+t]`,
-/// `nb = k_len / 32`, the weights in `panel` ([`q8_panel_index`]) and
-/// `wsum128[b·PANEL + j] = 128 · Σ_t w[j][32b+t]` (the correction for feeding the activations
-/// to `vpdpbusd` as unsigned `qa + 128`). `qa` holds those unsigned bytes, `code + 128`
-/// (`code ^ 0x80` as bits), as [`quantize_q8_biased`] writes them.
-#[derive(Debug)]
-pub(crate) struct PanelQ8<'a> {
-    pub qa: &'a [i8],
-    pub da: &'a [f32],
-    pub m: usize,
-    pub k_len: usize,
-    pub panel: &'a [i8],
-    pub dw: &'a [f32],
-    pub wsum128: &'a [f32],
-    pub bias: &'a [f32; PANEL],
-    pub nr: usize,
-}
+pub(crate) use super::PanelQ8;
 
 /// Runs `p` into `c` (row stride `ldc`), adding to it when `accumulate`.
 pub(crate) fn panel_q8(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
     let nb = p.k_len / 32;
-    assert!(p.k_len.is_multiple_of(32) && p.nr <= PANEL);
+    assert!(p.k_len.is_multiple_of(32) && p.nr <= PANEL && p.bias.len() >= PANEL);
     assert!(p.qa.len() >= p.m * p.k_len && p.da.len() >= p.m * nb);
     assert!(p.panel.len() >= p.k_len * PANEL);
     assert!(p.dw.len() >= nb * PANEL && p.wsum128.len() >= nb * PANEL);
@@ -78,47 +55,11 @@ pub(crate) fn panel_q8(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: b
     unsafe { native::panel_q8_vnni(p, c, ldc, accumulate) }
 }
 
-/// The scalar meaning of [`panel_q8`] (the same operations in the same order), for tests.
-#[cfg(test)]
-pub(crate) fn panel_q8_model(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    let nb = p.k_len / 32;
-    for i in 0..p.m {
-        for j in 0..p.nr {
-            let mut acc = 0.0f32;
-            for b in 0..nb {
-                let mut dot = 0i32;
-                for t in 0..32 {
-                    let k = b * 32 + t;
-                    let a = p.qa[i * p.k_len + k] as u8 as i32;
-                    dot += a * p.panel[q8_panel_index(k, j)] as i32;
-                }
-                let exact = dot as f32 - p.wsum128[b * PANEL + j];
-                acc = libm::fmaf(exact, p.da[i * nb + b] * p.dw[b * PANEL + j], acc);
-            }
-            let v = acc + p.bias[j];
-            let o = &mut c[i * ldc + j];
-            *o = if accumulate { *o + v } else { v };
-        }
-    }
-}
-
-/// One panel product: `c[i·ldc + j] (+)= bias[j] + Σₖ a[i·lda + k] · panel[k·PANEL + j]`
-/// for `i < m`, `j < nr`, `k < k_len`.
-#[derive(Debug)]
-pub(crate) struct PanelProduct<'a> {
-    pub a: &'a [f32],
-    pub lda: usize,
-    pub m: usize,
-    pub k_len: usize,
-    /// `k_len · PANEL` values, columns past `nr` zero.
-    pub panel: &'a [f32],
-    pub bias: &'a [f32; PANEL],
-    pub nr: usize,
-}
+pub(crate) use super::PanelProduct;
 
 /// Runs `p` into `c` (row stride `ldc`), adding to it when `accumulate`.
 pub(crate) fn panel(p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    assert!(p.panel.len() >= p.k_len * PANEL && p.nr <= PANEL);
+    assert!(p.panel.len() >= p.k_len * PANEL && p.nr <= PANEL && p.bias.len() >= PANEL);
     assert!(p.m == 0 || (p.m - 1) * p.lda + p.k_len <= p.a.len());
     assert!(p.m == 0 || (p.m - 1) * ldc + p.nr <= c.len());
     // SAFETY: AVX-512F was detected before this kernel was handed out; the ranges every
@@ -164,7 +105,21 @@ fn micro_q8<const R: usize>(
     let mut acc = [[_mm512_setzero_ps(); 2]; R];
     let (qa, w) = (p.qa.as_ptr(), p.panel.as_ptr());
     for b in 0..nb {
-        let mut dots: [[__m512i; 2]; R] = [[_mm512_setzero_si512(); 2]; R];
+        // SAFETY: b · super::PANEL + 32 <= nb · super::PANEL <= dw.len(), wsum128.len() (checked).
+        let (dw, start) = unsafe {
+            (
+                [
+                    _mm512_loadu_ps(p.dw.as_ptr().add(b * super::PANEL)),
+                    _mm512_loadu_ps(p.dw.as_ptr().add(b * super::PANEL + 16)),
+                ],
+                [
+                    _mm512_loadu_si512(p.wsum128.as_ptr().add(b * super::PANEL) as *const _),
+                    _mm512_loadu_si512(p.wsum128.as_ptr().add(b * super::PANEL + 16) as *const _),
+                ],
+            )
+        };
+        // Each sum starts from −128 · Σw, so it ends as the exact Σ qa · w.
+        let mut dots: [[__m512i; 2]; R] = [start; R];
         for kk in 0..8 {
             let at = (b * 8 + kk) * super::PANEL * 4;
             // SAFETY: at + 128 <= k_len · super::PANEL <= panel.len() (checked by `panel_q8`).
@@ -184,24 +139,11 @@ fn micro_q8<const R: usize>(
                 dot[1] = _mm512_dpbusd_epi32(dot[1], a, w1);
             }
         }
-        // SAFETY: b · super::PANEL + 32 <= nb · super::PANEL <= dw.len(), wsum128.len() (checked).
-        let (dw, ws) = unsafe {
-            (
-                [
-                    _mm512_loadu_ps(p.dw.as_ptr().add(b * super::PANEL)),
-                    _mm512_loadu_ps(p.dw.as_ptr().add(b * super::PANEL + 16)),
-                ],
-                [
-                    _mm512_loadu_ps(p.wsum128.as_ptr().add(b * super::PANEL)),
-                    _mm512_loadu_ps(p.wsum128.as_ptr().add(b * super::PANEL + 16)),
-                ],
-            )
-        };
         for (r, (acc, dot)) in acc.iter_mut().zip(&dots).enumerate() {
             let da = _mm512_set1_ps(p.da[(i + r) * nb + b]);
             for h in 0..2 {
-                // Exact: |sums| < 2^24, so the i32 → f32 conversion and the subtraction are.
-                let exact = _mm512_sub_ps(_mm512_cvtepi32_ps(dot[h]), ws[h]);
+                // Exact: |sums| < 2^24, so the i32 → f32 conversion is.
+                let exact = _mm512_cvtepi32_ps(dot[h]);
                 acc[h] = _mm512_fmadd_ps(exact, _mm512_mul_ps(da, dw[h]), acc[h]);
             }
         }
@@ -264,7 +206,7 @@ $(#[$f32])*
 #[inline]
 fn store_rows<const R: usize>(
     acc: &[[__m512; 2]; R],
-    bias: &[f32; super::PANEL],
+    bias: &[f32],
     nr: usize,
     i: usize,
     c: &mut [f32],
@@ -272,7 +214,7 @@ fn store_rows<const R: usize>(
     accumulate: bool,
 ) {
     let bias = [
-        // SAFETY: `bias` holds super::PANEL = 32 values.
+        // SAFETY: `bias` holds at least super::PANEL = 32 values (checked by the callers).
         unsafe { _mm512_loadu_ps(bias.as_ptr()) },
         unsafe { _mm512_loadu_ps(bias.as_ptr().add(16)) },
     ];
@@ -371,7 +313,7 @@ mod native {
         _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_expandloadu_ps,
         _mm512_maskz_loadu_ps, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32, _mm512_mul_ps,
         _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
-        _mm512_setzero_si512, _mm512_storeu_ps, _mm512_sub_ps, _mm_storeu_si128,
+        _mm512_storeu_ps, _mm_storeu_si128,
     };
     kernels! {
         f32: #[target_feature(enable = "avx512f")];
@@ -389,7 +331,7 @@ pub(crate) mod on_model {
         _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_expandloadu_ps,
         _mm512_maskz_loadu_ps, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32, _mm512_mul_ps,
         _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
-        _mm512_setzero_si512, _mm512_storeu_ps, _mm512_sub_ps, _mm_storeu_si128,
+        _mm512_storeu_ps, _mm_storeu_si128,
     };
     kernels! {
         f32: ;
@@ -473,111 +415,27 @@ fn peak_probe_avx512(rounds: u64) -> f32 {
     lanes.iter().sum()
 }
 
-/// The scalar meaning of [`panel`], for tests: each output one multiply-add chain in order
-/// along the reduction (fused, as the kernel's), then the bias.
-#[cfg(test)]
-pub(crate) fn panel_model(p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    for i in 0..p.m {
-        for j in 0..p.nr {
-            let mut acc = 0.0f32;
-            for k in 0..p.k_len {
-                acc = libm::fmaf(p.a[i * p.lda + k], p.panel[k * PANEL + j], acc);
-            }
-            let v = acc + p.bias[j];
-            let o = &mut c[i * ldc + j];
-            *o = if accumulate { *o + v } else { v };
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     extern crate std;
 
     use super::*;
 
+    use super::super::checks::{check_int8_panels, check_panels, check_quantizer};
+
     #[test]
     fn int8_panels_are_their_scalar_model() {
-        let mut s = 777u32;
-        let mut next = || {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            s
-        };
-        let (m, k_len) = (13, 96);
-        let nb = k_len / 32;
-        let qa: std::vec::Vec<i8> = (0..m * k_len).map(|_| (next() % 255) as i8).collect();
-        let da: std::vec::Vec<f32> = (0..m * nb).map(|_| (next() % 1000) as f32 * 1e-4).collect();
-        let panel: std::vec::Vec<i8> = (0..k_len * PANEL).map(|_| (next() % 255) as i8).collect();
-        let dw: std::vec::Vec<f32> = (0..nb * PANEL)
-            .map(|_| (next() % 1000) as f32 * 1e-3)
-            .collect();
-        let wsum128: std::vec::Vec<f32> = (0..nb * PANEL)
-            .map(|i| {
-                let (b, j) = (i / PANEL, i % PANEL);
-                128.0
-                    * (0..32)
-                        .map(|t| panel[q8_panel_index(b * 32 + t, j)] as i32)
-                        .sum::<i32>() as f32
-            })
-            .collect();
-        let bias: [f32; PANEL] = core::array::from_fn(|j| j as f32 * 0.01);
-        for nr in [1, 16, 17, 32] {
-            for rows in 1..=m {
-                for accumulate in [false, true] {
-                    let p = PanelQ8 {
-                        qa: &qa,
-                        da: &da,
-                        m: rows,
-                        k_len,
-                        panel: &panel,
-                        dw: &dw,
-                        wsum128: &wsum128,
-                        bias: &bias,
-                        nr,
-                    };
-                    let ldc = 33;
-                    let mut want = std::vec![0.25f32; rows * ldc];
-                    let mut got = want.clone();
-                    let mut native = want.clone();
-                    panel_q8_model(&p, &mut want, ldc, accumulate);
-                    on_model::panel_q8_vnni(&p, &mut got, ldc, accumulate);
-                    assert_eq!(got, want, "on the model: nr {nr} rows {rows}");
-                    if vnni_available() {
-                        super::panel_q8(&p, &mut native, ldc, accumulate);
-                        assert_eq!(native, want, "native: nr {nr} rows {rows}");
-                    }
-                }
-            }
+        check_int8_panels(PANEL, 128, "on the model", on_model::panel_q8_vnni);
+        if vnni_available() {
+            check_int8_panels(PANEL, 128, "native", super::panel_q8);
         }
     }
 
     #[test]
     fn the_quantizer_gives_the_portable_codes() {
-        let mut s = 99u32;
-        let mut next = || {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            (s as f32 / u32::MAX as f32) * 2.0 - 1.0
-        };
-        // Random blocks, a block of zeros, ties at .5 steps and a lone extreme value.
-        let mut x: std::vec::Vec<f32> = (0..32 * 6).map(|_| next() * 3.0).collect();
-        x[32..64].fill(0.0);
-        for (i, v) in x[64..96].iter_mut().enumerate() {
-            *v = (i as f32 - 16.0) * 0.5 * (127.0 / 15.5) / 127.0 * 8.0;
-        }
-        x[100] = -1e6;
-        let (mut want, mut wd) = (std::vec![0i8; x.len()], std::vec![0.0f32; 6]);
-        super::super::portable::quantize_q8_biased(&x, &mut want, &mut wd);
-        let (mut got, mut gd) = (std::vec![0i8; x.len()], std::vec![0.0f32; 6]);
-        on_model::quantize_q8_biased_avx512(&x, &mut got, &mut gd);
-        assert_eq!((&got, &gd), (&want, &wd), "on the model");
+        check_quantizer("on the model", on_model::quantize_q8_biased_avx512);
         if available() {
-            let (mut native, mut nd) = (std::vec![0i8; x.len()], std::vec![0.0f32; 6]);
-            super::quantize_q8_biased(&x, &mut native, &mut nd);
-            assert_eq!((&native, &nd), (&want, &wd), "native");
+            check_quantizer("native", super::quantize_q8_biased);
         }
     }
 
@@ -606,41 +464,9 @@ mod tests {
 
     #[test]
     fn panels_are_fused_chains_in_order() {
-        let mut s = 12345u32;
-        let mut next = || {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            (s as f32 / u32::MAX as f32) * 2.0 - 1.0
-        };
-        let (m, lda, k_len) = (13, 50, 45);
-        let a: std::vec::Vec<f32> = (0..m * lda).map(|_| next()).collect();
-        let panel: std::vec::Vec<f32> = (0..k_len * PANEL).map(|_| next()).collect();
-        let bias: [f32; PANEL] = core::array::from_fn(|_| next());
-        for nr in [1, 7, 16, 17, 31, 32] {
-            for rows in 1..=m {
-                for accumulate in [false, true] {
-                    let p = PanelProduct {
-                        a: &a,
-                        lda,
-                        m: rows,
-                        k_len,
-                        panel: &panel,
-                        bias: &bias,
-                        nr,
-                    };
-                    let ldc = 40;
-                    let mut want = std::vec![0.5f32; rows * ldc];
-                    let (mut got, mut native) = (want.clone(), want.clone());
-                    panel_model(&p, &mut want, ldc, accumulate);
-                    on_model::panel_avx512(&p, &mut got, ldc, accumulate);
-                    assert_eq!(got, want, "on the model: nr {nr} rows {rows}");
-                    if available() {
-                        super::panel(&p, &mut native, ldc, accumulate);
-                        assert_eq!(native, want, "native: nr {nr} rows {rows}");
-                    }
-                }
-            }
+        check_panels(PANEL, "on the model", on_model::panel_avx512);
+        if available() {
+            check_panels(PANEL, "native", super::panel);
         }
     }
 }

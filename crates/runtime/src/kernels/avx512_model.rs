@@ -25,11 +25,6 @@ pub(crate) fn _mm512_setzero_ps() -> __m512 {
     __m512([0.0; 16])
 }
 
-/// `VPXORD` of a register with itself.
-pub(crate) fn _mm512_setzero_si512() -> __m512i {
-    __m512i([0; 16])
-}
-
 /// `VBROADCASTSS`.
 pub(crate) fn _mm512_set1_ps(v: f32) -> __m512 {
     __m512([v; 16])
@@ -43,11 +38,6 @@ pub(crate) fn _mm512_set1_epi32(v: i32) -> __m512i {
 /// `VADDPS`.
 pub(crate) fn _mm512_add_ps(a: __m512, b: __m512) -> __m512 {
     map2(a, b, |x, y| x + y)
-}
-
-/// `VSUBPS`.
-pub(crate) fn _mm512_sub_ps(a: __m512, b: __m512) -> __m512 {
-    map2(a, b, |x, y| x - y)
 }
 
 /// `VMULPS`.

@@ -10,6 +10,8 @@
 pub(crate) mod avx512;
 #[cfg(all(test, target_arch = "x86_64"))]
 mod avx512_model;
+#[cfg(all(test, target_arch = "x86_64"))]
+mod checks;
 #[cfg(any(target_arch = "aarch64", test))]
 mod neon;
 #[cfg(all(test, not(target_arch = "aarch64")))]
@@ -32,6 +34,111 @@ pub(crate) struct CodeGroups<'a> {
 
 /// Rows of `W` decoded and multiplied at a time.
 pub const NR: usize = 4;
+
+/// The widest panel of any kernel (outputs computed at once from `[k][width]` weights).
+pub(crate) const MAX_PANEL: usize = 32;
+
+/// One panel product: `c[i·ldc + j] (+)= bias[j] + Σₖ a[i·lda + k] · panel[k·width + j]` for
+/// `i < m`, `j < nr`, `k < k_len`, `width` the kernel's [`Kernel::panel_width`].
+#[derive(Debug)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(crate) struct PanelProduct<'a> {
+    pub a: &'a [f32],
+    pub lda: usize,
+    pub m: usize,
+    pub k_len: usize,
+    /// `k_len · width` values, columns past `nr` zero.
+    pub panel: &'a [f32],
+    /// At least `width` values.
+    pub bias: &'a [f32],
+    pub nr: usize,
+}
+
+/// Codes of 4 consecutive inputs of one output channel, side by side for `width` channels:
+/// an int8 panel's layout is `[k / 32][8][width][4]` i8 values.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(crate) const fn q8_panel_index(width: usize, k: usize, j: usize) -> usize {
+    ((k / 4) * width + j) * 4 + k % 4
+}
+
+/// One int8 panel product of a kernel's `width` lanes: for `i < m`, `j < nr`,
+/// `c[i·ldc + j] (+)= bias[j] + Σ_b da[i·nb + b] · dw[b·width + j] · Σ_{t<32} qa[i][32b+t] · w[j][32b+t]`,
+/// `nb = k_len / 32`, the weights in `panel` ([`q8_panel_index`]) and
+/// `wsum128[b·width + j] = −128 · Σ_t w[j][32b+t]`, an i32 whose bits sit in an f32 slot (the
+/// scratch is f32): the correction for multiplying the activations as unsigned bytes
+/// `qa + 128`, the value each block's integer sum starts from. `qa` holds those unsigned
+/// bytes (`code ^ 0x80` as bits), as [`Kernel::quantize_q8_biased`] writes them.
+#[derive(Debug)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+pub(crate) struct PanelQ8<'a> {
+    pub qa: &'a [i8],
+    pub da: &'a [f32],
+    pub m: usize,
+    pub k_len: usize,
+    pub panel: &'a [i8],
+    pub dw: &'a [f32],
+    pub wsum128: &'a [f32],
+    /// At least `width` values.
+    pub bias: &'a [f32],
+    pub nr: usize,
+    /// The largest |code| of the panel (AVX2 sums 8 products of codes up to 8 in i16).
+    pub max_code: u32,
+}
+
+/// The scalar meaning of an int8 panel product of `width` lanes (the same operations in the
+/// same order), for tests.
+#[cfg(test)]
+pub(crate) fn panel_q8_model(
+    p: &PanelQ8<'_>,
+    width: usize,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let nb = p.k_len / 32;
+    for i in 0..p.m {
+        for j in 0..p.nr {
+            let mut acc = 0.0f32;
+            for b in 0..nb {
+                let mut dot = 0i32;
+                for t in 0..32 {
+                    let k = b * 32 + t;
+                    let a = p.qa[i * p.k_len + k] as u8 as i32;
+                    dot += a * p.panel[q8_panel_index(width, k, j)] as i32;
+                }
+                let start = p.wsum128[b * width + j].to_bits() as i32;
+                let exact = (start + dot) as f32;
+                acc = libm::fmaf(exact, p.da[i * nb + b] * p.dw[b * width + j], acc);
+            }
+            let v = acc + p.bias[j];
+            let o = &mut c[i * ldc + j];
+            *o = if accumulate { *o + v } else { v };
+        }
+    }
+}
+
+/// The scalar meaning of a panel product of `width` lanes (tests): each output one fused
+/// multiply-add chain in order along the reduction, then the bias.
+#[cfg(test)]
+pub(crate) fn panel_model(
+    p: &PanelProduct<'_>,
+    width: usize,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    for i in 0..p.m {
+        for j in 0..p.nr {
+            let mut acc = 0.0f32;
+            for k in 0..p.k_len {
+                acc = libm::fmaf(p.a[i * p.lda + k], p.panel[k * width + j], acc);
+            }
+            let v = acc + p.bias[j];
+            let o = &mut c[i * ldc + j];
+            *o = if accumulate { *o + v } else { v };
+        }
+    }
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Isa {
@@ -275,6 +382,8 @@ impl Kernel {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 | Isa::Avx512Vnni => avx512::quantize_q8_biased(x, codes, scales),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => x86::quantize_q8_biased(x, codes, scales),
             _ => portable::quantize_q8_biased(x, codes, scales),
         }
     }
@@ -360,6 +469,8 @@ impl Kernel {
     pub(crate) fn panel_width(&self) -> Option<usize> {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => Some(x86::PANEL),
+            #[cfg(target_arch = "x86_64")]
             Isa::Avx512 | Isa::Avx512Vnni => Some(avx512::PANEL),
             _ => None,
         }
@@ -368,40 +479,41 @@ impl Kernel {
     /// Whether the int8 mode's products run as int8 panels ([`Kernel::panel_q8`]).
     #[inline]
     pub(crate) fn int8_panels(&self) -> bool {
+        self.int8_code_limit() > 0
+    }
+
+    /// The largest |code − zero| this kernel's int8 panels multiply exactly (0: no int8
+    /// panels). `vpdpbusd` sums u8 × i8 products in i32: any i8 code. AVX2's `vpmaddubsw`
+    /// sums two products in a saturating i16: with activations up to 255, codes up to 64.
+    pub(crate) fn int8_code_limit(&self) -> u32 {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512Vnni => true,
-            _ => false,
+            Isa::Avx2 => 64,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512Vnni => 128,
+            _ => 0,
         }
     }
 
     /// An int8 panel product (only for kernels with [`Kernel::int8_panels`]).
     #[cfg(target_arch = "x86_64")]
     #[inline]
-    pub(crate) fn panel_q8(
-        &self,
-        p: &avx512::PanelQ8<'_>,
-        c: &mut [f32],
-        ldc: usize,
-        accumulate: bool,
-    ) {
-        if let Isa::Avx512Vnni = self.0 {
-            avx512::panel_q8(p, c, ldc, accumulate);
+    pub(crate) fn panel_q8(&self, p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+        match self.0 {
+            Isa::Avx2 => x86::panel_q8(p, c, ldc, accumulate),
+            Isa::Avx512Vnni => avx512::panel_q8(p, c, ldc, accumulate),
+            _ => {}
         }
     }
 
     /// A panel product (only for kernels with a [`Kernel::panel_width`]).
     #[cfg(target_arch = "x86_64")]
     #[inline]
-    pub(crate) fn panel(
-        &self,
-        p: &avx512::PanelProduct<'_>,
-        c: &mut [f32],
-        ldc: usize,
-        accumulate: bool,
-    ) {
-        if let Isa::Avx512 | Isa::Avx512Vnni = self.0 {
-            avx512::panel(p, c, ldc, accumulate);
+    pub(crate) fn panel(&self, p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+        match self.0 {
+            Isa::Avx2 => x86::panel(p, c, ldc, accumulate),
+            Isa::Avx512 | Isa::Avx512Vnni => avx512::panel(p, c, ldc, accumulate),
+            _ => {}
         }
     }
 

@@ -44,14 +44,15 @@ fn sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
             acc[l] += f(c[l]);
         }
     }
-    let mut width = N;
-    while width > 1 {
-        width /= 2;
-        for l in 0..width {
-            acc[l] += acc[l + width];
-        }
-    }
-    chunks.remainder().iter().fold(acc[0], |s, v| s + f(*v))
+    // Halved with fixed widths (vector adds, no loop): lane l takes lane l + width.
+    let h16: [f32; 16] = core::array::from_fn(|l| acc[l] + acc[l + 16]);
+    let h8: [f32; 8] = core::array::from_fn(|l| h16[l] + h16[l + 8]);
+    let h4: [f32; 4] = core::array::from_fn(|l| h8[l] + h8[l + 4]);
+    let h2: [f32; 2] = core::array::from_fn(|l| h4[l] + h4[l + 2]);
+    chunks
+        .remainder()
+        .iter()
+        .fold(h2[0] + h2[1], |s, v| s + f(*v))
 }
 
 /// LayerNorm of one row `x` into `out` with weight `w` and bias `b`: the mean and the
@@ -197,23 +198,32 @@ pub(crate) fn round_even(v: f32) -> f32 {
     (v + MAGIC) - MAGIC
 }
 
+#[inline]
 pub(crate) fn quantize_q8(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
     for ((block, q), d) in x
         .chunks_exact(32)
         .zip(codes.chunks_exact_mut(32))
         .zip(scales.iter_mut())
     {
-        let amax = block.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        // The largest |x| as 8 partial maxima (exact in any order), so it vectorises.
+        let mut m = [0.0f32; LANES];
+        for c in block.chunks_exact(LANES) {
+            for l in 0..LANES {
+                m[l] = m[l].max(c[l].abs());
+            }
+        }
+        let amax = m.iter().fold(0.0f32, |a, v| a.max(*v));
         *d = amax / 127.0;
         let id = if *d > 0.0 { 1.0 / *d } else { 0.0 };
         for (q, v) in q.iter_mut().zip(block) {
-            *q = round_even(v * id).clamp(-127.0, 127.0) as i8;
+            *q = round_even(v * id).clamp(-127.0, 127.0) as i32 as i8;
         }
     }
 }
 
 /// [`quantize_q8`] with the codes stored as unsigned bytes `code + 128` (bits `code ^ 0x80`),
 /// the operand `vpdpbusd` takes.
+#[inline]
 pub(crate) fn quantize_q8_biased(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
     quantize_q8(x, codes, scales);
     for q in codes[..x.len()].iter_mut() {

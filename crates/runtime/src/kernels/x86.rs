@@ -7,13 +7,17 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, __m256i, _mm256_add_ps, _mm256_and_si256, _mm256_castps256_ps128,
-    _mm256_cvtepi32_ps, _mm256_cvtph_ps, _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps,
-    _mm256_loadu_si256, _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_mul_ps, _mm256_set1_epi16,
-    _mm256_set1_epi32, _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_sign_epi8,
-    _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_sub_ps, _mm_add_ps, _mm_add_ss, _mm_and_si128,
-    _mm_cvtss_f32, _mm_loadu_si128, _mm_movehl_ps, _mm_set1_epi8, _mm_shuffle_ps, _mm_srli_epi16,
-    _mm_storeu_si128, _mm_sub_epi8, _mm_unpackhi_epi8, _mm_unpacklo_epi8,
+    __m128i, __m256, __m256i, _mm256_add_epi16, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256,
+    _mm256_andnot_ps, _mm256_castps256_ps128, _mm256_cvtepi32_ps, _mm256_cvtph_ps,
+    _mm256_cvtps_epi32, _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps,
+    _mm256_loadu_si256, _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_max_epi32, _mm256_max_ps,
+    _mm256_min_epi32, _mm256_mul_ps, _mm256_packs_epi32, _mm256_packus_epi16,
+    _mm256_permutevar8x32_epi32, _mm256_set1_epi16, _mm256_set1_epi32, _mm256_set1_ps,
+    _mm256_setr_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_sign_epi8,
+    _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps, _mm_add_ps,
+    _mm_add_ss, _mm_and_si128, _mm_cvtss_f32, _mm_loadu_si128, _mm_max_ps, _mm_max_ss,
+    _mm_movehl_ps, _mm_set1_epi8, _mm_shuffle_ps, _mm_srli_epi16, _mm_storeu_si128, _mm_sub_epi8,
+    _mm_unpackhi_epi8, _mm_unpacklo_epi8,
 };
 
 use super::NR;
@@ -58,6 +62,94 @@ pub(crate) fn block(
 pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     // SAFETY: as for `block`.
     unsafe { dot_avx2(a, b) }
+}
+
+/// Output channels of an AVX2 panel: two 8-lane vectors.
+pub(crate) const PANEL: usize = 16;
+
+/// One panel product of [`PANEL`] lanes (see [`super::PanelProduct`]): each input value
+/// broadcast against a panel row, each output one fused multiply-add chain in order along k.
+pub(crate) fn panel(p: &super::PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    assert!(p.panel.len() >= p.k_len * PANEL && p.nr <= PANEL && p.bias.len() >= PANEL);
+    assert!(p.m == 0 || (p.m - 1) * p.lda + p.k_len <= p.a.len());
+    assert!(p.m == 0 || (p.m - 1) * ldc + p.nr <= c.len());
+    // SAFETY: AVX2 and FMA were detected before this kernel was handed out; the ranges every
+    // load touches were checked just above, and stores go through slices.
+    unsafe { panel_avx2(p, c, ldc, accumulate) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn panel_avx2(p: &super::PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    const MR: usize = 6;
+    let mut i = 0;
+    while i + MR <= p.m {
+        panel_rows::<MR>(p, i, c, ldc, accumulate);
+        i += MR;
+    }
+    match p.m - i {
+        5 => panel_rows::<5>(p, i, c, ldc, accumulate),
+        4 => panel_rows::<4>(p, i, c, ldc, accumulate),
+        3 => panel_rows::<3>(p, i, c, ldc, accumulate),
+        2 => panel_rows::<2>(p, i, c, ldc, accumulate),
+        1 => panel_rows::<1>(p, i, c, ldc, accumulate),
+        _ => {}
+    }
+}
+
+/// Adds the bias to rows `i ..` of sums (two 8-lane halves each) and stores their first `nr`
+/// lanes into `c` (row stride `ldc`), added to what is there when `accumulate`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn store_rows<const R: usize>(
+    acc: &[[__m256; 2]; R],
+    (bias, nr): (&[f32], usize),
+    i: usize,
+    (c, ldc): (&mut [f32], usize),
+    accumulate: bool,
+) {
+    for (r, acc) in acc.iter().enumerate() {
+        let mut sums = [0.0f32; PANEL];
+        // SAFETY: `sums` holds 16 values.
+        unsafe {
+            _mm256_storeu_ps(sums.as_mut_ptr(), acc[0]);
+            _mm256_storeu_ps(sums.as_mut_ptr().add(8), acc[1]);
+        }
+        let row = &mut c[(i + r) * ldc..][..nr];
+        for ((o, s), b) in row.iter_mut().zip(&sums).zip(bias) {
+            let v = s + b;
+            *o = if accumulate { *o + v } else { v };
+        }
+    }
+}
+
+/// Rows `i .. i + R` of `a` times the panel into `c`: 2·R accumulators of 8 lanes.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn panel_rows<const R: usize>(
+    p: &super::PanelProduct<'_>,
+    i: usize,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let mut acc = [[_mm256_setzero_ps(); 2]; R];
+    let (a, w) = (p.a.as_ptr(), p.panel.as_ptr());
+    for k in 0..p.k_len {
+        // SAFETY: k < k_len and the panel holds k_len · PANEL values (checked by `panel`).
+        let (w0, w1) = unsafe {
+            (
+                _mm256_loadu_ps(w.add(k * PANEL)),
+                _mm256_loadu_ps(w.add(k * PANEL + 8)),
+            )
+        };
+        for (r, acc) in acc.iter_mut().enumerate() {
+            // SAFETY: (i + r) · lda + k < (m − 1) · lda + k_len <= a.len() (checked).
+            let x = _mm256_set1_ps(unsafe { *a.add((i + r) * p.lda + k) });
+            acc[0] = _mm256_fmadd_ps(x, w0, acc[0]);
+            acc[1] = _mm256_fmadd_ps(x, w1, acc[1]);
+        }
+    }
+    store_rows(&acc, (p.bias, p.nr), i, (c, ldc), accumulate);
 }
 
 /// The portable LayerNorm compiled for AVX2 (the same operations, so the same values).
@@ -335,6 +427,166 @@ fn quantize_q8_avx2(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
     super::portable::quantize_q8(x, codes, scales)
 }
 
+/// The portable biased quantizer (the int8 panels' unsigned bytes) compiled for AVX2.
+#[inline]
+pub(crate) fn quantize_q8_biased(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    // SAFETY: as for `block`.
+    unsafe { quantize_q8_biased_avx2(x, codes, scales) }
+}
+
+/// [`super::portable::quantize_q8_biased`] with 8-lane vectors, the same codes bit for bit:
+/// the maximum is exact in any order, `vcvtps2dq` rounds half to even as `round_even`, and the
+/// packs (i32 → i16 → u8, then a lane permutation) keep the values, all in 1..=255.
+#[target_feature(enable = "avx2,fma")]
+fn quantize_q8_biased_avx2(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    let sign = _mm256_set1_ps(-0.0);
+    let (lo, hi, bias) = (
+        _mm256_set1_epi32(-127),
+        _mm256_set1_epi32(127),
+        _mm256_set1_epi32(128),
+    );
+    let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+    let blocks = x.chunks_exact(32).zip(codes.chunks_exact_mut(32));
+    for ((block, q), d) in blocks.zip(scales.iter_mut()) {
+        // SAFETY: `block` holds 32 values.
+        let v: [__m256; 4] = core::array::from_fn(|i| unsafe { load(block, 8 * i) });
+        let abs = v.map(|v| _mm256_andnot_ps(sign, v));
+        let m = _mm256_max_ps(_mm256_max_ps(abs[0], abs[1]), _mm256_max_ps(abs[2], abs[3]));
+        let m = _mm_max_ps(_mm256_castps256_ps128(m), _mm256_extractf128_ps(m, 1));
+        let m = _mm_max_ps(m, _mm_movehl_ps(m, m));
+        let m = _mm_max_ss(m, _mm_shuffle_ps(m, m, 1));
+        *d = _mm_cvtss_f32(m) / 127.0;
+        let id = _mm256_set1_ps(if *d > 0.0 { 1.0 / *d } else { 0.0 });
+        let r = v.map(|v| {
+            let r = _mm256_cvtps_epi32(_mm256_mul_ps(v, id));
+            _mm256_add_epi32(_mm256_min_epi32(_mm256_max_epi32(r, lo), hi), bias)
+        });
+        let words = _mm256_packus_epi16(
+            _mm256_packs_epi32(r[0], r[1]),
+            _mm256_packs_epi32(r[2], r[3]),
+        );
+        let bytes = _mm256_permutevar8x32_epi32(words, order);
+        // SAFETY: `q` holds 32 bytes.
+        unsafe { _mm256_storeu_si256(q.as_mut_ptr() as *mut __m256i, bytes) };
+    }
+}
+
+/// One int8 panel product of [`PANEL`] lanes ([`super::PanelQ8`]): `vpmaddubsw` multiplies
+/// the activations' unsigned bytes with the codes (|code| ≤ 64, so each i16 pair sum is
+/// exact: 2 · 255 · 64 < 2¹⁵) and `vpmaddwd` by ones sums each channel's four products in
+/// i32; the blocks of 32 are then scaled as the VNNI kernel's.
+pub(crate) fn panel_q8(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    let nb = p.k_len / 32;
+    assert!(p.k_len.is_multiple_of(32) && p.nr <= PANEL && p.bias.len() >= PANEL);
+    assert!(p.qa.len() >= p.m * p.k_len && p.da.len() >= p.m * nb);
+    assert!(p.panel.len() >= p.k_len * PANEL);
+    assert!(p.dw.len() >= nb * PANEL && p.wsum128.len() >= nb * PANEL);
+    assert!(p.m == 0 || (p.m - 1) * ldc + p.nr <= c.len());
+    // SAFETY: AVX2 was detected before this kernel was handed out; the ranges every load
+    // touches were checked just above, and stores go through slices.
+    unsafe { panel_q8_avx2(p, c, ldc, accumulate) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn panel_q8_avx2(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    // Codes up to 8: a block's 8 pair sums of at most 2 · 255 · 8 stay below 2¹⁵, so they add
+    // up in i16 and are widened once per block; four rows then fit the 16 registers. Wider
+    // codes widen every pair sum, two rows at a time (three spilled the weights).
+    let mut i = 0;
+    if p.max_code <= 8 {
+        while i + 4 <= p.m {
+            panel_q8_rows::<4, true>(p, i, c, ldc, accumulate);
+            i += 4;
+        }
+        while i < p.m {
+            panel_q8_rows::<1, true>(p, i, c, ldc, accumulate);
+            i += 1;
+        }
+        return;
+    }
+    while i + 2 <= p.m {
+        panel_q8_rows::<2, false>(p, i, c, ldc, accumulate);
+        i += 2;
+    }
+    if p.m > i {
+        panel_q8_rows::<1, false>(p, i, c, ldc, accumulate);
+    }
+}
+
+/// Rows `i .. i + R` of the int8 activations times the int8 panel into `c`.
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn panel_q8_rows<const R: usize, const NARROW: bool>(
+    p: &super::PanelQ8<'_>,
+    i: usize,
+    c: &mut [f32],
+    ldc: usize,
+    accumulate: bool,
+) {
+    let nb = p.k_len / 32;
+    let mut acc = [[_mm256_setzero_ps(); 2]; R];
+    let (qa, w) = (p.qa.as_ptr(), p.panel.as_ptr());
+    let ones = _mm256_set1_epi16(1);
+    for b in 0..nb {
+        // SAFETY: b · PANEL + 16 <= nb · PANEL <= dw.len(), wsum128.len() (checked).
+        let (dw, start) = unsafe {
+            let (d, s) = (
+                p.dw.as_ptr().add(b * PANEL),
+                p.wsum128.as_ptr().add(b * PANEL),
+            );
+            (
+                [_mm256_loadu_ps(d), _mm256_loadu_ps(d.add(8))],
+                [
+                    _mm256_loadu_si256(s as *const __m256i),
+                    _mm256_loadu_si256(s.add(8) as *const __m256i),
+                ],
+            )
+        };
+        // Each sum starts from −128 · Σw, so it ends as the exact Σ qa · w.
+        let mut dots: [[__m256i; 2]; R] = [start; R];
+        let mut narrow = [[_mm256_setzero_si256(); 2]; R];
+        for kk in 0..8 {
+            let at = (b * 8 + kk) * PANEL * 4;
+            // SAFETY: at + 64 <= k_len · PANEL <= panel.len() (checked by `panel_q8`).
+            let (w0, w1) = unsafe {
+                (
+                    _mm256_loadu_si256(w.add(at) as *const __m256i),
+                    _mm256_loadu_si256(w.add(at + 32) as *const __m256i),
+                )
+            };
+            for r in 0..R {
+                let o = (i + r) * p.k_len + b * 32 + kk * 4;
+                // SAFETY: o + 4 <= m · k_len <= qa.len() (checked).
+                let four = unsafe { (qa.add(o) as *const i32).read_unaligned() };
+                let a = _mm256_set1_epi32(four);
+                let (p0, p1) = (_mm256_maddubs_epi16(a, w0), _mm256_maddubs_epi16(a, w1));
+                if NARROW {
+                    narrow[r][0] = _mm256_add_epi16(narrow[r][0], p0);
+                    narrow[r][1] = _mm256_add_epi16(narrow[r][1], p1);
+                } else {
+                    dots[r][0] = _mm256_add_epi32(dots[r][0], _mm256_madd_epi16(p0, ones));
+                    dots[r][1] = _mm256_add_epi32(dots[r][1], _mm256_madd_epi16(p1, ones));
+                }
+            }
+        }
+        if NARROW {
+            for (dot, narrow) in dots.iter_mut().zip(&narrow) {
+                dot[0] = _mm256_add_epi32(dot[0], _mm256_madd_epi16(narrow[0], ones));
+                dot[1] = _mm256_add_epi32(dot[1], _mm256_madd_epi16(narrow[1], ones));
+            }
+        }
+        for (r, (acc, dot)) in acc.iter_mut().zip(&dots).enumerate() {
+            let da = _mm256_set1_ps(p.da[(i + r) * nb + b]);
+            for h in 0..2 {
+                // Exact: |sums| < 2^24, so the i32 → f32 conversion is.
+                let exact = _mm256_cvtepi32_ps(dot[h]);
+                acc[h] = _mm256_fmadd_ps(exact, _mm256_mul_ps(da, dw[h]), acc[h]);
+            }
+        }
+    }
+    store_rows(&acc, (p.bias, p.nr), i, (c, ldc), accumulate);
+}
+
 #[inline]
 pub(crate) fn nibbles_i8(bytes: &[u8], zero: i8, out: &mut [i8]) {
     // SAFETY: as for `block`.
@@ -472,4 +724,33 @@ fn peak_probe_avx2(rounds: u64) -> f32 {
         }
     }
     acc.iter().map(|a| hsum(*a)).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::checks::{check_int8_panels, check_panels, check_quantizer};
+    use super::*;
+
+    #[test]
+    fn the_quantizer_gives_the_portable_codes() {
+        if available() {
+            check_quantizer("avx2", quantize_q8_biased);
+        }
+    }
+
+    #[test]
+    fn int8_panels_are_their_scalar_model() {
+        if available() {
+            // Codes up to 64 (two rows, pair sums widened), and up to 8 (sums kept in i16).
+            check_int8_panels(PANEL, 64, "avx2", panel_q8);
+            check_int8_panels(PANEL, 8, "avx2", panel_q8);
+        }
+    }
+
+    #[test]
+    fn panels_are_fused_chains_in_order() {
+        if available() {
+            check_panels(PANEL, "avx2", panel);
+        }
+    }
 }
