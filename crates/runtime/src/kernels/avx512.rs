@@ -263,8 +263,9 @@ pub(crate) fn quantize_q8_biased_avx512(x: &[f32], codes: &mut [i8], scales: &mu
             ]
         };
         let amax = _mm512_reduce_max_ps(_mm512_max_ps(_mm512_abs_ps(v[0]), _mm512_abs_ps(v[1])));
+        // Two divisions side by side, not one after the other.
         *d = amax / 127.0;
-        let id = _mm512_set1_ps(if *d > 0.0 { 1.0 / *d } else { 0.0 });
+        let id = _mm512_set1_ps(if amax > 0.0 { 127.0 / amax } else { 0.0 });
         let (lo, hi) = (_mm512_set1_epi32(-127), _mm512_set1_epi32(127));
         for (h, v) in v.into_iter().enumerate() {
             let r = _mm512_cvtps_epi32(_mm512_mul_ps(v, id));

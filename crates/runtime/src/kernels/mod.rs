@@ -363,8 +363,8 @@ impl Kernel {
     }
 
     /// Quantizes `x` (a multiple of 32 long) to i8 blocks of 32, ggml `Q8_0` style:
-    /// `d = max|x| / 127`, `q = clamp(round_half_even(x / d), −127, 127)`; the same codes on
-    /// every kernel.
+    /// `d = max|x| / 127`, `q = clamp(round_half_even(x · (127 / max|x|)), −127, 127)`; the
+    /// same codes on every kernel.
     #[inline]
     pub(crate) fn quantize_q8(&self, x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         match self.0 {

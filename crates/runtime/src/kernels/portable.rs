@@ -214,7 +214,7 @@ pub(crate) fn quantize_q8(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         }
         let amax = m.iter().fold(0.0f32, |a, v| a.max(*v));
         *d = amax / 127.0;
-        let id = if *d > 0.0 { 1.0 / *d } else { 0.0 };
+        let id = if amax > 0.0 { 127.0 / amax } else { 0.0 };
         for (q, v) in q.iter_mut().zip(block) {
             *q = round_even(v * id).clamp(-127.0, 127.0) as i32 as i8;
         }

@@ -16,8 +16,8 @@ use core::arch::x86_64::{
     _mm256_setr_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_sign_epi8,
     _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps, _mm_add_ps,
     _mm_add_ss, _mm_and_si128, _mm_cvtss_f32, _mm_loadu_si128, _mm_max_ps, _mm_max_ss,
-    _mm_movehl_ps, _mm_set1_epi8, _mm_shuffle_ps, _mm_srli_epi16, _mm_storeu_si128, _mm_sub_epi8,
-    _mm_unpackhi_epi8, _mm_unpacklo_epi8,
+    _mm_movehl_ps, _mm_set1_epi8, _mm_set_ss, _mm_shuffle_ps, _mm_sqrt_ss, _mm_srli_epi16,
+    _mm_storeu_si128, _mm_sub_epi8, _mm_unpackhi_epi8, _mm_unpacklo_epi8,
 };
 
 use super::NR;
@@ -159,9 +159,53 @@ pub(crate) fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f
     unsafe { layer_norm_avx2(x, w, b, eps, out) }
 }
 
+/// [`super::portable::layer_norm`] in 8-lane vectors, the same values bit for bit: its 32
+/// partial sums are four vectors, halved in the same pairs (upper 16 onto lower 16, then 8,
+/// then 4, 2 and 1), the tail added in order, no fused multiply-adds.
 #[target_feature(enable = "avx2,fma")]
 fn layer_norm_avx2(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
-    super::portable::layer_norm(x, w, b, eps, out)
+    let n = x.len();
+    let body = n / 32 * 32;
+    let sum = |f: &dyn Fn(__m256) -> __m256, g: &dyn Fn(f32) -> f32| {
+        let mut acc = [_mm256_setzero_ps(); 4];
+        for c in (0..body).step_by(32) {
+            for (l, acc) in acc.iter_mut().enumerate() {
+                // SAFETY: c + 8l + 8 <= body <= n.
+                *acc = _mm256_add_ps(*acc, f(unsafe { load(x, c + 8 * l) }));
+            }
+        }
+        let h16 = [_mm256_add_ps(acc[0], acc[2]), _mm256_add_ps(acc[1], acc[3])];
+        let h8 = _mm256_add_ps(h16[0], h16[1]);
+        let h4 = _mm_add_ps(_mm256_castps256_ps128(h8), _mm256_extractf128_ps(h8, 1));
+        let h2 = _mm_add_ps(h4, _mm_movehl_ps(h4, h4));
+        let h1 = _mm_add_ss(h2, _mm_shuffle_ps(h2, h2, 1));
+        x[body..].iter().fold(_mm_cvtss_f32(h1), |s, v| s + g(*v))
+    };
+    let nf = n as f32;
+    let mean = sum(&|v| v, &|v| v) / nf;
+    let m = _mm256_set1_ps(mean);
+    let var = sum(
+        &|v| {
+            let d = _mm256_sub_ps(v, m);
+            _mm256_mul_ps(d, d)
+        },
+        &|v| (v - mean) * (v - mean),
+    ) / nf;
+    let inv = 1.0 / _mm_cvtss_f32(_mm_sqrt_ss(_mm_set_ss(var + eps)));
+    let vi = _mm256_set1_ps(inv);
+    let (w, b, out) = (&w[..n], &b[..n], &mut out[..n]);
+    let body8 = n / 8 * 8;
+    for c in (0..body8).step_by(8) {
+        // SAFETY: c + 8 <= body8 <= n, the length of x, w, b and out.
+        unsafe {
+            let t = _mm256_mul_ps(_mm256_sub_ps(load(x, c), m), vi);
+            let t = _mm256_add_ps(_mm256_mul_ps(t, load(w, c)), load(b, c));
+            _mm256_storeu_ps(out.as_mut_ptr().add(c), t);
+        }
+    }
+    for i in body8..n {
+        out[i] = (x[i] - mean) * inv * w[i] + b[i];
+    }
 }
 
 /// The portable attention compiled for AVX2, with this kernel's dot product.
@@ -455,8 +499,9 @@ fn quantize_q8_biased_avx2(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         let m = _mm_max_ps(_mm256_castps256_ps128(m), _mm256_extractf128_ps(m, 1));
         let m = _mm_max_ps(m, _mm_movehl_ps(m, m));
         let m = _mm_max_ss(m, _mm_shuffle_ps(m, m, 1));
-        *d = _mm_cvtss_f32(m) / 127.0;
-        let id = _mm256_set1_ps(if *d > 0.0 { 1.0 / *d } else { 0.0 });
+        let amax = _mm_cvtss_f32(m);
+        *d = amax / 127.0;
+        let id = _mm256_set1_ps(if amax > 0.0 { 127.0 / amax } else { 0.0 });
         let r = v.map(|v| {
             let r = _mm256_cvtps_epi32(_mm256_mul_ps(v, id));
             _mm256_add_epi32(_mm256_min_epi32(_mm256_max_epi32(r, lo), hi), bias)
@@ -728,6 +773,8 @@ fn peak_probe_avx2(rounds: u64) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
+
     use super::super::checks::{check_int8_panels, check_panels, check_quantizer};
     use super::*;
 
@@ -751,6 +798,25 @@ mod tests {
     fn panels_are_fused_chains_in_order() {
         if available() {
             check_panels(PANEL, "avx2", panel);
+        }
+    }
+
+    #[test]
+    fn layer_norm_gives_the_portable_values() {
+        if !available() {
+            return;
+        }
+        let mut next = super::super::checks::xorshift(31);
+        let mut value = move || (next() % 20001) as f32 * 1e-3 - 10.0;
+        for n in [1usize, 7, 8, 31, 32, 33, 64, 100, 128, 200] {
+            let x: std::vec::Vec<f32> = (0..n).map(|_| value()).collect();
+            let w: std::vec::Vec<f32> = (0..n).map(|_| value()).collect();
+            let b: std::vec::Vec<f32> = (0..n).map(|_| value()).collect();
+            let (mut want, mut got) = (std::vec![0.0f32; n], std::vec![0.0f32; n]);
+            super::super::portable::layer_norm(&x, &w, &b, 1e-5, &mut want);
+            layer_norm(&x, &w, &b, 1e-5, &mut got);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<std::vec::Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "n {n}");
         }
     }
 }
