@@ -205,6 +205,17 @@ impl<'s> Exec<'s> {
     fn packed(&self, slot: Slot) -> Option<&'s crate::packed::PackedTensor> {
         self.pack?.get(slot)
     }
+
+    /// The decoded values of the vector in `slot`, if the model packed them.
+    #[cfg(target_arch = "x86_64")]
+    fn packed_values(&self, slot: Slot) -> Option<&'s [f32]> {
+        #[cfg(feature = "alloc")]
+        if let Some(crate::packed::PackedTensor::Values(v)) = self.packed(slot) {
+            return Some(v);
+        }
+        let _ = slot;
+        None
+    }
 }
 
 struct Q8Buffers<'s> {
@@ -274,24 +285,24 @@ struct Weights<'t> {
     k_len: usize,
     outputs: (usize, usize),
     bias: Option<Tensor<'t>>,
+    /// Where the bias sits in the table (to find its packed values).
+    #[cfg_attr(not(all(feature = "alloc", target_arch = "x86_64")), allow(dead_code))]
+    bias_slot: Slot,
 }
 
 impl<'t> Weights<'t> {
     /// All of the weight in slot `w` (every output, every column) with the bias in `b`.
     fn all(model: &Model<'t>, w: Slot, b: Slot) -> Result<Weights<'t>, Error> {
-        Ok(Weights::of(w, model.tensor(w)?, model.tensor(b)?))
-    }
-
-    /// All of `w`, the tensor in `slot` (every output, every column), with `bias`.
-    fn of(slot: Slot, w: Tensor<'t>, bias: Tensor<'t>) -> Weights<'t> {
-        Weights {
-            slot,
-            w,
+        let (weight, bias) = (model.tensor(w)?, model.tensor(b)?);
+        Ok(Weights {
+            slot: w,
+            w: weight,
             k0: 0,
-            k_len: w.cols(),
-            outputs: (0, w.rows()),
+            k_len: weight.cols(),
+            outputs: (0, weight.rows()),
             bias: Some(bias),
-        }
+            bias_slot: b,
+        })
     }
 }
 
@@ -299,21 +310,29 @@ impl Weights<'_> {
     /// Calls `f(n, nr, bias)` for each block of `W` consecutive outputs (`nr ≤ W` in the
     /// last), in order, with the block's bias decoded (zeros past `nr`, and without a bias).
     fn blocks<const W: usize>(&self, kernel: Kernel, mut f: impl FnMut(usize, usize, &[f32; W])) {
-        self.blocks_of(kernel, W, |n, nr, bias| {
+        self.blocks_of((kernel, None), W, |n, nr, bias| {
             f(n, nr, bias.try_into().expect("W values"))
         });
     }
 
-    /// [`Weights::blocks`] for blocks of `width ≤ MAX_PANEL` outputs (`bias` holds `width`).
-    fn blocks_of(&self, kernel: Kernel, width: usize, mut f: impl FnMut(usize, usize, &[f32])) {
+    /// [`Weights::blocks`] for blocks of `width ≤ MAX_PANEL` outputs (`bias` holds `width`),
+    /// the bias taken from `packed` (all its values, decoded once) when given.
+    fn blocks_of(
+        &self,
+        (kernel, packed): (Kernel, Option<&[f32]>),
+        width: usize,
+        mut f: impl FnMut(usize, usize, &[f32]),
+    ) {
         let (n0, n1) = self.outputs;
         let mut bd = self.bias.map(|b| b.decoder_with(kernel));
         let mut n = n0;
         while n < n1 {
             let nr = width.min(n1 - n);
             let mut bias = [0.0f32; MAX_PANEL];
-            if let Some(bd) = bd.as_mut() {
-                bd.decode(0, n, &mut bias[..nr]);
+            match (packed, bd.as_mut()) {
+                (Some(values), Some(_)) => bias[..nr].copy_from_slice(&values[n..n + nr]),
+                (None, Some(bd)) => bd.decode(0, n, &mut bias[..nr]),
+                _ => {}
             }
             f(n, nr, &bias[..width]);
             n += nr;
@@ -436,6 +455,7 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
     use crate::kernels::PanelProduct;
     use crate::packed::fill_f32_panel;
     let kernel = exec.kernel;
+    let bias_values = exec.packed_values(weights.bias_slot);
     let Some(width) = kernel.panel_width() else {
         return;
     };
@@ -462,7 +482,7 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
     #[cfg(feature = "alloc")]
     if let Some(crate::packed::PackedTensor::F32 { cols, panels }) = exec.packed(weights.slot) {
         if n0 % width == 0 {
-            weights.blocks_of(kernel, width, |n, nr, bias| {
+            weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
                 let panel = &panels[(n / width) * cols * width + k0 * width..][..k_len * width];
                 product(panel, nr, bias, &mut dest, n);
             });
@@ -471,7 +491,7 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
     }
     let mut wd = w.decoder_with(kernel);
     let (panel, rows) = exec.wbuf.split_at_mut(width * k_len);
-    weights.blocks_of(kernel, width, |n, nr, bias| {
+    weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
         fill_f32_panel(&mut wd, width, (n, nr), (k0, k_len), rows, panel);
         product(panel, nr, bias, &mut dest, n);
     });
@@ -486,6 +506,7 @@ fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: D
     use crate::kernels::PanelQ8;
     use crate::packed::fill_q8_panel;
     let kernel = exec.kernel;
+    let bias_values = exec.packed_values(weights.bias_slot);
     let Some(width) = kernel.panel_width() else {
         return;
     };
@@ -533,7 +554,7 @@ fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: D
     {
         if n0 % width == 0 {
             let cb = cols / 32;
-            weights.blocks_of(kernel, width, |n, nr, bias| {
+            weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
                 let p = n / width;
                 let panel = &panels[p * cols * width + k0 * width..][..k_len * width];
                 let at = (p * cb + k0 / 32) * width;
@@ -546,7 +567,7 @@ fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: D
     let (panel, row) = q.qw.split_at_mut(width * k_len);
     let (dw, rest) = q.dw.split_at_mut(width * nb);
     let (wsum128, rest) = rest.split_at_mut(width * nb);
-    weights.blocks_of(kernel, width, |n, nr, bias| {
+    weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
         let sums = (&mut *dw, &mut *wsum128);
         fill_q8_panel(
             kernel,
@@ -689,11 +710,11 @@ fn attend_panels(
                     *sc *= inv_scale;
                     max = max.max(*sc);
                 }
-                let mut total = 0.0f32;
                 for sc in row[..=pos].iter_mut() {
-                    *sc = libm::expf(*sc - max);
-                    total += *sc;
+                    *sc -= max;
                 }
+                kernel.exp_in_place(&mut row[..=pos]);
+                let total = row[..=pos].iter().fold(0.0f32, |t, v| t + v);
                 let inv_total = 1.0 / total;
                 for sc in row[..=pos].iter_mut() {
                     *sc *= inv_total;

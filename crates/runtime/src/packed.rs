@@ -129,6 +129,8 @@ mod owned {
             dw: Vec<f32>,
             wsum128: Vec<f32>,
         },
+        /// A vector's values, decoded (a linear layer's bias).
+        Values(Vec<f32>),
     }
 
     impl PackedTensor {
@@ -142,6 +144,7 @@ mod owned {
                     wsum128,
                     ..
                 } => panels.len() + 4 * (dw.len() + wsum128.len()),
+                PackedTensor::Values(v) => 4 * v.len(),
             }
         }
     }
@@ -154,25 +157,28 @@ mod owned {
     }
 
     /// The weights the forward pass multiplies (`[out, in]` matrices; the timestep
-    /// embedding is a lookup and the vectors are decoded per pass).
-    fn linear_slots(n_layer: usize) -> impl Iterator<Item = Slot> {
+    /// embedding is a lookup and the LayerNorms are decoded per pass), each with its bias.
+    fn linear_slots(n_layer: usize) -> impl Iterator<Item = (Slot, Slot)> {
         let globals = [
-            Global::ReturnWeight,
-            Global::StateWeight,
-            Global::ActionWeight,
-            Global::PredictActionWeight,
+            (Global::ReturnWeight, Global::ReturnBias),
+            (Global::StateWeight, Global::StateBias),
+            (Global::ActionWeight, Global::ActionBias),
+            (Global::PredictActionWeight, Global::PredictActionBias),
         ]
-        .map(Slot::Global);
+        .map(|(w, b)| (Slot::Global(w), Slot::Global(b)));
         let parts = [
-            Part::AttnWeight,
-            Part::AttnProjWeight,
-            Part::FcWeight,
-            Part::MlpProjWeight,
+            (Part::AttnWeight, Part::AttnBias),
+            (Part::AttnProjWeight, Part::AttnProjBias),
+            (Part::FcWeight, Part::FcBias),
+            (Part::MlpProjWeight, Part::MlpProjBias),
         ];
-        globals.into_iter().chain(
-            (0..n_layer as u16)
-                .flat_map(move |l| parts.into_iter().map(move |p| Slot::Layer(l, p))),
-        )
+        globals
+            .into_iter()
+            .chain((0..n_layer as u16).flat_map(move |l| {
+                parts
+                    .into_iter()
+                    .map(move |(w, b)| (Slot::Layer(l, w), Slot::Layer(l, b)))
+            }))
     }
 
     impl Pack {
@@ -183,9 +189,13 @@ mod owned {
                 (0..tensor_count(n_layer)).map(|_| None).collect();
             #[cfg(target_arch = "x86_64")]
             if plan.kernel.panel_width().is_some() {
-                for slot in linear_slots(n_layer) {
+                for (slot, b) in linear_slots(n_layer) {
                     let w = model.tensor(slot)?;
                     tensors[slot.index(n_layer)] = Some(pack_tensor(plan, &w));
+                    let bias = model.tensor(b)?;
+                    let mut values = vec![0.0f32; bias.cols()];
+                    bias.decoder_with(plan.kernel).decode(0, 0, &mut values);
+                    tensors[b.index(n_layer)] = Some(PackedTensor::Values(values));
                 }
             }
             #[cfg(not(target_arch = "x86_64"))]

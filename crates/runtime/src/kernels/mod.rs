@@ -547,6 +547,20 @@ impl Kernel {
         }
     }
 
+    /// `e^v` for every `v` of `x`, in place (a vectorised polynomial within 2 ulp of `expf`;
+    /// the same values on every kernel).
+    #[inline]
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(crate) fn exp_in_place(&self, x: &mut [f32]) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => x86::exp_in_place(x),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 | Isa::Avx512Vnni => avx512::exp_in_place(x),
+            _ => portable::exp_in_place(x),
+        }
+    }
+
     /// Dot product of two equal-length slices.
     #[inline]
     pub(crate) fn dot(&self, a: &[f32], b: &[f32]) -> f32 {

@@ -55,6 +55,43 @@ fn sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
         .fold(h2[0] + h2[1], |s, v| s + f(*v))
 }
 
+/// `e^v` for every `v` of `x`, in place: Cephes' `expf` (the argument split by `ln 2` in two
+/// parts, a degree-5 polynomial, the power of two built in the exponent bits), within 2 ulp
+/// of the correctly rounded value for `v ≥ −87.3` (0 below, where `e^v` is too), in plain
+/// multiplies and adds that vectorise (no fused multiply-adds, no branches), so the same
+/// values on every target.
+#[inline]
+pub(crate) fn exp_in_place(x: &mut [f32]) {
+    const LOG2E: f32 = core::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    const P: [f32; 6] = [
+        1.987_569_1e-4,
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        0.166_666_65,
+        0.5,
+    ];
+    const MAGIC: f32 = 12_582_912.0;
+    for v in x.iter_mut() {
+        let x = if *v < -87.0 { -87.0 } else { *v };
+        let x = if x > 88.0 { 88.0 } else { x };
+        // n = round(x / ln 2), as a float and, from the magic number's low bits, as an integer.
+        let t = x * LOG2E + MAGIC;
+        let n = t - MAGIC;
+        let ni = t.to_bits() as i32 - MAGIC.to_bits() as i32;
+        let r = (x - n * LN2_HI) - n * LN2_LO;
+        let mut p = P[0];
+        for c in &P[1..] {
+            p = p * r + c;
+        }
+        let y = (p * r * r + r) + 1.0;
+        let scale = f32::from_bits(((ni + 127) << 23) as u32);
+        *v = if *v < -87.0 { 0.0 } else { y * scale };
+    }
+}
+
 /// LayerNorm of one row `x` into `out` with weight `w` and bias `b`: the mean and the
 /// variance as 32 partial sums each, the same on every target.
 #[inline]
@@ -368,6 +405,25 @@ pub(crate) fn expand(values: &[f32], words: &[u64], out: &mut [f32]) {
             out[64 * w + word.trailing_zeros() as usize] = values[k];
             k += 1;
             word &= word - 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod exp_tests {
+    #[test]
+    fn exp_is_within_two_ulp_of_libm() {
+        let mut x: [f32; 2001] = core::array::from_fn(|i| -100.0 + i as f32 * 0.05);
+        let want = x.map(libm::expf);
+        super::exp_in_place(&mut x);
+        for (i, (got, want)) in x.iter().zip(&want).enumerate() {
+            let v = -100.0 + i as f32 * 0.05;
+            if v < -87.0 {
+                assert_eq!(*got, 0.0);
+                continue;
+            }
+            let ulp = (got.to_bits() as i64 - want.to_bits() as i64).abs();
+            assert!(ulp <= 2, "e^{v}: {got} vs {want} ({ulp} ulp)");
         }
     }
 }

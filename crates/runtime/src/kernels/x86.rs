@@ -152,6 +152,18 @@ fn panel_rows<const R: usize>(
     store_rows(&acc, (p.bias, p.nr), i, (c, ldc), accumulate);
 }
 
+/// The portable `exp_in_place` compiled for AVX2 (the same values).
+#[inline]
+pub(crate) fn exp_in_place(x: &mut [f32]) {
+    // SAFETY: as for `block`.
+    unsafe { exp_in_place_avx2(x) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn exp_in_place_avx2(x: &mut [f32]) {
+    super::portable::exp_in_place(x)
+}
+
 /// The portable LayerNorm compiled for AVX2 (the same operations, so the same values).
 #[inline]
 pub(crate) fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
