@@ -68,6 +68,7 @@ struct RuntimeBench {
     portable_us_per_action: f64,
     avx2_us_per_action: Option<f64>,
     avx2_q8_us_per_action: Option<f64>,
+    avx_vnni_q8_us_per_action: Option<f64>,
     q8_us_per_action: f64,
     q8_peak_gmacs_per_sec: Option<f64>,
     q8_fraction_of_peak: Option<f64>,
@@ -121,6 +122,8 @@ struct SingleTimes {
     portable_us: f64,
     /// AVX2, weights packed: f32 and int8 µs per action.
     avx2: Option<(f64, f64)>,
+    /// AVX-VNNI, weights packed, int8 µs per action.
+    avx_vnni_q8: Option<f64>,
     q8_us: f64,
     q8_diff: f32,
 }
@@ -169,6 +172,14 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
         }
         _ => None,
     };
+    // And the AVX-VNNI kernel's int8 path (AVX2 panels with 256-bit `vpdpbusd`).
+    let avx_vnni_q8 = match Kernel::avx_vnni() {
+        Some(k) if k != fast => {
+            let q8 = PackedModel::new(*model, Plan::new(k).with_int8(true))?;
+            Some(time_packed(&q8, ctx, n, &mut out)?)
+        }
+        _ => None,
+    };
     let q8 = PackedModel::new(*model, Plan::new(fast).with_int8(true))?;
     let q8_us = time_packed(&q8, ctx, n, &mut out)?;
     Ok(SingleTimes {
@@ -178,6 +189,7 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
         decoded_us,
         portable_us,
         avx2,
+        avx_vnni_q8,
         q8_us,
     })
 }
@@ -285,6 +297,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         portable_us_per_action: single.portable_us,
         avx2_us_per_action: single.avx2.map(|a| a.0),
         avx2_q8_us_per_action: single.avx2.map(|a| a.1),
+        avx_vnni_q8_us_per_action: single.avx_vnni_q8,
         q8_us_per_action: single.q8_us,
         q8_peak_gmacs_per_sec: q8_peak.map(|p| p / 1e9),
         q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8_us),

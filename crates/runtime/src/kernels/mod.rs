@@ -151,6 +151,9 @@ enum Isa {
     /// [`Isa::Avx512`] plus VNNI panels for the int8 products.
     #[cfg(target_arch = "x86_64")]
     Avx512Vnni,
+    /// [`Isa::Avx2`] whose int8 panels run as AVX-VNNI `vpdpbusd` (256-bit, VEX).
+    #[cfg(target_arch = "x86_64")]
+    AvxVnni,
     #[cfg(any(target_arch = "aarch64", test))]
     Neon,
 }
@@ -177,6 +180,18 @@ impl Kernel {
         {
             if x86::available() {
                 return Some(Kernel(Isa::Avx2));
+            }
+        }
+        None
+    }
+
+    /// The AVX2 kernel with AVX-VNNI, if this CPU has it (Alder Lake and later cores without
+    /// AVX-512): [`Kernel::avx2`] whose int8-mode products run as 256-bit `vpdpbusd`.
+    pub fn avx_vnni() -> Option<Kernel> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if x86::vnni_available() {
+                return Some(Kernel(Isa::AvxVnni));
             }
         }
         None
@@ -223,6 +238,7 @@ impl Kernel {
         [
             Some(Kernel::portable()),
             Kernel::avx2(),
+            Kernel::avx_vnni(),
             Kernel::avx512(),
             Kernel::avx512_vnni(),
             Kernel::neon(),
@@ -235,6 +251,7 @@ impl Kernel {
     pub fn best() -> Kernel {
         Kernel::avx512_vnni()
             .or_else(Kernel::avx512)
+            .or_else(Kernel::avx_vnni)
             .or_else(Kernel::avx2)
             .or_else(Kernel::neon)
             .unwrap_or(Kernel::portable())
@@ -250,6 +267,8 @@ impl Kernel {
             Isa::Avx512 => "avx512",
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512Vnni => "avx512-vnni",
+            #[cfg(target_arch = "x86_64")]
+            Isa::AvxVnni => "avx-vnni",
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => "neon",
         }
@@ -276,7 +295,7 @@ impl Kernel {
         match self.0 {
             Isa::Portable => portable::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => {
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
                 x86::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate)
             }
             #[cfg(any(target_arch = "aarch64", test))]
@@ -290,7 +309,9 @@ impl Kernel {
     pub(crate) fn nibbles(&self, bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::nibbles(bytes, zero, s, out),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::nibbles(bytes, zero, s, out)
+            }
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibbles(bytes, zero, s, out),
         }
@@ -309,7 +330,7 @@ impl Kernel {
     ) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => {
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
                 x86::nibble_groups(bytes, scales, zeros, group, out)
             }
             // Portable and NEON: the portable code (auto-vectorised).
@@ -324,7 +345,9 @@ impl Kernel {
     pub(crate) fn codes(&self, bits: u8, packed: &[u8], value: (f32, f32, f32), out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::codes(bits, packed, value, out),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::codes(bits, packed, value, out)
+            }
             _ => portable::codes(bits, packed, value, out),
         }
     }
@@ -335,7 +358,9 @@ impl Kernel {
     pub(crate) fn code_groups(&self, groups: &CodeGroups<'_>, out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::code_groups(groups, out),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::code_groups(groups, out)
+            }
             _ => portable::code_groups(groups, out),
         }
     }
@@ -356,7 +381,7 @@ impl Kernel {
     pub(crate) fn halves(&self, bytes: &[u8], out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::halves(bytes, out),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => x86::halves(bytes, out),
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::halves(bytes, out),
         }
@@ -369,7 +394,9 @@ impl Kernel {
     pub(crate) fn quantize_q8(&self, x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::quantize_q8(x, codes, scales),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::quantize_q8(x, codes, scales)
+            }
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::quantize_q8(x, codes, scales),
         }
@@ -383,7 +410,7 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 | Isa::Avx512Vnni => avx512::quantize_q8_biased(x, codes, scales),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::quantize_q8_biased(x, codes, scales),
+            Isa::Avx2 | Isa::AvxVnni => x86::quantize_q8_biased(x, codes, scales),
             _ => portable::quantize_q8_biased(x, codes, scales),
         }
     }
@@ -393,7 +420,9 @@ impl Kernel {
     pub(crate) fn nibbles_i8(&self, bytes: &[u8], zero: i8, out: &mut [i8]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::nibbles_i8(bytes, zero, out),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::nibbles_i8(bytes, zero, out)
+            }
             // Portable and NEON: the portable code (auto-vectorised).
             _ => portable::nibbles_i8(bytes, zero, out),
         }
@@ -419,7 +448,7 @@ impl Kernel {
     ) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => {
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
                 x86::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate)
             }
             // Portable and NEON: the portable code (auto-vectorised).
@@ -434,7 +463,7 @@ impl Kernel {
     pub fn peak_probe(&self, rounds: u64) -> (u64, f32) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => (rounds * 12 * 8, x86::peak_probe(rounds)),
+            Isa::Avx2 | Isa::AvxVnni => (rounds * 12 * 8, x86::peak_probe(rounds)),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 | Isa::Avx512Vnni => (rounds * 24 * 16, avx512::peak_probe(rounds)),
             _ => {
@@ -456,6 +485,8 @@ impl Kernel {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512Vnni => Some((rounds * 24 * 64, avx512::int8_peak_probe(rounds))),
+            #[cfg(target_arch = "x86_64")]
+            Isa::AvxVnni => Some((rounds * 12 * 32, x86::int8_peak_probe(rounds))),
             _ => {
                 let _ = rounds;
                 None
@@ -469,7 +500,7 @@ impl Kernel {
     pub(crate) fn panel_width(&self) -> Option<usize> {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => Some(x86::PANEL),
+            Isa::Avx2 | Isa::AvxVnni => Some(x86::PANEL),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 | Isa::Avx512Vnni => Some(avx512::PANEL),
             _ => None,
@@ -490,6 +521,8 @@ impl Kernel {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => 64,
             #[cfg(target_arch = "x86_64")]
+            Isa::AvxVnni => 128,
+            #[cfg(target_arch = "x86_64")]
             Isa::Avx512Vnni => 128,
             _ => 0,
         }
@@ -501,6 +534,7 @@ impl Kernel {
     pub(crate) fn panel_q8(&self, p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
         match self.0 {
             Isa::Avx2 => x86::panel_q8(p, c, ldc, accumulate),
+            Isa::AvxVnni => x86::panel_q8_vnni(p, c, ldc, accumulate),
             Isa::Avx512Vnni => avx512::panel_q8(p, c, ldc, accumulate),
             _ => {}
         }
@@ -511,7 +545,7 @@ impl Kernel {
     #[inline]
     pub(crate) fn panel(&self, p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
         match self.0 {
-            Isa::Avx2 => x86::panel(p, c, ldc, accumulate),
+            Isa::Avx2 | Isa::AvxVnni => x86::panel(p, c, ldc, accumulate),
             Isa::Avx512 | Isa::Avx512Vnni => avx512::panel(p, c, ldc, accumulate),
             _ => {}
         }
@@ -523,7 +557,9 @@ impl Kernel {
     pub(crate) fn layer_norm(&self, x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::layer_norm(x, w, b, eps, out),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::layer_norm(x, w, b, eps, out)
+            }
             _ => portable::layer_norm(x, w, b, eps, out),
         }
     }
@@ -542,7 +578,9 @@ impl Kernel {
     ) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::attend(q, kv, head, scores, out),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::attend(q, kv, head, scores, out)
+            }
             _ => portable::attend(q, kv, head, scores, out, |a, b| self.dot(a, b)),
         }
     }
@@ -554,7 +592,7 @@ impl Kernel {
     pub(crate) fn exp_in_place(&self, x: &mut [f32]) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => x86::exp_in_place(x),
+            Isa::Avx2 | Isa::AvxVnni => x86::exp_in_place(x),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 | Isa::Avx512Vnni => avx512::exp_in_place(x),
             _ => portable::exp_in_place(x),
@@ -567,7 +605,7 @@ impl Kernel {
         match self.0 {
             Isa::Portable => portable::dot(a, b),
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 | Isa::Avx512Vnni => x86::dot(a, b),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => x86::dot(a, b),
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => neon::dot(a, b),
         }
@@ -594,6 +632,7 @@ mod tests {
         [Kernel::portable(), Kernel(Isa::Neon)]
             .into_iter()
             .chain(Kernel::avx2())
+            .chain(Kernel::avx_vnni())
             .chain(Kernel::avx512())
             .chain(Kernel::avx512_vnni())
     }

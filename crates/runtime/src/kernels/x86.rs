@@ -9,9 +9,9 @@
 use core::arch::x86_64::{
     __m128i, __m256, __m256i, _mm256_add_epi16, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256,
     _mm256_andnot_ps, _mm256_castps256_ps128, _mm256_cvtepi32_ps, _mm256_cvtph_ps,
-    _mm256_cvtps_epi32, _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps,
-    _mm256_loadu_si256, _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_max_epi32, _mm256_max_ps,
-    _mm256_min_epi32, _mm256_mul_ps, _mm256_packs_epi32, _mm256_packus_epi16,
+    _mm256_cvtps_epi32, _mm256_dpbusd_avx_epi32, _mm256_extractf128_ps, _mm256_fmadd_ps,
+    _mm256_loadu_ps, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_max_epi32,
+    _mm256_max_ps, _mm256_min_epi32, _mm256_mul_ps, _mm256_packs_epi32, _mm256_packus_epi16,
     _mm256_permutevar8x32_epi32, _mm256_set1_epi16, _mm256_set1_epi32, _mm256_set1_ps,
     _mm256_setr_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_sign_epi8,
     _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps, _mm_add_ps,
@@ -533,15 +533,84 @@ fn quantize_q8_biased_avx2(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
 /// exact: 2 · 255 · 64 < 2¹⁵) and `vpmaddwd` by ones sums each channel's four products in
 /// i32; the blocks of 32 are then scaled as the VNNI kernel's.
 pub(crate) fn panel_q8(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    check_q8(p, c, ldc);
+    // SAFETY: AVX2 was detected before this kernel was handed out; the ranges every load
+    // touches were checked just above, and stores go through slices.
+    unsafe { panel_q8_avx2(p, c, ldc, accumulate) }
+}
+
+/// Whether this CPU also runs AVX-VNNI (256-bit `vpdpbusd`, VEX-encoded).
+pub(crate) fn vnni_available() -> bool {
+    #[cfg(feature = "std")]
+    {
+        available() && std::is_x86_feature_detected!("avxvnni")
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        available() && cfg!(target_feature = "avxvnni")
+    }
+}
+
+/// [`panel_q8`] with AVX-VNNI: each channel's four products summed by one `vpdpbusd` (any
+/// i8 code), three rows at a time.
+pub(crate) fn panel_q8_vnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    check_q8(p, c, ldc);
+    // SAFETY: AVX2 and AVX-VNNI were detected before this kernel was handed out; the ranges
+    // every load touches were checked just above, and stores go through slices.
+    unsafe { panel_q8_avxvnni(p, c, ldc, accumulate) }
+}
+
+#[target_feature(enable = "avx2,fma,avxvnni")]
+fn panel_q8_avxvnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
+    let mut i = 0;
+    while i + 3 <= p.m {
+        panel_q8_rows_vnni::<3, VNNI>(p, i, c, ldc, accumulate);
+        i += 3;
+    }
+    while i < p.m {
+        panel_q8_rows_vnni::<1, VNNI>(p, i, c, ldc, accumulate);
+        i += 1;
+    }
+}
+
+/// A throughput probe of AVX-VNNI: `rounds` rounds of 12 independent 256-bit `vpdpbusd`.
+pub(crate) fn int8_peak_probe(rounds: u64) -> i32 {
+    // SAFETY: only called on a kernel handed out after `vnni_available` said yes.
+    unsafe { int8_peak_probe_avxvnni(rounds) }
+}
+
+#[target_feature(enable = "avx2,avxvnni")]
+fn int8_peak_probe_avxvnni(rounds: u64) -> i32 {
+    let mut acc = [_mm256_setzero_si256(); 12];
+    let (a, b) = (
+        _mm256_set1_epi32(0x0101_0101),
+        _mm256_set1_epi32(0x01ff_01ff),
+    );
+    for _ in 0..rounds {
+        for acc in acc.iter_mut() {
+            *acc = _mm256_dpbusd_avx_epi32(*acc, a, b);
+        }
+    }
+    let mut lanes = [0i32; 8];
+    for acc in acc {
+        let mut l = [0i32; 8];
+        // SAFETY: `l` holds 8 values.
+        unsafe { _mm256_storeu_si256(l.as_mut_ptr() as *mut __m256i, acc) };
+        for (x, y) in lanes.iter_mut().zip(l) {
+            *x = x.wrapping_add(y);
+        }
+    }
+    lanes.iter().fold(0i32, |a, b| a.wrapping_add(*b))
+}
+
+/// The ranges an int8 panel product touches, checked before its unchecked loads.
+fn check_q8(p: &super::PanelQ8<'_>, c: &[f32], ldc: usize) {
     let nb = p.k_len / 32;
     assert!(p.k_len.is_multiple_of(32) && p.nr <= PANEL && p.bias.len() >= PANEL);
     assert!(p.qa.len() >= p.m * p.k_len && p.da.len() >= p.m * nb);
     assert!(p.panel.len() >= p.k_len * PANEL);
     assert!(p.dw.len() >= nb * PANEL && p.wsum128.len() >= nb * PANEL);
     assert!(p.m == 0 || (p.m - 1) * ldc + p.nr <= c.len());
-    // SAFETY: AVX2 was detected before this kernel was handed out; the ranges every load
-    // touches were checked just above, and stores go through slices.
-    unsafe { panel_q8_avx2(p, c, ldc, accumulate) }
 }
 
 #[target_feature(enable = "avx2,fma")]
@@ -552,28 +621,38 @@ fn panel_q8_avx2(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: 
     let mut i = 0;
     if p.max_code <= 8 {
         while i + 4 <= p.m {
-            panel_q8_rows::<4, true>(p, i, c, ldc, accumulate);
+            panel_q8_rows::<4, NARROW>(p, i, c, ldc, accumulate);
             i += 4;
         }
         while i < p.m {
-            panel_q8_rows::<1, true>(p, i, c, ldc, accumulate);
+            panel_q8_rows::<1, NARROW>(p, i, c, ldc, accumulate);
             i += 1;
         }
         return;
     }
     while i + 2 <= p.m {
-        panel_q8_rows::<2, false>(p, i, c, ldc, accumulate);
+        panel_q8_rows::<2, WIDE>(p, i, c, ldc, accumulate);
         i += 2;
     }
     if p.m > i {
-        panel_q8_rows::<1, false>(p, i, c, ldc, accumulate);
+        panel_q8_rows::<1, WIDE>(p, i, c, ldc, accumulate);
     }
 }
 
-/// Rows `i .. i + R` of the int8 activations times the int8 panel into `c`.
-#[target_feature(enable = "avx2,fma")]
+/// How an int8 panel's products are summed: pairs widened to i32 at once, pairs kept in i16
+/// for a block (codes up to 8), or `vpdpbusd` (AVX-VNNI).
+const WIDE: u8 = 0;
+const NARROW: u8 = 1;
+const VNNI: u8 = 2;
+
+/// Defines `$name::<R, MODE>`, rows `i .. i + R` of the int8 activations times the int8 panel
+/// into `c`, compiled with `$features`; `$vnni` is the `VNNI` mode's step (the `vpdpbusd` of
+/// the broadcast `$a` with the weights `$w0`, `$w1` into the sums `$dot`).
+macro_rules! q8_rows {
+    ($name:ident, $features:literal, |$dot:ident, $a:ident, $w0:ident, $w1:ident| $vnni:block) => {
+#[target_feature(enable = $features)]
 #[inline]
-fn panel_q8_rows<const R: usize, const NARROW: bool>(
+fn $name<const R: usize, const MODE: u8>(
     p: &super::PanelQ8<'_>,
     i: usize,
     c: &mut [f32],
@@ -616,8 +695,13 @@ fn panel_q8_rows<const R: usize, const NARROW: bool>(
                 // SAFETY: o + 4 <= m · k_len <= qa.len() (checked).
                 let four = unsafe { (qa.add(o) as *const i32).read_unaligned() };
                 let a = _mm256_set1_epi32(four);
+                if MODE == VNNI {
+                    let ($dot, $a, $w0, $w1) = (&mut dots[r], a, w0, w1);
+                    $vnni
+                    continue;
+                }
                 let (p0, p1) = (_mm256_maddubs_epi16(a, w0), _mm256_maddubs_epi16(a, w1));
-                if NARROW {
+                if MODE == NARROW {
                     narrow[r][0] = _mm256_add_epi16(narrow[r][0], p0);
                     narrow[r][1] = _mm256_add_epi16(narrow[r][1], p1);
                 } else {
@@ -626,7 +710,7 @@ fn panel_q8_rows<const R: usize, const NARROW: bool>(
                 }
             }
         }
-        if NARROW {
+        if MODE == NARROW {
             for (dot, narrow) in dots.iter_mut().zip(&narrow) {
                 dot[0] = _mm256_add_epi32(dot[0], _mm256_madd_epi16(narrow[0], ones));
                 dot[1] = _mm256_add_epi32(dot[1], _mm256_madd_epi16(narrow[1], ones));
@@ -643,6 +727,16 @@ fn panel_q8_rows<const R: usize, const NARROW: bool>(
     }
     store_rows(&acc, (p.bias, p.nr), i, (c, ldc), accumulate);
 }
+    };
+}
+
+q8_rows!(panel_q8_rows, "avx2,fma", |dot, a, w0, w1| {
+    let _ = (dot, a, w0, w1);
+});
+q8_rows!(panel_q8_rows_vnni, "avx2,fma,avxvnni", |dot, a, w0, w1| {
+    dot[0] = _mm256_dpbusd_avx_epi32(dot[0], a, w0);
+    dot[1] = _mm256_dpbusd_avx_epi32(dot[1], a, w1);
+});
 
 #[inline]
 pub(crate) fn nibbles_i8(bytes: &[u8], zero: i8, out: &mut [i8]) {
@@ -803,6 +897,9 @@ mod tests {
             // Codes up to 64 (two rows, pair sums widened), and up to 8 (sums kept in i16).
             check_int8_panels(PANEL, 64, "avx2", panel_q8);
             check_int8_panels(PANEL, 8, "avx2", panel_q8);
+        }
+        if vnni_available() {
+            check_int8_panels(PANEL, 128, "avx-vnni", panel_q8_vnni);
         }
     }
 
