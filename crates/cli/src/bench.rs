@@ -38,6 +38,31 @@ pub struct SimBenchArgs {
     pub robot: RobotArgs,
 }
 
+/// Runs `python benches/SCRIPT ARGS` (a PyTorch baseline) and parses the JSON object it
+/// prints last; any failure is one error naming the script and its last line of stderr.
+pub fn python_bench(
+    python: &std::path::Path,
+    script: &str,
+    args: &[&str],
+) -> anyhow::Result<serde_json::Value> {
+    let path = format!("{}/../../benches/{script}", env!("CARGO_MANIFEST_DIR"));
+    let output = std::process::Command::new(python)
+        .arg(&path)
+        .args(args)
+        .output()
+        .with_context(|| format!("--pytorch {}: cannot run", python.display()))?;
+    if !output.status.success() {
+        let err = String::from_utf8_lossy(&output.stderr);
+        anyhow::bail!(
+            "--pytorch: {path} failed: {}",
+            err.lines().last().unwrap_or("no output")
+        );
+    }
+    let text = String::from_utf8_lossy(&output.stdout);
+    let line = text.lines().last().unwrap_or("");
+    serde_json::from_str(line).with_context(|| format!("--pytorch: not JSON: {line}"))
+}
+
 /// Runs a bench subcommand.
 pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
     match cmd {

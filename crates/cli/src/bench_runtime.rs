@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::bail;
+use anyhow::{bail, Context as _};
 use clap::Args;
 use dt_compress::{checkpoint_config, import_blob, to_blob, ExportOptions};
 use dt_model::{Checkpoint, DtConfig, Normalization};
@@ -28,6 +28,10 @@ pub struct RuntimeBenchArgs {
     /// Actions timed per kernel (split into 7 runs; the median run is reported).
     #[arg(long, default_value_t = 350, value_parser = clap::value_parser!(u64).range(7..))]
     pub iterations: u64,
+    /// Also time PyTorch's forward of the paper-size model on one thread: the Python
+    /// interpreter to run `benches/infer_pytorch.py` with (it needs torch and transformers).
+    #[arg(long, value_name = "PYTHON")]
+    pub pytorch: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -77,6 +81,8 @@ struct RuntimeBench {
     q8_max_abs_diff_vs_f32: f32,
     candle_us_per_action: Option<f64>,
     speedup_vs_candle: Option<f64>,
+    pytorch_us_per_action: Option<f64>,
+    q8_speedup_vs_pytorch: Option<f64>,
     blob_bytes: usize,
     scratch_bytes: usize,
     macs_per_action: u64,
@@ -276,6 +282,19 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let batched_us = time_batched(&model, &plan, &ctx, n, Some(&single.action))?;
     let batched_q8_us = time_batched(&model, &plan.with_int8(true), &ctx, n, None)?;
     let candle = candle_parity(&bytes, &model, &ctx, &single.action, n)?;
+    let pytorch = match &args.pytorch {
+        Some(python) => {
+            let iterations = n.min(350).to_string();
+            let out = crate::bench::python_bench(
+                python,
+                "infer_pytorch.py",
+                &["--iterations", &iterations, "--threads", "1"],
+            )?;
+            let us = out["us_per_action"].as_f64();
+            Some(us.context("--pytorch: benches/infer_pytorch.py printed no us_per_action")?)
+        }
+        None => None,
+    };
     let macs = model.macs_per_action();
     let peak = peak_macs_per_sec(fast)?;
     let peak_bound_us = macs as f64 / peak * 1e6;
@@ -306,6 +325,8 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         q8_max_abs_diff_vs_f32: single.q8_diff,
         candle_us_per_action: candle.map(|c| c.0),
         speedup_vs_candle: candle.map(|c| c.0 / single.fast_us),
+        pytorch_us_per_action: pytorch,
+        q8_speedup_vs_pytorch: pytorch.map(|p| p / single.q8_us),
         blob_bytes: bytes.len(),
         scratch_bytes: model.scratch_bytes(),
         macs_per_action: macs,
@@ -363,6 +384,13 @@ fn print_human(r: &RuntimeBench) {
             cu / r.us_per_action
         ),
         None => println!("candle: not comparable (blocks of different sizes)"),
+    }
+    if let Some(p) = r.pytorch_us_per_action {
+        println!(
+            "PyTorch (transformers' DT, paper size, one thread): {p:.0} µs per action; the \
+             int8 path is {:.1}x faster",
+            p / r.q8_us_per_action
+        );
     }
     println!(
         "ESP32 estimate: {:.0} Mcycles, {:.0} ms per action at 240 MHz ({ESP32_CYCLES_PER_MAC} cycles per MAC)",

@@ -3,10 +3,9 @@
 //! loss and optimizer in PyTorch in the same run.
 
 use std::path::PathBuf;
-use std::process::Command;
 use std::time::Instant;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::Args;
 use dt_model::{Checkpoint, Dataset, DtConfig, TrainConfig, Trainer, Trajectory};
 use dt_sim::{ACTION_DIM, STATE_DIM};
@@ -151,37 +150,24 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn pytorch(python: &PathBuf, args: &TrainBenchArgs) -> anyhow::Result<Value> {
-    let script = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../benches/train_pytorch.py"
-    );
+fn pytorch(python: &std::path::Path, args: &TrainBenchArgs) -> anyhow::Result<Value> {
     // Our trainer uses every core (one shard per core), so PyTorch gets them all too.
     let threads = std::thread::available_parallelism()
         .map(|n| n.get().to_string())
         .unwrap_or_else(|_| "1".into());
-    let output = Command::new(python)
-        .args([
-            script,
+    let (batch, steps) = (args.batch_size.to_string(), args.steps.to_string());
+    crate::bench::python_bench(
+        python,
+        "train_pytorch.py",
+        &[
             "--preset",
             &args.preset,
             "--batch-size",
-            &args.batch_size.to_string(),
+            &batch,
             "--steps",
-            &args.steps.to_string(),
+            &steps,
             "--threads",
             &threads,
-        ])
-        .output()
-        .with_context(|| format!("--pytorch {}: cannot run", python.display()))?;
-    if !output.status.success() {
-        let err = String::from_utf8_lossy(&output.stderr);
-        bail!(
-            "--pytorch: {script} failed: {}",
-            err.lines().last().unwrap_or("no output")
-        );
-    }
-    let text = String::from_utf8_lossy(&output.stdout);
-    let line = text.lines().last().unwrap_or("");
-    serde_json::from_str(line).with_context(|| format!("--pytorch: not JSON: {line}"))
+        ],
+    )
 }

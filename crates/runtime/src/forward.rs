@@ -682,15 +682,8 @@ fn attend_panels(
                     .take_while(|&i| at.rows.row(ia + i) % tokens < k0)
                     .count();
                 let p = &mut panel[..hd * width];
-                if nr < width {
-                    p.fill(0.0);
-                }
-                for j in 0..nr {
-                    let key = &kv[(k0 + j) * 2 * att + off..][..hd];
-                    for (d, v) in key.iter().enumerate() {
-                        p[d * width + j] = *v;
-                    }
-                }
+                let keys_at = &kv[k0 * 2 * att + off..];
+                kernel.transpose_rows(keys_at, 2 * att, (nr, hd), width, p);
                 let product = PanelProduct {
                     a: &q[(ia - i0 + skip) * att + off..],
                     lda: att,
@@ -705,21 +698,7 @@ fn attend_panels(
             for i in 0..m {
                 let pos = at.rows.row(ia + i) % tokens;
                 let row = &mut scores[i * tokens..i * tokens + keys];
-                let mut max = f32::NEG_INFINITY;
-                for sc in row[..=pos].iter_mut() {
-                    *sc *= inv_scale;
-                    max = max.max(*sc);
-                }
-                for sc in row[..=pos].iter_mut() {
-                    *sc -= max;
-                }
-                kernel.exp_in_place(&mut row[..=pos]);
-                let total = row[..=pos].iter().fold(0.0f32, |t, v| t + v);
-                let inv_total = 1.0 / total;
-                for sc in row[..=pos].iter_mut() {
-                    *sc *= inv_total;
-                }
-                row[pos + 1..].fill(0.0);
+                kernel.softmax_row(row, pos, inv_scale);
             }
             // out_i = Σ_j p_ij · v_j, 32 value columns at a time, for the queries whose keys
             // end in one block of 32 together (each sums over the keys up to that block's end:

@@ -358,17 +358,6 @@ pub(crate) fn quantize_q8_biased(x: &[f32], codes: &mut [i8], scales: &mut [f32]
     unsafe { native::quantize_q8_biased_avx512(x, codes, scales) }
 }
 
-/// The portable `exp_in_place` compiled for AVX-512F (the same values, 16 lanes at a time).
-pub(crate) fn exp_in_place(x: &mut [f32]) {
-    // SAFETY: AVX-512F was detected before this kernel was handed out.
-    unsafe { exp_in_place_avx512(x) }
-}
-
-#[target_feature(enable = "avx512f")]
-fn exp_in_place_avx512(x: &mut [f32]) {
-    super::portable::exp_in_place(x)
-}
-
 /// A throughput probe: `rounds` rounds of 24 independent 16-lane fused multiply-adds.
 pub(crate) fn peak_probe(rounds: u64) -> f32 {
     // SAFETY: as for `panel`.

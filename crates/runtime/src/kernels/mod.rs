@@ -585,17 +585,39 @@ impl Kernel {
         }
     }
 
-    /// `e^v` for every `v` of `x`, in place (a vectorised polynomial within 2 ulp of `expf`;
-    /// the same values on every kernel).
+    /// A causal softmax row (the attention's, on the panel kernels): `row[..=pos]` scaled by
+    /// `inv_scale`, exponentiated from its maximum and normalised, the rest zero; the same
+    /// values on every kernel.
     #[inline]
     #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-    pub(crate) fn exp_in_place(&self, x: &mut [f32]) {
+    pub(crate) fn softmax_row(&self, row: &mut [f32], pos: usize, inv_scale: f32) {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::AvxVnni => x86::exp_in_place(x),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::softmax_row(row, pos, inv_scale)
+            }
+            _ => portable::softmax_row(row, pos, inv_scale),
+        }
+    }
+
+    /// `rows` rows of `src` (`stride` apart, `cols` values each) laid out as the first columns
+    /// of a panel `[cols][width]` in `out`, zeros in the others.
+    #[inline]
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(crate) fn transpose_rows(
+        &self,
+        src: &[f32],
+        stride: usize,
+        shape: (usize, usize),
+        width: usize,
+        out: &mut [f32],
+    ) {
+        match self.0 {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 | Isa::Avx512Vnni => avx512::exp_in_place(x),
-            _ => portable::exp_in_place(x),
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::transpose_rows(src, stride, shape, width, out)
+            }
+            _ => portable::transpose_rows(src, stride, shape, width, out),
         }
     }
 

@@ -92,6 +92,48 @@ pub(crate) fn exp_in_place(x: &mut [f32]) {
     }
 }
 
+/// A causal softmax row: `row[..=pos]` scaled by `inv_scale`, then `e^(v − max)` normalised
+/// to sum 1 (the sum in order), `row[pos + 1..]` zero.
+#[inline]
+pub(crate) fn softmax_row(row: &mut [f32], pos: usize, inv_scale: f32) {
+    let (live, rest) = row.split_at_mut(pos + 1);
+    let mut max = f32::NEG_INFINITY;
+    for sc in live.iter_mut() {
+        *sc *= inv_scale;
+        max = max.max(*sc);
+    }
+    for sc in live.iter_mut() {
+        *sc -= max;
+    }
+    exp_in_place(live);
+    let total = live.iter().fold(0.0f32, |t, v| t + v);
+    let inv_total = 1.0 / total;
+    for sc in live.iter_mut() {
+        *sc *= inv_total;
+    }
+    rest.fill(0.0);
+}
+
+/// `out[d · width + j] = src[j · stride + d]` for `j < rows`, `d < cols`, and zero for
+/// `rows ≤ j < width`: `rows` rows of `src` laid out as the columns of a panel.
+#[inline]
+pub(crate) fn transpose_rows(
+    src: &[f32],
+    stride: usize,
+    (rows, cols): (usize, usize),
+    width: usize,
+    out: &mut [f32],
+) {
+    let src = &src[..(rows.max(1) - 1) * stride + cols];
+    for (d, dst) in out[..cols * width].chunks_exact_mut(width).enumerate() {
+        let (live, zero) = dst.split_at_mut(rows);
+        for (j, o) in live.iter_mut().enumerate() {
+            *o = src[j * stride + d];
+        }
+        zero.fill(0.0);
+    }
+}
+
 /// LayerNorm of one row `x` into `out` with weight `w` and bias `b`: the mean and the
 /// variance as 32 partial sums each, the same on every target.
 #[inline]

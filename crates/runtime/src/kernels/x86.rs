@@ -152,16 +152,40 @@ fn panel_rows<const R: usize>(
     store_rows(&acc, (p.bias, p.nr), i, (c, ldc), accumulate);
 }
 
-/// The portable `exp_in_place` compiled for AVX2 (the same values).
+/// The portable causal softmax row compiled for AVX2 (the same values).
 #[inline]
-pub(crate) fn exp_in_place(x: &mut [f32]) {
+pub(crate) fn softmax_row(row: &mut [f32], pos: usize, inv_scale: f32) {
     // SAFETY: as for `block`.
-    unsafe { exp_in_place_avx2(x) }
+    unsafe { softmax_row_avx2(row, pos, inv_scale) }
 }
 
 #[target_feature(enable = "avx2,fma")]
-fn exp_in_place_avx2(x: &mut [f32]) {
-    super::portable::exp_in_place(x)
+fn softmax_row_avx2(row: &mut [f32], pos: usize, inv_scale: f32) {
+    super::portable::softmax_row(row, pos, inv_scale)
+}
+
+/// The portable transpose into a panel compiled for AVX2.
+#[inline]
+pub(crate) fn transpose_rows(
+    src: &[f32],
+    stride: usize,
+    shape: (usize, usize),
+    width: usize,
+    out: &mut [f32],
+) {
+    // SAFETY: as for `block`.
+    unsafe { transpose_rows_avx2(src, stride, shape, width, out) }
+}
+
+#[target_feature(enable = "avx2,fma")]
+fn transpose_rows_avx2(
+    src: &[f32],
+    stride: usize,
+    shape: (usize, usize),
+    width: usize,
+    out: &mut [f32],
+) {
+    super::portable::transpose_rows(src, stride, shape, width, out)
 }
 
 /// The portable LayerNorm compiled for AVX2 (the same operations, so the same values).
