@@ -382,11 +382,14 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
         outputs: (n0, _),
         ..
     } = weights;
-    // The int8 panels, where this kernel has them for these codes; else the row kernel's
-    // int8 products (or f32 ones for codes the int8 mode does not take).
+    // The int8 panels, where this kernel has them for these codes; else, on a row kernel,
+    // its int8 products (or f32 ones for codes the int8 mode does not take).
     let panels_q8 = exec.q8.is_some() && w.int8_panels_with(kernel, k0, k_len);
+    // A panel kernel multiplies codes its int8 panels cannot take (8-bit ones on AVX2) in
+    // f32 panels: the row kernel's int8 products would decode them per product.
+    let int8_rows = kernel.panel_width().is_none() && w.q8_eligible(k0, k_len);
     let int8 = match exec.q8.as_mut() {
-        Some(q) if w.q8_eligible(k0, k_len) => {
+        Some(q) if panels_q8 || int8_rows => {
             let nb = k_len / 32;
             for i in (0..m).filter(|_| !quantized) {
                 let (x, codes) = (
