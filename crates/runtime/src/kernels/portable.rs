@@ -93,20 +93,31 @@ pub(crate) fn exp_in_place(x: &mut [f32]) {
 }
 
 /// A causal softmax row: `row[..=pos]` scaled by `inv_scale`, then `e^(v − max)` normalised
-/// to sum 1 (the sum in order), `row[pos + 1..]` zero.
+/// to sum 1 (the sum as 32 partial sums, as LayerNorm's), `row[pos + 1..]` zero.
 #[inline]
 pub(crate) fn softmax_row(row: &mut [f32], pos: usize, inv_scale: f32) {
     let (live, rest) = row.split_at_mut(pos + 1);
-    let mut max = f32::NEG_INFINITY;
     for sc in live.iter_mut() {
         *sc *= inv_scale;
-        max = max.max(*sc);
     }
+    // The maximum as 8 partial maxima (exact in any order), so it vectorises.
+    let mut m = [f32::NEG_INFINITY; LANES];
+    let mut chunks = live.chunks_exact(LANES);
+    for c in &mut chunks {
+        for l in 0..LANES {
+            m[l] = if c[l] > m[l] { c[l] } else { m[l] };
+        }
+    }
+    let max = chunks
+        .remainder()
+        .iter()
+        .chain(&m)
+        .fold(f32::NEG_INFINITY, |a, v| if *v > a { *v } else { a });
     for sc in live.iter_mut() {
         *sc -= max;
     }
     exp_in_place(live);
-    let total = live.iter().fold(0.0f32, |t, v| t + v);
+    let total = sum(live, |v| v);
     let inv_total = 1.0 / total;
     for sc in live.iter_mut() {
         *sc *= inv_total;

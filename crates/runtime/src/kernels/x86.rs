@@ -12,12 +12,13 @@ use core::arch::x86_64::{
     _mm256_cvtps_epi32, _mm256_dpbusd_avx_epi32, _mm256_extractf128_ps, _mm256_fmadd_ps,
     _mm256_loadu_ps, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_max_epi32,
     _mm256_max_ps, _mm256_min_epi32, _mm256_mul_ps, _mm256_packs_epi32, _mm256_packus_epi16,
-    _mm256_permutevar8x32_epi32, _mm256_set1_epi16, _mm256_set1_epi32, _mm256_set1_ps,
-    _mm256_setr_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_sign_epi8,
-    _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps, _mm_add_ps,
-    _mm_add_ss, _mm_and_si128, _mm_cvtss_f32, _mm_loadu_si128, _mm_max_ps, _mm_max_ss,
-    _mm_movehl_ps, _mm_set1_epi8, _mm_set_ss, _mm_shuffle_ps, _mm_sqrt_ss, _mm_srli_epi16,
-    _mm_storeu_si128, _mm_sub_epi8, _mm_unpackhi_epi8, _mm_unpacklo_epi8,
+    _mm256_permute2f128_ps, _mm256_permutevar8x32_epi32, _mm256_set1_epi16, _mm256_set1_epi32,
+    _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_shuffle_ps,
+    _mm256_sign_epi8, _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
+    _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm_add_ps, _mm_add_ss, _mm_and_si128, _mm_cvtss_f32,
+    _mm_loadu_si128, _mm_max_ps, _mm_max_ss, _mm_movehl_ps, _mm_set1_epi8, _mm_set_ss,
+    _mm_shuffle_ps, _mm_sqrt_ss, _mm_srli_epi16, _mm_storeu_si128, _mm_sub_epi8, _mm_unpackhi_epi8,
+    _mm_unpacklo_epi8,
 };
 
 use super::NR;
@@ -177,15 +178,71 @@ pub(crate) fn transpose_rows(
     unsafe { transpose_rows_avx2(src, stride, shape, width, out) }
 }
 
+/// [`super::portable::transpose_rows`] in 8 × 8 tiles (eight row loads, the unpack, shuffle
+/// and lane-permute transpose, eight column stores), the edges one value at a time.
 #[target_feature(enable = "avx2,fma")]
 fn transpose_rows_avx2(
     src: &[f32],
     stride: usize,
-    shape: (usize, usize),
+    (rows, cols): (usize, usize),
     width: usize,
     out: &mut [f32],
 ) {
-    super::portable::transpose_rows(src, stride, shape, width, out)
+    let src = &src[..(rows.max(1) - 1) * stride + cols];
+    let out = &mut out[..cols * width];
+    for dst in out.chunks_exact_mut(width) {
+        dst[rows..].fill(0.0);
+    }
+    let (rows8, cols8) = (rows / 8 * 8, cols / 8 * 8);
+    for j0 in (0..rows8).step_by(8) {
+        for d0 in (0..cols8).step_by(8) {
+            // SAFETY: rows j0 .. j0 + 8 < rows and columns d0 .. d0 + 8 <= cols lie in `src`.
+            let r: [__m256; 8] =
+                core::array::from_fn(|i| unsafe { load(src, (j0 + i) * stride + d0) });
+            let t = [
+                _mm256_unpacklo_ps(r[0], r[1]),
+                _mm256_unpackhi_ps(r[0], r[1]),
+                _mm256_unpacklo_ps(r[2], r[3]),
+                _mm256_unpackhi_ps(r[2], r[3]),
+                _mm256_unpacklo_ps(r[4], r[5]),
+                _mm256_unpackhi_ps(r[4], r[5]),
+                _mm256_unpacklo_ps(r[6], r[7]),
+                _mm256_unpackhi_ps(r[6], r[7]),
+            ];
+            let u = [
+                _mm256_shuffle_ps(t[0], t[2], 0x44),
+                _mm256_shuffle_ps(t[0], t[2], 0xee),
+                _mm256_shuffle_ps(t[1], t[3], 0x44),
+                _mm256_shuffle_ps(t[1], t[3], 0xee),
+                _mm256_shuffle_ps(t[4], t[6], 0x44),
+                _mm256_shuffle_ps(t[4], t[6], 0xee),
+                _mm256_shuffle_ps(t[5], t[7], 0x44),
+                _mm256_shuffle_ps(t[5], t[7], 0xee),
+            ];
+            let c = [
+                _mm256_permute2f128_ps(u[0], u[4], 0x20),
+                _mm256_permute2f128_ps(u[1], u[5], 0x20),
+                _mm256_permute2f128_ps(u[2], u[6], 0x20),
+                _mm256_permute2f128_ps(u[3], u[7], 0x20),
+                _mm256_permute2f128_ps(u[0], u[4], 0x31),
+                _mm256_permute2f128_ps(u[1], u[5], 0x31),
+                _mm256_permute2f128_ps(u[2], u[6], 0x31),
+                _mm256_permute2f128_ps(u[3], u[7], 0x31),
+            ];
+            for (k, c) in c.iter().enumerate() {
+                let dst = &mut out[(d0 + k) * width + j0..][..8];
+                // SAFETY: `dst` holds 8 values.
+                unsafe { _mm256_storeu_ps(dst.as_mut_ptr(), *c) };
+            }
+        }
+    }
+    // The edges: rows past the last whole tile of 8, and columns past it for the others.
+    for j in 0..rows {
+        let from = if j < rows8 { cols8 } else { 0 };
+        for d in from..cols {
+            out[d * width + j] = src[j * stride + d];
+        }
+    }
 }
 
 /// The portable LayerNorm compiled for AVX2 (the same operations, so the same values).
@@ -931,6 +988,28 @@ mod tests {
     fn panels_are_fused_chains_in_order() {
         if available() {
             check_panels(PANEL, "avx2", panel);
+        }
+    }
+
+    #[test]
+    fn transposes_give_the_portable_panels() {
+        if !available() {
+            return;
+        }
+        let src: std::vec::Vec<f32> = (0..70 * 50).map(|i| i as f32 * 0.5 - 7.0).collect();
+        for (rows, cols, width) in [
+            (1, 1, 16),
+            (7, 9, 16),
+            (8, 8, 16),
+            (16, 45, 16),
+            (9, 17, 32),
+            (32, 48, 32),
+        ] {
+            let mut want = std::vec![9.0f32; cols * width];
+            let mut got = want.clone();
+            super::super::portable::transpose_rows(&src, 50, (rows, cols), width, &mut want);
+            transpose_rows(&src, 50, (rows, cols), width, &mut got);
+            assert_eq!(got, want, "rows {rows} cols {cols} width {width}");
         }
     }
 
