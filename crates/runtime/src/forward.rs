@@ -115,7 +115,6 @@ impl Sizes {
             .max(mlp_chunk)
             .max(c.state_dim)
             .max(c.act_dim);
-        // A panel kernel needs the panel and 8 decoded rows; the row kernel NR rows.
         // A panel kernel needs the panel and 8 decoded rows, and its attention a panel of
         // keys or values (`[hd or tokens][p]`); the row kernel NR rows.
         let wbuf = match plan.kernel.panel_width() {
@@ -199,23 +198,21 @@ pub(crate) type PackRef<'p> = Option<&'p crate::packed::Pack>;
 #[cfg(not(feature = "alloc"))]
 pub(crate) type PackRef<'p> = Option<&'p core::convert::Infallible>;
 
-impl<'s> Exec<'s> {
-    /// The packed form of the weight in `slot`, if the model has one.
-    #[cfg(all(feature = "alloc", target_arch = "x86_64"))]
-    fn packed(&self, slot: Slot) -> Option<&'s crate::packed::PackedTensor> {
-        self.pack?.get(slot)
-    }
+/// The packed form of the weight in `slot`, if the model has one.
+#[cfg(all(feature = "alloc", target_arch = "x86_64"))]
+fn packed(pack: PackRef<'_>, slot: Slot) -> Option<&crate::packed::PackedTensor> {
+    pack?.get(slot)
+}
 
-    /// The decoded values of the vector in `slot`, if the model packed them.
-    #[cfg(target_arch = "x86_64")]
-    fn packed_values(&self, slot: Slot) -> Option<&'s [f32]> {
-        #[cfg(feature = "alloc")]
-        if let Some(crate::packed::PackedTensor::Values(v)) = self.packed(slot) {
-            return Some(v);
-        }
-        let _ = slot;
-        None
+/// The decoded values of the vector in `slot`, if the model packed them.
+#[cfg(target_arch = "x86_64")]
+fn packed_values(pack: PackRef<'_>, slot: Slot) -> Option<&[f32]> {
+    #[cfg(feature = "alloc")]
+    if let Some(crate::packed::PackedTensor::Values(v)) = packed(pack, slot) {
+        return Some(v);
     }
+    let _ = (pack, slot);
+    None
 }
 
 struct Q8Buffers<'s> {
@@ -391,7 +388,9 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
     let int8 = match exec.q8.as_mut() {
         Some(q) if panels_q8 || int8_rows => {
             let nb = k_len / 32;
-            for i in (0..m).filter(|_| !quantized) {
+            // Rows the previous product quantized keep their codes.
+            let fresh = if quantized { 0..0 } else { 0..m };
+            for i in fresh {
                 let (x, codes) = (
                     &a[i * lda..i * lda + k_len],
                     &mut q.qa[i * k_len..][..k_len],
@@ -410,13 +409,13 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
     };
     let (ldc, accumulate) = (dest.ldc, dest.accumulate);
     #[cfg(target_arch = "x86_64")]
-    if kernel.panel_width().is_some() {
+    if let Some(width) = kernel.panel_width() {
         if !int8 {
-            linear_panels(exec, input, weights, dest);
+            linear_panels(exec, width, input, weights, dest);
             return;
         }
-        if panels_q8 {
-            linear_q8_panels(exec, input.m, weights, dest);
+        if let (true, Some(q)) = (panels_q8, exec.q8.as_mut()) {
+            linear_q8_panels((kernel, width, exec.pack), q, input.m, weights, dest);
             return;
         }
     }
@@ -454,14 +453,17 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
 /// panels come packed when the model is ([`crate::PackedModel`]) and the outputs start on a
 /// panel, else are decoded here.
 #[cfg(target_arch = "x86_64")]
-fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Dest<'_>) {
+fn linear_panels(
+    exec: &mut Exec<'_>,
+    width: usize,
+    input: Input<'_>,
+    weights: Weights<'_>,
+    dest: Dest<'_>,
+) {
     use crate::kernels::PanelProduct;
     use crate::packed::fill_f32_panel;
     let kernel = exec.kernel;
-    let bias_values = exec.packed_values(weights.bias_slot);
-    let Some(width) = kernel.panel_width() else {
-        return;
-    };
+    let bias_values = packed_values(exec.pack, weights.bias_slot);
     let Weights {
         w,
         k0,
@@ -483,7 +485,8 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
     };
     let mut dest = dest;
     #[cfg(feature = "alloc")]
-    if let Some(crate::packed::PackedTensor::F32 { cols, panels }) = exec.packed(weights.slot) {
+    if let Some(crate::packed::PackedTensor::F32 { cols, panels }) = packed(exec.pack, weights.slot)
+    {
         if n0 % width == 0 {
             weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
                 let panel = &panels[(n / width) * cols * width + k0 * width..][..k_len * width];
@@ -505,19 +508,16 @@ fn linear_panels(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, de
 /// integer products, with their per-32 scales and sums, packed or decoded here (as
 /// [`linear_panels`]).
 #[cfg(target_arch = "x86_64")]
-fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: Dest<'_>) {
+fn linear_q8_panels(
+    (kernel, width, pack): (Kernel, usize, PackRef<'_>),
+    q: &mut Q8Buffers<'_>,
+    m: usize,
+    weights: Weights<'_>,
+    dest: Dest<'_>,
+) {
     use crate::kernels::PanelQ8;
     use crate::packed::fill_q8_panel;
-    let kernel = exec.kernel;
-    let bias_values = exec.packed_values(weights.bias_slot);
-    let Some(width) = kernel.panel_width() else {
-        return;
-    };
-    #[cfg(feature = "alloc")]
-    let pack = exec.packed(weights.slot);
-    let Some(q) = exec.q8.as_mut() else {
-        return;
-    };
+    let bias_values = packed_values(pack, weights.bias_slot);
     let Weights {
         w,
         k0,
@@ -553,7 +553,7 @@ fn linear_q8_panels(exec: &mut Exec<'_>, m: usize, weights: Weights<'_>, dest: D
         panels,
         dw,
         wsum128,
-    }) = pack
+    }) = packed(pack, weights.slot)
     {
         if n0 % width == 0 {
             let cb = cols / 32;
@@ -644,11 +644,11 @@ struct AttentionRows {
 
 /// Causal attention of a chunk of queries as panel products, context by context and head by
 /// head: the scores of every query by every key up to the last query's (`Q·Kᵀ`, keys laid out
-/// 32 at a time as panels), a softmax per query over its own keys (the later ones zero),
-/// then `P·V` (values 32 columns at a time) into the queries' rows of `out`.
+/// `width` at a time as panels), a softmax per query over its own keys (the later ones zero),
+/// then `P·V` (values `width` columns at a time) into the queries' rows of `out`.
 #[cfg(target_arch = "x86_64")]
 fn attend_panels(
-    kernel: Kernel,
+    (kernel, width): (Kernel, usize),
     at: &AttentionRows,
     (q, kv): (&[f32], &[f32]),
     scores: &mut [f32],
@@ -656,9 +656,6 @@ fn attend_panels(
     out: &mut [f32],
 ) {
     use crate::kernels::PanelProduct;
-    let Some(width) = kernel.panel_width() else {
-        return;
-    };
     let (n_head, hd) = at.heads;
     let (att, tokens) = (n_head * hd, at.tokens);
     let zero = [0.0f32; MAX_PANEL];
@@ -703,8 +700,8 @@ fn attend_panels(
                 let row = &mut scores[i * tokens..i * tokens + keys];
                 kernel.softmax_row(row, pos, inv_scale);
             }
-            // out_i = Σ_j p_ij · v_j, 32 value columns at a time, for the queries whose keys
-            // end in one block of 32 together (each sums over the keys up to that block's end:
+            // out_i = Σ_j p_ij · v_j, `width` value columns at a time, for the queries whose
+            // keys end in one block of `width` together (each sums over the keys up to that block's end:
             // the later ones are zeros, which add nothing).
             for c0 in (0..hd).step_by(width) {
                 let nr = width.min(hd - c0);
@@ -1131,7 +1128,7 @@ impl Model<'_> {
             };
             linear(&mut s.exec, input, q_weights, Dest::set(s.q, att));
             #[cfg(target_arch = "x86_64")]
-            if kernel.panel_width().is_some() {
+            if let Some(width) = kernel.panel_width() {
                 let geometry = AttentionRows {
                     rows,
                     chunk: (i0, i1),
@@ -1139,7 +1136,8 @@ impl Model<'_> {
                     heads: (shape.n_head, hd),
                     hidden: h,
                 };
-                attend_panels(kernel, &geometry, (s.q, s.kv), s.scores, s.exec.wbuf, s.xn);
+                let (kernel, qkv) = ((kernel, width), (&*s.q, &*s.kv));
+                attend_panels(kernel, &geometry, qkv, s.scores, s.exec.wbuf, s.xn);
                 i0 = i1;
                 continue;
             }

@@ -1,4 +1,4 @@
-//! Weight panels: the layout the AVX-512 kernels multiply from, filled per product from the
+//! Weight panels: the layout the x86 kernels multiply from, filled per product from the
 //! blob's bytes (a microcontroller's way, and any host's without `alloc`), or once for the
 //! whole model ([`PackedModel`], with `alloc`), so that a host decodes no weight per action.
 //!
@@ -103,7 +103,7 @@ pub(crate) use owned::PackedTensor;
 
 #[cfg(feature = "alloc")]
 mod owned {
-    // Only x86-64's AVX-512 kernels multiply from panels; elsewhere a pack stays empty.
+    // Only x86-64's kernels multiply from panels; elsewhere a pack stays empty.
     #![cfg_attr(not(target_arch = "x86_64"), allow(dead_code, unused_mut))]
     #[cfg(target_arch = "x86_64")]
     use alloc::vec;
@@ -121,8 +121,8 @@ mod owned {
     pub(crate) enum PackedTensor {
         /// f32 panels, `[cols][width]` each.
         F32 { cols: usize, panels: Vec<f32> },
-        /// int8 panels (`[cols / 32][8][PANEL][4]` codes each) with their per-32 scales and
-        /// code sums (`[cols / 32][PANEL]` each).
+        /// int8 panels (`[cols / 32][8][width][4]` codes each) with their per-32 scales and
+        /// code sums (`[cols / 32][width]` each).
         Q8 {
             cols: usize,
             panels: Vec<i8>,
@@ -321,7 +321,7 @@ mod owned {
         ) -> Result<(), Error> {
             self.model.run(
                 &self.plan,
-                Some(&self.pack),
+                self.pack(),
                 contexts,
                 scratch,
                 qscratch,

@@ -1,10 +1,11 @@
-//! The matrix kernels of the forward pass: a portable one, an AVX2 + FMA one on x86-64 and a
-//! NEON one on aarch64.
+//! The matrix kernels of the forward pass: portable and NEON ones that multiply rows, and on
+//! x86-64 AVX2, AVX-VNNI, AVX-512F and AVX-512 VNNI ones that multiply panels.
 //!
 //! Every linear layer is `C = A · Wᵀ (+ bias)` with `A` the activations of all tokens and `W`
-//! stored `[out, in]`. The caller decodes [`NR`] rows of `W` to f32 (whatever their encoding)
-//! and the kernel multiplies them with every token's row, so each weight is decoded once per
-//! call and used by every token.
+//! stored `[out, in]`. A row kernel gets [`NR`] rows of `W` decoded to f32 (whatever their
+//! encoding) and multiplies them with every token's row; a panel kernel gets
+//! [`Kernel::panel_width`] rows laid out `[k][width]` (decoded per product, or packed once), so
+//! each weight is decoded at most once per product and used by every token.
 
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx512;
@@ -293,13 +294,10 @@ impl Kernel {
     ) {
         debug_assert!(nr <= NR && w.len() >= nr * k_len);
         match self.0 {
-            Isa::Portable => portable::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
-                x86::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate)
-            }
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => neon::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
+            // Portable; the x86 kernels multiply panels, never rows (see `Kernel::panel_width`).
+            _ => portable::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
         }
     }
 
@@ -392,14 +390,9 @@ impl Kernel {
     /// same codes on every kernel.
     #[inline]
     pub(crate) fn quantize_q8(&self, x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
-        match self.0 {
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
-                x86::quantize_q8(x, codes, scales)
-            }
-            // Portable and NEON: the portable code (auto-vectorised).
-            _ => portable::quantize_q8(x, codes, scales),
-        }
+        // The row kernels' int8 products take these codes (the x86 kernels' panels take
+        // `quantize_q8_biased`'s).
+        portable::quantize_q8(x, codes, scales)
     }
 
     /// [`Kernel::quantize_q8`] for the int8 panels: the same codes stored as unsigned bytes
@@ -446,14 +439,9 @@ impl Kernel {
         ldc: usize,
         accumulate: bool,
     ) {
-        match self.0 {
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
-                x86::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate)
-            }
-            // Portable and NEON: the portable code (auto-vectorised).
-            _ => portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate),
-        }
+        // Every row kernel runs the portable code (auto-vectorised); the x86 kernels
+        // multiply int8 panels instead (see `Kernel::panel_width`).
+        portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate)
     }
 
     /// A throughput probe for benchmarks: `rounds` rounds of 12 independent 8-lane fused
@@ -576,13 +564,8 @@ impl Kernel {
         scores: &mut [f32],
         out: &mut [f32],
     ) {
-        match self.0 {
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
-                x86::attend(q, kv, head, scores, out)
-            }
-            _ => portable::attend(q, kv, head, scores, out, |a, b| self.dot(a, b)),
-        }
+        // The x86 kernels attend with panel products instead (see `Kernel::panel_width`).
+        portable::attend(q, kv, head, scores, out, |a, b| self.dot(a, b))
     }
 
     /// A causal softmax row (the attention's, on the panel kernels): `row[..=pos]` scaled by
@@ -625,11 +608,10 @@ impl Kernel {
     #[inline]
     pub(crate) fn dot(&self, a: &[f32], b: &[f32]) -> f32 {
         match self.0 {
-            Isa::Portable => portable::dot(a, b),
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => x86::dot(a, b),
             #[cfg(any(target_arch = "aarch64", test))]
             Isa::Neon => neon::dot(a, b),
+            // Portable; the x86 kernels attend with panel products (see `Kernel::panel_width`).
+            _ => portable::dot(a, b),
         }
     }
 }

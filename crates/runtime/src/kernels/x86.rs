@@ -1,5 +1,7 @@
-//! AVX2 + FMA kernels for x86-64: a 3-token × 4-output register block, eight lanes along the
-//! reduction, fused multiply-adds.
+//! AVX2 + FMA kernels for x86-64: f32 panels of 16 output channels (each input broadcast
+//! against a panel row, fused multiply-adds along the reduction), int8 panels (`vpmaddubsw`,
+//! or `vpdpbusd` with AVX-VNNI), and the decoders, quantizer and LayerNorm the forward pass
+//! runs around them.
 //!
 //! The only `unsafe` of the crate lives here: calling `#[target_feature]` functions (sound
 //! because [`super::Kernel`] hands out the AVX2 kernel only after [`available`] said yes) and
@@ -14,14 +16,11 @@ use core::arch::x86_64::{
     _mm256_max_ps, _mm256_min_epi32, _mm256_mul_ps, _mm256_packs_epi32, _mm256_packus_epi16,
     _mm256_permute2f128_ps, _mm256_permutevar8x32_epi32, _mm256_set1_epi16, _mm256_set1_epi32,
     _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_shuffle_ps,
-    _mm256_sign_epi8, _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
-    _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm_add_ps, _mm_add_ss, _mm_and_si128, _mm_cvtss_f32,
-    _mm_loadu_si128, _mm_max_ps, _mm_max_ss, _mm_movehl_ps, _mm_set1_epi8, _mm_set_ss,
-    _mm_shuffle_ps, _mm_sqrt_ss, _mm_srli_epi16, _mm_storeu_si128, _mm_sub_epi8, _mm_unpackhi_epi8,
-    _mm_unpacklo_epi8,
+    _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps, _mm256_unpackhi_ps,
+    _mm256_unpacklo_ps, _mm_add_ps, _mm_add_ss, _mm_and_si128, _mm_cvtss_f32, _mm_loadu_si128,
+    _mm_max_ps, _mm_max_ss, _mm_movehl_ps, _mm_set1_epi8, _mm_set_ss, _mm_shuffle_ps, _mm_sqrt_ss,
+    _mm_srli_epi16, _mm_storeu_si128, _mm_sub_epi8, _mm_unpackhi_epi8, _mm_unpacklo_epi8,
 };
-
-use super::NR;
 
 /// Whether this CPU runs AVX2 and FMA.
 pub(crate) fn available() -> bool {
@@ -39,30 +38,6 @@ pub(crate) fn available() -> bool {
             target_feature = "f16c"
         ))
     }
-}
-
-#[allow(clippy::too_many_arguments)]
-#[inline]
-pub(crate) fn block(
-    a: &[f32],
-    lda: usize,
-    m: usize,
-    k_len: usize,
-    w: &[f32],
-    nr: usize,
-    bias: &[f32; NR],
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
-) {
-    // SAFETY: the AVX2 kernel is only selected after `available()` confirmed AVX2 and FMA.
-    unsafe { block_avx2(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate) }
-}
-
-#[inline]
-pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
-    // SAFETY: as for `block`.
-    unsafe { dot_avx2(a, b) }
 }
 
 /// Output channels of an AVX2 panel: two 8-lane vectors.
@@ -156,7 +131,7 @@ fn panel_rows<const R: usize>(
 /// The portable causal softmax row compiled for AVX2 (the same values).
 #[inline]
 pub(crate) fn softmax_row(row: &mut [f32], pos: usize, inv_scale: f32) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { softmax_row_avx2(row, pos, inv_scale) }
 }
 
@@ -174,7 +149,7 @@ pub(crate) fn transpose_rows(
     width: usize,
     out: &mut [f32],
 ) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { transpose_rows_avx2(src, stride, shape, width, out) }
 }
 
@@ -248,7 +223,7 @@ fn transpose_rows_avx2(
 /// The portable LayerNorm compiled for AVX2 (the same operations, so the same values).
 #[inline]
 pub(crate) fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { layer_norm_avx2(x, w, b, eps, out) }
 }
 
@@ -301,28 +276,9 @@ fn layer_norm_avx2(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
     }
 }
 
-/// The portable attention compiled for AVX2, with this kernel's dot product.
-#[inline]
-pub(crate) fn attend(
-    q: &[f32],
-    kv: &[f32],
-    head: (usize, usize),
-    scores: &mut [f32],
-    out: &mut [f32],
-) {
-    // SAFETY: as for `block`.
-    unsafe { attend_avx2(q, kv, head, scores, out) }
-}
-
-#[target_feature(enable = "avx2,fma")]
-fn attend_avx2(q: &[f32], kv: &[f32], head: (usize, usize), scores: &mut [f32], out: &mut [f32]) {
-    // The closure inherits this function's target features, so it calls `dot_avx2` safely.
-    super::portable::attend(q, kv, head, scores, out, |a, b| dot_avx2(a, b))
-}
-
 #[inline]
 pub(crate) fn nibbles(bytes: &[u8], zero: f32, s: f32, out: &mut [f32]) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { nibbles_avx2(bytes, zero, s, out) }
 }
 
@@ -340,19 +296,19 @@ pub(crate) fn nibble_groups(
     group: usize,
     out: &mut [f32],
 ) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { nibble_groups_avx2(bytes, scales, zeros, group, out) }
 }
 
 #[inline]
 pub(crate) fn codes(bits: u8, packed: &[u8], value: (f32, f32, f32), out: &mut [f32]) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { codes_avx2(bits, packed, value, out) }
 }
 
 #[inline]
 pub(crate) fn code_groups(groups: &super::CodeGroups<'_>, out: &mut [f32]) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { code_groups_avx2(groups, out) }
 }
 
@@ -445,129 +401,10 @@ unsafe fn load(s: &[f32], at: usize) -> __m256 {
     unsafe { _mm256_loadu_ps(s.as_ptr().add(at)) }
 }
 
-#[target_feature(enable = "avx2,fma")]
-fn dot_avx2(a: &[f32], b: &[f32]) -> f32 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let n8 = n & !7;
-    // Two independent chains (even and odd groups of 8), so the adds overlap.
-    let mut acc = [_mm256_setzero_ps(); 2];
-    let mut k = 0;
-    while k < n8 {
-        // SAFETY: k + 8 <= n8 <= len of both.
-        let (x, y) = unsafe { (load(a, k), load(b, k)) };
-        let h = (k / 8) % 2;
-        acc[h] = _mm256_fmadd_ps(x, y, acc[h]);
-        k += 8;
-    }
-    let mut s = hsum(_mm256_add_ps(acc[0], acc[1]));
-    for i in n8..n {
-        s += a[i] * b[i];
-    }
-    s
-}
-
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn block_avx2(
-    a: &[f32],
-    lda: usize,
-    m: usize,
-    k_len: usize,
-    w: &[f32],
-    nr: usize,
-    bias: &[f32; NR],
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
-) {
-    // Missing rows of a short last block repeat the last real one; their sums are not stored.
-    let ws: [&[f32]; NR] = core::array::from_fn(|j| {
-        let j = j.min(nr.saturating_sub(1));
-        &w[j * k_len..(j + 1) * k_len]
-    });
-    let out = Out {
-        bias,
-        nr,
-        ldc,
-        accumulate,
-    };
-    let mut i = 0;
-    while i + 3 <= m {
-        micro::<3>(a, lda, i, k_len, &ws, c, &out);
-        i += 3;
-    }
-    match m - i {
-        2 => micro::<2>(a, lda, i, k_len, &ws, c, &out),
-        1 => micro::<1>(a, lda, i, k_len, &ws, c, &out),
-        _ => {}
-    }
-}
-
-/// Where a micro-kernel's sums go.
-struct Out<'b> {
-    bias: &'b [f32; NR],
-    nr: usize,
-    ldc: usize,
-    accumulate: bool,
-}
-
-/// Rows `i .. i + MR` of `a` times the `NR` rows `ws`, into `c`.
-#[target_feature(enable = "avx2,fma")]
-fn micro<const MR: usize>(
-    a: &[f32],
-    lda: usize,
-    i: usize,
-    k_len: usize,
-    ws: &[&[f32]; NR],
-    c: &mut [f32],
-    out: &Out<'_>,
-) {
-    let k8 = k_len & !7;
-    let rows: [&[f32]; MR] = core::array::from_fn(|r| &a[(i + r) * lda..(i + r) * lda + k_len]);
-    let mut acc = [[_mm256_setzero_ps(); NR]; MR];
-    let mut k = 0;
-    while k < k8 {
-        // SAFETY: every slice above is exactly k_len long and k + 8 <= k8 <= k_len.
-        let x: [__m256; MR] = core::array::from_fn(|r| unsafe { load(rows[r], k) });
-        for j in 0..NR {
-            // SAFETY: as above.
-            let y = unsafe { load(ws[j], k) };
-            for r in 0..MR {
-                acc[r][j] = _mm256_fmadd_ps(x[r], y, acc[r][j]);
-            }
-        }
-        k += 8;
-    }
-    for r in 0..MR {
-        for j in 0..out.nr {
-            let mut s = hsum(acc[r][j]);
-            for kk in k8..k_len {
-                s += rows[r][kk] * ws[j][kk];
-            }
-            let v = s + out.bias[j];
-            let o = &mut c[(i + r) * out.ldc + j];
-            *o = if out.accumulate { *o + v } else { v };
-        }
-    }
-}
-
-#[inline]
-pub(crate) fn quantize_q8(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
-    // SAFETY: as for `block`.
-    unsafe { quantize_q8_avx2(x, codes, scales) }
-}
-
-/// The portable quantizer compiled for AVX2: the same operations, vectorised.
-#[target_feature(enable = "avx2,fma")]
-fn quantize_q8_avx2(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
-    super::portable::quantize_q8(x, codes, scales)
-}
-
 /// The portable biased quantizer (the int8 panels' unsigned bytes) compiled for AVX2.
 #[inline]
 pub(crate) fn quantize_q8_biased(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { quantize_q8_biased_avx2(x, codes, scales) }
 }
 
@@ -821,7 +658,7 @@ q8_rows!(panel_q8_rows_vnni, "avx2,fma,avxvnni", |dot, a, w0, w1| {
 
 #[inline]
 pub(crate) fn nibbles_i8(bytes: &[u8], zero: i8, out: &mut [i8]) {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { nibbles_i8_avx2(bytes, zero, out) }
 }
 
@@ -849,100 +686,9 @@ fn nibbles_i8_avx2(bytes: &[u8], zero: i8, out: &mut [i8]) {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-#[inline]
-pub(crate) fn block_q8(
-    qa: &[i8],
-    da: &[f32],
-    m: usize,
-    k_len: usize,
-    qw: &[i8],
-    dw: &[f32],
-    nr: usize,
-    bias: &[f32; NR],
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
-) {
-    let out = Out {
-        bias,
-        nr,
-        ldc,
-        accumulate,
-    };
-    let mut i = 0;
-    while i + 2 <= m {
-        // SAFETY: as for `block`.
-        unsafe { micro_q8::<2>(qa, da, i, k_len, qw, dw, c, &out) };
-        i += 2;
-    }
-    if i < m {
-        // SAFETY: as for `block`.
-        unsafe { micro_q8::<1>(qa, da, i, k_len, qw, dw, c, &out) };
-    }
-}
-
-/// Loads 32 i8 from `s[at..at + 32]`.
-///
-/// # Safety
-/// `at + 32 <= s.len()`.
-#[inline(always)]
-unsafe fn load_i8(s: &[i8], at: usize) -> __m256i {
-    debug_assert!(at + 32 <= s.len());
-    // SAFETY: the caller keeps `at + 32 <= s.len()`; unaligned load.
-    unsafe { _mm256_loadu_si256(s.as_ptr().add(at) as *const __m256i) }
-}
-
-/// Rows `i .. i + MR` of the int8 activations times `NR` int8 weight rows.
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn micro_q8<const MR: usize>(
-    qa: &[i8],
-    da: &[f32],
-    i: usize,
-    k_len: usize,
-    qw: &[i8],
-    dw: &[f32],
-    c: &mut [f32],
-    out: &Out<'_>,
-) {
-    let nb = k_len / 32;
-    let ones = _mm256_set1_epi16(1);
-    let rows: [&[i8]; MR] = core::array::from_fn(|r| &qa[(i + r) * k_len..(i + r + 1) * k_len]);
-    let ws: [&[i8]; NR] = core::array::from_fn(|j| {
-        let j = j.min(out.nr.saturating_sub(1));
-        &qw[j * k_len..(j + 1) * k_len]
-    });
-    let mut acc = [[_mm256_setzero_ps(); NR]; MR];
-    for b in 0..nb {
-        // SAFETY: every slice is k_len long and 32·b + 32 <= k_len.
-        let w: [__m256i; NR] = core::array::from_fn(|j| unsafe { load_i8(ws[j], 32 * b) });
-        let aw: [__m256i; NR] = core::array::from_fn(|j| _mm256_sign_epi8(w[j], w[j]));
-        for r in 0..MR {
-            // SAFETY: as above.
-            let a = unsafe { load_i8(rows[r], 32 * b) };
-            let d = da[(i + r) * nb + b];
-            for j in 0..NR {
-                let jj = j.min(out.nr.saturating_sub(1));
-                // |w| · (a signed by w) = w · a, in pairs summed to i16, then to i32.
-                let p = _mm256_maddubs_epi16(aw[j], _mm256_sign_epi8(a, w[j]));
-                let p = _mm256_cvtepi32_ps(_mm256_madd_epi16(p, ones));
-                acc[r][j] = _mm256_fmadd_ps(p, _mm256_set1_ps(d * dw[jj * nb + b]), acc[r][j]);
-            }
-        }
-    }
-    for r in 0..MR {
-        for j in 0..out.nr {
-            let v = hsum(acc[r][j]) + out.bias[j];
-            let o = &mut c[(i + r) * out.ldc + j];
-            *o = if out.accumulate { *o + v } else { v };
-        }
-    }
-}
-
 #[inline]
 pub(crate) fn peak_probe(rounds: u64) -> f32 {
-    // SAFETY: as for `block`.
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
     unsafe { peak_probe_avx2(rounds) }
 }
 
