@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""PyTorch baseline for `tinydt bench runtime`: the paper-size decision transformer (Hugging
-Face transformers' DecisionTransformerModel), one action from a full context of K timesteps,
-eval mode, no gradients, timed on one thread.
+"""PyTorch baseline for `tinydt bench runtime`: a decision transformer (Hugging Face
+transformers' DecisionTransformerModel, random weights; the paper's shape unless told),
+one action from a full context of K timesteps, eval mode, no gradients, timed on one thread.
 
     python3 benches/infer_pytorch.py --iterations 350 --threads 1
 
@@ -21,17 +21,28 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=350)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--state-dim", type=int, default=17)
+    ap.add_argument("--act-dim", type=int, default=8)
+    ap.add_argument("--context", type=int, default=20)
+    ap.add_argument("--hidden", type=int, default=128)
+    ap.add_argument("--layers", type=int, default=3)
+    ap.add_argument("--heads", type=int, default=1)
+    ap.add_argument("--mlp", type=int, default=512)
+    ap.add_argument("--activation", default="relu")
+    ap.add_argument("--max-ep-len", type=int, default=1000)
     args = ap.parse_args()
     torch.manual_seed(0)
     torch.set_num_threads(args.threads)
-    k = 20
+    k = args.context
     cfg = DecisionTransformerConfig(
-        state_dim=17, act_dim=8, hidden_size=128, n_layer=3, n_head=1, n_inner=512,
-        activation_function="relu", max_ep_len=1000, action_tanh=True, n_positions=1024,
+        state_dim=args.state_dim, act_dim=args.act_dim, hidden_size=args.hidden,
+        n_layer=args.layers, n_head=args.heads, n_inner=args.mlp,
+        activation_function=args.activation, max_ep_len=args.max_ep_len, action_tanh=True,
+        n_positions=1024,
     )
     model = DecisionTransformerModel(cfg).eval()
-    states = torch.randn(1, k, 17)
-    actions = torch.rand(1, k, 8) * 2 - 1
+    states = torch.randn(1, k, args.state_dim)
+    actions = torch.rand(1, k, args.act_dim) * 2 - 1
     rtg = torch.rand(1, k, 1)
     timesteps = torch.arange(k).unsqueeze(0)
     mask = torch.ones(1, k)
@@ -56,6 +67,7 @@ def main():
     import transformers
     print(json.dumps({
         "us_per_action": statistics.median(runs), "runs": runs, "threads": args.threads,
+        "context": k, "hidden": args.hidden, "layers": args.layers,
         "torch": torch.__version__, "transformers": transformers.__version__,
     }))
 

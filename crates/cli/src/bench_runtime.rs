@@ -28,7 +28,7 @@ pub struct RuntimeBenchArgs {
     /// Actions timed per kernel (split into 7 runs; the median run is reported).
     #[arg(long, default_value_t = 350, value_parser = clap::value_parser!(u64).range(7..))]
     pub iterations: u64,
-    /// Also time PyTorch's forward of the paper-size model on one thread: the Python
+    /// Also time PyTorch's forward of a model of the same shape on one thread: the Python
     /// interpreter to run `benches/infer_pytorch.py` with (it needs torch and transformers).
     #[arg(long, value_name = "PYTHON")]
     pub pytorch: Option<PathBuf>,
@@ -251,6 +251,36 @@ fn candle_parity(
     Ok(Some((us, diff)))
 }
 
+/// PyTorch's forward of the same model shape (transformers' decision transformer, random
+/// weights, one thread), µs per action; `None` when transformers cannot represent the blob
+/// (blocks of different sizes).
+fn pytorch_us(python: &std::path::Path, model: &Model<'_>, n: u64) -> anyhow::Result<Option<f64>> {
+    let Some(c) = checkpoint_config(model) else {
+        eprintln!("note: --pytorch skipped: the blob's blocks differ in size, which transformers' model cannot hold");
+        return Ok(None);
+    };
+    let arg = |v: usize| v.to_string();
+    let args = [
+        ("--iterations", n.min(350).to_string()),
+        ("--state-dim", arg(c.state_dim)),
+        ("--act-dim", arg(c.act_dim)),
+        ("--context", arg(c.context)),
+        ("--hidden", arg(c.hidden)),
+        ("--layers", arg(c.n_layer)),
+        ("--heads", arg(c.n_head)),
+        ("--mlp", arg(c.mlp)),
+        ("--activation", c.activation.hf_name().to_string()),
+        ("--max-ep-len", arg(c.max_ep_len)),
+        ("--threads", "1".to_string()),
+    ];
+    let flat: Vec<&str> = args.iter().flat_map(|(k, v)| [*k, v.as_str()]).collect();
+    let out = crate::bench::python_bench(python, "infer_pytorch.py", &flat)?;
+    let us = out["us_per_action"].as_f64();
+    Ok(Some(us.context(
+        "--pytorch: benches/infer_pytorch.py printed no us_per_action",
+    )?))
+}
+
 /// What this core's FMA units do at best, measured now (MAC/s).
 fn peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<f64> {
     let start = Instant::now();
@@ -276,25 +306,17 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let full = OwnedContext::full(model.config());
     let ctx = full.view();
     let n = args.iterations;
+    // First, so that a wrong `--pytorch` fails before minutes of timing.
+    let pytorch = match &args.pytorch {
+        Some(python) => pytorch_us(python, &model, n)?,
+        None => None,
+    };
     let fast = Kernel::best();
     let single = time_single(&model, &ctx, n)?;
     let plan = Plan::new(fast).with_batch(BENCH_BATCH);
     let batched_us = time_batched(&model, &plan, &ctx, n, Some(&single.action))?;
     let batched_q8_us = time_batched(&model, &plan.with_int8(true), &ctx, n, None)?;
     let candle = candle_parity(&bytes, &model, &ctx, &single.action, n)?;
-    let pytorch = match &args.pytorch {
-        Some(python) => {
-            let iterations = n.min(350).to_string();
-            let out = crate::bench::python_bench(
-                python,
-                "infer_pytorch.py",
-                &["--iterations", &iterations, "--threads", "1"],
-            )?;
-            let us = out["us_per_action"].as_f64();
-            Some(us.context("--pytorch: benches/infer_pytorch.py printed no us_per_action")?)
-        }
-        None => None,
-    };
     let macs = model.macs_per_action();
     let peak = peak_macs_per_sec(fast)?;
     let peak_bound_us = macs as f64 / peak * 1e6;
@@ -387,7 +409,7 @@ fn print_human(r: &RuntimeBench) {
     }
     if let Some(p) = r.pytorch_us_per_action {
         println!(
-            "PyTorch (transformers' DT, paper size, one thread): {p:.0} µs per action; the \
+            "PyTorch (transformers' DT of the same shape, one thread): {p:.0} µs per action; the \
              int8 path is {:.1}x faster",
             p / r.q8_us_per_action
         );
