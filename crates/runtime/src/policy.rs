@@ -329,12 +329,8 @@ mod owned {
         /// A policy running `plan` (its batch size is ignored: one context).
         pub fn with_plan(model: Model<'m>, plan: Plan, target_return: f32) -> Result<Self, Error> {
             let model = PackedModel::new(model, plan.with_batch(1))?;
-            Ok(OwnedPolicy {
-                scratch: vec![0.0; model.scratch_len()],
-                qscratch: vec![0; model.qscratch_len()],
-                window: owned_window(model.model(), target_return)?,
-                model,
-            })
+            let window = owned_window(model.model(), target_return)?;
+            Ok(Self::from_parts(model, window))
         }
 
         /// Uses `kernel` for the matrix products (the weights packed again for it).
@@ -344,12 +340,17 @@ mod owned {
                 ..*self.model.plan()
             };
             let model = PackedModel::new(*self.model.model(), plan)?;
-            Ok(OwnedPolicy {
+            Ok(Self::from_parts(model, self.window))
+        }
+
+        /// The policy of a packed model and a window, with the scratch its plan needs.
+        fn from_parts(model: PackedModel<'m>, window: OwnedWindow) -> Self {
+            OwnedPolicy {
                 scratch: vec![0.0; model.scratch_len()],
                 qscratch: vec![0; model.qscratch_len()],
                 model,
-                ..self
-            })
+                window,
+            }
         }
 
         /// Starts a new episode conditioned on `target_return`.
