@@ -144,6 +144,43 @@ pub struct Recording<'a> {
     pub seed: u64,
 }
 
+/// `config` with a `sim` object added: the physics, servo and reset settings the episode ran
+/// with, so that another engine can replay its joint targets on the same terms
+/// (`tests/mujoco/crosscheck.py`). The floor friction of each episode is in its metadata.
+fn with_sim_settings(config: &serde_json::Value, env: &EnvConfig) -> serde_json::Value {
+    let p = &env.physics;
+    let s = &env.servo;
+    let sim = json!({
+        "physics": {
+            "dt": p.dt,
+            "substeps": env.substeps,
+            "solver_iterations": p.solver_iterations,
+            "pgs_iterations": p.pgs_iterations,
+            "length_unit": p.length_unit,
+            "gravity": p.gravity,
+            "slip_speed": p.slip_speed,
+        },
+        "servo": {
+            "stiffness": s.stiffness,
+            "damping": s.damping,
+            "max_torque": s.max_torque,
+            "max_speed": s.max_speed,
+            "joint_damping": s.joint_damping,
+            "armature": s.armature,
+        },
+        "initial_pose": env.initial_pose,
+        "drop_height": env.drop_height,
+    });
+    let mut config = config.clone();
+    match &mut config {
+        serde_json::Value::Object(o) => {
+            o.insert("sim".into(), sim);
+            config
+        }
+        other => json!({ "run": other, "sim": sim }),
+    }
+}
+
 /// Runs episode `what.index` (seed `what.seed`) of any policy on `env` and writes it to `path`
 /// as MCAP (through a `.partial` file renamed once complete).
 pub fn record_episode(
@@ -164,8 +201,9 @@ pub fn record_episode(
     let partial = std::path::PathBuf::from(partial);
     let file = std::fs::File::create(&partial).map_err(io(&partial))?;
     let dt = env.config().control_dt();
+    let config = with_sim_settings(config, env.config());
     let mut writer =
-        EpisodeWriter::new(BufWriter::new(file), env.model().clone(), urdf, config, dt)?;
+        EpisodeWriter::new(BufWriter::new(file), env.model().clone(), urdf, &config, dt)?;
     let mut failure = None;
     let mut step = 0usize;
     let result = run_episode(env, policy, index, seed, &mut |_, t| {

@@ -54,23 +54,25 @@ impl GaitKind {
             .ok_or_else(|| ExpertError::UnknownGait(name.to_string()))
     }
 
-    /// The gait's default timing. Trot at 0.6 s is Bittle's own period; the walk runs at
-    /// 0.7 s, half Bittle's 1.3–1.6 s, because at 1.4 s it barely moves in this simulator
-    /// (0.02 m/s; BENCHMARKS.md).
+    /// The gait's default timing and foot lift. Trot at 0.6 s is Bittle's own period. The
+    /// walk is a lateral-sequence walk (left hind, left fore, right hind, right fore, a quarter
+    /// period apart, as quadrupeds walk) at 1.2 s and Bittle's own 9 mm lift, with three feet
+    /// down at all times (duty 0.75). The diagonal sequence it used before turned on the spot
+    /// with the P1S servos; the grid behind the choice is in BENCHMARKS.md.
     pub fn gait(self) -> Gait {
-        let (period, duty, phase) = match self {
-            GaitKind::Walk => (0.7, 0.75, [0.0, 0.5, 0.25, 0.75]),
-            GaitKind::Trot => (0.6, 0.5, [0.0, 0.5, 0.0, 0.5]),
-            GaitKind::Pace => (0.6, 0.5, [0.0, 0.5, 0.5, 0.0]),
-            GaitKind::Bound => (0.5, 0.5, [0.0, 0.0, 0.5, 0.5]),
-            GaitKind::Pronk => (0.5, 0.6, [0.0; 4]),
-            GaitKind::Gallop => (0.5, 0.4, [0.0, 0.1, 0.6, 0.5]),
+        let (period, duty, step_height, phase) = match self {
+            GaitKind::Walk => (1.2, 0.75, 0.009, [0.0, 0.5, 0.75, 0.25]),
+            GaitKind::Trot => (0.6, 0.5, 0.012, [0.0, 0.5, 0.0, 0.5]),
+            GaitKind::Pace => (0.6, 0.5, 0.012, [0.0, 0.5, 0.5, 0.0]),
+            GaitKind::Bound => (0.5, 0.5, 0.012, [0.0, 0.0, 0.5, 0.5]),
+            GaitKind::Pronk => (0.5, 0.6, 0.012, [0.0; 4]),
+            GaitKind::Gallop => (0.5, 0.4, 0.012, [0.0, 0.1, 0.6, 0.5]),
         };
         Gait {
             kind: self,
             period,
             duty,
-            step_height: 0.012,
+            step_height,
             phase,
         }
     }

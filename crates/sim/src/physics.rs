@@ -81,16 +81,19 @@ struct FrictionHook {
 impl PhysicsHooks for FrictionHook {
     fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
         let bodies = context.bodies;
-        let handle = context.rigid_body1.or(context.rigid_body2);
+        let body1 = context.rigid_body1.and_then(|h| bodies.get(h));
+        let body2 = context.rigid_body2.and_then(|h| bodies.get(h));
         let Some(rigid) = context.rigid_mut() else {
             return;
         };
-        let Some(body) = handle.and_then(|h| bodies.get(h)) else {
-            return;
-        };
         let normal = *rigid.normal;
+        // The slip is the relative velocity of the two bodies at the contact (the floor is
+        // fixed, but which of the pair it is depends on insertion order: take both).
+        let velocity = |body: Option<&RigidBody>, at: Vec3| {
+            body.map_or(Vec3::ZERO, |b| b.velocity_at_point(at))
+        };
         let sliding = rigid.solver_contacts.iter().any(|c| {
-            let v = body.velocity_at_point(c.anchor1);
+            let v = velocity(body1, c.anchor1) - velocity(body2, c.anchor2);
             let tangential = v - normal * v.dot(normal);
             tangential.length() > self.slip_speed
         });
@@ -426,6 +429,12 @@ impl Physics {
         self.joints[j].target = target;
     }
 
+    /// Sets the gravity vector (m/s², world frame), which [`PhysicsConfig::gravity`] points
+    /// straight down. Tilting it stands in for a sloped floor.
+    pub fn set_gravity(&mut self, gravity: Vec3) {
+        self.gravity = gravity;
+    }
+
     /// Sets (or with `None` removes) a constant world-frame force (N) on the root body.
     pub fn set_push(&mut self, force: Option<Vec3>) {
         self.push = force;
@@ -444,7 +453,11 @@ impl Physics {
     pub fn step(&mut self) {
         let dt = self.params.dt;
         for &h in &self.body_handles {
-            self.bodies[h].reset_forces(false);
+            // Forces and torques are two accumulators in rapier, and both persist across
+            // steps until cleared: a saturated servo's torque added every step must not pile up.
+            let body = &mut self.bodies[h];
+            body.reset_forces(false);
+            body.reset_torques(false);
         }
         if let Some(push) = self.push {
             self.bodies[self.body_handles[0]].add_force(push, false);

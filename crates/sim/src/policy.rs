@@ -118,9 +118,10 @@ impl Policy for Stand {
 pub struct Trot {
     /// Gait period (s). Default 0.5.
     pub period: f32,
-    /// Shoulder swing amplitude (rad). Default 0.2.
+    /// Shoulder swing amplitude (rad). Default 0.3.
     pub shoulder_amplitude: f32,
-    /// Extra knee fold at mid-swing (rad). Default 0.3.
+    /// Extra knee fold at mid-swing (rad). Default 0.4: with less the rear feet drag
+    /// (they carry more of the body) and never leave the floor.
     pub knee_lift: f32,
 }
 
@@ -128,8 +129,8 @@ impl Default for Trot {
     fn default() -> Self {
         Self {
             period: 0.5,
-            shoulder_amplitude: 0.2,
-            knee_lift: 0.3,
+            shoulder_amplitude: 0.3,
+            knee_lift: 0.4,
         }
     }
 }
