@@ -42,6 +42,14 @@ STANCE_GAP = 0.0005
 MAX_TILT = 1.0
 MIN_HEIGHT = 0.04
 MUJOCO_DT = 0.0001
+# dt-sim's two servo presets (crates/sim/src/servo.rs), for the servo step case; `replay` reads
+# the servo from each episode file instead.
+SERVO_PRESETS = {
+    "paper": {"stiffness": 5.25, "damping": 0.25, "max_torque": 5.0, "max_speed": None,
+              "joint_damping": 0.001, "armature": 2e-6},
+    "realistic": {"stiffness": 1.2, "damping": 0.03, "max_torque": 0.29, "max_speed": 4.2,
+                  "joint_damping": 0.001, "armature": 2e-6},
+}
 
 
 # ---------------------------------------------------------------- reading an episode
@@ -359,6 +367,101 @@ def case_drop(height=0.05, seconds=0.5):
             "rest_height_error_m": round(float(data.qpos[2] - 0.02), 5)}
 
 
+def servo_reference(servo, inertia, target, times, h=1e-7):
+    """The servo law as one ODE, integrated finely (RK4): J q'' = tau(q, q') - b q'."""
+    kp, kd, tmax, b = (servo[k] for k in ("stiffness", "damping", "max_torque", "joint_damping"))
+    j = inertia + servo["armature"]
+
+    def accel(q, v):
+        wanted = kp * (target - q) - kd * v
+        tau = wanted if abs(wanted) <= tmax else math.copysign(tmax, wanted) - kd * v
+        return (tau - b * v) / j
+
+    q = v = t = 0.0
+    out = []
+    for at in times:
+        while t < at - 1e-12:
+            k1q, k1v = v, accel(q, v)
+            k2q, k2v = v + 0.5 * h * k1v, accel(q + 0.5 * h * k1q, v + 0.5 * h * k1v)
+            k3q, k3v = v + 0.5 * h * k2v, accel(q + 0.5 * h * k2q, v + 0.5 * h * k2v)
+            k4q, k4v = v + h * k3v, accel(q + h * k3q, v + h * k3v)
+            q += h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
+            v += h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+            t += h
+        out.append(q)
+    return out
+
+
+def case_servo_step(servo, target=1.0):
+    """A 42 mm, 16 g shank on one knee servo (no gravity, no contact) stepped by `target`:
+    the largest error (rad) against the reference over 0.3 s, in MuJoCo with dt-sim's law."""
+    spec = mujoco.MjSpec()
+    spec.option.timestep = MUJOCO_DT
+    spec.option.gravity = [0, 0, 0]
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    body = spec.worldbody.add_body()
+    body.name = "shank"
+    body.mass = 0.016
+    body.ipos = [0.019, 0, 0]
+    body.inertia = [2.1867e-07, 2.4853e-06, 2.4373e-06]
+    j = body.add_joint()
+    j.name = "knee"
+    j.axis = [0, 1, 0]
+    j.damping = [servo["joint_damping"], 0.0, 0.0]
+    j.armature = servo["armature"]
+    a = spec.add_actuator()
+    a.target = "knee"
+    a.trntype = mujoco.mjtTrn.mjTRN_JOINT
+    a.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+    a.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    servos = Servos(model, np.array([0]), servo)
+    n = round(0.3 / MUJOCO_DT)
+    times = [(k + 1) * MUJOCO_DT for k in range(n)]
+    want = servo_reference(servo, 2.4853e-6 + 0.016 * 0.019 ** 2, target, times[::10])
+    worst = 0.0
+    for k in range(n):
+        servos.apply(data, np.array([target]))
+        mujoco.mj_step(model, data)
+        if k % 10 == 0:
+            worst = max(worst, abs(data.qpos[0] - want[k // 10]))
+    return worst
+
+
+def case_toe(radius=0.005, mass=0.07, g=9.81):
+    """A toe-sized ball with a quarter of the robot on it: how far it sinks at rest, pressed
+    with four times its weight, and how high it springs after the press."""
+    spec = mujoco.MjSpec()
+    spec.option.timestep = MUJOCO_DT
+    floor = spec.worldbody.add_geom()
+    floor.type = mujoco.mjtGeom.mjGEOM_PLANE
+    floor.size = [1, 1, 0.1]
+    body = spec.worldbody.add_body()
+    body.pos = [0, 0, radius]
+    body.add_freejoint()
+    ball = body.add_geom()
+    ball.type = mujoco.mjtGeom.mjGEOM_SPHERE
+    ball.size = [radius, 0, 0]
+    ball.mass = mass
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    for _ in range(round(0.2 / MUJOCO_DT)):
+        mujoco.mj_step(model, data)
+    resting = radius - data.qpos[2]
+    data.xfrc_applied[1, 2] = -4 * mass * g
+    for _ in range(round(0.2 / MUJOCO_DT)):
+        mujoco.mj_step(model, data)
+    pressed = radius - data.qpos[2]
+    data.xfrc_applied[1, 2] = 0
+    top = -1.0
+    for _ in range(round(0.3 / MUJOCO_DT)):
+        mujoco.mj_step(model, data)
+        top = max(top, data.qpos[2] - radius)
+    return {"resting_sink_m": round(float(resting), 6), "pressed_sink_m": round(float(pressed), 6),
+            "rebound_above_rest_m": round(float(top), 6)}
+
+
 def cases():
     g = 9.81
     out = []
@@ -374,6 +477,11 @@ def cases():
                 "analytic_creep_m": 0.0, "mujoco_creep_m": round(float(creep), 6)})
     out.append({"case": "box dropped from 5 cm", "analytic": "no bounce (restitution 0)",
                 "mujoco": case_drop()})
+    out.append({"case": "toe (5 mm ball, 70 g) at rest, pressed with 4x its weight, let go",
+                "analytic": "no sinking, no spring-back (rigid contact)", "mujoco": case_toe()})
+    for name, servo in SERVO_PRESETS.items():
+        out.append({"case": f"knee servo ({name}) stepped by 1 rad: largest error vs the ODE (rad)",
+                    "analytic_rad": 0.0, "mujoco_rad": round(float(case_servo_step(servo)), 5)})
     return out
 
 
@@ -388,10 +496,11 @@ def main():
     r.add_argument("--mujoco-dt", type=float, default=MUJOCO_DT,
                    help=f"MuJoCo's time step (s), default {MUJOCO_DT}: converged (1 ms is not, "
                         "see BENCHMARKS.md)")
-    sub.add_parser("cases", help="the known-answer cases in MuJoCo")
+    c = sub.add_parser("cases", help="the known-answer cases in MuJoCo")
+    c.add_argument("--mujoco-dt", type=float, default=MUJOCO_DT, help="MuJoCo's time step (s)")
     args = ap.parse_args()
+    globals()["MUJOCO_DT"] = args.mujoco_dt
     if args.what == "replay":
-        globals()["MUJOCO_DT"] = args.mujoco_dt
         for path in args.episodes:
             print(json.dumps(replay(path, args.friction)))
     else:

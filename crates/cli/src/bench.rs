@@ -34,13 +34,23 @@ pub struct SimBenchArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Also time MuJoCo on the same URDF and servos, in this run: the Python interpreter to run
+    /// `benches/sim_mujoco.py` with (it needs `pip install mujoco`). Adds MuJoCo's steps/s,
+    /// its real-time factor and the ratio of ours to it.
+    #[arg(long, value_name = "PYTHON")]
+    pub mujoco: Option<std::path::PathBuf>,
+    /// MuJoCo's time step for `--mujoco` (s). Default 0.001.
+    #[arg(long, default_value_t = 0.001, requires = "mujoco")]
+    pub mujoco_dt: f64,
     #[command(flatten)]
     pub robot: RobotArgs,
 }
 
-/// Runs `python benches/SCRIPT ARGS` (a PyTorch baseline) and parses the JSON object it
-/// prints last; any failure is one error naming the script and its last line of stderr.
+/// Runs `python benches/SCRIPT ARGS` (a PyTorch or MuJoCo baseline, asked for by the option
+/// `flag`) and parses the JSON object it prints last; any failure is one error naming the
+/// option, the script and its last line of stderr.
 pub fn python_bench(
+    flag: &str,
     python: &std::path::Path,
     script: &str,
     args: &[&str],
@@ -50,17 +60,17 @@ pub fn python_bench(
         .arg(&path)
         .args(args)
         .output()
-        .with_context(|| format!("--pytorch {}: cannot run", python.display()))?;
+        .with_context(|| format!("{flag} {}: cannot run", python.display()))?;
     if !output.status.success() {
         let err = String::from_utf8_lossy(&output.stderr);
         anyhow::bail!(
-            "--pytorch: {path} failed: {}",
+            "{flag}: {path} failed: {}",
             err.lines().last().unwrap_or("no output")
         );
     }
     let text = String::from_utf8_lossy(&output.stdout);
     let line = text.lines().last().unwrap_or("");
-    serde_json::from_str(line).with_context(|| format!("--pytorch: not JSON: {line}"))
+    serde_json::from_str(line).with_context(|| format!("{flag}: not JSON: {line}"))
 }
 
 /// Runs a bench subcommand.
@@ -77,6 +87,14 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
         anyhow::bail!("--seconds must be a positive number, got {}", args.seconds);
     }
     let (model, config) = args.robot.load()?;
+    if !(args.mujoco_dt.is_finite() && args.mujoco_dt > 0.0 && args.mujoco_dt <= 0.01) {
+        anyhow::bail!("--mujoco-dt must be in (0, 0.01] s, got {}", args.mujoco_dt);
+    }
+    // First, so that a wrong `--mujoco` fails before the timing.
+    let mujoco = match &args.mujoco {
+        Some(python) => Some(mujoco_steps(python, args, &config.servo)?),
+        None => None,
+    };
     let substeps = config.substeps as f64;
     let duration = Duration::from_secs_f64(args.seconds);
     let counts: Vec<anyhow::Result<(u64, f64)>> = std::thread::scope(|scope| {
@@ -128,25 +146,96 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
         control_per_sec += n as f64 / secs;
     }
     let physics_per_sec = control_per_sec * substeps;
+    let real_time = control_per_sec * config.control_dt() as f64;
+    // MuJoCo runs on one thread: compare it with ours per thread.
+    let per_thread = physics_per_sec / args.threads as f64;
     if args.json {
-        println!(
-            "{}",
-            json!({
-                "physics_steps_per_sec": physics_per_sec,
-                "control_steps_per_sec": control_per_sec,
-                "threads": args.threads,
-                "solver_iterations": config.physics.solver_iterations,
-                "real_time_factor": control_per_sec * config.control_dt() as f64,
-            })
-        );
+        let mut out = json!({
+            "physics_steps_per_sec": physics_per_sec,
+            "control_steps_per_sec": control_per_sec,
+            "threads": args.threads,
+            "solver_iterations": config.physics.solver_iterations,
+            "dt": config.physics.dt,
+            "real_time_factor": real_time,
+        });
+        if let Some(m) = &mujoco {
+            out["mujoco_physics_steps_per_sec"] = json!(m.steps_per_sec);
+            out["mujoco_dt"] = json!(m.dt);
+            out["mujoco_real_time_factor"] = json!(m.steps_per_sec * m.dt);
+            out["steps_per_sec_vs_mujoco"] = json!(per_thread / m.steps_per_sec);
+            out["real_time_vs_mujoco"] =
+                json!(real_time / args.threads as f64 / (m.steps_per_sec * m.dt));
+            out["mujoco"] = json!(m.version);
+        }
+        println!("{out}");
     } else {
         println!(
             "{} thread(s): {:.0} physics steps/s, {:.0} control steps/s ({:.0}x real time)",
-            args.threads,
-            physics_per_sec,
-            control_per_sec,
-            control_per_sec * config.control_dt() as f64
+            args.threads, physics_per_sec, control_per_sec, real_time
         );
+        if let Some(m) = &mujoco {
+            println!(
+                "MuJoCo {} (1 thread, {} s steps): {:.0} physics steps/s ({:.0}x real time); \
+                 ours per thread: {:.2}x its steps/s, {:.2}x its simulated time",
+                m.version,
+                m.dt,
+                m.steps_per_sec,
+                m.steps_per_sec * m.dt,
+                per_thread / m.steps_per_sec,
+                real_time / args.threads as f64 / (m.steps_per_sec * m.dt)
+            );
+        }
     }
     Ok(())
+}
+
+/// MuJoCo's speed on the same robot, from `benches/sim_mujoco.py`.
+struct MujocoSpeed {
+    steps_per_sec: f64,
+    dt: f64,
+    version: String,
+}
+
+fn mujoco_steps(
+    python: &std::path::Path,
+    args: &SimBenchArgs,
+    servo: &dt_sim::ServoConfig,
+) -> anyhow::Result<MujocoSpeed> {
+    let urdf = match &args.robot.urdf {
+        Some(path) => path.display().to_string(),
+        None => format!("{}/../../assets/bittle.urdf", env!("CARGO_MANIFEST_DIR")),
+    };
+    let servo = json!({
+        "stiffness": servo.stiffness,
+        "damping": servo.damping,
+        "max_torque": servo.max_torque,
+        "max_speed": servo.max_speed,
+        "joint_damping": servo.joint_damping,
+        "armature": servo.armature,
+    })
+    .to_string();
+    let (seconds, dt) = (args.seconds.to_string(), args.mujoco_dt.to_string());
+    let out = python_bench(
+        "--mujoco",
+        python,
+        "sim_mujoco.py",
+        &[
+            "--urdf",
+            &urdf,
+            "--servo",
+            &servo,
+            "--seconds",
+            &seconds,
+            "--dt",
+            &dt,
+        ],
+    )?;
+    let steps_per_sec = out["physics_steps_per_sec"]
+        .as_f64()
+        .context("--mujoco: benches/sim_mujoco.py printed no physics_steps_per_sec")?;
+    Ok(MujocoSpeed {
+        steps_per_sec,
+        dt: args.mujoco_dt,
+        version: out["mujoco"].as_str().unwrap_or("?").to_string(),
+    })
 }

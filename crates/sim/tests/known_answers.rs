@@ -248,17 +248,11 @@ fn a_servo_step_follows_the_second_order_response_with_its_torque_limit() {
         let times: Vec<f32> = (1..=60).map(|k| k as f32 * dt).collect();
         let want = reference(&servo, inertia, target, &times);
         let mut worst = 0.0f32;
-        for (k, w) in want.iter().enumerate() {
+        for w in &want {
             p.step();
-            let q = p.joint_position(0);
-            worst = worst.max((q - w).abs());
-            if k % 10 == 9 {
-                println!(
-                    "Kp {}: t {:.3} q {q:.4} want {w:.4}",
-                    servo.stiffness, times[k]
-                );
-            }
+            worst = worst.max((p.joint_position(0) - w).abs());
         }
+        println!("Kp {}: largest error {worst:.5} rad", servo.stiffness);
         assert!(
             worst < 0.05 * target,
             "Kp {}: off the reference by {worst} rad",
