@@ -122,7 +122,8 @@ impl Job<'_> {
                     action_noise: 0.0,
                     seed: 0,
                 };
-                let expert = dt_expert::Expert::new(self.model, command)?;
+                let expert = dt_expert::Expert::new(self.model, command)?
+                    .paced_for(self.env_config.servo.max_speed)?;
                 self.each(|_| expert.clone())
             }
             _ => self.each(|_| Trot::default()),

@@ -918,7 +918,10 @@ fn record_mcap(r: &Run, what: &PolicyRun, name: &str, seed: u64) -> anyhow::Resu
                     action_noise: 0.0,
                     seed: 0,
                 };
-                Box::new(dt_expert::Expert::new(&r.robot.model, command)?)
+                Box::new(
+                    dt_expert::Expert::new(&r.robot.model, command)?
+                        .paced_for(r.robot.env.servo.max_speed)?,
+                )
             }
             (PolicySource::Blob(p), Some(bytes)) => {
                 let blob = crate::model_policy::parse_blob(p, bytes)?;

@@ -98,8 +98,9 @@ pub fn collect_episode(
     index: usize,
     dir: &Path,
 ) -> Result<EpisodeMeta, ExpertError> {
-    let command = cfg.command(index);
-    let mut expert = Expert::new(env.model(), command)?;
+    let mut expert =
+        Expert::new(env.model(), cfg.command(index))?.paced_for(env.config().servo.max_speed)?;
+    let command = *expert.command();
     let config = json!({"collect": cfg, "episode_index": index, "command": {
         "gait": command.gait, "velocity": command.velocity, "action_noise": command.action_noise}});
     let actor = Actor {

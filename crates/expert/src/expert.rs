@@ -54,6 +54,14 @@ pub fn max_stride(legs: &[Leg; 4], neutral: &[[f32; 2]; 4], gait: &Gait) -> f32 
     best
 }
 
+/// How far a gait's peak joint speed may exceed the servo's speed limit
+/// ([`Expert::paced_for`]). The peak lasts a moment at mid-swing; a slewed set point that
+/// falls behind there catches up before touchdown while the peak is under twice the limit.
+/// Measured with the P1S (4.2 rad/s, BENCHMARKS.md): the 0.6 s trot (peak 6.7 rad/s) and walks
+/// of 1.0–1.4 s (peaks 7–10) move at 0.06–0.14 m/s; the 0.7 s walk (14) turns on the spot; and
+/// slowing every gait to a peak of 4.2 (a factor of 1) halves their speed.
+pub const PEAK_OVER_LIMIT: f32 = 2.0;
+
 /// Seconds over which the stride ramps up from zero at the start of an episode.
 const RAMP: f32 = 0.5;
 
@@ -89,6 +97,58 @@ impl Expert {
         self.stride
     }
 
+    /// The command it follows (after [`Expert::paced_for`], with the paced gait).
+    pub fn command(&self) -> &Command {
+        &self.command
+    }
+
+    /// Fastest any joint target moves over one cycle of the gait (rad/s), from the inverse
+    /// kinematics sampled 400 times a cycle.
+    pub fn peak_joint_speed(&self) -> Result<f32, ExpertError> {
+        const N: usize = 400;
+        let gait = &self.command.gait;
+        let angles = |t: f32| -> Result<[f32; 8], ExpertError> {
+            let mut a = [0.0; 8];
+            for i in 0..4 {
+                let d = gait.foot_offset(i, t, self.stride);
+                let s =
+                    self.legs[i].inverse([self.neutral[i][0] + d[0], self.neutral[i][1] + d[1]])?;
+                a[i] = s.angles[0];
+                a[4 + i] = s.angles[1];
+            }
+            Ok(a)
+        };
+        let dt = gait.period / N as f32;
+        let mut previous = angles(0.0)?;
+        let mut peak = 0.0f32;
+        for k in 1..=N {
+            let next = angles(k as f32 * dt)?;
+            for (a, b) in next.iter().zip(&previous) {
+                peak = peak.max((a - b).abs() / dt);
+            }
+            previous = next;
+        }
+        Ok(peak)
+    }
+
+    /// The same expert with its gait slowed, stride kept, so that no joint target moves faster
+    /// than [`PEAK_OVER_LIMIT`] times `max_joint_speed` (rad/s; a servo's speed limit, `None`
+    /// for none). A servo that cannot follow its target lags behind it and the planned
+    /// footfalls never happen: the 0.7 s walk asks for 14 rad/s at mid-swing, where the P1S
+    /// tracks 4.2, and turns on the spot. The commanded speed drops with the period.
+    pub fn paced_for(mut self, max_joint_speed: Option<f32>) -> Result<Expert, ExpertError> {
+        let Some(limit) = max_joint_speed.filter(|v| v.is_finite() && *v > 0.0) else {
+            return Ok(self);
+        };
+        let limit = limit * PEAK_OVER_LIMIT;
+        let peak = self.peak_joint_speed()?;
+        if peak > limit {
+            // Joint trajectories keep their shape in phase: speeds scale as 1 / period.
+            self.command.gait.period *= peak / limit;
+        }
+        Ok(self)
+    }
+
     /// The joint targets at time `t` (s), without noise.
     pub fn targets(&mut self, t: f32) -> Result<Action, ExpertError> {
         let ramp = (t / RAMP).min(1.0);
@@ -118,5 +178,42 @@ impl Policy for Expert {
             }
         }
         Ok(a)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gait::GaitKind;
+
+    fn expert(kind: GaitKind) -> Expert {
+        let command = Command {
+            gait: kind.gait(),
+            velocity: 0.2,
+            action_noise: 0.0,
+            seed: 0,
+        };
+        Expert::new(&RobotModel::bittle(), command).unwrap()
+    }
+
+    #[test]
+    fn pacing_slows_a_gait_to_what_the_servo_can_follow_and_keeps_the_stride() {
+        let walk = expert(GaitKind::Walk);
+        let peak = walk.peak_joint_speed().unwrap();
+        assert!(peak > 2.0 * 4.2, "the 0.7 s walk outruns the P1S: {peak}");
+        let paced = walk.clone().paced_for(Some(4.2)).unwrap();
+        let limit = PEAK_OVER_LIMIT * 4.2;
+        let after = paced.peak_joint_speed().unwrap();
+        assert!((after - limit).abs() < 0.02 * limit, "{after} vs {limit}");
+        assert_eq!(paced.stride(), walk.stride());
+        assert!(paced.command().gait.period > walk.command().gait.period);
+        // No limit, or one the gait stays under: unchanged.
+        let free = walk.clone().paced_for(None).unwrap();
+        assert_eq!(free.command(), walk.command());
+        let trot = expert(GaitKind::Trot);
+        assert_eq!(
+            trot.clone().paced_for(Some(4.2)).unwrap().command(),
+            trot.command()
+        );
     }
 }

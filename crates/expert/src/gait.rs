@@ -9,7 +9,7 @@ use crate::error::ExpertError;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
 #[serde(rename_all = "snake_case")]
 pub enum GaitKind {
-    /// Four-beat walk, one foot in the air at a time (diagonal sequence LF, RB, RF, LB).
+    /// Four-beat walk, one foot in the air at a time (lateral sequence LB, LF, RB, RF).
     Walk,
     /// Diagonal pairs (LF+RB, RF+LB) half a period apart.
     Trot,
@@ -56,12 +56,13 @@ impl GaitKind {
 
     /// The gait's default timing and foot lift. Trot at 0.6 s is Bittle's own period. The
     /// walk is a lateral-sequence walk (left hind, left fore, right hind, right fore, a quarter
-    /// period apart, as quadrupeds walk) at 1.2 s and Bittle's own 9 mm lift, with three feet
-    /// down at all times (duty 0.75). The diagonal sequence it used before turned on the spot
-    /// with the P1S servos; the grid behind the choice is in BENCHMARKS.md.
+    /// period apart, as quadrupeds walk) at 0.7 s with Bittle's own 9 mm lift and three feet
+    /// down at all times (duty 0.75); the diagonal sequence it used before turned on the spot.
+    /// Servos with a speed limit slow a gait down ([`crate::Expert::paced_for`]: the P1S walks
+    /// at 1.2 s). The grid behind the choice is in BENCHMARKS.md.
     pub fn gait(self) -> Gait {
         let (period, duty, step_height, phase) = match self {
-            GaitKind::Walk => (1.2, 0.75, 0.009, [0.0, 0.5, 0.75, 0.25]),
+            GaitKind::Walk => (0.7, 0.75, 0.009, [0.0, 0.5, 0.75, 0.25]),
             GaitKind::Trot => (0.6, 0.5, 0.012, [0.0, 0.5, 0.0, 0.5]),
             GaitKind::Pace => (0.6, 0.5, 0.012, [0.0, 0.5, 0.5, 0.0]),
             GaitKind::Bound => (0.5, 0.5, 0.012, [0.0, 0.0, 0.5, 0.5]),

@@ -19,7 +19,7 @@ pub use episode_file::{
     EpisodeMeta, EpisodeWriter, OnBadFile, Pose, StepRecord,
 };
 pub use error::ExpertError;
-pub use expert::{Command, Expert};
+pub use expert::{Command, Expert, PEAK_OVER_LIMIT};
 pub use gait::{Gait, GaitKind, MAX_STRIDE};
 pub use kinematics::{bittle_legs, Leg, LegSolution};
 pub use selection::{select, GaitScore, SelectConfig};

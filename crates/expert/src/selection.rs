@@ -149,7 +149,7 @@ pub fn select(
                 action_noise: 0.0,
                 seed,
             };
-            let mut expert = Expert::new(model, command)?;
+            let mut expert = Expert::new(model, command)?.paced_for(env_config.servo.max_speed)?;
             let stride = expert.stride();
             let (mut rolls, mut pitches) = (Vec::new(), Vec::new());
             let r = run_episode(env, &mut expert, i, seed, &mut |_, t| {
