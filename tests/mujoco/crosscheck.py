@@ -7,9 +7,9 @@ the known-answer physics cases that dt-sim's tests run.
 
 `replay` reads each episode's URDF, the physics and servo settings it ran with and its floor
 friction (all stored in the file), builds the same robot in MuJoCo (a free base, the URDF's
-masses, inertias and collision shapes, robot geoms colliding only with the floor, position
-servos with the same Kp, Kd, torque limit, speed limit, joint damping and armature, 1 kHz
-steps), applies the episode's joint targets at its control rate, and prints one JSON object
+masses, inertias and collision shapes, robot geoms colliding only with the floor, dt-sim's
+servo law with the same Kp, Kd, torque limit, speed limit, joint damping and armature, 0.1 ms
+steps, the episode's dynamic friction coefficient), applies the episode's joint targets at its control rate, and prints one JSON object
 per episode with both engines' forward displacement, speed, heading drift, mean body height,
 foot slip during stance and falls. dt-sim's side is read from the file's own `/tf` records.
 
@@ -57,7 +57,17 @@ SERVO_PRESETS = {
 
 def read_episode(path):
     """The URDF, the attached run config, the metadata, and per control step the base pose,
-    every frame transform and the joint targets."""
+    every frame transform and the joint targets. A file that cannot be read ends the run
+    with one line naming it."""
+    try:
+        return _read_episode(path)
+    except (OSError, ValueError, KeyError) as e:
+        sys.exit(f"error: {path}: {e}")
+    except Exception as e:  # mcap's own errors (bad magic, truncated records)
+        sys.exit(f"error: {path}: not a readable MCAP episode ({type(e).__name__}: {e})")
+
+
+def _read_episode(path):
     with open(path, "rb") as f:
         reader = make_reader(f)
         urdf = config = meta = None
@@ -81,11 +91,11 @@ def read_episode(path):
             else:
                 targets.append([data["target"][j] for j in JOINTS])
     if urdf is None or config is None or meta is None:
-        sys.exit(f"{path}: not a tinydt episode (no robot.urdf, config.json or episode metadata)")
+        raise ValueError("not a tinydt episode (no robot.urdf, config.json or episode metadata)")
     sim = config.get("sim")
     if sim is None:
-        sys.exit(f"{path}: its config.json has no `sim` settings (written before tinydt stored "
-                 "them): collect it again")
+        raise ValueError("its config.json has no `sim` settings (written before tinydt stored "
+                         "them): collect it again")
     return urdf, sim, meta, frames, np.array(targets)
 
 
