@@ -382,3 +382,31 @@ pub fn write_dataset_index(
     std::fs::rename(&partial, &path).map_err(io(&path))?;
     Ok(path)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dt_sim::ServoConfig;
+
+    #[test]
+    fn the_attached_config_carries_the_simulator_settings() {
+        let env = EnvConfig {
+            servo: ServoConfig::realistic(),
+            ..EnvConfig::default()
+        };
+        let c = with_sim_settings(&json!({"episode_index": 3}), &env);
+        assert_eq!(c["episode_index"], 3);
+        let sim = &c["sim"];
+        assert_eq!(sim["physics"]["substeps"], 4);
+        assert_eq!(sim["servo"]["stiffness"].as_f64(), Some(1.2f32 as f64));
+        assert_eq!(sim["servo"]["max_speed"].as_f64(), Some(4.2f32 as f64));
+        assert_eq!(sim["initial_pose"].as_array().map(Vec::len), Some(8));
+        // Paper servos have no speed limit: null, not a number.
+        let paper = with_sim_settings(&json!({}), &EnvConfig::default());
+        assert!(paper["sim"]["servo"]["max_speed"].is_null());
+        // A config that is not an object is kept under `run`.
+        let wrapped = with_sim_settings(&json!([1, 2]), &env);
+        assert_eq!(wrapped["run"], json!([1, 2]));
+        assert!(wrapped["sim"].is_object());
+    }
+}

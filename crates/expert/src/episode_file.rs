@@ -12,7 +12,7 @@
 //! | `/bittle/reward` | `tinydt.Reward` | every control step | `reward` and the running `return` |
 //!
 //! A metadata record `episode` holds the episode's facts; attachments hold the URDF and the
-//! run config. A record at step `t` is logged at `t · control_dt` (the state the action was
+//! run config (with a `sim` object: the physics, servo and reset settings the episode ran with). A record at step `t` is logged at `t · control_dt` (the state the action was
 //! chosen in is the one observed at that time).
 
 use std::collections::BTreeMap;
