@@ -92,7 +92,7 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
     }
     // First, so that a wrong `--mujoco` fails before the timing.
     let mujoco = match &args.mujoco {
-        Some(python) => Some(mujoco_steps(python, args, &config.servo)?),
+        Some(python) => Some(mujoco_steps(python, args, &config)?),
         None => None,
     };
     let substeps = config.substeps as f64;
@@ -147,8 +147,15 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
     }
     let physics_per_sec = control_per_sec * substeps;
     let real_time = control_per_sec * config.control_dt() as f64;
-    // MuJoCo runs on one thread: compare it with ours per thread.
-    let per_thread = physics_per_sec / args.threads as f64;
+    // MuJoCo runs on one thread: compare it with ours per thread, per step and per simulated
+    // second.
+    let threads = args.threads as f64;
+    let versus = mujoco.as_ref().map(|m| {
+        (
+            physics_per_sec / threads / m.steps_per_sec,
+            real_time / threads / m.real_time_factor(),
+        )
+    });
     if args.json {
         let mut out = json!({
             "physics_steps_per_sec": physics_per_sec,
@@ -158,13 +165,12 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
             "dt": config.physics.dt,
             "real_time_factor": real_time,
         });
-        if let Some(m) = &mujoco {
+        if let (Some(m), Some((steps, time))) = (&mujoco, versus) {
             out["mujoco_physics_steps_per_sec"] = json!(m.steps_per_sec);
             out["mujoco_dt"] = json!(m.dt);
-            out["mujoco_real_time_factor"] = json!(m.steps_per_sec * m.dt);
-            out["steps_per_sec_vs_mujoco"] = json!(per_thread / m.steps_per_sec);
-            out["real_time_vs_mujoco"] =
-                json!(real_time / args.threads as f64 / (m.steps_per_sec * m.dt));
+            out["mujoco_real_time_factor"] = json!(m.real_time_factor());
+            out["steps_per_sec_vs_mujoco"] = json!(steps);
+            out["real_time_vs_mujoco"] = json!(time);
             out["mujoco"] = json!(m.version);
         }
         println!("{out}");
@@ -173,16 +179,14 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
             "{} thread(s): {:.0} physics steps/s, {:.0} control steps/s ({:.0}x real time)",
             args.threads, physics_per_sec, control_per_sec, real_time
         );
-        if let Some(m) = &mujoco {
+        if let (Some(m), Some((steps, time))) = (&mujoco, versus) {
             println!(
                 "MuJoCo {} (1 thread, {} s steps): {:.0} physics steps/s ({:.0}x real time); \
-                 ours per thread: {:.2}x its steps/s, {:.2}x its simulated time",
+                 ours per thread: {steps:.2}x its steps/s, {time:.2}x its simulated time",
                 m.version,
                 m.dt,
                 m.steps_per_sec,
-                m.steps_per_sec * m.dt,
-                per_thread / m.steps_per_sec,
-                real_time / args.threads as f64 / (m.steps_per_sec * m.dt)
+                m.real_time_factor(),
             );
         }
     }
@@ -196,22 +200,29 @@ struct MujocoSpeed {
     version: String,
 }
 
+impl MujocoSpeed {
+    /// Simulated seconds per wall second.
+    fn real_time_factor(&self) -> f64 {
+        self.steps_per_sec * self.dt
+    }
+}
+
 fn mujoco_steps(
     python: &std::path::Path,
     args: &SimBenchArgs,
-    servo: &dt_sim::ServoConfig,
+    env: &dt_sim::EnvConfig,
 ) -> anyhow::Result<MujocoSpeed> {
     let urdf = match &args.robot.urdf {
         Some(path) => path.display().to_string(),
         None => format!("{}/../../assets/bittle.urdf", env!("CARGO_MANIFEST_DIR")),
     };
-    let servo = json!({
-        "stiffness": servo.stiffness,
-        "damping": servo.damping,
-        "max_torque": servo.max_torque,
-        "max_speed": servo.max_speed,
-        "joint_damping": servo.joint_damping,
-        "armature": servo.armature,
+    let servo = dt_expert::sim_settings(env)["servo"].to_string();
+    // The gait we time, so that MuJoCo walks the same one.
+    let trot = Trot::default();
+    let trot = json!({
+        "period": trot.period,
+        "shoulder_amplitude": trot.shoulder_amplitude,
+        "knee_lift": trot.knee_lift,
     })
     .to_string();
     let (seconds, dt) = (args.seconds.to_string(), args.mujoco_dt.to_string());
@@ -224,6 +235,8 @@ fn mujoco_steps(
             &urdf,
             "--servo",
             &servo,
+            "--trot",
+            &trot,
             "--seconds",
             &seconds,
             "--dt",

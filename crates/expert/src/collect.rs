@@ -145,13 +145,13 @@ pub struct Recording<'a> {
     pub seed: u64,
 }
 
-/// `config` with a `sim` object added: the physics, servo and reset settings the episode ran
-/// with, so that another engine can replay its joint targets on the same terms
-/// (`tests/mujoco/crosscheck.py`). The floor friction of each episode is in its metadata.
-fn with_sim_settings(config: &serde_json::Value, env: &EnvConfig) -> serde_json::Value {
+/// The physics, servo and reset settings of `env` as JSON (`physics`, `servo`,
+/// `initial_pose`, `drop_height`): what another engine needs to replay an episode on the same
+/// terms (`tests/mujoco/crosscheck.py`), and what `tinydt bench sim --mujoco` hands MuJoCo.
+pub fn sim_settings(env: &EnvConfig) -> serde_json::Value {
     let p = &env.physics;
     let s = &env.servo;
-    let sim = json!({
+    json!({
         "physics": {
             "dt": p.dt,
             "substeps": env.substeps,
@@ -171,7 +171,13 @@ fn with_sim_settings(config: &serde_json::Value, env: &EnvConfig) -> serde_json:
         },
         "initial_pose": env.initial_pose,
         "drop_height": env.drop_height,
-    });
+    })
+}
+
+/// `config` with a `sim` object added ([`sim_settings`]). The floor friction of each episode
+/// is in its metadata.
+fn with_sim_settings(config: &serde_json::Value, env: &EnvConfig) -> serde_json::Value {
+    let sim = sim_settings(env);
     let mut config = config.clone();
     match &mut config {
         serde_json::Value::Object(o) => {

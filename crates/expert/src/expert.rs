@@ -107,17 +107,7 @@ impl Expert {
     pub fn peak_joint_speed(&self) -> Result<f32, ExpertError> {
         const N: usize = 400;
         let gait = &self.command.gait;
-        let angles = |t: f32| -> Result<[f32; 8], ExpertError> {
-            let mut a = [0.0; 8];
-            for i in 0..4 {
-                let d = gait.foot_offset(i, t, self.stride);
-                let s =
-                    self.legs[i].inverse([self.neutral[i][0] + d[0], self.neutral[i][1] + d[1]])?;
-                a[i] = s.angles[0];
-                a[4 + i] = s.angles[1];
-            }
-            Ok(a)
-        };
+        let angles = |t: f32| self.solve(t, 1.0).map(|(a, _)| a);
         let dt = gait.period / N as f32;
         let mut previous = angles(0.0)?;
         let mut peak = 0.0f32;
@@ -151,7 +141,14 @@ impl Expert {
 
     /// The joint targets at time `t` (s), without noise.
     pub fn targets(&mut self, t: f32) -> Result<Action, ExpertError> {
-        let ramp = (t / RAMP).min(1.0);
+        let (action, clamped) = self.solve(t, (t / RAMP).min(1.0))?;
+        self.clamped_steps += clamped as usize;
+        Ok(action)
+    }
+
+    /// The joint angles that put every foot on the gait at time `t` with stride and lift
+    /// scaled by `ramp`, and whether any had to be clamped to its limit.
+    fn solve(&self, t: f32, ramp: f32) -> Result<(Action, bool), ExpertError> {
         let mut action = BALANCE_POSE;
         let mut clamped = false;
         for i in 0..4 {
@@ -162,8 +159,7 @@ impl Expert {
             action[i] = s.angles[0];
             action[4 + i] = s.angles[1];
         }
-        self.clamped_steps += clamped as usize;
-        Ok(action)
+        Ok((action, clamped))
     }
 }
 
