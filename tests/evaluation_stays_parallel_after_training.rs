@@ -13,7 +13,7 @@ fn train_a_little() {
         rewards: vec![1.0; 12],
     };
     let data = Dataset::new(vec![traj], 17, 8).unwrap();
-    let norm = data.normalization();
+    let norm = data.normalization(dt_model::DEFAULT_RETURN_HORIZON, cfg.max_ep_len);
     let init = Checkpoint::init(&cfg, norm.clone(), 1).unwrap();
     let schedule = TrainConfig {
         steps: 3,

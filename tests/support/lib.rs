@@ -38,6 +38,7 @@ pub fn random_checkpoint(cfg: &DtConfig, seed: u64) -> Checkpoint {
             .map(|_| 1.0 + rng.symmetric(1.0).abs())
             .collect(),
         return_scale: 50.0,
+        return_horizon: 0,
     };
     let mut ck = Checkpoint::init(cfg, norm, seed).expect("init");
     for (name, p) in ck.weights.iter_mut() {

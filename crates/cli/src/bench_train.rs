@@ -98,7 +98,7 @@ pub fn run(args: &TrainBenchArgs) -> anyhow::Result<()> {
     }
     let cfg = DtConfig::preset(&args.preset)?;
     let data = Dataset::new(synthetic(20, cfg.max_ep_len), STATE_DIM, ACTION_DIM)?;
-    let norm = data.normalization();
+    let norm = data.normalization(dt_model::DEFAULT_RETURN_HORIZON, cfg.max_ep_len);
     let init = Checkpoint::init(&cfg, norm.clone(), 0)?;
     let schedule = TrainConfig {
         steps: args.steps + 3,

@@ -398,12 +398,13 @@ pub fn inspect_json(path: &Path, model: &Model<'_>) -> Value {
     let stats = dt_compress::BlobStats::of(model);
     json!({
         "file": path.display().to_string(),
-        "format_version": dt_runtime::format::VERSION,
+        "format_version": dt_runtime::format::version_for(c.return_horizon),
         "config": {
             "state_dim": c.state_dim, "act_dim": c.act_dim, "context": c.context,
             "hidden": c.hidden, "n_layer": c.n_layer, "head_dim": c.head_dim,
             "max_ep_len": c.max_ep_len, "activation": format!("{:?}", c.activation).to_lowercase(),
             "action_tanh": c.action_tanh, "ln_eps": c.ln_eps, "return_scale": c.return_scale,
+            "return_horizon": c.return_horizon,
         },
         "layers": layers,
         "tensors": tensors,
@@ -448,13 +449,14 @@ pub fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
     println!(
         "{}: tinydt blob v{}, {} bytes",
         args.file.display(),
-        dt_runtime::format::VERSION,
+        dt_runtime::format::version_for(model.config().return_horizon),
         model.blob_bytes()
     );
     println!(
-        "config: state {} action {} K {} hidden {} blocks {} head_dim {} max_ep_len {} {:?}{} ln_eps {} return_scale {}",
+        "config: state {} action {} K {} hidden {} blocks {} head_dim {} max_ep_len {} {:?}{} ln_eps {} return_scale {} return_horizon {}",
         c.state_dim, c.act_dim, c.context, c.hidden, c.n_layer, c.head_dim, c.max_ep_len,
-        c.activation, if c.action_tanh { " tanh" } else { "" }, c.ln_eps, c.return_scale
+        c.activation, if c.action_tanh { " tanh" } else { "" }, c.ln_eps, c.return_scale,
+        c.return_horizon
     );
     for l in 0..c.n_layer {
         let s = model.layer(l);

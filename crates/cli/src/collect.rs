@@ -30,7 +30,13 @@ pub struct CollectArgs {
     /// Gaits, used in turn (walk, trot, pace, bound, pronk, gallop).
     #[arg(long, value_delimiter = ',', default_value = "trot,walk")]
     pub gaits: Vec<String>,
-    /// Commanded forward speeds, drawn uniformly (m/s).
+    /// How the stride changes within an episode: it holds each value (drawn uniformly from
+    /// stepping in place to the gait's longest stride) for a time drawn uniformly from
+    /// MIN..MAX seconds, so returns spread and history alone does not predict the next
+    /// action. `none`: one commanded speed per episode, from --velocity.
+    #[arg(long, default_value = "2..20", value_name = "MIN..MAX|none")]
+    pub segments: String,
+    /// Commanded forward speeds, drawn uniformly (m/s), with `--segments none`.
     #[arg(long, default_value = "0.05..0.3", value_name = "MIN..MAX")]
     pub velocity: String,
     /// Largest expert action noise (rad); each episode draws its own in [0, MAX].
@@ -43,15 +49,15 @@ pub struct CollectArgs {
     pub robot: RobotArgs,
 }
 
-/// Parses `MIN..MAX` (or a single speed).
-pub fn parse_range(s: &str) -> anyhow::Result<[f32; 2]> {
+/// Parses `MIN..MAX` (or a single value) given to `--flag`.
+pub fn parse_range(flag: &str, s: &str) -> anyhow::Result<[f32; 2]> {
     let parse = |x: &str| -> anyhow::Result<f32> {
         let v: f32 = x
             .trim()
             .parse()
-            .with_context(|| format!("--velocity {s}: `{x}` is not a number"))?;
+            .with_context(|| format!("--{flag} {s}: `{x}` is not a number"))?;
         if !v.is_finite() {
-            bail!("--velocity {s}: speeds must be finite");
+            bail!("--{flag} {s}: values must be finite");
         }
         Ok(v)
     };
@@ -60,9 +66,21 @@ pub fn parse_range(s: &str) -> anyhow::Result<[f32; 2]> {
         None => [parse(s)?; 2],
     };
     if r[0] > r[1] {
-        bail!("--velocity {s}: MIN must not exceed MAX");
+        bail!("--{flag} {s}: MIN must not exceed MAX");
     }
     Ok(r)
+}
+
+/// Parses `--segments`: `none`, or `MIN..MAX` seconds above zero.
+fn parse_segments(s: &str) -> anyhow::Result<Option<[f32; 2]>> {
+    if s.trim() == "none" {
+        return Ok(None);
+    }
+    let r = parse_range("segments", s)?;
+    if r[0] <= 0.0 {
+        bail!("--segments {s}: segments must last more than 0 s (or say `none`)");
+    }
+    Ok(Some(r))
 }
 
 /// Runs `tinydt collect`.
@@ -78,8 +96,9 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         seed: args.seed,
         threads: crate::eval::threads_for(args.threads, args.episodes as usize),
         gaits,
-        velocity: parse_range(&args.velocity)?,
+        velocity: parse_range("velocity", &args.velocity)?,
         action_noise_max: args.noise,
+        segment_seconds: parse_segments(&args.segments)?,
     };
     let urdf = args.robot.urdf_text()?;
     let bar = progress(args.episodes, "episodes");

@@ -52,6 +52,20 @@ pub struct EvalArgs {
     /// to int8 in blocks of 32 before the products with quantized weights; approximate).
     #[arg(long)]
     pub int8: bool,
+    /// Check a decision transformer obeys its target: evaluate it at N targets evenly from
+    /// the demonstrations' 10th to 90th percentile return, then at the best and 1.25 × the
+    /// best, and print achieved against target (Spearman, mean |achieved − target|).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(2..=50))]
+    pub target_sweep: Option<u64>,
+    /// With --target-sweep: the demonstrations (their `dataset.json`) whose returns set the
+    /// targets [default: `demos/` beside the model's folder, as `tinydt pipeline` lays out].
+    #[arg(long, value_name = "DIR")]
+    pub demos: Option<std::path::PathBuf>,
+    /// With --target-sweep and a `.tdt` blob: probe the return token on windows of these
+    /// episodes (held-out demonstrations): the action's sensitivity to it and the action
+    /// loss with it shuffled [default: `heldout/` beside the model's folder, if there].
+    #[arg(long, value_name = "DIR")]
+    pub probe: Option<std::path::PathBuf>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -86,15 +100,10 @@ struct Job<'a> {
 type Results = Result<Vec<EpisodeResult>, dt_sim::RolloutError>;
 
 impl Job<'_> {
-    /// The return to condition on: `--target-return`, or the best demonstration return that
-    /// training recorded as the model's return scale.
-    fn target(&self, norm: &Normalization) -> anyhow::Result<f32> {
-        let identity =
-            *norm == Normalization::identity(norm.state_mean.len(), norm.action_offset.len());
-        match (
-            self.what.target_return,
-            default_target(norm.return_scale, identity),
-        ) {
+    /// The return to condition on: `--target-return`, or the model's default (the best
+    /// demonstration return, or with a return horizon the best reward rate held throughout).
+    fn target(&self, norm: &Normalization, max_ep_len: usize) -> anyhow::Result<f32> {
+        match (self.what.target_return, default_target(norm, max_ep_len)) {
             (Some(r), _) if r.is_finite() => Ok(r),
             (Some(r), _) => anyhow::bail!("--target-return {r}: must be a finite number"),
             (None, Some(r)) => Ok(r),
@@ -136,7 +145,7 @@ impl Job<'_> {
         let blob = parse_blob(path, &bytes)?;
         let c = blob.config();
         check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
-        let target = self.target(&blob_normalization(&blob))?;
+        let target = self.target(&blob_normalization(&blob), c.max_ep_len)?;
         let plan = |batch| {
             dt_runtime::Plan::new(dt_runtime::Kernel::best())
                 .with_batch(batch)
@@ -161,7 +170,7 @@ impl Job<'_> {
         let build = |e| anyhow::anyhow!("{name}: cannot build the model: {e}");
         Ok(match read_any_checkpoint(path)? {
             AnyCheckpoint::Dt(ck) => {
-                let target = self.target(&ck.normalization)?;
+                let target = self.target(&ck.normalization, ck.config.max_ep_len)?;
                 check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
                 let dt = ck.model().map_err(build)?;
                 let norm = &ck.normalization;
@@ -216,6 +225,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         target_return: args.target_return,
         int8: args.int8,
     };
+    if let Some(n) = args.target_sweep {
+        return run_sweep(args, n as usize, &model, &env_config, config, &what);
+    }
     let bar = progress(args.episodes, "episodes");
     let results = evaluate_policy(&model, &env_config, config, &what, &|_| bar.inc(1));
     bar.finish_and_clear();
@@ -228,6 +240,75 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// `tinydt eval --target-sweep N`.
+fn run_sweep(
+    args: &EvalArgs,
+    n: usize,
+    model: &std::sync::Arc<dt_sim::RobotModel>,
+    env: &dt_sim::EnvConfig,
+    config: EvalConfig,
+    what: &PolicyRun,
+) -> anyhow::Result<()> {
+    use crate::conditioning::{probe, sweep, table, Conditioning, DemoReturns};
+    let policy = std::path::Path::new(&args.policy);
+    if !(args.policy.ends_with(".tdt") || args.policy.ends_with(".safetensors")) {
+        anyhow::bail!(
+            "--target-sweep: {} is not a decision transformer (a .tdt blob or .safetensors checkpoint)",
+            args.policy
+        );
+    }
+    if args.target_return.is_some() {
+        anyhow::bail!("--target-sweep picks its own targets; drop --target-return");
+    }
+    let beside = |name: &str| {
+        policy
+            .parent()
+            .and_then(|d| d.parent())
+            .map(|run| run.join(name))
+    };
+    let demos_dir = match args.demos.clone().or_else(|| beside("demos")) {
+        Some(d) if d.join("dataset.json").is_file() => d,
+        Some(d) => anyhow::bail!(
+            "{}: no dataset.json; pass --demos DIR (a `tinydt collect` output) for the sweep's range",
+            d.display()
+        ),
+        None => anyhow::bail!("--target-sweep needs --demos DIR for its range"),
+    };
+    let demos = DemoReturns::read(&demos_dir)?;
+    let targets = demos.targets(n);
+    let bar = progress(
+        (targets.len() * config.episodes) as u64,
+        "episodes (all targets)",
+    );
+    let points = sweep(model, env, config, what, &targets, &demos, &|| bar.inc(1));
+    bar.finish_and_clear();
+    let points = points?;
+    let probe_dir = args
+        .probe
+        .clone()
+        .or_else(|| beside("heldout").filter(|d| d.is_dir()));
+    let token = match (&probe_dir, args.policy.ends_with(".tdt")) {
+        (Some(dir), true) => {
+            let bytes = read_blob(policy)?;
+            let blob = parse_blob(policy, &bytes)?;
+            let episodes = crate::train::load_trajectories(dir)?;
+            Some(probe(&blob, episodes, PROBE_WINDOWS, args.seed)?)
+        }
+        (Some(_), false) => anyhow::bail!("--probe runs on a .tdt blob (the deployable path)"),
+        (None, _) => None,
+    };
+    let c = Conditioning::of(&args.policy, config.episodes, points, &demos, token);
+    if args.json {
+        println!("{}", crate::records::to_json_line(&c)?);
+    } else {
+        print!("{}", table(&c, &demos));
+    }
+    Ok(())
+}
+
+/// Windows the return-token probe reads (evenly spaced through the held-out episodes).
+pub const PROBE_WINDOWS: usize = 400;
 
 /// Episodes a worker serves together when `--batch` is 0: the fastest measured
 /// (BENCHMARKS.md, `tinydt eval --batch`).

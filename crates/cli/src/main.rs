@@ -5,6 +5,7 @@ mod bench_runtime;
 mod bench_train;
 mod blob_cmds;
 mod collect;
+mod conditioning;
 mod eval;
 mod gaits;
 mod model_policy;

@@ -80,10 +80,12 @@ pub fn read_any_checkpoint(path: &Path) -> anyhow::Result<AnyCheckpoint> {
     Ok(AnyCheckpoint::Dt(Checkpoint::load(path).map_err(named)?))
 }
 
-/// The return a model is conditioned on by default: the best demonstration return, which
-/// training stores as the return scale. A checkpoint without our metadata has none.
-pub fn default_target(norm_return_scale: f32, identity: bool) -> Option<f32> {
-    (!identity).then_some(norm_return_scale)
+/// The return a model with `norm` and episodes of `max_ep_len` steps is conditioned on by
+/// default ([`Normalization::default_target`]). A checkpoint without our metadata has none.
+pub fn default_target(norm: &Normalization, max_ep_len: usize) -> Option<f32> {
+    let identity =
+        *norm == Normalization::identity(norm.state_mean.len(), norm.action_offset.len());
+    (!identity).then(|| norm.default_target(max_ep_len))
 }
 
 fn to_action(v: &[f32]) -> Result<Action, PolicyError> {
@@ -116,6 +118,7 @@ pub fn blob_normalization(model: &dt_runtime::Model<'_>) -> Normalization {
         action_offset: (0..a).map(|i| model.action_norm(i).0).collect(),
         action_scale: (0..a).map(|i| model.action_norm(i).1).collect(),
         return_scale: c.return_scale,
+        return_horizon: c.return_horizon,
     }
 }
 
@@ -141,6 +144,8 @@ impl<'a> CandlePolicy<'a> {
             act_dim: c.act_dim,
             context: c.context,
             max_ep_len: c.max_ep_len,
+            return_horizon: norm.return_horizon,
+            return_scale: norm.return_scale,
         };
         let memory = vec![0.0; Window::<Vec<f32>, Vec<u32>>::memory_len(shape)];
         let window = Window::new(shape, memory, vec![0; c.context], target)

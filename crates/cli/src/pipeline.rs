@@ -77,6 +77,10 @@ pub struct PipelineConfig {
     pub train_steps: usize,
     /// BC trains on this best fraction of the demonstrations.
     pub bc_top: f32,
+    /// The decision transformer's return token: mean reward per step over this many control
+    /// steps (0: the return to the episode's end, the original DT).
+    #[serde(default = "default_return_horizon")]
+    pub return_horizon: usize,
     /// Evaluation episodes per policy (the same seeds for every one).
     pub eval_episodes: usize,
     /// Bit widths of the quantized variants (Q8 … Q1).
@@ -91,6 +95,16 @@ pub struct PipelineConfig {
     pub finetune_fraction: f32,
     /// Evaluation episodes of the expert, fp32 and Q4 also written as MCAP.
     pub mcap_episodes: usize,
+    /// Held-out demonstrations (never trained on) that the return-token probe reads.
+    #[serde(default = "default_heldout")]
+    pub heldout_episodes: usize,
+    /// Targets of the conditioning sweep between the demonstrations' 10th and 90th
+    /// percentile return (the best and 1.25 × the best are added).
+    #[serde(default = "default_sweep_targets")]
+    pub sweep_targets: usize,
+    /// Evaluation episodes per target of the sweep (the first of the evaluation seeds).
+    #[serde(default = "default_sweep_episodes")]
+    pub sweep_episodes: usize,
 }
 
 impl PipelineConfig {
@@ -102,8 +116,9 @@ impl PipelineConfig {
             threads: 0,
             gait_episodes: 10,
             demos: 100,
-            train_steps: 1500,
+            train_steps: 3000,
             bc_top: 0.5,
+            return_horizon: dt_model::DEFAULT_RETURN_HORIZON,
             eval_episodes: 20,
             bits: vec![8, 7, 6, 5, 4, 3, 2, 1],
             group_size: 32,
@@ -111,6 +126,9 @@ impl PipelineConfig {
             prune_structured: 0.25,
             finetune_fraction: 0.2,
             mcap_episodes: 1,
+            heldout_episodes: default_heldout(),
+            sweep_targets: default_sweep_targets(),
+            sweep_episodes: default_sweep_episodes(),
         };
         match name {
             "quick" => Ok(quick),
@@ -120,6 +138,8 @@ impl PipelineConfig {
                 demos: 1500,
                 train_steps: 4000,
                 eval_episodes: 250,
+                heldout_episodes: 20,
+                sweep_episodes: 50,
                 ..quick
             }),
             other => bail!("--preset {other}: expected quick or paper"),
@@ -133,6 +153,9 @@ impl PipelineConfig {
         }
         if self.gait_episodes == 0 {
             bail!("config: gait_episodes must be at least 1");
+        }
+        if self.heldout_episodes == 0 || self.sweep_episodes == 0 || self.sweep_targets < 2 {
+            bail!("config: heldout_episodes and sweep_episodes must be at least 1, sweep_targets at least 2");
         }
         if let Some(b) = self.bits.iter().find(|b| !(1..=8).contains(*b)) {
             bail!("config: bits {b} is not 1 to 8");
@@ -159,6 +182,22 @@ impl PipelineConfig {
     fn finetune_steps(&self) -> usize {
         ((self.train_steps as f64 * self.finetune_fraction as f64).round() as usize).max(1)
     }
+}
+
+fn default_return_horizon() -> usize {
+    dt_model::DEFAULT_RETURN_HORIZON
+}
+
+fn default_heldout() -> usize {
+    10
+}
+
+fn default_sweep_targets() -> usize {
+    7
+}
+
+fn default_sweep_episodes() -> usize {
+    20
 }
 
 /// The configuration `args` describe: the preset, then the file, then the flags.
@@ -223,11 +262,12 @@ enum Stage {
     Train,
     Compress,
     Evaluate,
+    Conditioning,
     Report,
 }
 
 impl Stage {
-    const COUNT: usize = 6;
+    const COUNT: usize = 7;
 
     fn name(self) -> &'static str {
         match self {
@@ -236,11 +276,12 @@ impl Stage {
             Stage::Train => "train",
             Stage::Compress => "compress",
             Stage::Evaluate => "evaluate",
+            Stage::Conditioning => "conditioning",
             Stage::Report => "report",
         }
     }
 
-    /// 1-based position, for `[n/6]`.
+    /// 1-based position, for `[n/7]`.
     fn number(self) -> usize {
         self as usize + 1
     }
@@ -314,8 +355,24 @@ impl Run {
 
     fn collect_inputs(&self) -> anyhow::Result<Digest> {
         let mut d = self.robot_digest();
-        d.file(&self.dir.join("gaits.json"))?
-            .value(&("collect", self.cfg.seed, self.cfg.demos));
+        d.file(&self.dir.join("gaits.json"))?.value(&(
+            "collect",
+            self.cfg.seed,
+            self.cfg.demos,
+            self.cfg.heldout_episodes,
+        ));
+        Ok(d)
+    }
+
+    fn conditioning_inputs(&self) -> anyhow::Result<Digest> {
+        let c = &self.cfg;
+        let mut d = self.robot_digest();
+        d.file(&self.demos().join("dataset.json"))?
+            .files_in(&self.heldout(), ".mcap")?
+            .file(&self.models().join("fp32.tdt"))?
+            .file(&self.models().join("q4.tdt"))?
+            .file(&self.eval_dir().join("bc.json"))?
+            .value(&("conditioning", c.seed, c.sweep_targets, c.sweep_episodes));
         Ok(d)
     }
 
@@ -329,6 +386,7 @@ impl Run {
             c.seed,
             c.train_steps,
             c.bc_top,
+            c.return_horizon,
         ));
         Ok(d)
     }
@@ -376,12 +434,20 @@ impl Run {
         });
         let total = started.elapsed().as_secs_f64();
         let report = crate::report::write(&self.dir, parts, drawn, &self.times, total)?;
-        eprintln!("[6/6] report: done in {seconds:.1} s");
+        eprintln!(
+            "[{}/{}] report: done in {seconds:.1} s",
+            Stage::Report.number(),
+            Stage::COUNT
+        );
         Ok(report)
     }
 
     fn demos(&self) -> PathBuf {
         self.dir.join("demos")
+    }
+
+    fn heldout(&self) -> PathBuf {
+        self.dir.join("heldout")
     }
 
     fn models(&self) -> PathBuf {
@@ -561,7 +627,10 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         Stage::Collect,
         &format!("{} demonstrations with {:?}", cfg.demos, gaits.selected),
         &run.collect_inputs()?,
-        |r| r.demos_digest().map(|_| ()),
+        |r| {
+            present(&r.heldout(), ["dataset.json"])?;
+            r.demos_digest().map(|_| ())
+        },
         |r| collect_demos(r, &gaits.selected),
     )?;
     run.stage::<TrainRecord>(
@@ -604,6 +673,17 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         },
         |r| evaluate_policies(r, &all, gaits.selected[0]),
     )?;
+    let conditioning = run.stage(
+        Stage::Conditioning,
+        &format!(
+            "fp32 and Q4 at {} target returns, {} episodes each",
+            cfg.sweep_targets + 2,
+            cfg.sweep_episodes
+        ),
+        &run.conditioning_inputs()?,
+        |r| read_json(&r.eval_dir().join("conditioning.json")),
+        sweep_conditioning,
+    )?;
 
     let parts = crate::report::Parts {
         cfg: &cfg,
@@ -611,6 +691,7 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         variants: &all,
         records: &records,
         evals: &evals,
+        conditioning: Some(&conditioning),
     };
     let report = run.report(&parts, started)?;
     if args.json {
@@ -670,18 +751,92 @@ fn collect_demos(r: &Run, gaits: &[GaitKind]) -> anyhow::Result<()> {
         gaits: gaits.to_vec(),
         ..CollectConfig::default()
     };
-    let bar = progress(c.episodes as u64, "episodes");
-    let out = collect(
-        &r.robot.model,
-        &r.robot.env,
-        &r.robot.urdf,
-        &c,
-        &demos,
-        &|_| bar.inc(1),
-    );
+    let heldout = CollectConfig {
+        episodes: r.cfg.heldout_episodes,
+        seed: heldout_seed(r.cfg.seed),
+        ..c.clone()
+    };
+    let _ = std::fs::remove_dir_all(r.heldout());
+    let bar = progress((c.episodes + heldout.episodes) as u64, "episodes");
+    for (cfg, dir) in [(&c, &demos), (&heldout, &r.heldout())] {
+        let out = collect(
+            &r.robot.model,
+            &r.robot.env,
+            &r.robot.urdf,
+            cfg,
+            dir,
+            &|_| bar.inc(1),
+        );
+        if out.is_err() {
+            bar.finish_and_clear();
+        }
+        out?;
+    }
     bar.finish_and_clear();
-    out?;
     Ok(())
+}
+
+/// The seed of the held-out demonstrations: apart from the training ones'.
+pub fn heldout_seed(seed: u64) -> u64 {
+    seed ^ 0x4e1d_0a7e
+}
+
+/// Stage 6: fp32 and Q4 across target returns, and the return-token probe on the held-out
+/// demonstrations (`eval/conditioning.json`).
+fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningRecord> {
+    use crate::conditioning::{probe, sweep, Conditioning, DemoReturns};
+    let demos = DemoReturns::read(&r.demos())?;
+    let targets = demos.targets(r.cfg.sweep_targets);
+    let config = EvalConfig {
+        threads: crate::eval::threads_for(r.cfg.threads, r.cfg.sweep_episodes),
+        batch: crate::eval::DEFAULT_BATCH,
+        ..EvalConfig::new(r.cfg.sweep_episodes, eval_seed(r.cfg.seed))
+    };
+    let heldout = crate::train::load_trajectories(&r.heldout())?;
+    let mut policies = Vec::new();
+    for name in ["fp32", "q4"] {
+        let path = r.models().join(format!("{name}.tdt"));
+        let what = PolicyRun {
+            policy: path.display().to_string(),
+            gait: "trot".into(),
+            velocity: 0.2,
+            target_return: None,
+            int8: false,
+        };
+        let bar = progress(
+            (targets.len() * config.episodes) as u64,
+            &format!("episodes ({name}, all targets)"),
+        );
+        let points = sweep(
+            &r.robot.model,
+            &r.robot.env,
+            config,
+            &what,
+            &targets,
+            &demos,
+            &|| bar.inc(1),
+        );
+        bar.finish_and_clear();
+        let bytes = crate::model_policy::read_blob(&path)?;
+        let blob = crate::model_policy::parse_blob(&path, &bytes)?;
+        let token = probe(
+            &blob,
+            heldout.clone(),
+            crate::eval::PROBE_WINDOWS,
+            r.cfg.seed,
+        )?;
+        let c = Conditioning::of(name, config.episodes, points?, &demos, Some(token));
+        eprintln!(
+            "      {name}: Spearman {}, mean |achieved − target| {:.2} of the range, best {:.1}",
+            c.spearman.map_or("–".into(), |r| format!("{r:.2}")),
+            c.error_fraction,
+            c.best.0
+        );
+        policies.push(c);
+    }
+    let record = crate::report::ConditioningRecord { demos, policies };
+    write_json(&r.eval_dir().join("conditioning.json"), &record)?;
+    Ok(record)
 }
 
 /// Stage 3: the decision transformer and the BC baseline (`models/`, `models/train.json`).
@@ -699,6 +854,7 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
                 ..TrainConfig::preset(preset)?
             },
             bc_top: r.cfg.bc_top,
+            return_horizon: r.cfg.return_horizon,
             out: r.models().join(format!("{name}.safetensors")),
             checkpoint_every: 250,
             resume: false,
@@ -925,7 +1081,7 @@ fn record_mcap(r: &Run, what: &PolicyRun, name: &str, seed: u64) -> anyhow::Resu
             }
             (PolicySource::Blob(p), Some(bytes)) => {
                 let blob = crate::model_policy::parse_blob(p, bytes)?;
-                let target = blob.config().return_scale;
+                let target = blob.config().default_target();
                 let plan = dt_runtime::Plan::new(dt_runtime::Kernel::best());
                 Box::new(
                     dt_sim::RuntimePolicy::new(blob, plan, target)

@@ -56,6 +56,41 @@ pub fn line_chart(
     series: &[Series<'_>],
     log_y: bool,
 ) -> String {
+    chart(title, (x_label, y_label), series, log_y, &[])
+}
+
+/// A line chart over a light histogram of `values` along the x axis (20 bins, the tallest
+/// a quarter of the plot's height): a distribution the lines are read against.
+pub fn line_chart_with_histogram(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+    values: &[f64],
+) -> String {
+    chart(title, (x_label, y_label), series, false, values)
+}
+
+/// Counts of `values` in `bins` equal bins over `[lo, hi]` (values outside are left out).
+pub fn histogram(values: &[f64], lo: f64, hi: f64, bins: usize) -> Vec<usize> {
+    let mut counts = vec![0; bins];
+    if bins == 0 || hi <= lo {
+        return counts;
+    }
+    for v in values.iter().filter(|v| (lo..=hi).contains(*v)) {
+        let i = (((v - lo) / (hi - lo)) * bins as f64) as usize;
+        counts[i.min(bins - 1)] += 1;
+    }
+    counts
+}
+
+fn chart(
+    title: &str,
+    (x_label, y_label): (&str, &str),
+    series: &[Series<'_>],
+    log_y: bool,
+    hist: &[f64],
+) -> String {
     let fy = |y: f64| if log_y { y.log10() } else { y };
     let pts: Vec<(f64, f64)> = series
         .iter()
@@ -69,6 +104,10 @@ pub fn line_chart(
         x1 = x1.max(*x);
         y0 = y0.min(*y);
         y1 = y1.max(*y);
+    }
+    for x in hist.iter().filter(|x| x.is_finite()) {
+        x0 = x0.min(*x);
+        x1 = x1.max(*x);
     }
     if pts.is_empty() {
         (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
@@ -103,6 +142,30 @@ pub fn line_chart(
         escape(x_label)
     );
     y_title(&mut out, y_label);
+    const BINS: usize = 20;
+    let counts = histogram(hist, x0, x1, BINS);
+    let tallest = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
+    for (i, c) in counts.iter().enumerate().filter(|(_, c)| **c > 0) {
+        let h = 0.25 * ph * *c as f64 / tallest;
+        let _ = writeln!(
+            out,
+            r##"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{h:.1}" fill="#d9d9d9"/>"##,
+            LEFT + pw * i as f64 / BINS as f64,
+            TOP + ph - h,
+            pw / BINS as f64 - 1.0,
+        );
+    }
+    if !hist.is_empty() {
+        let ly = TOP + 14.0 + 16.0 * series.len() as f64;
+        let _ = writeln!(
+            out,
+            r##"<rect x="{:.1}" y="{:.1}" width="20" height="8" fill="#d9d9d9"/><text x="{:.1}" y="{:.1}">demonstrations (count)</text>"##,
+            LEFT + pw - 200.0,
+            ly - 4.0,
+            LEFT + pw - 174.0,
+            ly + 4.0,
+        );
+    }
     for (i, s) in series.iter().enumerate() {
         let path: Vec<String> = s
             .points
@@ -433,6 +496,22 @@ pub fn escape(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn histograms_bin_inside_the_range() {
+        assert_eq!(
+            histogram(&[0.0, 0.5, 1.0, 2.0, -1.0], 0.0, 1.0, 2),
+            vec![1, 2]
+        );
+        assert_eq!(histogram(&[1.0], 1.0, 1.0, 3), vec![0, 0, 0]);
+        let line = Series {
+            label: "l",
+            points: vec![(0.0, 0.0), (3.0, 1.0)],
+            colour: "#000",
+        };
+        let svg = line_chart_with_histogram("t", "x", "y", &[line], &[1.0, 2.0, 2.0]);
+        assert_eq!(svg.matches("#d9d9d9").count(), 3, "two bars and the legend");
+    }
 
     #[test]
     fn ticks_are_round_and_inside() {

@@ -27,6 +27,64 @@ pub struct Parts<'a> {
     pub records: &'a [VariantRecord],
     /// The evaluate stage's records: the expert, BC, then the variants.
     pub evals: &'a [EvalRecord],
+    /// The conditioning stage's record (a run from before that stage has none).
+    pub conditioning: Option<&'a ConditioningRecord>,
+}
+
+/// `eval/conditioning.json`: the demonstrations' returns and each swept policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConditioningRecord {
+    /// The returns the sweep spans.
+    pub demos: crate::conditioning::DemoReturns,
+    /// fp32, then Q4.
+    pub policies: Vec<crate::conditioning::Conditioning>,
+}
+
+/// The conditioning in `report.json`: the sweep of each policy and the targets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConditioningReport {
+    /// The demonstrations' 10th and 90th percentile and best returns.
+    pub demos_p10: f64,
+    /// See `demos_p10`.
+    pub demos_p90: f64,
+    /// See `demos_p10`.
+    pub demos_best: f64,
+    /// Filtered BC's mean return on the evaluation episodes.
+    pub bc_mean: f64,
+    /// fp32, then Q4.
+    pub policies: Vec<crate::conditioning::Conditioning>,
+    /// Targets: Spearman ≥ 0.9 and mean |achieved − target| ≤ 25% of the range (fp32).
+    pub tracks_target: bool,
+    /// fp32 at its best target ≥ filtered BC's mean return.
+    pub beats_bc: bool,
+    /// Q4's achieved returns within 10% of fp32's at every target.
+    pub q4_keeps_conditioning: bool,
+}
+
+impl ConditioningReport {
+    /// The report of `record` with BC's mean return `bc_mean`.
+    pub fn of(record: &ConditioningRecord, bc_mean: f64) -> ConditioningReport {
+        let find = |n: &str| record.policies.iter().find(|p| p.policy == n);
+        let (fp32, q4) = (find("fp32"), find("q4"));
+        let q4_keeps =
+            match (fp32, q4) {
+                (Some(f), Some(q)) => f.points.iter().zip(&q.points).all(|(a, b)| {
+                    (b.achieved - a.achieved).abs() <= 0.1 * a.achieved.abs().max(1e-9)
+                }),
+                _ => false,
+            };
+        ConditioningReport {
+            demos_p10: record.demos.p10,
+            demos_p90: record.demos.p90,
+            demos_best: record.demos.best,
+            bc_mean,
+            tracks_target: fp32
+                .is_some_and(|f| f.spearman.is_some_and(|r| r >= 0.9) && f.error_fraction <= 0.25),
+            beats_bc: fp32.is_some_and(|f| f.best.0 >= bc_mean),
+            q4_keeps_conditioning: q4_keeps,
+            policies: record.policies.clone(),
+        }
+    }
 }
 
 /// `report.json`.
@@ -53,6 +111,9 @@ pub struct Report {
     pub bc: PolicyResult,
     /// Every variant's size, speed and evaluation.
     pub variants: Vec<VariantResult>,
+    /// Whether the decision transformer obeys its target return (fp32 and Q4 swept).
+    #[serde(default)]
+    pub conditioning: Option<ConditioningReport>,
 }
 
 /// A policy's evaluation in the report.
@@ -172,6 +233,12 @@ impl Parts<'_> {
             expert: self.eval("expert")?.into(),
             bc: self.eval("bc")?.into(),
             variants,
+            conditioning: self.conditioning.map(|c| {
+                ConditioningReport::of(
+                    c,
+                    self.eval("bc").map_or(f64::NAN, |b| b.summary.reward.mean),
+                )
+            }),
         })
     }
 }
@@ -301,6 +368,12 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
         ),
     )?;
     save("training_loss.svg", loss_chart(&dir.join("models")))?;
+    if let (Some(c), Some(record)) = (&report.conditioning, parts.conditioning) {
+        save(
+            "conditioning.svg",
+            conditioning_chart(c, &record.demos.returns),
+        )?;
+    }
     let (paired, stacked) = movement_plots(report);
     save("return_and_speed.svg", paired)?;
     save("reward_terms.svg", stacked)?;
@@ -430,6 +503,122 @@ fn headline(s: &mut String, r: &Report) {
         s,
         "The reward pays horizontal speed in any direction and yaw rate, so return and forward progress can part ways; the movement tables and plots below show both.\n"
     );
+}
+
+fn yes(b: bool) -> &'static str {
+    if b {
+        "met"
+    } else {
+        "**not met**"
+    }
+}
+
+/// Whether the decision transformer obeys its target: the sweep table and the targets.
+fn conditioning_section(s: &mut String, c: &ConditioningReport) {
+    let _ = writeln!(
+        s,
+        "\n## Does the decision transformer obey its target return?\n"
+    );
+    let _ = writeln!(s, "Each policy ran at every target on the same episodes; targets span the demonstrations' 10th to 90th percentile return ({:.1}–{:.1}), then the best demonstration ({:.1}) and 1.25 × it. Filtered BC's mean return: {:.1}.\n", c.demos_p10, c.demos_p90, c.demos_best, c.bc_mean);
+    let names: Vec<&str> = c.policies.iter().map(|p| p.policy.as_str()).collect();
+    let _ = writeln!(
+        s,
+        "| target | {} |\n|---|{}",
+        names
+            .iter()
+            .map(|n| format!("{n}: achieved | forward (m/s)"))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|---|".repeat(names.len())
+    );
+    let rows = c.policies.first().map_or(0, |p| p.points.len());
+    for i in 0..rows {
+        let target = c.policies[0].points[i].target;
+        let cells: Vec<String> = c
+            .policies
+            .iter()
+            .filter_map(|p| p.points.get(i))
+            .map(|p| format!("{:.1} | {:.3}", p.achieved, p.forward_speed))
+            .collect();
+        let _ = writeln!(s, "| {target:.1} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(s, "\n| policy | Spearman (p10–p90) | mean \\|achieved − target\\| | of the range | best (at target) | token sensitivity (rad per unit) | action loss, own → shuffled tokens |\n|---|---|---|---|---|---|---|");
+    for p in &c.policies {
+        let probe = p.probe.as_ref().map_or(("".into(), "".into()), |t| {
+            (
+                format!("{:.4}", t.sensitivity),
+                format!(
+                    "{:.5} → {:.5} (×{:.2})",
+                    t.loss,
+                    t.loss_shuffled,
+                    t.loss_shuffled / t.loss.max(1e-12)
+                ),
+            )
+        });
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.1} | {:.2} | {:.1} ({:.0}) | {} | {} |",
+            p.policy,
+            p.spearman.map_or("–".into(), |r| format!("{r:.2}")),
+            p.mean_abs_error,
+            p.error_fraction,
+            p.best.0,
+            p.best.1,
+            probe.0,
+            probe.1
+        );
+    }
+    let _ = writeln!(s, "\nTargets: fp32 tracks its target (Spearman ≥ 0.9, error ≤ 25% of the range): {}; fp32 at its best target ≥ filtered BC: {}; Q4 within 10% of fp32 at every target: {}.\n", yes(c.tracks_target), yes(c.beats_bc), yes(c.q4_keeps_conditioning));
+}
+
+/// Achieved against target for each swept policy, the y = x line, BC's mean, and the
+/// demonstrations' returns as a histogram.
+fn conditioning_chart(c: &ConditioningReport, demos: &[f64]) -> String {
+    const COLOURS: [&str; 3] = ["#08519c", "#e6550d", "#31a354"];
+    let lo = c
+        .policies
+        .iter()
+        .flat_map(|p| p.points.iter().map(|q| q.target))
+        .fold(f64::MAX, f64::min)
+        .min(0.0);
+    let hi = c
+        .policies
+        .iter()
+        .flat_map(|p| p.points.iter().map(|q| q.target))
+        .fold(f64::MIN, f64::max);
+    let labels: Vec<String> = c
+        .policies
+        .iter()
+        .map(|p| format!("{} achieved", p.policy))
+        .collect();
+    let mut series: Vec<Series<'_>> = c
+        .policies
+        .iter()
+        .zip(&labels)
+        .zip(COLOURS.iter().cycle())
+        .map(|((p, label), colour)| Series {
+            label,
+            points: p.points.iter().map(|q| (q.target, q.achieved)).collect(),
+            colour,
+        })
+        .collect();
+    series.push(Series {
+        label: "achieved = target",
+        points: vec![(lo, lo), (hi, hi)],
+        colour: "#969696",
+    });
+    series.push(Series {
+        label: "filtered BC (mean)",
+        points: vec![(lo, c.bc_mean), (hi, c.bc_mean)],
+        colour: "#756bb1",
+    });
+    crate::plot::line_chart_with_histogram(
+        "Achieved against target return",
+        "target return",
+        "mean return achieved",
+        &series,
+        demos,
+    )
 }
 
 /// Where each policy went, what earned its return, and how it walked.
@@ -592,6 +781,9 @@ fn markdown(r: &Report, filmstrip: bool) -> String {
         or_null(r.fp32_safetensors_bytes)
     );
     results_table(&mut s, r);
+    if let Some(c) = &r.conditioning {
+        conditioning_section(&mut s, c);
+    }
     movement_tables(&mut s, r);
     let _ = writeln!(s, "\n## Plots\n");
     let _ = writeln!(s, "Return per bit width (the paper's Fig. 2):\n\n![reward per bit width](plots/reward_per_bits.svg)\n");
@@ -608,6 +800,9 @@ fn markdown(r: &Report, filmstrip: bool) -> String {
         s,
         "Training loss:\n\n![training loss](plots/training_loss.svg)\n"
     );
+    if r.conditioning.is_some() {
+        let _ = writeln!(s, "Achieved against target return (the DT paper's figure), with the demonstrations' returns below:\n\n![conditioning](plots/conditioning.svg)\n");
+    }
     if filmstrip {
         let _ = writeln!(s, "One evaluation episode from the side, expert beside fp32 beside Q4 (Fig. 1):\n\n![filmstrip](plots/filmstrip.svg)\n");
     }
@@ -703,15 +898,24 @@ mod tests {
         let evals: Vec<EvalRecord> = names
             .map(|n| read_json(&golden.join("eval").join(format!("{n}.json"))).unwrap())
             .collect();
+        let conditioning: ConditioningRecord =
+            read_json(&golden.join("eval/conditioning.json")).unwrap();
         let parts = Parts {
             cfg: &cfg,
             gaits: &gaits,
             variants: &all,
             records: &records,
             evals: &evals,
+            conditioning: Some(&conditioning),
         };
         let stages: Vec<StageTime> = [
-            "gaits", "collect", "train", "compress", "evaluate", "report",
+            "gaits",
+            "collect",
+            "train",
+            "compress",
+            "evaluate",
+            "conditioning",
+            "report",
         ]
         .iter()
         .enumerate()

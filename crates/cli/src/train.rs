@@ -65,6 +65,11 @@ pub struct TrainArgs {
     /// BC only: train on this best fraction of the episodes by return (filtered BC).
     #[arg(long, default_value_t = 0.5)]
     pub bc_top: f32,
+    /// What the decision transformer's return token measures: the mean reward per step over
+    /// the next N control steps (a policy then asks for the rate the rest of its target
+    /// needs), or with 0 the classic return to the episode's end.
+    #[arg(long, value_name = "N", default_value_t = dt_model::DEFAULT_RETURN_HORIZON)]
+    pub return_horizon: usize,
     /// Save the checkpoint and the training state every N steps (0: only at the end).
     #[arg(long, default_value_t = 250)]
     pub checkpoint_every: usize,
@@ -149,6 +154,7 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<TrainRun> {
         model: DtConfig::preset(&args.preset).map_err(preset)?,
         schedule,
         bc_top: args.bc_top,
+        return_horizon: args.return_horizon,
         out: args.out.clone(),
         checkpoint_every: args.checkpoint_every,
         resume: args.resume,

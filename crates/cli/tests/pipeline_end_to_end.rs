@@ -17,7 +17,8 @@ fn json_file(p: &Path) -> Value {
 }
 
 const MINI: &str =
-    "gait_episodes = 1\ndemos = 3\ntrain_steps = 8\neval_episodes = 2\nbits = [4, 1]\n";
+    "gait_episodes = 1\ndemos = 3\ntrain_steps = 8\neval_episodes = 2\nbits = [4, 1]\n\
+                    heldout_episodes = 1\nsweep_targets = 2\nsweep_episodes = 1\n";
 
 fn pipeline(dir: &Path, config: &Path) -> Output {
     let (config, dir) = (config.to_str().unwrap(), dir.to_str().unwrap());
@@ -52,8 +53,29 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
         .collect();
     assert_eq!(
         stages,
-        ["gaits", "collect", "train", "compress", "evaluate", "report"]
+        [
+            "gaits",
+            "collect",
+            "train",
+            "compress",
+            "evaluate",
+            "conditioning",
+            "report"
+        ]
     );
+
+    // The conditioning sweep: fp32 and Q4 at the two targets, the best and past it, with the
+    // probe on the held-out episode.
+    let c = &report["conditioning"];
+    for (i, name) in ["fp32", "q4"].iter().enumerate() {
+        let p = &c["policies"][i];
+        assert_eq!(p["policy"], *name);
+        assert_eq!(p["points"].as_array().unwrap().len(), 4);
+        assert!(p["probe"]["windows"].as_u64().unwrap() > 0);
+    }
+    assert!(c["demos_p10"].as_f64().unwrap() <= c["demos_p90"].as_f64().unwrap());
+    assert!(dir.join("heldout/dataset.json").exists());
+    assert!(dir.join("plots/conditioning.svg").exists());
 
     // Demonstrations.
     let mcaps = std::fs::read_dir(dir.join("demos"))
@@ -198,7 +220,7 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     // Again: every stage is up to date.
     let again = pipeline(&dir, &config);
     let err = String::from_utf8_lossy(&again.stderr).into_owned();
-    assert_eq!(err.matches("up to date, skipped").count(), 5, "{err}");
+    assert_eq!(err.matches("up to date, skipped").count(), 6, "{err}");
     assert_eq!(ok(&again)["variants"], report["variants"]);
 
     // More evaluation episodes: only evaluation (and the report) run again.
@@ -219,8 +241,9 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     let redo = pipeline(&dir, &config);
     let err = String::from_utf8_lossy(&redo.stderr).into_owned();
     ok(&redo);
-    assert!(err.contains("[4/6] compress: done"), "{err}");
-    assert!(err.contains("[5/6] evaluate: up to date"), "{err}");
+    assert!(err.contains("[4/7] compress: done"), "{err}");
+    assert!(err.contains("[5/7] evaluate: up to date"), "{err}");
+    assert!(err.contains("[6/7] conditioning: up to date"), "{err}");
     assert_eq!(std::fs::read(&q1).unwrap(), before);
 }
 

@@ -2,7 +2,7 @@
 //! transposes between transformers' layout and the runtime's, and fake quantization (the
 //! checkpoint whose weights are exactly what the runtime computes with).
 
-use dt_model::{Checkpoint, DtConfig, Param};
+use dt_model::{Checkpoint, DtConfig, Normalization, Param};
 use dt_runtime::writer::{encode_tensor, write_blob, BlobSpec, EncodedTensor};
 use dt_runtime::{tensor_count, Global, Part};
 use dt_runtime::{Config, Encoding, Granularity, LayerShape, Model, Scheme, Slot};
@@ -115,8 +115,8 @@ impl ExportOptions {
     }
 }
 
-/// The runtime's config for a checkpoint's.
-pub fn runtime_config(cfg: &DtConfig, return_scale: f32) -> Result<Config> {
+/// The runtime's config for a checkpoint's shape and normalisation.
+pub fn runtime_config(cfg: &DtConfig, norm: &Normalization) -> Result<Config> {
     if (cfg.ln_eps - 1e-5).abs() > 1e-12 {
         return Err(CompressError::Unsupported(format!(
             "layer_norm_epsilon {} (the runtime uses one epsilon for every LayerNorm, and \
@@ -135,7 +135,8 @@ pub fn runtime_config(cfg: &DtConfig, return_scale: f32) -> Result<Config> {
         activation: cfg.activation.into(),
         action_tanh: cfg.action_tanh,
         ln_eps: cfg.ln_eps,
-        return_scale,
+        return_scale: norm.return_scale,
+        return_horizon: norm.return_horizon,
     })
 }
 
@@ -360,7 +361,7 @@ pub fn to_blob(ck: &Checkpoint, opts: &ExportOptions) -> Result<Vec<u8>> {
     let n = &ck.normalization;
     let st = structure(ck)?;
     let spec = BlobSpec {
-        config: runtime_config(cfg, n.return_scale)?,
+        config: runtime_config(cfg, n)?,
         layers: (0..cfg.n_layer)
             .map(|l| LayerShape {
                 n_head: st.heads[l].len(),

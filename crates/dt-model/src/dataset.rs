@@ -109,11 +109,21 @@ impl Dataset {
         Dataset::new(trajs, self.state_dim, self.act_dim)
     }
 
-    /// The normalisation the data implies: per-component state mean and standard deviation
-    /// over every step (the deviation floored at 1e-3, so a constant input cannot blow up),
-    /// actions centred on the middle of their range and scaled so the range spans ±1/1.1 of
-    /// the tanh output, and returns divided by the best return (at least 1).
-    pub fn normalization(&self) -> Normalization {
+    /// The return token of step `t` of trajectory `i`, for episodes of `max_ep_len` steps:
+    /// its return-to-go (`horizon` 0), or the mean reward per step over the next `horizon`
+    /// steps, the steps after a fall counting as zero and the episode's time limit cutting
+    /// the horizon short (what [`dt_runtime::return_token`] asks for at run time).
+    pub fn return_token(&self, i: usize, t: usize, horizon: usize, max_ep_len: usize) -> f32 {
+        horizon_token(&self.returns_to_go[i], t, horizon, max_ep_len)
+    }
+
+    /// The normalisation the data implies, for a return token over `horizon` steps (0: to
+    /// the episode's end) in episodes of `max_ep_len` steps: per-component state mean and
+    /// standard deviation over every step (the deviation floored at 1e-3, so a constant input
+    /// cannot blow up), actions centred on the middle of their range and scaled so the range
+    /// spans ±1/1.1 of the tanh output, and returns divided by the best return (at least 1),
+    /// or with a horizon by the 99th percentile of the reward rates (at least 1e-3).
+    pub fn normalization(&self, horizon: usize, max_ep_len: usize) -> Normalization {
         let (sd, ad) = (self.state_dim, self.act_dim);
         let n = self.steps() as f64;
         let mut sum = vec![0.0f64; sd];
@@ -151,8 +161,24 @@ impl Dataset {
             action_scale: (0..ad)
                 .map(|j| (0.55 * (hi[j] - lo[j])).max(1e-3))
                 .collect(),
-            return_scale: self.best_return().max(1.0),
+            return_scale: self.return_scale(horizon, max_ep_len),
+            return_horizon: horizon,
         }
+    }
+
+    fn return_scale(&self, horizon: usize, max_ep_len: usize) -> f32 {
+        if horizon == 0 {
+            return self.best_return().max(1.0);
+        }
+        let mut rates: Vec<f32> = (0..self.trajectories.len())
+            .flat_map(|i| {
+                (0..self.trajectories[i].len())
+                    .map(move |t| self.return_token(i, t, horizon, max_ep_len))
+            })
+            .collect();
+        rates.sort_by(f32::total_cmp);
+        let at = ((rates.len() - 1) as f64 * 0.99).round() as usize;
+        rates[at].max(1e-3)
     }
 
     /// `batch` windows of `k` steps, each ending at a step drawn uniformly from all steps (so
@@ -190,7 +216,8 @@ impl Dataset {
                     actions[row * ad + j] =
                         (traj.actions[t * ad + j] - norm.action_offset[j]) / norm.action_scale[j];
                 }
-                rtg[row] = self.returns_to_go[ti][t] / norm.return_scale;
+                rtg[row] =
+                    self.return_token(ti, t, norm.return_horizon, max_ep_len) / norm.return_scale;
                 timesteps[row] = t.min(max_ep_len - 1) as u32;
                 mask[row] = 1.0;
             }
@@ -208,6 +235,17 @@ impl Dataset {
             targets: actions,
         })
     }
+}
+
+/// [`Dataset::return_token`] from a trajectory's returns-to-go.
+fn horizon_token(rtg: &[f32], t: usize, horizon: usize, max_ep_len: usize) -> f32 {
+    if horizon == 0 {
+        return rtg[t];
+    }
+    let end = (t + horizon).min(rtg.len());
+    let after = rtg.get(end).copied().unwrap_or(0.0);
+    let steps = horizon.min(max_ep_len.saturating_sub(t)).max(1);
+    (rtg[t] - after) / steps as f32
 }
 
 /// `rtg[t] = r[t] + r[t+1] + …`, summed in f64 from the end.
@@ -232,6 +270,22 @@ mod tests {
             actions: (0..len).map(|i| base + 0.5 * i as f32).collect(),
             rewards: vec![1.0; len],
         }
+    }
+
+    #[test]
+    fn horizon_tokens_are_reward_rates_with_falls_as_zero() {
+        let rtg = returns_to_go_of(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(horizon_token(&rtg, 1, 0, 10), 9.0);
+        // Steps 1 and 2 of a 10-step episode: (2 + 3) / 2.
+        assert_eq!(horizon_token(&rtg, 1, 2, 10), 2.5);
+        // The episode ended (fell) after step 3: the missing steps count as zero.
+        assert_eq!(horizon_token(&rtg, 2, 4, 10), 7.0 / 4.0);
+        // The time limit cuts the horizon: step 3 of a 4-step episode has one step left.
+        assert_eq!(horizon_token(&rtg, 3, 4, 4), 4.0);
+        // And it agrees with what a policy asks for at the same point of a steady episode.
+        let steady = returns_to_go_of(&[2.0; 8]);
+        let asked = dt_runtime::return_token(steady[3], 3, 4, 8, 10.0);
+        assert_eq!(horizon_token(&steady, 3, 4, 8), asked);
     }
 
     #[test]
@@ -289,12 +343,15 @@ mod tests {
     #[test]
     fn normalization_centres_states_and_spans_actions() {
         let d = Dataset::new(vec![traj(4, 0.0)], 2, 1).unwrap();
-        let n = d.normalization();
+        let n = d.normalization(0, 1000);
         assert_eq!(n.state_mean, vec![3.0, 4.0]);
         assert!((n.state_std[0] - 5.0f32.sqrt()).abs() < 1e-6);
         assert_eq!(n.action_offset, vec![0.75]);
         assert!((n.action_scale[0] - 0.825).abs() < 1e-6);
         assert_eq!(n.return_scale, 4.0);
+        // With a horizon: the rate of reward per step (1 here, everywhere).
+        let h = d.normalization(2, 4);
+        assert_eq!((h.return_scale, h.return_horizon), (1.0, 2));
     }
 
     #[test]

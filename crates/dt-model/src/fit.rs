@@ -18,6 +18,11 @@ use crate::error::{ModelError, Result};
 use crate::norm::Normalization;
 use crate::train::{Learner, LossPoint, TrainConfig, Trainer};
 
+/// The return horizon training uses unless told otherwise (control steps): 1 s at 50 Hz,
+/// about one stride of the slowest gait. Why a horizon at all: ARCHITECTURE.md, "The
+/// return token".
+pub const DEFAULT_RETURN_HORIZON: usize = 100;
+
 /// Which model a run trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -39,6 +44,10 @@ pub struct TrainRun {
     pub schedule: TrainConfig,
     /// BC only: the best fraction of the episodes by return it trains on, in (0, 1].
     pub bc_top: f32,
+    /// What the decision transformer's return token measures: 0 the return to the episode's
+    /// end (the original DT), H the mean reward per step over the next H steps
+    /// ([`Normalization::return_horizon`]). BC ignores it.
+    pub return_horizon: usize,
     /// The checkpoint to write, a `.safetensors` file.
     pub out: PathBuf,
     /// Save the checkpoint and the training state every N steps (0: only at the end).
@@ -104,7 +113,7 @@ pub fn train(
     }
     let started = Instant::now();
     // Normalised with the whole dataset, BC as the decision transformer.
-    let norm = data.normalization();
+    let norm = data.normalization(run.return_horizon, run.model.max_ep_len);
     let seed = run.schedule.seed;
     let (log, params, best) = match run.kind {
         ModelKind::Dt => {
@@ -195,9 +204,12 @@ fn train_loop<L: Learner + Clone>(
 
 /// The loss log as CSV: `step,loss,lr,grad_norm`, one line a step.
 pub fn loss_csv(log: &[LossPoint]) -> String {
-    let mut csv = String::from("step,loss,lr,grad_norm\n");
+    let mut csv = String::from("step,loss,lr,grad_norm,return_grad_norm,return_embed_norm\n");
     for p in log {
-        csv.push_str(&format!("{},{},{},{}\n", p.step, p.loss, p.lr, p.grad_norm));
+        csv.push_str(&format!(
+            "{},{},{},{},{},{}\n",
+            p.step, p.loss, p.lr, p.grad_norm, p.return_grad_norm, p.return_embed_norm
+        ));
     }
     csv
 }
@@ -234,12 +246,16 @@ mod tests {
                 loss: 0.5,
                 lr: 1e-3,
                 grad_norm: 2.0,
+                return_grad_norm: 0.1,
+                return_embed_norm: 3.0,
             },
             LossPoint {
                 step: 2,
                 loss: 0.25,
                 lr: 1e-3,
                 grad_norm: 1.0,
+                return_grad_norm: 0.0,
+                return_embed_norm: 2.5,
             },
         ];
         assert_eq!(

@@ -33,7 +33,10 @@ pub use dataset::{Dataset, Sample};
 pub use dropout::Dropout;
 pub use dt_runtime::Trajectory;
 pub use error::{ModelError, Result};
-pub use fit::{loss_csv, read_loss_csv, sibling, train, ModelKind, TrainOutcome, TrainRun};
+pub use fit::{
+    loss_csv, read_loss_csv, sibling, train, ModelKind, TrainOutcome, TrainRun,
+    DEFAULT_RETURN_HORIZON,
+};
 pub use model::{Batch, DecisionTransformer};
 pub use norm::Normalization;
 pub use train::{saved_steps, Learner, LossPoint, TrainConfig, Trainer, WeightTransform};

@@ -7,8 +7,10 @@ use crate::error::{ModelError, Result};
 /// How raw observations, actions and returns map to what the network sees.
 ///
 /// The network sees `(s − state_mean) / state_std`, `(a − action_offset) / action_scale` and
-/// `return_to_go / return_scale`; its tanh output `y` means the action
-/// `action_offset + action_scale · y`.
+/// `return token / return_scale`; its tanh output `y` means the action
+/// `action_offset + action_scale · y`. The return token is the return-to-go (horizon 0) or
+/// the mean reward per step over the next `return_horizon` steps ([`dt_runtime::return_token`]
+/// is how a policy makes it from a target).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalization {
     /// Per-component observation mean.
@@ -19,8 +21,14 @@ pub struct Normalization {
     pub action_offset: Vec<f32>,
     /// Per-joint action scale (half the joint's range; positive).
     pub action_scale: Vec<f32>,
-    /// Returns-to-go are divided by this (positive).
+    /// Return tokens are divided by this (positive). With a horizon: the 99th percentile of
+    /// the demonstrations' reward rates, which is also the most a policy asks for.
     pub return_scale: f32,
+    /// What the return token measures: 0 the classic return-to-go (to the episode's end),
+    /// H > 0 the mean reward per step over the next H steps. Checkpoints saved before it
+    /// existed read as 0.
+    #[serde(default)]
+    pub return_horizon: usize,
 }
 
 impl Normalization {
@@ -40,7 +48,15 @@ impl Normalization {
             action_offset: vec![0.0; act_dim],
             action_scale: vec![1.0; act_dim],
             return_scale: 1.0,
+            return_horizon: 0,
         }
+    }
+
+    /// The target return a policy is conditioned on by default, for episodes of
+    /// `max_ep_len` steps: the best demonstration return (horizon 0), or the best reward
+    /// rate held for a whole episode.
+    pub fn default_target(&self, max_ep_len: usize) -> f32 {
+        dt_runtime::default_target(self.return_scale, self.return_horizon, max_ep_len)
     }
 
     /// Checks lengths, finiteness and positivity.

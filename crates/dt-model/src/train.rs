@@ -82,7 +82,7 @@ impl TrainConfig {
     /// The training schedule of a model preset (`quick`, `paper`), seed 0, batch 64.
     pub fn preset(name: &str) -> Result<TrainConfig> {
         let (steps, lr) = match name {
-            "quick" => (1500, 1e-3),
+            "quick" => (3000, 1e-3),
             "paper" => (4000, 6e-4),
             other => {
                 return Err(ModelError::Config(format!(
@@ -119,6 +119,19 @@ pub struct LossPoint {
     pub lr: f64,
     /// The gradient norm before clipping.
     pub grad_norm: f64,
+    /// The gradient norm of the return token's embedding (`embed_return.*`) alone, before
+    /// clipping: how much the loss asks of the return token (0 for BC, which has none).
+    #[serde(default)]
+    pub return_grad_norm: f64,
+    /// The norm of the return token's embedding weights after the step: a token the model
+    /// learns to ignore decays towards 0 under weight decay.
+    #[serde(default)]
+    pub return_embed_norm: f64,
+}
+
+/// The variables of the return token's embedding.
+fn is_return_embedding(name: &str) -> bool {
+    name.starts_with("embed_return.")
 }
 
 /// What can be trained: a model over a [`VarMap`] with a loss on sampled windows.
@@ -541,6 +554,13 @@ impl<L: Learner> Trainer<L> {
             self.set_weights(&w)?;
         }
         let norm = grad_norm(&self.vars, &grads)?;
+        let return_vars: NamedVars = self
+            .vars
+            .iter()
+            .filter(|(n, _)| is_return_embedding(n))
+            .cloned()
+            .collect();
+        let return_grad_norm = grad_norm(&return_vars, &grads)?;
         if !value.is_finite() || !norm.is_finite() {
             return Err(ModelError::Diverged { step: i + 1 });
         }
@@ -552,11 +572,17 @@ impl<L: Learner> Trainer<L> {
             clip_factor(norm, self.cfg.grad_clip),
         )?;
         self.apply_masks()?;
+        let mut embed_sq = 0.0f64;
+        for (_, v) in &return_vars {
+            embed_sq += v.as_tensor().sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+        }
         let point = LossPoint {
             step: i + 1,
             loss: value,
             lr,
             grad_norm: norm,
+            return_grad_norm,
+            return_embed_norm: embed_sq.sqrt(),
         };
         self.log.push(point);
         Ok(point)

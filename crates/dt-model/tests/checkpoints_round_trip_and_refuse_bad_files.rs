@@ -24,6 +24,7 @@ fn norm(cfg: &DtConfig) -> Normalization {
         action_offset: vec![0.2; cfg.act_dim],
         action_scale: vec![1.5; cfg.act_dim],
         return_scale: 30.0,
+        return_horizon: 25,
     }
 }
 

@@ -44,7 +44,7 @@ fn data() -> Dataset {
 /// The data and its normalisation.
 fn normalized_data() -> (Dataset, dt_model::Normalization) {
     let d = data();
-    let norm = d.normalization();
+    let norm = d.normalization(0, 1000);
     (d, norm)
 }
 

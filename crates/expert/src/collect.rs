@@ -11,7 +11,7 @@ use serde_json::json;
 
 use crate::episode_file::{EpisodeMeta, EpisodeWriter, StepRecord};
 use crate::error::ExpertError;
-use crate::expert::{Command, Expert};
+use crate::expert::{Command, Expert, StrideChange};
 use crate::gait::GaitKind;
 
 /// What to collect.
@@ -29,8 +29,17 @@ pub struct CollectConfig {
     /// Commanded forward speeds are drawn uniformly from this range (m/s).
     pub velocity: [f32; 2],
     /// Expert action noise is drawn uniformly from `[0, max]` (rad), so some episodes
-    /// stumble or fall: the returns spread, which the decision transformer conditions on.
+    /// stumble or fall.
     pub action_noise_max: f32,
+    /// `Some([min, max])`: the stride changes during the episode, holding each value for a
+    /// time drawn uniformly from `[min, max]` seconds, each value drawn uniformly from zero
+    /// to the gait's reach (stepping in place to the longest stride), so returns spread over
+    /// the whole range the robot can earn and history alone does not tell what comes next:
+    /// what the decision transformer's return token must explain (ARCHITECTURE.md, "The
+    /// return token"). `None`: one commanded speed per episode, from `velocity`.
+    /// Default `Some([2, 20])`.
+    #[serde(default)]
+    pub segment_seconds: Option<[f32; 2]>,
 }
 
 impl Default for CollectConfig {
@@ -42,6 +51,7 @@ impl Default for CollectConfig {
             gaits: vec![GaitKind::Trot, GaitKind::Walk],
             velocity: [0.05, 0.3],
             action_noise_max: 0.15,
+            segment_seconds: Some([2.0, 20.0]),
         }
     }
 }
@@ -60,7 +70,32 @@ impl CollectConfig {
         if !(self.action_noise_max.is_finite() && self.action_noise_max >= 0.0) {
             return bad("the action noise must be a non-negative number");
         }
+        if let Some([lo, hi]) = self.segment_seconds {
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+                return bad("segment times must be MIN..MAX seconds with 0 < MIN ≤ MAX");
+            }
+        }
         Ok(())
+    }
+
+    /// The stride changes of episode `index` over its first `seconds` (empty without
+    /// `segment_seconds`): one at 0, then one each time a segment ends.
+    pub fn stride_changes(&self, index: usize, seconds: f32) -> Vec<StrideChange> {
+        let Some([lo, hi]) = self.segment_seconds else {
+            return Vec::new();
+        };
+        let seed = episode_seed(self.seed, index as u64);
+        let mut rng = Rng::new(seed, 0x7374_7269_6465);
+        let mut out = Vec::new();
+        let mut at = 0.0f32;
+        while at < seconds {
+            out.push(StrideChange {
+                at,
+                fraction: rng.uniform(0.0, 1.0),
+            });
+            at += rng.uniform(lo, hi);
+        }
+        out
     }
 
     /// The command of episode `index`.
@@ -75,6 +110,20 @@ impl CollectConfig {
             seed,
         }
     }
+}
+
+/// The expert of episode `index` on `env`: its command, its stride changes over the
+/// episode's time limit, paced for the servos.
+pub fn episode_expert(
+    model: &RobotModel,
+    env: &EnvConfig,
+    cfg: &CollectConfig,
+    index: usize,
+) -> Result<Expert, ExpertError> {
+    let seconds = env.max_steps as f32 * env.control_dt();
+    Expert::new(model, cfg.command(index))?
+        .with_stride_changes(&cfg.stride_changes(index, seconds))?
+        .paced_for(env.servo.max_speed)
 }
 
 /// The file name of episode `index`.
@@ -98,14 +147,21 @@ pub fn collect_episode(
     index: usize,
     dir: &Path,
 ) -> Result<EpisodeMeta, ExpertError> {
-    let mut expert =
-        Expert::new(env.model(), cfg.command(index))?.paced_for(env.config().servo.max_speed)?;
+    let seconds = env.config().max_steps as f32 * env.config().control_dt();
+    let changes = cfg.stride_changes(index, seconds);
+    let mut expert = episode_expert(env.model(), env.config(), cfg, index)?;
     let command = *expert.command();
+    let velocity = if changes.is_empty() {
+        command.velocity
+    } else {
+        expert.mean_commanded_speed(seconds)
+    };
     let config = json!({"collect": cfg, "episode_index": index, "command": {
-        "gait": command.gait, "velocity": command.velocity, "action_noise": command.action_noise}});
+        "gait": command.gait, "velocity": velocity, "action_noise": command.action_noise,
+        "stride_changes": changes, "reach": expert.reach()}});
     let actor = Actor {
         name: command.gait.kind.name().to_string(),
-        velocity: command.velocity,
+        velocity,
         action_noise: command.action_noise,
     };
     let path = dir.join(episode_file_name(index));
@@ -393,6 +449,34 @@ pub fn write_dataset_index(
 mod tests {
     use super::*;
     use dt_sim::ServoConfig;
+
+    #[test]
+    fn stride_changes_cover_the_episode_from_their_seed() {
+        let cfg = CollectConfig::default();
+        let a = cfg.stride_changes(3, 20.0);
+        assert_eq!(a, cfg.stride_changes(3, 20.0));
+        assert_ne!(a, cfg.stride_changes(4, 20.0));
+        assert_eq!(a[0].at, 0.0);
+        assert!(a.last().unwrap().at < 20.0);
+        for w in a.windows(2) {
+            let gap = w[1].at - w[0].at;
+            assert!((2.0..=20.0).contains(&gap), "{gap}");
+        }
+        assert!(a.iter().all(|c| (0.0..=1.0).contains(&c.fraction)));
+        // The speed and noise draws are the same with or without changes.
+        let constant = CollectConfig {
+            segment_seconds: None,
+            ..CollectConfig::default()
+        };
+        assert!(constant.stride_changes(3, 20.0).is_empty());
+        assert_eq!(constant.command(3), cfg.command(3));
+        assert!(CollectConfig {
+            segment_seconds: Some([0.0, 1.0]),
+            ..CollectConfig::default()
+        }
+        .validate()
+        .is_err());
+    }
 
     #[test]
     fn the_attached_config_carries_the_simulator_settings() {

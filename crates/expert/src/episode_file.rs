@@ -56,6 +56,21 @@ pub struct EpisodeMeta {
     pub dt: f32,
 }
 
+/// The key of the `episode` metadata record's own checksum.
+const META_CRC: &str = "crc32";
+
+/// CRC-32 of `key=value\n` for every entry of `m`, in key order.
+fn metadata_crc(m: &BTreeMap<String, String>) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    for (k, v) in m {
+        h.update(k.as_bytes());
+        h.update(b"=");
+        h.update(v.as_bytes());
+        h.update(b"\n");
+    }
+    h.finalize()
+}
+
 impl EpisodeMeta {
     fn to_map(&self) -> BTreeMap<String, String> {
         let v = serde_json::to_value(self).unwrap_or(Value::Null);
@@ -69,12 +84,22 @@ impl EpisodeMeta {
                 m.insert(k, s);
             }
         }
+        let crc = metadata_crc(&m);
+        m.insert(META_CRC.into(), crc.to_string());
         m
     }
 
     fn from_map(m: &BTreeMap<String, String>) -> Result<EpisodeMeta, String> {
+        let mut m = m.clone();
+        // MCAP does not checksum metadata records: ours carry their own (files written
+        // before it was added have none and are read as they are).
+        if let Some(stored) = m.remove(META_CRC) {
+            if stored.parse::<u32>().ok() != Some(metadata_crc(&m)) {
+                return Err("the episode metadata fails its CRC-32".into());
+            }
+        }
         let mut o = serde_json::Map::new();
-        for (k, v) in m {
+        for (k, v) in &m {
             let value = if k == "gait" {
                 Value::String(v.clone())
             } else {

@@ -19,6 +19,16 @@ pub struct Command {
     pub seed: u64,
 }
 
+/// A change of stride during an episode: from `at` seconds on, the stride moves to
+/// `fraction` of the gait's longest reachable stride (its reach) over [`RAMP`] seconds.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StrideChange {
+    /// When the change starts (s from the episode's start).
+    pub at: f32,
+    /// The new stride as a fraction of the reach, in [0, 1].
+    pub fraction: f32,
+}
+
 /// A gait-following policy: feet on the gait's trajectories around the balance stance, joint
 /// angles from inverse kinematics. Open loop apart from the clock.
 #[derive(Debug, Clone)]
@@ -27,6 +37,8 @@ pub struct Expert {
     neutral: [[f32; 2]; 4],
     command: Command,
     stride: f32,
+    reach: f32,
+    changes: Vec<StrideChange>,
     rng: Rng,
     /// Control steps at which some joint target had to be clamped to its limit.
     pub clamped_steps: usize,
@@ -87,6 +99,8 @@ impl Expert {
             neutral,
             command,
             stride,
+            reach,
+            changes: Vec::new(),
             rng: Rng::new(command.seed, 0x6578_7065_7274),
             clamped_steps: 0,
         })
@@ -95,6 +109,58 @@ impl Expert {
     /// The stride the command maps to (m).
     pub fn stride(&self) -> f32 {
         self.stride
+    }
+
+    /// The longest stride every leg reaches without clamping a joint (m).
+    pub fn reach(&self) -> f32 {
+        self.reach
+    }
+
+    /// The same expert following `changes` (in time order, fractions in [0, 1]) instead of
+    /// its command's constant stride: the stride starts at zero, and each change moves it from
+    /// where it is to `fraction · reach` over [`RAMP`] seconds. Call before
+    /// [`Expert::paced_for`], which then paces the gait for the full reach, so every
+    /// episode of a gait keeps the same period whatever its strides.
+    pub fn with_stride_changes(mut self, changes: &[StrideChange]) -> Result<Expert, ExpertError> {
+        let ordered = changes.windows(2).all(|w| w[0].at <= w[1].at);
+        let sane = changes
+            .iter()
+            .all(|c| c.at.is_finite() && c.at >= 0.0 && (0.0..=1.0).contains(&c.fraction));
+        if !(ordered && sane) {
+            return Err(ExpertError::Command(
+                "stride changes must be in time order, at t ≥ 0, with fractions in [0, 1]".into(),
+            ));
+        }
+        self.changes = changes.to_vec();
+        Ok(self)
+    }
+
+    /// The stride at time `t` (m, before the start-up lift ramp).
+    pub fn stride_at(&self, t: f32) -> f32 {
+        let ramp =
+            |from: f32, to: f32, since: f32| from + (to - from) * (since / RAMP).clamp(0.0, 1.0);
+        if self.changes.is_empty() {
+            return ramp(0.0, self.stride, t);
+        }
+        // (stride when the current change began, its target, its start)
+        let mut current = (0.0f32, 0.0f32, 0.0f32);
+        for c in self.changes.iter().take_while(|c| c.at <= t) {
+            let (from, to, at) = current;
+            current = (ramp(from, to, c.at - at), c.fraction * self.reach, c.at);
+        }
+        let (from, to, at) = current;
+        ramp(from, to, t - at)
+    }
+
+    /// The mean commanded forward speed over the first `seconds` (m/s): the stride's mean
+    /// over the stance time.
+    pub fn mean_commanded_speed(&self, seconds: f32) -> f32 {
+        const N: usize = 1000;
+        let g = &self.command.gait;
+        let sum: f32 = (0..N)
+            .map(|k| self.stride_at(seconds * (k as f32 + 0.5) / N as f32))
+            .sum();
+        sum / N as f32 / (g.duty * g.period)
     }
 
     /// The command it follows (after [`Expert::paced_for`], with the paced gait).
@@ -107,7 +173,12 @@ impl Expert {
     pub fn peak_joint_speed(&self) -> Result<f32, ExpertError> {
         const N: usize = 400;
         let gait = &self.command.gait;
-        let angles = |t: f32| self.solve(t, 1.0).map(|(a, _)| a);
+        let stride = if self.changes.is_empty() {
+            self.stride
+        } else {
+            self.reach
+        };
+        let angles = |t: f32| self.solve(t, stride, 1.0).map(|(a, _)| a);
         let dt = gait.period / N as f32;
         let mut previous = angles(0.0)?;
         let mut peak = 0.0f32;
@@ -141,19 +212,19 @@ impl Expert {
 
     /// The joint targets at time `t` (s), without noise.
     pub fn targets(&mut self, t: f32) -> Result<Action, ExpertError> {
-        let (action, clamped) = self.solve(t, (t / RAMP).min(1.0))?;
+        let (action, clamped) = self.solve(t, self.stride_at(t), (t / RAMP).min(1.0))?;
         self.clamped_steps += clamped as usize;
         Ok(action)
     }
 
-    /// The joint angles that put every foot on the gait at time `t` with stride and lift
-    /// scaled by `ramp`, and whether any had to be clamped to its limit.
-    fn solve(&self, t: f32, ramp: f32) -> Result<(Action, bool), ExpertError> {
+    /// The joint angles that put every foot on the gait at time `t` with `stride` and the
+    /// lift scaled by `lift`, and whether any had to be clamped to its limit.
+    fn solve(&self, t: f32, stride: f32, lift: f32) -> Result<(Action, bool), ExpertError> {
         let mut action = BALANCE_POSE;
         let mut clamped = false;
         for i in 0..4 {
-            let d = self.command.gait.foot_offset(i, t, ramp * self.stride);
-            let target = [self.neutral[i][0] + d[0], self.neutral[i][1] + d[1] * ramp];
+            let d = self.command.gait.foot_offset(i, t, stride);
+            let target = [self.neutral[i][0] + d[0], self.neutral[i][1] + d[1] * lift];
             let s = self.legs[i].inverse(target)?;
             clamped |= s.clamped[0] || s.clamped[1];
             action[i] = s.angles[0];
@@ -190,6 +261,38 @@ mod tests {
             seed: 0,
         };
         Expert::new(&RobotModel::bittle(), command).unwrap()
+    }
+
+    #[test]
+    fn stride_changes_ramp_from_where_the_stride_is() {
+        let e = expert(GaitKind::Trot);
+        let r = e.reach();
+        assert!(r > 0.02, "{r}");
+        // The constant command ramps up from zero over RAMP.
+        assert_eq!(e.stride_at(0.0), 0.0);
+        assert!((e.stride_at(0.25) - 0.5 * e.stride()).abs() < 1e-6);
+        assert_eq!(e.stride_at(3.0), e.stride());
+        let c = |at, fraction| StrideChange { at, fraction };
+        let s = e
+            .clone()
+            .with_stride_changes(&[c(0.0, 1.0), c(2.0, 0.0), c(2.25, 0.5)])
+            .unwrap();
+        assert!((s.stride_at(0.25) - 0.5 * r).abs() < 1e-6);
+        assert!((s.stride_at(1.0) - r).abs() < 1e-6);
+        // Halfway down to zero when the next change starts: from 0.5·r to 0.5·r, flat.
+        assert!((s.stride_at(2.25) - 0.5 * r).abs() < 1e-6);
+        assert!((s.stride_at(2.5) - 0.5 * r).abs() < 1e-6);
+        assert!((s.stride_at(9.0) - 0.5 * r).abs() < 1e-6);
+        assert!(e
+            .clone()
+            .with_stride_changes(&[c(1.0, 0.5), c(0.5, 0.5)])
+            .is_err());
+        assert!(e.clone().with_stride_changes(&[c(0.0, 1.5)]).is_err());
+        // Full reach the whole time commands reach / stance.
+        let full = e.clone().with_stride_changes(&[c(0.0, 1.0)]).unwrap();
+        let g = full.command().gait;
+        let v = full.mean_commanded_speed(20.0);
+        assert!((v - r / (g.duty * g.period)).abs() < 0.02 * v, "{v}");
     }
 
     #[test]

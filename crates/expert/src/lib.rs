@@ -10,8 +10,8 @@ mod kinematics;
 mod selection;
 
 pub use collect::{
-    collect, collect_episode, episode_file_name, record_episode, sim_settings, Actor,
-    CollectConfig, DatasetIndex, IndexEntry, Recording,
+    collect, collect_episode, episode_expert, episode_file_name, record_episode, sim_settings,
+    Actor, CollectConfig, DatasetIndex, IndexEntry, Recording,
 };
 pub use dt_runtime::Trajectory;
 pub use episode_file::{
@@ -19,7 +19,7 @@ pub use episode_file::{
     EpisodeMeta, EpisodeWriter, OnBadFile, Pose, StepRecord,
 };
 pub use error::ExpertError;
-pub use expert::{Command, Expert, PEAK_OVER_LIMIT};
+pub use expert::{Command, Expert, StrideChange, PEAK_OVER_LIMIT};
 pub use gait::{Gait, GaitKind, MAX_STRIDE};
 pub use kinematics::{bittle_legs, Leg, LegSolution};
 pub use selection::{select, GaitScore, SelectConfig};

@@ -4,9 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use dt_expert::{
-    collect, episodes_in, read_episode, read_episode_file, CollectConfig, Expert, OnBadFile,
-};
+use dt_expert::{collect, episodes_in, read_episode, read_episode_file, CollectConfig, OnBadFile};
 use dt_sim::{run_episode, Env, EnvConfig, RobotModel, BITTLE_URDF};
 
 fn dir(name: &str) -> PathBuf {
@@ -53,7 +51,7 @@ fn read_back_is_exactly_what_the_episode_produced() {
         // The same episode again, recorded in memory.
         let mut env = Env::new(model.clone(), short_env()).unwrap();
         let command = cfg.command(index);
-        let mut expert = Expert::new(&model, command).unwrap();
+        let mut expert = dt_expert::episode_expert(&model, &short_env(), &cfg, index).unwrap();
         let mut states = Vec::new();
         let mut actions = Vec::new();
         let mut rewards = Vec::new();

@@ -68,8 +68,61 @@ pub struct Config {
     pub action_tanh: bool,
     /// LayerNorm epsilon (1e-5 in GPT-2).
     pub ln_eps: f32,
-    /// Returns-to-go are divided by this before embedding.
+    /// Return tokens are divided by this before embedding. With a horizon, also the largest
+    /// reward rate a window asks for (the token is clamped to `[0, return_scale]`).
     pub return_scale: f32,
+    /// What the return token measures. 0: the classic return-to-go, the sum of rewards to the
+    /// episode's end. H > 0: the mean reward per step over the next H steps (the model was
+    /// trained on that); a [`crate::Window`] then feeds the rate the rest of the target
+    /// needs, `(target − earned) / (max_ep_len − t)`, clamped to `[0, return_scale]`.
+    pub return_horizon: usize,
+}
+
+impl Config {
+    /// [`default_target`] of this model.
+    pub fn default_target(&self) -> f32 {
+        default_target(self.return_scale, self.return_horizon, self.max_ep_len)
+    }
+
+    /// The return token a window holds at timestep `step` with `remaining` of the target
+    /// return still to earn (see [`Config::return_horizon`]).
+    pub fn return_token(&self, remaining: f32, step: u32) -> f32 {
+        return_token(
+            remaining,
+            step,
+            self.return_horizon,
+            self.max_ep_len,
+            self.return_scale,
+        )
+    }
+}
+
+/// The target return a policy is conditioned on when none is given, for episodes of
+/// `max_ep_len` steps: the return scale (training sets it to the best demonstration return)
+/// without a horizon; with one, the most the token asks for (`return_scale`) held for the
+/// whole episode.
+pub fn default_target(return_scale: f32, return_horizon: usize, max_ep_len: usize) -> f32 {
+    if return_horizon == 0 {
+        return_scale
+    } else {
+        return_scale * max_ep_len as f32
+    }
+}
+
+/// [`Config::return_token`] from its parts: `remaining` itself without a horizon, the rate
+/// `remaining / (max_ep_len − step)` (at least one step left) clamped to `[0, scale]` with one.
+pub fn return_token(
+    remaining: f32,
+    step: u32,
+    horizon: usize,
+    max_ep_len: usize,
+    scale: f32,
+) -> f32 {
+    if horizon == 0 {
+        return remaining;
+    }
+    let left = (max_ep_len as f32 - step as f32).max(1.0);
+    (remaining / left).clamp(0.0, scale)
 }
 
 /// Per-block sizes (structured pruning makes them differ between blocks).

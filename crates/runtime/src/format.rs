@@ -7,8 +7,19 @@ use crate::Error;
 
 /// The first six bytes of every blob.
 pub const MAGIC: [u8; 6] = *b"TINYDT";
-/// The format version this runtime reads and writes.
-pub const VERSION: u16 = 1;
+/// The newest format version this runtime reads and writes: 2 adds the return horizon (the
+/// config block's reserved u16 in version 1). A blob without a horizon is written as
+/// version 1, byte for byte what earlier runtimes wrote and read.
+pub const VERSION: u16 = 2;
+
+/// The version a blob with return horizon `horizon` is written as.
+pub fn version_for(horizon: usize) -> u16 {
+    if horizon == 0 {
+        1
+    } else {
+        VERSION
+    }
+}
 /// Header bytes: magic, version, payload length, CRC-32.
 pub const HEADER_BYTES: usize = 16;
 /// Config block bytes at the start of the payload.

@@ -32,7 +32,7 @@
 //! - Many episodes at once (a host evaluating): [`Model::infer_batch`] with a [`Plan`], or
 //!   `BatchPolicy` (feature `alloc`); each context's action is bit for bit what it gets alone.
 //!
-//! # The `.tdt` format, version 1
+//! # The `.tdt` format, versions 1 and 2
 //! Little-endian, byte-oriented, no padding or alignment anywhere.
 //!
 //! **Header** (16 bytes)
@@ -40,7 +40,7 @@
 //! | offset | type | field |
 //! |---|---|---|
 //! | 0 | `[u8; 6]` | magic `TINYDT` |
-//! | 6 | u16 | format version (1) |
+//! | 6 | u16 | format version: 1, or 2 when the return horizon is not 0 |
 //! | 8 | u32 | payload length in bytes (the blob is exactly 16 + this) |
 //! | 12 | u32 | CRC-32 (IEEE, as zlib) of the payload |
 //!
@@ -59,9 +59,9 @@
 //! | 12 | u32 | `max_ep_len` (rows of the timestep embedding) | 1–2²⁰ |
 //! | 16 | u8 | activation: 0 ReLU, 1 GELU (tanh, `gelu_new`), 2 GELU (erf) | |
 //! | 17 | u8 | flags: bit 0 = tanh on the action head; other bits 0 | |
-//! | 18 | u16 | reserved, 0 | |
+//! | 18 | u16 | return horizon H ([`Config::return_horizon`]; 0 in version 1) | ≤ `max_ep_len` |
 //! | 20 | f32 | LayerNorm epsilon | > 0 |
-//! | 24 | f32 | return scale (returns-to-go are divided by it) | > 0 |
+//! | 24 | f32 | return scale (return tokens are divided by it) | > 0 |
 //! | 28 | u32 | tensor count | 9 + 12·n_layer + 4 |
 //!
 //! Then `n_layer` layer records of 4 bytes: u16 heads (heads · head_dim ≤ hidden), u16 MLP
@@ -136,7 +136,7 @@ mod trajectory;
 #[cfg(feature = "alloc")]
 pub mod writer;
 
-pub use config::{Activation, Config, LayerShape};
+pub use config::{default_target, return_token, Activation, Config, LayerShape};
 pub use encoding::{Encoding, Granularity, Scheme, Values};
 pub use error::Error;
 pub use forward::{Context, Plan};

@@ -3,7 +3,9 @@
 use crate::bytes::{f32_at, Reader};
 use crate::config::{limits, Activation, Config, LayerShape};
 use crate::crc32::crc32;
-use crate::format::{Entry, CONFIG_BYTES, ENTRY_BYTES, HEADER_BYTES, LAYER_BYTES, MAGIC, VERSION};
+use crate::format::{
+    version_for, Entry, CONFIG_BYTES, ENTRY_BYTES, HEADER_BYTES, LAYER_BYTES, MAGIC, VERSION,
+};
 use crate::names::{tensor_count, Global, Part, Slot};
 use crate::tensor::Tensor;
 use crate::Error;
@@ -36,7 +38,7 @@ impl<'a> Model<'a> {
             return Err(Error::BadMagic);
         }
         let version = header.u16()?;
-        if version != VERSION {
+        if version == 0 || version > VERSION {
             return Err(Error::UnsupportedVersion(version));
         }
         let payload_len = header.u32()? as usize;
@@ -55,7 +57,13 @@ impl<'a> Model<'a> {
                 computed,
             });
         }
-        Self::parse_payload(payload, blob.len())
+        let model = Self::parse_payload(payload, blob.len())?;
+        if version_for(model.config().return_horizon) != version {
+            return Err(Error::BadConfig(
+                "the return horizon does not match the format version (0 in version 1, above 0 in 2)",
+            ));
+        }
+        Ok(model)
     }
 
     fn parse_payload(payload: &'a [u8], blob_bytes: usize) -> Result<Model<'a>, Error> {
@@ -258,7 +266,7 @@ fn read_config(r: &mut Reader<'_>) -> Result<Config, Error> {
     let max_ep_len = r.u32()? as usize;
     let activation = r.u8()?;
     let flags = r.u8()?;
-    let reserved = r.u16()?;
+    let return_horizon = r.u16()? as usize;
     let ln_eps = r.f32()?;
     let return_scale = r.f32()?;
     let within = |v: usize, max: usize, what| check((1..=max).contains(&v), what);
@@ -276,7 +284,10 @@ fn read_config(r: &mut Reader<'_>) -> Result<Config, Error> {
     let activation =
         Activation::from_code(activation).ok_or(Error::BadConfig("unknown activation code"))?;
     check(flags & !1 == 0, "unknown flag bits")?;
-    check(reserved == 0, "reserved config bytes are not zero")?;
+    check(
+        return_horizon <= max_ep_len,
+        "the return horizon is longer than max_ep_len",
+    )?;
     if !(ln_eps.is_finite() && ln_eps > 0.0) {
         return Err(Error::BadNumber("ln_eps must be positive and finite"));
     }
@@ -295,6 +306,7 @@ fn read_config(r: &mut Reader<'_>) -> Result<Config, Error> {
         action_tanh: flags & 1 == 1,
         ln_eps,
         return_scale,
+        return_horizon,
     })
 }
 

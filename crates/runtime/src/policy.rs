@@ -7,8 +7,9 @@ use crate::model::Model;
 use crate::Config;
 use crate::Error;
 
-/// What a [`Window`] holds per timestep and how many timesteps: a model's sizes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// What a [`Window`] holds per timestep and how many timesteps: a model's sizes, and how its
+/// return token is made.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WindowShape {
     /// Observation size.
     pub state_dim: usize,
@@ -18,6 +19,10 @@ pub struct WindowShape {
     pub context: usize,
     /// Rows of the model's timestep embedding: later timesteps reuse the last.
     pub max_ep_len: usize,
+    /// The model's [`Config::return_horizon`] (0: the classic return-to-go).
+    pub return_horizon: usize,
+    /// The model's [`Config::return_scale`] (with a horizon, the largest rate asked for).
+    pub return_scale: f32,
 }
 
 impl From<&Config> for WindowShape {
@@ -27,6 +32,8 @@ impl From<&Config> for WindowShape {
             act_dim: c.act_dim,
             context: c.context,
             max_ep_len: c.max_ep_len,
+            return_horizon: c.return_horizon,
+            return_scale: c.return_scale,
         }
     }
 }
@@ -35,8 +42,10 @@ impl From<&Config> for WindowShape {
 /// and `T` (timesteps): `&mut [f32]` and `&mut [u32]` on a microcontroller, `Vec`s with
 /// `alloc`.
 ///
-/// Each step [`Window::push`]es the observation (and the return-to-go, decremented by the
-/// reward of the previous step), the model reads [`Window::context`], and
+/// Each step [`Window::push`]es the observation (and the return token: the return-to-go,
+/// the target decremented by every reward so far, or with a return horizon the rate that
+/// return-to-go needs over the steps left, see [`crate::return_token`]), the model reads
+/// [`Window::context`], and
 /// [`Window::record`] keeps the action it chose. When the window is full, the oldest
 /// timestep slides out. Timesteps past the model's `max_ep_len` reuse its last embedding row.
 #[derive(Debug, Clone)]
@@ -47,6 +56,8 @@ pub struct Window<M, T> {
     act_dim: usize,
     context: usize,
     max_ep_len: usize,
+    return_horizon: usize,
+    return_scale: f32,
     len: usize,
     step: u32,
     return_to_go: f32,
@@ -88,6 +99,8 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
             act_dim: config.act_dim,
             context: config.context,
             max_ep_len: config.max_ep_len,
+            return_horizon: config.return_horizon,
+            return_scale: config.return_scale,
             len: 0,
             step: 0,
             return_to_go: target_return,
@@ -154,7 +167,13 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
         let i = self.len;
         memory[s0 + i * sd..s0 + (i + 1) * sd].copy_from_slice(observation);
         memory[a0 + i * ad..a0 + (i + 1) * ad].fill(0.0);
-        memory[r0 + i] = rtg;
+        memory[r0 + i] = crate::return_token(
+            rtg,
+            self.step,
+            self.return_horizon,
+            self.max_ep_len,
+            self.return_scale,
+        );
         timesteps[i] = self.step.min(self.max_ep_len as u32 - 1);
         self.len = i + 1;
         self.step = self.step.saturating_add(1);
@@ -471,3 +490,56 @@ mod owned {
 
 #[cfg(feature = "alloc")]
 pub use owned::{BatchPolicy, OwnedPolicy};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shape(return_horizon: usize) -> WindowShape {
+        WindowShape {
+            state_dim: 1,
+            act_dim: 1,
+            context: 3,
+            max_ep_len: 10,
+            return_horizon,
+            return_scale: 4.0,
+        }
+    }
+
+    /// Pushes `rewards` (the first is ignored, as on an episode's first step) and returns
+    /// the return tokens of the window after each push.
+    fn tokens(shape: WindowShape, target: f32, rewards: &[f32]) -> [[f32; 3]; 4] {
+        let mut w = Window::new(shape, [0.0f32; 9], [0u32; 3], target).unwrap();
+        let mut out = [[0.0; 3]; 4];
+        for (i, r) in rewards.iter().enumerate() {
+            w.push(&[0.0], *r).unwrap();
+            let c = w.context();
+            out[i][..c.returns_to_go.len()].copy_from_slice(c.returns_to_go);
+        }
+        out
+    }
+
+    #[test]
+    fn the_classic_token_is_the_return_to_go() {
+        let t = tokens(shape(0), 30.0, &[0.0, 5.0, 5.0, 2.0]);
+        assert_eq!(t[0], [30.0, 0.0, 0.0]);
+        assert_eq!(t[2], [30.0, 25.0, 20.0]);
+        // The oldest slides out.
+        assert_eq!(t[3], [25.0, 20.0, 18.0]);
+    }
+
+    #[test]
+    fn a_horizon_token_is_the_rate_the_rest_needs_clamped() {
+        // 30 over 10 steps: 3 per step; after earning 5 at step 1, 25 over 9 steps.
+        let t = tokens(shape(5), 30.0, &[0.0, 5.0, 0.0, 50.0]);
+        assert_eq!(t[0][0], 3.0);
+        assert_eq!(t[1][1], 25.0 / 9.0);
+        assert_eq!(t[2][2], 25.0 / 8.0);
+        // Past the target: nothing more to earn, rate 0.
+        assert_eq!(t[3][2], 0.0);
+        // Far above the data: clamped to the return scale.
+        assert_eq!(tokens(shape(5), 1e6, &[0.0, 0.0, 0.0, 0.0])[3], [4.0; 3]);
+        // Past the episode's end: one step left, not a division by zero.
+        assert_eq!(crate::return_token(6.0, 12, 5, 10, 10.0), 6.0);
+    }
+}

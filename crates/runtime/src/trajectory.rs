@@ -110,6 +110,7 @@ mod tests {
             action_tanh: true,
             ln_eps: 1e-5,
             return_scale: 1.0,
+            return_horizon: 0,
         };
         let c = OwnedContext::full(&config);
         assert_eq!(

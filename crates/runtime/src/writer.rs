@@ -7,7 +7,7 @@ use crate::config::{Config, LayerShape};
 use crate::crc32::crc32;
 use crate::encoding::{layout, Encoding, Granularity, Values};
 use crate::f16::f32_to_f16;
-use crate::format::{Entry, CONFIG_BYTES, ENTRY_BYTES, HEADER_BYTES, MAGIC, VERSION};
+use crate::format::{version_for, Entry, CONFIG_BYTES, ENTRY_BYTES, HEADER_BYTES, MAGIC};
 use crate::model::Model;
 use crate::names::{tensor_count, NameBuf, Slot};
 use crate::quant::{choose_params, pack, packed_len, quantize};
@@ -197,7 +197,7 @@ fn config_block(c: &Config, n_tensors: usize) -> Result<Vec<u8>, Error> {
     p.extend_from_slice(&max_ep.to_le_bytes());
     p.push(c.activation.code());
     p.push(c.action_tanh as u8);
-    p.extend_from_slice(&[0, 0]);
+    p.extend_from_slice(&narrow(c.return_horizon, "return_horizon")?.to_le_bytes());
     p.extend_from_slice(&c.ln_eps.to_le_bytes());
     p.extend_from_slice(&c.return_scale.to_le_bytes());
     p.extend_from_slice(&(n_tensors as u32).to_le_bytes());
@@ -264,7 +264,7 @@ pub fn write_blob(spec: &BlobSpec, tensors: &[EncodedTensor]) -> Result<Vec<u8>,
         u32::try_from(p.len()).map_err(|_| Error::Unencodable("blob exceeds 4 GiB"))?;
     let mut blob = Vec::with_capacity(HEADER_BYTES + p.len());
     blob.extend_from_slice(&MAGIC);
-    blob.extend_from_slice(&VERSION.to_le_bytes());
+    blob.extend_from_slice(&version_for(c.return_horizon).to_le_bytes());
     blob.extend_from_slice(&payload_len.to_le_bytes());
     blob.extend_from_slice(&crc32(&p).to_le_bytes());
     blob.extend_from_slice(&p);

@@ -116,6 +116,26 @@ fn each_field_edit_gets_its_own_error() {
         Error::BadConfig("unknown activation code")
     );
     assert_eq!(edit(p + 17, &[2]), Error::BadConfig("unknown flag bits"));
+    // A return horizon needs format version 2, and must fit in an episode.
+    assert_eq!(
+        edit(p + 18, &7u16.to_le_bytes()),
+        Error::BadConfig(
+            "the return horizon does not match the format version (0 in version 1, above 0 in 2)"
+        )
+    );
+    let mut v2 = blob.clone();
+    v2[6..8].copy_from_slice(&2u16.to_le_bytes());
+    v2[HEADER_BYTES + 18..HEADER_BYTES + 20].copy_from_slice(&7u16.to_le_bytes());
+    fix_header(&mut v2);
+    assert_eq!(Model::parse(&v2).unwrap().config().return_horizon, 7);
+    v2[HEADER_BYTES + 18..HEADER_BYTES + 20].copy_from_slice(&51u16.to_le_bytes());
+    fix_header(&mut v2);
+    assert_eq!(
+        Model::parse(&v2).unwrap_err(),
+        Error::BadConfig("the return horizon is longer than max_ep_len")
+    );
+    v2[6..8].copy_from_slice(&3u16.to_le_bytes());
+    assert_eq!(Model::parse(&v2).unwrap_err(), Error::UnsupportedVersion(3));
     assert!(matches!(
         edit(p + 24, &f32::NAN.to_le_bytes()),
         Error::BadNumber(_)

@@ -55,4 +55,4 @@ pub use rollout::{
 #[cfg(feature = "runtime")]
 pub use runtime_policy::{RuntimeBatch, RuntimePolicy};
 pub use servo::ServoConfig;
-pub use stats::Summary;
+pub use stats::{quantile, Summary};

@@ -70,6 +70,7 @@ pub fn tiny_config() -> Config {
         action_tanh: true,
         ln_eps: 1e-5,
         return_scale: 10.0,
+        return_horizon: 0,
     }
 }
 
@@ -86,6 +87,7 @@ pub fn paper_config() -> Config {
         action_tanh: true,
         ln_eps: 1e-5,
         return_scale: 100.0,
+        return_horizon: 0,
     }
 }
 
