@@ -36,9 +36,10 @@ pub struct CollectArgs {
     /// action. `none`: one commanded speed per episode, from --velocity.
     #[arg(long, default_value = "2..20", value_name = "MIN..MAX|none")]
     pub segments: String,
-    /// Commanded forward speeds, drawn uniformly (m/s), with `--segments none`.
-    #[arg(long, default_value = "0.05..0.3", value_name = "MIN..MAX")]
-    pub velocity: String,
+    /// Commanded forward speeds, drawn uniformly (m/s), with `--segments none`
+    /// [default: 0.05..0.3].
+    #[arg(long, value_name = "MIN..MAX")]
+    pub velocity: Option<String>,
     /// Largest expert action noise (rad); each episode draws its own in [0, MAX].
     #[arg(long, default_value_t = 0.15)]
     pub noise: f32,
@@ -96,10 +97,18 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         seed: args.seed,
         threads: crate::eval::threads_for(args.threads, args.episodes as usize),
         gaits,
-        velocity: parse_range("velocity", &args.velocity)?,
+        velocity: match &args.velocity {
+            Some(v) => parse_range("velocity", v)?,
+            None => CollectConfig::default().velocity,
+        },
         action_noise_max: args.noise,
         segment_seconds: parse_segments(&args.segments)?,
     };
+    if cfg.segment_seconds.is_some() && args.velocity.is_some() {
+        bail!(
+            "--velocity sets one commanded speed per episode: add --segments none (by default the stride changes within each episode)"
+        );
+    }
     let urdf = args.robot.urdf_text()?;
     let bar = progress(args.episodes, "episodes");
     let start = Instant::now();

@@ -369,10 +369,11 @@ impl Run {
         let mut d = self.robot_digest();
         d.file(&self.demos().join("dataset.json"))?
             .files_in(&self.heldout(), ".mcap")?
-            .file(&self.models().join("fp32.tdt"))?
-            .file(&self.models().join("q4.tdt"))?
-            .file(&self.eval_dir().join("bc.json"))?
-            .value(&("conditioning", c.seed, c.sweep_targets, c.sweep_episodes));
+            .file(&self.eval_dir().join("bc.json"))?;
+        for name in swept(c) {
+            d.file(&self.models().join(format!("{name}.tdt")))?;
+        }
+        d.value(&("conditioning", c.seed, c.sweep_targets, c.sweep_episodes));
         Ok(d)
     }
 
@@ -676,7 +677,8 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     let conditioning = run.stage(
         Stage::Conditioning,
         &format!(
-            "fp32 and Q4 at {} target returns, {} episodes each",
+            "{} at {} target returns, {} episodes each",
+            swept(&cfg).join(" and "),
             cfg.sweep_targets + 2,
             cfg.sweep_episodes
         ),
@@ -781,6 +783,15 @@ pub fn heldout_seed(seed: u64) -> u64 {
     seed ^ 0x4e1d_0a7e
 }
 
+/// The variants the conditioning stage sweeps: fp32, and Q4 when the run makes it.
+fn swept(cfg: &PipelineConfig) -> Vec<&'static str> {
+    let mut v = vec!["fp32"];
+    if cfg.bits.contains(&4) {
+        v.push("q4");
+    }
+    v
+}
+
 /// Stage 6: fp32 and Q4 across target returns, and the return-token probe on the held-out
 /// demonstrations (`eval/conditioning.json`).
 fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningRecord> {
@@ -794,7 +805,7 @@ fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningReco
     };
     let heldout = crate::train::load_trajectories(&r.heldout())?;
     let mut policies = Vec::new();
-    for name in ["fp32", "q4"] {
+    for name in swept(&r.cfg) {
         let path = r.models().join(format!("{name}.tdt"));
         let what = PolicyRun {
             policy: path.display().to_string(),

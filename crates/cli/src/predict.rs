@@ -18,7 +18,9 @@ pub struct PredictArgs {
     #[arg(long, value_name = "FILE")]
     pub model: PathBuf,
     /// JSON with `states` (17-vectors), `actions` (8-vectors; the last one is ignored),
-    /// `returns_to_go` and `timesteps`, raw, up to K steps, oldest first.
+    /// `returns_to_go` and `timesteps`, raw, up to K steps, oldest first. `returns_to_go` are
+    /// the model's return tokens as they are: returns to the episode's end for a model with
+    /// return horizon 0, reward rates per step for one with a horizon (`tinydt inspect`).
     #[arg(long, value_name = "CONTEXT.json")]
     pub context: PathBuf,
     /// With a blob: use the portable kernel instead of the fastest one.

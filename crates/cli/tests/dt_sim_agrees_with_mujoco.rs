@@ -42,6 +42,8 @@ fn the_experts_gaits_move_alike_in_dt_sim_and_mujoco() {
             "--no-randomization",
             "--noise",
             "0",
+            "--segments",
+            "none",
             "--velocity",
             "0.2..0.2",
             "--out",

@@ -15,6 +15,8 @@ fn collect_then_inspect_an_episode() {
         "2",
         "--out",
         d.to_str().unwrap(),
+        "--segments",
+        "none",
         "--velocity",
         "0.1..0.2",
         "--json",
@@ -38,7 +40,9 @@ fn collect_then_inspect_an_episode() {
         tinydt(&["collect", "--episodes", "1", "--out", out, flag, value])
     };
     common::fails(&collect("--gaits", "moonwalk"), "moonwalk");
-    common::fails(&collect("--velocity", "0.3..0.1"), "0.3..0.1");
+    common::fails(&collect("--velocity", "0.1..0.2"), "--segments none");
+    common::fails(&collect("--segments", "0..1"), "0..1");
+    common::fails(&collect("--segments", "fast"), "fast");
     let cut = d.join("cut.mcap");
     let bytes = std::fs::read(&ep).unwrap();
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
