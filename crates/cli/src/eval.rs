@@ -276,6 +276,20 @@ fn run_sweep(
         None => anyhow::bail!("--target-sweep needs --demos DIR for its range"),
     };
     let demos = DemoReturns::read(&demos_dir)?;
+    let blob = args.policy.ends_with(".tdt");
+    if args.probe.is_some() && !blob {
+        anyhow::bail!("--probe runs on a .tdt blob (the deployable path), not a checkpoint");
+    }
+    let probe_dir = match &args.probe {
+        Some(d) => Some(d.clone()),
+        None if blob => beside("heldout").filter(|d| d.is_dir()),
+        None => None,
+    };
+    // Read before the sweep, so a bad directory fails at once.
+    let probe_episodes = match &probe_dir {
+        Some(dir) => Some(crate::train::load_trajectories(dir)?),
+        None => None,
+    };
     let targets = demos.targets(n);
     let bar = progress(
         (targets.len() * config.episodes) as u64,
@@ -284,19 +298,13 @@ fn run_sweep(
     let points = sweep(model, env, config, what, &targets, &demos, &|| bar.inc(1));
     bar.finish_and_clear();
     let points = points?;
-    let probe_dir = args
-        .probe
-        .clone()
-        .or_else(|| beside("heldout").filter(|d| d.is_dir()));
-    let token = match (&probe_dir, args.policy.ends_with(".tdt")) {
-        (Some(dir), true) => {
+    let token = match probe_episodes {
+        Some(episodes) => {
             let bytes = read_blob(policy)?;
             let blob = parse_blob(policy, &bytes)?;
-            let episodes = crate::train::load_trajectories(dir)?;
             Some(probe(&blob, episodes, PROBE_WINDOWS, args.seed)?)
         }
-        (Some(_), false) => anyhow::bail!("--probe runs on a .tdt blob (the deployable path)"),
-        (None, _) => None,
+        None => None,
     };
     let c = Conditioning::of(&args.policy, config.episodes, points, &demos, token);
     if args.json {

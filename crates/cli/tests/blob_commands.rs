@@ -242,3 +242,54 @@ fn bad_files_and_arguments_get_one_clear_line() {
     assert_eq!(clap.status.code(), Some(2));
     fails(&tinydt(&["eval", "--policy", "walk"]), "--policy walk");
 }
+
+#[test]
+fn a_target_sweep_reports_achieved_against_target() {
+    let d = workdir("eval_sweep");
+    let (ck, blob) = int4_blob(&d);
+    let demos = common::collected(&d.join("demos"), "2");
+    let (blob_s, demos_s) = (blob.to_str().unwrap(), demos.to_str().unwrap());
+    let text = eval_json(
+        blob_s,
+        &[
+            "--target-sweep",
+            "2",
+            "--episodes",
+            "1",
+            "--demos",
+            demos_s,
+            "--probe",
+            demos_s,
+        ],
+    );
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let points = v["points"].as_array().unwrap();
+    // Two targets in the demonstrations' range, then the best and 1.25 × the best.
+    assert_eq!(points.len(), 4, "{v}");
+    assert_eq!(points[0]["in_range"], true);
+    assert_eq!(points[3]["in_range"], false);
+    let best = points[2]["target"].as_f64().unwrap();
+    assert!((points[3]["target"].as_f64().unwrap() - 1.25 * best).abs() < 1e-6 * best);
+    assert!(v["probe"]["windows"].as_u64().unwrap() > 0);
+    assert!(v["probe"]["sensitivity"].as_f64().unwrap() >= 0.0);
+    // A checkpoint sweeps too (through candle), without the blob-only probe.
+    let ck_text = eval_json(
+        ck.to_str().unwrap(),
+        &["--target-sweep", "2", "--episodes", "1", "--demos", demos_s],
+    );
+    let c: serde_json::Value = serde_json::from_str(&ck_text).unwrap();
+    assert!(c["probe"].is_null());
+    // Nonsense is one clear error.
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--policy", blob_s, "--target-sweep", "2"];
+        args.extend_from_slice(extra);
+        tinydt(&args)
+    };
+    common::fails(
+        &eval(&["--target-return", "5", "--demos", demos_s]),
+        "--target-return",
+    );
+    common::fails(&eval(&["--demos", d.to_str().unwrap()]), "dataset.json");
+    let trot = tinydt(&["eval", "--policy", "trot", "--target-sweep", "2"]);
+    common::fails(&trot, "not a decision transformer");
+}
