@@ -115,7 +115,7 @@ impl PipelineConfig {
             seed: 0,
             threads: 0,
             gait_episodes: 10,
-            demos: 100,
+            demos: 200,
             train_steps: 3000,
             bc_top: 0.5,
             return_horizon: dt_model::DEFAULT_RETURN_HORIZON,
