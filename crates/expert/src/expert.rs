@@ -20,7 +20,7 @@ pub struct Command {
 }
 
 /// A change of stride during an episode: from `at` seconds on, the stride moves to
-/// `fraction` of the gait's longest reachable stride (its reach) over [`RAMP`] seconds.
+/// `fraction` of the gait's longest reachable stride (its reach) over 0.5 s.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StrideChange {
     /// When the change starts (s from the episode's start).
@@ -118,7 +118,7 @@ impl Expert {
 
     /// The same expert following `changes` (in time order, fractions in [0, 1]) instead of
     /// its command's constant stride: the stride starts at zero, and each change moves it from
-    /// where it is to `fraction · reach` over [`RAMP`] seconds. Call before
+    /// where it is to `fraction · reach` over 0.5 s. Call before
     /// [`Expert::paced_for`], which then paces the gait for the full reach, so every
     /// episode of a gait keeps the same period whatever its strides.
     pub fn with_stride_changes(mut self, changes: &[StrideChange]) -> Result<Expert, ExpertError> {
