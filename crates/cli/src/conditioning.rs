@@ -156,6 +156,13 @@ impl Conditioning {
     }
 }
 
+impl Conditioning {
+    /// Spearman's correlation to two decimals, or `–` when undefined.
+    pub fn spearman_label(&self) -> String {
+        self.spearman.map_or("–".into(), |r| format!("{r:.2}"))
+    }
+}
+
 /// Ranks of `v` from 1, ties sharing their mean rank.
 fn ranks(v: &[f64]) -> Vec<f64> {
     let mut order: Vec<usize> = (0..v.len()).collect();
@@ -225,6 +232,40 @@ pub fn sweep(
         })
         .collect()
 }
+
+/// A policy's conditioning: `what` (named `name`) swept over `demos.targets(n)` on the
+/// episodes of `config`, and, with `probe_on` (held-out episodes and a seed), the return
+/// token's probe of its blob. `on_done` is called after each sweep episode.
+pub fn measure(
+    (model, env): (&std::sync::Arc<dt_sim::RobotModel>, &dt_sim::EnvConfig),
+    config: EvalConfig,
+    what: &PolicyRun,
+    name: &str,
+    (demos, n): (&DemoReturns, usize),
+    probe_on: Option<(Vec<Trajectory>, u64)>,
+    on_done: &(dyn Fn() + Sync),
+) -> anyhow::Result<Conditioning> {
+    let points = sweep(model, env, config, what, &demos.targets(n), demos, on_done)?;
+    let token = match probe_on {
+        Some((episodes, seed)) => {
+            let path = Path::new(&what.policy);
+            let bytes = crate::model_policy::read_blob(path)?;
+            let blob = crate::model_policy::parse_blob(path, &bytes)?;
+            Some(probe(&blob, episodes, PROBE_WINDOWS, seed)?)
+        }
+        None => None,
+    };
+    Ok(Conditioning::of(
+        name,
+        config.episodes,
+        points,
+        demos,
+        token,
+    ))
+}
+
+/// Windows the return-token probe reads (evenly spaced through the held-out episodes).
+pub const PROBE_WINDOWS: usize = 400;
 
 /// One probe window: trajectory `traj`, ending at step `end` (a full context of K steps).
 #[derive(Debug, Clone, Copy)]
@@ -368,7 +409,7 @@ pub fn table(c: &Conditioning, demos: &DemoReturns) -> String {
     }
     out.push_str(&format!(
         "Spearman {} over the demonstrations' p10–p90 ({:.0}–{:.0}); mean |achieved − target| {:.1} = {:.2} of that range; best {:.1} at target {:.0}\n",
-        c.spearman.map_or("undefined (a constant side)".into(), |r| format!("{r:.2}")), demos.p10, demos.p90, c.mean_abs_error, c.error_fraction, c.best.0, c.best.1
+        c.spearman_label(), demos.p10, demos.p90, c.mean_abs_error, c.error_fraction, c.best.0, c.best.1
     ));
     if let Some(p) = &c.probe {
         out.push_str(&format!(

@@ -250,7 +250,7 @@ fn run_sweep(
     config: EvalConfig,
     what: &PolicyRun,
 ) -> anyhow::Result<()> {
-    use crate::conditioning::{probe, sweep, table, Conditioning, DemoReturns};
+    use crate::conditioning::{measure, table, DemoReturns};
     let policy = std::path::Path::new(&args.policy);
     if !(args.policy.ends_with(".tdt") || args.policy.ends_with(".safetensors")) {
         anyhow::bail!(
@@ -290,23 +290,21 @@ fn run_sweep(
         Some(dir) => Some(crate::train::load_trajectories(dir)?),
         None => None,
     };
-    let targets = demos.targets(n);
     let bar = progress(
-        (targets.len() * config.episodes) as u64,
+        (demos.targets(n).len() * config.episodes) as u64,
         "episodes (all targets)",
     );
-    let points = sweep(model, env, config, what, &targets, &demos, &|| bar.inc(1));
+    let c = measure(
+        (model, env),
+        config,
+        what,
+        &args.policy,
+        (&demos, n),
+        probe_episodes.map(|e| (e, args.seed)),
+        &|| bar.inc(1),
+    );
     bar.finish_and_clear();
-    let points = points?;
-    let token = match probe_episodes {
-        Some(episodes) => {
-            let bytes = read_blob(policy)?;
-            let blob = parse_blob(policy, &bytes)?;
-            Some(probe(&blob, episodes, PROBE_WINDOWS, args.seed)?)
-        }
-        None => None,
-    };
-    let c = Conditioning::of(&args.policy, config.episodes, points, &demos, token);
+    let c = c?;
     if args.json {
         println!("{}", crate::records::to_json_line(&c)?);
     } else {
@@ -314,9 +312,6 @@ fn run_sweep(
     }
     Ok(())
 }
-
-/// Windows the return-token probe reads (evenly spaced through the held-out episodes).
-pub const PROBE_WINDOWS: usize = 400;
 
 /// Episodes a worker serves together when `--batch` is 0: the fastest measured
 /// (BENCHMARKS.md, `tinydt eval --batch`).

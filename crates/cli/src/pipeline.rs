@@ -760,21 +760,22 @@ fn collect_demos(r: &Run, gaits: &[GaitKind]) -> anyhow::Result<()> {
     };
     let _ = std::fs::remove_dir_all(r.heldout());
     let bar = progress((c.episodes + heldout.episodes) as u64, "episodes");
-    for (cfg, dir) in [(&c, &demos), (&heldout, &r.heldout())] {
-        let out = collect(
-            &r.robot.model,
-            &r.robot.env,
-            &r.robot.urdf,
-            cfg,
-            dir,
-            &|_| bar.inc(1),
-        );
-        if out.is_err() {
-            bar.finish_and_clear();
-        }
-        out?;
-    }
+    let out = [(&c, &demos), (&heldout, &r.heldout())]
+        .into_iter()
+        .try_for_each(|(cfg, dir)| {
+            let on_done = |_: &dt_expert::EpisodeMeta| bar.inc(1);
+            collect(
+                &r.robot.model,
+                &r.robot.env,
+                &r.robot.urdf,
+                cfg,
+                dir,
+                &on_done,
+            )
+            .map(|_| ())
+        });
     bar.finish_and_clear();
+    out?;
     Ok(())
 }
 
@@ -795,9 +796,9 @@ fn swept(cfg: &PipelineConfig) -> Vec<&'static str> {
 /// Stage 6: fp32 and Q4 across target returns, and the return-token probe on the held-out
 /// demonstrations (`eval/conditioning.json`).
 fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningRecord> {
-    use crate::conditioning::{probe, sweep, Conditioning, DemoReturns};
+    use crate::conditioning::{measure, DemoReturns};
     let demos = DemoReturns::read(&r.demos())?;
-    let targets = demos.targets(r.cfg.sweep_targets);
+    let n = r.cfg.sweep_targets;
     let config = EvalConfig {
         threads: crate::eval::threads_for(r.cfg.threads, r.cfg.sweep_episodes),
         batch: crate::eval::DEFAULT_BATCH,
@@ -806,40 +807,31 @@ fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningReco
     let heldout = crate::train::load_trajectories(&r.heldout())?;
     let mut policies = Vec::new();
     for name in swept(&r.cfg) {
-        let path = r.models().join(format!("{name}.tdt"));
         let what = PolicyRun {
-            policy: path.display().to_string(),
+            policy: r.models().join(format!("{name}.tdt")).display().to_string(),
             gait: "trot".into(),
             velocity: 0.2,
             target_return: None,
             int8: false,
         };
         let bar = progress(
-            (targets.len() * config.episodes) as u64,
+            (demos.targets(n).len() * config.episodes) as u64,
             &format!("episodes ({name}, all targets)"),
         );
-        let points = sweep(
-            &r.robot.model,
-            &r.robot.env,
+        let c = measure(
+            (&r.robot.model, &r.robot.env),
             config,
             &what,
-            &targets,
-            &demos,
+            name,
+            (&demos, n),
+            Some((heldout.clone(), r.cfg.seed)),
             &|| bar.inc(1),
         );
         bar.finish_and_clear();
-        let bytes = crate::model_policy::read_blob(&path)?;
-        let blob = crate::model_policy::parse_blob(&path, &bytes)?;
-        let token = probe(
-            &blob,
-            heldout.clone(),
-            crate::eval::PROBE_WINDOWS,
-            r.cfg.seed,
-        )?;
-        let c = Conditioning::of(name, config.episodes, points?, &demos, Some(token));
+        let c = c?;
         eprintln!(
             "      {name}: Spearman {}, mean |achieved − target| {:.2} of the range, best {:.1}",
-            c.spearman.map_or("–".into(), |r| format!("{r:.2}")),
+            c.spearman_label(),
             c.error_fraction,
             c.best.0
         );

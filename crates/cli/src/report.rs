@@ -222,6 +222,7 @@ impl Parts<'_> {
                 motion: (&e.summary).into(),
             });
         }
+        let bc = self.eval("bc")?;
         Ok(Report {
             preset: self.cfg.preset.clone(),
             seed: self.cfg.seed,
@@ -231,14 +232,11 @@ impl Parts<'_> {
             gaits: self.gaits.selected.clone(),
             fp32_safetensors_bytes: self.records.first().map(|r| r.fp32_safetensors_bytes),
             expert: self.eval("expert")?.into(),
-            bc: self.eval("bc")?.into(),
+            bc: bc.into(),
             variants,
-            conditioning: self.conditioning.map(|c| {
-                ConditioningReport::of(
-                    c,
-                    self.eval("bc").map_or(f64::NAN, |b| b.summary.reward.mean),
-                )
-            }),
+            conditioning: self
+                .conditioning
+                .map(|c| ConditioningReport::of(c, bc.summary.reward.mean)),
         })
     }
 }
@@ -559,7 +557,7 @@ fn conditioning_section(s: &mut String, c: &ConditioningReport) {
             s,
             "| {} | {} | {:.1} | {:.2} | {:.1} ({:.0}) | {} | {} |",
             p.policy,
-            p.spearman.map_or("–".into(), |r| format!("{r:.2}")),
+            p.spearman_label(),
             p.mean_abs_error,
             p.error_fraction,
             p.best.0,

@@ -128,5 +128,10 @@ fn bad_training_input_is_one_clear_error() {
         &train(&data, &out, &["--steps", "2", "--lr=-1"]),
         "learning rate",
     );
+    // A return horizon longer than an episode is refused before training, not at export.
+    fails_with(
+        &train(&data, &out, &["--steps", "2", "--return-horizon", "5000"]),
+        "return horizon 5000",
+    );
     assert!(!out.exists(), "no output after a failure");
 }

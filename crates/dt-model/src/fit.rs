@@ -18,8 +18,8 @@ use crate::error::{ModelError, Result};
 use crate::norm::Normalization;
 use crate::train::{Learner, LossPoint, TrainConfig, Trainer};
 
-/// The return horizon training uses unless told otherwise (control steps): 1 s at 50 Hz,
-/// about one stride of the slowest gait. Why a horizon at all: ARCHITECTURE.md, "The
+/// The return horizon training uses unless told otherwise (control steps): 2 s at 50 Hz,
+/// one or two strides of the slowest gait. Why a horizon at all: ARCHITECTURE.md, "The
 /// return token".
 pub const DEFAULT_RETURN_HORIZON: usize = 100;
 
@@ -105,6 +105,15 @@ pub fn train(
         )));
     }
     run.schedule.validate()?;
+    // A blob stores the horizon in a u16, and it cannot be longer than an episode: refused
+    // here rather than by the export after training.
+    let longest = run.model.max_ep_len.min(u16::MAX as usize);
+    if run.return_horizon > longest {
+        return Err(ModelError::Config(format!(
+            "return horizon {} is longer than {longest} steps (the model's max_ep_len, at most 65535)",
+            run.return_horizon
+        )));
+    }
     if let Some(dir) = run.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| ModelError::Io {
             path: dir.display().to_string(),

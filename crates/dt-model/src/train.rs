@@ -129,9 +129,12 @@ pub struct LossPoint {
     pub return_embed_norm: f64,
 }
 
-/// The variables of the return token's embedding.
-fn is_return_embedding(name: &str) -> bool {
-    name.starts_with("embed_return.")
+/// The variables of the return token's embedding among `vars`.
+fn return_embedding(vars: &NamedVars) -> NamedVars {
+    vars.iter()
+        .filter(|(n, _)| n.starts_with("embed_return."))
+        .cloned()
+        .collect()
 }
 
 /// What can be trained: a model over a [`VarMap`] with a loss on sampled windows.
@@ -269,6 +272,8 @@ pub struct Trainer<L: Learner> {
     masks: Vec<(usize, Tensor)>,
     transform: Option<WeightTransform>,
     pools: ShardPools,
+    /// The return token's embedding variables (none for BC), for the log.
+    return_vars: NamedVars,
 }
 
 /// One single-thread pool per shard (one pool in all on a one-core machine), made on first
@@ -323,6 +328,7 @@ impl<L: Learner> Trainer<L> {
         Ok(Trainer {
             learner,
             model,
+            return_vars: return_embedding(&vars),
             vars,
             opt,
             cfg,
@@ -430,6 +436,7 @@ impl<L: Learner> Trainer<L> {
         Ok(Trainer {
             learner,
             model,
+            return_vars: return_embedding(&vars),
             vars,
             opt,
             cfg,
@@ -554,13 +561,7 @@ impl<L: Learner> Trainer<L> {
             self.set_weights(&w)?;
         }
         let norm = grad_norm(&self.vars, &grads)?;
-        let return_vars: NamedVars = self
-            .vars
-            .iter()
-            .filter(|(n, _)| is_return_embedding(n))
-            .cloned()
-            .collect();
-        let return_grad_norm = grad_norm(&return_vars, &grads)?;
+        let return_grad_norm = grad_norm(&self.return_vars, &grads)?;
         if !value.is_finite() || !norm.is_finite() {
             return Err(ModelError::Diverged { step: i + 1 });
         }
@@ -573,7 +574,7 @@ impl<L: Learner> Trainer<L> {
         )?;
         self.apply_masks()?;
         let mut embed_sq = 0.0f64;
-        for (_, v) in &return_vars {
+        for (_, v) in &self.return_vars {
             embed_sq += v.as_tensor().sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
         }
         let point = LossPoint {

@@ -147,14 +147,13 @@ pub fn collect_episode(
     index: usize,
     dir: &Path,
 ) -> Result<EpisodeMeta, ExpertError> {
-    let seconds = env.config().max_steps as f32 * env.config().control_dt();
-    let changes = cfg.stride_changes(index, seconds);
     let mut expert = episode_expert(env.model(), env.config(), cfg, index)?;
     let command = *expert.command();
+    let changes = expert.stride_changes().to_vec();
     let velocity = if changes.is_empty() {
         command.velocity
     } else {
-        expert.mean_commanded_speed(seconds)
+        expert.mean_commanded_speed(env.config().max_steps as f32 * env.config().control_dt())
     };
     let config = json!({"collect": cfg, "episode_index": index, "command": {
         "gait": command.gait, "velocity": velocity, "action_noise": command.action_noise,

@@ -135,6 +135,11 @@ impl Expert {
         Ok(self)
     }
 
+    /// The stride changes it follows (empty: the command's constant stride).
+    pub fn stride_changes(&self) -> &[StrideChange] {
+        &self.changes
+    }
+
     /// The stride at time `t` (m, before the start-up lift ramp).
     pub fn stride_at(&self, t: f32) -> f32 {
         let ramp =

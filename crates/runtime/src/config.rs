@@ -83,18 +83,6 @@ impl Config {
     pub fn default_target(&self) -> f32 {
         default_target(self.return_scale, self.return_horizon, self.max_ep_len)
     }
-
-    /// The return token a window holds at timestep `step` with `remaining` of the target
-    /// return still to earn (see [`Config::return_horizon`]).
-    pub fn return_token(&self, remaining: f32, step: u32) -> f32 {
-        return_token(
-            remaining,
-            step,
-            self.return_horizon,
-            self.max_ep_len,
-            self.return_scale,
-        )
-    }
 }
 
 /// The target return a policy is conditioned on when none is given, for episodes of
@@ -109,7 +97,8 @@ pub fn default_target(return_scale: f32, return_horizon: usize, max_ep_len: usiz
     }
 }
 
-/// [`Config::return_token`] from its parts: `remaining` itself without a horizon, the rate
+/// The return token a window holds at timestep `step` with `remaining` of the target return
+/// still to earn (see [`Config::return_horizon`]): `remaining` itself without a horizon, the rate
 /// `remaining / (max_ep_len − step)` (at least one step left) clamped to `[0, scale]` with one.
 pub fn return_token(
     remaining: f32,
