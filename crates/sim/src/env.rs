@@ -221,6 +221,8 @@ pub struct Env {
     observation: State,
     info: StepInfo,
     done: bool,
+    /// Time driven by [`Env::drive_servos`] since the reset (s).
+    servo_time: f64,
 }
 
 impl std::fmt::Debug for Env {
@@ -300,6 +302,7 @@ impl Env {
             observation: [0.0; STATE_DIM],
             info: StepInfo::default(),
             done: false,
+            servo_time: 0.0,
         };
         env.reset(0);
         Ok(env)
@@ -347,6 +350,7 @@ impl Env {
         self.noise = Rng::new(seed, 3);
         self.step = 0;
         self.done = false;
+        self.servo_time = 0.0;
         self.previous_action = c.initial_pose;
         let truth = self.imu_truth(Vec3::ZERO);
         let reading = self.imu.read(&truth, &mut self.noise);
@@ -412,6 +416,49 @@ impl Env {
             done: self.done,
             info: self.info,
         })
+    }
+
+    /// Holds the servo targets `targets` (rad, OpenCat order; the episode's joint offsets are
+    /// added and the joint limits applied, but no action noise) for `physics_steps` physics
+    /// steps, outside the policy loop: no control step is counted, no reward earned, no push
+    /// applied, and a fall does not end anything. For a controller with its own clock, such as
+    /// the robot emulator's firmware, which moves the joints every 8 ms. The ground truth
+    /// ([`Env::info`]) is updated, with `time` counting the time driven this way.
+    pub fn drive_servos(
+        &mut self,
+        targets: &Action,
+        physics_steps: usize,
+    ) -> Result<&StepInfo, SimError> {
+        if let Some((index, &value)) = targets.iter().enumerate().find(|(_, a)| !a.is_finite()) {
+            return Err(SimError::NonFiniteAction { index, value });
+        }
+        let mut applied = [0.0; ACTION_DIM];
+        for i in 0..ACTION_DIM {
+            applied[i] = (targets[i] + self.params.joint_offsets[i])
+                .clamp(self.limits[i][0], self.limits[i][1]);
+        }
+        for (i, &j) in self.joint_map.iter().enumerate() {
+            self.physics.set_target(j, applied[i]);
+        }
+        self.physics.set_push(None);
+        let (v_before, _) = self.physics.body_velocity(0);
+        for _ in 0..physics_steps {
+            self.physics.step();
+        }
+        let dt = self.config.physics.dt * physics_steps.max(1) as f32;
+        self.servo_time += dt as f64;
+        if !self.physics.is_finite() {
+            return Err(SimError::NonFiniteState {
+                time: self.servo_time as f32,
+                seed: self.params.seed,
+            });
+        }
+        let (v_after, _) = self.physics.body_velocity(0);
+        let truth = self.imu_truth((v_after - v_before) / dt);
+        self.info = self.make_info(truth, applied, false);
+        self.info.time = self.servo_time as f32;
+        self.info.fell = self.fell();
+        Ok(&self.info)
     }
 
     fn imu_truth(&self, acceleration: Vec3) -> ImuReading {

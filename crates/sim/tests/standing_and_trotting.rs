@@ -83,3 +83,29 @@ fn the_open_loop_trot_survives_default_randomisation() {
     assert_eq!(s.fall_rate, 0.0);
     assert!(s.forward_speed.min > 0.02, "{:?}", s.forward_speed);
 }
+
+#[test]
+fn driving_the_servos_directly_is_the_control_step_without_its_bookkeeping() {
+    // A controller on its own clock (the robot emulator's firmware) holds targets for single
+    // physics steps; four of them with the same target are one control step of the same action.
+    let config = quiet(ServoConfig::realistic());
+    let (mut a, mut b) = (
+        Env::bittle(config.clone()).unwrap(),
+        Env::bittle(config).unwrap(),
+    );
+    a.reset(3);
+    b.reset(3);
+    let trot = Trot::default();
+    for k in 0..50 {
+        let action = trot.at(k as f32 * 0.02);
+        let stepped = a.step(&action).unwrap().info;
+        for _ in 0..4 {
+            b.drive_servos(&action, 1).unwrap();
+        }
+        let driven = b.info();
+        assert_eq!(stepped.base_position, driven.base_position, "step {k}");
+        assert_eq!(stepped.joint_positions, driven.joint_positions, "step {k}");
+        assert!((driven.time - stepped.time).abs() < 1e-5);
+    }
+    assert!(b.drive_servos(&[f32::NAN; 8], 1).is_err());
+}

@@ -1,0 +1,464 @@
+//! The firmware in front of the simulator ([`Emulator`]), and a pseudo-terminal that makes it
+//! look like a robot's serial port ([`PtyLink`], [`serve`]).
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use dt_sim::{Action, Env, ImuReading};
+
+use crate::firmware::{Event, Firmware, FirmwareConfig};
+use crate::protocol::{token, ImuLine, Sensor};
+use crate::BittleError;
+
+/// One drive of the emulated robot: from the first joint frame to the next rest (`d`), or to
+/// the end of the emulation.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RunSummary {
+    /// Simulated seconds.
+    pub seconds: f64,
+    /// Control periods (50 Hz) the return was summed over.
+    pub control_steps: usize,
+    /// The paper's reward summed over those periods, from the exact IMU (the same reward an
+    /// in-process episode of a deterministic environment earns).
+    pub episode_return: f64,
+    /// Body displacement along the heading it started with (m).
+    pub forward_displacement: f64,
+    /// That over `seconds` (m/s).
+    pub forward_speed: f64,
+    /// The body fell (tilt or height past the environment's thresholds) at some point.
+    pub fell: bool,
+    /// Joint frames (`I`, `i`, `L`) the firmware acted on.
+    pub frames: usize,
+}
+
+#[derive(Debug, Clone)]
+struct Run {
+    start_ms: f64,
+    start: [f32; 3],
+    heading: f64,
+    next_tick_ms: f64,
+    previous: Action,
+    summary: RunSummary,
+}
+
+/// The emulated robot: OpenCat's firmware ([`Firmware`]) moving the simulator's servos on the
+/// firmware's own clock (1 ms loop passes; the physics at the environment's step).
+pub struct Emulator {
+    firmware: Firmware,
+    env: Env,
+    sensor: Sensor,
+    now_ms: u64,
+    sim_ms: f64,
+    run: Option<Run>,
+    finished: Vec<RunSummary>,
+}
+
+impl std::fmt::Debug for Emulator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Emulator")
+            .field("now_ms", &self.now_ms)
+            .field("commands", &self.firmware.commands())
+            .finish_non_exhaustive()
+    }
+}
+
+/// Yaw, pitch, roll (degrees, right-handed about body z, y, x) of an `[x, y, z, w]` quaternion.
+pub fn yaw_pitch_roll(q: [f32; 4]) -> [f32; 3] {
+    let (roll, pitch) = dt_sim::roll_pitch(q);
+    let yaw = dt_sim::yaw(q);
+    [yaw, pitch, roll].map(|a| a.to_degrees() as f32)
+}
+
+impl Emulator {
+    /// Boots `firmware` on a robot standing in `env` (reset with `seed`), in the rest posture
+    /// as the firmware leaves it.
+    pub fn new(mut env: Env, firmware: FirmwareConfig, seed: u64) -> Result<Emulator, BittleError> {
+        env.reset(seed);
+        let firmware = Firmware::boot(firmware);
+        let mut e = Emulator {
+            firmware,
+            env,
+            sensor: Sensor::Icm,
+            now_ms: 0,
+            sim_ms: 0.0,
+            run: None,
+            finished: Vec::new(),
+        };
+        // Settle into the rest posture the firmware booted in.
+        let rest = e.firmware.leg_targets(0);
+        for _ in 0..100 {
+            e.env.drive_servos(&rest, 1)?;
+        }
+        Ok(e)
+    }
+
+    /// The simulated robot's ground truth.
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+
+    /// The firmware.
+    pub fn firmware(&self) -> &Firmware {
+        &self.firmware
+    }
+
+    /// Milliseconds emulated.
+    pub fn now_ms(&self) -> u64 {
+        self.now_ms
+    }
+
+    /// Bytes from the host.
+    pub fn receive(&mut self, bytes: &[u8]) {
+        self.firmware.receive(bytes);
+    }
+
+    /// Bytes for the host.
+    pub fn take_output(&mut self) -> Vec<u8> {
+        self.firmware.take_output()
+    }
+
+    /// Drives that ended with a rest.
+    pub fn finished(&self) -> &[RunSummary] {
+        &self.finished
+    }
+
+    /// The drive in progress, if any.
+    pub fn current(&self) -> Option<RunSummary> {
+        self.run.as_ref().map(|r| r.summary)
+    }
+
+    /// What the IMU prints now.
+    pub fn imu_line(&self) -> ImuLine {
+        let info = self.env.info();
+        ImuLine {
+            sensor: self.sensor,
+            acceleration: Some(info.imu_truth.acceleration),
+            ypr: yaw_pitch_roll(info.base_orientation),
+        }
+    }
+
+    /// Emulates up to `t_ms`; returns what the firmware did meanwhile.
+    pub fn advance_to(&mut self, t_ms: u64) -> Result<Vec<Event>, BittleError> {
+        let dt_ms = self.env.config().physics.dt as f64 * 1000.0;
+        let control_ms = self.env.config().control_dt() as f64 * 1000.0;
+        let mut events = Vec::new();
+        while self.now_ms < t_ms {
+            self.now_ms += 1;
+            let now = self.now_ms;
+            let imu = self.imu_line();
+            self.firmware.tick(now, &imu);
+            for e in self.firmware.take_events() {
+                self.note(&e, now);
+                events.push(e);
+            }
+            while self.sim_ms + dt_ms <= now as f64 + 1e-9 {
+                let targets = self.firmware.leg_targets(self.sim_ms as u64);
+                self.env.drive_servos(&targets, 1)?;
+                self.sim_ms += dt_ms;
+                self.account(control_ms);
+            }
+        }
+        Ok(events)
+    }
+
+    fn note(&mut self, e: &Event, now: u64) {
+        let Event::Command { token: t, .. } = *e else {
+            return;
+        };
+        let frame = matches!(
+            t,
+            token::INDEXED_BIN | token::INDEXED_ASC | token::LISTED_BIN
+        );
+        if frame && self.run.is_none() {
+            let info = self.env.info();
+            self.run = Some(Run {
+                start_ms: now as f64,
+                start: info.base_position,
+                heading: dt_sim::yaw(info.base_orientation),
+                next_tick_ms: now as f64,
+                previous: self.firmware.leg_targets(now),
+                summary: RunSummary::default(),
+            });
+        }
+        if let Some(run) = &mut self.run {
+            if frame {
+                run.summary.frames += 1;
+            }
+        }
+        if t == token::REST {
+            if let Some(run) = self.run.take() {
+                self.finished.push(run.summary);
+            }
+        }
+    }
+
+    /// Sums the reward over each control period of a drive.
+    fn account(&mut self, control_ms: f64) {
+        let Some(run) = &mut self.run else { return };
+        let info = self.env.info();
+        run.summary.fell |= info.fell;
+        if self.sim_ms + 1e-9 < run.next_tick_ms + control_ms {
+            return;
+        }
+        run.next_tick_ms += control_ms;
+        let action = self.firmware.leg_targets(self.sim_ms as u64);
+        let reading: ImuReading = info.imu_truth;
+        let r = self
+            .env
+            .config()
+            .reward
+            .reward(&reading, &action, &run.previous);
+        run.previous = action;
+        let s = &mut run.summary;
+        s.control_steps += 1;
+        s.episode_return += r as f64;
+        s.seconds = (self.sim_ms - run.start_ms) / 1000.0;
+        let p = info.base_position;
+        let (dx, dy) = ((p[0] - run.start[0]) as f64, (p[1] - run.start[1]) as f64);
+        s.forward_displacement = dx * run.heading.cos() + dy * run.heading.sin();
+        s.forward_speed = if s.seconds > 0.0 {
+            s.forward_displacement / s.seconds
+        } else {
+            0.0
+        };
+    }
+}
+
+/// A pseudo-terminal whose far end (a symlink at `link`) looks like a robot's serial port.
+/// The symlink is removed when this is dropped.
+#[derive(Debug)]
+pub struct PtyLink {
+    master: File,
+    /// Held open so the master never reads end-of-file between two clients.
+    _slave: File,
+    link: PathBuf,
+    slave_path: PathBuf,
+}
+
+impl PtyLink {
+    /// Creates the terminal pair, puts its far end in raw mode and points `link` at it. An
+    /// existing `link` is replaced only if it is a symlink (a stale emulator's).
+    pub fn create(link: &Path) -> Result<PtyLink, BittleError> {
+        use nix::fcntl::{fcntl, FcntlArg, OFlag};
+        use nix::pty::{grantpt, posix_openpt, ptsname_r, unlockpt};
+        use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
+        let err = |what: &str, e: nix::Error| BittleError::Link {
+            path: link.to_path_buf(),
+            what: format!("{what}: {e}"),
+        };
+        match std::fs::symlink_metadata(link) {
+            Ok(m) if m.file_type().is_symlink() => {
+                std::fs::remove_file(link).map_err(|e| BittleError::Link {
+                    path: link.to_path_buf(),
+                    what: format!("cannot replace the old symlink: {e}"),
+                })?;
+            }
+            Ok(_) => {
+                return Err(BittleError::Link {
+                    path: link.to_path_buf(),
+                    what: "exists and is not a symlink; choose another --link path".into(),
+                })
+            }
+            Err(_) => {}
+        }
+        let master =
+            posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY).map_err(|e| err("posix_openpt", e))?;
+        grantpt(&master).map_err(|e| err("grantpt", e))?;
+        unlockpt(&master).map_err(|e| err("unlockpt", e))?;
+        let slave_path = PathBuf::from(ptsname_r(&master).map_err(|e| err("ptsname", e))?);
+        let slave = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&slave_path)
+            .map_err(|e| BittleError::Link {
+                path: slave_path.clone(),
+                what: e.to_string(),
+            })?;
+        let mut t = tcgetattr(&slave).map_err(|e| err("tcgetattr", e))?;
+        cfmakeraw(&mut t);
+        tcsetattr(&slave, SetArg::TCSANOW, &t).map_err(|e| err("tcsetattr", e))?;
+        let master: File = std::os::fd::OwnedFd::from(master).into();
+        let flags = fcntl(&master, FcntlArg::F_GETFL).map_err(|e| err("fcntl", e))?;
+        fcntl(
+            &master,
+            FcntlArg::F_SETFL(OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK),
+        )
+        .map_err(|e| err("fcntl", e))?;
+        std::os::unix::fs::symlink(&slave_path, link).map_err(|e| BittleError::Link {
+            path: link.to_path_buf(),
+            what: format!("cannot create the symlink: {e}"),
+        })?;
+        Ok(PtyLink {
+            master,
+            _slave: slave,
+            link: link.to_path_buf(),
+            slave_path,
+        })
+    }
+
+    /// The terminal the symlink points at (`/dev/pts/N`).
+    pub fn slave_path(&self) -> &Path {
+        &self.slave_path
+    }
+
+    /// The symlink.
+    pub fn link(&self) -> &Path {
+        &self.link
+    }
+
+    /// Bytes the host wrote, without waiting.
+    fn read_available(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        match self.master.read(buf) {
+            Ok(n) => Ok(n),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(0),
+            // EIO: no far end open (cannot happen while we hold the slave, but harmless).
+            Err(e) if e.raw_os_error() == Some(5) => Ok(0),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Writes what fits without waiting; returns how much. (A UART with nobody listening
+    /// drops bytes too; the pty's buffer is a few kilobytes.)
+    fn write_some(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        match self.master.write(data) {
+            Ok(n) => Ok(n),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(0),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+impl Drop for PtyLink {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.link);
+    }
+}
+
+/// How [`serve`] ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServeUntil {
+    /// Until `stop` is set.
+    Stopped,
+    /// Until the first drive ends with a rest (or `stop`).
+    FirstRest,
+}
+
+/// Runs `emulator` in real time behind `link` until `until`; `on_event` sees every firmware
+/// event with the emulated time. Output that the terminal cannot take is kept (up to 64 KiB,
+/// then dropped as a UART would).
+pub fn serve(
+    emulator: &mut Emulator,
+    link: &mut PtyLink,
+    until: ServeUntil,
+    stop: &AtomicBool,
+    on_event: &mut dyn FnMut(u64, &Event),
+) -> Result<(), BittleError> {
+    let start = Instant::now();
+    let base = emulator.now_ms();
+    let mut pending_out: Vec<u8> = Vec::new();
+    let mut buf = [0u8; 4096];
+    let path = link.link.clone();
+    let io = |e: std::io::Error| BittleError::Link {
+        path: path.clone(),
+        what: e.to_string(),
+    };
+    while !stop.load(Ordering::Relaxed) {
+        loop {
+            let n = link.read_available(&mut buf).map_err(io)?;
+            if n == 0 {
+                break;
+            }
+            emulator.receive(&buf[..n]);
+        }
+        let now = base + start.elapsed().as_millis() as u64;
+        for e in emulator.advance_to(now)? {
+            on_event(emulator.now_ms(), &e);
+        }
+        pending_out.extend(emulator.take_output());
+        if !pending_out.is_empty() {
+            let n = link.write_some(&pending_out).map_err(io)?;
+            pending_out.drain(..n);
+            if pending_out.len() > 64 << 10 {
+                let excess = pending_out.len() - (64 << 10);
+                pending_out.drain(..excess);
+            }
+        }
+        if until == ServeUntil::FirstRest
+            && !emulator.finished().is_empty()
+            && pending_out.is_empty()
+        {
+            // Let the last echo reach the host before the terminal goes away.
+            std::thread::sleep(Duration::from_millis(50));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::Command;
+    use dt_sim::{EnvConfig, ServoConfig, Trot};
+
+    fn emulator() -> Emulator {
+        let config = EnvConfig {
+            servo: ServoConfig::realistic(),
+            ..EnvConfig::deterministic()
+        };
+        Emulator::new(Env::bittle(config).unwrap(), FirmwareConfig::default(), 0).unwrap()
+    }
+
+    #[test]
+    fn balance_then_rest_is_one_drive_standing_still() {
+        let mut e = emulator();
+        // One command at a time: the firmware reads everything waiting into one command.
+        e.receive(b"gb\n");
+        e.advance_to(20).unwrap();
+        e.receive(b"kbalance\n");
+        e.advance_to(1000).unwrap();
+        let z = e.env().info().base_position[2];
+        assert!((0.075..0.09).contains(&z), "standing at {z}");
+        e.receive(&Command::Indexed(vec![(8, 30)]).encode().unwrap());
+        e.advance_to(2000).unwrap();
+        e.receive(b"d\n");
+        e.advance_to(2500).unwrap();
+        let runs = e.finished();
+        assert_eq!(runs.len(), 1);
+        assert!(runs[0].forward_displacement.abs() < 0.02, "{:?}", runs[0]);
+        assert!(!runs[0].fell);
+        assert_eq!(runs[0].frames, 1);
+    }
+
+    #[test]
+    fn trot_frames_walk_the_robot_forward() {
+        let mut e = emulator();
+        e.receive(b"gb\n");
+        e.advance_to(20).unwrap();
+        e.receive(b"kbalance\n");
+        e.advance_to(1000).unwrap();
+        let trot = Trot::default();
+        let mut t = 1000;
+        // Frames as a driver sends them: the next one when the echo is back.
+        let mut k = 0;
+        while t < 5000 {
+            let a = crate::joints::action_to_degrees(&trot.at(k as f32 * 0.02));
+            let pairs = (0..8).map(|i| (8 + i as u8, a[i] as i8)).collect();
+            e.receive(&Command::Indexed(pairs).encode().unwrap());
+            let mut got = false;
+            while !got {
+                t += 1;
+                e.advance_to(t).unwrap();
+                got = String::from_utf8_lossy(&e.take_output()).contains('I');
+            }
+            k = (t - 1000) / 20;
+        }
+        let run = e.current().unwrap();
+        assert!(run.forward_displacement > 0.1, "{run:?}");
+        assert!(run.episode_return > 0.0);
+    }
+}

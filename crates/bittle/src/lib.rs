@@ -1,0 +1,86 @@
+//! dt-bittle: the link to a real Petoi Bittle running Petoi's OpenCat firmware (OpenCatEsp32
+//! on the BiBoard), and an emulator of that firmware over the simulator for trying it all
+//! without a robot.
+//!
+//! - [`protocol`]: commands, the firmware's framing and the lines it prints, as pure
+//!   functions ([`Command::encode`], [`CommandReader`], [`parse_line`]).
+//! - [`joints`]: our 8 joints in radians ↔ the firmware's indices 8–15 in degrees, its angle
+//!   limits and postures.
+//! - [`Robot`]: a serial port with read timeouts; opening sends nothing, [`Robot::connect`]
+//!   asks `?` and checks a Bittle answers.
+//! - [`observe`]: the state a host-side policy can build from the stock firmware's IMU lines.
+//! - [`Firmware`] (the firmware's behaviour on a millisecond clock) and [`Emulator`] (it in
+//!   front of [`dt_sim::Env`]), served on a pseudo-terminal by [`serve`] through [`PtyLink`].
+//!
+//! Read from OpenCatEsp32 at commit 9cac32e (`src/moduleManager.h` `read_serial`,
+//! `src/reaction.h`, `src/motion.h` `transform`/`calibratedPWM`, `src/imu.h` `print6Axis`,
+//! `src/OpenCat.h` tokens and `angleLimit`, `src/InstinctBittleESP.h` postures).
+
+pub mod emulator;
+pub mod firmware;
+pub mod joints;
+pub mod observe;
+pub mod protocol;
+mod robot;
+
+pub use emulator::{serve, yaw_pitch_roll, Emulator, PtyLink, RunSummary, ServeUntil};
+pub use firmware::{Event, Firmware, FirmwareConfig, DEFAULT_IMU_RATE_HZ};
+pub use observe::ImuObserver;
+pub use protocol::{parse_line, Command, CommandReader, ImuLine, Line, ProtocolError, Sensor};
+pub use robot::{echo_of, Identity, Robot};
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// What can go wrong on the link.
+#[derive(Debug, thiserror::Error)]
+pub enum BittleError {
+    /// The serial port cannot be opened, read or written.
+    #[error("{path}: {what}")]
+    Serial {
+        /// The port.
+        path: String,
+        /// What failed.
+        what: String,
+    },
+    /// The robot did not acknowledge a command in time.
+    #[error("{path}: no answer to `{token}` within {waited:?}: the robot stopped answering (cable, battery, or it reset)")]
+    NoAnswer {
+        /// The port.
+        path: String,
+        /// The echo waited for.
+        token: char,
+        /// For how long.
+        waited: Duration,
+    },
+    /// Whatever is on the port is not a Bittle running OpenCat.
+    #[error("{path}: not a Bittle running OpenCat: {why}")]
+    NotABittle {
+        /// The port.
+        path: String,
+        /// What it did instead.
+        why: String,
+    },
+    /// The firmware refused a command.
+    #[error("{path}: the firmware refused a command: {what}")]
+    Refused {
+        /// The port.
+        path: String,
+        /// Its message.
+        what: String,
+    },
+    /// A command that cannot be encoded, or a line that does not decode.
+    #[error(transparent)]
+    Protocol(#[from] ProtocolError),
+    /// The emulator's pseudo-terminal.
+    #[error("{}: {what}", path.display())]
+    Link {
+        /// The symlink or terminal.
+        path: PathBuf,
+        /// What failed.
+        what: String,
+    },
+    /// The simulator behind the emulator.
+    #[error("simulator: {0}")]
+    Sim(#[from] dt_sim::SimError),
+}
