@@ -16,6 +16,7 @@ use crate::BittleError;
 /// One drive of the emulated robot: from the first joint frame to the next rest (`d`), or to
 /// the end of the emulation.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct RunSummary {
     /// Simulated seconds.
     pub seconds: f64,
@@ -151,8 +152,9 @@ impl Emulator {
             let imu = self.imu_line();
             self.firmware.tick(now, &imu);
             for e in self.firmware.take_events() {
-                self.note(&e, now);
+                let ended = self.note(&e, now);
                 events.push(e);
+                events.extend(ended.map(Event::DriveEnded));
             }
             while self.sim_ms + dt_ms <= now as f64 + 1e-9 {
                 let targets = self.firmware.leg_targets(self.sim_ms as u64);
@@ -164,9 +166,10 @@ impl Emulator {
         Ok(events)
     }
 
-    fn note(&mut self, e: &Event, now: u64) {
+    /// Starts or ends a drive on `e`; returns the drive it ended.
+    fn note(&mut self, e: &Event, now: u64) -> Option<RunSummary> {
         let Event::Command { token: t, .. } = *e else {
-            return;
+            return None;
         };
         let frame = matches!(
             t,
@@ -191,8 +194,10 @@ impl Emulator {
         if t == token::REST {
             if let Some(run) = self.run.take() {
                 self.finished.push(run.summary);
+                return Some(run.summary);
             }
         }
+        None
     }
 
     /// Sums the reward over each control period of a drive.
@@ -388,6 +393,7 @@ pub fn serve(
         }
         if until == ServeUntil::FirstRest
             && !emulator.finished().is_empty()
+            && !emulator.firmware().busy()
             && pending_out.is_empty()
         {
             // Let the last echo reach the host before the terminal goes away.

@@ -89,6 +89,8 @@ pub enum Event {
     Clamped,
     /// The firmware went silent (`silent_after`).
     WentSilent,
+    /// A drive ended with a rest ([`crate::Emulator`] adds these).
+    DriveEnded(crate::emulator::RunSummary),
 }
 
 #[derive(Debug, Clone)]
@@ -225,6 +227,11 @@ impl Firmware {
     /// The firmware has stopped answering (`silent_after`).
     pub fn silent(&self) -> bool {
         self.silent
+    }
+
+    /// A move is running or a command is waiting to be read.
+    pub fn busy(&self) -> bool {
+        self.moving.is_some() || self.reader.pending() > 0
     }
 
     /// Commands read so far.
@@ -371,7 +378,7 @@ impl Firmware {
                         .collect()
                 } else {
                     let numbers: Vec<i32> = String::from_utf8_lossy(p)
-                        .split(|c: char| c == ' ' || c == ',' || c == '\t')
+                        .split([' ', ',', '\t'])
                         .filter_map(|s| s.parse().ok())
                         .collect();
                     numbers

@@ -125,7 +125,7 @@ mod tests {
 
     #[test]
     fn degrees_round_to_nearest() {
-        assert_eq!(to_degrees(0.5236), 30);
+        assert_eq!(to_degrees(0.52), 30);
         assert_eq!(to_degrees(-0.0087), 0);
         assert_eq!(to_degrees(-0.0088), -1);
         assert_eq!(to_degrees(f32::NAN), 0);

@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::model_policy::{
     blob_normalization, check_sizes, default_target, parse_blob, read_any_checkpoint, read_blob,
-    AnyCheckpoint, BcPolicy, CandlePolicy, PolicySource,
+    AnyCheckpoint, BcPolicy, CandlePolicy, PolicyArgs, PolicySource,
 };
 use crate::robot_args::RobotArgs;
 use dt_model::Normalization;
@@ -18,22 +18,8 @@ use dt_model::Normalization;
 /// Evaluate a policy.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The policy: `stand` (hold the balance pose), `trot` (open-loop trot, period 0.5 s),
-    /// `expert` (the inverse-kinematics expert, see --gait and --velocity),
-    /// a `.tdt` blob (run by dt-runtime, the deployable path) or a `.safetensors` checkpoint
-    /// (a decision transformer or the BC baseline, run by candle).
-    #[arg(long, value_name = "NAME|FILE")]
-    pub policy: String,
-    /// The expert's gait (walk, trot, pace, bound, pronk, gallop).
-    #[arg(long, default_value = "trot")]
-    pub gait: String,
-    /// The expert's commanded forward speed (m/s).
-    #[arg(long, default_value_t = 0.2)]
-    pub velocity: f32,
-    /// Return a decision transformer is conditioned on, decremented by each reward.
-    /// Default: the best demonstration return, which training stores in the model.
-    #[arg(long, value_name = "R")]
-    pub target_return: Option<f32>,
+    #[command(flatten)]
+    pub what: PolicyArgs,
     /// Number of episodes (20 s each by default).
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
@@ -219,10 +205,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         ..EvalConfig::new(args.episodes as usize, args.seed)
     };
     let what = PolicyRun {
-        policy: args.policy.clone(),
-        gait: args.gait.clone(),
-        velocity: args.velocity,
-        target_return: args.target_return,
+        policy: args.what.policy.clone(),
+        gait: args.what.gait.clone(),
+        velocity: args.what.velocity,
+        target_return: args.what.target_return,
         int8: args.int8,
     };
     if let Some(n) = args.target_sweep {
@@ -236,7 +222,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{}", crate::records::to_json_line(&summary)?);
     } else {
-        print_table(&args.policy, &summary);
+        print_table(&args.what.policy, &summary);
     }
     Ok(())
 }
@@ -251,14 +237,14 @@ fn run_sweep(
     what: &PolicyRun,
 ) -> anyhow::Result<()> {
     use crate::conditioning::{measure, table, DemoReturns};
-    let policy = std::path::Path::new(&args.policy);
-    if !(args.policy.ends_with(".tdt") || args.policy.ends_with(".safetensors")) {
+    let policy = std::path::Path::new(&args.what.policy);
+    if !(args.what.policy.ends_with(".tdt") || args.what.policy.ends_with(".safetensors")) {
         anyhow::bail!(
             "--target-sweep: {} is not a decision transformer (a .tdt blob or .safetensors checkpoint)",
-            args.policy
+            args.what.policy
         );
     }
-    if args.target_return.is_some() {
+    if args.what.target_return.is_some() {
         anyhow::bail!("--target-sweep picks its own targets; drop --target-return");
     }
     let beside = |name: &str| {
@@ -276,7 +262,7 @@ fn run_sweep(
         None => anyhow::bail!("--target-sweep needs --demos DIR for its range"),
     };
     let demos = DemoReturns::read(&demos_dir)?;
-    let blob = args.policy.ends_with(".tdt");
+    let blob = args.what.policy.ends_with(".tdt");
     if args.probe.is_some() && !blob {
         anyhow::bail!("--probe runs on a .tdt blob (the deployable path), not a checkpoint");
     }
@@ -298,7 +284,7 @@ fn run_sweep(
         (model, env),
         config,
         what,
-        &args.policy,
+        &args.what.policy,
         (&demos, n),
         probe_episodes.map(|e| (e, args.seed)),
         &|| bar.inc(1),

@@ -6,6 +6,8 @@ mod bench_train;
 mod blob_cmds;
 mod collect;
 mod conditioning;
+mod drive;
+mod emulate;
 mod eval;
 mod gaits;
 mod model_policy;
@@ -59,6 +61,12 @@ enum Command {
     Train(train::TrainArgs),
     /// Print the action a model (.safetensors or .tdt) takes for a context file.
     Predict(predict::PredictArgs),
+    /// Drive a real Bittle (OpenCat firmware) over its serial port with a policy, logged as
+    /// MCAP like a simulated episode.
+    Drive(drive::DriveArgs),
+    /// Emulate a Bittle's firmware over the simulator behind a pseudo-terminal, for `drive`
+    /// without a robot.
+    Emulate(emulate::EmulateArgs),
 }
 
 /// candle 0.11 runs large elementwise operations on a process-wide pool of spinning threads
@@ -97,6 +105,8 @@ fn main() {
         Command::Compress(args) => blob_cmds::compress(&args),
         Command::Inspect(args) => blob_cmds::inspect(&args),
         Command::Predict(args) => predict::run(&args),
+        Command::Drive(args) => drive::run(&args),
+        Command::Emulate(args) => emulate::run(&args),
         Command::Train(args) => train::run(&args),
         Command::Pipeline(args) => pipeline::run(&args),
         Command::Render(args) => render::run(&args),

@@ -9,6 +9,27 @@ use dt_model::{BcCheckpoint, BcModel, Checkpoint, DecisionTransformer, Normaliza
 use dt_runtime::{Window, WindowShape};
 use dt_sim::{Action, History, Policy, PolicyError, ACTION_DIM, STATE_DIM};
 
+/// The policy options `eval` and `drive` share.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PolicyArgs {
+    /// The policy: `stand` (hold the balance pose), `trot` (open-loop trot, period 0.5 s),
+    /// `expert` (the inverse-kinematics expert, see --gait and --velocity),
+    /// a `.tdt` blob (run by dt-runtime, the deployable path) or a `.safetensors` checkpoint
+    /// (a decision transformer or the BC baseline, run by candle).
+    #[arg(long, value_name = "NAME|FILE")]
+    pub policy: String,
+    /// The expert's gait (walk, trot, pace, bound, pronk, gallop).
+    #[arg(long, default_value = "trot")]
+    pub gait: String,
+    /// The expert's commanded forward speed (m/s).
+    #[arg(long, default_value_t = 0.2)]
+    pub velocity: f32,
+    /// Return a decision transformer is conditioned on, decremented by each reward.
+    /// Default: the best demonstration return, which training stores in the model.
+    #[arg(long, value_name = "R")]
+    pub target_return: Option<f32>,
+}
+
 /// A policy given on the command line.
 #[derive(Debug, Clone)]
 pub enum PolicySource {

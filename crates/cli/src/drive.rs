@@ -1,0 +1,517 @@
+//! `tinydt drive`: a policy on a real Bittle (or `tinydt emulate`) over OpenCat's serial
+//! protocol, logged as MCAP with the simulator's topics.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use clap::Args;
+use dt_bittle::joints::{action_to_degrees, clamp_frame, to_radians, OPENCAT_INDEX};
+use dt_bittle::{Command, ImuObserver, Robot};
+use dt_expert::{EpisodeMeta, EpisodeWriter, StepRecord};
+use dt_sim::{Action, History, Policy, RewardConfig, Stand, StepInfo, Trot, BALANCE_POSE};
+use serde::Serialize;
+
+use crate::model_policy::{
+    blob_normalization, check_sizes, default_target, parse_blob, read_any_checkpoint, read_blob,
+    AnyCheckpoint, BcPolicy, CandlePolicy, PolicyArgs, PolicySource,
+};
+use crate::robot_args::RobotArgs;
+
+/// `tinydt drive`.
+#[derive(Debug, Args)]
+#[command(after_help = "\
+Sequence: open the port (nothing is sent until the robot answers `?` as a Bittle), `gb` \
+(gyro balancing off: with it on the firmware adds its own corrections to every target), \
+`kbalance`, `gP` (stream the IMU), then one binary `I` frame of the 8 leg joints per control \
+period (50 Hz), each clamped to the firmware's angle limits and to --max-step degrees from \
+the last, waiting for the firmware's echo before the next. At the end, on Ctrl-C, when the \
+robot stops answering (--timeout-ms) or on a malformed line, it sends `d` (rest) and exits; \
+faults exit non-zero.
+
+What a learned policy receives from a stock firmware: the IMU as OpenCat prints it, \
+acceleration and yaw/pitch/roll, at a few lines per second (5 Hz on the slowest builds), no \
+angular rates and no velocity. So its state has velocity 0 and rates differenced from \
+successive angles, far from the 50 Hz velocity and gyro the simulator trained it on. To do \
+better it would need a firmware that streams the IMU with rates at the control rate, or the \
+policy running on the board itself (dt-runtime's C ABI). The built-in gaits (stand, trot, \
+expert) are open loop and do not care.
+
+The firmware interpolates each frame in 8 ms steps of 2°, so a frame changing a joint by 6° \
+is answered after ~32 ms: a fast gait gets fewer than 50 frames a second. Missed periods hold \
+the last frame; time-based gaits keep their phase by the clock.")]
+pub struct DriveArgs {
+    /// Serial port of the robot (`/dev/ttyUSB0`, `/dev/rfcomm0`, or `tinydt emulate`'s --link).
+    #[arg(long, value_name = "DEV")]
+    pub port: String,
+    #[command(flatten)]
+    pub what: PolicyArgs,
+    /// Seconds to drive.
+    #[arg(long, default_value_t = 10.0, value_parser = parse_seconds)]
+    pub seconds: f64,
+    /// Log the run as MCAP (the topics of a simulated episode).
+    #[arg(long, value_name = "RUN.mcap")]
+    pub out: Option<PathBuf>,
+    /// Largest change of any joint per frame (degrees).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u16).range(1..=60))]
+    pub max_step: u16,
+    /// How long the robot may take to answer a command before `drive` gives up (ms).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(50..=1000))]
+    pub timeout_ms: u64,
+    /// How long to wait for the boot banner after opening the port (s): opening the BiBoard's
+    /// USB port resets it.
+    #[arg(long, default_value_t = 2.5, value_parser = parse_boot_wait)]
+    pub boot_wait: f64,
+    /// Print the run's summary as one JSON line on stdout.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub robot: RobotArgs,
+}
+
+/// A number `s` within `lo..=hi` (`unit` names it in the error).
+pub fn parse_within(s: &str, lo: f64, hi: f64, unit: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v}: give {lo} to {hi} {unit}"))
+    }
+}
+
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    parse_within(s, 0.02, 3600.0, "seconds")
+}
+
+fn parse_boot_wait(s: &str) -> Result<f64, String> {
+    parse_within(s, 0.0, 30.0, "seconds")
+}
+
+/// What `drive` reports.
+#[derive(Debug, Default, Serialize)]
+pub struct DriveSummary {
+    /// The robot's model and firmware version.
+    pub robot: String,
+    /// The policy.
+    pub policy: String,
+    /// Seconds driven.
+    pub seconds: f64,
+    /// Control periods in that time.
+    pub periods: usize,
+    /// Frames sent and acknowledged.
+    pub frames: usize,
+    /// Periods that held the previous frame because the last answer came late.
+    pub held: usize,
+    /// Frames clamped to the limits or to --max-step.
+    pub clamped: usize,
+    /// Median and largest time to the firmware's echo (ms).
+    pub answer_ms_median: f64,
+    /// Largest time to an echo (ms).
+    pub answer_ms_max: f64,
+    /// IMU lines received.
+    pub imu_lines: usize,
+    /// The paper's reward summed, as estimated from what the firmware reports (velocity is
+    /// unknown, so its speed terms are 0).
+    pub estimated_return: f64,
+    /// How it ended: `done`, `ctrl-c`, or the fault.
+    pub ended: String,
+}
+
+/// `[x, y, z, w]` of yaw, pitch, roll (degrees; z, then y, then x).
+fn quaternion(ypr: [f32; 3]) -> [f32; 4] {
+    let [y, p, r] = ypr.map(|a| a.to_radians() / 2.0);
+    let (sy, cy) = y.sin_cos();
+    let (sp, cp) = p.sin_cos();
+    let (sr, cr) = r.sin_cos();
+    [
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ]
+}
+
+/// The MCAP log of a drive: the simulator's episode writer, with what the robot reported.
+struct DriveLog {
+    writer: Option<EpisodeWriter<std::io::BufWriter<std::fs::File>>>,
+    partial: PathBuf,
+    path: PathBuf,
+}
+
+impl DriveLog {
+    fn create(path: &Path, robot: &RobotArgs, policy: &str) -> anyhow::Result<DriveLog> {
+        let partial = path.with_extension("mcap.partial");
+        let file = std::fs::File::create(&partial)
+            .with_context(|| format!("{}: cannot create", partial.display()))?;
+        let config = serde_json::json!({
+            "source": "robot",
+            "policy": policy,
+            "servo": format!("{:?}", robot.servo).to_lowercase(),
+            "note": "joint positions are the commanded angles (the stock firmware measures none); \
+                     the body pose is the IMU's yaw/pitch/roll at the standing height",
+        });
+        let writer = EpisodeWriter::new(
+            std::io::BufWriter::new(file),
+            robot.model()?,
+            &robot.urdf_text()?,
+            &config,
+            0.02,
+        )
+        .with_context(|| format!("{}", path.display()))?;
+        Ok(DriveLog {
+            writer: Some(writer),
+            partial,
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn step(&mut self, record: &StepRecord, ypr: [f32; 3], height: f32) -> anyhow::Result<()> {
+        let info = StepInfo {
+            time: record.step as f32 * 0.02,
+            step: record.step,
+            base_position: [0.0, 0.0, height],
+            base_orientation: quaternion(ypr),
+            joint_positions: record.action,
+            applied_action: record.action,
+            ..StepInfo::default()
+        };
+        if let Some(w) = &mut self.writer {
+            w.write_step(record, &info)
+                .with_context(|| format!("{}", self.path.display()))?;
+        }
+        Ok(())
+    }
+
+    fn finish(mut self, meta: &EpisodeMeta) -> anyhow::Result<()> {
+        if let Some(w) = self.writer.take() {
+            let out = w
+                .finish(meta)
+                .with_context(|| format!("{}", self.path.display()))?;
+            out.into_inner()
+                .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))?
+                .sync_all()?;
+            std::fs::rename(&self.partial, &self.path)
+                .with_context(|| format!("{}: cannot write", self.path.display()))?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for DriveLog {
+    fn drop(&mut self) {
+        if self.writer.is_some() {
+            let _ = std::fs::remove_file(&self.partial);
+        }
+    }
+}
+
+/// Runs `tinydt drive`.
+pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
+    let source = PolicySource::parse(&args.what.policy)?;
+    let (model, env_config) = args.robot.load()?;
+    let target = |norm: &dt_model::Normalization, max_ep_len: usize| match args.what.target_return {
+        Some(r) if r.is_finite() => Ok(r),
+        Some(r) => bail!("--target-return {r}: must be a finite number"),
+        None => default_target(norm, max_ep_len).ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: no default target return; pass --target-return R",
+                args.what.policy
+            )
+        }),
+    };
+    // Everything that can fail on the host is checked before the port is opened.
+    match source {
+        PolicySource::Builtin(name) => match name.as_str() {
+            "stand" => drive(args, &mut Stand),
+            "trot" => drive(args, &mut Trot::default()),
+            _ => {
+                let command = dt_expert::Command {
+                    gait: dt_expert::GaitKind::parse(&args.what.gait)?.gait(),
+                    velocity: args.what.velocity,
+                    action_noise: 0.0,
+                    seed: 0,
+                };
+                let mut expert = dt_expert::Expert::new(&model, command)?
+                    .paced_for(env_config.servo.max_speed)?;
+                drive(args, &mut expert)
+            }
+        },
+        PolicySource::Blob(path) => {
+            let bytes = read_blob(&path)?;
+            let blob = parse_blob(&path, &bytes)?;
+            let c = blob.config();
+            check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
+            let target = target(&blob_normalization(&blob), c.max_ep_len)?;
+            let plan = dt_runtime::Plan::new(dt_runtime::Kernel::best());
+            let mut policy = dt_sim::RuntimePolicy::new(blob, plan, target)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            drive(args, &mut policy)
+        }
+        PolicySource::Checkpoint(path) => {
+            let name = path.display().to_string();
+            let build = |e| anyhow::anyhow!("{name}: cannot build the model: {e}");
+            match read_any_checkpoint(&path)? {
+                AnyCheckpoint::Dt(ck) => {
+                    check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
+                    let target = target(&ck.normalization, ck.config.max_ep_len)?;
+                    let dt = ck.model().map_err(build)?;
+                    let mut policy = CandlePolicy::new(&dt, &ck.normalization, target)?;
+                    drive(args, &mut policy)
+                }
+                AnyCheckpoint::Bc(ck) => {
+                    check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
+                    let bc = ck.model().map_err(build)?;
+                    drive(args, &mut BcPolicy::new(&bc, &ck.normalization))
+                }
+            }
+        }
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
+        .context("cannot install the Ctrl-C handler")?;
+    let timeout = Duration::from_millis(args.timeout_ms);
+    let mut robot = Robot::open(&args.port, timeout)?;
+    let id = robot.connect(Duration::from_secs_f64(args.boot_wait))?;
+    eprintln!(
+        "connected: {} (firmware {}) on {}",
+        id.model, id.version, args.port
+    );
+    let mut log = match &args.out {
+        Some(path) => Some(DriveLog::create(path, &args.robot, &args.what.policy)?),
+        None => None,
+    };
+    let mut summary = DriveSummary {
+        robot: format!("{} {}", id.model, id.version),
+        policy: args.what.policy.clone(),
+        ..DriveSummary::default()
+    };
+    let mut answers = Vec::new();
+    let result = run_loop(
+        args,
+        policy,
+        &mut robot,
+        &stop,
+        log.as_mut(),
+        &mut summary,
+        &mut answers,
+    );
+    summary.answer_ms_max = answers.iter().copied().fold(0.0, f64::max);
+    summary.answer_ms_median = median(&mut answers);
+    // Whatever happened: rest. After a fault the robot may not answer, so `d` is only sent;
+    // otherwise streaming stops and the rest is acknowledged.
+    let rested = match &result {
+        Err(_) => robot.send(&Command::Rest),
+        Ok(()) => robot
+            .command(&Command::Gyro("p".into()))
+            .and_then(|_| robot.command(&Command::Rest))
+            .map(|_| ()),
+    };
+    summary.ended = match (&result, stop.load(Ordering::Relaxed)) {
+        (Err(e), _) => format!("fault: {e:#}"),
+        (Ok(()), true) => "ctrl-c".into(),
+        (Ok(()), false) => "done".into(),
+    };
+    if let Some(log) = log {
+        let meta = EpisodeMeta {
+            index: 0,
+            seed: 0,
+            gait: args.what.policy.clone(),
+            velocity: args.what.velocity,
+            action_noise: 0.0,
+            static_friction: 0.0,
+            dynamic_friction: 0.0,
+            episode_return: summary.estimated_return,
+            length: summary.periods,
+            fell: false,
+            forward_speed: 0.0,
+            dt: 0.02,
+        };
+        log.finish(&meta)?;
+    }
+    if args.json {
+        println!("{}", crate::records::to_json_line(&summary)?);
+    } else {
+        eprintln!(
+            "{:.1} s, {} frames in {} periods ({} held), answers median {:.1} ms / max {:.1} ms, \
+             {} IMU lines, {} clamped; ended: {}",
+            summary.seconds,
+            summary.frames,
+            summary.periods,
+            summary.held,
+            summary.answer_ms_median,
+            summary.answer_ms_max,
+            summary.imu_lines,
+            summary.clamped,
+            summary.ended
+        );
+    }
+    match result {
+        Err(e) => Err(e.context("drive stopped; the robot was sent to rest")),
+        Ok(()) if stop.load(Ordering::Relaxed) => {
+            eprintln!("stopped by Ctrl-C; the robot rests");
+            Ok(())
+        }
+        Ok(()) => {
+            rested.map_err(|e| anyhow::anyhow!("{e}").context("the robot did not acknowledge rest"))
+        }
+    }
+}
+
+fn run_loop(
+    args: &DriveArgs,
+    policy: &mut dyn Policy,
+    robot: &mut Robot,
+    stop: &AtomicBool,
+    mut log: Option<&mut DriveLog>,
+    summary: &mut DriveSummary,
+    answers: &mut Vec<f64>,
+) -> anyhow::Result<()> {
+    robot.command(&Command::Gyro("b".into()))?;
+    robot.command(&Command::Skill("balance".into()))?;
+    robot.command(&Command::Gyro("P".into()))?;
+    let dt = 0.02;
+    let reward = RewardConfig::default();
+    let mut observer = ImuObserver::new();
+    let mut last_ypr = [0.0f32; 3];
+    // Let the posture settle and the first IMU lines arrive.
+    let settle = Instant::now();
+    while settle.elapsed() < Duration::from_millis(500) && !stop.load(Ordering::Relaxed) {
+        robot.poll()?;
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let start = Instant::now();
+    feed(robot, &mut observer, start, &mut last_ypr)?;
+    let mut held: Action = BALANCE_POSE;
+    let mut degrees = action_to_degrees(&held);
+    let mut history = History {
+        dt,
+        states: vec![observer.state(&held)],
+        ..History::default()
+    };
+    let periods = (args.seconds / dt as f64).round() as usize;
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let t = (start.elapsed().as_secs_f64() / dt as f64) as usize;
+        if t >= periods {
+            break;
+        }
+        feed(robot, &mut observer, start, &mut last_ypr)?;
+        // Periods missed while the last frame was answered held that frame.
+        while history.actions.len() < t {
+            let step = history.actions.len();
+            let state = *history.states.last().expect("one state more than actions");
+            let r = reward.reward(&observer.reading(), &held, &held);
+            if let Some(log) = log.as_deref_mut() {
+                let record = StepRecord {
+                    step,
+                    state,
+                    action: held,
+                    reward: r,
+                };
+                log.step(&record, last_ypr, 0.087)?;
+            }
+            summary.estimated_return += r as f64;
+            history.actions.push(held);
+            history.rewards.push(r);
+            history.states.push(observer.state(&held));
+            summary.held += 1;
+        }
+        let state = observer.state(&held);
+        *history
+            .states
+            .last_mut()
+            .expect("one state more than actions") = state;
+        let action = policy
+            .act(&history)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", args.what.policy))?;
+        if let Some(i) = action.iter().position(|a| !a.is_finite()) {
+            bail!(
+                "{}: the policy's action {i} is {}",
+                args.what.policy,
+                action[i]
+            );
+        }
+        let (frame, clamped) =
+            clamp_frame(&degrees, &action_to_degrees(&action), args.max_step as i16);
+        summary.clamped += clamped as usize;
+        let pairs = (0..8).map(|i| (OPENCAT_INDEX[i], frame[i])).collect();
+        let took = robot.command(&Command::Indexed(pairs))?;
+        answers.push(took.as_secs_f64() * 1e3);
+        summary.frames += 1;
+        degrees = frame.map(|d| d as i16);
+        let commanded: Action = degrees.map(to_radians);
+        let r = reward.reward(&observer.reading(), &commanded, &held);
+        summary.estimated_return += r as f64;
+        if let Some(log) = log.as_deref_mut() {
+            let record = StepRecord {
+                step: t,
+                state,
+                action: commanded,
+                reward: r,
+            };
+            log.step(&record, last_ypr, 0.087)?;
+        }
+        history.actions.push(commanded);
+        history.rewards.push(r);
+        history.states.push(observer.state(&commanded));
+        held = commanded;
+        summary.seconds = start.elapsed().as_secs_f64();
+        summary.periods = history.actions.len();
+        summary.imu_lines = observer.lines();
+        // Sleep to the next period.
+        let next = start + Duration::from_secs_f64((t + 1) as f64 * dt as f64);
+        if let Some(wait) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+    }
+    summary.seconds = start.elapsed().as_secs_f64();
+    summary.periods = history.actions.len();
+    summary.imu_lines = observer.lines();
+    Ok(())
+}
+
+/// Reads what arrived; IMU lines go to `observer`, the newest angles to `ypr`.
+fn feed(
+    robot: &mut Robot,
+    observer: &mut ImuObserver,
+    start: Instant,
+    ypr: &mut [f32; 3],
+) -> anyhow::Result<()> {
+    robot.poll()?;
+    for (at, line) in robot.take_imu() {
+        observer.update(at.saturating_duration_since(start).as_secs_f64(), &line);
+        *ypr = line.ypr;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternion_matches_the_emulators_angles() {
+        for ypr in [[0.0, 0.0, 0.0], [30.0, -10.0, 5.0], [-120.0, 20.0, -40.0]] {
+            let back = dt_bittle::yaw_pitch_roll(quaternion(ypr));
+            for i in 0..3 {
+                assert!((back[i] - ypr[i]).abs() < 1e-3, "{ypr:?} → {back:?}");
+            }
+        }
+    }
+}

@@ -1,0 +1,235 @@
+//! `tinydt drive` against `tinydt emulate`: a policy on a (emulated) Bittle over OpenCat's
+//! serial protocol.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{fails_with, workdir as scratch};
+
+const BIN: &str = env!("CARGO_BIN_EXE_tinydt");
+
+/// A running `tinydt emulate` on `dir/bittle`, killed when dropped.
+struct Emulated {
+    child: Child,
+    link: PathBuf,
+    summary: PathBuf,
+}
+
+impl Emulated {
+    fn start(dir: &Path, extra: &[&str]) -> Emulated {
+        let link = dir.join("bittle");
+        let summary = dir.join("emulator.json");
+        let child = Command::new(BIN)
+            .args(["emulate", "--once", "--no-randomization", "--link"])
+            .arg(&link)
+            .arg("--summary")
+            .arg(&summary)
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("tinydt emulate starts");
+        let t = Instant::now();
+        while !link.exists() {
+            assert!(t.elapsed() < Duration::from_secs(20), "no emulator link");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Emulated {
+            child,
+            link,
+            summary,
+        }
+    }
+
+    fn port(&self) -> &str {
+        self.link.to_str().unwrap()
+    }
+
+    /// Waits for `--once` to end; returns the emulator's stderr and its drives.
+    fn finish(mut self) -> (String, serde_json::Value) {
+        let t = Instant::now();
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                assert!(status.success(), "emulator failed");
+                break;
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(20),
+                "emulator did not end"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let mut err = String::new();
+        use std::io::Read;
+        self.child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut err)
+            .unwrap();
+        let drives = serde_json::from_slice(&std::fs::read(&self.summary).unwrap()).unwrap();
+        (err, drives)
+    }
+}
+
+impl Drop for Emulated {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn drive(port: &str, extra: &[&str]) -> std::process::Output {
+    Command::new(BIN)
+        .args([
+            "drive",
+            "--no-randomization",
+            "--boot-wait",
+            "0.2",
+            "--port",
+            port,
+        ])
+        .args(extra)
+        .output()
+        .expect("tinydt drive runs")
+}
+
+/// The open-loop trot's return in the simulator itself, from balance, for `steps` periods.
+fn in_process_trot(steps: usize) -> (f64, f64) {
+    let mut env =
+        dt_sim::Env::bittle(dt_sim::EnvConfig::deterministic().with_max_steps(steps)).unwrap();
+    env.reset(0);
+    let trot = dt_sim::Trot::default();
+    let (mut total, mut x) = (0.0, 0.0);
+    for k in 0..steps {
+        let step = env.step(&trot.at(k as f32 * 0.02)).unwrap();
+        total += step.reward as f64;
+        x = step.info.base_position[0] as f64;
+        if step.done {
+            break;
+        }
+    }
+    (total, x)
+}
+
+#[test]
+fn drive_walks_the_trot_on_the_emulator_as_far_as_in_process() {
+    let dir = scratch("drive-trot");
+    let robot = Emulated::start(&dir, &[]);
+    let log = dir.join("run.mcap");
+    let out = drive(
+        robot.port(),
+        &[
+            "--policy",
+            "trot",
+            "--seconds",
+            "6",
+            "--json",
+            "--out",
+            log.to_str().unwrap(),
+        ],
+    );
+    let summary = common::ok(&out);
+    let (err, drives) = robot.finish();
+    assert!(
+        !err.contains("undefined") && !err.contains("overflow"),
+        "{err}"
+    );
+    let run = &drives[0];
+    let frames = summary["frames"].as_u64().unwrap();
+    assert!(frames > 50, "{summary}");
+    // Every frame drive sent was read as one frame by the firmware.
+    assert_eq!(
+        run["frames"].as_u64().unwrap(),
+        frames,
+        "{run} vs {summary}"
+    );
+    let steps = run["control_steps"].as_u64().unwrap() as usize;
+    let emulated = run["episode_return"].as_f64().unwrap();
+    let (reference, x) = in_process_trot(steps);
+    eprintln!("emulated {run}; in-process return {reference:.1}, x {x:.3} over {steps} steps");
+    assert!(run["forward_displacement"].as_f64().unwrap() > 0.2, "{run}");
+    assert!(
+        (emulated - reference).abs() <= 0.10 * reference,
+        "return {emulated:.1} on the emulator vs {reference:.1} in-process"
+    );
+    // The log opens like a simulated episode.
+    let info = common::ok(&common::tinydt(&[
+        "inspect",
+        log.to_str().unwrap(),
+        "--json",
+    ]));
+    let text = info.to_string();
+    for topic in [
+        "/tf",
+        "/dt/step",
+        "/bittle/joints",
+        "/bittle/imu",
+        "/robot_description",
+    ] {
+        assert!(text.contains(topic), "{topic} missing: {text}");
+    }
+}
+
+#[test]
+fn a_robot_that_stops_answering_stops_drive_within_a_second() {
+    let dir = scratch("drive-silent");
+    // ?, gb, kbalance, gP and three frames, then nothing.
+    let robot = Emulated::start(&dir, &["--silent-after", "7"]);
+    let t = Instant::now();
+    let out = drive(robot.port(), &["--policy", "trot", "--seconds", "30"]);
+    let took = t.elapsed();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no answer to `I` within 1s"), "{err}");
+    assert!(err.contains("sent to rest"), "{err}");
+    // Setup (balance ~0.4 s, settling 0.5 s) plus three frames plus the 1 s timeout.
+    assert!(took < Duration::from_secs(4), "took {took:?}");
+}
+
+#[test]
+fn ports_that_are_missing_or_not_a_bittle_are_refused_before_anything_is_sent() {
+    fails_with(
+        &drive("/dev/does-not-exist", &["--policy", "stand"]),
+        "no such serial port",
+    );
+    let dir = scratch("drive-mute");
+    let robot = Emulated::start(&dir, &["--silent-after", "0"]);
+    fails_with(
+        &drive(robot.port(), &["--policy", "stand"]),
+        "not a Bittle running OpenCat: no answer to `?`",
+    );
+    fails_with(
+        &drive(robot.port(), &["--policy", "walk.bin"]),
+        "expected stand, trot, expert",
+    );
+}
+
+#[test]
+fn a_learned_policy_drives_the_emulated_robot_through_the_runtime_and_candle() {
+    let dir = scratch("drive-learned");
+    let (checkpoint, blob) = common::int4_blob(&dir);
+    for policy in [&blob, &checkpoint] {
+        let robot = Emulated::start(&dir, &["--imu-rate", "50"]);
+        let out = drive(
+            robot.port(),
+            &[
+                "--policy",
+                policy.to_str().unwrap(),
+                "--seconds",
+                "1",
+                "--json",
+            ],
+        );
+        let summary = common::ok(&out);
+        assert!(summary["frames"].as_u64().unwrap() > 5, "{summary}");
+        // At 50 Hz streaming the policy saw IMU lines the whole second.
+        assert!(summary["imu_lines"].as_u64().unwrap() > 30, "{summary}");
+        assert_eq!(summary["ended"], "done");
+        let (_, drives) = robot.finish();
+        assert_eq!(drives[0]["frames"], summary["frames"]);
+    }
+}
