@@ -48,6 +48,9 @@ pub struct FirmwareConfig {
     /// For testing drivers: after this many commands the firmware stops answering (a cable
     /// pulled, a brown-out). `None`: never.
     pub silent_after: Option<usize>,
+    /// For testing drivers: after this many commands, one line of line noise (bytes that are
+    /// not text) before the next answer, like a loose connector. `None`: never.
+    pub garble_after: Option<usize>,
 }
 
 impl Default for FirmwareConfig {
@@ -58,6 +61,7 @@ impl Default for FirmwareConfig {
             imu_rate_hz: DEFAULT_IMU_RATE_HZ,
             seed: 0,
             silent_after: None,
+            garble_after: None,
         }
     }
 }
@@ -344,6 +348,9 @@ impl Firmware {
             }
         }
         self.commands += 1;
+        if self.config.garble_after == Some(self.commands - 1) {
+            self.output.extend_from_slice(b"\xff\x00\xfeICM:\x01\r\n");
+        }
         let t = cmd.token;
         self.events.push(Event::Command {
             token: t,
@@ -629,6 +636,25 @@ mod tests {
             .take_events()
             .iter()
             .any(|e| matches!(e, Event::Overflow(b'L'))));
+    }
+
+    #[test]
+    fn a_garbled_line_comes_before_the_answer() {
+        let mut f = Firmware::boot(FirmwareConfig {
+            garble_after: Some(1),
+            ..FirmwareConfig::default()
+        });
+        f.take_output();
+        f.receive(b"?\n");
+        run_until_quiet(&mut f, 0, 20);
+        f.receive(b"?\n");
+        let mut out = Vec::new();
+        for t in 20..40 {
+            f.tick(t, &IMU);
+            out.extend(f.take_output());
+        }
+        let first = out.split(|&b| b == b'\n').next().unwrap();
+        assert!(crate::protocol::parse_line(first).is_err());
     }
 
     #[test]

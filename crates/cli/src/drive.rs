@@ -54,8 +54,10 @@ pub struct DriveArgs {
     /// Log the run as MCAP (the topics of a simulated episode).
     #[arg(long, value_name = "RUN.mcap")]
     pub out: Option<PathBuf>,
-    /// Largest change of any joint per frame (degrees).
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u16).range(1..=60))]
+    /// Largest change of any joint per frame (degrees). The firmware itself moves at most 2°
+    /// per 8 ms toward a frame; 30 lets a trot through (its knees need ~14° per ~50 ms frame)
+    /// and stops a wild jump.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u16).range(1..=90))]
     pub max_step: u16,
     /// How long the robot may take to answer a command before `drive` gives up (ms).
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(50..=1000))]

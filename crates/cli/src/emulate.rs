@@ -52,6 +52,9 @@ pub struct EmulateArgs {
     /// cable was pulled.
     #[arg(long, value_name = "N")]
     pub silent_after: Option<usize>,
+    /// For testing drivers: after this many commands, print one line of line noise.
+    #[arg(long, value_name = "N")]
+    pub garble_after: Option<usize>,
     /// Print each drive's summary as a JSON line on stdout.
     #[arg(long)]
     pub json: bool,
@@ -73,6 +76,7 @@ pub fn run(args: &EmulateArgs) -> anyhow::Result<()> {
         imu_rate_hz: args.imu_rate,
         seed: args.seed,
         silent_after: args.silent_after,
+        garble_after: args.garble_after,
         ..FirmwareConfig::default()
     };
     let mut emulator = Emulator::new(env, firmware, args.seed)?;

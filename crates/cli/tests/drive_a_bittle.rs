@@ -11,6 +11,13 @@ use common::{fails_with, workdir as scratch};
 
 const BIN: &str = env!("CARGO_BIN_EXE_tinydt");
 
+/// The tests run drive and emulate in real time: one at a time, so none slows another's clock.
+static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    REAL_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A running `tinydt emulate` on `dir/bittle`, killed when dropped.
 struct Emulated {
     child: Child,
@@ -117,6 +124,7 @@ fn in_process_trot(steps: usize) -> (f64, f64) {
 
 #[test]
 fn drive_walks_the_trot_on_the_emulator_as_far_as_in_process() {
+    let _clock = one_at_a_time();
     let dir = scratch("drive-trot");
     let robot = Emulated::start(&dir, &[]);
     let log = dir.join("run.mcap");
@@ -176,6 +184,7 @@ fn drive_walks_the_trot_on_the_emulator_as_far_as_in_process() {
 
 #[test]
 fn a_robot_that_stops_answering_stops_drive_within_a_second() {
+    let _clock = one_at_a_time();
     let dir = scratch("drive-silent");
     // ?, gb, kbalance, gP and three frames, then nothing.
     let robot = Emulated::start(&dir, &["--silent-after", "7"]);
@@ -192,6 +201,7 @@ fn a_robot_that_stops_answering_stops_drive_within_a_second() {
 
 #[test]
 fn ports_that_are_missing_or_not_a_bittle_are_refused_before_anything_is_sent() {
+    let _clock = one_at_a_time();
     fails_with(
         &drive("/dev/does-not-exist", &["--policy", "stand"]),
         "no such serial port",
@@ -210,6 +220,7 @@ fn ports_that_are_missing_or_not_a_bittle_are_refused_before_anything_is_sent() 
 
 #[test]
 fn a_learned_policy_drives_the_emulated_robot_through_the_runtime_and_candle() {
+    let _clock = one_at_a_time();
     let dir = scratch("drive-learned");
     let (checkpoint, blob) = common::int4_blob(&dir);
     for policy in [&blob, &checkpoint] {
@@ -232,4 +243,60 @@ fn a_learned_policy_drives_the_emulated_robot_through_the_runtime_and_candle() {
         let (_, drives) = robot.finish();
         assert_eq!(drives[0]["frames"], summary["frames"]);
     }
+}
+
+#[test]
+fn a_malformed_line_stops_drive_and_rests_the_robot() {
+    let _clock = one_at_a_time();
+    let dir = scratch("drive-garbled");
+    let robot = Emulated::start(&dir, &["--garble-after", "8"]);
+    let out = drive(robot.port(), &["--policy", "stand", "--seconds", "30"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("malformed line") && err.contains("sent to rest"),
+        "{err}"
+    );
+    // The rest reached the emulated robot: its drive ended.
+    let (_, drives) = robot.finish();
+    assert_eq!(drives.as_array().unwrap().len(), 1);
+}
+
+#[test]
+fn ctrl_c_rests_the_robot_and_exits_cleanly() {
+    let _clock = one_at_a_time();
+    let dir = scratch("drive-ctrl-c");
+    let robot = Emulated::start(&dir, &[]);
+    let child = Command::new(BIN)
+        .args([
+            "drive",
+            "--no-randomization",
+            "--boot-wait",
+            "0.2",
+            "--port",
+            robot.port(),
+        ])
+        .args(["--policy", "trot", "--seconds", "30"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    let t = Instant::now();
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        t.elapsed() < Duration::from_secs(2),
+        "took {:?} to stop",
+        t.elapsed()
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("stopped by Ctrl-C"), "{err}");
+    let (_, drives) = robot.finish();
+    let seconds = drives[0]["seconds"].as_f64().unwrap();
+    assert!((1.0..5.0).contains(&seconds), "{drives}");
 }
