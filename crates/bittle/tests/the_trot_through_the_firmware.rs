@@ -38,7 +38,7 @@ fn through_firmware(servo: ServoConfig, max_step: i16) -> (f64, f64, usize) {
     .unwrap();
     let mut e = Emulator::new(env, FirmwareConfig::default(), 0).unwrap();
     let mut t = 0;
-    let mut answered = |e: &mut Emulator, cmd: &Command, t: &mut u64| {
+    let answered = |e: &mut Emulator, cmd: &Command, t: &mut u64| {
         e.receive(&cmd.encode().unwrap());
         let echo = dt_bittle::echo_of(cmd) as char;
         loop {
