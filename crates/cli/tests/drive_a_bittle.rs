@@ -134,7 +134,7 @@ fn drive_walks_the_trot_on_the_emulator_as_far_as_in_process() {
             "--policy",
             "trot",
             "--seconds",
-            "6",
+            "10",
             "--json",
             "--out",
             log.to_str().unwrap(),
