@@ -285,6 +285,11 @@ fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
         .context("cannot install the Ctrl-C handler")?;
+    // The log's file first: a path that cannot be written fails before the robot is touched.
+    let mut log = match &args.out {
+        Some(path) => Some(DriveLog::create(path, &args.robot, &args.what.policy)?),
+        None => None,
+    };
     let timeout = Duration::from_millis(args.timeout_ms);
     let mut robot = Robot::open(&args.port, timeout)?;
     let id = robot.connect(Duration::from_secs_f64(args.boot_wait))?;
@@ -292,10 +297,6 @@ fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
         "connected: {} (firmware {}) on {}",
         id.model, id.version, args.port
     );
-    let mut log = match &args.out {
-        Some(path) => Some(DriveLog::create(path, &args.robot, &args.what.policy)?),
-        None => None,
-    };
     let mut summary = DriveSummary {
         robot: format!("{} {}", id.model, id.version),
         policy: args.what.policy.clone(),
