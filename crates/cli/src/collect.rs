@@ -43,11 +43,104 @@ pub struct CollectArgs {
     /// Largest expert action noise (rad); each episode draws its own in [0, MAX].
     #[arg(long, default_value_t = 0.15)]
     pub noise: f32,
+    #[command(flatten)]
+    pub shard: crate::shard::ShardArgs,
+    /// Write `dataset.json` from the shards' records in DIR/.shards/ (when the last shard
+    /// did not, or to check the run is complete) and collect nothing.
+    #[arg(long, conflicts_with = "shard")]
+    pub index: bool,
     /// Print one JSON object when done.
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
     pub robot: RobotArgs,
+}
+
+/// What one shard collected, kept in `DIR/.shards/` until every episode is there.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct CollectPart {
+    /// The whole run's configuration.
+    pub config: CollectConfig,
+    /// `[index, count]`.
+    pub shard: [usize; 2],
+    /// Its episodes, `[first, end)`.
+    pub range: [usize; 2],
+    /// Their facts, in index order.
+    pub episodes: Vec<EpisodeMeta>,
+}
+
+fn parts_dir(dir: &std::path::Path) -> PathBuf {
+    dir.join(".shards")
+}
+
+/// Writes `dir/dataset.json` if the shards' records in `dir/.shards/` cover the whole run
+/// (and every file is there); returns how many episodes are still missing.
+pub fn index_from_parts(dir: &std::path::Path) -> anyhow::Result<(usize, Option<CollectConfig>)> {
+    let pdir = parts_dir(dir);
+    let mut cfg: Option<(PathBuf, CollectConfig)> = None;
+    let mut metas: Vec<Option<EpisodeMeta>> = Vec::new();
+    let entries = match std::fs::read_dir(&pdir) {
+        Ok(e) => e,
+        Err(_) => bail!(
+            "{}: no shard records (run `tinydt collect --shard I/N --out {}` first)",
+            pdir.display(),
+            dir.display()
+        ),
+    };
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().and_then(|x| x.to_str()) == Some("json"))
+        .collect();
+    paths.sort();
+    for path in &paths {
+        let part: CollectPart = crate::records::read_json(path)?;
+        match &cfg {
+            Some((first, c)) if *c != part.config => bail!(
+                "{} and {}: shards of different runs (their collect options differ)",
+                first.display(),
+                path.display()
+            ),
+            Some(_) => {}
+            None => {
+                metas = vec![None; part.config.episodes];
+                cfg = Some((path.clone(), part.config.clone()));
+            }
+        }
+        for m in part.episodes {
+            let slot = metas.get_mut(m.index).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{}: episode {} is past the run's end",
+                    path.display(),
+                    m.index
+                )
+            })?;
+            match slot {
+                Some(old) if *old != m => bail!(
+                    "{}: episode {} differs from another shard's record of it",
+                    path.display(),
+                    m.index
+                ),
+                _ => *slot = Some(m),
+            }
+        }
+    }
+    let Some((_, cfg)) = cfg else {
+        bail!("{}: no shard records", pdir.display());
+    };
+    let missing = metas.iter().filter(|m| m.is_none()).count();
+    if missing > 0 {
+        return Ok((missing, Some(cfg)));
+    }
+    let metas: Vec<EpisodeMeta> = metas.into_iter().flatten().collect();
+    for m in &metas {
+        let file = dir.join(dt_expert::episode_file_name(m.index));
+        if !file.is_file() {
+            bail!("{}: missing, though a shard recorded it", file.display());
+        }
+    }
+    dt_expert::write_dataset_index(dir, &cfg, &metas)
+        .with_context(|| format!("{}", dir.display()))?;
+    Ok((0, Some(cfg)))
 }
 
 /// Parses `MIN..MAX` (or a single value) given to `--flag`.
@@ -84,8 +177,79 @@ fn parse_segments(s: &str) -> anyhow::Result<Option<[f32; 2]>> {
     Ok(Some(r))
 }
 
+/// Collects `shard`'s episodes of the run `cfg` into `dir`, records them in
+/// `dir/.shards/collect-I-of-N.json` and writes `dir/dataset.json` if that completed the run.
+pub fn collect_shard(
+    model: &std::sync::Arc<dt_sim::RobotModel>,
+    env_config: &dt_sim::EnvConfig,
+    urdf: &str,
+    cfg: &CollectConfig,
+    shard: crate::shard::Shard,
+    dir: &std::path::Path,
+    on_done: &(dyn Fn(&EpisodeMeta) + Sync),
+) -> anyhow::Result<Vec<EpisodeMeta>> {
+    let range = shard.range(cfg.episodes);
+    let metas = dt_expert::collect_range(model, env_config, urdf, cfg, range.clone(), dir, on_done)
+        .with_context(|| format!("collecting into {}", dir.display()))?;
+    let part = CollectPart {
+        config: CollectConfig {
+            threads: 0,
+            ..cfg.clone()
+        },
+        shard: [shard.index, shard.count],
+        range: [range.start, range.end],
+        episodes: metas.clone(),
+    };
+    let pdir = parts_dir(dir);
+    std::fs::create_dir_all(&pdir).with_context(|| format!("{}: cannot create", pdir.display()))?;
+    crate::records::write_json(
+        &pdir.join(format!("collect-{}-of-{}.json", shard.index, shard.count)),
+        &part,
+    )?;
+    index_from_parts(dir)?;
+    Ok(metas)
+}
+
+/// Whether `dir` holds a whole run of `cfg` collected by shards (their records agree with
+/// `cfg` and `dataset.json` is written).
+pub fn sharded_run_complete(dir: &std::path::Path, cfg: &CollectConfig) -> anyhow::Result<bool> {
+    if !parts_dir(dir).is_dir() {
+        return Ok(false);
+    }
+    let (missing, found) = index_from_parts(dir)?;
+    let want = CollectConfig {
+        threads: 0,
+        ..cfg.clone()
+    };
+    match found {
+        Some(c) if c == want && missing == 0 => Ok(dir.join("dataset.json").is_file()),
+        Some(c) if c == want => bail!(
+            "{}: {missing} of {} episodes are in no shard's record yet; run the missing shards (or --force to collect all here)",
+            dir.display(),
+            c.episodes
+        ),
+        _ => Ok(false),
+    }
+}
+
 /// Runs `tinydt collect`.
 pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
+    if args.index {
+        let (missing, cfg) = index_from_parts(&args.out)?;
+        let total = cfg.map_or(0, |c| c.episodes);
+        if missing > 0 {
+            bail!(
+                "{}: {missing} of {total} episodes are in no shard's record yet; run the missing shards",
+                args.out.display()
+            );
+        }
+        println!(
+            "index: {} ({total} episodes)",
+            args.out.join("dataset.json").display()
+        );
+        return Ok(());
+    }
+    let shard = crate::shard::Shard::resolve(&args.shard, &crate::shard::process_env)?;
     let (model, env_config) = args.robot.load()?;
     let gaits = args
         .gaits
@@ -110,11 +274,29 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         );
     }
     let urdf = args.robot.urdf_text()?;
-    let bar = progress(args.episodes, "episodes");
+    let total = cfg.episodes;
+    let range = shard.map_or(0..total, |s| s.range(total));
+    let label = shard.unwrap_or(crate::shard::Shard::ALL).label(total);
+    let bar = progress(range.len() as u64, &label);
     let start = Instant::now();
-    let metas = collect(&model, &env_config, &urdf, &cfg, &args.out, &|_| bar.inc(1))
-        .with_context(|| format!("collecting into {}", args.out.display()))?;
+    let collected = match shard {
+        None => collect(&model, &env_config, &urdf, &cfg, &args.out, &|_| bar.inc(1))
+            .with_context(|| format!("collecting into {}", args.out.display())),
+        Some(s) => collect_shard(&model, &env_config, &urdf, &cfg, s, &args.out, &|_| {
+            bar.inc(1)
+        }),
+    };
     bar.finish_and_clear();
+    let metas = collected?;
+    if let Some(s) = shard {
+        let (missing, _) = index_from_parts(&args.out)?;
+        let label = s.label(total);
+        if missing == 0 {
+            eprintln!("{label}: done; every shard is in, dataset.json written");
+        } else {
+            eprintln!("{label}: done; {missing} episodes of other shards still missing");
+        }
+    }
     let seconds = start.elapsed().as_secs_f64();
     let bytes: u64 = std::fs::read_dir(&args.out)
         .map(|d| {
@@ -158,6 +340,8 @@ fn print_summary(args: &CollectArgs, metas: &[EpisodeMeta], seconds: f64, bytes:
             v.mean,
             100.0 * falls as f64 / metas.len().max(1) as f64
         );
-        println!("index: {}", args.out.join("dataset.json").display());
+        if args.out.join("dataset.json").is_file() {
+            println!("index: {}", args.out.join("dataset.json").display());
+        }
     }
 }

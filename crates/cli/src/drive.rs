@@ -46,6 +46,8 @@ pub struct DriveArgs {
     /// Serial port of the robot (`/dev/ttyUSB0`, `/dev/rfcomm0`, or `tinydt emulate`'s --link).
     #[arg(long, value_name = "DEV")]
     pub port: String,
+    #[arg(long, value_name = "NAME|FILE", help = crate::model_policy::POLICY_HELP)]
+    pub policy: String,
     #[command(flatten)]
     pub what: PolicyArgs,
     /// Seconds to drive.
@@ -211,7 +213,7 @@ impl Drop for DriveLog {
 
 /// Runs `tinydt drive`.
 pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
-    let source = PolicySource::parse(&args.what.policy)?;
+    let source = PolicySource::parse(&args.policy)?;
     let (model, env_config) = args.robot.load()?;
     let target = |norm: &dt_model::Normalization, max_ep_len: usize| match args.what.target_return {
         Some(r) if r.is_finite() => Ok(r),
@@ -219,7 +221,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
         None => default_target(norm, max_ep_len).ok_or_else(|| {
             anyhow::anyhow!(
                 "{}: no default target return; pass --target-return R",
-                args.what.policy
+                args.policy
             )
         }),
     };
@@ -287,7 +289,7 @@ fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
         .context("cannot install the Ctrl-C handler")?;
     // The log's file first: a path that cannot be written fails before the robot is touched.
     let mut log = match &args.out {
-        Some(path) => Some(DriveLog::create(path, &args.robot, &args.what.policy)?),
+        Some(path) => Some(DriveLog::create(path, &args.robot, &args.policy)?),
         None => None,
     };
     let timeout = Duration::from_millis(args.timeout_ms);
@@ -299,7 +301,7 @@ fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
     );
     let mut summary = DriveSummary {
         robot: format!("{} {}", id.model, id.version),
-        policy: args.what.policy.clone(),
+        policy: args.policy.clone(),
         ..DriveSummary::default()
     };
     let mut answers = Vec::new();
@@ -332,7 +334,7 @@ fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
         let meta = EpisodeMeta {
             index: 0,
             seed: 0,
-            gait: args.what.policy.clone(),
+            gait: args.policy.clone(),
             velocity: args.what.velocity,
             action_noise: 0.0,
             static_friction: 0.0,
@@ -442,13 +444,9 @@ fn run_loop(
             .expect("one state more than actions") = state;
         let action = policy
             .act(&history)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", args.what.policy))?;
+            .map_err(|e| anyhow::anyhow!("{}: {e}", args.policy))?;
         if let Some(i) = action.iter().position(|a| !a.is_finite()) {
-            bail!(
-                "{}: the policy's action {i} is {}",
-                args.what.policy,
-                action[i]
-            );
+            bail!("{}: the policy's action {i} is {}", args.policy, action[i]);
         }
         let (frame, clamped) =
             clamp_frame(&degrees, &action_to_degrees(&action), args.max_step as i16);

@@ -18,6 +18,9 @@ use dt_model::Normalization;
 /// Evaluate a policy.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
+    #[arg(long, value_name = "NAME|FILE", help = crate::model_policy::POLICY_HELP,
+          required_unless_present = "merge")]
+    pub policy: Option<String>,
     #[command(flatten)]
     pub what: PolicyArgs,
     /// Number of episodes (20 s each by default).
@@ -52,6 +55,18 @@ pub struct EvalArgs {
     /// loss with it shuffled [default: `heldout/` beside the model's folder, if there].
     #[arg(long, value_name = "DIR")]
     pub probe: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub shard: crate::shard::ShardArgs,
+    /// With --shard: write this shard's episodes to PART.json (for `--merge`) instead of
+    /// printing statistics.
+    #[arg(long, value_name = "PART.json")]
+    pub out: Option<std::path::PathBuf>,
+    /// Merge the parts of a sharded evaluation and print what the unsharded `eval` prints.
+    /// Parts of different runs (policy, seed, episode count, options, robot) or with missing
+    /// or repeated episodes are refused.
+    #[arg(long, value_name = "PART.json", num_args = 1..,
+          conflicts_with_all = ["policy", "shard", "out", "target_sweep"])]
+    pub merge: Vec<std::path::PathBuf>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -196,35 +211,209 @@ pub fn evaluate_policy(
     results.context("evaluation failed")
 }
 
+/// One shard's episodes, as `eval --shard I/N --out PART.json` writes them.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct EvalPart {
+    /// `tinydt eval part 1`.
+    pub format: String,
+    /// `--policy`.
+    pub policy: String,
+    /// CRC-32 and length of the policy's file (`builtin` for stand, trot, expert).
+    pub policy_digest: String,
+    /// Everything else the results depend on: options and the robot.
+    pub run: serde_json::Value,
+    /// Run seed.
+    pub seed: u64,
+    /// Episodes of the whole run.
+    pub episodes: usize,
+    /// Which shard, `[index, count]`.
+    pub shard: [usize; 2],
+    /// Its episodes, `[first, end)`.
+    pub range: [usize; 2],
+    /// Their results, in index order.
+    pub results: Vec<EpisodeResult>,
+}
+
+const PART_FORMAT: &str = "tinydt eval part 1";
+
+fn policy_digest(policy: &str) -> anyhow::Result<String> {
+    match PolicySource::parse(policy)? {
+        PolicySource::Builtin(_) => Ok("builtin".into()),
+        PolicySource::Blob(p) | PolicySource::Checkpoint(p) => {
+            let bytes =
+                std::fs::read(&p).with_context(|| format!("{}: cannot read", p.display()))?;
+            Ok(format!(
+                "crc32 {:08x}, {} bytes",
+                crc32fast::hash(&bytes),
+                bytes.len()
+            ))
+        }
+    }
+}
+
+/// What else a part's results depend on (compared by `--merge`).
+fn run_identity(args: &EvalArgs, what: &PolicyRun) -> anyhow::Result<serde_json::Value> {
+    let (_, env_config) = args.robot.load()?;
+    Ok(serde_json::json!({
+        "gait": what.gait,
+        "velocity": what.velocity,
+        "target_return": what.target_return,
+        "int8": what.int8,
+        "robot_crc32": format!("{:08x}", crc32fast::hash(args.robot.urdf_text()?.as_bytes())),
+        "env": format!("{env_config:?}"),
+    }))
+}
+
+/// Prints `summary` as `eval` does.
+fn print_summary(json: bool, policy: &str, summary: &EvalSummary) -> anyhow::Result<()> {
+    if json {
+        println!("{}", crate::records::to_json_line(summary)?);
+    } else {
+        print_table(policy, summary);
+    }
+    Ok(())
+}
+
 /// Runs `tinydt eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    if !args.merge.is_empty() {
+        let (policy, results) = merge_parts(&args.merge)?;
+        return print_summary(args.json, &policy, &EvalSummary::of(&results));
+    }
+    let policy = args
+        .policy
+        .clone()
+        .ok_or_else(|| anyhow::anyhow!("--policy is required (or --merge PART.json...)"))?;
+    let shard = crate::shard::Shard::resolve(&args.shard, &crate::shard::process_env)?;
+    if shard.is_some() != args.out.is_some() {
+        anyhow::bail!(
+            "--shard and --out PART.json go together: a shard writes its part for --merge"
+        );
+    }
     let (model, env_config) = args.robot.load()?;
+    let total = args.episodes as usize;
+    let range = shard.map_or(0..total, |s| s.range(total));
     let config = EvalConfig {
-        threads: threads_for(args.threads, args.episodes as usize),
+        threads: threads_for(args.threads, range.len().max(1)),
         batch: batch_or_default(args.batch as usize),
-        ..EvalConfig::new(args.episodes as usize, args.seed)
+        first: range.start,
+        ..EvalConfig::new(range.len(), args.seed)
     };
     let what = PolicyRun {
-        policy: args.what.policy.clone(),
+        policy: policy.clone(),
         gait: args.what.gait.clone(),
         velocity: args.what.velocity,
         target_return: args.what.target_return,
         int8: args.int8,
     };
     if let Some(n) = args.target_sweep {
+        if shard.is_some() {
+            anyhow::bail!("--target-sweep runs whole; drop --shard");
+        }
         return run_sweep(args, n as usize, &model, &env_config, config, &what);
     }
-    let bar = progress(args.episodes, "episodes");
-    let results = evaluate_policy(&model, &env_config, config, &what, &|_| bar.inc(1));
+    let label = shard.unwrap_or(crate::shard::Shard::ALL).label(total);
+    let (identity, digest) = match shard {
+        Some(_) => (run_identity(args, &what)?, policy_digest(&policy)?),
+        None => (serde_json::Value::Null, String::new()),
+    };
+    let bar = progress(range.len() as u64, &label);
+    let results = if range.is_empty() {
+        Ok(Vec::new())
+    } else {
+        evaluate_policy(&model, &env_config, config, &what, &|_| bar.inc(1))
+    };
     bar.finish_and_clear();
     let results = results?;
-    let summary = EvalSummary::of(&results);
-    if args.json {
-        println!("{}", crate::records::to_json_line(&summary)?);
-    } else {
-        print_table(&args.what.policy, &summary);
+    match (shard, &args.out) {
+        (Some(s), Some(out)) => {
+            let part = EvalPart {
+                format: PART_FORMAT.into(),
+                policy,
+                policy_digest: digest,
+                run: identity,
+                seed: args.seed,
+                episodes: total,
+                shard: [s.index, s.count],
+                range: [range.start, range.end],
+                results,
+            };
+            crate::records::write_json(out, &part)?;
+            eprintln!("{label}: written to {}", out.display());
+            Ok(())
+        }
+        _ => print_summary(args.json, &policy, &EvalSummary::of(&results)),
     }
-    Ok(())
+}
+
+/// Reads `paths` and joins their episodes, checking they are the parts of one run with every
+/// episode exactly once. Returns the policy and the results in index order.
+pub fn merge_parts(paths: &[std::path::PathBuf]) -> anyhow::Result<(String, Vec<EpisodeResult>)> {
+    let mut parts: Vec<(std::path::PathBuf, EvalPart)> = Vec::new();
+    for path in paths {
+        let part: EvalPart = crate::records::read_json(path)?;
+        if part.format != PART_FORMAT {
+            anyhow::bail!("{}: not a `tinydt eval --shard` part", path.display());
+        }
+        let [a, b] = part.range;
+        let indices_ok = part.results.len() == b.saturating_sub(a)
+            && part
+                .results
+                .iter()
+                .enumerate()
+                .all(|(k, r)| r.index == a + k);
+        if !indices_ok || b > part.episodes {
+            anyhow::bail!(
+                "{}: its results are not episodes {a}–{} of {}",
+                path.display(),
+                b.saturating_sub(1),
+                part.episodes
+            );
+        }
+        if let Some((first_path, first)) = parts.first() {
+            let same = first.policy == part.policy
+                && first.policy_digest == part.policy_digest
+                && first.run == part.run
+                && first.seed == part.seed
+                && first.episodes == part.episodes;
+            if !same {
+                anyhow::bail!(
+                    "{} and {}: parts of different runs (policy, its file, seed, episode count, options or robot differ)",
+                    first_path.display(),
+                    path.display()
+                );
+            }
+        }
+        parts.push((path.clone(), part));
+    }
+    parts.sort_by_key(|(_, p)| p.range[0]);
+    let total = parts.first().map_or(0, |(_, p)| p.episodes);
+    let mut next = 0;
+    let mut previous: Option<&std::path::PathBuf> = None;
+    for (path, part) in &parts {
+        let [a, b] = part.range;
+        if a < next {
+            anyhow::bail!(
+                "{} and {}: both have episode {a}",
+                previous.map_or_else(String::new, |p| p.display().to_string()),
+                path.display()
+            );
+        }
+        if a > next {
+            anyhow::bail!("episodes {next}–{} are in no part", a - 1);
+        }
+        next = b;
+        previous = Some(path);
+    }
+    if next < total {
+        anyhow::bail!("episodes {next}–{} are in no part", total - 1);
+    }
+    let policy = parts
+        .first()
+        .map(|(_, p)| p.policy.clone())
+        .unwrap_or_default();
+    let results = parts.into_iter().flat_map(|(_, p)| p.results).collect();
+    Ok((policy, results))
 }
 
 /// `tinydt eval --target-sweep N`.
@@ -237,11 +426,11 @@ fn run_sweep(
     what: &PolicyRun,
 ) -> anyhow::Result<()> {
     use crate::conditioning::{measure, table, DemoReturns};
-    let policy = std::path::Path::new(&args.what.policy);
-    if !(args.what.policy.ends_with(".tdt") || args.what.policy.ends_with(".safetensors")) {
+    let name = what.policy.as_str();
+    let policy = std::path::Path::new(name);
+    if !(name.ends_with(".tdt") || name.ends_with(".safetensors")) {
         anyhow::bail!(
-            "--target-sweep: {} is not a decision transformer (a .tdt blob or .safetensors checkpoint)",
-            args.what.policy
+            "--target-sweep: {name} is not a decision transformer (a .tdt blob or .safetensors checkpoint)"
         );
     }
     if args.what.target_return.is_some() {
@@ -262,7 +451,7 @@ fn run_sweep(
         None => anyhow::bail!("--target-sweep needs --demos DIR for its range"),
     };
     let demos = DemoReturns::read(&demos_dir)?;
-    let blob = args.what.policy.ends_with(".tdt");
+    let blob = name.ends_with(".tdt");
     if args.probe.is_some() && !blob {
         anyhow::bail!("--probe runs on a .tdt blob (the deployable path), not a checkpoint");
     }
@@ -284,7 +473,7 @@ fn run_sweep(
         (model, env),
         config,
         what,
-        &args.what.policy,
+        name,
         (&demos, n),
         probe_episodes.map(|e| (e, args.seed)),
         &|| bar.inc(1),

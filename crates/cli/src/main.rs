@@ -18,6 +18,7 @@ mod records;
 mod render;
 mod report;
 mod robot_args;
+mod shard;
 mod stamp;
 mod train;
 

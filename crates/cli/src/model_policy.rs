@@ -9,15 +9,12 @@ use dt_model::{BcCheckpoint, BcModel, Checkpoint, DecisionTransformer, Normaliza
 use dt_runtime::{Window, WindowShape};
 use dt_sim::{Action, History, Policy, PolicyError, ACTION_DIM, STATE_DIM};
 
-/// The policy options `eval` and `drive` share.
+/// What `--policy` accepts, for its help.
+pub const POLICY_HELP: &str = "The policy: `stand` (hold the balance pose), `trot` (open-loop trot, period 0.5 s), `expert` (the inverse-kinematics expert, see --gait and --velocity), a `.tdt` blob (run by dt-runtime, the deployable path) or a `.safetensors` checkpoint (a decision transformer or the BC baseline, run by candle).";
+
+/// The options of `--policy` that `eval` and `drive` share.
 #[derive(Debug, Clone, clap::Args)]
 pub struct PolicyArgs {
-    /// The policy: `stand` (hold the balance pose), `trot` (open-loop trot, period 0.5 s),
-    /// `expert` (the inverse-kinematics expert, see --gait and --velocity),
-    /// a `.tdt` blob (run by dt-runtime, the deployable path) or a `.safetensors` checkpoint
-    /// (a decision transformer or the BC baseline, run by candle).
-    #[arg(long, value_name = "NAME|FILE")]
-    pub policy: String,
     /// The expert's gait (walk, trot, pace, bound, pronk, gallop).
     #[arg(long, default_value = "trot")]
     pub gait: String,

@@ -52,6 +52,14 @@ pub struct PipelineArgs {
     /// Redo every stage, even those whose outputs are up to date.
     #[arg(long)]
     pub force: bool,
+    /// Stop after this stage (gaits, collect, train, compress, evaluate, conditioning,
+    /// report). With --shard (collect or evaluate only): run just that shard of that stage;
+    /// the stages before it must be done, and a later plain `pipeline` picks the shards up.
+    #[arg(long, value_name = "STAGE", value_parser = [
+        "gaits", "collect", "train", "compress", "evaluate", "conditioning", "report"])]
+    pub stage: Option<String>,
+    #[command(flatten)]
+    pub shard: crate::shard::ShardArgs,
     /// Print the report's JSON at the end instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -269,6 +277,20 @@ enum Stage {
 impl Stage {
     const COUNT: usize = 7;
 
+    const ALL: [Stage; 7] = [
+        Stage::Gaits,
+        Stage::Collect,
+        Stage::Train,
+        Stage::Compress,
+        Stage::Evaluate,
+        Stage::Conditioning,
+        Stage::Report,
+    ];
+
+    fn named(name: &str) -> Option<Stage> {
+        Stage::ALL.into_iter().find(|s| s.name() == name)
+    }
+
     fn name(self) -> &'static str {
         match self {
             Stage::Gaits => "gaits",
@@ -311,6 +333,8 @@ struct Run {
     cfg: PipelineConfig,
     robot: Robot,
     force: bool,
+    /// A shard runs: every earlier stage must be up to date, none is run.
+    require_done: bool,
     times: Vec<StageTime>,
     demos_digest: OnceCell<String>,
     dataset: OnceCell<Dataset>,
@@ -341,6 +365,7 @@ impl Run {
                 urdf: args.robot.urdf_text()?,
             },
             force: args.force,
+            require_done: false,
             times: Vec::new(),
             demos_digest: OnceCell::new(),
             dataset: OnceCell::new(),
@@ -516,6 +541,11 @@ impl Run {
                 return Ok(record);
             }
         }
+        if self.require_done {
+            bail!(
+                "stage {name} is not done: run `tinydt pipeline --stage {name}` (with the same options) once before the shards"
+            );
+        }
         eprintln!("[{n}/{}] {name}: {what}", Stage::COUNT);
         let start = Instant::now();
         let _ = std::fs::remove_file(&path);
@@ -607,9 +637,16 @@ pub fn variants(cfg: &PipelineConfig) -> Vec<NamedVariant> {
 /// Runs `tinydt pipeline`: the list of stages.
 pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     let started = Instant::now();
+    let last = args.stage.as_deref().and_then(Stage::named);
+    let shard = crate::shard::Shard::resolve(&args.shard, &crate::shard::process_env)?;
+    if shard.is_some() && !matches!(last, Some(Stage::Collect | Stage::Evaluate)) {
+        bail!("--shard runs one shard of one stage: add --stage collect or --stage evaluate");
+    }
     let mut run = Run::start(args)?;
+    run.require_done = shard.is_some();
     let cfg = run.cfg.clone();
     let all = variants(&cfg);
+    let stop = |stage: Stage| last == Some(stage);
 
     let gaits = run.stage(
         Stage::Gaits,
@@ -624,6 +661,12 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
             run.dir.join("gaits.json").display()
         );
     }
+    if stop(Stage::Gaits) {
+        return Ok(());
+    }
+    if let (Some(s), Some(Stage::Collect)) = (shard, last) {
+        return collect_shard(&run, &gaits.selected, s);
+    }
     run.stage(
         Stage::Collect,
         &format!("{} demonstrations with {:?}", cfg.demos, gaits.selected),
@@ -634,6 +677,9 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         },
         |r| collect_demos(r, &gaits.selected),
     )?;
+    if stop(Stage::Collect) {
+        return Ok(());
+    }
     run.stage::<TrainRecord>(
         Stage::Train,
         &format!(
@@ -647,6 +693,9 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         },
         train_models,
     )?;
+    if stop(Stage::Train) {
+        return Ok(());
+    }
     let records = run.stage(
         Stage::Compress,
         &format!("{} variants", all.len()),
@@ -658,6 +707,12 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         },
         |r| compress_variants(r, &all),
     )?;
+    if stop(Stage::Compress) {
+        return Ok(());
+    }
+    if let (Some(s), Some(Stage::Evaluate)) = (shard, last) {
+        return evaluate_shard(&run, &all, gaits.selected[0], s);
+    }
     let evals = run.stage(
         Stage::Evaluate,
         &format!(
@@ -674,6 +729,9 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         },
         |r| evaluate_policies(r, &all, gaits.selected[0]),
     )?;
+    if stop(Stage::Evaluate) {
+        return Ok(());
+    }
     let conditioning = run.stage(
         Stage::Conditioning,
         &format!(
@@ -686,6 +744,9 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         |r| read_json(&r.eval_dir().join("conditioning.json")),
         sweep_conditioning,
     )?;
+    if stop(Stage::Conditioning) {
+        return Ok(());
+    }
 
     let parts = crate::report::Parts {
         cfg: &cfg,
@@ -743,9 +804,8 @@ fn select_gaits(r: &Run) -> anyhow::Result<GaitsRecord> {
 }
 
 /// Stage 2: the demonstrations (`demos/`).
-fn collect_demos(r: &Run, gaits: &[GaitKind]) -> anyhow::Result<()> {
-    let demos = r.demos();
-    let _ = std::fs::remove_dir_all(&demos);
+/// The demonstrations' and the held-out episodes' collections, with their directories.
+fn demo_sets(r: &Run, gaits: &[GaitKind]) -> [(CollectConfig, PathBuf); 2] {
     let c = CollectConfig {
         episodes: r.cfg.demos,
         seed: r.cfg.seed,
@@ -758,25 +818,163 @@ fn collect_demos(r: &Run, gaits: &[GaitKind]) -> anyhow::Result<()> {
         seed: heldout_seed(r.cfg.seed),
         ..c.clone()
     };
-    let _ = std::fs::remove_dir_all(r.heldout());
-    let bar = progress((c.episodes + heldout.episodes) as u64, "episodes");
-    let out = [(&c, &demos), (&heldout, &r.heldout())]
-        .into_iter()
-        .try_for_each(|(cfg, dir)| {
-            let on_done = |_: &dt_expert::EpisodeMeta| bar.inc(1);
-            collect(
-                &r.robot.model,
-                &r.robot.env,
-                &r.robot.urdf,
-                cfg,
-                dir,
-                &on_done,
-            )
-            .map(|_| ())
-        });
+    [(c, r.demos()), (heldout, r.heldout())]
+}
+
+fn collect_demos(r: &Run, gaits: &[GaitKind]) -> anyhow::Result<()> {
+    let sets = demo_sets(r, gaits);
+    // Shards (`pipeline --stage collect --shard I/N`) may have collected them already.
+    let mut sharded = true;
+    for (cfg, dir) in &sets {
+        sharded &= !r.force && crate::collect::sharded_run_complete(dir, cfg)?;
+    }
+    if sharded {
+        eprintln!("      demonstrations collected by shards: picked up");
+        return Ok(());
+    }
+    let total: usize = sets.iter().map(|(c, _)| c.episodes).sum();
+    let bar = progress(total as u64, "episodes");
+    let out = sets.iter().try_for_each(|(cfg, dir)| {
+        let _ = std::fs::remove_dir_all(dir);
+        let on_done = |_: &dt_expert::EpisodeMeta| bar.inc(1);
+        collect(
+            &r.robot.model,
+            &r.robot.env,
+            &r.robot.urdf,
+            cfg,
+            dir,
+            &on_done,
+        )
+        .map(|_| ())
+    });
     bar.finish_and_clear();
     out?;
     Ok(())
+}
+
+/// `pipeline --stage collect --shard I/N`: this shard's share of the demonstrations and of
+/// the held-out episodes.
+fn collect_shard(r: &Run, gaits: &[GaitKind], shard: crate::shard::Shard) -> anyhow::Result<()> {
+    for (cfg, dir) in demo_sets(r, gaits) {
+        let label = shard.label(cfg.episodes);
+        let bar = progress(shard.range(cfg.episodes).len() as u64, &label);
+        let on_done = |_: &dt_expert::EpisodeMeta| bar.inc(1);
+        let done = crate::collect::collect_shard(
+            &r.robot.model,
+            &r.robot.env,
+            &r.robot.urdf,
+            &cfg,
+            shard,
+            &dir,
+            &on_done,
+        );
+        bar.finish_and_clear();
+        done?;
+        eprintln!(
+            "[2/{}] collect: {label} of {} done",
+            Stage::COUNT,
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// One policy's share of the evaluation (`eval/.shards/NAME.I-of-N.json`).
+#[derive(Debug, Serialize, Deserialize)]
+struct EvalShard {
+    /// The evaluate stage's inputs digest: shards of other inputs are not picked up.
+    inputs: String,
+    /// Episodes of the whole evaluation.
+    episodes: usize,
+    /// `[first, end)`.
+    range: [usize; 2],
+    /// Their results, in index order.
+    results: Vec<dt_sim::EpisodeResult>,
+}
+
+fn eval_shard_dir(r: &Run) -> PathBuf {
+    r.eval_dir().join(".shards")
+}
+
+/// `pipeline --stage evaluate --shard I/N`: every policy on this shard's episodes.
+fn evaluate_shard(
+    r: &Run,
+    all: &[NamedVariant],
+    gait: GaitKind,
+    shard: crate::shard::Shard,
+) -> anyhow::Result<()> {
+    let inputs = r.evaluate_inputs()?.hex();
+    let total = r.cfg.eval_episodes;
+    let range = shard.range(total);
+    let dir = eval_shard_dir(r);
+    std::fs::create_dir_all(&dir)?;
+    let config = EvalConfig {
+        threads: crate::eval::threads_for(r.cfg.threads, range.len().max(1)),
+        batch: crate::eval::DEFAULT_BATCH,
+        first: range.start,
+        ..EvalConfig::new(range.len(), eval_seed(r.cfg.seed))
+    };
+    for Evaluated { name, policy } in policies(r, all) {
+        let what = eval_run(&policy, gait);
+        let bar = progress(
+            range.len() as u64,
+            &format!("{} ({name})", shard.label(total)),
+        );
+        let results = if range.is_empty() {
+            Ok(Vec::new())
+        } else {
+            evaluate_policy(&r.robot.model, &r.robot.env, config, &what, &|_| bar.inc(1))
+        };
+        bar.finish_and_clear();
+        let part = EvalShard {
+            inputs: inputs.clone(),
+            episodes: total,
+            range: [range.start, range.end],
+            results: results?,
+        };
+        write_json(
+            &dir.join(format!("{name}.{}-of-{}.json", shard.index, shard.count)),
+            &part,
+        )?;
+    }
+    eprintln!("[5/{}] evaluate: {} done", Stage::COUNT, shard.label(total));
+    Ok(())
+}
+
+/// The results of `name` from complete shards of this evaluation, if they are all there.
+fn sharded_results(
+    r: &Run,
+    name: &str,
+    inputs: &str,
+) -> anyhow::Result<Option<Vec<dt_sim::EpisodeResult>>> {
+    let Ok(entries) = std::fs::read_dir(eval_shard_dir(r)) else {
+        return Ok(None);
+    };
+    let prefix = format!("{name}.");
+    let mut parts: Vec<EvalShard> = Vec::new();
+    for e in entries.filter_map(|e| e.ok()) {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let shard_file = file
+            .strip_prefix(&prefix)
+            .and_then(|rest| rest.strip_suffix(".json"))
+            .and_then(|rest| rest.split_once("-of-"))
+            .is_some_and(|(i, n)| i.parse::<usize>().is_ok() && n.parse::<usize>().is_ok());
+        if !shard_file {
+            continue;
+        }
+        let part: EvalShard = read_json(&e.path())?;
+        if part.inputs == inputs && part.episodes == r.cfg.eval_episodes {
+            parts.push(part);
+        }
+    }
+    parts.sort_by_key(|p| p.range[0]);
+    let mut results = Vec::new();
+    for p in parts {
+        if p.range[0] == results.len() && p.results.len() == p.range[1] - p.range[0] {
+            results.extend(p.results);
+        }
+    }
+    Ok((results.len() == r.cfg.eval_episodes).then_some(results))
 }
 
 /// The seed of the held-out demonstrations: apart from the training ones'.
@@ -974,18 +1172,22 @@ fn evaluate_policies(
         ..EvalConfig::new(r.cfg.eval_episodes, eval_seed(r.cfg.seed))
     };
     let mut records = Vec::new();
+    let inputs = r.evaluate_inputs()?.hex();
     for Evaluated { name, policy } in policies(r, all) {
-        let what = PolicyRun {
-            policy: policy.clone(),
-            gait: gait.name().to_string(),
-            velocity: 0.2,
-            target_return: None,
-            int8: false,
+        let what = eval_run(&policy, gait);
+        let results = match sharded_results(r, &name, &inputs)? {
+            Some(results) if !r.force => {
+                eprintln!("      {name}: evaluated by shards, picked up");
+                results
+            }
+            _ => {
+                let bar = progress(config.episodes as u64, &format!("episodes ({name})"));
+                let results =
+                    evaluate_policy(&r.robot.model, &r.robot.env, config, &what, &|_| bar.inc(1));
+                bar.finish_and_clear();
+                results?
+            }
         };
-        let bar = progress(config.episodes as u64, &format!("episodes ({name})"));
-        let results = evaluate_policy(&r.robot.model, &r.robot.env, config, &what, &|_| bar.inc(1));
-        bar.finish_and_clear();
-        let results = results?;
         let latency = if policy.ends_with(".tdt") {
             Some(latency(Path::new(&policy))?)
         } else {
@@ -1010,6 +1212,17 @@ fn evaluate_policies(
         records.push(record);
     }
     Ok(records)
+}
+
+/// How the evaluate stage runs `policy`.
+fn eval_run(policy: &str, gait: GaitKind) -> PolicyRun {
+    PolicyRun {
+        policy: policy.to_string(),
+        gait: gait.name().to_string(),
+        velocity: 0.2,
+        target_return: None,
+        int8: false,
+    }
 }
 
 /// The evaluation seed of a run: apart from the demonstrations' seed.

@@ -326,24 +326,43 @@ pub fn collect(
     dir: &Path,
     on_done: &(dyn Fn(&EpisodeMeta) + Sync),
 ) -> Result<Vec<EpisodeMeta>, ExpertError> {
+    let metas = collect_range(model, env_config, urdf, cfg, 0..cfg.episodes, dir, on_done)?;
+    write_dataset_index(dir, cfg, &metas)?;
+    Ok(metas)
+}
+
+/// Collects episodes `range` of the run `cfg` into `dir` (the same files, byte for byte,
+/// that [`collect`] writes for those indices), without `dataset.json`: one shard of a run.
+pub fn collect_range(
+    model: &Arc<RobotModel>,
+    env_config: &EnvConfig,
+    urdf: &str,
+    cfg: &CollectConfig,
+    range: std::ops::Range<usize>,
+    dir: &Path,
+    on_done: &(dyn Fn(&EpisodeMeta) + Sync),
+) -> Result<Vec<EpisodeMeta>, ExpertError> {
     cfg.validate()?;
+    if range.end > cfg.episodes {
+        return Err(ExpertError::Command(format!(
+            "episodes {}..{} are past the run's {}",
+            range.start, range.end, cfg.episodes
+        )));
+    }
     std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let metas: Result<Vec<EpisodeMeta>, ExpertError> = dt_sim::map_indexed(
+    dt_sim::map_indexed(
         cfg.threads,
-        cfg.episodes,
+        range.len(),
         || Env::new(model.clone(), env_config.clone()),
-        |env, index| {
+        |env, k| {
             let env = env
                 .as_mut()
                 .map_err(|e| ExpertError::Command(e.to_string()))?;
-            let meta = collect_episode(env, urdf, cfg, index, dir)?;
+            let meta = collect_episode(env, urdf, cfg, range.start + k, dir)?;
             on_done(&meta);
             Ok(meta)
         },
-    );
-    let metas = metas?;
-    write_dataset_index(dir, cfg, &metas)?;
-    Ok(metas)
+    )
 }
 
 /// One episode's line in `dataset.json`.

@@ -10,8 +10,8 @@ mod kinematics;
 mod selection;
 
 pub use collect::{
-    collect, collect_episode, episode_expert, episode_file_name, record_episode, sim_settings,
-    Actor, CollectConfig, DatasetIndex, IndexEntry, Recording,
+    collect, collect_episode, collect_range, episode_expert, episode_file_name, record_episode,
+    sim_settings, write_dataset_index, Actor, CollectConfig, DatasetIndex, IndexEntry, Recording,
 };
 pub use dt_runtime::Trajectory;
 pub use episode_file::{

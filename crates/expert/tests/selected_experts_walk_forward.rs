@@ -10,6 +10,7 @@ fn check(gait: GaitKind) {
     let model = Arc::new(RobotModel::bittle());
     let config = EvalConfig {
         episodes: 100,
+        first: 0,
         seed: 42,
         threads: 0,
         batch: 1,

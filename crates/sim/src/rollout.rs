@@ -203,6 +203,9 @@ pub fn run_episode(
 pub struct EvalConfig {
     /// Number of episodes.
     pub episodes: usize,
+    /// Index of the first: the run is episodes `first .. first + episodes` of `seed`'s
+    /// sequence (a shard of a larger run gives exactly that run's results for its indices).
+    pub first: usize,
     /// Run seed; episode `i` uses [`episode_seed`]`(seed, i)`.
     pub seed: u64,
     /// Worker threads; 0 uses every core (see [`Threads::resolve`]). Results do not depend
@@ -219,6 +222,7 @@ impl EvalConfig {
     pub fn new(episodes: usize, seed: u64) -> EvalConfig {
         EvalConfig {
             episodes,
+            first: 0,
             seed,
             threads: 0,
             batch: 1,
@@ -276,7 +280,8 @@ where
         groups,
         || None::<Worker<B>>,
         |worker, group| {
-            let indices = group * batch..((group + 1) * batch).min(config.episodes);
+            let indices = config.first + group * batch
+                ..config.first + ((group + 1) * batch).min(config.episodes);
             if worker.is_none() {
                 let envs = (0..batch)
                     .map(|_| Env::new(model.clone(), env_config.clone()))

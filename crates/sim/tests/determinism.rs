@@ -53,6 +53,7 @@ fn results_do_not_depend_on_the_thread_count_or_batch() {
             &config,
             EvalConfig {
                 episodes: 6,
+                first: 0,
                 seed: 3,
                 threads,
                 batch,
@@ -66,4 +67,32 @@ fn results_do_not_depend_on_the_thread_count_or_batch() {
     assert_eq!(run(1, 1), run(3, 1));
     assert_eq!(run(1, 1), run(2, 4));
     assert_eq!(run(1, 1), run(1, 6));
+}
+
+#[test]
+fn a_shard_of_a_run_gives_that_runs_results_for_its_episodes() {
+    let model = Arc::new(RobotModel::bittle());
+    let config = EnvConfig::default().with_max_steps(100);
+    let run = |first, episodes, batch| {
+        evaluate(
+            &model,
+            &config,
+            EvalConfig {
+                first,
+                batch,
+                ..EvalConfig::new(episodes, 3)
+            },
+            |i| Trot {
+                period: 0.4 + 0.02 * i as f32,
+                ..Trot::default()
+            },
+            &|_| {},
+        )
+        .unwrap()
+    };
+    let whole = run(0, 7, 1);
+    let mut parts = run(0, 3, 2);
+    parts.extend(run(3, 4, 3));
+    assert_eq!(whole, parts);
+    assert_eq!(parts[5].index, 5);
 }

@@ -71,6 +71,7 @@ fn the_open_loop_trot_survives_default_randomisation() {
         &config,
         EvalConfig {
             episodes: 8,
+            first: 0,
             seed: 11,
             threads: 2,
             batch: 1,

@@ -1,0 +1,250 @@
+//! `--shard I/N|auto`: one share of a long command's episodes, for Slurm job arrays and
+//! Kubernetes Indexed Jobs. Every result depends only on the seed and the episode's index, so
+//! the shards together give exactly the unsharded run.
+
+use std::ops::Range;
+
+use anyhow::bail;
+use clap::Args;
+
+/// The sharding options of `collect`, `eval` and `pipeline`.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ShardArgs {
+    /// Run only share I of N (I from 0) of the episodes: `I/N`, or `auto` to read Slurm's
+    /// `SLURM_ARRAY_TASK_ID` and `SLURM_ARRAY_TASK_COUNT` (a job array), or Kubernetes'
+    /// `JOB_COMPLETION_INDEX` with --shard-count (an Indexed Job).
+    #[arg(long, value_name = "I/N|auto")]
+    pub shard: Option<String>,
+    /// With `--shard auto` under Kubernetes: the Job's `completions`.
+    #[arg(long, value_name = "N")]
+    pub shard_count: Option<usize>,
+}
+
+/// Share `index` of `count`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// From 0.
+    pub index: usize,
+    /// How many shards.
+    pub count: usize,
+}
+
+/// Most shards a run may have.
+pub const MAX_SHARDS: usize = 100_000;
+
+impl Shard {
+    /// The whole run.
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    /// `--shard` and `--shard-count`, with `env` the process's environment (a function, so
+    /// tests give their own).
+    pub fn resolve(
+        args: &ShardArgs,
+        env: &dyn Fn(&str) -> Option<String>,
+    ) -> anyhow::Result<Option<Shard>> {
+        let Some(spec) = args.shard.as_deref() else {
+            if args.shard_count.is_some() {
+                bail!("--shard-count goes with --shard auto");
+            }
+            return Ok(None);
+        };
+        if spec == "auto" {
+            return Self::from_env(args.shard_count, env).map(Some);
+        }
+        if args.shard_count.is_some() {
+            bail!("--shard-count goes with --shard auto, not --shard {spec}");
+        }
+        let (i, n) = spec
+            .split_once('/')
+            .ok_or_else(|| anyhow::anyhow!("--shard {spec}: give I/N (e.g. 0/4) or auto"))?;
+        let parse = |s: &str, what: &str| {
+            s.trim()
+                .parse::<usize>()
+                .map_err(|_| anyhow::anyhow!("--shard {spec}: {what} {s:?} is not a whole number"))
+        };
+        Self::new(
+            parse(i, "index")?,
+            parse(n, "count")?,
+            &format!("--shard {spec}"),
+        )
+        .map(Some)
+    }
+
+    fn new(index: usize, count: usize, what: &str) -> anyhow::Result<Shard> {
+        if count == 0 || count > MAX_SHARDS {
+            bail!("{what}: the count must be 1 to {MAX_SHARDS}");
+        }
+        if index >= count {
+            bail!("{what}: shards count from 0, so the index must be below {count}");
+        }
+        Ok(Shard { index, count })
+    }
+
+    fn from_env(
+        count: Option<usize>,
+        env: &dyn Fn(&str) -> Option<String>,
+    ) -> anyhow::Result<Shard> {
+        let number = |name: &str| -> anyhow::Result<Option<usize>> {
+            match env(name) {
+                None => Ok(None),
+                Some(v) => v.trim().parse().map(Some).map_err(|_| {
+                    anyhow::anyhow!("--shard auto: {name}={v:?} is not a whole number")
+                }),
+            }
+        };
+        if let Some(id) = number("SLURM_ARRAY_TASK_ID")? {
+            let Some(n) = number("SLURM_ARRAY_TASK_COUNT")? else {
+                bail!("--shard auto: SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not");
+            };
+            // Arrays may start anywhere (`--array=1-8`): the share is the offset from the first.
+            let min = number("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+            let Some(index) = id.checked_sub(min) else {
+                bail!("--shard auto: SLURM_ARRAY_TASK_ID {id} is below SLURM_ARRAY_TASK_MIN {min}");
+            };
+            if count.is_some_and(|c| c != n) {
+                bail!(
+                    "--shard auto: --shard-count {} but SLURM_ARRAY_TASK_COUNT is {n}",
+                    count.unwrap_or(0)
+                );
+            }
+            return Self::new(index, n, "--shard auto (Slurm)");
+        }
+        if let Some(index) = number("JOB_COMPLETION_INDEX")? {
+            let Some(n) = count else {
+                bail!("--shard auto: JOB_COMPLETION_INDEX is set (a Kubernetes Indexed Job); give the Job's completions as --shard-count N");
+            };
+            return Self::new(index, n, "--shard auto (Kubernetes)");
+        }
+        bail!(
+            "--shard auto: no job array here (neither SLURM_ARRAY_TASK_ID and \
+             SLURM_ARRAY_TASK_COUNT from Slurm nor JOB_COMPLETION_INDEX from Kubernetes is set); \
+             give --shard I/N"
+        )
+    }
+
+    /// This shard's episodes of `total`: contiguous, in index order, the first
+    /// `total mod count` shards one longer.
+    pub fn range(&self, total: usize) -> Range<usize> {
+        let (n, i) = (self.count, self.index);
+        let (base, extra) = (total / n, total % n);
+        let start = i * base + i.min(extra);
+        start..start + base + usize::from(i < extra)
+    }
+
+    /// `shard 2/8: episodes 500–749`, or `episodes 0–999` for the whole run.
+    pub fn label(&self, total: usize) -> String {
+        let r = self.range(total);
+        let episodes = if r.is_empty() {
+            "no episodes".to_string()
+        } else {
+            format!("episodes {}–{}", r.start, r.end - 1)
+        };
+        if *self == Shard::ALL {
+            episodes
+        } else {
+            format!("shard {}/{}: {episodes}", self.index, self.count)
+        }
+    }
+}
+
+/// The process's environment, for [`Shard::resolve`].
+pub fn process_env(name: &str) -> Option<String> {
+    std::env::var(name).ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(shard: &str, count: Option<usize>) -> ShardArgs {
+        ShardArgs {
+            shard: Some(shard.into()),
+            shard_count: count,
+        }
+    }
+
+    fn env<'a>(vars: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
+        move |name| {
+            vars.iter()
+                .find(|(k, _)| *k == name)
+                .map(|(_, v)| v.to_string())
+        }
+    }
+
+    #[test]
+    fn shards_cover_every_episode_once() {
+        for total in [0, 1, 7, 100, 1001] {
+            for count in [1, 2, 3, 8, 13] {
+                let mut next = 0;
+                for index in 0..count {
+                    let r = Shard { index, count }.range(total);
+                    assert_eq!(r.start, next);
+                    assert!(r.len() <= total.div_ceil(count));
+                    next = r.end;
+                }
+                assert_eq!(next, total);
+            }
+        }
+        assert_eq!(
+            Shard { index: 2, count: 8 }.label(2000),
+            "shard 2/8: episodes 500–749"
+        );
+        assert_eq!(Shard::ALL.label(10), "episodes 0–9");
+    }
+
+    #[test]
+    fn explicit_shards_are_checked() {
+        let none = env(&[]);
+        assert_eq!(
+            Shard::resolve(&args("1/4", None), &none).unwrap(),
+            Some(Shard { index: 1, count: 4 })
+        );
+        for (bad, why) in [
+            ("3/3", "must be below 3"),
+            ("0/0", "1 to"),
+            ("a/3", "index \"a\""),
+            ("2", "give I/N"),
+            ("-1/3", "not a whole number"),
+        ] {
+            let e = Shard::resolve(&args(bad, None), &none)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(why), "{bad}: {e}");
+        }
+        assert_eq!(Shard::resolve(&ShardArgs::default(), &none).unwrap(), None);
+    }
+
+    #[test]
+    fn auto_reads_slurm_and_kubernetes() {
+        let slurm = env(&[
+            ("SLURM_ARRAY_TASK_ID", "5"),
+            ("SLURM_ARRAY_TASK_COUNT", "8"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+        ]);
+        assert_eq!(
+            Shard::resolve(&args("auto", None), &slurm).unwrap(),
+            Some(Shard { index: 4, count: 8 })
+        );
+        let k8s = env(&[("JOB_COMPLETION_INDEX", "3")]);
+        assert_eq!(
+            Shard::resolve(&args("auto", Some(4)), &k8s).unwrap(),
+            Some(Shard { index: 3, count: 4 })
+        );
+        let e = Shard::resolve(&args("auto", None), &k8s)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--shard-count"), "{e}");
+        let e = Shard::resolve(&args("auto", None), &env(&[]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("SLURM_ARRAY_TASK_ID") && e.contains("JOB_COMPLETION_INDEX"),
+            "{e}"
+        );
+        let over = env(&[("JOB_COMPLETION_INDEX", "4")]);
+        assert!(Shard::resolve(&args("auto", Some(4)), &over).is_err());
+        let half = env(&[("SLURM_ARRAY_TASK_ID", "0")]);
+        assert!(Shard::resolve(&args("auto", None), &half).is_err());
+        assert!(Shard::resolve(&args("1/2", Some(2)), &env(&[])).is_err());
+    }
+}

@@ -1,0 +1,328 @@
+//! `--shard I/N|auto`: shards of `collect`, `eval` and the pipeline give exactly the unsharded
+//! run, and the deploy/ job files run them.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use common::{fails_with, ok_text, tinydt, workdir};
+
+const BIN: &str = env!("CARGO_BIN_EXE_tinydt");
+
+fn run_with_env(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(BIN);
+    c.args(args);
+    for var in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_COUNT",
+        "SLURM_ARRAY_TASK_MIN",
+        "JOB_COMPLETION_INDEX",
+    ] {
+        c.env_remove(var);
+    }
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().unwrap()
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_file())
+        .map(|e| {
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn sharded_collect_writes_the_unsharded_files_byte_for_byte() {
+    let root = workdir("shard-collect");
+    let (whole, shards) = (root.join("whole"), root.join("shards"));
+    let base = ["collect", "--episodes", "5", "--seed", "3"];
+    let out = |d: &PathBuf| d.to_str().unwrap().to_string();
+    ok_text(&tinydt(&[&base[..], &["--out", &out(&whole)]].concat()));
+    // Out of order, into one directory; the last one writes dataset.json.
+    for shard in ["2/3", "0/3"] {
+        let o = tinydt(&[&base[..], &["--out", &out(&shards), "--shard", shard]].concat());
+        ok_text(&o);
+        assert!(
+            !shards.join("dataset.json").exists(),
+            "written before every shard is in"
+        );
+    }
+    let last = tinydt(&[&base[..], &["--out", &out(&shards), "--shard", "1/3"]].concat());
+    ok_text(&last);
+    assert!(String::from_utf8_lossy(&last.stderr).contains("shard 1/3: episodes 2–3"));
+    assert_eq!(files(&whole), files(&shards));
+    // --index rebuilds it from the shards' records.
+    std::fs::remove_file(shards.join("dataset.json")).unwrap();
+    ok_text(&tinydt(&["collect", "--out", &out(&shards), "--index"]));
+    assert_eq!(files(&whole), files(&shards));
+    // A missing shard: --index says so and writes nothing.
+    let part = shards.join(".shards").join("collect-1-of-3.json");
+    std::fs::remove_file(&part).unwrap();
+    std::fs::remove_file(shards.join("dataset.json")).unwrap();
+    fails_with(
+        &tinydt(&["collect", "--out", &out(&shards), "--index"]),
+        "2 of 5 episodes",
+    );
+    assert!(!shards.join("dataset.json").exists());
+}
+
+#[test]
+fn merged_eval_shards_print_what_the_unsharded_eval_prints() {
+    let root = workdir("shard-eval");
+    let base = ["eval", "--policy", "trot", "--episodes", "7", "--seed", "5"];
+    let whole = ok_text(&tinydt(&[&base[..], &["--json"]].concat()));
+    let part = |i: usize| {
+        root.join(format!("p{i}.json"))
+            .to_str()
+            .unwrap()
+            .to_string()
+    };
+    for i in 0..3 {
+        let shard = format!("{i}/3");
+        ok_text(&tinydt(
+            &[&base[..], &["--shard", &shard, "--out", &part(i)]].concat(),
+        ));
+    }
+    let merged = ok_text(&tinydt(&[
+        "eval",
+        "--merge",
+        &part(2),
+        &part(0),
+        &part(1),
+        "--json",
+    ]));
+    assert_eq!(whole, merged);
+    // Missing, repeated and foreign parts are refused.
+    fails_with(
+        &tinydt(&["eval", "--merge", &part(0), &part(2)]),
+        "episodes 3–4 are in no part",
+    );
+    fails_with(
+        &tinydt(&["eval", "--merge", &part(0), &part(0), &part(1), &part(2)]),
+        "both have episode 0",
+    );
+    let other = root.join("other.json").to_str().unwrap().to_string();
+    ok_text(&tinydt(&[
+        "eval",
+        "--policy",
+        "trot",
+        "--episodes",
+        "7",
+        "--seed",
+        "6",
+        "--shard",
+        "1/3",
+        "--out",
+        &other,
+    ]));
+    fails_with(
+        &tinydt(&["eval", "--merge", &part(0), &other, &part(2)]),
+        "parts of different runs",
+    );
+    // Bad shard specifications: one line, nothing written.
+    fails_with(
+        &tinydt(&[&base[..], &["--shard", "3/3", "--out", &part(9)]].concat()),
+        "must be below 3",
+    );
+    fails_with(
+        &run_with_env(
+            &[&base[..], &["--shard", "auto", "--out", &part(9)]].concat(),
+            &[],
+        ),
+        "no job array here",
+    );
+    fails_with(
+        &tinydt(&[&base[..], &["--shard", "1/3"]].concat()),
+        "--shard and --out",
+    );
+    assert!(!Path::new(&part(9)).exists());
+}
+
+#[test]
+fn shard_auto_reads_slurm_and_kubernetes_indices() {
+    let root = workdir("shard-auto");
+    let base = ["eval", "--policy", "stand", "--episodes", "6", "--json"];
+    let slurm = root.join("slurm.json");
+    ok_text(&run_with_env(
+        &[
+            &base[..],
+            &["--shard", "auto", "--out", slurm.to_str().unwrap()],
+        ]
+        .concat(),
+        &[
+            ("SLURM_ARRAY_TASK_ID", "3"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+        ],
+    ));
+    let part: serde_json::Value = serde_json::from_slice(&std::fs::read(&slurm).unwrap()).unwrap();
+    assert_eq!(part["shard"], serde_json::json!([2, 3]));
+    assert_eq!(part["range"], serde_json::json!([4, 6]));
+    let k8s = root.join("k8s.json");
+    ok_text(&run_with_env(
+        &[
+            &base[..],
+            &[
+                "--shard",
+                "auto",
+                "--shard-count",
+                "4",
+                "--out",
+                k8s.to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+        &[("JOB_COMPLETION_INDEX", "0")],
+    ));
+    let part: serde_json::Value = serde_json::from_slice(&std::fs::read(&k8s).unwrap()).unwrap();
+    assert_eq!(part["shard"], serde_json::json!([0, 4]));
+    fails_with(
+        &run_with_env(
+            &[&base[..], &["--shard", "auto", "--out", "x.json"]].concat(),
+            &[("JOB_COMPLETION_INDEX", "0")],
+        ),
+        "--shard-count",
+    );
+}
+
+#[test]
+fn the_slurm_script_runs_an_array_and_its_merge() {
+    let root = workdir("shard-slurm-script");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/slurm/eval-array.sh");
+    let out = root.join("parts");
+    let whole = ok_text(&tinydt(&[
+        "eval",
+        "--policy",
+        "trot",
+        "--episodes",
+        "5",
+        "--seed",
+        "2",
+        "--json",
+    ]));
+    // The array's tasks as Slurm starts them (`--array=1-2`), then the merge job.
+    for task in ["1", "2"] {
+        let o = Command::new("bash")
+            .arg(&script)
+            .args(["trot", out.to_str().unwrap(), "5", "2"])
+            .env("TINYDT", BIN)
+            .env("SLURM_ARRAY_TASK_ID", task)
+            .env("SLURM_ARRAY_TASK_COUNT", "2")
+            .env("SLURM_ARRAY_TASK_MIN", "1")
+            .output()
+            .unwrap();
+        ok_text(&o);
+    }
+    let merged = Command::new("bash")
+        .arg(&script)
+        .args(["--merge", out.to_str().unwrap()])
+        .env("TINYDT", BIN)
+        .output()
+        .unwrap();
+    assert_eq!(ok_text(&merged), whole);
+    assert_eq!(
+        std::fs::read_to_string(out.join("eval.json")).unwrap(),
+        whole
+    );
+    // The Kubernetes Job's shard count is its completions.
+    let job = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/kubernetes/eval-indexed-job.yaml"),
+    )
+    .unwrap();
+    let completions = job
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("completions: "))
+        .unwrap();
+    assert!(
+        job.contains(&format!("--shard-count {completions}")),
+        "{completions}"
+    );
+}
+
+const MINI: &str = "gait_episodes = 1\ndemos = 3\ntrain_steps = 8\neval_episodes = 3\nbits = [4]\n\
+                    heldout_episodes = 1\nsweep_targets = 2\nsweep_episodes = 1\n";
+
+fn eval_summaries(run: &Path) -> Vec<(String, serde_json::Value)> {
+    let mut v: Vec<_> = std::fs::read_dir(run.join("eval"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .map(|e| {
+            let j: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(e.path()).unwrap()).unwrap();
+            let key = e.file_name().to_string_lossy().into_owned();
+            (key, j.get("summary").cloned().unwrap_or(j))
+        })
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+#[test]
+fn pipeline_shards_of_collect_and_evaluate_give_the_unsharded_run() {
+    let root = workdir("shard-pipeline");
+    let config = root.join("mini.toml");
+    std::fs::write(&config, MINI).unwrap();
+    let cfg = config.to_str().unwrap();
+    let (whole, sharded) = (root.join("whole"), root.join("sharded"));
+    let (w, s) = (whole.to_str().unwrap(), sharded.to_str().unwrap());
+    ok_text(&tinydt(&["pipeline", "--config", cfg, "--out", w]));
+    // A shard needs the stages before it done.
+    fails_with(
+        &tinydt(&[
+            "pipeline", "--config", cfg, "--out", s, "--stage", "collect", "--shard", "0/2",
+        ]),
+        "run `tinydt pipeline --stage gaits`",
+    );
+    ok_text(&tinydt(&[
+        "pipeline", "--config", cfg, "--out", s, "--stage", "gaits",
+    ]));
+    for shard in ["1/2", "0/2"] {
+        ok_text(&tinydt(&[
+            "pipeline", "--config", cfg, "--out", s, "--stage", "collect", "--shard", shard,
+        ]));
+    }
+    ok_text(&tinydt(&[
+        "pipeline", "--config", cfg, "--out", s, "--stage", "compress",
+    ]));
+    for shard in ["0/2", "1/2"] {
+        ok_text(&tinydt(&[
+            "pipeline", "--config", cfg, "--out", s, "--stage", "evaluate", "--shard", shard,
+        ]));
+    }
+    let last = tinydt(&["pipeline", "--config", cfg, "--out", s]);
+    ok_text(&last);
+    let err = String::from_utf8_lossy(&last.stderr);
+    assert!(
+        err.contains("collect: up to date") || err.contains("picked up"),
+        "{err}"
+    );
+    assert!(
+        err.contains("fp32: evaluated by shards, picked up"),
+        "{err}"
+    );
+    for f in ["demos/dataset.json", "heldout/dataset.json"] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(sharded.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    assert_eq!(eval_summaries(&whole), eval_summaries(&sharded));
+    fails_with(
+        &tinydt(&["pipeline", "--config", cfg, "--out", s, "--shard", "0/2"]),
+        "add --stage collect or --stage evaluate",
+    );
+}
