@@ -1,7 +1,8 @@
 //! `tinydt gaits`: score the six candidate gaits and show which two are kept.
 
+use anyhow::{bail, Context};
 use clap::Args;
-use dt_expert::{select, SelectConfig};
+use dt_expert::{gait_outcomes, score_gaits, GaitOutcome, GaitScore, SelectConfig};
 use serde_json::json;
 
 use crate::robot_args::RobotArgs;
@@ -24,6 +25,14 @@ pub struct GaitsArgs {
     /// Gaits to keep.
     #[arg(long, default_value_t = 2)]
     pub keep: usize,
+    #[command(flatten)]
+    pub shard: crate::shard::ShardArgs,
+    /// With --shard: write this shard's episodes to PART.json (for `--merge`).
+    #[arg(long, value_name = "PART.json")]
+    pub out: Option<std::path::PathBuf>,
+    /// Merge the parts of a sharded run and print what the unsharded `gaits` prints.
+    #[arg(long, value_name = "PART.json", num_args = 1.., conflicts_with_all = ["shard", "out"])]
+    pub merge: Vec<std::path::PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -31,8 +40,92 @@ pub struct GaitsArgs {
     pub robot: RobotArgs,
 }
 
+/// One shard of `gaits`.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct GaitsPart {
+    /// Everything the outcomes depend on: the selection's options and the robot.
+    pub run: serde_json::Value,
+    /// Velocity, episodes, seed, keep.
+    pub velocity: f32,
+    /// Episodes per gait in the whole run.
+    pub episodes: usize,
+    /// Run seed.
+    pub seed: u64,
+    /// Gaits to keep.
+    pub keep: usize,
+    /// `[first, end)`.
+    pub range: [usize; 2],
+    /// Its outcomes.
+    pub outcomes: Vec<GaitOutcome>,
+}
+
+fn merge(paths: &[std::path::PathBuf]) -> anyhow::Result<(SelectConfig, Vec<GaitOutcome>)> {
+    let mut parts: Vec<(std::path::PathBuf, GaitsPart)> = Vec::new();
+    for path in paths {
+        let part: GaitsPart = crate::records::read_json(path)?;
+        if let Some((p0, first)) = parts.first() {
+            if (
+                first.velocity,
+                first.episodes,
+                first.seed,
+                first.keep,
+                &first.run,
+            ) != (
+                part.velocity,
+                part.episodes,
+                part.seed,
+                part.keep,
+                &part.run,
+            ) {
+                bail!(
+                    "{} and {}: parts of different runs",
+                    p0.display(),
+                    path.display()
+                );
+            }
+        }
+        parts.push((path.clone(), part));
+    }
+    parts.sort_by_key(|(_, p)| p.range[0]);
+    let mut next = 0;
+    for (path, p) in &parts {
+        if p.range[0] < next {
+            bail!(
+                "{}: episode {} is in another part too",
+                path.display(),
+                p.range[0]
+            );
+        }
+        if p.range[0] > next {
+            bail!("episodes {next}–{} are in no part", p.range[0] - 1);
+        }
+        next = p.range[1];
+    }
+    let Some((_, first)) = parts.first() else {
+        bail!("--merge: no parts");
+    };
+    if next < first.episodes {
+        bail!("episodes {next}–{} are in no part", first.episodes - 1);
+    }
+    let cfg = SelectConfig {
+        velocity: first.velocity,
+        episodes: first.episodes,
+        seed: first.seed,
+        threads: 0,
+        keep: first.keep,
+    };
+    let mut outcomes: Vec<GaitOutcome> = parts.into_iter().flat_map(|(_, p)| p.outcomes).collect();
+    let order = |g: dt_expert::GaitKind| dt_expert::GaitKind::ALL.iter().position(|&k| k == g);
+    outcomes.sort_by_key(|o| (order(o.gait), o.index));
+    Ok((cfg, outcomes))
+}
+
 /// Runs `tinydt gaits`.
 pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
+    if !args.merge.is_empty() {
+        let (cfg, outcomes) = merge(&args.merge)?;
+        return print(args.json, &cfg, &score_gaits(&cfg, &outcomes));
+    }
     if !(args.velocity.is_finite() && args.velocity >= 0.0) {
         anyhow::bail!(
             "--velocity {}: must be a non-negative number",
@@ -47,8 +140,38 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
         threads: crate::eval::threads_for(args.threads, 6 * args.episodes as usize),
         keep: args.keep,
     };
-    let scores = select(&model, &env_config, &cfg)?;
-    if args.json {
+    let shard = crate::shard::Shard::resolve(&args.shard, &crate::shard::process_env)?;
+    if shard.is_some() != args.out.is_some() {
+        bail!("--shard and --out PART.json go together: a shard writes its part for --merge");
+    }
+    let range = shard.map_or(0..cfg.episodes, |s| s.range(cfg.episodes));
+    let label = shard
+        .unwrap_or(crate::shard::Shard::ALL)
+        .label(cfg.episodes);
+    let outcomes = gait_outcomes(&model, &env_config, &cfg, range.clone())?;
+    if let (Some(_), Some(out)) = (shard, &args.out) {
+        let part = GaitsPart {
+            run: json!({
+                "robot_crc32": format!("{:08x}", crc32fast::hash(args.robot.urdf_text()?.as_bytes())),
+                "env": format!("{env_config:?}"),
+            }),
+            velocity: cfg.velocity,
+            episodes: cfg.episodes,
+            seed: cfg.seed,
+            keep: cfg.keep,
+            range: [range.start, range.end],
+            outcomes,
+        };
+        crate::records::write_json(out, &part).with_context(|| format!("{}", out.display()))?;
+        eprintln!("{label}: written to {}", out.display());
+        return Ok(());
+    }
+    print(args.json, &cfg, &score_gaits(&cfg, &outcomes))
+}
+
+/// Prints the scores as `gaits` does.
+fn print(json_out: bool, cfg: &SelectConfig, scores: &[GaitScore]) -> anyhow::Result<()> {
+    if json_out {
         let selected: Vec<_> = scores
             .iter()
             .filter(|s| s.selected)
@@ -56,19 +179,19 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
             .collect();
         println!(
             "{}",
-            json!({"velocity": args.velocity, "episodes": args.episodes, "selected": selected, "gaits": scores})
+            json!({"velocity": cfg.velocity, "episodes": cfg.episodes, "selected": selected, "gaits": scores})
         );
         return Ok(());
     }
     println!(
         "{} episodes per gait at {} m/s commanded:",
-        args.episodes, args.velocity
+        cfg.episodes, cfg.velocity
     );
     println!(
         "{:<8} {:>7} {:>10} {:>9} {:>9} {:>8} {:>10} {:>7}",
         "gait", "falls", "roll/pitch", "return", "speed", "stride", "similarity", "score"
     );
-    for s in &scores {
+    for s in scores {
         println!(
             "{:<8} {:>6.0}% {:>10.5} {:>9.1} {:>9.3} {:>8.3} {:>10.2} {:>7.3}{}",
             s.gait.name(),

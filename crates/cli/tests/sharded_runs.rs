@@ -326,3 +326,30 @@ fn pipeline_shards_of_collect_and_evaluate_give_the_unsharded_run() {
         "add --stage collect or --stage evaluate",
     );
 }
+
+#[test]
+fn merged_gaits_shards_print_what_the_unsharded_gaits_prints() {
+    let root = workdir("shard-gaits");
+    let base = ["gaits", "--episodes", "3", "--seed", "1"];
+    let whole = ok_text(&tinydt(&[&base[..], &["--json"]].concat()));
+    let part = |i: usize| {
+        root.join(format!("g{i}.json"))
+            .to_str()
+            .unwrap()
+            .to_string()
+    };
+    for i in 0..2 {
+        let shard = format!("{i}/2");
+        ok_text(&tinydt(
+            &[&base[..], &["--shard", &shard, "--out", &part(i)]].concat(),
+        ));
+    }
+    assert_eq!(
+        ok_text(&tinydt(&["gaits", "--merge", &part(1), &part(0), "--json"])),
+        whole
+    );
+    fails_with(
+        &tinydt(&["gaits", "--merge", &part(1)]),
+        "episodes 0–1 are in no part",
+    );
+}

@@ -22,4 +22,4 @@ pub use error::ExpertError;
 pub use expert::{Command, Expert, StrideChange, PEAK_OVER_LIMIT};
 pub use gait::{Gait, GaitKind, MAX_STRIDE};
 pub use kinematics::{bittle_legs, Leg, LegSolution};
-pub use selection::{select, GaitScore, SelectConfig};
+pub use selection::{gait_outcomes, score_gaits, select, GaitOutcome, GaitScore, SelectConfig};

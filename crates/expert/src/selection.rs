@@ -10,14 +10,23 @@ use crate::error::ExpertError;
 use crate::expert::{Command, Expert};
 use crate::gait::{Gait, GaitKind};
 
-/// One episode of one candidate.
-struct Outcome {
-    gait: GaitKind,
-    fell: bool,
-    roll_pitch_variance: f64,
-    episode_return: f64,
-    forward_speed: f64,
-    stride: f32,
+/// One episode of one candidate (what a shard of gait selection keeps).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaitOutcome {
+    /// The candidate.
+    pub gait: GaitKind,
+    /// The episode's index in the run.
+    pub index: usize,
+    /// It fell.
+    pub fell: bool,
+    /// Variance of roll plus that of pitch (rad²).
+    pub roll_pitch_variance: f64,
+    /// Its return.
+    pub episode_return: f64,
+    /// Forward speed (m/s).
+    pub forward_speed: f64,
+    /// Stride the command maps to (m).
+    pub stride: f32,
 }
 
 /// How a candidate did.
@@ -66,10 +75,10 @@ fn variance(v: &[f64]) -> f64 {
 }
 
 /// A candidate's episodes summed up (its score is set later, against the others').
-fn summarize(g: GaitKind, outcomes: &[Outcome]) -> GaitScore {
+fn summarize(g: GaitKind, outcomes: &[GaitOutcome]) -> GaitScore {
     let mine: Vec<_> = outcomes.iter().filter(|o| o.gait == g).collect();
     let n = mine.len().max(1) as f64;
-    let mean = |f: fn(&Outcome) -> f64| mine.iter().map(|o| f(o)).sum::<f64>() / n;
+    let mean = |f: fn(&GaitOutcome) -> f64| mine.iter().map(|o| f(o)).sum::<f64>() / n;
     let stride = mine.first().map_or(0.0, |o| o.stride);
     GaitScore {
         gait: g,
@@ -112,28 +121,36 @@ impl Default for SelectConfig {
     }
 }
 
-/// Runs every candidate at `cfg.velocity` (m/s) for `cfg.episodes` randomised episodes each and
-/// scores them: `score = 0.4·stability + 0.3·reward + 0.3·similarity`, where stability is
-/// `(1 − fall_rate) / (1 + var/0.01)`, reward the mean return over the best candidate's, and a
-/// candidate slower than 0.03 m/s forward gets a fifth of its score (it does not walk). The
-/// best `cfg.keep` are marked selected. Results are sorted best first.
+/// Runs every candidate at `cfg.velocity` (m/s) for `cfg.episodes` randomised episodes each
+/// (the same seeds for every candidate) and scores them: see [`score_gaits`].
 pub fn select(
     model: &Arc<RobotModel>,
     env_config: &EnvConfig,
     cfg: &SelectConfig,
 ) -> Result<Vec<GaitScore>, ExpertError> {
+    let outcomes = gait_outcomes(model, env_config, cfg, 0..cfg.episodes)?;
+    Ok(score_gaits(cfg, &outcomes))
+}
+
+/// Every candidate's episodes `range` of the run `cfg` (one shard of [`select`]), in
+/// candidate order, then index order.
+pub fn gait_outcomes(
+    model: &Arc<RobotModel>,
+    env_config: &EnvConfig,
+    cfg: &SelectConfig,
+    range: std::ops::Range<usize>,
+) -> Result<Vec<GaitOutcome>, ExpertError> {
     let SelectConfig {
         velocity,
-        episodes,
         seed,
         threads,
-        keep,
+        ..
     } = *cfg;
     let jobs: Vec<(GaitKind, usize)> = GaitKind::ALL
         .iter()
-        .flat_map(|g| (0..episodes).map(move |i| (*g, i)))
+        .flat_map(|g| range.clone().map(move |i| (*g, i)))
         .collect();
-    let outcomes: Vec<Outcome> = dt_sim::map_indexed(
+    dt_sim::map_indexed(
         threads,
         jobs.len(),
         || Env::new(model.clone(), env_config.clone()),
@@ -157,8 +174,9 @@ pub fn select(
                 rolls.push(roll);
                 pitches.push(pitch);
             })?;
-            Ok::<_, ExpertError>(Outcome {
+            Ok::<_, ExpertError>(GaitOutcome {
                 gait,
+                index: i,
                 fell: r.fell,
                 roll_pitch_variance: variance(&rolls) + variance(&pitches),
                 episode_return: r.episode_return,
@@ -166,10 +184,19 @@ pub fn select(
                 stride,
             })
         },
-    )?;
+    )
+}
+
+/// Scores the candidates from their `outcomes` (in candidate order, then index order, as
+/// [`gait_outcomes`] gives them; shards' outcomes sorted so give the same scores):
+/// `score = 0.4·stability + 0.3·reward + 0.3·similarity`, where stability is
+/// `(1 − fall_rate) / (1 + var/0.01)`, reward the mean return over the best candidate's, and a
+/// candidate slower than 0.03 m/s forward gets a fifth of its score (it does not walk). The
+/// best `cfg.keep` are marked selected. Results are sorted best first.
+pub fn score_gaits(cfg: &SelectConfig, outcomes: &[GaitOutcome]) -> Vec<GaitScore> {
     let mut scores: Vec<GaitScore> = GaitKind::ALL
         .iter()
-        .map(|&g| summarize(g, &outcomes))
+        .map(|&g| summarize(g, outcomes))
         .collect();
     let best_return = scores.iter().map(|s| s.mean_return).fold(1e-9, f64::max);
     for s in scores.iter_mut() {
@@ -181,8 +208,8 @@ pub fn select(
         s.score = score;
     }
     scores.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.gait.cmp(&b.gait)));
-    for s in scores.iter_mut().take(keep) {
+    for s in scores.iter_mut().take(cfg.keep) {
         s.selected = true;
     }
-    Ok(scores)
+    scores
 }
