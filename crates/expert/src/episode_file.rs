@@ -133,7 +133,8 @@ pub struct Episode {
     pub trajectory: Trajectory,
 }
 
-const SCHEMAS: [(&str, &str); 6] = [
+/// Every topic of an episode and its schema's name (the MCAP file's and the live server's).
+pub const SCHEMAS: [(&str, &str); 6] = [
     ("/robot_description", "std_msgs/String"),
     ("/tf", "foxglove.FrameTransforms"),
     ("/dt/step", "tinydt.Step"),
@@ -142,7 +143,8 @@ const SCHEMAS: [(&str, &str); 6] = [
     ("/bittle/reward", "tinydt.Reward"),
 ];
 
-fn schema(name: &str) -> Value {
+/// The JSON schema (`jsonschema` encoding) of schema `name` from [`SCHEMAS`].
+pub fn schema(name: &str) -> Value {
     let num = json!({"type": "number"});
     let vec3 = json!({"type": "object", "properties": {"x": num, "y": num, "z": num}});
     let time = json!({"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}});
@@ -240,15 +242,125 @@ fn push_named(out: &mut String, v: &Action) {
 pub struct EpisodeWriter<W: Write + Seek> {
     writer: mcap::Writer<W>,
     channels: BTreeMap<&'static str, u16>,
+    messages: StepMessages,
+    sequence: u32,
+    dt: f32,
+    total: f64,
+}
+
+/// The messages of one control step, formatted straight into one buffer (no JSON trees:
+/// this runs 5000 times an episode; Rust prints floats in their shortest exact form), for
+/// any sink: the episode file, the live Foxglove server.
+#[derive(Debug)]
+pub struct StepMessages {
     model: std::sync::Arc<RobotModel>,
     /// Action index of each model joint.
     joint_action: Vec<Option<usize>>,
     /// Body names as JSON strings (escaped once).
     frame_names: Vec<String>,
     buffer: String,
-    sequence: u32,
-    dt: f32,
-    total: f64,
+}
+
+impl StepMessages {
+    /// A formatter for `model`'s frames and joints.
+    pub fn new(model: std::sync::Arc<RobotModel>) -> StepMessages {
+        let joint_action = model
+            .joints
+            .iter()
+            .map(|j| BITTLE_JOINTS.iter().position(|n| *n == j.name))
+            .collect();
+        let frame_names = model
+            .bodies
+            .iter()
+            .map(|b| serde_json::to_string(&b.name).unwrap_or_else(|_| "\"?\"".into()))
+            .collect();
+        StepMessages {
+            model,
+            joint_action,
+            frame_names,
+            buffer: String::new(),
+        }
+    }
+
+    /// `/tf`'s message: the floating base and every joint's frame at `t_ns`.
+    fn push_transforms(&self, out: &mut String, t_ns: u64, info: &StepInfo) {
+        let (sec, nsec) = (t_ns / 1_000_000_000, t_ns % 1_000_000_000);
+        out.push_str("{\"transforms\":[");
+        let base = &self.frame_names[0];
+        push_frame(
+            out,
+            sec,
+            nsec,
+            "\"world\"",
+            base,
+            info.base_position,
+            info.base_orientation,
+        );
+        for (j, joint) in self.model.joints.iter().enumerate() {
+            let q = self.joint_action[j].map_or(0.0, |i| info.joint_positions[i]);
+            let (s, c) = (0.5 * q).sin_cos();
+            let a = joint.axis;
+            let r = joint.origin.rotation;
+            let rot = quat_mul([r.x, r.y, r.z, r.w], [a.x * s, a.y * s, a.z * s, c]);
+            let t = joint.origin.translation;
+            out.push(',');
+            let (parent, child) = (
+                &self.frame_names[joint.parent],
+                &self.frame_names[joint.child],
+            );
+            push_frame(out, sec, nsec, parent, child, [t.x, t.y, t.z], rot);
+        }
+        out.push_str("]}");
+    }
+
+    /// Formats control step `record` (ground truth `info`, stamped `t_ns`, the return so far
+    /// `total` including it) and hands each message to `emit` with its topic, in
+    /// [`SCHEMAS`] order after `/robot_description`.
+    pub fn each<E>(
+        &mut self,
+        record: &StepRecord,
+        info: &StepInfo,
+        t_ns: u64,
+        total: f64,
+        emit: &mut dyn FnMut(&'static str, &str) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let mut out = std::mem::take(&mut self.buffer);
+        out.clear();
+        self.push_transforms(&mut out, t_ns, info);
+        let result = (|| {
+            emit("/tf", &out)?;
+            out.clear();
+            let _ = write!(out, "{{\"step\":{},\"state\":", record.step);
+            push_array(&mut out, &record.state);
+            out.push_str(",\"action\":");
+            push_array(&mut out, &record.action);
+            let _ = write!(out, ",\"reward\":{}}}", record.reward);
+            emit("/dt/step", &out)?;
+
+            out.clear();
+            out.push_str("{\"position\":");
+            push_named(&mut out, &info.joint_positions);
+            out.push_str(",\"target\":");
+            push_named(&mut out, &record.action);
+            out.push('}');
+            emit("/bittle/joints", &out)?;
+
+            let st = &record.state;
+            out.clear();
+            let _ = write!(
+                out,
+                "{{\"linear_velocity\":{{\"x\":{},\"y\":{},\"z\":{}}},\"angular_velocity\":{{\"x\":{},\"y\":{},\"z\":{}}},\"linear_acceleration\":{{\"x\":{},\"y\":{},\"z\":{}}}}}",
+                st[8], st[9], st[10], st[11], st[12], st[13], st[14], st[15], st[16]
+            );
+            emit("/bittle/imu", &out)?;
+
+            out.clear();
+            let _ = write!(out, "{{\"reward\":{},\"return\":{}}}", record.reward, total);
+            emit("/bittle/reward", &out)
+        })();
+        self.buffer = out;
+        result
+    }
 }
 
 impl<W: Write + Seek> std::fmt::Debug for EpisodeWriter<W> {
@@ -293,23 +405,10 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 .map_err(mcap_err)?;
             channels.insert(topic, cid);
         }
-        let joint_action = model
-            .joints
-            .iter()
-            .map(|j| BITTLE_JOINTS.iter().position(|n| *n == j.name))
-            .collect();
-        let frame_names = model
-            .bodies
-            .iter()
-            .map(|b| serde_json::to_string(&b.name).unwrap_or_else(|_| "\"?\"".into()))
-            .collect();
         let mut w = EpisodeWriter {
             writer,
             channels,
-            model,
-            joint_action,
-            frame_names,
-            buffer: String::new(),
+            messages: StepMessages::new(model),
             sequence: 0,
             dt,
             total: 0.0,
@@ -345,95 +444,26 @@ impl<W: Write + Seek> EpisodeWriter<W> {
     }
 
     fn message_raw(&mut self, topic: &str, t_ns: u64, data: &str) -> Result<(), ExpertError> {
-        let header = mcap::records::MessageHeader {
-            channel_id: self.channels[topic],
-            sequence: self.sequence,
-            log_time: t_ns,
-            publish_time: t_ns,
-        };
-        self.sequence += 1;
-        self.writer
-            .write_to_known_channel(&header, data.as_bytes())
-            .map_err(mcap_err)
-    }
-
-    /// `/tf`'s message: the floating base and every joint's frame at `t_ns`.
-    fn push_transforms(&self, out: &mut String, t_ns: u64, info: &StepInfo) {
-        let (sec, nsec) = (t_ns / 1_000_000_000, t_ns % 1_000_000_000);
-        out.push_str("{\"transforms\":[");
-        let base = &self.frame_names[0];
-        push_frame(
-            out,
-            sec,
-            nsec,
-            "\"world\"",
-            base,
-            info.base_position,
-            info.base_orientation,
-        );
-        for (j, joint) in self.model.joints.iter().enumerate() {
-            let q = self.joint_action[j].map_or(0.0, |i| info.joint_positions[i]);
-            let (s, c) = (0.5 * q).sin_cos();
-            let a = joint.axis;
-            let r = joint.origin.rotation;
-            let rot = quat_mul([r.x, r.y, r.z, r.w], [a.x * s, a.y * s, a.z * s, c]);
-            let t = joint.origin.translation;
-            out.push(',');
-            let (parent, child) = (
-                &self.frame_names[joint.parent],
-                &self.frame_names[joint.child],
-            );
-            push_frame(out, sec, nsec, parent, child, [t.x, t.y, t.z], rot);
-        }
+        write_message(
+            &mut self.writer,
+            &self.channels,
+            &mut self.sequence,
+            topic,
+            t_ns,
+            data,
+        )
     }
 
     /// Writes control step `record` with the ground truth `info` observed when its state was.
     pub fn write_step(&mut self, record: &StepRecord, info: &StepInfo) -> Result<(), ExpertError> {
         check_step(record, info)?;
         let t_ns = (record.step as f64 * self.dt as f64 * 1e9).round() as u64;
-        // Messages are formatted straight into one buffer (no JSON trees): this runs 5000
-        // times an episode. Rust prints floats in their shortest exact form.
-        let mut out = std::mem::take(&mut self.buffer);
-        out.clear();
-        self.push_transforms(&mut out, t_ns, info);
-        out.push_str("]}");
-        self.message_raw("/tf", t_ns, &out)?;
-
-        out.clear();
-        let _ = write!(out, "{{\"step\":{},\"state\":", record.step);
-        push_array(&mut out, &record.state);
-        out.push_str(",\"action\":");
-        push_array(&mut out, &record.action);
-        let _ = write!(out, ",\"reward\":{}}}", record.reward);
-        self.message_raw("/dt/step", t_ns, &out)?;
-
-        out.clear();
-        out.push_str("{\"position\":");
-        push_named(&mut out, &info.joint_positions);
-        out.push_str(",\"target\":");
-        push_named(&mut out, &record.action);
-        out.push('}');
-        self.message_raw("/bittle/joints", t_ns, &out)?;
-
-        let st = &record.state;
-        out.clear();
-        let _ = write!(
-            out,
-            "{{\"linear_velocity\":{{\"x\":{},\"y\":{},\"z\":{}}},\"angular_velocity\":{{\"x\":{},\"y\":{},\"z\":{}}},\"linear_acceleration\":{{\"x\":{},\"y\":{},\"z\":{}}}}}",
-            st[8], st[9], st[10], st[11], st[12], st[13], st[14], st[15], st[16]
-        );
-        self.message_raw("/bittle/imu", t_ns, &out)?;
-
         self.total += record.reward as f64;
-        out.clear();
-        let _ = write!(
-            out,
-            "{{\"reward\":{},\"return\":{}}}",
-            record.reward, self.total
-        );
-        self.message_raw("/bittle/reward", t_ns, &out)?;
-        self.buffer = out;
-        Ok(())
+        let (writer, channels, sequence) = (&mut self.writer, &self.channels, &mut self.sequence);
+        self.messages
+            .each(record, info, t_ns, self.total, &mut |topic, data| {
+                write_message(writer, channels, sequence, topic, t_ns, data)
+            })
     }
 
     /// Adds the `episode` metadata record, writes the summary and returns the output.
@@ -447,6 +477,26 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         self.writer.finish().map_err(mcap_err)?;
         Ok(self.writer.into_inner())
     }
+}
+
+fn write_message<W: Write + Seek>(
+    writer: &mut mcap::Writer<W>,
+    channels: &BTreeMap<&'static str, u16>,
+    sequence: &mut u32,
+    topic: &str,
+    t_ns: u64,
+    data: &str,
+) -> Result<(), ExpertError> {
+    let header = mcap::records::MessageHeader {
+        channel_id: channels[topic],
+        sequence: *sequence,
+        log_time: t_ns,
+        publish_time: t_ns,
+    };
+    *sequence += 1;
+    writer
+        .write_to_known_channel(&header, data.as_bytes())
+        .map_err(mcap_err)
 }
 
 /// Largest uncompressed chunk a reader accepts (the writer's chunks are far smaller).

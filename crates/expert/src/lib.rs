@@ -16,8 +16,9 @@ pub use collect::{
 pub use dt_runtime::Trajectory;
 pub use episode_file::{
     episodes_in, load_trajectories, read_episode, read_episode_file, read_poses, Episode,
-    EpisodeMeta, EpisodeWriter, OnBadFile, Pose, StepRecord,
+    EpisodeMeta, EpisodeWriter, OnBadFile, Pose, StepMessages, StepRecord, SCHEMAS,
 };
+pub use episode_file::schema as topic_schema;
 pub use error::ExpertError;
 pub use expert::{Command, Expert, StrideChange, PEAK_OVER_LIMIT};
 pub use gait::{Gait, GaitKind, MAX_STRIDE};
