@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use dt_expert::{collect, CollectConfig, EpisodeMeta, GaitKind};
+use dt_expert::{CollectConfig, EpisodeMeta, GaitKind};
 use dt_sim::Summary;
 use serde_json::json;
 
@@ -43,6 +43,8 @@ pub struct CollectArgs {
     /// Largest expert action noise (rad); each episode draws its own in [0, MAX].
     #[arg(long, default_value_t = 0.15)]
     pub noise: f32,
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
     #[command(flatten)]
     pub shard: crate::shard::ShardArgs,
     /// Write `dataset.json` from the shards' records in DIR/.shards/ (when the last shard
@@ -180,17 +182,29 @@ fn parse_segments(s: &str) -> anyhow::Result<Option<[f32; 2]>> {
 /// Collects `shard`'s episodes of the run `cfg` into `dir`, records them in
 /// `dir/.shards/collect-I-of-N.json` and writes `dir/dataset.json` if that completed the run.
 pub fn collect_shard(
-    model: &std::sync::Arc<dt_sim::RobotModel>,
-    env_config: &dt_sim::EnvConfig,
-    urdf: &str,
+    (model, env_config, urdf): (
+        &std::sync::Arc<dt_sim::RobotModel>,
+        &dt_sim::EnvConfig,
+        &str,
+    ),
     cfg: &CollectConfig,
     shard: crate::shard::Shard,
     dir: &std::path::Path,
     on_done: &(dyn Fn(&EpisodeMeta) + Sync),
+    on_step: dt_sim::OnStep<'_>,
 ) -> anyhow::Result<Vec<EpisodeMeta>> {
     let range = shard.range(cfg.episodes);
-    let metas = dt_expert::collect_range(model, env_config, urdf, cfg, range.clone(), dir, on_done)
-        .with_context(|| format!("collecting into {}", dir.display()))?;
+    let metas = dt_expert::collect_range_observed(
+        model,
+        env_config,
+        urdf,
+        cfg,
+        range.clone(),
+        dir,
+        on_done,
+        on_step,
+    )
+    .with_context(|| format!("collecting into {}", dir.display()))?;
     let part = CollectPart {
         config: CollectConfig {
             threads: 0,
@@ -259,7 +273,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     let cfg = CollectConfig {
         episodes: args.episodes as usize,
         seed: args.seed,
-        threads: crate::eval::threads_for(args.threads, args.episodes as usize),
+        threads: crate::eval::threads_for(args.live.workers(args.threads), args.episodes as usize),
         gaits,
         velocity: match &args.velocity {
             Some(v) => parse_range("velocity", v)?,
@@ -279,12 +293,33 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     let label = shard.unwrap_or(crate::shard::Shard::ALL).label(total);
     let bar = progress(range.len() as u64, &label);
     let start = Instant::now();
+    let live = crate::live::Live::start(&args.live, model.clone(), &urdf, env_config.control_dt())?;
+    let on_step = |index: usize, t: &dt_sim::Transition<'_>| {
+        if let Some(live) = &live {
+            live.step(index, t);
+        }
+    };
     let collected = match shard {
-        None => collect(&model, &env_config, &urdf, &cfg, &args.out, &|_| bar.inc(1))
-            .with_context(|| format!("collecting into {}", args.out.display())),
-        Some(s) => collect_shard(&model, &env_config, &urdf, &cfg, s, &args.out, &|_| {
-            bar.inc(1)
-        }),
+        None => dt_expert::collect_range_observed(
+            &model,
+            &env_config,
+            &urdf,
+            &cfg,
+            0..total,
+            &args.out,
+            &|_| bar.inc(1),
+            &on_step,
+        )
+        .and_then(|metas| dt_expert::write_dataset_index(&args.out, &cfg, &metas).map(|_| metas))
+        .with_context(|| format!("collecting into {}", args.out.display())),
+        Some(s) => collect_shard(
+            (&model, &env_config, &urdf),
+            &cfg,
+            s,
+            &args.out,
+            &|_| bar.inc(1),
+            &on_step,
+        ),
     };
     bar.finish_and_clear();
     let metas = collected?;

@@ -68,6 +68,10 @@ pub struct DriveArgs {
     /// USB port resets it.
     #[arg(long, default_value_t = 2.5, value_parser = parse_boot_wait)]
     pub boot_wait: f64,
+    /// Serve the run live to Foxglove at ADDR (as `eval --live`) [default address:
+    /// 127.0.0.1:8765].
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_ADDR)]
+    pub live: Option<String>,
     /// Print the run's summary as one JSON line on stdout.
     #[arg(long)]
     pub json: bool,
@@ -137,6 +141,43 @@ fn quaternion(ypr: [f32; 3]) -> [f32; 4] {
     ]
 }
 
+/// What the log and the live view show of the robot at a step: the commanded joints (the
+/// stock firmware measures none) and the body tilted by the IMU's angles at the standing
+/// height.
+fn robot_info(record: &StepRecord, ypr: [f32; 3]) -> StepInfo {
+    StepInfo {
+        time: record.step as f32 * 0.02,
+        step: record.step,
+        base_position: [0.0, 0.0, STANDING_HEIGHT],
+        base_orientation: quaternion(ypr),
+        joint_positions: record.action,
+        applied_action: record.action,
+        ..StepInfo::default()
+    }
+}
+
+/// Hip height in the balance pose (m, `bittle-facts.md`).
+const STANDING_HEIGHT: f32 = 0.087;
+
+/// Where each step goes: the log and the live view.
+struct Outputs<'a> {
+    log: Option<&'a mut DriveLog>,
+    live: Option<&'a crate::live::Live>,
+}
+
+impl Outputs<'_> {
+    fn step(&mut self, record: &StepRecord, ypr: [f32; 3]) -> anyhow::Result<()> {
+        let info = robot_info(record, ypr);
+        if let Some(live) = self.live {
+            live.show(0, record, &info, false);
+        }
+        if let Some(log) = self.log.as_deref_mut() {
+            log.step(record, &info)?;
+        }
+        Ok(())
+    }
+}
+
 /// The MCAP log of a drive: the simulator's episode writer, with what the robot reported.
 struct DriveLog {
     writer: Option<EpisodeWriter<std::io::BufWriter<std::fs::File>>>,
@@ -171,18 +212,9 @@ impl DriveLog {
         })
     }
 
-    fn step(&mut self, record: &StepRecord, ypr: [f32; 3], height: f32) -> anyhow::Result<()> {
-        let info = StepInfo {
-            time: record.step as f32 * 0.02,
-            step: record.step,
-            base_position: [0.0, 0.0, height],
-            base_orientation: quaternion(ypr),
-            joint_positions: record.action,
-            applied_action: record.action,
-            ..StepInfo::default()
-        };
+    fn step(&mut self, record: &StepRecord, info: &StepInfo) -> anyhow::Result<()> {
         if let Some(w) = &mut self.writer {
-            w.write_step(record, &info)
+            w.write_step(record, info)
                 .with_context(|| format!("{}", self.path.display()))?;
         }
         Ok(())
@@ -292,6 +324,16 @@ fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
         Some(path) => Some(DriveLog::create(path, &args.robot, &args.policy)?),
         None => None,
     };
+    let live_args = crate::live::LiveArgs {
+        live: args.live.clone(),
+        realtime: false,
+    };
+    let live = crate::live::Live::start(
+        &live_args,
+        args.robot.model()?,
+        &args.robot.urdf_text()?,
+        0.02,
+    )?;
     let timeout = Duration::from_millis(args.timeout_ms);
     let mut robot = Robot::open(&args.port, timeout)?;
     let id = robot.connect(Duration::from_secs_f64(args.boot_wait))?;
@@ -310,7 +352,10 @@ fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
         policy,
         &mut robot,
         &stop,
-        log.as_mut(),
+        Outputs {
+            log: log.as_mut(),
+            live: live.as_ref(),
+        },
         &mut summary,
         &mut answers,
     );
@@ -381,7 +426,7 @@ fn run_loop(
     policy: &mut dyn Policy,
     robot: &mut Robot,
     stop: &AtomicBool,
-    mut log: Option<&mut DriveLog>,
+    mut out: Outputs<'_>,
     summary: &mut DriveSummary,
     answers: &mut Vec<f64>,
 ) -> anyhow::Result<()> {
@@ -422,15 +467,13 @@ fn run_loop(
             let step = history.actions.len();
             let state = *history.states.last().expect("one state more than actions");
             let r = reward.reward(&observer.reading(), &held, &held);
-            if let Some(log) = log.as_deref_mut() {
-                let record = StepRecord {
-                    step,
-                    state,
-                    action: held,
-                    reward: r,
-                };
-                log.step(&record, last_ypr, 0.087)?;
-            }
+            let record = StepRecord {
+                step,
+                state,
+                action: held,
+                reward: r,
+            };
+            out.step(&record, last_ypr)?;
             summary.estimated_return += r as f64;
             history.actions.push(held);
             history.rewards.push(r);
@@ -459,15 +502,13 @@ fn run_loop(
         let commanded: Action = degrees.map(to_radians);
         let r = reward.reward(&observer.reading(), &commanded, &held);
         summary.estimated_return += r as f64;
-        if let Some(log) = log.as_deref_mut() {
-            let record = StepRecord {
-                step: t,
-                state,
-                action: commanded,
-                reward: r,
-            };
-            log.step(&record, last_ypr, 0.087)?;
-        }
+        let record = StepRecord {
+            step: t,
+            state,
+            action: commanded,
+            reward: r,
+        };
+        out.step(&record, last_ypr)?;
         history.actions.push(commanded);
         history.rewards.push(r);
         history.states.push(observer.state(&commanded));

@@ -3,8 +3,8 @@
 use anyhow::Context;
 use clap::Args;
 use dt_sim::{
-    evaluate, evaluate_batched, EpisodeResult, EvalConfig, EvalSummary, RuntimeBatch, Stand,
-    Threads, Trot,
+    evaluate_batched_observed, evaluate_observed, EpisodeResult, EvalConfig, EvalSummary, OnStep,
+    RuntimeBatch, Stand, Threads, Trot,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -56,6 +56,8 @@ pub struct EvalArgs {
     #[arg(long, value_name = "DIR")]
     pub probe: Option<std::path::PathBuf>,
     #[command(flatten)]
+    pub live: crate::live::LiveArgs,
+    #[command(flatten)]
     pub shard: crate::shard::ShardArgs,
     /// With --shard: write this shard's episodes to PART.json (for `--merge`) instead of
     /// printing statistics.
@@ -96,6 +98,7 @@ struct Job<'a> {
     config: EvalConfig,
     what: &'a PolicyRun,
     on_done: &'a (dyn Fn(&EpisodeResult) + Sync),
+    on_step: OnStep<'a>,
 }
 
 type Results = Result<Vec<EpisodeResult>, dt_sim::RolloutError>;
@@ -117,7 +120,14 @@ impl Job<'_> {
     }
 
     fn each<P: dt_sim::Policy>(&self, make: impl Fn(usize) -> P + Sync) -> Results {
-        evaluate(self.model, self.env_config, self.config, make, self.on_done)
+        evaluate_observed(
+            self.model,
+            self.env_config,
+            self.config,
+            make,
+            self.on_done,
+            self.on_step,
+        )
     }
 
     fn builtin(&self, name: &str) -> anyhow::Result<Results> {
@@ -156,12 +166,13 @@ impl Job<'_> {
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         // Checked just above: a batch of the same model and target cannot fail to build.
         let make = |batch| RuntimeBatch::new(blob, plan(batch), target).expect("checked model");
-        Ok(evaluate_batched(
+        Ok(evaluate_batched_observed(
             self.model,
             self.env_config,
             self.config,
             make,
             self.on_done,
+            self.on_step,
         ))
     }
 
@@ -196,12 +207,25 @@ pub fn evaluate_policy(
     what: &PolicyRun,
     on_done: &(dyn Fn(&EpisodeResult) + Sync),
 ) -> anyhow::Result<Vec<EpisodeResult>> {
+    evaluate_policy_observed(model, env_config, config, what, on_done, &|_, _| {})
+}
+
+/// [`evaluate_policy`] with `on_step` seeing every step (the live view).
+pub fn evaluate_policy_observed(
+    model: &std::sync::Arc<dt_sim::RobotModel>,
+    env_config: &dt_sim::EnvConfig,
+    config: EvalConfig,
+    what: &PolicyRun,
+    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+    on_step: OnStep<'_>,
+) -> anyhow::Result<Vec<EpisodeResult>> {
     let job = Job {
         model,
         env_config,
         config,
         what,
         on_done,
+        on_step,
     };
     let results = match PolicySource::parse(&what.policy)? {
         PolicySource::Builtin(name) => job.builtin(&name)?,
@@ -293,9 +317,19 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let (model, env_config) = args.robot.load()?;
     let total = args.episodes as usize;
     let range = shard.map_or(0..total, |s| s.range(total));
+    let live = crate::live::Live::start(
+        &args.live,
+        model.clone(),
+        &args.robot.urdf_text()?,
+        env_config.control_dt(),
+    )?;
     let config = EvalConfig {
-        threads: threads_for(args.threads, range.len().max(1)),
-        batch: batch_or_default(args.batch as usize),
+        threads: threads_for(args.live.workers(args.threads), range.len().max(1)),
+        batch: if args.live.realtime {
+            1
+        } else {
+            batch_or_default(args.batch as usize)
+        },
         first: range.start,
         ..EvalConfig::new(range.len(), args.seed)
     };
@@ -321,7 +355,19 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let results = if range.is_empty() {
         Ok(Vec::new())
     } else {
-        evaluate_policy(&model, &env_config, config, &what, &|_| bar.inc(1))
+        let on_step = |index: usize, t: &dt_sim::Transition<'_>| {
+            if let Some(live) = &live {
+                live.step(index, t);
+            }
+        };
+        evaluate_policy_observed(
+            &model,
+            &env_config,
+            config,
+            &what,
+            &|_| bar.inc(1),
+            &on_step,
+        )
     };
     bar.finish_and_clear();
     let results = results?;

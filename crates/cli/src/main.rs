@@ -10,6 +10,7 @@ mod drive;
 mod emulate;
 mod eval;
 mod gaits;
+mod live;
 mod model_policy;
 mod pipeline;
 mod plot;

@@ -860,13 +860,12 @@ fn collect_shard(r: &Run, gaits: &[GaitKind], shard: crate::shard::Shard) -> any
         let bar = progress(shard.range(cfg.episodes).len() as u64, &label);
         let on_done = |_: &dt_expert::EpisodeMeta| bar.inc(1);
         let done = crate::collect::collect_shard(
-            &r.robot.model,
-            &r.robot.env,
-            &r.robot.urdf,
+            (&r.robot.model, &r.robot.env, &r.robot.urdf),
             &cfg,
             shard,
             &dir,
             &on_done,
+            &|_, _| {},
         );
         bar.finish_and_clear();
         done?;
@@ -1281,6 +1280,7 @@ fn record_mcap(r: &Run, what: &PolicyRun, name: &str, seed: u64) -> anyhow::Resu
             actor: &actor,
             index: i,
             seed: episode_seed(seed, i as u64),
+            on_step: &|_, _| {},
         };
         let mut policy: Box<dyn dt_sim::Policy + '_> = match (&source, &blob_bytes) {
             (PolicySource::Builtin(_), _) => {

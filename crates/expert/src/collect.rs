@@ -147,6 +147,18 @@ pub fn collect_episode(
     index: usize,
     dir: &Path,
 ) -> Result<EpisodeMeta, ExpertError> {
+    collect_episode_observed(env, urdf, cfg, index, dir, &|_, _| {})
+}
+
+/// [`collect_episode`] with `on_step` seeing every step as it is recorded.
+pub fn collect_episode_observed(
+    env: &mut Env,
+    urdf: &str,
+    cfg: &CollectConfig,
+    index: usize,
+    dir: &Path,
+    on_step: dt_sim::OnStep<'_>,
+) -> Result<EpisodeMeta, ExpertError> {
     let mut expert = episode_expert(env.model(), env.config(), cfg, index)?;
     let command = *expert.command();
     let changes = expert.stride_changes().to_vec();
@@ -170,6 +182,7 @@ pub fn collect_episode(
         actor: &actor,
         index,
         seed: command.seed,
+        on_step,
     };
     record_episode(env, &mut expert, &what, &path)
 }
@@ -186,7 +199,7 @@ pub struct Actor {
 }
 
 /// What goes into a recorded episode besides its steps.
-#[derive(Debug, Clone, Copy)]
+#[derive(Clone, Copy)]
 pub struct Recording<'a> {
     /// The robot's URDF text (on `/robot_description`).
     pub urdf: &'a str,
@@ -198,6 +211,18 @@ pub struct Recording<'a> {
     pub index: usize,
     /// Its seed.
     pub seed: u64,
+    /// Sees every step as it is recorded (a live view, say).
+    pub on_step: dt_sim::OnStep<'a>,
+}
+
+impl std::fmt::Debug for Recording<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recording")
+            .field("actor", self.actor)
+            .field("index", &self.index)
+            .field("seed", &self.seed)
+            .finish_non_exhaustive()
+    }
 }
 
 /// The physics, servo and reset settings of `env` as JSON (`physics`, `servo`,
@@ -257,6 +282,7 @@ pub fn record_episode(
         actor,
         index,
         seed,
+        on_step,
     } = *what;
     let mut partial = path.as_os_str().to_owned();
     partial.push(".partial");
@@ -269,6 +295,7 @@ pub fn record_episode(
     let mut failure = None;
     let mut step = 0usize;
     let result = run_episode(env, policy, index, seed, &mut |_, t| {
+        on_step(index, &t);
         let record = StepRecord {
             step,
             state: *t.state,
@@ -342,6 +369,30 @@ pub fn collect_range(
     dir: &Path,
     on_done: &(dyn Fn(&EpisodeMeta) + Sync),
 ) -> Result<Vec<EpisodeMeta>, ExpertError> {
+    collect_range_observed(
+        model,
+        env_config,
+        urdf,
+        cfg,
+        range,
+        dir,
+        on_done,
+        &|_, _| {},
+    )
+}
+
+/// [`collect_range`] with `on_step` seeing every step as it is recorded.
+#[allow(clippy::too_many_arguments)]
+pub fn collect_range_observed(
+    model: &Arc<RobotModel>,
+    env_config: &EnvConfig,
+    urdf: &str,
+    cfg: &CollectConfig,
+    range: std::ops::Range<usize>,
+    dir: &Path,
+    on_done: &(dyn Fn(&EpisodeMeta) + Sync),
+    on_step: dt_sim::OnStep<'_>,
+) -> Result<Vec<EpisodeMeta>, ExpertError> {
     cfg.validate()?;
     if range.end > cfg.episodes {
         return Err(ExpertError::Command(format!(
@@ -358,7 +409,7 @@ pub fn collect_range(
             let env = env
                 .as_mut()
                 .map_err(|e| ExpertError::Command(e.to_string()))?;
-            let meta = collect_episode(env, urdf, cfg, range.start + k, dir)?;
+            let meta = collect_episode_observed(env, urdf, cfg, range.start + k, dir, on_step)?;
             on_done(&meta);
             Ok(meta)
         },

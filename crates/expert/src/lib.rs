@@ -10,15 +10,16 @@ mod kinematics;
 mod selection;
 
 pub use collect::{
-    collect, collect_episode, collect_range, episode_expert, episode_file_name, record_episode,
-    sim_settings, write_dataset_index, Actor, CollectConfig, DatasetIndex, IndexEntry, Recording,
+    collect, collect_episode, collect_episode_observed, collect_range, collect_range_observed,
+    episode_expert, episode_file_name, record_episode, sim_settings, write_dataset_index, Actor,
+    CollectConfig, DatasetIndex, IndexEntry, Recording,
 };
 pub use dt_runtime::Trajectory;
+pub use episode_file::schema as topic_schema;
 pub use episode_file::{
     episodes_in, load_trajectories, read_episode, read_episode_file, read_poses, Episode,
     EpisodeMeta, EpisodeWriter, OnBadFile, Pose, StepMessages, StepRecord, SCHEMAS,
 };
-pub use episode_file::schema as topic_schema;
 pub use error::ExpertError;
 pub use expert::{Command, Expert, StrideChange, PEAK_OVER_LIMIT};
 pub use gait::{Gait, GaitKind, MAX_STRIDE};

@@ -273,6 +273,43 @@ where
     B: BatchPolicy,
     F: Fn(usize) -> B + Sync,
 {
+    evaluate_batched_observed(model, env_config, config, make_batch, on_done, &|_, _| {})
+}
+
+/// Sees every step of an evaluation: the episode's index and the transition (from worker
+/// threads, episodes interleaved).
+pub type OnStep<'a> = &'a (dyn Fn(usize, &Transition<'_>) + Sync);
+
+/// [`evaluate`] with `on_step` seeing every step (a live view, say).
+pub fn evaluate_observed<P, F>(
+    model: &Arc<RobotModel>,
+    env_config: &EnvConfig,
+    config: EvalConfig,
+    make_policy: F,
+    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+    on_step: OnStep<'_>,
+) -> Result<Vec<EpisodeResult>, RolloutError>
+where
+    P: Policy,
+    F: Fn(usize) -> P + Sync,
+{
+    let make_batch = |_| EachEpisode::new(&make_policy);
+    evaluate_batched_observed(model, env_config, config, make_batch, on_done, on_step)
+}
+
+/// [`evaluate_batched`] with `on_step` seeing every step.
+pub fn evaluate_batched_observed<B, F>(
+    model: &Arc<RobotModel>,
+    env_config: &EnvConfig,
+    config: EvalConfig,
+    make_batch: F,
+    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+    on_step: OnStep<'_>,
+) -> Result<Vec<EpisodeResult>, RolloutError>
+where
+    B: BatchPolicy,
+    F: Fn(usize) -> B + Sync,
+{
     let batch = config.effective_batch();
     let groups = config.episodes.div_ceil(batch);
     let results = map_indexed(
@@ -297,7 +334,7 @@ where
                 });
             }
             let worker = worker.as_mut().expect("just made");
-            run_lockstep(worker, config.seed, indices, on_done)
+            run_lockstep(worker, config.seed, indices, on_done, on_step)
         },
     )?;
     Ok(results.into_iter().flatten().collect())
@@ -315,6 +352,7 @@ fn run_lockstep<B: BatchPolicy>(
     seed: u64,
     indices: std::ops::Range<usize>,
     on_done: &(dyn Fn(&EpisodeResult) + Sync),
+    on_step: OnStep<'_>,
 ) -> Result<Vec<EpisodeResult>, RolloutError> {
     let mut episodes = Vec::with_capacity(indices.len());
     for (slot, index) in indices.clone().enumerate() {
@@ -343,7 +381,8 @@ fn run_lockstep<B: BatchPolicy>(
         let mut still = Vec::with_capacity(live.len());
         for (&slot, action) in live.iter().zip(&actions) {
             let env = &mut worker.envs[slot];
-            match episodes[slot].advance(env, *action, &mut |_, _| {})? {
+            let index = episodes[slot].index;
+            match episodes[slot].advance(env, *action, &mut |_, t| on_step(index, &t))? {
                 Some(result) => {
                     on_done(&result);
                     results[slot] = Some(result);

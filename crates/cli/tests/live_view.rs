@@ -1,0 +1,148 @@
+//! `--live`: a real Foxglove WebSocket client (Foxglove's `@foxglove/ws-protocol` from npm,
+//! `tests/foxglove/live_client.mjs`) subscribes to a running `tinydt eval` and receives the
+//! episode files' topics.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::{fails_with, tinydt, workdir};
+
+const BIN: &str = env!("CARGO_BIN_EXE_tinydt");
+
+fn have(program: &str) -> bool {
+    Command::new(program)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// The client's folder with its npm packages installed, or why not.
+fn client() -> Result<std::path::PathBuf, String> {
+    if !have("node") || !have("npm") {
+        return Err("node and npm are not on PATH (.ci/run installs them)".into());
+    }
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/foxglove");
+    let dir = workdir("live-client");
+    for f in ["package.json", "package-lock.json", "live_client.mjs"] {
+        std::fs::copy(src.join(f), dir.join(f)).map_err(|e| format!("{f}: {e}"))?;
+    }
+    let out = Command::new("npm")
+        .args(["ci", "--no-audit", "--no-fund", "--loglevel=error"])
+        .current_dir(&dir)
+        .output()
+        .map_err(|e| e.to_string())?;
+    if !out.status.success() {
+        return Err(format!(
+            "npm ci failed (no access to the npm registry?): {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    Ok(dir)
+}
+
+#[test]
+fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
+    let dir = match client() {
+        Ok(d) => d,
+        Err(why) => {
+            eprintln!("SKIPPED a_foxglove_client_receives_tf_and_steps_while_eval_runs: {why}");
+            return;
+        }
+    };
+    let mut eval = Command::new(BIN)
+        .args([
+            "eval",
+            "--policy",
+            "trot",
+            "--episodes",
+            "1",
+            "--live",
+            "127.0.0.1:0",
+            "--realtime",
+            "--json",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = eval.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
+                let _ = tx.send(url.to_string());
+            }
+        }
+    });
+    let url = rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("eval prints its live address");
+    let out = Command::new("node")
+        .arg(dir.join("live_client.mjs"))
+        .args([url.as_str(), "/tf,/dt/step,/bittle/joints", "10", "30"])
+        .output()
+        .unwrap();
+    let _ = eval.kill();
+    let _ = eval.wait();
+    assert!(
+        out.status.success(),
+        "client: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Every topic of an episode file, with its schema.
+    let advertised = got["advertised"].as_array().unwrap();
+    for (topic, schema) in dt_expert::SCHEMAS {
+        assert!(
+            advertised.iter().any(|c| c["topic"] == topic
+                && c["schemaName"] == schema
+                && c["encoding"] == "json"
+                && c["schemaEncoding"] == "jsonschema"),
+            "{topic} not advertised: {advertised:?}"
+        );
+    }
+    assert!(got["counts"]["/tf"].as_u64().unwrap() >= 10);
+    let step = &got["first"]["/dt/step"];
+    assert_eq!(step["state"].as_array().unwrap().len(), 17, "{step}");
+    assert_eq!(step["action"].as_array().unwrap().len(), 8, "{step}");
+    let tf = &got["first"]["/tf"]["transforms"];
+    assert_eq!(tf[0]["parent_frame_id"], "world", "{tf}");
+}
+
+#[test]
+fn a_busy_live_port_and_realtime_without_live_are_one_clear_error() {
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = busy.local_addr().unwrap().to_string();
+    fails_with(
+        &tinydt(&[
+            "eval",
+            "--policy",
+            "stand",
+            "--episodes",
+            "1",
+            "--live",
+            &addr,
+        ]),
+        "cannot listen there",
+    );
+    fails_with(
+        &tinydt(&["eval", "--policy", "stand", "--episodes", "1", "--realtime"]),
+        "add --live",
+    );
+    fails_with(
+        &tinydt(&[
+            "eval",
+            "--policy",
+            "stand",
+            "--episodes",
+            "1",
+            "--live",
+            "nonsense",
+        ]),
+        "give HOST:PORT",
+    );
+}
