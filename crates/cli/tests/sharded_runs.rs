@@ -4,7 +4,8 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
 
 use common::{fails_with, ok_text, tinydt, workdir};
 
@@ -352,4 +353,182 @@ fn merged_gaits_shards_print_what_the_unsharded_gaits_prints() {
         &tinydt(&["gaits", "--merge", &part(1)]),
         "episodes 0–1 are in no part",
     );
+}
+
+/// A single-node Slurm of our own (slurmctld and slurmd in the foreground on their own ports
+/// and folders), killed when dropped.
+struct Slurm {
+    daemons: Vec<std::process::Child>,
+    conf: PathBuf,
+}
+
+impl Drop for Slurm {
+    fn drop(&mut self) {
+        for d in &mut self.daemons {
+            let _ = d.kill();
+            let _ = d.wait();
+        }
+    }
+}
+
+fn on_path(program: &str) -> bool {
+    Command::new("sh")
+        .args(["-c", &format!("command -v {program}")])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+fn munge_works() -> bool {
+    Command::new("sh")
+        .args(["-c", "munge -n | unmunge"])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// Starts Slurm in `dir`, or says why it cannot.
+fn start_slurm(dir: &Path) -> Result<Slurm, String> {
+    for p in ["slurmctld", "slurmd", "sbatch", "sinfo", "munged", "munge"] {
+        if !on_path(p) {
+            return Err(format!(
+                "{p} is not installed (Debian: slurm-wlm, munge; .ci/run installs them)"
+            ));
+        }
+    }
+    if !munge_works() {
+        // munged refuses to run as root without --force; its key comes with the package.
+        let _ = Command::new("munged").arg("--force").output();
+        std::thread::sleep(Duration::from_millis(500));
+        if !munge_works() {
+            return Err("munged does not start (Slurm authenticates through it)".into());
+        }
+    }
+    let host = String::from_utf8(
+        Command::new("hostname")
+            .output()
+            .map_err(|e| e.to_string())?
+            .stdout,
+    )
+    .map_err(|e| e.to_string())?
+    .trim()
+    .to_string();
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let d = dir.display();
+    let conf = dir.join("slurm.conf");
+    std::fs::create_dir_all(dir.join("spool")).unwrap();
+    std::fs::create_dir_all(dir.join("state")).unwrap();
+    std::fs::write(
+        &conf,
+        format!(
+            "ClusterName=tinydt\nSlurmctldHost={host}\nSlurmUser=root\nAuthType=auth/munge\n\
+             SlurmctldPort=16917\nSlurmdPort=16918\nProctrackType=proctrack/linuxproc\n\
+             TaskPlugin=task/none\nSelectType=select/cons_tres\nSelectTypeParameters=CR_Core\n\
+             MpiDefault=none\nReturnToService=2\nJobCompType=jobcomp/none\n\
+             SlurmctldPidFile={d}/ctld.pid\nSlurmdPidFile={d}/d.pid\nSlurmdSpoolDir={d}/spool\n\
+             StateSaveLocation={d}/state\nSlurmctldLogFile={d}/ctld.log\nSlurmdLogFile={d}/d.log\n\
+             NodeName={host} CPUs={cpus} State=UNKNOWN\n\
+             PartitionName=test Nodes=ALL Default=YES MaxTime=INFINITE State=UP\n"
+        ),
+    )
+    .unwrap();
+    let mut slurm = Slurm {
+        daemons: Vec::new(),
+        conf: conf.clone(),
+    };
+    for daemon in ["slurmctld", "slurmd"] {
+        let child = Command::new(daemon)
+            .args(["-D", "-f"])
+            .arg(&conf)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .map_err(|e| format!("{daemon}: {e}"))?;
+        slurm.daemons.push(child);
+        std::thread::sleep(Duration::from_millis(700));
+    }
+    for _ in 0..60 {
+        let state = Command::new("sinfo")
+            .args(["-h", "-o", "%t"])
+            .env("SLURM_CONF", &conf)
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+            .unwrap_or_default();
+        if state == "idle" {
+            return Ok(slurm);
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    Err(format!(
+        "the node did not come up idle (see {d}/ctld.log and {d}/d.log)"
+    ))
+}
+
+#[test]
+fn a_real_slurm_job_array_and_its_merge_give_the_unsharded_eval() {
+    let root = workdir("slurm-real");
+    let slurm = match start_slurm(&root.join("slurm")) {
+        Ok(s) => s,
+        Err(why) => {
+            eprintln!(
+                "SKIPPED a_real_slurm_job_array_and_its_merge_give_the_unsharded_eval: {why}"
+            );
+            return;
+        }
+    };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/slurm/eval-array.sh");
+    let out = root.join("out");
+    let sbatch = |args: &[&str]| {
+        let o = Command::new("sbatch")
+            .arg("--parsable")
+            .args(args)
+            .env("SLURM_CONF", &slurm.conf)
+            .env("TINYDT", BIN)
+            .current_dir(&root)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "sbatch: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8(o.stdout).unwrap().trim().to_string()
+    };
+    let array = sbatch(&[
+        "--array=1-3",
+        "--cpus-per-task=1",
+        script.to_str().unwrap(),
+        "trot",
+        out.to_str().unwrap(),
+        "7",
+        "2",
+    ]);
+    sbatch(&[
+        &format!("--dependency=afterok:{array}"),
+        script.to_str().unwrap(),
+        "--merge",
+        out.to_str().unwrap(),
+    ]);
+    let merged = out.join("eval.json");
+    let t = std::time::Instant::now();
+    while !merged.exists() {
+        assert!(
+            t.elapsed() < Duration::from_secs(180),
+            "the jobs did not finish (logs in {})",
+            root.display()
+        );
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    let whole = ok_text(&tinydt(&[
+        "eval",
+        "--policy",
+        "trot",
+        "--episodes",
+        "7",
+        "--seed",
+        "2",
+        "--json",
+    ]));
+    assert_eq!(std::fs::read_to_string(&merged).unwrap(), whole);
+    for task in 1..=3 {
+        assert!(out.join(format!("part-{task}.json")).is_file());
+    }
 }
