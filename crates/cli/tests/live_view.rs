@@ -21,12 +21,12 @@ fn have(program: &str) -> bool {
 }
 
 /// The client's folder with its npm packages installed, or why not.
-fn client() -> Result<std::path::PathBuf, String> {
+fn client(name: &str) -> Result<std::path::PathBuf, String> {
     if !have("node") || !have("npm") {
         return Err("node and npm are not on PATH (.ci/run installs them)".into());
     }
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/foxglove");
-    let dir = workdir("live-client");
+    let dir = workdir(name);
     for f in ["package.json", "package-lock.json", "live_client.mjs"] {
         std::fs::copy(src.join(f), dir.join(f)).map_err(|e| format!("{f}: {e}"))?;
     }
@@ -46,7 +46,7 @@ fn client() -> Result<std::path::PathBuf, String> {
 
 #[test]
 fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
-    let dir = match client() {
+    let dir = match client("live-client-eval") {
         Ok(d) => d,
         Err(why) => {
             eprintln!("SKIPPED a_foxglove_client_receives_tf_and_steps_while_eval_runs: {why}");
@@ -111,6 +111,103 @@ fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
     assert_eq!(step["action"].as_array().unwrap().len(), 8, "{step}");
     let tf = &got["first"]["/tf"]["transforms"];
     assert_eq!(tf[0]["parent_frame_id"], "world", "{tf}");
+}
+
+/// Runs `tinydt ARGS` (which must print its `ws://` address on stderr), points the client at
+/// it for `topics`, then kills it; returns the client's JSON.
+fn watch(args: &[&str], topics: &str, dir: &Path) -> serde_json::Value {
+    let mut run = Command::new(BIN)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = run.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
+                let _ = tx.send(url.to_string());
+            }
+        }
+    });
+    let url = rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the command prints its live address");
+    let out = Command::new("node")
+        .arg(dir.join("live_client.mjs"))
+        .args([url.as_str(), topics, "10", "30"])
+        .output()
+        .unwrap();
+    let _ = run.kill();
+    let _ = run.wait();
+    assert!(
+        out.status.success(),
+        "client: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_foxglove_client_watches_drive_on_the_emulated_robot() {
+    let dir = match client("live-client-drive") {
+        Ok(d) => d,
+        Err(why) => {
+            eprintln!("SKIPPED a_foxglove_client_watches_drive_on_the_emulated_robot: {why}");
+            return;
+        }
+    };
+    let scratch = workdir("live-drive");
+    let link = scratch.join("bittle");
+    let mut emulator = Command::new(BIN)
+        .args([
+            "emulate",
+            "--no-randomization",
+            "--imu-rate",
+            "50",
+            "--link",
+        ])
+        .arg(&link)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    while !link.exists() {
+        assert!(t.elapsed() < Duration::from_secs(20));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let port = link.to_str().unwrap();
+    let got = watch(
+        &[
+            "drive",
+            "--no-randomization",
+            "--boot-wait",
+            "0.2",
+            "--port",
+            port,
+            "--policy",
+            "trot",
+            "--seconds",
+            "20",
+            "--live",
+            "127.0.0.1:0",
+        ],
+        "/tf,/dt/step,/bittle/imu",
+        &dir,
+    );
+    let _ = emulator.kill();
+    let _ = emulator.wait();
+    let imu = &got["first"]["/bittle/imu"];
+    assert!(
+        imu["linear_acceleration"]["z"].as_f64().unwrap() > 5.0,
+        "{imu}"
+    );
+    assert_eq!(
+        got["first"]["/dt/step"]["action"].as_array().unwrap().len(),
+        8
+    );
 }
 
 #[test]
