@@ -53,8 +53,8 @@ fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
             return;
         }
     };
-    let mut eval = Command::new(BIN)
-        .args([
+    let got = watch(
+        &[
             "eval",
             "--policy",
             "trot",
@@ -64,36 +64,10 @@ fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
             "127.0.0.1:0",
             "--realtime",
             "--json",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = eval.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
-                let _ = tx.send(url.to_string());
-            }
-        }
-    });
-    let url = rx
-        .recv_timeout(Duration::from_secs(30))
-        .expect("eval prints its live address");
-    let out = Command::new("node")
-        .arg(dir.join("live_client.mjs"))
-        .args([url.as_str(), "/tf,/dt/step,/bittle/joints", "10", "30"])
-        .output()
-        .unwrap();
-    let _ = eval.kill();
-    let _ = eval.wait();
-    assert!(
-        out.status.success(),
-        "client: {}",
-        String::from_utf8_lossy(&out.stderr)
+        ],
+        "/tf,/dt/step,/bittle/joints",
+        &dir,
     );
-    let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     // Every topic of an episode file, with its schema.
     let advertised = got["advertised"].as_array().unwrap();
     for (topic, schema) in dt_expert::SCHEMAS {
