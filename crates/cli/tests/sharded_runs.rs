@@ -395,7 +395,11 @@ fn start_slurm(dir: &Path) -> Result<Slurm, String> {
         }
     }
     if !munge_works() {
-        // munged refuses to run as root without --force; its key comes with the package.
+        // munged refuses to run as root without --force; its key comes with the package, its
+        // socket and log folders may not exist in a container without an init system.
+        for d in ["/run/munge", "/var/log/munge", "/var/lib/munge"] {
+            let _ = std::fs::create_dir_all(d);
+        }
         let _ = Command::new("munged").arg("--force").output();
         std::thread::sleep(Duration::from_millis(500));
         if !munge_works() {
