@@ -361,7 +361,10 @@ fn print_summary(args: &CollectArgs, metas: &[EpisodeMeta], seconds: f64, bytes:
             })
         );
     } else if metas.is_empty() {
-        println!("wrote no episodes to {} (this shard has none)", args.out.display());
+        println!(
+            "wrote no episodes to {} (this shard has none)",
+            args.out.display()
+        );
     } else {
         println!(
             "wrote {} episodes to {} in {seconds:.1} s ({:.1} episodes/s, {mb_per_episode:.2} MB each)",
