@@ -73,6 +73,15 @@ pub fn yaw_pitch_roll(q: [f32; 4]) -> [f32; 3] {
     [yaw, pitch, roll].map(|a| a.to_degrees() as f32)
 }
 
+/// The line `sensor` prints for the ground truth `info`.
+fn imu_line(sensor: Sensor, info: &dt_sim::StepInfo) -> ImuLine {
+    ImuLine {
+        sensor,
+        acceleration: Some(info.imu_truth.acceleration),
+        ypr: yaw_pitch_roll(info.base_orientation),
+    }
+}
+
 impl Emulator {
     /// Boots `firmware` on a robot standing in `env` (reset with `seed`), in the rest posture
     /// as the firmware leaves it.
@@ -133,12 +142,7 @@ impl Emulator {
 
     /// What the IMU prints now.
     pub fn imu_line(&self) -> ImuLine {
-        let info = self.env.info();
-        ImuLine {
-            sensor: self.sensor,
-            acceleration: Some(info.imu_truth.acceleration),
-            ypr: yaw_pitch_roll(info.base_orientation),
-        }
+        imu_line(self.sensor, self.env.info())
     }
 
     /// Emulates up to `t_ms`; returns what the firmware did meanwhile.
@@ -149,8 +153,8 @@ impl Emulator {
         while self.now_ms < t_ms {
             self.now_ms += 1;
             let now = self.now_ms;
-            let imu = self.imu_line();
-            self.firmware.tick(now, &imu);
+            let (firmware, sensor, info) = (&mut self.firmware, self.sensor, self.env.info());
+            firmware.tick(now, || imu_line(sensor, info));
             for e in self.firmware.take_events() {
                 let ended = self.note(&e, now);
                 events.push(e);

@@ -245,8 +245,8 @@ impl Firmware {
 
     /// One pass of the firmware's loop at `now_ms`, with `imu` the IMU's current reading for a
     /// print: finishes a move that is done, else reads and runs the next command, and prints
-    /// the IMU when streaming is due.
-    pub fn tick(&mut self, now_ms: u64, imu: &ImuLine) {
+    /// the IMU (read only then, from `imu`) when streaming is due.
+    pub fn tick(&mut self, now_ms: u64, imu: impl FnOnce() -> ImuLine) {
         if let Some(m) = &self.moving {
             if now_ms >= m.end_ms() {
                 let m = self.moving.take().expect("checked above");
@@ -263,14 +263,14 @@ impl Firmware {
                 self.run(cmd, now_ms);
             }
         }
-        if self.print_imu_once {
+        let due = self.stream_imu && now_ms >= self.next_imu_ms;
+        if self.print_imu_once || due {
             self.print_imu_once = false;
-            self.print(&imu.to_firmware_line());
-        }
-        if self.stream_imu && now_ms >= self.next_imu_ms {
-            let period = (1000.0 / self.config.imu_rate_hz.max(0.1)) as u64;
-            self.next_imu_ms = now_ms + period.max(1);
-            self.print(&imu.to_firmware_line());
+            if due {
+                let period = (1000.0 / self.config.imu_rate_hz.max(0.1)) as u64;
+                self.next_imu_ms = now_ms + period.max(1);
+            }
+            self.print(&imu().to_firmware_line());
         }
     }
 
@@ -365,7 +365,6 @@ impl Firmware {
             self.last_token = token::SKILL;
             return;
         }
-        let lower = t.to_ascii_lowercase();
         if matches!(self.last_token, b'c' | token::REST | b'F') && t != b'c' {
             self.gyro_balance = true;
             self.println("G");
@@ -490,7 +489,6 @@ impl Firmware {
                 self.print(&echo);
             }
         }
-        let _ = lower;
         self.last_token = t;
     }
 }
@@ -512,7 +510,7 @@ mod tests {
     fn run_until_quiet(f: &mut Firmware, from: u64, to: u64) -> String {
         let mut out = Vec::new();
         for t in from..to {
-            f.tick(t, &IMU);
+            f.tick(t, || IMU);
             out.extend(f.take_output());
         }
         String::from_utf8(out).unwrap()
@@ -542,7 +540,7 @@ mod tests {
         assert_eq!(f.servo_targets(50)[8], 69.0);
         // Mid-move the target is the cosine interpolation, starting at the old angle.
         f.receive(&Command::Indexed(vec![(8, 79)]).encode().unwrap());
-        f.tick(100, &IMU);
+        f.tick(100, || IMU);
         assert_eq!(f.servo_targets(100)[8], 69.0);
         let mid = f.servo_targets(100 + 2 * FRAME_MS)[8];
         let want = 79.0 - 10.0 * (1.0 + (0.4 * std::f32::consts::PI).cos()) / 2.0;
@@ -650,7 +648,7 @@ mod tests {
         f.receive(b"?\n");
         let mut out = Vec::new();
         for t in 20..40 {
-            f.tick(t, &IMU);
+            f.tick(t, || IMU);
             out.extend(f.take_output());
         }
         let first = out.split(|&b| b == b'\n').next().unwrap();

@@ -194,7 +194,7 @@ pub fn collect_shard(
     on_step: dt_sim::OnStep<'_>,
 ) -> anyhow::Result<Vec<EpisodeMeta>> {
     let range = shard.range(cfg.episodes);
-    let metas = dt_expert::collect_range_observed(
+    let metas = dt_expert::collect_range(
         model,
         env_config,
         urdf,
@@ -300,7 +300,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         }
     };
     let collected = match shard {
-        None => dt_expert::collect_range_observed(
+        None => dt_expert::collect_range(
             &model,
             &env_config,
             &urdf,

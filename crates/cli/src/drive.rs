@@ -15,8 +15,8 @@ use dt_sim::{Action, History, Policy, RewardConfig, Stand, StepInfo, Trot, BALAN
 use serde::Serialize;
 
 use crate::model_policy::{
-    blob_normalization, check_sizes, default_target, parse_blob, read_any_checkpoint, read_blob,
-    AnyCheckpoint, BcPolicy, CandlePolicy, PolicyArgs, PolicySource,
+    blob_normalization, builtin_expert, check_sizes, parse_blob, read_any_checkpoint, read_blob,
+    target_return, AnyCheckpoint, BcPolicy, CandlePolicy, PolicyArgs, PolicySource,
 };
 use crate::robot_args::RobotArgs;
 
@@ -186,7 +186,12 @@ struct DriveLog {
 }
 
 impl DriveLog {
-    fn create(path: &Path, robot: &RobotArgs, policy: &str) -> anyhow::Result<DriveLog> {
+    fn create(
+        path: &Path,
+        robot: &RobotArgs,
+        model: &std::sync::Arc<dt_sim::RobotModel>,
+        policy: &str,
+    ) -> anyhow::Result<DriveLog> {
         let partial = path.with_extension("mcap.partial");
         let file = std::fs::File::create(&partial)
             .with_context(|| format!("{}: cannot create", partial.display()))?;
@@ -199,7 +204,7 @@ impl DriveLog {
         });
         let writer = EpisodeWriter::new(
             std::io::BufWriter::new(file),
-            robot.model()?,
+            model.clone(),
             &robot.urdf_text()?,
             &config,
             0.02,
@@ -247,31 +252,18 @@ impl Drop for DriveLog {
 pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
     let source = PolicySource::parse(&args.policy)?;
     let (model, env_config) = args.robot.load()?;
-    let target = |norm: &dt_model::Normalization, max_ep_len: usize| match args.what.target_return {
-        Some(r) if r.is_finite() => Ok(r),
-        Some(r) => bail!("--target-return {r}: must be a finite number"),
-        None => default_target(norm, max_ep_len).ok_or_else(|| {
-            anyhow::anyhow!(
-                "{}: no default target return; pass --target-return R",
-                args.policy
-            )
-        }),
+    let target = |norm: &dt_model::Normalization, max_ep_len: usize| {
+        target_return(args.what.target_return, &args.policy, norm, max_ep_len)
     };
     // Everything that can fail on the host is checked before the port is opened.
     match source {
         PolicySource::Builtin(name) => match name.as_str() {
-            "stand" => drive(args, &mut Stand),
-            "trot" => drive(args, &mut Trot::default()),
+            "stand" => drive(args, &model, &mut Stand),
+            "trot" => drive(args, &model, &mut Trot::default()),
             _ => {
-                let command = dt_expert::Command {
-                    gait: dt_expert::GaitKind::parse(&args.what.gait)?.gait(),
-                    velocity: args.what.velocity,
-                    action_noise: 0.0,
-                    seed: 0,
-                };
-                let mut expert = dt_expert::Expert::new(&model, command)?
-                    .paced_for(env_config.servo.max_speed)?;
-                drive(args, &mut expert)
+                let mut expert =
+                    builtin_expert(&model, &env_config, &args.what.gait, args.what.velocity)?;
+                drive(args, &model, &mut expert)
             }
         },
         PolicySource::Blob(path) => {
@@ -283,7 +275,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
             let plan = dt_runtime::Plan::new(dt_runtime::Kernel::best());
             let mut policy = dt_sim::RuntimePolicy::new(blob, plan, target)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-            drive(args, &mut policy)
+            drive(args, &model, &mut policy)
         }
         PolicySource::Checkpoint(path) => {
             let name = path.display().to_string();
@@ -294,34 +286,30 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
                     let target = target(&ck.normalization, ck.config.max_ep_len)?;
                     let dt = ck.model().map_err(build)?;
                     let mut policy = CandlePolicy::new(&dt, &ck.normalization, target)?;
-                    drive(args, &mut policy)
+                    drive(args, &model, &mut policy)
                 }
                 AnyCheckpoint::Bc(ck) => {
                     check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
                     let bc = ck.model().map_err(build)?;
-                    drive(args, &mut BcPolicy::new(&bc, &ck.normalization))
+                    drive(args, &model, &mut BcPolicy::new(&bc, &ck.normalization))
                 }
             }
         }
     }
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
-fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
+fn drive(
+    args: &DriveArgs,
+    model: &std::sync::Arc<dt_sim::RobotModel>,
+    policy: &mut dyn Policy,
+) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
         .context("cannot install the Ctrl-C handler")?;
     // The log's file first: a path that cannot be written fails before the robot is touched.
     let mut log = match &args.out {
-        Some(path) => Some(DriveLog::create(path, &args.robot, &args.policy)?),
+        Some(path) => Some(DriveLog::create(path, &args.robot, model, &args.policy)?),
         None => None,
     };
     let live_args = crate::live::LiveArgs {
@@ -360,7 +348,7 @@ fn drive(args: &DriveArgs, policy: &mut dyn Policy) -> anyhow::Result<()> {
         &mut answers,
     );
     summary.answer_ms_max = answers.iter().copied().fold(0.0, f64::max);
-    summary.answer_ms_median = median(&mut answers);
+    summary.answer_ms_median = dt_sim::Summary::of(&answers).median;
     // Whatever happened: rest. After a fault the robot may not answer, so `d` is only sent;
     // otherwise streaming stops and the rest is acknowledged.
     let rested = match &result {

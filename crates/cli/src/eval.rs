@@ -9,8 +9,8 @@ use dt_sim::{
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::model_policy::{
-    blob_normalization, check_sizes, default_target, parse_blob, read_any_checkpoint, read_blob,
-    AnyCheckpoint, BcPolicy, CandlePolicy, PolicyArgs, PolicySource,
+    blob_normalization, check_sizes, parse_blob, read_any_checkpoint, read_blob, AnyCheckpoint,
+    BcPolicy, CandlePolicy, PolicyArgs, PolicySource,
 };
 use crate::robot_args::RobotArgs;
 use dt_model::Normalization;
@@ -107,16 +107,12 @@ impl Job<'_> {
     /// The return to condition on: `--target-return`, or the model's default (the best
     /// demonstration return, or with a return horizon the best reward rate held throughout).
     fn target(&self, norm: &Normalization, max_ep_len: usize) -> anyhow::Result<f32> {
-        match (self.what.target_return, default_target(norm, max_ep_len)) {
-            (Some(r), _) if r.is_finite() => Ok(r),
-            (Some(r), _) => anyhow::bail!("--target-return {r}: must be a finite number"),
-            (None, Some(r)) => Ok(r),
-            (None, None) => anyhow::bail!(
-                "{}: the model carries no normalisation (saved by transformers?), so it has no \
-                 default target return; pass --target-return R",
-                self.what.policy
-            ),
-        }
+        crate::model_policy::target_return(
+            self.what.target_return,
+            &self.what.policy,
+            norm,
+            max_ep_len,
+        )
     }
 
     fn each<P: dt_sim::Policy>(&self, make: impl Fn(usize) -> P + Sync) -> Results {
@@ -136,14 +132,12 @@ impl Job<'_> {
             "expert" => {
                 // No action noise, so every episode's expert is the same: built (legs, stride
                 // scan) once and cloned.
-                let command = dt_expert::Command {
-                    gait: dt_expert::GaitKind::parse(&self.what.gait)?.gait(),
-                    velocity: self.what.velocity,
-                    action_noise: 0.0,
-                    seed: 0,
-                };
-                let expert = dt_expert::Expert::new(self.model, command)?
-                    .paced_for(self.env_config.servo.max_speed)?;
+                let expert = crate::model_policy::builtin_expert(
+                    self.model,
+                    self.env_config,
+                    &self.what.gait,
+                    self.what.velocity,
+                )?;
                 self.each(|_| expert.clone())
             }
             _ => self.each(|_| Trot::default()),
@@ -276,8 +270,11 @@ fn policy_digest(policy: &str) -> anyhow::Result<String> {
 }
 
 /// What else a part's results depend on (compared by `--merge`).
-fn run_identity(args: &EvalArgs, what: &PolicyRun) -> anyhow::Result<serde_json::Value> {
-    let (_, env_config) = args.robot.load()?;
+fn run_identity(
+    args: &EvalArgs,
+    env_config: &dt_sim::EnvConfig,
+    what: &PolicyRun,
+) -> anyhow::Result<serde_json::Value> {
     Ok(serde_json::json!({
         "gait": what.gait,
         "velocity": what.velocity,
@@ -348,7 +345,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     }
     let label = shard.unwrap_or(crate::shard::Shard::ALL).label(total);
     let (identity, digest) = match shard {
-        Some(_) => (run_identity(args, &what)?, policy_digest(&policy)?),
+        Some(_) => (
+            run_identity(args, &env_config, &what)?,
+            policy_digest(&policy)?,
+        ),
         None => (serde_json::Value::Null, String::new()),
     };
     let bar = progress(range.len() as u64, &label);
@@ -432,28 +432,13 @@ pub fn merge_parts(paths: &[std::path::PathBuf]) -> anyhow::Result<(String, Vec<
         }
         parts.push((path.clone(), part));
     }
-    parts.sort_by_key(|(_, p)| p.range[0]);
     let total = parts.first().map_or(0, |(_, p)| p.episodes);
-    let mut next = 0;
-    let mut previous: Option<&std::path::PathBuf> = None;
-    for (path, part) in &parts {
-        let [a, b] = part.range;
-        if a < next {
-            anyhow::bail!(
-                "{} and {}: both have episode {a}",
-                previous.map_or_else(String::new, |p| p.display().to_string()),
-                path.display()
-            );
-        }
-        if a > next {
-            anyhow::bail!("episodes {next}–{} are in no part", a - 1);
-        }
-        next = b;
-        previous = Some(path);
-    }
-    if next < total {
-        anyhow::bail!("episodes {next}–{} are in no part", total - 1);
-    }
+    let ranges: Vec<_> = parts
+        .iter()
+        .map(|(path, p)| (path.as_path(), p.range))
+        .collect();
+    crate::shard::check_cover(&ranges, total)?;
+    parts.sort_by_key(|(_, p)| p.range[0]);
     let policy = parts
         .first()
         .map(|(_, p)| p.policy.clone())

@@ -63,6 +63,15 @@ fn merge(paths: &[std::path::PathBuf]) -> anyhow::Result<(SelectConfig, Vec<Gait
     let mut parts: Vec<(std::path::PathBuf, GaitsPart)> = Vec::new();
     for path in paths {
         let part: GaitsPart = crate::records::read_json(path)?;
+        let [a, b] = part.range;
+        let in_range = part.outcomes.iter().all(|o| (a..b).contains(&o.index));
+        if !in_range || part.outcomes.len() != dt_expert::GaitKind::ALL.len() * b.saturating_sub(a)
+        {
+            bail!(
+                "{}: its outcomes are not every gait's episodes {a}..{b}",
+                path.display()
+            );
+        }
         if let Some((p0, first)) = parts.first() {
             if (
                 first.velocity,
@@ -86,27 +95,14 @@ fn merge(paths: &[std::path::PathBuf]) -> anyhow::Result<(SelectConfig, Vec<Gait
         }
         parts.push((path.clone(), part));
     }
-    parts.sort_by_key(|(_, p)| p.range[0]);
-    let mut next = 0;
-    for (path, p) in &parts {
-        if p.range[0] < next {
-            bail!(
-                "{}: episode {} is in another part too",
-                path.display(),
-                p.range[0]
-            );
-        }
-        if p.range[0] > next {
-            bail!("episodes {next}–{} are in no part", p.range[0] - 1);
-        }
-        next = p.range[1];
-    }
     let Some((_, first)) = parts.first() else {
         bail!("--merge: no parts");
     };
-    if next < first.episodes {
-        bail!("episodes {next}–{} are in no part", first.episodes - 1);
-    }
+    let ranges: Vec<_> = parts
+        .iter()
+        .map(|(path, p)| (path.as_path(), p.range))
+        .collect();
+    crate::shard::check_cover(&ranges, first.episodes)?;
     let cfg = SelectConfig {
         velocity: first.velocity,
         episodes: first.episodes,

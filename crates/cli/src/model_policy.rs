@@ -106,6 +106,43 @@ pub fn default_target(norm: &Normalization, max_ep_len: usize) -> Option<f32> {
     (!identity).then(|| norm.default_target(max_ep_len))
 }
 
+/// The return `policy` is conditioned on: `requested` (`--target-return`, finite), or the
+/// model's default (the best demonstration return, or with a return horizon the best reward
+/// rate held throughout).
+pub fn target_return(
+    requested: Option<f32>,
+    policy: &str,
+    norm: &Normalization,
+    max_ep_len: usize,
+) -> anyhow::Result<f32> {
+    match (requested, default_target(norm, max_ep_len)) {
+        (Some(r), _) if r.is_finite() => Ok(r),
+        (Some(r), _) => bail!("--target-return {r}: must be a finite number"),
+        (None, Some(r)) => Ok(r),
+        (None, None) => bail!(
+            "{policy}: the model carries no normalisation (saved by transformers?), so it has no \
+             default target return; pass --target-return R"
+        ),
+    }
+}
+
+/// The `expert` policy of `eval` and `drive`: the IK expert of `gait` at `velocity`, no
+/// action noise, paced for the servos of `env`.
+pub fn builtin_expert(
+    model: &std::sync::Arc<dt_sim::RobotModel>,
+    env: &dt_sim::EnvConfig,
+    gait: &str,
+    velocity: f32,
+) -> anyhow::Result<dt_expert::Expert> {
+    let command = dt_expert::Command {
+        gait: dt_expert::GaitKind::parse(gait)?.gait(),
+        velocity,
+        action_noise: 0.0,
+        seed: 0,
+    };
+    Ok(dt_expert::Expert::new(model, command)?.paced_for(env.servo.max_speed)?)
+}
+
 fn to_action(v: &[f32]) -> Result<Action, PolicyError> {
     let mut a = [0.0; ACTION_DIM];
     if v.len() != ACTION_DIM {

@@ -969,7 +969,9 @@ fn sharded_results(
     parts.sort_by_key(|p| p.range[0]);
     let mut results = Vec::new();
     for p in parts {
-        if p.range[0] == results.len() && p.results.len() == p.range[1] - p.range[0] {
+        if p.range[0] == results.len()
+            && Some(p.results.len()) == p.range[1].checked_sub(p.range[0])
+        {
             results.extend(p.results);
         }
     }

@@ -147,6 +147,39 @@ impl Shard {
     }
 }
 
+/// Checks the parts' ranges (`[first, end)` of each named part) cover episodes `0..total`
+/// once each, whatever their order.
+pub fn check_cover(parts: &[(&std::path::Path, [usize; 2])], total: usize) -> anyhow::Result<()> {
+    let mut sorted = parts.to_vec();
+    sorted.sort_by_key(|(_, r)| r[0]);
+    let mut next = 0;
+    let mut previous: Option<&std::path::Path> = None;
+    for (path, [a, b]) in sorted {
+        if a > b || b > total {
+            bail!(
+                "{}: episodes {a}..{b} are not a range of the run's {total}",
+                path.display()
+            );
+        }
+        if a < next {
+            bail!(
+                "{} and {}: both have episode {a}",
+                previous.map_or_else(String::new, |p| p.display().to_string()),
+                path.display()
+            );
+        }
+        if a > next {
+            bail!("episodes {next}–{} are in no part", a - 1);
+        }
+        next = b;
+        previous = Some(path);
+    }
+    if next < total {
+        bail!("episodes {next}–{} are in no part", total - 1);
+    }
+    Ok(())
+}
+
 /// The process's environment, for [`Shard::resolve`].
 pub fn process_env(name: &str) -> Option<String> {
     std::env::var(name).ok()
@@ -190,6 +223,20 @@ mod tests {
             "shard 2/8: episodes 500–749"
         );
         assert_eq!(Shard::ALL.label(10), "episodes 0–9");
+    }
+
+    #[test]
+    fn covers_are_checked() {
+        let (a, b) = (std::path::Path::new("a"), std::path::Path::new("b"));
+        assert!(check_cover(&[(b, [3, 5]), (a, [0, 3])], 5).is_ok());
+        let e = |parts: &[(&std::path::Path, [usize; 2])]| {
+            check_cover(parts, 5).unwrap_err().to_string()
+        };
+        assert!(e(&[(a, [0, 3])]).contains("episodes 3–4 are in no part"));
+        assert!(e(&[(a, [0, 3]), (b, [2, 5])]).contains("both have episode 2"));
+        assert!(e(&[(a, [1, 5])]).contains("episodes 0–0"));
+        assert!(e(&[(a, [0, 5]), (b, [5, 3])]).contains("not a range"));
+        assert!(e(&[(a, [0, 6])]).contains("not a range"));
     }
 
     #[test]

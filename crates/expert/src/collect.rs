@@ -139,19 +139,8 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> ExpertError + '_ {
 }
 
 /// Runs episode `index` on `env` and writes it to `dir`, through a `.partial` file renamed
-/// once complete.
+/// once complete; `on_step` sees every step as it is recorded.
 pub fn collect_episode(
-    env: &mut Env,
-    urdf: &str,
-    cfg: &CollectConfig,
-    index: usize,
-    dir: &Path,
-) -> Result<EpisodeMeta, ExpertError> {
-    collect_episode_observed(env, urdf, cfg, index, dir, &|_, _| {})
-}
-
-/// [`collect_episode`] with `on_step` seeing every step as it is recorded.
-pub fn collect_episode_observed(
     env: &mut Env,
     urdf: &str,
     cfg: &CollectConfig,
@@ -353,37 +342,25 @@ pub fn collect(
     dir: &Path,
     on_done: &(dyn Fn(&EpisodeMeta) + Sync),
 ) -> Result<Vec<EpisodeMeta>, ExpertError> {
-    let metas = collect_range(model, env_config, urdf, cfg, 0..cfg.episodes, dir, on_done)?;
+    let metas = collect_range(
+        model,
+        env_config,
+        urdf,
+        cfg,
+        0..cfg.episodes,
+        dir,
+        on_done,
+        &|_, _| {},
+    )?;
     write_dataset_index(dir, cfg, &metas)?;
     Ok(metas)
 }
 
 /// Collects episodes `range` of the run `cfg` into `dir` (the same files, byte for byte,
 /// that [`collect`] writes for those indices), without `dataset.json`: one shard of a run.
-pub fn collect_range(
-    model: &Arc<RobotModel>,
-    env_config: &EnvConfig,
-    urdf: &str,
-    cfg: &CollectConfig,
-    range: std::ops::Range<usize>,
-    dir: &Path,
-    on_done: &(dyn Fn(&EpisodeMeta) + Sync),
-) -> Result<Vec<EpisodeMeta>, ExpertError> {
-    collect_range_observed(
-        model,
-        env_config,
-        urdf,
-        cfg,
-        range,
-        dir,
-        on_done,
-        &|_, _| {},
-    )
-}
-
-/// [`collect_range`] with `on_step` seeing every step as it is recorded.
+/// `on_step` sees every step as it is recorded (a live view, say).
 #[allow(clippy::too_many_arguments)]
-pub fn collect_range_observed(
+pub fn collect_range(
     model: &Arc<RobotModel>,
     env_config: &EnvConfig,
     urdf: &str,
@@ -409,7 +386,7 @@ pub fn collect_range_observed(
             let env = env
                 .as_mut()
                 .map_err(|e| ExpertError::Command(e.to_string()))?;
-            let meta = collect_episode_observed(env, urdf, cfg, range.start + k, dir, on_step)?;
+            let meta = collect_episode(env, urdf, cfg, range.start + k, dir, on_step)?;
             on_done(&meta);
             Ok(meta)
         },

@@ -10,9 +10,8 @@ mod kinematics;
 mod selection;
 
 pub use collect::{
-    collect, collect_episode, collect_episode_observed, collect_range, collect_range_observed,
-    episode_expert, episode_file_name, record_episode, sim_settings, write_dataset_index, Actor,
-    CollectConfig, DatasetIndex, IndexEntry, Recording,
+    collect, collect_episode, collect_range, episode_expert, episode_file_name, record_episode,
+    sim_settings, write_dataset_index, Actor, CollectConfig, DatasetIndex, IndexEntry, Recording,
 };
 pub use dt_runtime::Trajectory;
 pub use episode_file::schema as topic_schema;

@@ -252,8 +252,7 @@ where
     P: Policy,
     F: Fn(usize) -> P + Sync,
 {
-    let make_batch = |_| EachEpisode::new(&make_policy);
-    evaluate_batched(model, env_config, config, make_batch, on_done)
+    evaluate_observed(model, env_config, config, make_policy, on_done, &|_, _| {})
 }
 
 /// [`evaluate`] with a policy that serves a batch of episodes at a time: each worker makes
