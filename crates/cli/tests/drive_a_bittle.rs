@@ -3,13 +3,10 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{fails_with, workdir as scratch};
-
-const BIN: &str = env!("CARGO_BIN_EXE_tinydt");
+use common::{drive_command, fails_with, workdir as scratch, Emulated};
 
 /// The tests run drive and emulate in real time: one at a time, so none slows another's clock.
 static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -18,87 +15,8 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     REAL_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// A running `tinydt emulate` on `dir/bittle`, killed when dropped.
-struct Emulated {
-    child: Child,
-    link: PathBuf,
-    summary: PathBuf,
-}
-
-impl Emulated {
-    fn start(dir: &Path, extra: &[&str]) -> Emulated {
-        let link = dir.join("bittle");
-        let summary = dir.join("emulator.json");
-        let child = Command::new(BIN)
-            .args(["emulate", "--once", "--no-randomization", "--link"])
-            .arg(&link)
-            .arg("--summary")
-            .arg(&summary)
-            .args(extra)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("tinydt emulate starts");
-        let t = Instant::now();
-        while !link.exists() {
-            assert!(t.elapsed() < Duration::from_secs(20), "no emulator link");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        Emulated {
-            child,
-            link,
-            summary,
-        }
-    }
-
-    fn port(&self) -> &str {
-        self.link.to_str().unwrap()
-    }
-
-    /// Waits for `--once` to end; returns the emulator's stderr and its drives.
-    fn finish(mut self) -> (String, serde_json::Value) {
-        let t = Instant::now();
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                assert!(status.success(), "emulator failed");
-                break;
-            }
-            assert!(
-                t.elapsed() < Duration::from_secs(20),
-                "emulator did not end"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let mut err = String::new();
-        use std::io::Read;
-        self.child
-            .stderr
-            .take()
-            .unwrap()
-            .read_to_string(&mut err)
-            .unwrap();
-        let drives = serde_json::from_slice(&std::fs::read(&self.summary).unwrap()).unwrap();
-        (err, drives)
-    }
-}
-
-impl Drop for Emulated {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
 fn drive(port: &str, extra: &[&str]) -> std::process::Output {
-    Command::new(BIN)
-        .args([
-            "drive",
-            "--no-randomization",
-            "--boot-wait",
-            "0.2",
-            "--port",
-            port,
-        ])
+    drive_command(port)
         .args(extra)
         .output()
         .expect("tinydt drive runs")
@@ -267,15 +185,7 @@ fn ctrl_c_rests_the_robot_and_exits_cleanly() {
     let _clock = one_at_a_time();
     let dir = scratch("drive-ctrl-c");
     let robot = Emulated::start(&dir, &[]);
-    let child = Command::new(BIN)
-        .args([
-            "drive",
-            "--no-randomization",
-            "--boot-wait",
-            "0.2",
-            "--port",
-            robot.port(),
-        ])
+    let child = drive_command(robot.port())
         .args(["--policy", "trot", "--seconds", "30"])
         .stderr(Stdio::piped())
         .spawn()

@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::{fails_with, tinydt, workdir};
+use common::{drive_command, fails_with, tinydt, workdir, Emulated};
 
 const BIN: &str = env!("CARGO_BIN_EXE_tinydt");
 
@@ -53,21 +53,19 @@ fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
             return;
         }
     };
-    let got = watch(
-        &[
-            "eval",
-            "--policy",
-            "trot",
-            "--episodes",
-            "1",
-            "--live",
-            "127.0.0.1:0",
-            "--realtime",
-            "--json",
-        ],
-        "/tf,/dt/step,/bittle/joints",
-        &dir,
-    );
+    let mut eval = Command::new(BIN);
+    eval.args([
+        "eval",
+        "--policy",
+        "trot",
+        "--episodes",
+        "1",
+        "--live",
+        "127.0.0.1:0",
+        "--realtime",
+        "--json",
+    ]);
+    let got = watch(eval, "/tf,/dt/step,/bittle/joints", &dir);
     // Every topic of an episode file, with its schema.
     let advertised = got["advertised"].as_array().unwrap();
     for (topic, schema) in dt_expert::SCHEMAS {
@@ -87,11 +85,10 @@ fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
     assert_eq!(tf[0]["parent_frame_id"], "world", "{tf}");
 }
 
-/// Runs `tinydt ARGS` (which must print its `ws://` address on stderr), points the client at
-/// it for `topics`, then kills it; returns the client's JSON.
-fn watch(args: &[&str], topics: &str, dir: &Path) -> serde_json::Value {
-    let mut run = Command::new(BIN)
-        .args(args)
+/// Runs `command` (which must print its `ws://` address on stderr), points the client at it
+/// for `topics`, then kills it; returns the client's JSON.
+fn watch(mut command: Command, topics: &str, dir: &Path) -> serde_json::Value {
+    let mut run = command
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -133,46 +130,17 @@ fn a_foxglove_client_watches_drive_on_the_emulated_robot() {
         }
     };
     let scratch = workdir("live-drive");
-    let link = scratch.join("bittle");
-    let mut emulator = Command::new(BIN)
-        .args([
-            "emulate",
-            "--no-randomization",
-            "--imu-rate",
-            "50",
-            "--link",
-        ])
-        .arg(&link)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let t = std::time::Instant::now();
-    while !link.exists() {
-        assert!(t.elapsed() < Duration::from_secs(20));
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let port = link.to_str().unwrap();
-    let got = watch(
-        &[
-            "drive",
-            "--no-randomization",
-            "--boot-wait",
-            "0.2",
-            "--port",
-            port,
-            "--policy",
-            "trot",
-            "--seconds",
-            "20",
-            "--live",
-            "127.0.0.1:0",
-        ],
-        "/tf,/dt/step,/bittle/imu",
-        &dir,
-    );
-    let _ = emulator.kill();
-    let _ = emulator.wait();
+    let robot = Emulated::start(&scratch, &["--imu-rate", "50"]);
+    let mut drive = drive_command(robot.port());
+    drive.args([
+        "--policy",
+        "trot",
+        "--seconds",
+        "20",
+        "--live",
+        "127.0.0.1:0",
+    ]);
+    let got = watch(drive, "/tf,/dt/step,/bittle/imu", &dir);
     let imu = &got["first"]["/bittle/imu"];
     assert!(
         imu["linear_acceleration"]["z"].as_f64().unwrap() > 5.0,
@@ -188,32 +156,10 @@ fn a_foxglove_client_watches_drive_on_the_emulated_robot() {
 fn a_busy_live_port_and_realtime_without_live_are_one_clear_error() {
     let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = busy.local_addr().unwrap().to_string();
-    fails_with(
-        &tinydt(&[
-            "eval",
-            "--policy",
-            "stand",
-            "--episodes",
-            "1",
-            "--live",
-            &addr,
-        ]),
-        "cannot listen there",
-    );
-    fails_with(
-        &tinydt(&["eval", "--policy", "stand", "--episodes", "1", "--realtime"]),
-        "add --live",
-    );
-    fails_with(
-        &tinydt(&[
-            "eval",
-            "--policy",
-            "stand",
-            "--episodes",
-            "1",
-            "--live",
-            "nonsense",
-        ]),
-        "give HOST:PORT",
-    );
+    let eval_stand = |extra: &[&str]| {
+        tinydt(&[&["eval", "--policy", "stand", "--episodes", "1"][..], extra].concat())
+    };
+    fails_with(&eval_stand(&["--live", &addr]), "cannot listen there");
+    fails_with(&eval_stand(&["--realtime"]), "add --live");
+    fails_with(&eval_stand(&["--live", "nonsense"]), "give HOST:PORT");
 }

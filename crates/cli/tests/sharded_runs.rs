@@ -79,6 +79,24 @@ fn sharded_collect_writes_the_unsharded_files_byte_for_byte() {
     assert!(!shards.join("dataset.json").exists());
 }
 
+/// Runs `base` as shards 0..n of n, each writing `dir/STEM{i}.json`; returns the parts' paths.
+fn shard_parts(base: &[&str], n: usize, dir: &Path, stem: &str) -> Vec<String> {
+    (0..n)
+        .map(|i| {
+            let part = dir
+                .join(format!("{stem}{i}.json"))
+                .to_str()
+                .unwrap()
+                .to_string();
+            let shard = format!("{i}/{n}");
+            ok_text(&tinydt(
+                &[base, &["--shard", &shard, "--out", &part]].concat(),
+            ));
+            part
+        })
+        .collect()
+}
+
 #[test]
 fn merged_eval_shards_print_what_the_unsharded_eval_prints() {
     let root = workdir("shard-eval");
@@ -90,12 +108,7 @@ fn merged_eval_shards_print_what_the_unsharded_eval_prints() {
             .unwrap()
             .to_string()
     };
-    for i in 0..3 {
-        let shard = format!("{i}/3");
-        ok_text(&tinydt(
-            &[&base[..], &["--shard", &shard, "--out", &part(i)]].concat(),
-        ));
-    }
+    shard_parts(&base, 3, &root, "p");
     let merged = ok_text(&tinydt(&[
         "eval",
         "--merge",
@@ -295,9 +308,16 @@ fn pipeline_shards_of_collect_and_evaluate_give_the_unsharded_run() {
             "pipeline", "--config", cfg, "--out", s, "--stage", "collect", "--shard", shard,
         ]));
     }
-    ok_text(&tinydt(&[
+    // The collect stage takes the shards' demonstrations instead of collecting again.
+    let compress = tinydt(&[
         "pipeline", "--config", cfg, "--out", s, "--stage", "compress",
-    ]));
+    ]);
+    ok_text(&compress);
+    let err = String::from_utf8_lossy(&compress.stderr);
+    assert!(
+        err.contains("demonstrations collected by shards: picked up"),
+        "{err}"
+    );
     for shard in ["0/2", "1/2"] {
         ok_text(&tinydt(&[
             "pipeline", "--config", cfg, "--out", s, "--stage", "evaluate", "--shard", shard,
@@ -306,10 +326,7 @@ fn pipeline_shards_of_collect_and_evaluate_give_the_unsharded_run() {
     let last = tinydt(&["pipeline", "--config", cfg, "--out", s]);
     ok_text(&last);
     let err = String::from_utf8_lossy(&last.stderr);
-    assert!(
-        err.contains("collect: up to date") || err.contains("picked up"),
-        "{err}"
-    );
+    assert!(err.contains("collect: up to date"), "{err}");
     assert!(
         err.contains("fp32: evaluated by shards, picked up"),
         "{err}"
@@ -339,12 +356,7 @@ fn merged_gaits_shards_print_what_the_unsharded_gaits_prints() {
             .unwrap()
             .to_string()
     };
-    for i in 0..2 {
-        let shard = format!("{i}/2");
-        ok_text(&tinydt(
-            &[&base[..], &["--shard", &shard, "--out", &part(i)]].concat(),
-        ));
-    }
+    shard_parts(&base, 2, &root, "g");
     assert_eq!(
         ok_text(&tinydt(&["gaits", "--merge", &part(1), &part(0), "--json"])),
         whole

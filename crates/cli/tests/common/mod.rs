@@ -1,9 +1,10 @@
 //! Helpers the CLI tests share: run `tinydt`, read its output, expect one clear error, make
-//! scratch folders and small models.
+//! scratch folders and small models, run the robot emulator.
 #![allow(dead_code)] // each test binary uses its own subset
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 use dt_model::{Checkpoint, DtConfig, Normalization};
 
@@ -119,4 +120,89 @@ pub fn collected(dir: &Path, episodes: &str) -> PathBuf {
         done.push(dir.to_path_buf());
     }
     dir.to_path_buf()
+}
+
+/// A running `tinydt emulate` on `dir/bittle`, killed when dropped.
+pub struct Emulated {
+    child: Child,
+    link: PathBuf,
+    summary: PathBuf,
+}
+
+impl Emulated {
+    pub fn start(dir: &Path, extra: &[&str]) -> Emulated {
+        let link = dir.join("bittle");
+        let summary = dir.join("emulator.json");
+        let child = Command::new(env!("CARGO_BIN_EXE_tinydt"))
+            .args(["emulate", "--once", "--no-randomization", "--link"])
+            .arg(&link)
+            .arg("--summary")
+            .arg(&summary)
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("tinydt emulate starts");
+        let t = Instant::now();
+        while !link.exists() {
+            assert!(t.elapsed() < Duration::from_secs(20), "no emulator link");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Emulated {
+            child,
+            link,
+            summary,
+        }
+    }
+
+    pub fn port(&self) -> &str {
+        self.link.to_str().unwrap()
+    }
+
+    /// Waits for `--once` to end; returns the emulator's stderr and its drives.
+    pub fn finish(mut self) -> (String, serde_json::Value) {
+        let t = Instant::now();
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                assert!(status.success(), "emulator failed");
+                break;
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(20),
+                "emulator did not end"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let mut err = String::new();
+        use std::io::Read;
+        self.child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut err)
+            .unwrap();
+        let drives = serde_json::from_slice(&std::fs::read(&self.summary).unwrap()).unwrap();
+        (err, drives)
+    }
+}
+
+impl Drop for Emulated {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `tinydt drive` on `port` as the tests run it: deterministic robot, a short boot wait.
+pub fn drive_command(port: &str) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_tinydt"));
+    c.args([
+        "drive",
+        "--no-randomization",
+        "--boot-wait",
+        "0.2",
+        "--port",
+        port,
+    ]);
+    c
 }
