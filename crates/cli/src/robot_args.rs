@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use dt_sim::{EnvConfig, RobotModel, ServoConfig};
+use dt_sim::{EnvConfig, ImuVelocity, RobotModel, ServoConfig};
 
 /// Servo presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -14,6 +14,26 @@ pub enum ServoPreset {
     Paper,
     /// The real P1S servo: 0.29 N·m, 4.2 rad/s, Kp 1.2, Kd 0.03.
     Realistic,
+}
+
+/// Where the state's velocity comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ImuMode {
+    /// What the robot's board can compute: dt-runtime's velocity estimator on the gyro, the
+    /// accelerometer and the commanded joints (tilt filter, integrated acceleration, leg
+    /// odometry).
+    Estimated,
+    /// The paper's: the true body velocity plus noise, which no IMU measures.
+    Ideal,
+}
+
+impl From<ImuMode> for ImuVelocity {
+    fn from(m: ImuMode) -> Self {
+        match m {
+            ImuMode::Estimated => ImuVelocity::Estimated,
+            ImuMode::Ideal => ImuVelocity::Ideal,
+        }
+    }
 }
 
 /// The robot and its servos.
@@ -29,6 +49,11 @@ pub struct RobotArgs {
     /// Turn off randomisation and sensor noise (every episode the same).
     #[arg(long)]
     pub no_randomization: bool,
+    /// The state's velocity: `estimated` on board from the IMU and the commanded joints (what
+    /// a real robot can run), or `ideal`, the paper's true velocity plus noise. The reward is
+    /// the paper's either way. A policy must be run with the velocity it was trained on.
+    #[arg(long, value_enum, default_value_t = ImuMode::Estimated)]
+    pub imu: ImuMode,
     /// Rapier solver iterations per physics step [default: 1]. Rapier's own default is 4.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub solver_iterations: Option<u64>,
@@ -60,6 +85,7 @@ impl RobotArgs {
         if let Some(n) = self.solver_iterations {
             config.physics.solver_iterations = n as usize;
         }
+        config.imu.velocity = self.imu.into();
         config
     }
 

@@ -1,7 +1,8 @@
 //! dt-runtime's C ABI as firmware uses it: the static library (`crates/runtime/capi`, built as
 //! its own no_std workspace) linked into a C program by the system `cc`, driving a policy step
 //! by step, gives the actions `tinydt predict --portable` gives for the same contexts (within
-//! 1e-5), and bad calls are error codes. Without a C compiler the test says so and skips.
+//! 1e-5), and bad calls are error codes; the velocity estimator through the same library gives
+//! dt-runtime's estimates. Without a C compiler the tests say so and skip.
 
 mod common;
 
@@ -24,8 +25,9 @@ fn have_cc() -> bool {
     Command::new("cc").arg("--version").output().is_ok()
 }
 
-/// Builds the static library and the example against it; returns the program.
-fn build_example(dir: &Path) -> PathBuf {
+/// Builds the static library and the example `name` (`examples/NAME.c`) against it; returns
+/// the program.
+fn build_example(dir: &Path, name: &str) -> PathBuf {
     let capi = concat!(env!("CARGO_MANIFEST_DIR"), "/../runtime/capi");
     let target = concat!(env!("CARGO_TARGET_TMPDIR"), "/capi");
     let manifest = format!("{capi}/Cargo.toml");
@@ -43,10 +45,10 @@ fn build_example(dir: &Path) -> PathBuf {
         .output()
         .expect("run cargo");
     succeeded(&out, "the C ABI library does not build");
-    let program = dir.join("act");
+    let program = dir.join(name);
     let (include, source) = (
         format!("-I{capi}/include"),
-        format!("{capi}/examples/act.c"),
+        format!("{capi}/examples/{name}.c"),
     );
     let lib = format!("{target}/release/libdt_runtime_capi.a");
     let out = Command::new("cc")
@@ -67,7 +69,7 @@ fn a_c_program_acts_as_tinydt_predict_does() {
         return;
     }
     let d = workdir("c_abi");
-    let program = build_example(&d);
+    let program = build_example(&d, "act");
     let (_, blob) = int4_blob(&d);
     let target = 150.0f32;
     let out = Command::new(&program)
@@ -138,4 +140,78 @@ fn a_c_program_acts_as_tinydt_predict_does() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("CRC mismatch"));
+}
+
+#[test]
+fn a_c_program_estimates_the_velocity_dt_runtime_does() {
+    if !have_cc() {
+        eprintln!(
+            "SKIPPED a_c_program_estimates_the_velocity_dt_runtime_does: no C compiler `cc` on PATH"
+        );
+        return;
+    }
+    let d = workdir("c_abi_estimator");
+    let program = build_example(&d, "estimate");
+    // A trot-like sweep of the joints with a swaying body, 300 periods.
+    let balance = std::f32::consts::FRAC_PI_6;
+    let inputs: Vec<[f32; 14]> = (0..300)
+        .map(|t| {
+            let phase = t as f32 * 0.02 * std::f32::consts::TAU / 0.5;
+            let mut v = [0.0f32; 14];
+            v[..3].copy_from_slice(&[0.2 * phase.sin(), 0.3 * phase.cos(), 0.05]);
+            v[3..6].copy_from_slice(&[0.4 * phase.cos(), 0.1, 9.81 + 0.8 * phase.sin()]);
+            for leg in 0..4 {
+                let s = if leg % 2 == 0 { 1.0 } else { -1.0 };
+                v[6 + leg] = balance + 0.25 * s * phase.sin();
+                v[10 + leg] = balance + 0.3 * (s * phase.cos()).max(0.0);
+            }
+            v
+        })
+        .collect();
+    let text: String = inputs
+        .iter()
+        .map(|v| v.map(|x| format!("{x:.9e}")).join(" ") + "\n")
+        .collect();
+    let mut child = Command::new(&program)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write;
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(text.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    succeeded(&out, "the C estimator failed");
+    let got: Vec<Vec<f64>> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(got.len(), inputs.len() - 1);
+    // The same inputs, as the text carried them, through dt-runtime itself.
+    let parsed: Vec<Vec<f32>> = text
+        .lines()
+        .map(|l| l.split(' ').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let mut e = dt_runtime::VelocityEstimator::bittle();
+    let three = |v: &[f32]| [v[0], v[1], v[2]];
+    let joints = |v: &[f32]| -> [f32; 8] { v[6..14].try_into().unwrap() };
+    e.reset(three(&parsed[0][3..]), &joints(&parsed[0]));
+    let mut moved = 0.0f64;
+    for (t, (line, c)) in parsed[1..].iter().zip(&got).enumerate() {
+        let want = e.update(three(line), three(&line[3..]), &joints(line));
+        for i in 0..3 {
+            assert!(
+                (c[i] - want[i] as f64).abs() <= 1e-6,
+                "period {t}: C {c:?} vs {want:?}"
+            );
+        }
+        moved += (want[0] as f64).abs();
+    }
+    assert!(moved > 1.0, "the sweep should move the estimate: {moved}");
 }

@@ -240,6 +240,7 @@ pub fn sim_settings(env: &EnvConfig) -> serde_json::Value {
         },
         "initial_pose": env.initial_pose,
         "drop_height": env.drop_height,
+        "imu_velocity": env.imu.velocity.name(),
     })
 }
 

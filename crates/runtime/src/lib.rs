@@ -29,6 +29,9 @@
 //!   [`Trajectory`] (one episode as plain arrays, shared by the episode reader and training);
 //!   `std` adds run-time detection of AVX2, AVX-512F and AVX-512 VNNI (without it, a kernel is
 //!   used when compiled with its target features, e.g. `-C target-feature=+avx2,+fma,+f16c`).
+//! - A velocity for the policy's state: [`VelocityEstimator`] computes it on the board from the
+//!   gyro, the accelerometer and the commanded joint angles (the simulator's `--imu estimated`
+//!   runs the same code).
 //! - Many episodes at once (a host evaluating): [`Model::infer_batch`] with a [`Plan`], or
 //!   `BatchPolicy` (feature `alloc`); each context's action is bit for bit what it gets alone.
 //!
@@ -121,6 +124,7 @@ mod config;
 pub mod crc32;
 mod encoding;
 mod error;
+mod estimator;
 pub mod f16;
 pub mod format;
 mod forward;
@@ -139,6 +143,7 @@ pub mod writer;
 pub use config::{default_target, return_token, Activation, Config, LayerShape};
 pub use encoding::{Encoding, Granularity, Scheme, Values};
 pub use error::Error;
+pub use estimator::{EstimatorConfig, LegGeometry, VelocityEstimator};
 pub use forward::{Context, Plan};
 pub use kernels::Kernel;
 pub use model::{shape_of, Model};

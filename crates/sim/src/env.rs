@@ -6,13 +6,15 @@ use std::sync::Arc;
 use rapier3d::math::{Pose, Rot3, Vec3};
 
 use crate::error::SimError;
-use crate::imu::{Imu, ImuConfig, ImuReading};
+use crate::imu::{Imu, ImuConfig, ImuReading, ImuVelocity};
+use crate::legs::Legs;
 use crate::physics::{Physics, PhysicsConfig};
 use crate::randomization::{EpisodeParams, RandomizationConfig};
 use crate::reward::{RewardConfig, StepTerms};
 use crate::rng::Rng;
 use crate::robot::{RobotModel, Shape};
 use crate::servo::ServoConfig;
+use dt_runtime::{EstimatorConfig, VelocityEstimator};
 
 /// Number of actuated joints (and action values).
 pub const ACTION_DIM: usize = 8;
@@ -215,6 +217,9 @@ pub struct Env {
     physics: Physics,
     params: EpisodeParams,
     imu: Imu,
+    /// The on-board velocity estimator (used for the state when `config.imu.velocity` is
+    /// [`ImuVelocity::Estimated`]).
+    estimator: VelocityEstimator,
     noise: Rng,
     step: usize,
     previous_action: Action,
@@ -274,6 +279,26 @@ impl Env {
             toe_offsets[i] = offset;
             toe_radius = radius;
         }
+        let estimator = {
+            let legs = Legs::of(&model)?.geometry(&model);
+            let legs = match (config.imu.velocity, legs) {
+                (_, Ok(legs)) => legs,
+                (ImuVelocity::Ideal, Err(_)) => dt_runtime::LegGeometry::BITTLE,
+                (ImuVelocity::Estimated, Err(e)) => return Err(e),
+            };
+            let settings = EstimatorConfig {
+                dt: config.control_dt(),
+                gravity: config.physics.gravity,
+                ..EstimatorConfig::default()
+            };
+            VelocityEstimator::new(legs, settings).ok_or_else(|| {
+                SimError::Config(format!(
+                    "the velocity estimator cannot run with a control period of {} s and \
+                     gravity {} m/s²",
+                    settings.dt, settings.gravity
+                ))
+            })?
+        };
         let params = config
             .randomization
             .sample(0, config.control_dt(), config.max_steps);
@@ -287,6 +312,7 @@ impl Env {
         );
         let mut env = Self {
             imu: Imu::new(config.imu, 1.0, 0.0, &mut Rng::new(0, 2)),
+            estimator,
             noise: Rng::new(0, 3),
             model,
             config,
@@ -354,7 +380,9 @@ impl Env {
         self.previous_action = c.initial_pose;
         let truth = self.imu_truth(Vec3::ZERO);
         let reading = self.imu.read(&truth, &mut self.noise);
-        self.observation = make_state(&self.previous_action, &reading);
+        self.estimator
+            .reset(reading.acceleration, &self.previous_action);
+        self.observation = self.make_observation(&self.previous_action.clone(), &reading);
         self.info = self.make_info(truth, c.initial_pose, false);
         self.observation
     }
@@ -386,6 +414,7 @@ impl Env {
             .map(|p| Vec3::from(p.force));
         self.physics.set_push(pushed);
         let (v_before, _) = self.physics.body_velocity(0);
+        let turned_from = self.physics.body_pose(0).rotation;
         for _ in 0..c.substeps {
             self.physics.step();
         }
@@ -404,7 +433,14 @@ impl Env {
         let terms = c.reward.terms(&reading, action, &self.previous_action);
         let reward = c.reward.total(&terms);
         self.previous_action = *action;
-        self.observation = make_state(action, &reading);
+        // The estimator gets the gyro averaged over the step (the rotation over it), with the
+        // reading's noise and bias, as firmware integrating its IMU would.
+        let turned = turned_from.inverse() * self.physics.body_pose(0).rotation;
+        let mean_rate = turned.to_scaled_axis() / c.control_dt();
+        let gyro = [0, 1, 2]
+            .map(|i| mean_rate[i] + reading.angular_velocity[i] - truth.angular_velocity[i]);
+        self.estimator.update(gyro, reading.acceleration, action);
+        self.observation = self.make_observation(action, &reading);
         self.info = self.make_info(truth, applied, pushed.is_some());
         self.info.fell = self.fell();
         self.info.truncated = !self.info.fell && self.step >= c.max_steps;
@@ -459,6 +495,22 @@ impl Env {
         self.info.time = self.servo_time as f32;
         self.info.fell = self.fell();
         Ok(&self.info)
+    }
+
+    /// The state: the previous action and the IMU, its velocity the estimator's when the
+    /// configuration says so.
+    fn make_observation(&self, previous_action: &Action, reading: &ImuReading) -> State {
+        let mut seen = *reading;
+        if self.config.imu.velocity == ImuVelocity::Estimated {
+            seen.linear_velocity = self.estimator.velocity();
+        }
+        make_state(previous_action, &seen)
+    }
+
+    /// The on-board velocity estimate after the last reset or step (m/s, body frame), whatever
+    /// the state's velocity is (for measuring the estimator against the truth).
+    pub fn estimated_velocity(&self) -> [f32; 3] {
+        self.estimator.velocity()
     }
 
     fn imu_truth(&self, acceleration: Vec3) -> ImuReading {

@@ -1,8 +1,34 @@
 //! The IMU as the policy sees it: body-frame velocity, rate and specific force, with noise.
+//!
+//! The velocity is either the paper's (the true velocity plus noise, [`ImuVelocity::Ideal`])
+//! or what the robot's own board can compute ([`ImuVelocity::Estimated`]: dt-runtime's
+//! [`dt_runtime::VelocityEstimator`] on the noisy gyro, accelerometer and the commanded joints).
 
 use rapier3d::math::{Rot3, Vec3};
 
 use crate::rng::Rng;
+
+/// Where the state's velocity comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ImuVelocity {
+    /// The true body velocity plus noise and bias (the paper's "IMU linear velocity"), which no
+    /// IMU measures.
+    Ideal,
+    /// dt-runtime's on-board estimator: tilt from the gyro and accelerometer, integrated
+    /// acceleration fused with leg odometry of the commanded joints. What firmware can run.
+    #[default]
+    Estimated,
+}
+
+impl ImuVelocity {
+    /// `ideal` or `estimated`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ImuVelocity::Ideal => "ideal",
+            ImuVelocity::Estimated => "estimated",
+        }
+    }
+}
 
 /// Noise and bias of the IMU. The MPU-6050 measures rates and specific force; the linear
 /// velocity is what its fused output (the paper's "IMU linear velocity") estimates.
@@ -21,6 +47,9 @@ pub struct ImuConfig {
     pub gyro_bias: f32,
     /// Per-episode accelerometer bias, uniform in ± this (m/s²). Default 0.5 (about 50 mg).
     pub accel_bias: f32,
+    /// The state's velocity: estimated on board (default) or the noisy truth. The reward is the
+    /// paper's either way, from the noisy true velocity, so returns stay comparable.
+    pub velocity: ImuVelocity,
 }
 
 impl Default for ImuConfig {
@@ -32,12 +61,13 @@ impl Default for ImuConfig {
             velocity_bias: 0.01,
             gyro_bias: 0.02,
             accel_bias: 0.5,
+            velocity: ImuVelocity::Estimated,
         }
     }
 }
 
 impl ImuConfig {
-    /// A perfect IMU: no noise, no bias (for tests).
+    /// A perfect IMU: no noise, no bias; the state's velocity the true one (for tests).
     pub fn ideal() -> Self {
         Self {
             velocity_noise: 0.0,
@@ -46,7 +76,13 @@ impl ImuConfig {
             velocity_bias: 0.0,
             gyro_bias: 0.0,
             accel_bias: 0.0,
+            velocity: ImuVelocity::Ideal,
         }
+    }
+
+    /// The same noise with the state's velocity from `velocity`.
+    pub fn with_velocity(self, velocity: ImuVelocity) -> Self {
+        Self { velocity, ..self }
     }
 }
 

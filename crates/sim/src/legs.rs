@@ -6,6 +6,7 @@ use rapier3d::math::{Pose, Rot3, Vec3};
 use crate::env::{BITTLE_FEET, BITTLE_JOINTS};
 use crate::error::SimError;
 use crate::robot::{RobotModel, Shape};
+use dt_runtime::LegGeometry;
 
 /// One leg's points in the world (m).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,6 +50,47 @@ impl Legs {
             toes[i] = (body, offset);
         }
         Ok(Legs { joints, toes })
+    }
+
+    /// The legs' geometry for dt-runtime's velocity estimator: each shoulder joint's origin in
+    /// the body frame, each knee joint's in its thigh's, each toe in its shank's (x, z). The
+    /// estimator's legs are planar and turn about +y, as Bittle's do; a robot whose shoulders
+    /// hang off something other than the body, or turn about another axis, is refused.
+    pub fn geometry(&self, model: &RobotModel) -> Result<[LegGeometry; 4], SimError> {
+        let mut out = [LegGeometry::BITTLE[0]; 4];
+        for (leg, g) in out.iter_mut().enumerate() {
+            let shoulder = &model.joints[self.joints[leg]];
+            let knee = &model.joints[self.joints[leg + 4]];
+            for j in [shoulder, knee] {
+                let a = j.axis;
+                let planar = (a.y - 1.0).abs() < 1e-4 && a.x.abs() < 1e-4 && a.z.abs() < 1e-4;
+                if !planar || j.origin.rotation.w.abs() < 1.0 - 1e-8 {
+                    return Err(SimError::Config(format!(
+                        "joint `{}` does not turn about the body's +y axis: the velocity \
+                         estimator's legs are planar (use --imu ideal)",
+                        j.name
+                    )));
+                }
+            }
+            if shoulder.parent != 0 {
+                return Err(SimError::Config(format!(
+                    "joint `{}` does not hang off the body: the velocity estimator needs \
+                     shoulders on the body (use --imu ideal)",
+                    shoulder.name
+                )));
+            }
+            let (s, k, t) = (
+                shoulder.origin.translation,
+                knee.origin.translation,
+                self.toes[leg].1,
+            );
+            *g = LegGeometry {
+                shoulder: [s.x, s.y, s.z],
+                knee: [k.x, k.z],
+                toe: [t.x, t.z],
+            };
+        }
+        Ok(out)
     }
 
     /// Every leg's points (LF, RF, RB, LB) for the base at `position` with orientation
@@ -104,5 +146,25 @@ mod tests {
         // Lifting the base lifts every point by as much.
         let up = legs.points(&model, [0.0, 0.0, 0.1], [0.0, 0.0, 0.0, 1.0], &balance);
         assert!((up[3].toe[2] - p[3].toe[2] - 0.1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_estimators_bittle_is_the_urdfs() {
+        let model = RobotModel::bittle();
+        let legs = Legs::of(&model).unwrap();
+        assert_eq!(legs.geometry(&model).unwrap(), LegGeometry::BITTLE);
+        // And its toes are where the URDF's are, in the body frame.
+        let q = [0.3, -0.2, 0.5, 0.1, 0.9, 0.4, -0.3, 1.1];
+        let p = legs.points(&model, [0.0; 3], [0.0, 0.0, 0.0, 1.0], &q);
+        for leg in 0..4 {
+            let e = LegGeometry::BITTLE[leg].toe_position([q[leg], q[leg + 4]]);
+            for i in 0..3 {
+                assert!(
+                    (e[i] - p[leg].toe[i]).abs() < 1e-6,
+                    "{leg}: {e:?} {:?}",
+                    p[leg].toe
+                );
+            }
+        }
     }
 }

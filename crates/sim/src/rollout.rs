@@ -39,6 +39,10 @@ pub struct EpisodeResult {
     pub terms: RewardTerms,
     /// How it walked.
     pub gait: GaitMetrics,
+    /// Root mean square over the steps of the on-board velocity estimate's error against the
+    /// true body-frame velocity, ‖v̂ − v‖ (m/s), whichever velocity the state carried.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub velocity_error: f64,
 }
 
 /// Why an episode could not be run.
@@ -88,6 +92,8 @@ struct Episode {
     terms: RewardTerms,
     gait: GaitTracker,
     start_heading: f64,
+    /// Σ ‖v̂ − v‖² over the steps.
+    velocity_error: f64,
 }
 
 impl Episode {
@@ -109,6 +115,7 @@ impl Episode {
             terms: RewardTerms::default(),
             gait: GaitTracker::new(env.model().clone(), env.config().control_dt()),
             start_heading: yaw(env.info().base_orientation),
+            velocity_error: 0.0,
         }
     }
 
@@ -136,6 +143,13 @@ impl Episode {
         self.episode_return += step.reward as f64;
         self.terms.add(&step.terms, step.reward);
         self.gait.add(&action, &step);
+        let (estimate, truth) = (
+            env.estimated_velocity(),
+            step.info.imu_truth.linear_velocity,
+        );
+        self.velocity_error += (0..3)
+            .map(|i| ((estimate[i] - truth[i]) as f64).powi(2))
+            .sum::<f64>();
         let history = &mut self.history;
         let state = *history.states.last().expect("history starts with a state");
         observe(
@@ -175,6 +189,7 @@ impl Episode {
             heading_change: pi - (pi - turned).rem_euclid(2.0 * pi),
             terms: self.terms,
             gait: self.gait.finish(),
+            velocity_error: (self.velocity_error / history.actions.len() as f64).sqrt(),
         }))
     }
 }
@@ -420,6 +435,9 @@ pub struct EvalSummary {
     pub terms: RewardTerms,
     /// How they walked, mean per episode.
     pub gait: GaitMetrics,
+    /// The on-board velocity estimator's RMS error per episode (m/s).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub velocity_error: Summary,
 }
 
 impl EvalSummary {
@@ -440,6 +458,7 @@ impl EvalSummary {
             },
             terms: RewardTerms::mean(&results.iter().map(|r| r.terms).collect::<Vec<_>>()),
             gait: GaitMetrics::mean(&results.iter().map(|r| r.gait).collect::<Vec<_>>()),
+            velocity_error: Summary::of(&pick(|r| r.velocity_error)),
         }
     }
 }

@@ -55,6 +55,7 @@ struct dt_policy;
 #define DT_ERR_NULL                 (-100) /* a pointer argument is NULL */
 #define DT_ERR_MISALIGNED           (-101) /* memory is not 16-byte aligned */
 #define DT_ERR_MEMORY_TOO_SMALL     (-102) /* memory_bytes < dt_policy_memory_bytes(...) */
+#define DT_ERR_BAD_SETTINGS         (-103) /* an estimator setting or leg value is unusable */
 
 /* 0 if `blob` is a valid model, else a negative error code. */
 int32_t dt_check(const uint8_t *blob, size_t blob_len);
@@ -78,6 +79,40 @@ int32_t dt_policy_reset(struct dt_policy *policy, float target_return);
 /* The model's observation and action sizes (0 for a NULL policy). */
 size_t dt_policy_state_dim(const struct dt_policy *policy);
 size_t dt_policy_act_dim(const struct dt_policy *policy);
+
+/* The on-board velocity estimator: the observation's velocity (values 8..10 of Bittle's 17),
+ * from the IMU and the commanded joints, the same code the simulator's `--imu estimated` runs.
+ * Tilt from the gyro pulled toward the accelerometer, gravity-compensated acceleration
+ * integrated with a leak, fused with leg odometry of the lowest toes.
+ *
+ *   static uint8_t est_memory[256] __attribute__((aligned(16)));  // >= dt_estimator_memory_bytes()
+ *   struct dt_estimator *e;
+ *   dt_estimator_init(est_memory, sizeof est_memory, NULL, 0.02f, 9.81f, &e);  // NULL: Bittle
+ *   dt_estimator_reset(e, accel, balance_joints);                  // standing still
+ *   // every 20 ms, after the action has been held for the period:
+ *   dt_estimator_update(e, gyro_mean, accel_mean, action, &observation[8]); */
+struct dt_estimator;
+
+/* Bytes of memory dt_estimator_init needs (a multiple of 16). */
+size_t dt_estimator_memory_bytes(void);
+
+/* Builds an estimator in `memory` (16-byte aligned) for `legs` (28 floats: per leg LF, RF, RB,
+ * LB, shoulder x, y, z in the body frame, knee x, z in the thigh frame, toe x, z in the shank
+ * frame, metres; NULL for Bittle's), updated every `period_s` seconds under `gravity` m/s². */
+int32_t dt_estimator_init(void *memory, size_t memory_bytes, const float *legs, float period_s,
+                          float gravity, struct dt_estimator **out);
+
+/* Starts over from rest: up from `specific_force` (3 floats), toes from `joints` (8 floats,
+ * rad: shoulders LF, RF, RB, LB, then knees). */
+int32_t dt_estimator_reset(struct dt_estimator *estimator, const float *specific_force,
+                           const float *joints);
+
+/* One period: gyro (rad/s) and accelerometer (m/s², +g up at rest), 3 floats each, AVERAGED over
+ * the period (integrate the IMU at its own rate: one sample aliases the footfalls), and the 8
+ * joint angles commanded over it. Writes the velocity estimate (3 floats, m/s, x forward, y left,
+ * z up). Non-finite inputs leave the estimate unchanged and return DT_ERR_NON_FINITE_INPUT. */
+int32_t dt_estimator_update(struct dt_estimator *estimator, const float *gyro,
+                            const float *specific_force, const float *joints, float *velocity);
 
 /* A static, NUL-terminated English description of `code` (also for 0 and unknown codes). */
 const char *dt_error_message(int32_t code);

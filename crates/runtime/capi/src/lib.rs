@@ -12,7 +12,7 @@ use core::ffi::c_char;
 use core::mem::{align_of, size_of};
 use core::panic::PanicInfo;
 
-use dt_runtime::{Error, Model, Policy};
+use dt_runtime::{EstimatorConfig, Error, LegGeometry, Model, Policy, VelocityEstimator};
 
 extern "C" {
     fn abort() -> !;
@@ -44,6 +44,7 @@ pub type dt_policy = Handle;
 const ERR_NULL: i32 = -100;
 const ERR_MISALIGNED: i32 = -101;
 const ERR_MEMORY_TOO_SMALL: i32 = -102;
+const ERR_BAD_SETTINGS: i32 = -103;
 const ALIGN: usize = 16;
 
 /// Each `dt_runtime::Error` variant's code (`DT_ERR_*` in the header).
@@ -102,7 +103,8 @@ fn message(code: i32) -> &'static [u8] {
         -22 => b"other runtime error\0",
         ERR_NULL => b"a pointer argument is NULL\0",
         ERR_MISALIGNED => b"the memory block is not 16-byte aligned\0",
-        ERR_MEMORY_TOO_SMALL => b"the memory block is smaller than dt_policy_memory_bytes()\0",
+        ERR_MEMORY_TOO_SMALL => b"the memory block is smaller than dt_policy_memory_bytes() or dt_estimator_memory_bytes()\0",
+        ERR_BAD_SETTINGS => b"an estimator setting is not finite and positive (period, gravity) or a leg value is not finite\0",
         _ => b"unknown error code\0",
     }
 }
@@ -287,4 +289,149 @@ pub unsafe extern "C" fn dt_policy_act_dim(policy: *const dt_policy) -> usize {
 #[no_mangle]
 pub extern "C" fn dt_error_message(code: i32) -> *const c_char {
     message(code).as_ptr() as *const c_char
+}
+
+/// What `struct dt_estimator *` points at: dt-runtime's on-board velocity estimator.
+pub type dt_estimator = VelocityEstimator;
+
+/// Bytes of memory `dt_estimator_init` needs (a multiple of 16).
+#[no_mangle]
+pub extern "C" fn dt_estimator_memory_bytes() -> usize {
+    size_of::<VelocityEstimator>().div_ceil(ALIGN) * ALIGN
+}
+
+/// Builds a velocity estimator in `memory` for legs `legs` (28 floats: per leg LF, RF, RB, LB,
+/// the shoulder's x, y, z in the body frame, the knee's x, z in the thigh frame and the toe's
+/// x, z in the shank frame, m; NULL for Bittle's), updated every `period_s` seconds under
+/// `gravity` m/s², the other settings dt-runtime's defaults.
+///
+/// # Safety
+/// Unless NULL: `memory` points to `memory_bytes` writable bytes used by nothing else while the
+/// estimator is, `legs` to 28 readable floats, `out` to a writable pointer.
+#[no_mangle]
+pub unsafe extern "C" fn dt_estimator_init(
+    memory: *mut core::ffi::c_void,
+    memory_bytes: usize,
+    legs: *const f32,
+    period_s: f32,
+    gravity: f32,
+    out: *mut *mut dt_estimator,
+) -> i32 {
+    if memory.is_null() || out.is_null() {
+        return ERR_NULL;
+    }
+    if !(memory as usize).is_multiple_of(ALIGN) {
+        return ERR_MISALIGNED;
+    }
+    if memory_bytes < dt_estimator_memory_bytes() {
+        return ERR_MEMORY_TOO_SMALL;
+    }
+    let geometry = if legs.is_null() {
+        LegGeometry::BITTLE
+    } else {
+        // SAFETY: the caller's contract.
+        let v = unsafe { core::slice::from_raw_parts(legs, 28) };
+        if v.iter().any(|x| !x.is_finite()) {
+            return ERR_BAD_SETTINGS;
+        }
+        core::array::from_fn(|l| {
+            let g = &v[7 * l..7 * l + 7];
+            LegGeometry {
+                shoulder: [g[0], g[1], g[2]],
+                knee: [g[3], g[4]],
+                toe: [g[5], g[6]],
+            }
+        })
+    };
+    let settings = EstimatorConfig {
+        dt: period_s,
+        gravity,
+        ..EstimatorConfig::default()
+    };
+    let Some(estimator) = VelocityEstimator::new(geometry, settings) else {
+        return ERR_BAD_SETTINGS;
+    };
+    const _: () = assert!(align_of::<VelocityEstimator>() <= ALIGN);
+    let at = memory as *mut VelocityEstimator;
+    // SAFETY: aligned, writable, large enough (checked above), not aliased.
+    unsafe {
+        at.write(estimator);
+        *out = at;
+    }
+    0
+}
+
+/// Three, or eight, floats from `p`.
+///
+/// # Safety
+/// `p` points to `N` readable floats.
+unsafe fn floats<const N: usize>(p: *const f32) -> [f32; N] {
+    // SAFETY: the caller's contract.
+    core::array::from_fn(|i| unsafe { *p.add(i) })
+}
+
+/// Starts over from rest: "up" from the accelerometer's `specific_force` (3 floats, m/s²; the
+/// robot still) and the toes from the commanded `joints` (8 floats, rad: shoulders LF, RF, RB,
+/// LB, then knees).
+///
+/// # Safety
+/// Unless NULL: `estimator` comes from `dt_estimator_init`, `specific_force` points to 3
+/// readable floats, `joints` to 8.
+#[no_mangle]
+pub unsafe extern "C" fn dt_estimator_reset(
+    estimator: *mut dt_estimator,
+    specific_force: *const f32,
+    joints: *const f32,
+) -> i32 {
+    if estimator.is_null() || specific_force.is_null() || joints.is_null() {
+        return ERR_NULL;
+    }
+    // SAFETY: the caller's contract.
+    unsafe { (*estimator).reset(floats(specific_force), &floats(joints)) };
+    0
+}
+
+/// One update, every period: the gyro (3 floats, rad/s) and the accelerometer (3 floats, m/s²,
+/// +g up at rest) **averaged over the period**, and the joint angles commanded over it (8
+/// floats). Writes the body velocity estimate (3 floats, m/s: x forward, y left, z up), the
+/// values the policy's observation carries after the previous action. Non-finite inputs leave
+/// the estimate as it was (and return DT_ERR_NON_FINITE_INPUT).
+///
+/// # Safety
+/// Unless NULL: `estimator` comes from `dt_estimator_init`, `gyro` and `specific_force` point
+/// to 3 readable floats, `joints` to 8, `velocity` to 3 writable ones.
+#[no_mangle]
+pub unsafe extern "C" fn dt_estimator_update(
+    estimator: *mut dt_estimator,
+    gyro: *const f32,
+    specific_force: *const f32,
+    joints: *const f32,
+    velocity: *mut f32,
+) -> i32 {
+    if estimator.is_null()
+        || gyro.is_null()
+        || specific_force.is_null()
+        || joints.is_null()
+        || velocity.is_null()
+    {
+        return ERR_NULL;
+    }
+    // SAFETY: the caller's contract.
+    let (e, g, f, q) = unsafe {
+        (
+            &mut *estimator,
+            floats::<3>(gyro),
+            floats::<3>(specific_force),
+            floats::<8>(joints),
+        )
+    };
+    let finite = g.iter().chain(&f).chain(&q).all(|x| x.is_finite());
+    let v = e.update(g, f, &q);
+    // SAFETY: the caller's contract.
+    unsafe { core::ptr::copy_nonoverlapping(v.as_ptr(), velocity, 3) };
+    if finite {
+        0
+    } else {
+        code(&Error::NonFiniteInput)
+    }
 }
