@@ -12,12 +12,6 @@ use serde::Serialize;
 
 use crate::model_policy::{blob_normalization, read_blob};
 
-/// ESP32 (Xtensa LX6 at 240 MHz, single-precision FPU): cycles per multiply-accumulate
-/// assumed for the estimate: an activation load, a weight load (already decoded), `madd.s`
-/// and the loop's share, with the FPU's load-use stalls.
-const ESP32_CYCLES_PER_MAC: f64 = 4.0;
-const ESP32_HZ: f64 = 240e6;
-
 /// Options of `tinydt bench runtime`.
 #[derive(Debug, Args)]
 pub struct RuntimeBenchArgs {
@@ -32,6 +26,11 @@ pub struct RuntimeBenchArgs {
     /// interpreter to run `benches/infer_pytorch.py` with (it needs torch and transformers).
     #[arg(long, value_name = "PYTHON")]
     pub pytorch: Option<PathBuf>,
+    /// Do not run the blob on the emulated board (by default its ESP32 time is measured: the
+    /// Cortex-M4F instructions of one action counted in QEMU, when qemu-system-arm and the
+    /// thumbv7em-none-eabihf target are installed).
+    #[arg(long)]
+    pub no_board: bool,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -89,8 +88,10 @@ struct RuntimeBench {
     peak_gmacs_per_sec: f64,
     peak_bound_us_per_action: f64,
     fraction_of_peak: f64,
-    esp32_cycles_estimate: f64,
-    esp32_ms_estimate: f64,
+    /// The board run: instructions per action counted on a Cortex-M4F, and the ESP32 time.
+    esp32: Option<crate::board::BoardRecord>,
+    /// Why there is no board run.
+    esp32_not_measured: Option<String>,
     max_abs_diff_vs_candle: Option<f32>,
 }
 
@@ -324,7 +325,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let packed_bytes = |int8| -> anyhow::Result<usize> {
         Ok(PackedModel::new(model, Plan::new(fast).with_int8(int8))?.packed_bytes())
     };
-    let esp32_cycles = macs as f64 * ESP32_CYCLES_PER_MAC;
+    let (esp32, esp32_not_measured) = board_run(args, &bytes)?;
     let report = RuntimeBench {
         model: source,
         kernel: fast.name(),
@@ -355,8 +356,8 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         peak_gmacs_per_sec: peak / 1e9,
         peak_bound_us_per_action: peak_bound_us,
         fraction_of_peak: peak_bound_us / single.fast_us,
-        esp32_cycles_estimate: esp32_cycles,
-        esp32_ms_estimate: esp32_cycles / ESP32_HZ * 1e3,
+        esp32,
+        esp32_not_measured,
         max_abs_diff_vs_candle: candle.map(|c| c.1),
     };
     if args.json {
@@ -414,9 +415,46 @@ fn print_human(r: &RuntimeBench) {
             p / r.q8_us_per_action
         );
     }
-    println!(
-        "ESP32 estimate: {:.0} Mcycles, {:.0} ms per action at 240 MHz ({ESP32_CYCLES_PER_MAC} cycles per MAC)",
-        r.esp32_cycles_estimate / 1e6,
-        r.esp32_ms_estimate
-    );
+    match (&r.esp32, &r.esp32_not_measured) {
+        (Some(b), _) => println!(
+            "ESP32: {:.2} M Cortex-M4F instructions per action (counted in QEMU), {:.1} ms at \
+             240 MHz and {} cycle per instruction ({:.0} Hz; 50 Hz needs 20 ms)",
+            b.instructions_per_action as f64 / 1e6,
+            b.esp32_ms,
+            crate::board::LX6_CYCLES_PER_INSTRUCTION,
+            b.esp32_hz
+        ),
+        (None, Some(why)) => println!("ESP32: not measured: {why}"),
+        (None, None) => {}
+    }
+}
+
+/// The blob on the emulated board, unless `--no-board` or the board run is unavailable (then
+/// why).
+fn board_run(
+    args: &RuntimeBenchArgs,
+    bytes: &[u8],
+) -> anyhow::Result<(Option<crate::board::BoardRecord>, Option<String>)> {
+    if args.no_board {
+        return Ok((None, Some("--no-board".into())));
+    }
+    if let Some(why) = crate::board::unavailable() {
+        return Ok((None, Some(why)));
+    }
+    let tinydt = std::env::current_exe().context("cannot find the tinydt binary")?;
+    let file = match &args.model {
+        Some(path) => path.clone(),
+        None => {
+            let path =
+                std::env::temp_dir().join(format!("tinydt-bench-{}.tdt", std::process::id()));
+            std::fs::write(&path, bytes)
+                .with_context(|| format!("{}: cannot write", path.display()))?;
+            path
+        }
+    };
+    let measured = crate::board::measure(&file, &tinydt);
+    if args.model.is_none() {
+        let _ = std::fs::remove_file(&file);
+    }
+    Ok((Some(measured?), None))
 }

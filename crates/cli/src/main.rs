@@ -4,6 +4,7 @@ mod bench;
 mod bench_runtime;
 mod bench_train;
 mod blob_cmds;
+mod board;
 mod collect;
 mod conditioning;
 mod drive;

@@ -316,8 +316,21 @@ pub struct NamedVariant {
     pub name: String,
     /// Display label (`Q4`).
     pub label: String,
+    /// The checkpoint it is made from ([`checkpoint_of`]): `dt`, or `tiny` for the board's
+    /// model.
+    pub from: &'static str,
     /// How it is made.
     pub variant: Variant,
+}
+
+/// Where the train stage writes the checkpoint `from` (a [`NamedVariant::from`]):
+/// `models/dt.safetensors`, or the board's `models/board/tiny.safetensors` (in its own folder,
+/// as each decision transformer has its own `config.json` beside it).
+fn checkpoint_of(models: &Path, from: &str) -> PathBuf {
+    match from {
+        "tiny" => models.join("board").join("tiny.safetensors"),
+        other => models.join(format!("{other}.safetensors")),
+    }
 }
 
 /// The robot every stage runs.
@@ -406,7 +419,7 @@ impl Run {
         let c = &self.cfg;
         let mut d = Digest::default();
         d.value(&(
-            "train",
+            "train with the board's tiny students",
             self.demos_digest()?,
             &c.preset,
             c.seed,
@@ -420,16 +433,18 @@ impl Run {
     fn compress_inputs(&self) -> anyhow::Result<Digest> {
         let c = &self.cfg;
         let mut d = Digest::default();
-        d.file(&self.models().join("dt.safetensors"))?.value(&(
-            "compress",
-            self.demos_digest()?,
-            c.seed,
-            c.train_steps,
-            &c.bits,
-            c.group_size,
-            (c.prune_unstructured, c.prune_structured),
-            c.finetune_fraction,
-        ));
+        d.file(&self.models().join("dt.safetensors"))?
+            .file(&checkpoint_of(&self.models(), "tiny"))?
+            .value(&(
+                "compress on the board",
+                self.demos_digest()?,
+                c.seed,
+                c.train_steps,
+                &c.bits,
+                c.group_size,
+                (c.prune_unstructured, c.prune_structured),
+                c.finetune_fraction,
+            ));
         Ok(d)
     }
 
@@ -590,6 +605,7 @@ pub fn variants(cfg: &PipelineConfig) -> Vec<NamedVariant> {
     let named = |name: &str, label: &str, variant: Variant| NamedVariant {
         name: name.into(),
         label: label.into(),
+        from: "dt",
         variant,
     };
     let mut v = vec![named("fp32", "fp32", plain(ExportOptions::fp32()))];
@@ -631,6 +647,16 @@ pub fn variants(cfg: &PipelineConfig) -> Vec<NamedVariant> {
             },
         ),
     ]);
+    // The board's model, as trained and in 8 bits.
+    for (name, label, export) in [
+        ("tiny", "tiny", ExportOptions::fp32()),
+        ("tiny_q8", "tiny-Q8", ExportOptions::quantized(8, g)),
+    ] {
+        v.push(NamedVariant {
+            from: "tiny",
+            ..named(name, label, plain(export))
+        });
+    }
     v
 }
 
@@ -683,7 +709,7 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     run.stage::<TrainRecord>(
         Stage::Train,
         &format!(
-            "decision transformer and BC, {} steps each",
+            "decision transformer, BC and the board's tiny DT, {} steps each",
             cfg.train_steps
         ),
         &run.train_inputs()?,
@@ -755,6 +781,7 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         records: &records,
         evals: &evals,
         conditioning: Some(&conditioning),
+        imu: run.robot.env.imu.velocity,
     };
     let report = run.report(&parts, started)?;
     if args.json {
@@ -1041,65 +1068,200 @@ fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningReco
     Ok(record)
 }
 
-/// Stage 3: the decision transformer and the BC baseline (`models/`, `models/train.json`).
+/// Students distilled for the board's model, and the optimizer steps of each as a multiple of
+/// `train_steps` (a small model imitating a teacher needs more steps than the teacher did).
+const TINY_STUDENTS: u64 = 2;
+const TINY_STEPS_FACTOR: usize = 3;
+/// Snapshots of each student the selection considers (evenly spaced, the last included).
+const TINY_SNAPSHOTS: usize = 3;
+
+/// Stage 3: the decision transformer, the BC baseline and the board's tiny decision
+/// transformer (`models/`, `models/board/`, `models/train.json`).
 fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
     let data = r.dataset()?;
-    let preset = &r.cfg.preset;
-    let train = |kind: ModelKind, name: &str| -> anyhow::Result<dt_model::TrainOutcome> {
-        let run = TrainRun {
+    let run = |kind: ModelKind, name: &str| -> anyhow::Result<TrainRun> {
+        Ok(TrainRun {
             kind,
-            model: DtConfig::preset(preset)?,
+            model: DtConfig::preset(&r.cfg.preset)?,
             schedule: TrainConfig {
                 steps: r.cfg.train_steps,
                 seed: r.cfg.seed,
                 batch_size: 64,
-                ..TrainConfig::preset(preset)?
+                ..TrainConfig::preset(&r.cfg.preset)?
             },
             bc_top: r.cfg.bc_top,
             return_horizon: r.cfg.return_horizon,
-            out: r.models().join(format!("{name}.safetensors")),
+            out: checkpoint_of(&r.models(), name),
             checkpoint_every: 250,
             resume: false,
-        };
-        let out = crate::train::train_on(&run, data, true)?;
+            distill_from: None,
+        })
+    };
+    let train = |run: &TrainRun, name: &str| -> anyhow::Result<dt_model::TrainOutcome> {
+        let out = crate::train::train_on(run, data, true)?;
         eprintln!(
             "      {name}: final loss {:.5} in {:.1} s",
             out.final_loss, out.seconds
         );
         Ok(out)
     };
+    let dt = train(&run(ModelKind::Dt, "dt")?, "dt")?;
+    let bc = train(&run(ModelKind::Bc, "bc")?, "bc")?;
+    let tiny = train_tiny(r, data, run(ModelKind::Dt, "tiny")?)?;
     let record = TrainRecord {
-        dt: train(ModelKind::Dt, "dt")?,
-        bc: train(ModelKind::Bc, "bc")?,
+        dt,
+        bc,
+        tiny: Some(tiny),
     };
     write_json(&r.models().join("train.json"), &record)?;
     Ok(record)
 }
 
+/// The board's model: [`TINY_STUDENTS`] students of [`DtConfig::tiny`]'s shape distilled from
+/// the run's decision transformer, [`TINY_STEPS_FACTOR`] × `train_steps` each. A small student
+/// that imitates its teacher closely offline still walks differently in closed loop from one
+/// seed or snapshot to the next (measured on the quick preset: 226 to 320 against the teacher's
+/// 324), so [`TINY_SNAPSHOTS`] snapshots of each are run on selection episodes, seeds apart from
+/// the evaluation's, and the best becomes `models/board/tiny.safetensors`.
+fn train_tiny(
+    r: &Run,
+    data: &Dataset,
+    base: TrainRun,
+) -> anyhow::Result<crate::records::TinyRecord> {
+    let dir = r.models().join("board");
+    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let steps = r.cfg.train_steps * TINY_STEPS_FACTOR;
+    let every = steps.div_ceil(TINY_SNAPSHOTS).max(1);
+    let selection = EvalConfig {
+        threads: crate::eval::threads_for(r.cfg.threads, r.cfg.eval_episodes),
+        batch: crate::eval::DEFAULT_BATCH,
+        ..EvalConfig::new(r.cfg.eval_episodes.min(16), selection_seed(r.cfg.seed))
+    };
+    let mut candidates = Vec::new();
+    let mut outcomes = Vec::new();
+    for student in 0..TINY_STUDENTS {
+        let seed = r.cfg.seed.wrapping_add(student);
+        let run = TrainRun {
+            model: DtConfig::tiny(),
+            schedule: TrainConfig {
+                steps,
+                seed,
+                ..base.schedule.clone()
+            },
+            out: dir.join(format!("student{student}.safetensors")),
+            checkpoint_every: every,
+            distill_from: Some(checkpoint_of(&r.models(), "dt")),
+            ..base.clone()
+        };
+        let mut snapshots = Vec::new();
+        let out = crate::train::train_on_saving(&run, data, true, &mut |log| {
+            let step = log.last().map_or(0, |p| p.step);
+            let path = dir.join(format!("student{student}.step{step}.safetensors"));
+            if !snapshots.iter().any(|(s, _)| *s == step) {
+                std::fs::copy(&run.out, &path)
+                    .with_context(|| format!("{}: cannot write", path.display()))?;
+                snapshots.push((step, path));
+            }
+            Ok(())
+        })?;
+        eprintln!(
+            "      tiny student {student}: final loss {:.5} in {:.1} s",
+            out.final_loss, out.seconds
+        );
+        for (step, path) in snapshots {
+            let bar = progress(
+                selection.episodes as u64,
+                &format!("selection episodes (student {student}, step {step})"),
+            );
+            let what = eval_run(&path.display().to_string(), GaitKind::Trot);
+            let results = evaluate_policy(&r.robot.model, &r.robot.env, selection, &what, &|_| {
+                bar.inc(1)
+            });
+            bar.finish_and_clear();
+            let mean = EvalSummary::of(&results?).reward.mean;
+            candidates.push(crate::records::TinyCandidate {
+                student: student as usize,
+                seed,
+                step,
+                selection_return: mean,
+                file: path,
+            });
+        }
+        outcomes.push(out);
+    }
+    let best = candidates
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.selection_return.total_cmp(&b.1.selection_return))
+        .map(|(i, _)| i)
+        .context("no tiny student was trained")?;
+    let chosen = &candidates[best];
+    let out = checkpoint_of(&r.models(), "tiny");
+    std::fs::copy(&chosen.file, &out)
+        .with_context(|| format!("{}: cannot write", out.display()))?;
+    eprintln!(
+        "      tiny: student {} at step {} (selection return {:.1} on {} episodes)",
+        chosen.student, chosen.step, chosen.selection_return, selection.episodes
+    );
+    Ok(crate::records::TinyRecord {
+        outcome: outcomes[chosen.student].clone(),
+        chosen: best,
+        selection_episodes: selection.episodes,
+        candidates,
+    })
+}
+
+/// The seed of the episodes the board's model is selected on: apart from the
+/// demonstrations' and the evaluation's.
+fn selection_seed(seed: u64) -> u64 {
+    eval_seed(seed) ^ 0x7e1e_c7ed
+}
+
 /// Stage 4: every variant as a `.tdt` blob (`models/variants.json`).
 fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<VariantRecord>> {
     let models = r.models();
-    let dt = crate::model_policy::read_checkpoint(&models.join("dt.safetensors"))?;
+    let checkpoints: std::collections::BTreeMap<&str, _> = all
+        .iter()
+        .map(|v| v.from)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .map(|from| {
+            crate::model_policy::read_checkpoint(&checkpoint_of(&models, from)).map(|c| (from, c))
+        })
+        .collect::<anyhow::Result<_>>()?;
     let fp32_bytes = std::fs::metadata(models.join("dt.safetensors"))?.len();
     let data = r.dataset()?;
+    let board = match crate::board::unavailable() {
+        None => Some(std::env::current_exe().context("cannot find the tinydt binary")?),
+        Some(why) => {
+            eprintln!("      the board's cost is not measured: {why}");
+            None
+        }
+    };
     let mut records = Vec::new();
     for NamedVariant {
         name,
         label,
+        from,
         variant: v,
     } in all
     {
+        let dt = &checkpoints[from];
         let bar = progress(v.finetune_steps as u64, "fine-tuning steps");
         if v.finetune_steps == 0 {
             bar.finish_and_clear();
         }
-        let made = dt_compress::compress(&dt, v, Some(data), |p| bar.set_position(p.step as u64));
+        let made = dt_compress::compress(dt, v, Some(data), |p| bar.set_position(p.step as u64));
         bar.finish_and_clear();
         let made = made.with_context(|| format!("variant {name}"))?;
         let file = format!("{name}.tdt");
         crate::blob_cmds::write_atomic(&models.join(&file), &made.blob)?;
         let m = dt_runtime::Model::parse(&made.blob)?;
         let stats = dt_compress::BlobStats::of(&m);
+        let on_board = match &board {
+            Some(tinydt) => Some(crate::board::measure(&models.join(&file), tinydt)?),
+            None => None,
+        };
         records.push(VariantRecord {
             id: VariantId {
                 name: name.clone(),
@@ -1126,8 +1288,12 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
             },
             fp32_safetensors_bytes: fp32_bytes,
             scratch_bytes: m.scratch_bytes(),
+            board: on_board,
         });
-        eprintln!("      {label}: {} bytes", made.blob.len());
+        let on_board = on_board
+            .map(|b| format!(", {:.1} ms per action on the ESP32", b.esp32_ms))
+            .unwrap_or_default();
+        eprintln!("      {label}: {} bytes{on_board}", made.blob.len());
     }
     write_json(&models.join("variants.json"), &records)?;
     Ok(records)

@@ -54,6 +54,40 @@ pub struct TrainRecord {
     pub dt: dt_model::TrainOutcome,
     /// The BC baseline.
     pub bc: dt_model::TrainOutcome,
+    /// The decision transformer for the robot's board ([`dt_model::DtConfig::tiny`]).
+    #[serde(default)]
+    pub tiny: Option<TinyRecord>,
+}
+
+/// How the board's model was made: students distilled from the decision transformer, their
+/// snapshots run on selection episodes, the best kept.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TinyRecord {
+    /// The chosen student's training.
+    pub outcome: dt_model::TrainOutcome,
+    /// Index of the chosen one in `candidates`.
+    pub chosen: usize,
+    /// Episodes each candidate ran.
+    pub selection_episodes: usize,
+    /// Every snapshot considered.
+    pub candidates: Vec<TinyCandidate>,
+}
+
+/// One snapshot of one student.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TinyCandidate {
+    /// Which student.
+    pub student: usize,
+    /// Its training seed.
+    pub seed: u64,
+    /// The optimizer step of the snapshot.
+    pub step: usize,
+    /// Its mean return on the selection episodes.
+    pub selection_return: f64,
+    /// The snapshot's checkpoint.
+    pub file: std::path::PathBuf,
 }
 
 /// How a variant was pruned and fine-tuned.
@@ -114,6 +148,10 @@ pub struct VariantRecord {
     pub fp32_safetensors_bytes: u64,
     /// Scratch the runtime needs for it (fastest kernel).
     pub scratch_bytes: usize,
+    /// Its cost on the robot's board, measured on an emulated Cortex-M4F (`None` where QEMU or
+    /// the target is missing).
+    #[serde(default)]
+    pub board: Option<crate::board::BoardRecord>,
 }
 
 /// Summary statistics as every record stores them (dt-sim's, serialized field by field).

@@ -29,6 +29,8 @@ pub struct Parts<'a> {
     pub evals: &'a [EvalRecord],
     /// The conditioning stage's record (a run from before that stage has none).
     pub conditioning: Option<&'a ConditioningRecord>,
+    /// Where the state's velocity came from.
+    pub imu: dt_sim::ImuVelocity,
 }
 
 /// `eval/conditioning.json`: the demonstrations' returns and each swept policy.
@@ -114,6 +116,14 @@ pub struct Report {
     /// Whether the decision transformer obeys its target return (fp32 and Q4 swept).
     #[serde(default)]
     pub conditioning: Option<ConditioningReport>,
+    /// The state's velocity: `estimated` (dt-runtime's on-board estimator) or `ideal` (the
+    /// noisy truth).
+    #[serde(default = "ideal")]
+    pub imu: String,
+}
+
+fn ideal() -> String {
+    "ideal".into()
 }
 
 /// A policy's evaluation in the report.
@@ -144,6 +154,9 @@ pub struct Motion {
     pub terms: dt_sim::RewardTerms,
     /// Gait metrics, mean per episode.
     pub gait: dt_sim::GaitMetrics,
+    /// The on-board velocity estimator's RMS error per episode (m/s).
+    #[serde(default)]
+    pub velocity_error: StatsRecord,
 }
 
 impl From<&crate::records::SummaryRecord> for Motion {
@@ -155,6 +168,7 @@ impl From<&crate::records::SummaryRecord> for Motion {
             distance: s.distance,
             terms: s.terms,
             gait: s.gait,
+            velocity_error: s.velocity_error,
         }
     }
 }
@@ -174,6 +188,14 @@ pub struct VariantResult {
     pub us_per_action: Option<f64>,
     /// Blob plus scratch bytes.
     pub memory_bytes: u64,
+    /// Milliseconds per action on Bittle's ESP32, from the Cortex-M4F instruction count
+    /// (`None` where the board run was unavailable).
+    pub esp32_ms: Option<f64>,
+    /// Those instructions per action.
+    pub instructions_per_action: Option<u64>,
+    /// Scratch the board's kernel needs (bytes).
+    #[serde(default)]
+    pub board_scratch_bytes: Option<u64>,
     /// Episode returns.
     pub reward: StatsRecord,
     /// Fraction of episodes that fell.
@@ -217,6 +239,9 @@ impl Parts<'_> {
                 size: rec.size,
                 us_per_action: e.us_per_action,
                 memory_bytes: rec.size.file_bytes + e.scratch_bytes.unwrap_or(0) as u64,
+                esp32_ms: rec.board.map(|b| b.esp32_ms),
+                instructions_per_action: rec.board.map(|b| b.instructions_per_action),
+                board_scratch_bytes: rec.board.map(|b| b.scratch_bytes),
                 reward: e.summary.reward,
                 fall_rate: e.summary.fall_rate,
                 motion: (&e.summary).into(),
@@ -237,6 +262,7 @@ impl Parts<'_> {
             conditioning: self
                 .conditioning
                 .map(|c| ConditioningReport::of(c, bc.summary.reward.mean)),
+            imu: self.imu.name().into(),
         })
     }
 }
@@ -731,16 +757,16 @@ fn results_table(s: &mut String, r: &Report) {
     let _ = writeln!(s, "## Results\n");
     let _ = writeln!(
         s,
-        "| policy | bits | file bytes | params | size reduction | µs/action | memory bytes | mean return | std | median | p25 | p75 | fall rate | paper: reward | paper: size reduction |"
+        "| policy | bits | file bytes | params | size reduction | µs/action | ESP32 ms/action | memory bytes | mean return | std | median | p25 | p75 | fall rate | paper: reward | paper: size reduction |"
     );
     let _ = writeln!(
         s,
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for (label, v) in [("expert (IK)", &r.expert), ("BC baseline", &r.bc)] {
         let _ = writeln!(
             s,
-            "| {label} | | | | | | | {} | {:.1}% | | |",
+            "| {label} | | | | | | | | {} | {:.1}% | | |",
             return_columns(&v.reward),
             100.0 * v.fall_rate
         );
@@ -749,7 +775,7 @@ fn results_table(s: &mut String, r: &Report) {
         let (pr, ps) = paper_reference(&v.id.name);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.1}% | {:.0} | {} | {} | {:.1}% | {pr} | {ps} |",
+            "| {} | {} | {} | {} | {:.1}% | {:.0} | {} | {} | {} | {:.1}% | {pr} | {ps} |",
             v.id.label,
             v.id.bits
                 .map(|b| b.to_string())
@@ -758,9 +784,84 @@ fn results_table(s: &mut String, r: &Report) {
             v.size.params,
             100.0 * v.size.size_reduction,
             v.us_per_action.unwrap_or(f64::NAN),
+            v.esp32_ms
+                .map(|ms| format!("{ms:.1}"))
+                .unwrap_or_else(|| "not measured".into()),
             v.memory_bytes,
             return_columns(&v.reward),
             100.0 * v.fall_rate
+        );
+    }
+}
+
+/// Bittle's ESP32 static RAM a firmware can give the policy (of its 520 KB).
+const ESP32_RAM_BUDGET: u64 = 160 * 1024;
+
+/// What runs on the robot's own board: the observation it can make, and the models' cost there.
+fn board_section(s: &mut String, r: &Report) {
+    let _ = writeln!(s, "\n## On the robot's board\n");
+    let velocity = match r.imu.as_str() {
+        "estimated" => "estimated on board by dt-runtime's velocity estimator (IMU tilt filter, integrated acceleration, leg odometry of the commanded joints), what the robot's own firmware can compute",
+        _ => "the paper's: the true body velocity plus noise, which no IMU measures (`--imu ideal`)",
+    };
+    let _ = writeln!(s, "The state's velocity was {velocity}.");
+    let fp32 = r.variants.iter().find(|v| v.id.name == "fp32");
+    let _ = writeln!(
+        s,
+        "The estimator's error against the true velocity (RMS per episode, mean): expert {:.3} m/s{}.\n",
+        r.expert.motion.velocity_error.mean,
+        fp32.map(|v| format!(", fp32 DT {:.3} m/s", v.motion.velocity_error.mean))
+            .unwrap_or_default()
+    );
+    let _ = writeln!(
+        s,
+        "ESP32 ms per action: the forward pass on a full context run on a Cortex-M4F in QEMU \
+         (`crates/runtime/mcu/run-qemu.sh`), its instructions counted, at {} LX6 cycle per \
+         instruction and 240 MHz. The task's 50 Hz leaves {:.0} ms.\n",
+        crate::board::LX6_CYCLES_PER_INSTRUCTION,
+        crate::board::CONTROL_MS
+    );
+    let board: Vec<&VariantResult> = r
+        .variants
+        .iter()
+        .filter(|v| v.id.name.starts_with("tiny"))
+        .collect();
+    if board.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        s,
+        "| board model | ESP32 ms/action | Hz | blob + board scratch (bytes) | in 160 KB of RAM | mean return | of fp32's |\n|---|---|---|---|---|---|---|"
+    );
+    for v in board {
+        let of_fp32 = fp32
+            .map(|f| format!("{:.1}%", 100.0 * v.reward.mean / f.reward.mean))
+            .unwrap_or_default();
+        let (ms, hz, memory, fits) = match (v.esp32_ms, v.board_scratch_bytes) {
+            (Some(ms), Some(scratch)) => {
+                let memory = v.size.file_bytes + scratch;
+                (
+                    format!("{ms:.1}"),
+                    format!("{:.0}", 1e3 / ms),
+                    memory.to_string(),
+                    if memory <= ESP32_RAM_BUDGET {
+                        "yes".to_string()
+                    } else {
+                        "no: the blob stays in flash".to_string()
+                    },
+                )
+            }
+            _ => (
+                "not measured".into(),
+                String::new(),
+                String::new(),
+                String::new(),
+            ),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {ms} | {hz} | {memory} | {fits} | {:.1} | {of_fp32} |",
+            v.id.label, v.reward.mean
         );
     }
 }
@@ -783,6 +884,7 @@ fn markdown(r: &Report, filmstrip: bool) -> String {
         conditioning_section(&mut s, c);
     }
     movement_tables(&mut s, r);
+    board_section(&mut s, r);
     let _ = writeln!(s, "\n## Plots\n");
     let _ = writeln!(s, "Return per bit width (the paper's Fig. 2):\n\n![reward per bit width](plots/reward_per_bits.svg)\n");
     let _ = writeln!(s, "Quantization and pruning combined (Fig. 3):\n\n![reward per combination](plots/reward_per_combination.svg)\n");
@@ -905,6 +1007,7 @@ mod tests {
             records: &records,
             evals: &evals,
             conditioning: Some(&conditioning),
+            imu: dt_sim::ImuVelocity::Estimated,
         };
         let stages: Vec<StageTime> = [
             "gaits",

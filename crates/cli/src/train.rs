@@ -43,7 +43,7 @@ pub struct TrainArgs {
     /// `--resume` continues from).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
-    /// Model and training preset: `quick` (small model, trains in about a minute) or
+    /// Model and training preset: `tiny` (the board's model: 50 Hz on Bittle's ESP32), `quick` (small model, trains in about a minute) or
     /// `paper` (the paper's K 20, hidden 128, 3 layers, 1 head).
     #[arg(long, default_value = "quick")]
     pub preset: String,
@@ -76,6 +76,11 @@ pub struct TrainArgs {
     /// Continue the run saved in `NAME.state.safetensors` (same options; `--steps` may grow).
     #[arg(long)]
     pub resume: bool,
+    /// Distil a trained decision transformer into this one: its actions on the demonstrations'
+    /// windows are the targets (how the pipeline trains the board's `tiny` from its `dt`). The
+    /// teacher must come from the same demonstrations and `--return-horizon`.
+    #[arg(long, value_name = "DT.safetensors")]
+    pub distill_from: Option<PathBuf>,
     /// Print one JSON object when done.
     #[arg(long)]
     pub json: bool,
@@ -158,12 +163,24 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<TrainRun> {
         out: args.out.clone(),
         checkpoint_every: args.checkpoint_every,
         resume: args.resume,
+        distill_from: args.distill_from.clone(),
     })
 }
 
 /// Trains `run` on `data` and returns what `--json` prints; `progress` shows a bar. The loss
 /// plot (`NAME.loss.svg`) is drawn at every checkpoint.
 pub fn train_on(run: &TrainRun, data: &Dataset, progress: bool) -> anyhow::Result<TrainOutcome> {
+    train_on_saving(run, data, progress, &mut |_| Ok(()))
+}
+
+/// [`train_on`], with `on_save` called after each checkpoint is written (with the loss log so
+/// far), to keep snapshots, say.
+pub fn train_on_saving(
+    run: &TrainRun,
+    data: &Dataset,
+    progress: bool,
+    on_save: &mut dyn FnMut(&[LossPoint]) -> anyhow::Result<()>,
+) -> anyhow::Result<TrainOutcome> {
     let bar = if progress {
         ProgressBar::new(run.schedule.steps as u64)
     } else {
@@ -186,7 +203,8 @@ pub fn train_on(run: &TrainRun, data: &Dataset, progress: bool) -> anyhow::Resul
         },
         &mut |log| {
             let svg = loss_plot(log);
-            dt_model::write_atomic(&sibling(&run.out, "loss.svg"), svg.as_bytes())
+            dt_model::write_atomic(&sibling(&run.out, "loss.svg"), svg.as_bytes())?;
+            on_save(log).map_err(|e| dt_model::ModelError::Config(format!("{e:#}")))
         },
     );
     bar.finish_and_clear();

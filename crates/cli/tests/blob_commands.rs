@@ -192,9 +192,22 @@ fn bench_runtime_reports_every_field() {
         "blob_bytes",
         "scratch_bytes",
         "macs_per_action",
-        "esp32_cycles_estimate",
     ] {
         assert!(v[key].is_number(), "{key} missing in {v}");
+    }
+    // The ESP32 figure is measured on the emulated board, or says why not.
+    match v["esp32"].as_object() {
+        Some(b) => {
+            assert!(
+                b["instructions_per_action"].as_u64().unwrap() > 10_000,
+                "{v}"
+            );
+            assert!(b["esp32_ms"].as_f64().unwrap() > 0.0, "{v}");
+        }
+        None => {
+            let why = v["esp32_not_measured"].as_str().unwrap();
+            eprintln!("SKIPPED the board run in bench_runtime_reports_every_field: {why}");
+        }
     }
     assert!(v["max_abs_diff_vs_candle"].as_f64().unwrap() <= 1e-5);
 }

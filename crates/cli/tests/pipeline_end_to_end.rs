@@ -112,7 +112,7 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
         .collect();
     assert_eq!(
         names,
-        ["fp32", "q4", "q1", "p", "p_q4", "q4_p", "p_ft_q4", "qat4"]
+        ["fp32", "q4", "q1", "p", "p_q4", "q4_p", "p_ft_q4", "qat4", "tiny", "tiny_q8"]
     );
     for v in variants {
         let name = v["name"].as_str().unwrap();

@@ -129,13 +129,28 @@ impl DtConfig {
         }
     }
 
-    /// A preset by name (`paper`, `quick`).
+    /// The model for the robot's own board: K 10, hidden 32, 2 blocks, 1 head, MLP 128. Sized
+    /// by the Cortex-M4F instruction count (`crates/runtime/mcu/run-qemu.sh`) to act within
+    /// 20 ms on Bittle's 240 MHz ESP32 (50 Hz), its blob and scratch within the ESP32's RAM.
+    pub fn tiny() -> DtConfig {
+        DtConfig {
+            context: 10,
+            hidden: 32,
+            n_layer: 2,
+            n_head: 1,
+            mlp: 128,
+            ..DtConfig::paper()
+        }
+    }
+
+    /// A preset by name (`paper`, `quick`, `tiny`).
     pub fn preset(name: &str) -> Result<DtConfig> {
         match name {
             "paper" => Ok(DtConfig::paper()),
             "quick" => Ok(DtConfig::quick()),
+            "tiny" => Ok(DtConfig::tiny()),
             other => Err(ModelError::Config(format!(
-                "unknown preset `{other}` (paper, quick)"
+                "unknown preset `{other}` (paper, quick, tiny)"
             ))),
         }
     }

@@ -15,6 +15,7 @@ use crate::checkpoint::{write_atomic, Checkpoint, Weights};
 use crate::config::DtConfig;
 use crate::dataset::Dataset;
 use crate::error::{ModelError, Result};
+use crate::model::DecisionTransformer;
 use crate::norm::Normalization;
 use crate::train::{Learner, LossPoint, TrainConfig, Trainer};
 
@@ -54,6 +55,10 @@ pub struct TrainRun {
     pub checkpoint_every: usize,
     /// Continue from `NAME.state.safetensors` instead of starting afresh.
     pub resume: bool,
+    /// Distil this decision transformer (its checkpoint): train on its actions on the
+    /// demonstrations' windows instead of the demonstrations' own. Decision transformers only;
+    /// the teacher must have been trained on the same data with the same return horizon.
+    pub distill_from: Option<PathBuf>,
 }
 
 /// What a finished run trained, as `tinydt train --json` prints it.
@@ -127,7 +132,11 @@ pub fn train(
     let (log, params, best) = match run.kind {
         ModelKind::Dt => {
             let init = Checkpoint::init(&run.model, norm.clone(), seed)?;
-            let (log, params) = train_loop(run, init, &norm, data, on_step, on_save)?;
+            let teacher = match &run.distill_from {
+                Some(path) => Some(teacher(path, &run.model, &norm)?),
+                None => None,
+            };
+            let (log, params) = train_loop(run, init, &norm, data, teacher, on_step, on_save)?;
             (log, params, None)
         }
         ModelKind::Bc => {
@@ -136,8 +145,14 @@ pub fn train(
                 dropout: run.model.dropout,
                 ..BcConfig::with_history(run.model.context)
             };
+            if let Some(path) = &run.distill_from {
+                return Err(ModelError::Config(format!(
+                    "{}: only a decision transformer can be distilled from a teacher, not BC",
+                    path.display()
+                )));
+            }
             let init = BcCheckpoint::init(&config, norm.clone(), seed)?;
-            let (log, params) = train_loop(run, init, &norm, &best, on_step, on_save)?;
+            let (log, params) = train_loop(run, init, &norm, &best, None, on_step, on_save)?;
             (log, params, Some(best))
         }
     };
@@ -173,11 +188,35 @@ fn tail_mean(log: &[LossPoint]) -> f64 {
         / n as f64
 }
 
+/// The teacher at `path`, checked against the student's shape and the data's normalisation.
+fn teacher(path: &Path, student: &DtConfig, norm: &Normalization) -> Result<DecisionTransformer> {
+    let t = Checkpoint::load(path)?;
+    let bad = |what: &str| {
+        Err(ModelError::Config(format!(
+            "{}: cannot distil from it: {what}",
+            path.display()
+        )))
+    };
+    if (t.config.state_dim, t.config.act_dim) != (student.state_dim, student.act_dim) {
+        return bad("its observation or action size differs from the student's");
+    }
+    if t.config.max_ep_len < student.max_ep_len {
+        return bad("its timestep embedding is shorter than the student's");
+    }
+    if t.normalization != *norm {
+        return bad(
+            "it was trained on other demonstrations or another return horizon (its normalisation differs)",
+        );
+    }
+    t.model()
+}
+
 fn train_loop<L: Learner + Clone>(
     run: &TrainRun,
     init: L,
     norm: &Normalization,
     data: &Dataset,
+    teacher: Option<DecisionTransformer>,
     on_step: &mut dyn FnMut(&LossPoint),
     on_save: &mut dyn FnMut(&[LossPoint]) -> Result<()>,
 ) -> Result<(Vec<LossPoint>, usize)> {
@@ -194,6 +233,9 @@ fn train_loop<L: Learner + Clone>(
     } else {
         Trainer::new(init.clone(), norm, run.schedule.clone())?
     };
+    if let Some(t) = teacher {
+        trainer.distill_from(t);
+    }
     let mut save = |t: &Trainer<L>| -> Result<()> {
         init.save_with(&t.weights()?, &run.out)?;
         t.save_state(&state_path)?;

@@ -82,11 +82,11 @@ impl TrainConfig {
     /// The training schedule of a model preset (`quick`, `paper`), seed 0, batch 64.
     pub fn preset(name: &str) -> Result<TrainConfig> {
         let (steps, lr) = match name {
-            "quick" => (3000, 1e-3),
+            "quick" | "tiny" => (3000, 1e-3),
             "paper" => (4000, 6e-4),
             other => {
                 return Err(ModelError::Config(format!(
-                    "unknown preset `{other}` (paper, quick)"
+                    "unknown preset `{other}` (paper, quick, tiny)"
                 )))
             }
         };
@@ -274,6 +274,9 @@ pub struct Trainer<L: Learner> {
     pools: ShardPools,
     /// The return token's embedding variables (none for BC), for the log.
     return_vars: NamedVars,
+    /// A decision transformer whose actions replace the demonstrations' as targets
+    /// ([`Trainer::distill_from`]).
+    teacher: Option<DecisionTransformer>,
 }
 
 /// One single-thread pool per shard (one pool in all on a one-core machine), made on first
@@ -337,6 +340,7 @@ impl<L: Learner> Trainer<L> {
             masks: Vec::new(),
             transform: None,
             pools: ShardPools::default(),
+            teacher: None,
         })
     }
 
@@ -445,6 +449,7 @@ impl<L: Learner> Trainer<L> {
             masks: Vec::new(),
             transform: None,
             pools: ShardPools::default(),
+            teacher: None,
         })
     }
 
@@ -479,7 +484,11 @@ impl<L: Learner> Trainer<L> {
             .filter(|(_, len, _)| *len > 0)
             .collect();
         let run = |(start, len, seed): (usize, usize, u64)| -> Result<(f32, GradStore)> {
-            let part = shard(sample, start, len)?;
+            let mut part = shard(sample, start, len)?;
+            if let Some(teacher) = &self.teacher {
+                // The teacher's actions on the same windows, without dropout or gradient.
+                part.targets = teacher.forward(&part.batch, &mut Dropout::off())?.detach();
+            }
             let mut drop = Dropout::seeded(self.learner.dropout(), seed);
             let loss = (L::loss_sum(&self.model, &part, &mut drop)? / total)?;
             Ok((loss.to_scalar::<f32>()?, loss.backward()?))
@@ -587,6 +596,14 @@ impl<L: Learner> Trainer<L> {
         };
         self.log.push(point);
         Ok(point)
+    }
+
+    /// Distillation: from now on the targets are `teacher`'s actions on each sampled window
+    /// (its eval-mode forward pass), not the demonstrations'. For a decision transformer learner
+    /// whose windows the teacher reads with the same normalisation (the caller checks it); the
+    /// teacher's context may be longer than the windows (it sees them left-padded).
+    pub fn distill_from(&mut self, teacher: DecisionTransformer) {
+        self.teacher = Some(teacher);
     }
 
     /// The current weights.
