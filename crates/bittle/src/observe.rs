@@ -2,16 +2,18 @@
 //! state built from `print6Axis` lines.
 //!
 //! The firmware prints acceleration and yaw/pitch/roll, at most a few times a second, and no
-//! angular rates and no velocity. So, honestly: the linear velocity is 0 (nothing estimates
-//! it), the angular velocity is the finite difference of successive lines' angles (roll, pitch
-//! and yaw rates, exact only for small tilts, and as stale as the IMU rate), and the
-//! acceleration is the line's (an MPU-6050's gravity-free value gets gravity added back from
-//! pitch and roll, so both sensors give specific force as the simulator's accelerometer does).
-//! A policy trained in simulation sees velocity and rates at 50 Hz; on a stock robot it gets
-//! this. What it would need is a firmware that streams the IMU at the control rate with rates,
-//! or the policy running on the board (dt-runtime's C ABI).
+//! angular rates and no velocity. So: the angular velocity is the finite difference of
+//! successive lines' angles (roll, pitch and yaw rates, exact only for small tilts, and as stale
+//! as the IMU rate), the acceleration is the line's (an MPU-6050's gravity-free value gets
+//! gravity added back from pitch and roll, so both sensors give specific force as the
+//! simulator's accelerometer does), and the linear velocity is dt-runtime's on-board estimator
+//! (the simulator's `--imu estimated`) run on the host every control period on those and the
+//! joints the host commanded: mostly leg odometry, as the IMU lines are stale. A policy trained
+//! in simulation sees the IMU at 50 Hz; on a stock robot it gets this. What it would need is a
+//! firmware that streams the IMU at the control rate with rates, or the policy and the
+//! estimator running on the board (dt-runtime's C ABI).
 
-use dt_sim::{make_state, Action, ImuReading, State};
+use dt_sim::{make_state, Action, ImuReading, State, VelocityEstimator};
 
 use crate::protocol::{ImuLine, Sensor};
 
@@ -19,11 +21,18 @@ use crate::protocol::{ImuLine, Sensor};
 const G: f32 = 9.81;
 
 /// Turns IMU lines into the IMU part of the state.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ImuObserver {
     last: Option<(f64, [f32; 3])>,
     reading: ImuReading,
     lines: usize,
+    estimator: VelocityEstimator,
+}
+
+impl Default for ImuObserver {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 /// `a − b` in degrees, wrapped to (−180, 180].
@@ -41,12 +50,31 @@ impl ImuObserver {
     /// Nothing seen yet: a level, still robot.
     pub fn new() -> Self {
         ImuObserver {
+            last: None,
             reading: ImuReading {
                 acceleration: [0.0, 0.0, G],
                 ..ImuReading::default()
             },
-            ..Self::default()
+            lines: 0,
+            estimator: VelocityEstimator::bittle(),
         }
+    }
+
+    /// Starts the velocity estimate from rest, the joints at `joints` (call once the robot
+    /// stands still).
+    pub fn start(&mut self, joints: &Action) {
+        self.estimator.reset(self.reading.acceleration, joints);
+        self.reading.linear_velocity = [0.0; 3];
+    }
+
+    /// One control period (20 ms) has passed with `commanded` held: the velocity estimate
+    /// advances on the IMU as last seen and those joints.
+    pub fn advance(&mut self, commanded: &Action) {
+        self.reading.linear_velocity = self.estimator.update(
+            self.reading.angular_velocity,
+            self.reading.acceleration,
+            commanded,
+        );
     }
 
     /// A line that arrived at `t` (s, any clock).
@@ -106,7 +134,7 @@ mod tests {
     }
 
     #[test]
-    fn rates_are_differences_of_angles_and_velocity_is_unknown() {
+    fn rates_are_differences_of_angles_and_velocity_starts_at_rest() {
         let mut o = ImuObserver::new();
         assert_eq!(o.reading().acceleration, [0.0, 0.0, G]);
         o.update(0.0, &line([179.0, 1.0, -2.0], Sensor::Icm, [0.1, 0.0, 9.8]));
@@ -139,5 +167,26 @@ mod tests {
         o.update(1.0, &line([0.0, 90.0, 0.0], Sensor::Mpu, [0.0; 3]));
         let a = o.reading().acceleration;
         assert!((a[0] + G).abs() < 1e-4 && a[2].abs() < 1e-4, "{a:?}");
+    }
+}
+
+#[cfg(test)]
+mod estimate {
+    use super::*;
+
+    #[test]
+    fn stance_legs_sweeping_back_read_as_walking_forward() {
+        let mut o = ImuObserver::new();
+        let mut q = dt_sim::BALANCE_POSE;
+        o.start(&q);
+        for _ in 0..25 {
+            for s in &mut q[..4] {
+                *s += 0.01;
+            }
+            o.advance(&q);
+        }
+        let v = o.reading().linear_velocity;
+        assert!(v[0] > 0.02, "{v:?}");
+        assert_eq!(o.state(&q)[8], v[0]);
     }
 }

@@ -33,9 +33,10 @@ faults exit non-zero.
 
 What a learned policy receives from a stock firmware: the IMU as OpenCat prints it, \
 acceleration and yaw/pitch/roll, at a few lines per second (5 Hz on the slowest builds), no \
-angular rates and no velocity. So its state has velocity 0 and rates differenced from \
-successive angles, far from the 50 Hz velocity and gyro the simulator trained it on. To do \
-better it would need a firmware that streams the IMU with rates at the control rate, or the \
+angular rates and no velocity. So its state has rates differenced from successive angles \
+and the velocity of dt-runtime's on-board estimator (--imu estimated in the simulator) run \
+here on those and the commanded joints, mostly leg odometry: stale next to the 50 Hz IMU the \
+simulator trained it on. To do better it would need a firmware that streams the IMU with rates at the control rate, or the \
 policy running on the board itself (dt-runtime's C ABI). The built-in gaits (stand, trot, \
 expert) are open loop and do not care.
 
@@ -120,8 +121,8 @@ pub struct DriveSummary {
     pub answer_ms_max: f64,
     /// IMU lines received.
     pub imu_lines: usize,
-    /// The paper's reward summed, as estimated from what the firmware reports (velocity is
-    /// unknown, so its speed terms are 0).
+    /// The paper's reward summed, as estimated from what the firmware reports (the velocity is
+    /// the on-board estimator's, run on the host).
     pub estimated_return: f64,
     /// How it ended: `done`, `ctrl-c`, or the fault.
     pub ended: String,
@@ -435,6 +436,7 @@ fn run_loop(
     feed(robot, &mut observer, start, &mut last_ypr)?;
     let mut held: Action = BALANCE_POSE;
     let mut degrees = action_to_degrees(&held);
+    observer.start(&held);
     let mut history = History {
         dt,
         states: vec![observer.state(&held)],
@@ -465,6 +467,7 @@ fn run_loop(
             summary.estimated_return += r as f64;
             history.actions.push(held);
             history.rewards.push(r);
+            observer.advance(&held);
             history.states.push(observer.state(&held));
             summary.held += 1;
         }
@@ -499,6 +502,7 @@ fn run_loop(
         out.step(&record, last_ypr)?;
         history.actions.push(commanded);
         history.rewards.push(r);
+        observer.advance(&commanded);
         history.states.push(observer.state(&commanded));
         held = commanded;
         summary.seconds = start.elapsed().as_secs_f64();

@@ -709,8 +709,10 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     run.stage::<TrainRecord>(
         Stage::Train,
         &format!(
-            "decision transformer, BC and the board's tiny DT, {} steps each",
-            cfg.train_steps
+            "decision transformer and BC, {} steps each; the board's tiny DT, {TINY_STUDENTS} \
+             students distilled for {} steps",
+            cfg.train_steps,
+            cfg.train_steps * TINY_STEPS_FACTOR
         ),
         &run.train_inputs()?,
         |r| {

@@ -806,13 +806,18 @@ fn board_section(s: &mut String, r: &Report) {
     };
     let _ = writeln!(s, "The state's velocity was {velocity}.");
     let fp32 = r.variants.iter().find(|v| v.id.name == "fp32");
-    let _ = writeln!(
-        s,
-        "The estimator's error against the true velocity (RMS per episode, mean): expert {:.3} m/s{}.\n",
-        r.expert.motion.velocity_error.mean,
-        fp32.map(|v| format!(", fp32 DT {:.3} m/s", v.motion.velocity_error.mean))
-            .unwrap_or_default()
-    );
+    if r.expert.motion.velocity_error.n > 0 {
+        let _ = writeln!(
+            s,
+            "The estimator's error against the true velocity (RMS per episode, mean): expert {:.3} m/s{}.",
+            r.expert.motion.velocity_error.mean,
+            fp32.map(|v| format!(", fp32 DT {:.3} m/s", v.motion.velocity_error.mean))
+                .unwrap_or_default()
+        );
+    } else {
+        let _ = writeln!(s, "The estimator's error was not recorded (a run from before it).");
+    }
+    let _ = writeln!(s);
     let _ = writeln!(
         s,
         "ESP32 ms per action: the forward pass on a full context run on a Cortex-M4F in QEMU \

@@ -33,6 +33,9 @@ pub use env::{
 };
 pub use error::{SimError, UrdfError};
 pub use imu::{Imu, ImuConfig, ImuReading, ImuVelocity};
+/// dt-runtime's on-board velocity estimator, which the IMU model runs for
+/// [`ImuVelocity::Estimated`].
+pub use dt_runtime::{EstimatorConfig, LegGeometry, VelocityEstimator};
 pub use legs::{LegPoints, Legs};
 pub use metrics::{
     roll_pitch, stock_gait_similarity, yaw, GaitMetrics, RewardTerms, BITTLE_TROT, BITTLE_WALK,
