@@ -815,7 +815,10 @@ fn board_section(s: &mut String, r: &Report) {
                 .unwrap_or_default()
         );
     } else {
-        let _ = writeln!(s, "The estimator's error was not recorded (a run from before it).");
+        let _ = writeln!(
+            s,
+            "The estimator's error was not recorded (a run from before it)."
+        );
     }
     let _ = writeln!(s);
     let _ = writeln!(

@@ -538,6 +538,7 @@ mod tests {
         assert_eq!(sim["servo"]["stiffness"].as_f64(), Some(1.2f32 as f64));
         assert_eq!(sim["servo"]["max_speed"].as_f64(), Some(4.2f32 as f64));
         assert_eq!(sim["initial_pose"].as_array().map(Vec::len), Some(8));
+        assert_eq!(sim["imu_velocity"], "estimated");
         // Paper servos have no speed limit: null, not a number.
         let paper = with_sim_settings(&json!({}), &EnvConfig::default());
         assert!(paper["sim"]["servo"]["max_speed"].is_null());

@@ -27,15 +27,15 @@ mod runtime_policy;
 mod servo;
 mod stats;
 
+/// dt-runtime's on-board velocity estimator, which the IMU model runs for
+/// [`ImuVelocity::Estimated`].
+pub use dt_runtime::{EstimatorConfig, LegGeometry, VelocityEstimator};
 pub use env::{
     make_state, Action, Env, EnvConfig, State, Step, StepInfo, TerminationConfig, ACTION_DIM,
     BALANCE_POSE, BITTLE_FEET, BITTLE_JOINTS, STATE_DIM,
 };
 pub use error::{SimError, UrdfError};
 pub use imu::{Imu, ImuConfig, ImuReading, ImuVelocity};
-/// dt-runtime's on-board velocity estimator, which the IMU model runs for
-/// [`ImuVelocity::Estimated`].
-pub use dt_runtime::{EstimatorConfig, LegGeometry, VelocityEstimator};
 pub use legs::{LegPoints, Legs};
 pub use metrics::{
     roll_pitch, stock_gait_similarity, yaw, GaitMetrics, RewardTerms, BITTLE_TROT, BITTLE_WALK,
