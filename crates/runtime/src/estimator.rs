@@ -311,8 +311,8 @@ mod tests {
         let mut expected = 0.0;
         for _ in 0..10 {
             let before = leg.toe_position([q[0], q[4]]);
-            for s in 0..4 {
-                q[s] += 0.01;
+            for s in &mut q[..4] {
+                *s += 0.01;
             }
             let after = leg.toe_position([q[0], q[4]]);
             expected = -(after[0] - before[0]) / 0.02;
