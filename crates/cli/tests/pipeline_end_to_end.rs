@@ -163,11 +163,46 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
         );
         assert_eq!(p["gait"]["duty_factor"].as_array().unwrap().len(), 4);
     }
+    // The board's model: the best of its distilled students' snapshots, and every variant's
+    // time on the ESP32 measured on the emulated Cortex-M4F (where QEMU is installed).
+    let train = json_file(&dir.join("models/train.json"));
+    let tiny = &train["tiny"];
+    let candidates = tiny["candidates"].as_array().unwrap();
+    assert_eq!(candidates.len(), 6, "{tiny}");
+    let chosen = &candidates[tiny["chosen"].as_u64().unwrap() as usize];
+    let best = candidates
+        .iter()
+        .map(|c| c["selection_return"].as_f64().unwrap())
+        .fold(f64::MIN, f64::max);
+    assert_eq!(chosen["selection_return"].as_f64(), Some(best));
+    assert!(dir.join("models/board/tiny.safetensors").exists());
+    assert_eq!(report["imu"], "estimated");
+    for v in variants {
+        match v["esp32_ms"].as_f64() {
+            Some(ms) => {
+                let instructions = v["instructions_per_action"].as_f64().unwrap();
+                assert!((ms - instructions / 240e3).abs() < 1e-6 * ms, "{v}");
+            }
+            None => eprintln!(
+                "SKIPPED the ESP32 figures of {}: the board run is unavailable (see the \
+                 pipeline's message above: qemu-system-arm or the thumbv7em-none-eabihf target)",
+                v["name"]
+            ),
+        }
+    }
+    let (tiny_ms, fp32_ms) = (
+        variants.iter().find(|v| v["name"] == "tiny").unwrap()["esp32_ms"].as_f64(),
+        variants[0]["esp32_ms"].as_f64(),
+    );
+    if let (Some(t), Some(f)) = (tiny_ms, fp32_ms) {
+        assert!(t < 20.0 && t < f, "tiny {t} ms, fp32 {f} ms");
+    }
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     for heading in [
         "**Q4 against fp32**",
         "## How each policy moves",
         "## Return by reward term",
+        "## On the robot's board",
     ] {
         assert!(md.contains(heading), "report.md lacks {heading}");
     }

@@ -382,7 +382,8 @@ impl Env {
         let reading = self.imu.read(&truth, &mut self.noise);
         self.estimator
             .reset(reading.acceleration, &self.previous_action);
-        self.observation = self.make_observation(&self.previous_action.clone(), &reading);
+        let initial = self.previous_action;
+        self.observation = self.make_observation(&initial, &reading);
         self.info = self.make_info(truth, c.initial_pose, false);
         self.observation
     }
@@ -435,7 +436,11 @@ impl Env {
         self.previous_action = *action;
         // The estimator gets the gyro averaged over the step (the rotation over it), with the
         // reading's noise and bias, as firmware integrating its IMU would.
-        let turned = turned_from.inverse() * self.physics.body_pose(0).rotation;
+        let mut turned = turned_from.inverse() * self.physics.body_pose(0).rotation;
+        if turned.w < 0.0 {
+            // The same rotation; the short way round.
+            turned = -turned;
+        }
         let mean_rate = turned.to_scaled_axis() / c.control_dt();
         let gyro = [0, 1, 2]
             .map(|i| mean_rate[i] + reading.angular_velocity[i] - truth.angular_velocity[i]);
