@@ -1233,7 +1233,7 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
         .collect::<anyhow::Result<_>>()?;
     let fp32_bytes = std::fs::metadata(models.join("dt.safetensors"))?.len();
     let data = r.dataset()?;
-    let board = match crate::board::unavailable() {
+    let mut board = match crate::board::unavailable() {
         None => Some(std::env::current_exe().context("cannot find the tinydt binary")?),
         Some(why) => {
             eprintln!("      the board's cost is not measured: {why}");
@@ -1260,8 +1260,17 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
         crate::blob_cmds::write_atomic(&models.join(&file), &made.blob)?;
         let m = dt_runtime::Model::parse(&made.blob)?;
         let stats = dt_compress::BlobStats::of(&m);
+        // A board run that fails is reported once and not retried: the variants stay, without
+        // their ESP32 time, rather than losing the stage's work.
         let on_board = match &board {
-            Some(tinydt) => Some(crate::board::measure(&models.join(&file), tinydt)?),
+            Some(tinydt) => match crate::board::measure(&models.join(&file), tinydt) {
+                Ok(b) => Some(b),
+                Err(e) => {
+                    eprintln!("      the board's cost is not measured: {e:#}");
+                    board = None;
+                    None
+                }
+            },
             None => None,
         };
         records.push(VariantRecord {
