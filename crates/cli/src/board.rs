@@ -11,13 +11,13 @@ use serde::{Deserialize, Serialize};
 /// Bittle's ESP32 (BiBoard): Xtensa LX6 at 240 MHz.
 pub const ESP32_HZ: f64 = 240e6;
 
-/// LX6 cycles per counted Cortex-M4F instruction: 1. Both are in-order, single-issue 32-bit
-/// cores whose integer instructions, loads from internal SRAM and single-precision FPU
-/// multiply-adds issue one per cycle; the forward pass is straight-line loads and
-/// multiply-adds over SRAM, with few branches to mispredict. Xtensa's FPU has no
-/// divide or square root in one instruction (the M4F has them, at 14 cycles), but a forward pass
-/// runs a few hundred of those against millions of multiply-adds. So the count, not the factor,
-/// decides; a measurement on a real BiBoard would pin the factor.
+/// LX6 cycles per counted Cortex-M4F instruction: 1, a floor. Both are in-order, single-issue
+/// 32-bit cores with a single-precision FPU, whose integer instructions, SRAM loads and
+/// multiply-adds issue at most one per cycle, and a forward pass is mostly loads and
+/// multiply-adds over SRAM with few branches. What the LX6 adds (load-use and FPU-latency stalls,
+/// flash-cache misses when the blob is read from flash) only raises the factor; a measurement
+/// on a real BiBoard would pin it. The board's `tiny` model leaves room for 1.6 cycles per
+/// instruction within the 20 ms of 50 Hz.
 pub const LX6_CYCLES_PER_INSTRUCTION: f64 = 1.0;
 
 /// The control period of the paper's task (50 Hz).
