@@ -130,24 +130,23 @@ impl VelocityEstimator {
     /// An estimator for these legs (LF, RF, RB, LB) and settings, at rest and level until its
     /// first update. `None` when a setting is unusable ([`EstimatorConfig::is_valid`]).
     pub fn new(legs: [LegGeometry; 4], config: EstimatorConfig) -> Option<Self> {
-        config.is_valid().then_some(Self {
+        config.is_valid().then(|| Self::at_rest(legs, config))
+    }
+
+    /// Level, still, no toes seen yet (the settings unchecked).
+    fn at_rest(legs: [LegGeometry; 4], config: EstimatorConfig) -> Self {
+        Self {
             legs,
             config,
             up: [0.0, 0.0, 1.0],
             velocity: [0.0; 3],
             toes: None,
-        })
+        }
     }
 
     /// Bittle's legs with the default settings.
     pub fn bittle() -> Self {
-        Self {
-            legs: LegGeometry::BITTLE,
-            config: EstimatorConfig::default(),
-            up: [0.0, 0.0, 1.0],
-            velocity: [0.0; 3],
-            toes: None,
-        }
+        Self::at_rest(LegGeometry::BITTLE, EstimatorConfig::default())
     }
 
     /// The settings.

@@ -130,6 +130,26 @@ fn layout(model: &Model<'_>) -> (usize, usize, usize) {
     (handle_bytes() + 4 * floats + 4 * k, floats, k)
 }
 
+/// The checks every `*_init` makes of its memory block and out pointer: not NULL, 16-byte
+/// aligned, at least `needed` bytes (`None` skips the size, for a size known only later).
+fn check_block(
+    memory: *mut core::ffi::c_void,
+    memory_bytes: usize,
+    needed: Option<usize>,
+    out_is_null: bool,
+) -> Result<(), i32> {
+    if memory.is_null() || out_is_null {
+        return Err(ERR_NULL);
+    }
+    if !(memory as usize).is_multiple_of(ALIGN) {
+        return Err(ERR_MISALIGNED);
+    }
+    if needed.is_some_and(|n| memory_bytes < n) {
+        return Err(ERR_MEMORY_TOO_SMALL);
+    }
+    Ok(())
+}
+
 /// 0 if `blob` is a valid model, else a negative error code.
 ///
 /// # Safety
@@ -171,11 +191,8 @@ pub unsafe extern "C" fn dt_policy_init(
     target_return: f32,
     out: *mut *mut dt_policy,
 ) -> i32 {
-    if memory.is_null() || out.is_null() {
-        return ERR_NULL;
-    }
-    if !(memory as usize).is_multiple_of(ALIGN) {
-        return ERR_MISALIGNED;
+    if let Err(code) = check_block(memory, memory_bytes, None, out.is_null()) {
+        return code;
     }
     // SAFETY: the caller's contract; the blob outlives the policy ('static to Rust).
     let Some(blob) = (unsafe { bytes::<'static>(blob, blob_len) }) else {
@@ -317,14 +334,9 @@ pub unsafe extern "C" fn dt_estimator_init(
     gravity: f32,
     out: *mut *mut dt_estimator,
 ) -> i32 {
-    if memory.is_null() || out.is_null() {
-        return ERR_NULL;
-    }
-    if !(memory as usize).is_multiple_of(ALIGN) {
-        return ERR_MISALIGNED;
-    }
-    if memory_bytes < dt_estimator_memory_bytes() {
-        return ERR_MEMORY_TOO_SMALL;
+    let needed = Some(dt_estimator_memory_bytes());
+    if let Err(code) = check_block(memory, memory_bytes, needed, out.is_null()) {
+        return code;
     }
     let geometry = if legs.is_null() {
         LegGeometry::BITTLE
