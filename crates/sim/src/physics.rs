@@ -387,7 +387,12 @@ impl Physics {
             params,
             pipeline: PhysicsPipeline::new(),
             islands: IslandManager::new(),
-            broad_phase: DefaultBroadPhase::default(),
+            // Ten colliders, all moving every step: the tree built by insertion is as good as
+            // an optimised one, and re-optimising it (a binned rebuild per step) was 4% of
+            // a physics step. Pairs found are the same either way.
+            broad_phase: DefaultBroadPhase::with_optimization_strategy(
+                BvhOptimizationStrategy::None,
+            ),
             narrow_phase: NarrowPhase::new(),
             bodies,
             colliders,
