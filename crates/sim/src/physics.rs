@@ -364,7 +364,11 @@ impl Physics {
             num_internal_pgs_iterations: config.pgs_iterations,
             ..IntegrationParameters::default()
         };
-        params.min_ccd_dt = config.dt / 100.0;
+        // No continuous collision detection. Rapier 0.36 sweeps every fast dynamic body, whatever
+        // its `ccd_enabled`, and a Bittle's toes count as fast against their 5 mm size. But a
+        // toe moves at most about 3 mm in a 5 ms step, and the floor is a 200 m slab: nothing
+        // can tunnel. The sweeps were 4% of a step.
+        params.max_ccd_substeps = 0;
 
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
