@@ -31,6 +31,25 @@ use clap::{Parser, Subcommand};
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// mimalloc's `mi_option_purge_delay` (its position in `mi_option_t`, the same in mimalloc 2
+/// and 3; a test checks it still reads one of the option's defaults).
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// Never give freed pages back to the OS (mimalloc 3's default purges them 1 s after they fall
+/// empty). A training step frees and reallocates hundreds of megabytes of tensors; purged, those
+/// pages came back page-faulted and zeroed, about 1,100 faults and 7% of a paper-size step's CPU
+/// time in the kernel (BENCHMARKS.md). The process keeps its high-water mark instead (the paper
+/// pipeline's is under 700 MB).
+const PURGE_DELAY_MS: std::os::raw::c_long = -1;
+
+/// Sets [`PURGE_DELAY_MS`], before any thread or allocation that matters exists.
+#[allow(unsafe_code)]
+fn keep_freed_pages() {
+    // SAFETY: `mi_option_set` stores one value in mimalloc's option table; it takes no
+    // pointers and is safe to call at any time (mimalloc reads options atomically).
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, PURGE_DELAY_MS) }
+}
+
 /// Tiny decision transformers for the Petoi Bittle quadruped: simulate, evaluate, compress,
 /// run on the no_std runtime, benchmark.
 #[derive(Debug, Parser)]
@@ -99,6 +118,7 @@ fn without_candles_pool() {
 
 fn main() {
     without_candles_pool();
+    keep_freed_pages();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(args) => eval::run(&args),
@@ -117,5 +137,24 @@ fn main() {
     if let Err(err) = result {
         eprintln!("error: {err:#}");
         std::process::exit(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The option number is mimalloc's purge delay: before anything sets it, it reads that
+    /// option's default, 1000 ms in mimalloc 3 (10 ms in mimalloc 2), unless the environment
+    /// overrides it.
+    #[test]
+    #[allow(unsafe_code)]
+    fn the_purge_delay_option_is_mimallocs() {
+        if std::env::var_os("MIMALLOC_PURGE_DELAY").is_some() {
+            return;
+        }
+        // SAFETY: reads one option value.
+        let delay = unsafe { libmimalloc_sys::mi_option_get(MI_OPTION_PURGE_DELAY) };
+        assert!(matches!(delay, 10 | 1000), "option 15 reads {delay}");
     }
 }

@@ -62,21 +62,18 @@ impl Module for Linear {
     }
 }
 
-/// `x·W + b` over the last dimension of `x` (any leading shape), as one 2-D matrix product
-/// of `[x, 1]` and `[W; b]`. candle would compute the gradients of a broadcast matmul and
+/// `x·W + b` over the last dimension of `x` (any leading shape), as one 2-D product
+/// ([`crate::matmul::affine`]). candle would compute the gradients of a broadcast matmul and
 /// bias as a batched product and strided sums over the batch, which dominated training time;
-/// this way both gradients come out of one plain matrix product.
+/// this way each gradient is one plain matrix product.
 fn affine_rows(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     let dims = x.dims();
     let (k, n) = w.dims2()?;
     let rows = x.elem_count() / k;
     let x2 = x.reshape((rows, k))?;
-    let ones = Tensor::ones((rows, 1), x.dtype(), x.device())?;
-    let xa = Tensor::cat(&[&x2, &ones], 1)?;
-    let wa = Tensor::cat(&[w, &b.reshape((1, n))?], 0)?;
     let mut out = dims[..dims.len() - 1].to_vec();
     out.push(n);
-    crate::matmul::matmul(&xa, &wa)?.reshape(out)
+    crate::matmul::affine(&x2, w, b)?.reshape(out)
 }
 
 /// GPT-2's `Conv1D`: weight `[in, out]`, `y = x·W + b`.

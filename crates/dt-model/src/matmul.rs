@@ -8,12 +8,21 @@
 //! checked against the slices' lengths before the call.
 #![allow(unsafe_code)]
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 
 /// `a · b` over the last two dimensions (leading dimensions equal), f32, serial.
 pub(crate) fn matmul(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     a.apply_op2(b, SerialMatmul)
 }
+
+/// `x · w + b` for `x` of shape (rows, k), `w` (k, n) and `b` (n), f32, serial: one gemm over
+/// rows that start as `b`, with its own backward. It replaces `[x | 1] · [w; b]`, whose two
+/// concatenations copied every input row and, in the backward pass, every gradient row.
+pub(crate) fn affine(x: &Tensor, w: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    x.apply_op3(w, b, SerialAffine)
+}
+
+struct SerialAffine;
 
 struct SerialMatmul;
 
@@ -73,7 +82,9 @@ impl CustomOp2 for SerialMatmul {
         let (a_step, b_step) = (batch_step(l1, m, k)?, batch_step(l2, k, n)?);
         let a = &a[l1.start_offset()..];
         let b = &b[l2.start_offset()..];
-        let mut dst = vec![0.0f32; batch * m * n];
+        // Not zeroed: gemm writes every element (below). Zeroing it first was 2% of a step.
+        let total = batch * m * n;
+        let mut dst: Vec<f32> = Vec::with_capacity(total);
         let need_a = batch.saturating_sub(1) * a_step + extent(m, k, a_rs, a_cs);
         let need_b = batch.saturating_sub(1) * b_step + extent(k, n, b_rs, b_cs);
         if need_a > a.len() || need_b > b.len() {
@@ -81,16 +92,19 @@ impl CustomOp2 for SerialMatmul {
         }
         for i in 0..batch {
             let (lhs, rhs) = (&a[i * a_step..], &b[i * b_step..]);
-            let out = &mut dst[i * m * n..(i + 1) * m * n];
             // SAFETY: gemm reads `lhs` at offsets below extent(m, k, a_rs, a_cs) and `rhs`
             // below extent(k, n, b_rs, b_cs) (both checked above for every batch step) and
-            // writes `out`'s m·n elements with row stride n, column stride 1.
+            // writes the m·n elements from `out` with row stride n, column stride 1, all
+            // inside `dst`'s capacity of batch·m·n. With `read_dst` false it never reads them
+            // (gemm-common sets alpha to zero and its kernels then store without loading;
+            // with k = 0 it stores zeros).
             unsafe {
+                let out = dst.as_mut_ptr().add(i * m * n);
                 gemm::gemm(
                     m,
                     n,
                     k,
-                    out.as_mut_ptr(),
+                    out,
                     1,
                     n as isize,
                     false,
@@ -109,6 +123,8 @@ impl CustomOp2 for SerialMatmul {
                 )
             }
         }
+        // SAFETY: the loop above wrote all `total` elements.
+        unsafe { dst.set_len(total) };
         let mut shape = da[..rank - 2].to_vec();
         shape.extend([m, n]);
         Ok((CpuStorage::F32(dst), Shape::from(shape)))
@@ -127,6 +143,100 @@ impl CustomOp2 for SerialMatmul {
     }
 }
 
+impl CustomOp3 for SerialAffine {
+    fn name(&self) -> &'static str {
+        "serial-affine"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (CpuStorage::F32(x), CpuStorage::F32(w), CpuStorage::F32(b)) = (s1, s2, s3) else {
+            candle_core::bail!("serial affine: f32 only");
+        };
+        let (dx, dw, db) = (l1.dims(), l2.dims(), l3.dims());
+        let [m, k] = *dx else {
+            candle_core::bail!("serial affine: the input must be 2-D, not {dx:?}");
+        };
+        let (&[wk, n], &[bn]) = (dw, db) else {
+            candle_core::bail!(
+                "serial affine: weights {dw:?} and bias {db:?} are not (k, n) and (n)"
+            );
+        };
+        if wk != k || bn != n {
+            candle_core::bail!("serial affine: {dx:?} · {dw:?} + {db:?} do not fit");
+        }
+        let (x_rs, x_cs) = (l1.stride()[0], l1.stride()[1]);
+        let (w_rs, w_cs) = (l2.stride()[0], l2.stride()[1]);
+        let b_s = l3.stride()[0];
+        let x = &x[l1.start_offset()..];
+        let w = &w[l2.start_offset()..];
+        let b = &b[l3.start_offset()..];
+        if extent(m, k, x_rs, x_cs) > x.len()
+            || extent(k, n, w_rs, w_cs) > w.len()
+            || extent(1, n, 0, b_s) > b.len()
+        {
+            candle_core::bail!("serial affine: a layout reaches past its storage");
+        }
+        let bias: Vec<f32> = (0..n).map(|j| b[j * b_s]).collect();
+        let mut dst = Vec::with_capacity(m * n);
+        for _ in 0..m {
+            dst.extend_from_slice(&bias);
+        }
+        // SAFETY: gemm reads `x` below extent(m, k, x_rs, x_cs) and `w` below
+        // extent(k, n, w_rs, w_cs) (both checked above), and reads and writes `dst`'s m·n
+        // elements (initialised above) with row stride n, column stride 1.
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                dst.as_mut_ptr(),
+                1,
+                n as isize,
+                true,
+                x.as_ptr(),
+                x_cs as isize,
+                x_rs as isize,
+                w.as_ptr(),
+                w_cs as isize,
+                w_rs as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            )
+        }
+        Ok((CpuStorage::F32(dst), Shape::from((m, n))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let gx = matmul(grad, &w.t()?)?;
+        let gw = matmul(&x.t()?, grad)?;
+        // The bias gradient is the column sums, as one product with a row of ones: candle's
+        // sum over the first dimension walks the gradient with strides.
+        let rows = grad.dim(0)?;
+        let ones = Tensor::ones((1, rows), grad.dtype(), grad.device())?;
+        let gb = matmul(&ones, grad)?.squeeze(0)?;
+        Ok((Some(gx), Some(gw), Some(gb)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -134,6 +244,20 @@ mod tests {
 
     fn t(data: &[f32], shape: &[usize]) -> Tensor {
         Tensor::from_slice(data, shape, &Device::Cpu).unwrap()
+    }
+
+    /// The largest absolute difference of two tensors of one shape.
+    fn diff(x: &Tensor, y: &Tensor) -> f32 {
+        (x - y)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
     }
 
     #[test]
@@ -150,18 +274,6 @@ mod tests {
         );
         let ours = matmul(va.as_tensor(), vb.as_tensor()).unwrap();
         let theirs = va.as_tensor().matmul(vb.as_tensor()).unwrap();
-        let diff = |x: &Tensor, y: &Tensor| {
-            (x - y)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-        };
         assert!(diff(&ours, &theirs) < 1e-6);
         // Transposed (strided) operands, as attention passes kᵀ.
         let bt = vb
@@ -192,5 +304,79 @@ mod tests {
         let x = t(&a[..12], &[3, 4]);
         let y = t(&b[..8], &[4, 2]);
         assert!(diff(&matmul(&x, &y).unwrap(), &x.matmul(&y).unwrap()) < 1e-6);
+    }
+
+    /// `affine` is `x · w + b`, values and gradients, for plain and transposed weights.
+    #[test]
+    fn affine_products_and_gradients_are_candles() {
+        let (m, k, n) = (7, 5, 6);
+        let xs: Vec<f32> = (0..m * k)
+            .map(|i| ((i * 37) % 11) as f32 / 7.0 - 0.6)
+            .collect();
+        let ws: Vec<f32> = (0..k * n)
+            .map(|i| ((i * 13) % 17) as f32 / 9.0 - 0.8)
+            .collect();
+        let bs: Vec<f32> = (0..n).map(|i| i as f32 * 0.3 - 0.7).collect();
+        let x = Var::from_tensor(&t(&xs, &[m, k])).unwrap();
+        let w = Var::from_tensor(&t(&ws, &[k, n])).unwrap();
+        let wt = Var::from_tensor(&t(&ws, &[n, k])).unwrap();
+        let b = Var::from_tensor(&t(&bs, &[n])).unwrap();
+        let weights = t(
+            &(0..m * n).map(|i| (i % 5) as f32 - 2.0).collect::<Vec<_>>(),
+            &[m, n],
+        );
+        for transposed in [false, true] {
+            let wv = if transposed {
+                wt.as_tensor().t().unwrap()
+            } else {
+                w.as_tensor().clone()
+            };
+            let ours = affine(x.as_tensor(), &wv, b.as_tensor()).unwrap();
+            let theirs = x
+                .as_tensor()
+                .matmul(&wv)
+                .unwrap()
+                .broadcast_add(b.as_tensor())
+                .unwrap();
+            assert!(diff(&ours, &theirs) < 1e-6, "transposed {transposed}");
+            let g1 = (ours * &weights)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let g2 = (theirs * &weights)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let wvar = if transposed { &wt } else { &w };
+            for v in [&x, wvar, &b] {
+                assert!(diff(g1.get(v).unwrap(), g2.get(v).unwrap()) < 1e-5);
+            }
+        }
+        // Shapes that do not fit are an error, not a panic.
+        let bad = t(&bs[..4], &[4]);
+        assert!(affine(x.as_tensor(), w.as_tensor(), &bad).is_err());
+    }
+
+    /// The output is not zeroed before gemm runs: with an empty inner dimension every element
+    /// must still come out 0, however often the allocator hands back the same (dirty) memory.
+    #[test]
+    fn an_empty_inner_dimension_gives_zeros() {
+        for _ in 0..8 {
+            let dirty = t(&[f32::NAN; 64], &[8, 8]);
+            drop(dirty);
+            let x = Tensor::zeros((4, 0), candle_core::DType::F32, &Device::Cpu).unwrap();
+            let y = Tensor::zeros((0, 16), candle_core::DType::F32, &Device::Cpu).unwrap();
+            let got: Vec<f32> = matmul(&x, &y)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            assert_eq!(got, vec![0.0; 64]);
+        }
     }
 }

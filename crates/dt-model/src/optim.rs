@@ -36,12 +36,71 @@ impl Default for AdamWParams {
     }
 }
 
-/// The optimizer and its state: the step count and each parameter's two moments.
+/// The optimizer and its state: the step count and each parameter's two moments (flat, in the
+/// parameter's row-major order).
 #[derive(Debug)]
 pub struct AdamW {
     params: AdamWParams,
     step: u64,
-    moments: BTreeMap<String, (Tensor, Tensor)>,
+    moments: BTreeMap<String, Moments>,
+}
+
+/// One parameter's moments, flat, and the parameter's shape.
+#[derive(Debug, Default)]
+struct Moments {
+    shape: Vec<usize>,
+    m: Vec<f32>,
+    v: Vec<f32>,
+}
+
+/// `v · c + 0`, candle's `affine(c, 0)` (what `tensor * c` and `tensor / (1 / c)` compute), in
+/// f32 as candle does: the optimizer's loop below is the same arithmetic as the tensor
+/// expressions it replaced, bit for bit.
+fn scaled(v: f32, c: f32) -> f32 {
+    v * c + 0.0
+}
+
+/// One AdamW update of a parameter `w` with gradient `g` (already flat), moments `m`, `v` (empty
+/// on the first step), in place. `c` holds the step's constants, as f32.
+fn update(w: &mut [f32], g: &[f32], m: &mut Vec<f32>, v: &mut Vec<f32>, c: &StepConstants) {
+    let first = m.is_empty();
+    if first {
+        m.resize(w.len(), 0.0);
+        v.resize(w.len(), 0.0);
+    }
+    for i in 0..w.len() {
+        let g = scaled(g[i], c.scale);
+        let g_term = scaled(g, c.one_minus_beta1);
+        let g2_term = scaled(g * g, c.one_minus_beta2);
+        let (mi, vi) = if first {
+            (g_term, g2_term)
+        } else {
+            (
+                scaled(m[i], c.beta1) + g_term,
+                scaled(v[i], c.beta2) + g2_term,
+            )
+        };
+        let denom = scaled(vi, c.inv_bc2).sqrt() + c.eps;
+        let step = scaled(mi, c.inv_bc1) / denom;
+        w[i] = scaled(w[i], c.decay) - scaled(step, c.lr);
+        m[i] = mi;
+        v[i] = vi;
+    }
+}
+
+/// A step's constants in f32, as candle converts the f64 scalars of tensor arithmetic.
+#[derive(Debug)]
+struct StepConstants {
+    scale: f32,
+    beta1: f32,
+    beta2: f32,
+    one_minus_beta1: f32,
+    one_minus_beta2: f32,
+    inv_bc1: f32,
+    inv_bc2: f32,
+    eps: f32,
+    decay: f32,
+    lr: f32,
 }
 
 /// The learning rate at `step` (from 0): linear warm-up to `lr` over `warmup` steps, then
@@ -100,22 +159,43 @@ impl AdamW {
         let t = self.step as i32;
         let bc1 = 1.0 - p.beta1.powi(t);
         let bc2 = 1.0 - p.beta2.powi(t);
+        let c = StepConstants {
+            scale: scale as f32,
+            beta1: p.beta1 as f32,
+            beta2: p.beta2 as f32,
+            one_minus_beta1: (1.0 - p.beta1) as f32,
+            one_minus_beta2: (1.0 - p.beta2) as f32,
+            inv_bc1: (1.0 / bc1) as f32,
+            inv_bc2: (1.0 / bc2) as f32,
+            eps: p.eps as f32,
+            decay: (1.0 - lr * p.weight_decay) as f32,
+            lr: lr as f32,
+        };
         for (name, var) in vars {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let g = (g * scale)?;
-            let (m, v) = match self.moments.get(name) {
-                Some((m, v)) => (
-                    ((m * p.beta1)? + (&g * (1.0 - p.beta1))?)?,
-                    ((v * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?,
-                ),
-                None => ((&g * (1.0 - p.beta1))?, (g.sqr()? * (1.0 - p.beta2))?),
-            };
-            let step = ((&m / bc1)? / ((&v / bc2)?.sqrt()? + p.eps)?)?;
-            let decayed = (var.as_tensor() * (1.0 - lr * p.weight_decay))?;
-            var.set(&(decayed - (step * lr)?)?)?;
-            self.moments.insert(name.clone(), (m, v));
+            let t = var.as_tensor();
+            let g: Vec<f32> = g.flatten_all()?.to_vec1()?;
+            let mut w: Vec<f32> = t.flatten_all()?.to_vec1()?;
+            if g.len() != w.len() {
+                return Err(ModelError::Config(format!(
+                    "the gradient of {name} has {} values for {} weights",
+                    g.len(),
+                    w.len()
+                )));
+            }
+            let mo = self.moments.entry(name.clone()).or_default();
+            if !mo.m.is_empty() && (mo.m.len() != w.len() || mo.v.len() != w.len()) {
+                return Err(ModelError::Config(format!(
+                    "the optimizer holds {} moments for the {} weights of {name}",
+                    mo.m.len(),
+                    w.len()
+                )));
+            }
+            mo.shape = t.dims().to_vec();
+            update(&mut w, &g, &mut mo.m, &mut mo.v, &c);
+            var.set(&Tensor::from_vec(w, t.dims(), t.device())?)?;
         }
         Ok(())
     }
@@ -123,13 +203,13 @@ impl AdamW {
     /// The moments as named tensors (`m.NAME`, `v.NAME`), to save with a run.
     pub fn state(&self) -> Result<Weights> {
         let mut out = Weights::new();
-        for (name, (m, v)) in &self.moments {
-            for (prefix, t) in [("m.", m), ("v.", v)] {
+        for (name, mo) in &self.moments {
+            for (prefix, t) in [("m.", &mo.m), ("v.", &mo.v)] {
                 out.insert(
                     format!("{prefix}{name}"),
                     Param {
-                        shape: t.dims().to_vec(),
-                        data: t.flatten_all()?.to_vec1()?,
+                        shape: mo.shape.clone(),
+                        data: t.clone(),
                     },
                 );
             }
@@ -158,7 +238,7 @@ impl AdamW {
             };
             let shape = var.as_tensor().dims();
             for (which, p) in [("m", m), ("v", v)] {
-                if p.shape != shape {
+                if p.shape != shape || p.data.len() != shape.iter().product::<usize>() {
                     return Err(ModelError::BadShape {
                         name: format!("{which}.{name}"),
                         expected: shape.to_vec(),
@@ -166,13 +246,13 @@ impl AdamW {
                     });
                 }
             }
-            let dev = var.as_tensor().device();
             moments.insert(
                 name.clone(),
-                (
-                    Tensor::from_slice(&m.data, shape, dev)?,
-                    Tensor::from_slice(&v.data, shape, dev)?,
-                ),
+                Moments {
+                    shape: shape.to_vec(),
+                    m: m.data.clone(),
+                    v: v.data.clone(),
+                },
             );
         }
         if moments.len() * 2 != state.len() {
@@ -205,6 +285,63 @@ mod tests {
     fn clipping_only_shrinks() {
         assert_eq!(clip_factor(0.1, 1.0), 1.0);
         assert!((clip_factor(2.0, 1.0) - 0.5).abs() < 1e-6);
+    }
+
+    /// The optimizer's loop computes what the tensor expressions it replaced computed, bit
+    /// for bit, over several steps with clipping, decay and warm-up.
+    #[test]
+    fn the_loop_is_the_tensor_arithmetic_bit_for_bit() {
+        let dev = Device::Cpu;
+        let p = AdamWParams::default();
+        let n = 257;
+        let w0: Vec<f32> = (0..n)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 31.0)
+            .collect();
+        let w = Var::from_slice(&w0, (n,), &dev).unwrap();
+        let vars = vec![("w".to_string(), w.clone())];
+        let mut opt = AdamW::new(p);
+        // The reference: the tensor arithmetic of the earlier optimizer.
+        let mut rw = Tensor::from_slice(&w0, (n,), &dev).unwrap();
+        let mut moments: Option<(Tensor, Tensor)> = None;
+        for step in 1..=5 {
+            let g: Vec<f32> = (0..n)
+                .map(|i| (((i * 13 + step * 7) % 29) as f32 - 14.0) * 1e-3 * step as f32)
+                .collect();
+            let gt = Tensor::from_slice(&g, (n,), &dev).unwrap();
+            // The real gradient store: of Σ w·g, whose gradient is g.
+            let loss = (w.as_tensor() * &gt).unwrap().sum_all().unwrap();
+            let grads = loss.backward().unwrap();
+            let (lr, scale) = (1e-3 * step as f64, 0.7 + 0.05 * step as f64);
+            opt.step(&vars, &grads, lr, scale).unwrap();
+
+            let bc1 = 1.0 - p.beta1.powi(step as i32);
+            let bc2 = 1.0 - p.beta2.powi(step as i32);
+            let g = (&gt * scale).unwrap();
+            let (m, v) = match &moments {
+                Some((m, v)) => (
+                    ((m * p.beta1).unwrap() + (&g * (1.0 - p.beta1)).unwrap()).unwrap(),
+                    ((v * p.beta2).unwrap() + (g.sqr().unwrap() * (1.0 - p.beta2)).unwrap())
+                        .unwrap(),
+                ),
+                None => (
+                    (&g * (1.0 - p.beta1)).unwrap(),
+                    (g.sqr().unwrap() * (1.0 - p.beta2)).unwrap(),
+                ),
+            };
+            let st = ((&m / bc1).unwrap() / ((&v / bc2).unwrap().sqrt().unwrap() + p.eps).unwrap())
+                .unwrap();
+            let decayed = (&rw * (1.0 - lr * p.weight_decay)).unwrap();
+            rw = (decayed - (st * lr).unwrap()).unwrap();
+            moments = Some((m, v));
+            let ours: Vec<f32> = w.as_tensor().to_vec1().unwrap();
+            let theirs: Vec<f32> = rw.to_vec1().unwrap();
+            let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&ours), bits(&theirs), "step {step}");
+            let state = opt.state().unwrap();
+            let (m, v) = moments.as_ref().unwrap();
+            assert_eq!(state["m.w"].data, m.to_vec1::<f32>().unwrap());
+            assert_eq!(state["v.w"].data, v.to_vec1::<f32>().unwrap());
+        }
     }
 
     /// The first AdamW step moves each weight by lr·sign(g) (bias-corrected m̂/√v̂ = ±1),
