@@ -37,9 +37,9 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
 /// Never give freed pages back to the OS (mimalloc 3's default purges them 1 s after they fall
 /// empty). A training step frees and reallocates hundreds of megabytes of tensors; purged, those
-/// pages came back page-faulted and zeroed, about 1,100 faults and 7% of a paper-size step's CPU
-/// time in the kernel (BENCHMARKS.md). The process keeps its high-water mark instead (the paper
-/// pipeline's is under 700 MB).
+/// pages came back page-faulted and zeroed, about 1,100 faults a paper-size step and a few per
+/// cent of its CPU time in the kernel (BENCHMARKS.md). The process keeps its high-water mark
+/// instead (the paper pipeline's is under 700 MB).
 const PURGE_DELAY_MS: std::os::raw::c_long = -1;
 
 /// Sets [`PURGE_DELAY_MS`], before any thread or allocation that matters exists.
