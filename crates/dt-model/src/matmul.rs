@@ -42,6 +42,48 @@ fn batch_step(l: &Layout, rows: usize, cols: usize) -> candle_core::Result<usize
     })
 }
 
+/// gemm's serial product into a row-major `m × n` block at `dst` (row stride n): `dst = lhs ·
+/// rhs`, or `dst += lhs · rhs` with `read_dst`. Each operand is a pointer and its (row, column)
+/// strides.
+///
+/// # Safety
+/// `lhs` must be readable at every offset below `extent(m, k, rs, cs)` and `rhs` below
+/// `extent(k, n, rs, cs)`; `dst` writable for `m · n` values, and initialised if `read_dst`.
+/// Without `read_dst` gemm never reads `dst` (gemm-common sets alpha to zero and its kernels
+/// then store without loading; with k = 0 it stores zeros).
+unsafe fn gemm_rows(
+    dst: *mut f32,
+    read_dst: bool,
+    (m, n, k): (usize, usize, usize),
+    (lhs, l_rs, l_cs): (*const f32, usize, usize),
+    (rhs, r_rs, r_cs): (*const f32, usize, usize),
+) {
+    // SAFETY: the caller's contract above is gemm's.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst,
+            1,
+            n as isize,
+            read_dst,
+            lhs,
+            l_cs as isize,
+            l_rs as isize,
+            rhs,
+            r_cs as isize,
+            r_rs as isize,
+            if read_dst { 1.0 } else { 0.0 },
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        )
+    }
+}
+
 /// The largest element offset a `rows × cols` matrix with strides `(rs, cs)` reaches, plus 1.
 fn extent(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
     if rows == 0 || cols == 0 {
@@ -94,32 +136,15 @@ impl CustomOp2 for SerialMatmul {
             let (lhs, rhs) = (&a[i * a_step..], &b[i * b_step..]);
             // SAFETY: gemm reads `lhs` at offsets below extent(m, k, a_rs, a_cs) and `rhs`
             // below extent(k, n, b_rs, b_cs) (both checked above for every batch step) and
-            // writes the m·n elements from `out` with row stride n, column stride 1, all
-            // inside `dst`'s capacity of batch·m·n. With `read_dst` false it never reads them
-            // (gemm-common sets alpha to zero and its kernels then store without loading;
-            // with k = 0 it stores zeros).
+            // writes the m·n elements of batch i with row stride n, column stride 1, all
+            // inside `dst`'s capacity of batch·m·n, never reading them (no `read_dst`).
             unsafe {
-                let out = dst.as_mut_ptr().add(i * m * n);
-                gemm::gemm(
-                    m,
-                    n,
-                    k,
-                    out,
-                    1,
-                    n as isize,
+                gemm_rows(
+                    dst.as_mut_ptr().add(i * m * n),
                     false,
-                    lhs.as_ptr(),
-                    a_cs as isize,
-                    a_rs as isize,
-                    rhs.as_ptr(),
-                    b_cs as isize,
-                    b_rs as isize,
-                    0.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
+                    (m, n, k),
+                    (lhs.as_ptr(), a_rs, a_cs),
+                    (rhs.as_ptr(), b_rs, b_cs),
                 )
             }
         }
@@ -193,26 +218,12 @@ impl CustomOp3 for SerialAffine {
         // extent(k, n, w_rs, w_cs) (both checked above), and reads and writes `dst`'s m·n
         // elements (initialised above) with row stride n, column stride 1.
         unsafe {
-            gemm::gemm(
-                m,
-                n,
-                k,
+            gemm_rows(
                 dst.as_mut_ptr(),
-                1,
-                n as isize,
                 true,
-                x.as_ptr(),
-                x_cs as isize,
-                x_rs as isize,
-                w.as_ptr(),
-                w_cs as isize,
-                w_rs as isize,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
+                (m, n, k),
+                (x.as_ptr(), x_rs, x_cs),
+                (w.as_ptr(), w_rs, w_cs),
             )
         }
         Ok((CpuStorage::F32(dst), Shape::from((m, n))))

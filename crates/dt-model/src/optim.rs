@@ -193,7 +193,9 @@ impl AdamW {
                     w.len()
                 )));
             }
-            mo.shape = t.dims().to_vec();
+            if mo.m.is_empty() {
+                mo.shape = t.dims().to_vec();
+            }
             update(&mut w, &g, &mut mo.m, &mut mo.v, &c);
             var.set(&Tensor::from_vec(w, t.dims(), t.device())?)?;
         }
