@@ -114,20 +114,55 @@ mod owned {
     use crate::names::{tensor_count, Global, Part, Slot};
     use crate::Error;
 
+    /// `len` zeroed values whose first one starts a 64-byte cache line, so that a kernel's
+    /// vector loads of a panel row (64 or 128 bytes at multiples of 64) never straddle two
+    /// lines: an over-allocated vector and the offset of its first aligned value.
+    #[derive(Debug)]
+    pub(crate) struct Lines<T> {
+        buf: Vec<T>,
+        start: usize,
+        len: usize,
+    }
+
+    impl<T: Copy + Default> Lines<T> {
+        pub(crate) fn zeroed(len: usize) -> Lines<T> {
+            let size = core::mem::size_of::<T>();
+            let per_line = 64 / size;
+            let buf = alloc::vec![T::default(); len + per_line];
+            // The address is a multiple of the value's size (its alignment), so the distance
+            // to the next line is a whole number of values.
+            let start = (64 - buf.as_ptr() as usize % 64) % 64 / size;
+            Lines { buf, start, len }
+        }
+    }
+
+    impl<T> core::ops::Deref for Lines<T> {
+        type Target = [T];
+        fn deref(&self) -> &[T] {
+            &self.buf[self.start..self.start + self.len]
+        }
+    }
+
+    impl<T> core::ops::DerefMut for Lines<T> {
+        fn deref_mut(&mut self) -> &mut [T] {
+            &mut self.buf[self.start..self.start + self.len]
+        }
+    }
+
     /// One weight tensor laid out for its kernel: panel `p` holds output rows
     /// `p · width .. (p + 1) · width` over every column (rows past the tensor's end zero),
     /// `width` the kernel's panel width.
     #[derive(Debug)]
     pub(crate) enum PackedTensor {
         /// f32 panels, `[cols][width]` each.
-        F32 { cols: usize, panels: Vec<f32> },
+        F32 { cols: usize, panels: Lines<f32> },
         /// int8 panels (`[cols / 32][8][width][4]` codes each) with their per-32 scales and
         /// code sums (`[cols / 32][width]` each).
         Q8 {
             cols: usize,
-            panels: Vec<i8>,
-            dw: Vec<f32>,
-            wsum128: Vec<f32>,
+            panels: Lines<i8>,
+            dw: Lines<f32>,
+            wsum128: Lines<f32>,
         },
         /// A vector's values, decoded (a linear layer's bias).
         Values(Vec<f32>),
@@ -224,9 +259,9 @@ mod owned {
         let count = rows.div_ceil(width);
         if plan.int8 && w.int8_panels_with(kernel, 0, cols) {
             let nb = cols / 32;
-            let mut panels = vec![0i8; count * cols * width];
-            let mut dw = vec![0.0f32; count * nb * width];
-            let mut wsum128 = vec![0.0f32; count * nb * width];
+            let mut panels = Lines::zeroed(count * cols * width);
+            let mut dw = Lines::zeroed(count * nb * width);
+            let mut wsum128 = Lines::zeroed(count * nb * width);
             let (mut row, mut row_scales) = (vec![0i8; cols], vec![0.0f32; nb]);
             for p in 0..count {
                 let n = p * width;
@@ -249,7 +284,7 @@ mod owned {
                 wsum128,
             };
         }
-        let mut panels = vec![0.0f32; count * cols * width];
+        let mut panels = Lines::zeroed(count * cols * width);
         let mut rows_buf = vec![0.0f32; 8 * cols];
         let mut wd = w.decoder_with(kernel);
         for (p, panel) in panels.chunks_exact_mut(cols * width).enumerate() {
@@ -327,6 +362,26 @@ mod owned {
                 qscratch,
                 actions,
             )
+        }
+    }
+}
+
+#[cfg(all(test, feature = "alloc"))]
+mod tests {
+    use super::owned::Lines;
+
+    #[test]
+    fn lines_start_on_a_cache_line_and_hold_their_length_of_zeros() {
+        for len in [0usize, 1, 15, 16, 17, 1000, 4096] {
+            let f: Lines<f32> = Lines::zeroed(len);
+            assert_eq!(f.len(), len);
+            assert!(f.iter().all(|v| *v == 0.0));
+            assert_eq!(f.as_ptr() as usize % 64, 0, "f32, {len}");
+            let mut b: Lines<i8> = Lines::zeroed(len + 3);
+            assert_eq!(b.len(), len + 3);
+            assert_eq!(b.as_ptr() as usize % 64, 0, "i8, {len}");
+            b.fill(5);
+            assert!(b.iter().all(|v| *v == 5));
         }
     }
 }

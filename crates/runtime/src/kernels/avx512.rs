@@ -75,19 +75,22 @@ macro_rules! kernels {
     (f32: $(#[$f32:meta])*; q8: $(#[$q8:meta])*;) => {
 $(#[$q8])*
 pub(crate) fn panel_q8_vnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    const MR: usize = 6;
+    const MR: usize = 8;
     let mut i = 0;
     while i + MR <= p.m {
         micro_q8::<MR>(p, i, c, ldc, accumulate);
         i += MR;
     }
     match p.m - i {
+        7 => micro_q8::<7>(p, i, c, ldc, accumulate),
+        6 => micro_q8::<6>(p, i, c, ldc, accumulate),
         5 => micro_q8::<5>(p, i, c, ldc, accumulate),
         4 => micro_q8::<4>(p, i, c, ldc, accumulate),
         3 => micro_q8::<3>(p, i, c, ldc, accumulate),
         2 => micro_q8::<2>(p, i, c, ldc, accumulate),
         1 => micro_q8::<1>(p, i, c, ldc, accumulate),
-        _ => {}
+        0 => {}
+        _ => unreachable!("fewer than MR rows remain"),
     }
 }
 
@@ -104,22 +107,17 @@ fn micro_q8<const R: usize>(
     let nb = p.k_len / 32;
     let mut acc = [[_mm512_setzero_ps(); 2]; R];
     let (qa, w) = (p.qa.as_ptr(), p.panel.as_ptr());
+    let (dw, wsum, da) = (p.dw.as_ptr(), p.wsum128.as_ptr(), p.da.as_ptr());
     for b in 0..nb {
-        // SAFETY: b · super::PANEL + 32 <= nb · super::PANEL <= dw.len(), wsum128.len() (checked).
-        let (dw, start) = unsafe {
-            (
-                [
-                    _mm512_loadu_ps(p.dw.as_ptr().add(b * super::PANEL)),
-                    _mm512_loadu_ps(p.dw.as_ptr().add(b * super::PANEL + 16)),
-                ],
-                [
-                    _mm512_loadu_si512(p.wsum128.as_ptr().add(b * super::PANEL) as *const _),
-                    _mm512_loadu_si512(p.wsum128.as_ptr().add(b * super::PANEL + 16) as *const _),
-                ],
-            )
-        };
-        // Each sum starts from −128 · Σw, so it ends as the exact Σ qa · w.
-        let mut dots: [[__m512i; 2]; R] = [start; R];
+        // Each sum starts from −128 · Σw, so it ends as the exact Σ qa · w. Loaded per row,
+        // as the scales below: the 2R sums and 2R accumulators need the registers.
+        // SAFETY: b · super::PANEL + 32 <= nb · super::PANEL <= wsum128.len() (checked).
+        let mut dots: [[__m512i; 2]; R] = core::array::from_fn(|_| unsafe {
+            [
+                _mm512_loadu_si512(wsum.add(b * super::PANEL) as *const _),
+                _mm512_loadu_si512(wsum.add(b * super::PANEL + 16) as *const _),
+            ]
+        });
         for kk in 0..8 {
             let at = (b * 8 + kk) * super::PANEL * 4;
             // SAFETY: at + 128 <= k_len · super::PANEL <= panel.len() (checked by `panel_q8`).
@@ -140,11 +138,14 @@ fn micro_q8<const R: usize>(
             }
         }
         for (r, (acc, dot)) in acc.iter_mut().zip(&dots).enumerate() {
-            let da = _mm512_set1_ps(p.da[(i + r) * nb + b]);
+            // SAFETY: (i + r) · nb + b < m · nb <= da.len(); b · super::PANEL + 32 <=
+            // dw.len() (checked).
+            let da = _mm512_set1_ps(unsafe { *da.add((i + r) * nb + b) });
             for h in 0..2 {
+                let dw = unsafe { _mm512_loadu_ps(dw.add(b * super::PANEL + 16 * h)) };
                 // Exact: |sums| < 2^24, so the i32 → f32 conversion is.
                 let exact = _mm512_cvtepi32_ps(dot[h]);
-                acc[h] = _mm512_fmadd_ps(exact, _mm512_mul_ps(da, dw[h]), acc[h]);
+                acc[h] = _mm512_fmadd_ps(exact, _mm512_mul_ps(da, dw), acc[h]);
             }
         }
     }
@@ -165,7 +166,8 @@ pub(crate) fn panel_avx512(p: &super::PanelProduct<'_>, c: &mut [f32], ldc: usiz
         3 => micro::<3>(p, i, c, ldc, accumulate),
         2 => micro::<2>(p, i, c, ldc, accumulate),
         1 => micro::<1>(p, i, c, ldc, accumulate),
-        _ => {}
+        0 => {}
+        _ => unreachable!("fewer than MR rows remain"),
     }
 }
 
@@ -182,7 +184,8 @@ fn micro<const R: usize>(
     let mut acc = [[_mm512_setzero_ps(); 2]; R];
     let a = p.a.as_ptr();
     let w = p.panel.as_ptr();
-    for k in 0..p.k_len {
+    // One step of the reduction: the panel's row k times each row's value k.
+    let step = |acc: &mut [[__m512; 2]; R], k: usize| {
         // SAFETY: k < k_len and the panel holds k_len · super::PANEL values (checked by `panel`).
         let (w0, w1) = unsafe {
             (
@@ -196,6 +199,20 @@ fn micro<const R: usize>(
             acc[0] = _mm512_fmadd_ps(x, w0, acc[0]);
             acc[1] = _mm512_fmadd_ps(x, w1, acc[1]);
         }
+    };
+    // Four steps per iteration: the loads take constant offsets, and the loop's own
+    // instructions (which compete with the multiply-adds for ports) are a quarter.
+    let mut k = 0;
+    while k + 4 <= p.k_len {
+        step(&mut acc, k);
+        step(&mut acc, k + 1);
+        step(&mut acc, k + 2);
+        step(&mut acc, k + 3);
+        k += 4;
+    }
+    while k < p.k_len {
+        step(&mut acc, k);
+        k += 1;
     }
     store_rows(&acc, p.bias, p.nr, i, c, ldc, accumulate);
 }

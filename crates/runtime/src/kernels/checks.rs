@@ -78,7 +78,8 @@ pub(crate) fn check_int8_panels(
     mut kernel: impl FnMut(&PanelQ8<'_>, &mut [f32], usize, bool),
 ) {
     let mut next = xorshift(777 + max_code);
-    let (m, k_len) = (13, 96);
+    // Rows: every remainder of an 8-row tile after a full one, and two full ones.
+    let (m, k_len) = (17, 96);
     let nb = k_len / 32;
     let span = 2 * max_code.min(127) + 1;
     let qa: Vec<i8> = (0..m * k_len).map(|_| next() as u8 as i8).collect();
