@@ -388,14 +388,17 @@ fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Des
     let int8 = match exec.q8.as_mut() {
         Some(q) if panels_q8 || int8_rows => {
             let nb = k_len / 32;
-            // Rows the previous product quantized keep their codes.
-            let fresh = if quantized { 0..0 } else { 0..m };
+            // Rows the previous product quantized keep their codes. Rows side by side are
+            // one run of blocks: one call, whose blocks the core overlaps.
+            let (rows, len) = if lda == k_len {
+                (1, m * k_len)
+            } else {
+                (m, k_len)
+            };
+            let fresh = if quantized { 0..0 } else { 0..rows };
             for i in fresh {
-                let (x, codes) = (
-                    &a[i * lda..i * lda + k_len],
-                    &mut q.qa[i * k_len..][..k_len],
-                );
-                let scales = &mut q.da[i * nb..(i + 1) * nb];
+                let (x, codes) = (&a[i * lda..i * lda + len], &mut q.qa[i * k_len..][..len]);
+                let scales = &mut q.da[i * nb..][..len / 32];
                 // The int8 panels take the codes as unsigned bytes.
                 if panels_q8 {
                     kernel.quantize_q8_biased(x, codes, scales);

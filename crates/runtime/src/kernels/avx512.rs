@@ -270,6 +270,23 @@ fn store_rows<const R: usize>(
 /// (the maximum is exact in any order, the conversion rounds half to even as `round_even`).
 $(#[$f32])*
 pub(crate) fn quantize_q8_biased_avx512(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
+    // Four blocks at a time (a hidden row of 128 is one step): their maxima reduced together
+    // and their scales divided in one vector; the rest one block at a time.
+    let four = x.len() / 128;
+    let groups = x.chunks_exact(128).zip(codes.chunks_exact_mut(128));
+    for ((x, q), d) in groups.zip(scales.chunks_exact_mut(4)) {
+        quantize_four(x, q, d);
+    }
+    let (x, codes, scales) = (&x[128 * four..], &mut codes[128 * four..], &mut scales[4 * four..]);
+    quantize_blocks(x, codes, scales);
+}
+
+/// [`quantize_q8_biased_avx512`] one block of 32 at a time. A block whose largest |value|
+/// is so small that 127 / it overflows goes through the portable code (its products are
+/// infinite, which the conversion would not clamp as the portable code does); in every
+/// other block |v · 127 / max| < 127.5, so the conversion lands in −127 ..= 127 unclamped.
+$(#[$f32])*
+fn quantize_blocks(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
     let blocks = x.chunks_exact(32).zip(codes.chunks_exact_mut(32));
     for ((block, q), d) in blocks.zip(scales.iter_mut()) {
         // SAFETY: `block` holds 32 values.
@@ -282,15 +299,70 @@ pub(crate) fn quantize_q8_biased_avx512(x: &[f32], codes: &mut [i8], scales: &mu
         let amax = _mm512_reduce_max_ps(_mm512_max_ps(_mm512_abs_ps(v[0]), _mm512_abs_ps(v[1])));
         // Two divisions side by side, not one after the other.
         *d = amax / 127.0;
-        let id = _mm512_set1_ps(if amax > 0.0 { 127.0 / amax } else { 0.0 });
-        let (lo, hi) = (_mm512_set1_epi32(-127), _mm512_set1_epi32(127));
+        let id = if amax > 0.0 { 127.0 / amax } else { 0.0 };
+        if id.is_infinite() {
+            super::super::portable::quantize_q8_biased(block, q, core::slice::from_mut(d));
+            continue;
+        }
+        let id = _mm512_set1_ps(id);
         for (h, v) in v.into_iter().enumerate() {
             let r = _mm512_cvtps_epi32(_mm512_mul_ps(v, id));
-            let r = _mm512_min_epi32(_mm512_max_epi32(r, lo), hi);
             let bytes = _mm512_cvtepi32_epi8(_mm512_add_epi32(r, _mm512_set1_epi32(128)));
             // SAFETY: `q` holds 32 bytes; this writes 16 of them from 16 · h.
             unsafe { _mm_storeu_si128(q.as_mut_ptr().add(16 * h) as *mut _, bytes) };
         }
+    }
+}
+
+/// Four blocks of 32 (`x`, 128 values) into `q` and `d` as the block loop of
+/// [`quantize_blocks`] would: the same maxima (exact in any order), the same correctly
+/// rounded divisions, the same conversions.
+$(#[$f32])*
+#[inline]
+fn quantize_four(x: &[f32], q: &mut [i8], d: &mut [f32]) {
+    // SAFETY: `x` holds 128 values.
+    let v: [__m512; 8] = core::array::from_fn(|h| unsafe { _mm512_loadu_ps(x.as_ptr().add(16 * h)) });
+    let m: [__m512; 4] =
+        core::array::from_fn(|j| _mm512_max_ps(_mm512_abs_ps(v[2 * j]), _mm512_abs_ps(v[2 * j + 1])));
+    // Chunk j of `c` holds four partial maxima of block j; then each chunk's four lanes.
+    let a = _mm512_max_ps(
+        _mm512_shuffle_f32x4::<0x44>(m[0], m[1]),
+        _mm512_shuffle_f32x4::<0xEE>(m[0], m[1]),
+    );
+    let b = _mm512_max_ps(
+        _mm512_shuffle_f32x4::<0x44>(m[2], m[3]),
+        _mm512_shuffle_f32x4::<0xEE>(m[2], m[3]),
+    );
+    let c = _mm512_max_ps(
+        _mm512_shuffle_f32x4::<0x88>(a, b),
+        _mm512_shuffle_f32x4::<0xDD>(a, b),
+    );
+    let c = _mm512_max_ps(c, _mm512_permute_ps::<0x4E>(c));
+    let amax = _mm512_max_ps(c, _mm512_permute_ps::<0xB1>(c));
+    let mut scales = [0.0f32; 16];
+    // SAFETY: `scales` holds 16 values.
+    unsafe { _mm512_storeu_ps(scales.as_mut_ptr(), _mm512_div_ps(amax, _mm512_set1_ps(127.0))) };
+    for (j, d) in d.iter_mut().enumerate() {
+        *d = scales[4 * j];
+    }
+    let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(amax, _mm512_setzero_ps());
+    let id = _mm512_maskz_div_ps(positive, _mm512_set1_ps(127.0), amax);
+    if _mm512_cmp_ps_mask::<_CMP_EQ_OQ>(id, _mm512_set1_ps(f32::INFINITY)) != 0 {
+        // A block too small for its inverse (see `quantize_blocks`): block by block.
+        quantize_blocks(x, q, d);
+        return;
+    }
+    let ids = [
+        _mm512_shuffle_f32x4::<0x00>(id, id),
+        _mm512_shuffle_f32x4::<0x55>(id, id),
+        _mm512_shuffle_f32x4::<0xAA>(id, id),
+        _mm512_shuffle_f32x4::<0xFF>(id, id),
+    ];
+    for (h, v) in v.into_iter().enumerate() {
+        let r = _mm512_cvtps_epi32(_mm512_mul_ps(v, ids[h / 2]));
+        let bytes = _mm512_cvtepi32_epi8(_mm512_add_epi32(r, _mm512_set1_epi32(128)));
+        // SAFETY: `q` holds 128 bytes; this writes 16 of them from 16 · h.
+        unsafe { _mm_storeu_si128(q.as_mut_ptr().add(16 * h) as *mut _, bytes) };
     }
 }
 
@@ -326,12 +398,13 @@ pub(crate) fn expand_avx512(values: &[f32], words: &[u64], out: &mut [f32]) {
 /// The kernels on the real intrinsics.
 mod native {
     use core::arch::x86_64::{
-        __m512, __m512i, _mm512_abs_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_cvtepi32_epi8,
-        _mm512_cvtepi32_ps, _mm512_cvtps_epi32, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
-        _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_expandloadu_ps,
-        _mm512_maskz_loadu_ps, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32, _mm512_mul_ps,
+        __m512, __m512i, _mm512_abs_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_cmp_ps_mask,
+        _mm512_cvtepi32_epi8, _mm512_cvtepi32_ps, _mm512_cvtps_epi32, _mm512_div_ps,
+        _mm512_dpbusd_epi32, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_loadu_si512,
+        _mm512_mask_storeu_ps, _mm512_maskz_div_ps, _mm512_maskz_expandloadu_ps,
+        _mm512_maskz_loadu_ps, _mm512_max_ps, _mm512_mul_ps, _mm512_permute_ps,
         _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
-        _mm512_storeu_ps, _mm_storeu_si128,
+        _mm512_shuffle_f32x4, _mm512_storeu_ps, _mm_storeu_si128, _CMP_EQ_OQ, _CMP_GT_OQ,
     };
     kernels! {
         f32: #[target_feature(enable = "avx512f")];
@@ -344,12 +417,13 @@ mod native {
 pub(crate) mod on_model {
     #![allow(unused_unsafe, clippy::missing_safety_doc)]
     use super::super::avx512_model::{
-        __m512, __m512i, _mm512_abs_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_cvtepi32_epi8,
-        _mm512_cvtepi32_ps, _mm512_cvtps_epi32, _mm512_dpbusd_epi32, _mm512_fmadd_ps,
-        _mm512_loadu_ps, _mm512_loadu_si512, _mm512_mask_storeu_ps, _mm512_maskz_expandloadu_ps,
-        _mm512_maskz_loadu_ps, _mm512_max_epi32, _mm512_max_ps, _mm512_min_epi32, _mm512_mul_ps,
+        __m512, __m512i, _mm512_abs_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_cmp_ps_mask,
+        _mm512_cvtepi32_epi8, _mm512_cvtepi32_ps, _mm512_cvtps_epi32, _mm512_div_ps,
+        _mm512_dpbusd_epi32, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_loadu_si512,
+        _mm512_mask_storeu_ps, _mm512_maskz_div_ps, _mm512_maskz_expandloadu_ps,
+        _mm512_maskz_loadu_ps, _mm512_max_ps, _mm512_mul_ps, _mm512_permute_ps,
         _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
-        _mm512_storeu_ps, _mm_storeu_si128,
+        _mm512_shuffle_f32x4, _mm512_storeu_ps, _mm_storeu_si128, _CMP_EQ_OQ, _CMP_GT_OQ,
     };
     kernels! {
         f32: ;

@@ -55,7 +55,8 @@ pub(crate) fn _mm512_abs_ps(a: __m512) -> __m512 {
     __m512(a.0.map(f32::abs))
 }
 
-/// `VMAXPS`: the second operand unless the first is greater (the values here are finite).
+/// `VMAXPS`: the second operand unless the first is greater (so NaN in either gives the
+/// second).
 pub(crate) fn _mm512_max_ps(a: __m512, b: __m512) -> __m512 {
     map2(a, b, |x, y| if x > y { x } else { y })
 }
@@ -66,19 +67,18 @@ pub(crate) fn _mm512_reduce_max_ps(a: __m512) -> f32 {
         .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m })
 }
 
-/// `VCVTPS2DQ` with the default rounding, to nearest even (values far below 2³¹ here).
+/// `VCVTPS2DQ` with the default rounding, to nearest even; NaN and values out of the i32
+/// range give the "integer indefinite" `i32::MIN`, as the instruction does.
 pub(crate) fn _mm512_cvtps_epi32(a: __m512) -> __m512i {
-    __m512i(a.0.map(|v| super::portable::round_even(v) as i32))
-}
-
-/// `VPMAXSD`.
-pub(crate) fn _mm512_max_epi32(a: __m512i, b: __m512i) -> __m512i {
-    __m512i(core::array::from_fn(|i| a.0[i].max(b.0[i])))
-}
-
-/// `VPMINSD`.
-pub(crate) fn _mm512_min_epi32(a: __m512i, b: __m512i) -> __m512i {
-    __m512i(core::array::from_fn(|i| a.0[i].min(b.0[i])))
+    __m512i(a.0.map(|v| {
+        let r = super::portable::round_even(v);
+        // NaN is in no range.
+        if !(-2_147_483_648.0..2_147_483_648.0).contains(&r) {
+            i32::MIN
+        } else {
+            r as i32
+        }
+    }))
 }
 
 /// `VPADDD`, wrapping.
@@ -192,6 +192,62 @@ pub(crate) unsafe fn _mm512_maskz_expandloadu_ps(mask: u16, p: *const f32) -> __
             let v = unsafe { core::ptr::read_unaligned(p.add(taken)) };
             taken += 1;
             v
+        } else {
+            0.0
+        }
+    }))
+}
+
+/// `VSHUFF32X4`: 128-bit chunks `imm[1:0]`, `imm[3:2]` of `a`, then `imm[5:4]`, `imm[7:6]` of
+/// `b`.
+pub(crate) fn _mm512_shuffle_f32x4<const IMM: i32>(a: __m512, b: __m512) -> __m512 {
+    let pick =
+        |v: &__m512, chunk: i32, lane: usize| v.0[4 * ((IMM >> (2 * chunk)) & 3) as usize + lane];
+    __m512(core::array::from_fn(|i| {
+        let (chunk, lane) = ((i / 4) as i32, i % 4);
+        if chunk < 2 {
+            pick(&a, chunk, lane)
+        } else {
+            pick(&b, chunk, lane)
+        }
+    }))
+}
+
+/// `VPERMILPS` with an immediate: within each 128-bit chunk, lane `l` takes lane
+/// `imm[2l + 1 : 2l]`.
+pub(crate) fn _mm512_permute_ps<const IMM: i32>(a: __m512) -> __m512 {
+    __m512(core::array::from_fn(|i| {
+        let (base, lane) = (i / 4 * 4, i % 4);
+        a.0[base + ((IMM >> (2 * lane)) & 3) as usize]
+    }))
+}
+
+/// `VDIVPS`, correctly rounded.
+pub(crate) fn _mm512_div_ps(a: __m512, b: __m512) -> __m512 {
+    map2(a, b, |x, y| x / y)
+}
+
+/// The predicate "equal, ordered, quiet" of `VCMPPS`.
+pub(crate) const _CMP_EQ_OQ: i32 = 0x00;
+/// The predicate "greater than, ordered, quiet" of `VCMPPS`.
+pub(crate) const _CMP_GT_OQ: i32 = 0x1e;
+
+/// `VCMPPS` into a mask, with the two predicates the kernels use: the lanes where `a == b`
+/// (`_CMP_EQ_OQ`) or `a > b` (`_CMP_GT_OQ`), false for NaN.
+pub(crate) fn _mm512_cmp_ps_mask<const IMM: i32>(a: __m512, b: __m512) -> u16 {
+    let holds = |x: f32, y: f32| match IMM {
+        _CMP_EQ_OQ => x == y,
+        _CMP_GT_OQ => x > y,
+        _ => panic!("the model has only _CMP_EQ_OQ and _CMP_GT_OQ"),
+    };
+    (0..16).fold(0u16, |m, i| m | ((holds(a.0[i], b.0[i]) as u16) << i))
+}
+
+/// `VDIVPS` under a zeroing mask: `a / b` where `k` is set, 0 elsewhere.
+pub(crate) fn _mm512_maskz_div_ps(k: u16, a: __m512, b: __m512) -> __m512 {
+    __m512(core::array::from_fn(|i| {
+        if k >> i & 1 == 1 {
+            a.0[i] / b.0[i]
         } else {
             0.0
         }

@@ -129,16 +129,29 @@ pub(crate) fn check_int8_panels(
 /// `quantize` gives [`super::portable::quantize_q8_biased`]'s codes and scales on random
 /// blocks, a block of zeros, ties at half steps and a lone extreme value.
 pub(crate) fn check_quantizer(what: &str, quantize: impl Fn(&[f32], &mut [i8], &mut [f32])) {
-    let mut next = uniform(99);
-    let mut x: Vec<f32> = (0..32 * 6).map(|_| next() * 3.0).collect();
-    x[32..64].fill(0.0);
-    for (i, v) in x[64..96].iter_mut().enumerate() {
-        *v = (i as f32 - 16.0) * 0.5;
+    // Lengths of 1 to 9 blocks: none, one or two runs of four blocks and their remainders.
+    for blocks in 1..=9 {
+        let mut next = uniform(99 + blocks as u32);
+        let mut x: Vec<f32> = (0..32 * blocks).map(|_| next() * 3.0).collect();
+        if blocks > 2 {
+            x[32..64].fill(0.0);
+            for (i, v) in x[64..96].iter_mut().enumerate() {
+                *v = (i as f32 - 16.0) * 0.5;
+            }
+        }
+        if blocks > 3 {
+            x[100] = -1e6;
+        }
+        if blocks > 4 {
+            // So small that 127 / its largest value overflows to infinity.
+            for (i, v) in x[128..160].iter_mut().enumerate() {
+                *v = (i as f32 - 16.0) * 6e-40;
+            }
+        }
+        let (mut want, mut wd) = (std::vec![0i8; x.len()], std::vec![0.0f32; blocks]);
+        super::portable::quantize_q8_biased(&x, &mut want, &mut wd);
+        let (mut got, mut gd) = (std::vec![0i8; x.len()], std::vec![0.0f32; blocks]);
+        quantize(&x, &mut got, &mut gd);
+        assert_eq!((&got, &gd), (&want, &wd), "{what}: {blocks} blocks");
     }
-    x[100] = -1e6;
-    let (mut want, mut wd) = (std::vec![0i8; x.len()], std::vec![0.0f32; 6]);
-    super::portable::quantize_q8_biased(&x, &mut want, &mut wd);
-    let (mut got, mut gd) = (std::vec![0i8; x.len()], std::vec![0.0f32; 6]);
-    quantize(&x, &mut got, &mut gd);
-    assert_eq!((&got, &gd), (&want, &wd), "{what}");
 }

@@ -12,10 +12,10 @@ use core::arch::x86_64::{
     __m128i, __m256, __m256i, _mm256_add_epi16, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256,
     _mm256_andnot_ps, _mm256_castps256_ps128, _mm256_cvtepi32_ps, _mm256_cvtph_ps,
     _mm256_cvtps_epi32, _mm256_dpbusd_avx_epi32, _mm256_extractf128_ps, _mm256_fmadd_ps,
-    _mm256_loadu_ps, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_max_epi32,
-    _mm256_max_ps, _mm256_min_epi32, _mm256_mul_ps, _mm256_packs_epi32, _mm256_packus_epi16,
-    _mm256_permute2f128_ps, _mm256_permutevar8x32_epi32, _mm256_set1_epi16, _mm256_set1_epi32,
-    _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_shuffle_ps,
+    _mm256_loadu_ps, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_maddubs_epi16, _mm256_max_ps,
+    _mm256_mul_ps, _mm256_packs_epi32, _mm256_packus_epi16, _mm256_permute2f128_ps,
+    _mm256_permutevar8x32_epi32, _mm256_set1_epi16, _mm256_set1_epi32, _mm256_set1_ps,
+    _mm256_setr_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_shuffle_ps,
     _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps, _mm256_unpackhi_ps,
     _mm256_unpacklo_ps, _mm_add_ps, _mm_add_ss, _mm_and_si128, _mm_cvtss_f32, _mm_loadu_si128,
     _mm_max_ps, _mm_max_ss, _mm_movehl_ps, _mm_set1_epi8, _mm_set_ss, _mm_shuffle_ps, _mm_sqrt_ss,
@@ -414,11 +414,7 @@ pub(crate) fn quantize_q8_biased(x: &[f32], codes: &mut [i8], scales: &mut [f32]
 #[target_feature(enable = "avx2,fma")]
 fn quantize_q8_biased_avx2(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
     let sign = _mm256_set1_ps(-0.0);
-    let (lo, hi, bias) = (
-        _mm256_set1_epi32(-127),
-        _mm256_set1_epi32(127),
-        _mm256_set1_epi32(128),
-    );
+    let bias = _mm256_set1_epi32(128);
     let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
     let blocks = x.chunks_exact(32).zip(codes.chunks_exact_mut(32));
     for ((block, q), d) in blocks.zip(scales.iter_mut()) {
@@ -431,11 +427,17 @@ fn quantize_q8_biased_avx2(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         let m = _mm_max_ss(m, _mm_shuffle_ps(m, m, 1));
         let amax = _mm_cvtss_f32(m);
         *d = amax / 127.0;
-        let id = _mm256_set1_ps(if amax > 0.0 { 127.0 / amax } else { 0.0 });
-        let r = v.map(|v| {
-            let r = _mm256_cvtps_epi32(_mm256_mul_ps(v, id));
-            _mm256_add_epi32(_mm256_min_epi32(_mm256_max_epi32(r, lo), hi), bias)
-        });
+        let id = if amax > 0.0 { 127.0 / amax } else { 0.0 };
+        // A block so small that 127 / its largest value overflows has infinite products,
+        // which the conversion would not clamp as the portable code does: it goes through
+        // that code. In every other block |v · 127 / max| < 127.5, so the conversion lands
+        // in −127 ..= 127 unclamped.
+        if id.is_infinite() {
+            super::portable::quantize_q8_biased(block, q, core::slice::from_mut(d));
+            continue;
+        }
+        let id = _mm256_set1_ps(id);
+        let r = v.map(|v| _mm256_add_epi32(_mm256_cvtps_epi32(_mm256_mul_ps(v, id)), bias));
         let words = _mm256_packus_epi16(
             _mm256_packs_epi32(r[0], r[1]),
             _mm256_packs_epi32(r[2], r[3]),
