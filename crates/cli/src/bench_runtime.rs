@@ -50,6 +50,8 @@ enum Peak {
 
 /// Probe rounds taken before each timed run: about 5 ms of the core's peak.
 const PROBE_ROUNDS_PER_RUN: u64 = 1_500_000;
+/// Probe rounds of the last, long probe: about 70 ms.
+const LONG_PROBE_ROUNDS: u64 = 20_000_000;
 
 impl Peak {
     /// MAC/s of `rounds` rounds of this probe, measured now; `None` where the kernel has
@@ -78,54 +80,52 @@ impl Peak {
     }
 }
 
-/// A timing, and how much of the core's peak it reached.
+/// A timing, and the core's best rate seen around it.
 #[derive(Debug, Clone, Copy)]
 struct Timed {
     /// Median µs per call.
     us: f64,
-    /// Median over the runs of the fraction of the peak each reached, against a probe taken
-    /// just before it (`None` without a peak).
-    fraction: Option<f64>,
-    /// Median of those probes, MAC/s.
+    /// The highest rate (MAC/s) of the probes taken before each run (`None` without a
+    /// probe).
     peak: Option<f64>,
 }
 
-/// [`time_per_call`], and with `peak` (its probe and the MACs of one call) each run judged
-/// against the peak of its own moment: this machine's speed drifts with its other tenants by
-/// tens of per cent within a minute, so a probe taken once, seconds away, makes a fraction of
-/// peak that drifts as much.
+/// [`time_per_call`], and with `peak` a probe of the core's peak before each run. This
+/// machine's speed drifts with its other tenants by tens of per cent within a minute, and a
+/// probe right after sustained work reads lower than a rested one (the clock drops): the
+/// highest of many probes spread over the whole benchmark is the peak it is judged against,
+/// so a fraction of peak errs low, not high.
 fn time_runs(
     n: u64,
-    peak: Option<(Peak, u64)>,
+    peak: Option<Peak>,
     mut f: impl FnMut() -> anyhow::Result<()>,
 ) -> anyhow::Result<Timed> {
     let per_run = (n / 7).max(1);
     for _ in 0..per_run.min(20) {
         f()?;
     }
-    let (mut runs, mut fractions, mut peaks) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut runs, mut best) = (Vec::new(), None::<f64>);
     for _ in 0..7 {
-        let probe = match peak {
-            Some((p, macs)) => p.measure(PROBE_ROUNDS_PER_RUN)?.map(|rate| (rate, macs)),
-            None => None,
-        };
+        if let Some(p) = peak {
+            if let Some(rate) = p.measure(PROBE_ROUNDS_PER_RUN)? {
+                best = Some(best.map_or(rate, |b| b.max(rate)));
+            }
+        }
         let start = Instant::now();
         for _ in 0..per_run {
             f()?;
         }
-        let us = start.elapsed().as_secs_f64() * 1e6 / per_run as f64;
-        runs.push(us);
-        if let Some((rate, macs)) = probe {
-            fractions.push(macs as f64 / (us * 1e-6) / rate);
-            peaks.push(rate);
-        }
+        runs.push(start.elapsed().as_secs_f64() * 1e6 / per_run as f64);
     }
-    let median = |v: &[f64]| (!v.is_empty()).then(|| dt_sim::Summary::of(v).median);
     Ok(Timed {
         us: dt_sim::Summary::of(&runs).median,
-        fraction: median(&fractions),
-        peak: median(&peaks),
+        peak: best,
     })
+}
+
+/// The highest of `rates` (`None` if none).
+fn best_of(rates: impl IntoIterator<Item = Option<f64>>) -> Option<f64> {
+    rates.into_iter().flatten().reduce(f64::max)
 }
 
 /// Contexts per pass in the batched measurement (the evaluation's default batch).
@@ -221,8 +221,7 @@ fn time_packed(
 ) -> anyhow::Result<Timed> {
     let mut scratch = vec![0.0; packed.scratch_len()];
     let mut qscratch = vec![0i8; packed.qscratch_len()];
-    let macs = packed.model().macs_per_action();
-    time_runs(n, peak.map(|p| (p, macs)), || {
+    time_runs(n, peak, || {
         Ok(packed.infer_batch(std::slice::from_ref(ctx), &mut scratch, &mut qscratch, out)?)
     })
 }
@@ -294,9 +293,8 @@ fn time_batched(
     let mut codes = vec![0i8; packed.qscratch_len()];
     let contexts = vec![*ctx; plan.batch];
     let mut out = vec![0.0; plan.batch * act_dim];
-    let macs = model.macs_per_action() * plan.batch as u64;
     let calls = n.div_ceil(plan.batch as u64).max(5);
-    let timed = time_runs(calls, Some((peak, macs)), || {
+    let timed = time_runs(calls, Some(peak), || {
         Ok(packed.infer_batch(&contexts, &mut scratch, &mut codes, &mut out)?)
     })?;
     if single.is_some_and(|a| out[..act_dim] != *a) {
@@ -394,9 +392,21 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let batched_q8 = time_batched(&model, (&q8_plan, Peak::Int8(fast)), &ctx, n, None)?;
     let candle = candle_parity(&bytes, &model, &ctx, &single.action, n)?;
     let macs = model.macs_per_action();
-    let peak = single.fast.peak.context(NO_F32_PEAK)?;
+    // One more of each probe, long and after the timings, among those taken before every
+    // run: the best of them is the peak.
+    let peak = best_of([
+        single.fast.peak,
+        batched.peak,
+        Peak::F32(fast).measure(LONG_PROBE_ROUNDS)?,
+    ])
+    .context(NO_F32_PEAK)?;
     let peak_bound_us = macs as f64 / peak * 1e6;
-    let q8_peak = single.q8.peak;
+    let q8_peak = best_of([
+        single.q8.peak,
+        batched_q8.peak,
+        Peak::Int8(fast).measure(LONG_PROBE_ROUNDS)?,
+    ]);
+    let fraction = |peak: f64, us: f64| macs as f64 / peak * 1e6 / us;
     let packed_bytes = |int8| -> anyhow::Result<usize> {
         Ok(PackedModel::new(model, Plan::new(fast).with_int8(int8))?.packed_bytes())
     };
@@ -409,16 +419,16 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         packed_bytes: packed_bytes(false)?,
         batch: BENCH_BATCH,
         batched_us_per_action: batched.us,
-        batched_fraction_of_peak: batched.fraction.context(NO_F32_PEAK)?,
+        batched_fraction_of_peak: fraction(peak, batched.us),
         batched_q8_us_per_action: batched_q8.us,
-        batched_q8_fraction_of_peak: batched_q8.fraction,
+        batched_q8_fraction_of_peak: q8_peak.map(|p| fraction(p, batched_q8.us)),
         portable_us_per_action: single.portable_us,
         avx2_us_per_action: single.avx2.map(|a| a.0),
         avx2_q8_us_per_action: single.avx2.map(|a| a.1),
         avx_vnni_q8_us_per_action: single.avx_vnni_q8,
         q8_us_per_action: single.q8.us,
         q8_peak_gmacs_per_sec: q8_peak.map(|p| p / 1e9),
-        q8_fraction_of_peak: single.q8.fraction,
+        q8_fraction_of_peak: q8_peak.map(|p| fraction(p, single.q8.us)),
         q8_packed_bytes: packed_bytes(true)?,
         q8_scratch_bytes: 4 * model.scratch_len_q8() + model.qscratch_len(),
         q8_max_abs_diff_vs_f32: single.q8_diff,
@@ -431,7 +441,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         macs_per_action: macs,
         peak_gmacs_per_sec: peak / 1e9,
         peak_bound_us_per_action: peak_bound_us,
-        fraction_of_peak: single.fast.fraction.context(NO_F32_PEAK)?,
+        fraction_of_peak: fraction(peak, single.fast.us),
         esp32,
         esp32_not_measured,
         max_abs_diff_vs_candle: candle.map(|c| c.1),

@@ -195,6 +195,14 @@ fn bench_runtime_reports_every_field() {
     ] {
         assert!(v[key].is_number(), "{key} missing in {v}");
     }
+    // Fractions of the best peak probe of the run: positive wherever they are measured.
+    for key in [
+        "peak_gmacs_per_sec",
+        "fraction_of_peak",
+        "batched_fraction_of_peak",
+    ] {
+        assert!(v[key].as_f64().is_some_and(|f| f > 0.0), "{key}: {v}");
+    }
     // The ESP32 figure is measured on the emulated board, or says why not.
     match v["esp32"].as_object() {
         Some(b) => {
