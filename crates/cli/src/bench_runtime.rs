@@ -37,95 +37,20 @@ pub struct RuntimeBenchArgs {
 }
 
 /// Median microseconds per call of `f` over 7 runs of `n / 7` calls, after a warm-up.
-fn time_per_call(n: u64, f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
-    Ok(time_runs(n, None, f)?.us)
-}
-
-/// A core's peak: which probe (f32 multiply-adds or int8 dot products) on which kernel.
-#[derive(Debug, Clone, Copy)]
-enum Peak {
-    F32(Kernel),
-    Int8(Kernel),
-}
-
-/// Probe rounds taken before each timed run: about 5 ms of the core's peak.
-const PROBE_ROUNDS_PER_RUN: u64 = 1_500_000;
-/// Probe rounds of the last, long probe: about 70 ms.
-const LONG_PROBE_ROUNDS: u64 = 20_000_000;
-
-impl Peak {
-    /// MAC/s of `rounds` rounds of this probe, measured now; `None` where the kernel has
-    /// no such units (int8 on a kernel without int8 panels).
-    fn measure(self, rounds: u64) -> anyhow::Result<Option<f64>> {
-        // Opaque, so that repeated probes are not folded into one.
-        let rounds = std::hint::black_box(rounds);
-        let start = Instant::now();
-        let macs = match self {
-            Peak::F32(kernel) => {
-                let (macs, checksum) = kernel.peak_probe(rounds);
-                if !checksum.is_finite() {
-                    bail!("the peak probe overflowed");
-                }
-                macs
-            }
-            Peak::Int8(kernel) => match kernel.int8_peak_probe(rounds) {
-                Some((macs, checksum)) => {
-                    std::hint::black_box(checksum);
-                    macs
-                }
-                None => return Ok(None),
-            },
-        };
-        Ok(Some(macs as f64 / start.elapsed().as_secs_f64()))
-    }
-}
-
-/// A timing, and the core's best rate seen around it.
-#[derive(Debug, Clone, Copy)]
-struct Timed {
-    /// Median µs per call.
-    us: f64,
-    /// The highest rate (MAC/s) of the probes taken before each run (`None` without a
-    /// probe).
-    peak: Option<f64>,
-}
-
-/// [`time_per_call`], and with `peak` a probe of the core's peak before each run. This
-/// machine's speed drifts with its other tenants by tens of per cent within a minute, and a
-/// probe right after sustained work reads lower than a rested one (the clock drops): the
-/// highest of many probes spread over the whole benchmark is the peak it is judged against,
-/// so a fraction of peak errs low, not high.
-fn time_runs(
-    n: u64,
-    peak: Option<Peak>,
-    mut f: impl FnMut() -> anyhow::Result<()>,
-) -> anyhow::Result<Timed> {
+fn time_per_call(n: u64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
     let per_run = (n / 7).max(1);
     for _ in 0..per_run.min(20) {
         f()?;
     }
-    let (mut runs, mut best) = (Vec::new(), None::<f64>);
+    let mut runs = Vec::with_capacity(7);
     for _ in 0..7 {
-        if let Some(p) = peak {
-            if let Some(rate) = p.measure(PROBE_ROUNDS_PER_RUN)? {
-                best = Some(best.map_or(rate, |b| b.max(rate)));
-            }
-        }
         let start = Instant::now();
         for _ in 0..per_run {
             f()?;
         }
         runs.push(start.elapsed().as_secs_f64() * 1e6 / per_run as f64);
     }
-    Ok(Timed {
-        us: dt_sim::Summary::of(&runs).median,
-        peak: best,
-    })
-}
-
-/// The highest of `rates` (`None` if none).
-fn best_of(rates: impl IntoIterator<Item = Option<f64>>) -> Option<f64> {
-    rates.into_iter().flatten().reduce(f64::max)
+    Ok(dt_sim::Summary::of(&runs).median)
 }
 
 /// Contexts per pass in the batched measurement (the evaluation's default batch).
@@ -199,7 +124,7 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 /// runs; its action returned), the same decoding weights per product (a microcontroller's
 /// way), portable, AVX2 (when the fastest is another) and int8 activations (packed).
 struct SingleTimes {
-    fast: Timed,
+    fast_us: f64,
     action: Vec<f32>,
     decoded_us: f64,
     portable_us: f64,
@@ -207,21 +132,20 @@ struct SingleTimes {
     avx2: Option<(f64, f64)>,
     /// AVX-VNNI, weights packed, int8 µs per action.
     avx_vnni_q8: Option<f64>,
-    q8: Timed,
+    q8_us: f64,
     q8_diff: f32,
 }
 
-/// µs per action of `packed` on one context (with `peak`, judged against it), its action
-/// into `out`.
+/// µs per action of `packed` on one context, its action into `out`.
 fn time_packed(
     packed: &PackedModel<'_>,
     ctx: &Context<'_>,
-    (n, peak): (u64, Option<Peak>),
+    n: u64,
     out: &mut [f32],
-) -> anyhow::Result<Timed> {
+) -> anyhow::Result<f64> {
     let mut scratch = vec![0.0; packed.scratch_len()];
     let mut qscratch = vec![0i8; packed.qscratch_len()];
-    time_runs(n, peak, || {
+    time_per_call(n, || {
         Ok(packed.infer_batch(std::slice::from_ref(ctx), &mut scratch, &mut qscratch, out)?)
     })
 }
@@ -230,7 +154,7 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
     let fast = Kernel::best();
     let mut out = vec![0.0; model.config().act_dim];
     let packed = PackedModel::new(*model, Plan::new(fast))?;
-    let fast_timed = time_packed(&packed, ctx, (n, Some(Peak::F32(fast))), &mut out)?;
+    let fast_us = time_packed(&packed, ctx, n, &mut out)?;
     let action = out.clone();
     let mut scratch = vec![0.0; model.scratch_len()];
     let mut time_kernel = |kernel: Kernel, out: &mut Vec<f32>| {
@@ -250,8 +174,8 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
             let f32 = PackedModel::new(*model, Plan::new(k))?;
             let q8 = PackedModel::new(*model, Plan::new(k).with_int8(true))?;
             Some((
-                time_packed(&f32, ctx, (n, None), &mut out)?.us,
-                time_packed(&q8, ctx, (n, None), &mut out)?.us,
+                time_packed(&f32, ctx, n, &mut out)?,
+                time_packed(&q8, ctx, n, &mut out)?,
             ))
         }
         _ => None,
@@ -260,21 +184,21 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
     let avx_vnni_q8 = match Kernel::avx_vnni() {
         Some(k) if k != fast => {
             let q8 = PackedModel::new(*model, Plan::new(k).with_int8(true))?;
-            Some(time_packed(&q8, ctx, (n, None), &mut out)?.us)
+            Some(time_packed(&q8, ctx, n, &mut out)?)
         }
         _ => None,
     };
     let q8 = PackedModel::new(*model, Plan::new(fast).with_int8(true))?;
-    let q8_timed = time_packed(&q8, ctx, (n, Some(Peak::Int8(fast))), &mut out)?;
+    let q8_us = time_packed(&q8, ctx, n, &mut out)?;
     Ok(SingleTimes {
-        fast: fast_timed,
+        fast_us,
         q8_diff: max_abs_diff(&out, &action),
         action,
         decoded_us,
         portable_us,
         avx2,
         avx_vnni_q8,
-        q8: q8_timed,
+        q8_us,
     })
 }
 
@@ -282,28 +206,24 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
 /// model, µs per action. Checks the batch's first action is `single` (bit for bit).
 fn time_batched(
     model: &Model<'_>,
-    (plan, peak): (&Plan, Peak),
+    plan: &Plan,
     ctx: &Context<'_>,
     n: u64,
     single: Option<&[f32]>,
-) -> anyhow::Result<Timed> {
+) -> anyhow::Result<f64> {
     let act_dim = model.config().act_dim;
     let packed = PackedModel::new(*model, *plan)?;
     let mut scratch = vec![0.0; packed.scratch_len()];
     let mut codes = vec![0i8; packed.qscratch_len()];
     let contexts = vec![*ctx; plan.batch];
     let mut out = vec![0.0; plan.batch * act_dim];
-    let calls = n.div_ceil(plan.batch as u64).max(5);
-    let timed = time_runs(calls, Some(peak), || {
+    let us = time_per_call(n.div_ceil(plan.batch as u64).max(5), || {
         Ok(packed.infer_batch(&contexts, &mut scratch, &mut codes, &mut out)?)
-    })?;
+    })? / plan.batch as f64;
     if single.is_some_and(|a| out[..act_dim] != *a) {
         bail!("a batched action differs from the single one: a bug, please report it");
     }
-    Ok(Timed {
-        us: timed.us / plan.batch as f64,
-        ..timed
-    })
+    Ok(us)
 }
 
 /// candle's f32 forward of the same model: µs per action and the largest difference from
@@ -363,8 +283,39 @@ fn pytorch_us(python: &std::path::Path, model: &Model<'_>, n: u64) -> anyhow::Re
     )?))
 }
 
-/// Every kernel has an f32 probe; without its rate there is no fraction of peak.
-const NO_F32_PEAK: &str = "the f32 peak probe gave no rate: a bug, please report it";
+/// Probes of each peak, after all the timings (a probe before a timed run would slow it: the
+/// clock drops after sustained AVX-512 work), of 20 M rounds each (about 70 ms).
+const PEAK_PROBES: usize = 3;
+
+/// What this core's FMA units do at best (MAC/s): the best of [`PEAK_PROBES`] probes, so
+/// that one taken while this shared machine is slow does not lower the peak and raise the
+/// fractions of it.
+fn peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<f64> {
+    let mut best = 0.0f64;
+    for _ in 0..PEAK_PROBES {
+        let start = Instant::now();
+        let (probe_macs, checksum) = kernel.peak_probe(std::hint::black_box(20_000_000));
+        if !checksum.is_finite() {
+            bail!("the peak probe overflowed");
+        }
+        best = best.max(probe_macs as f64 / start.elapsed().as_secs_f64());
+    }
+    Ok(best)
+}
+
+/// What this core's int8 dot-product units do at best (MAC/s), on a kernel with int8 panels:
+/// the best of [`PEAK_PROBES`] probes.
+fn int8_peak_macs_per_sec(kernel: Kernel) -> Option<f64> {
+    let mut best = None::<f64>;
+    for _ in 0..PEAK_PROBES {
+        let start = Instant::now();
+        let (macs, checksum) = kernel.int8_peak_probe(std::hint::black_box(20_000_000))?;
+        std::hint::black_box(checksum);
+        let rate = macs as f64 / start.elapsed().as_secs_f64();
+        best = Some(best.map_or(rate, |b| b.max(rate)));
+    }
+    best
+}
 
 /// Runs `tinydt bench runtime`.
 pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
@@ -381,32 +332,13 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let fast = Kernel::best();
     let single = time_single(&model, &ctx, n)?;
     let plan = Plan::new(fast).with_batch(BENCH_BATCH);
-    let batched = time_batched(
-        &model,
-        (&plan, Peak::F32(fast)),
-        &ctx,
-        n,
-        Some(&single.action),
-    )?;
-    let q8_plan = plan.with_int8(true);
-    let batched_q8 = time_batched(&model, (&q8_plan, Peak::Int8(fast)), &ctx, n, None)?;
+    let batched_us = time_batched(&model, &plan, &ctx, n, Some(&single.action))?;
+    let batched_q8_us = time_batched(&model, &plan.with_int8(true), &ctx, n, None)?;
     let candle = candle_parity(&bytes, &model, &ctx, &single.action, n)?;
     let macs = model.macs_per_action();
-    // One more of each probe, long and after the timings, among those taken before every
-    // run: the best of them is the peak.
-    let peak = best_of([
-        single.fast.peak,
-        batched.peak,
-        Peak::F32(fast).measure(LONG_PROBE_ROUNDS)?,
-    ])
-    .context(NO_F32_PEAK)?;
+    let peak = peak_macs_per_sec(fast)?;
     let peak_bound_us = macs as f64 / peak * 1e6;
-    let q8_peak = best_of([
-        single.q8.peak,
-        batched_q8.peak,
-        Peak::Int8(fast).measure(LONG_PROBE_ROUNDS)?,
-    ]);
-    let fraction = |peak: f64, us: f64| macs as f64 / peak * 1e6 / us;
+    let q8_peak = int8_peak_macs_per_sec(fast);
     let packed_bytes = |int8| -> anyhow::Result<usize> {
         Ok(PackedModel::new(model, Plan::new(fast).with_int8(int8))?.packed_bytes())
     };
@@ -414,34 +346,34 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let report = RuntimeBench {
         model: source,
         kernel: fast.name(),
-        us_per_action: single.fast.us,
+        us_per_action: single.fast_us,
         decoded_us_per_action: single.decoded_us,
         packed_bytes: packed_bytes(false)?,
         batch: BENCH_BATCH,
-        batched_us_per_action: batched.us,
-        batched_fraction_of_peak: fraction(peak, batched.us),
-        batched_q8_us_per_action: batched_q8.us,
-        batched_q8_fraction_of_peak: q8_peak.map(|p| fraction(p, batched_q8.us)),
+        batched_us_per_action: batched_us,
+        batched_fraction_of_peak: peak_bound_us / batched_us,
+        batched_q8_us_per_action: batched_q8_us,
+        batched_q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / batched_q8_us),
         portable_us_per_action: single.portable_us,
         avx2_us_per_action: single.avx2.map(|a| a.0),
         avx2_q8_us_per_action: single.avx2.map(|a| a.1),
         avx_vnni_q8_us_per_action: single.avx_vnni_q8,
-        q8_us_per_action: single.q8.us,
+        q8_us_per_action: single.q8_us,
         q8_peak_gmacs_per_sec: q8_peak.map(|p| p / 1e9),
-        q8_fraction_of_peak: q8_peak.map(|p| fraction(p, single.q8.us)),
+        q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8_us),
         q8_packed_bytes: packed_bytes(true)?,
         q8_scratch_bytes: 4 * model.scratch_len_q8() + model.qscratch_len(),
         q8_max_abs_diff_vs_f32: single.q8_diff,
         candle_us_per_action: candle.map(|c| c.0),
-        speedup_vs_candle: candle.map(|c| c.0 / single.fast.us),
+        speedup_vs_candle: candle.map(|c| c.0 / single.fast_us),
         pytorch_us_per_action: pytorch,
-        q8_speedup_vs_pytorch: pytorch.map(|p| p / single.q8.us),
+        q8_speedup_vs_pytorch: pytorch.map(|p| p / single.q8_us),
         blob_bytes: bytes.len(),
         scratch_bytes: model.scratch_bytes(),
         macs_per_action: macs,
         peak_gmacs_per_sec: peak / 1e9,
         peak_bound_us_per_action: peak_bound_us,
-        fraction_of_peak: fraction(peak, single.fast.us),
+        fraction_of_peak: peak_bound_us / single.fast_us,
         esp32,
         esp32_not_measured,
         max_abs_diff_vs_candle: candle.map(|c| c.1),
