@@ -287,34 +287,46 @@ fn pytorch_us(python: &std::path::Path, model: &Model<'_>, n: u64) -> anyhow::Re
 /// clock drops after sustained AVX-512 work), of 20 M rounds each (about 70 ms).
 const PEAK_PROBES: usize = 3;
 
-/// What this core's FMA units do at best (MAC/s): the best of [`PEAK_PROBES`] probes, so
-/// that one taken while this shared machine is slow does not lower the peak and raise the
-/// fractions of it.
-fn peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<f64> {
-    let mut best = 0.0f64;
+/// The best rate (MAC/s) of [`PEAK_PROBES`] runs of `probe` (which returns the MACs it did,
+/// `None` where the kernel has no such units), so that one taken while this shared machine is
+/// slow does not lower the peak and raise the fractions of it.
+fn best_rate(
+    mut probe: impl FnMut() -> anyhow::Result<Option<u64>>,
+) -> anyhow::Result<Option<f64>> {
+    let mut best = None::<f64>;
     for _ in 0..PEAK_PROBES {
         let start = Instant::now();
-        let (probe_macs, checksum) = kernel.peak_probe(std::hint::black_box(20_000_000));
-        if !checksum.is_finite() {
-            bail!("the peak probe overflowed");
-        }
-        best = best.max(probe_macs as f64 / start.elapsed().as_secs_f64());
+        let Some(macs) = probe()? else {
+            return Ok(None);
+        };
+        let rate = macs as f64 / start.elapsed().as_secs_f64();
+        best = Some(best.map_or(rate, |b| b.max(rate)));
     }
     Ok(best)
 }
 
-/// What this core's int8 dot-product units do at best (MAC/s), on a kernel with int8 panels:
-/// the best of [`PEAK_PROBES`] probes.
-fn int8_peak_macs_per_sec(kernel: Kernel) -> Option<f64> {
-    let mut best = None::<f64>;
-    for _ in 0..PEAK_PROBES {
-        let start = Instant::now();
-        let (macs, checksum) = kernel.int8_peak_probe(std::hint::black_box(20_000_000))?;
-        std::hint::black_box(checksum);
-        let rate = macs as f64 / start.elapsed().as_secs_f64();
-        best = Some(best.map_or(rate, |b| b.max(rate)));
-    }
-    best
+/// What this core's FMA units do at best (MAC/s).
+fn peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<f64> {
+    let best = best_rate(|| {
+        let (macs, checksum) = kernel.peak_probe(std::hint::black_box(20_000_000));
+        if !checksum.is_finite() {
+            bail!("the peak probe overflowed");
+        }
+        Ok(Some(macs))
+    })?;
+    best.context("the f32 peak probe gave no rate: a bug, please report it")
+}
+
+/// What this core's int8 dot-product units do at best (MAC/s), on a kernel with int8 panels.
+fn int8_peak_macs_per_sec(kernel: Kernel) -> anyhow::Result<Option<f64>> {
+    best_rate(|| {
+        Ok(kernel
+            .int8_peak_probe(std::hint::black_box(20_000_000))
+            .map(|(macs, checksum)| {
+                std::hint::black_box(checksum);
+                macs
+            }))
+    })
 }
 
 /// Runs `tinydt bench runtime`.
@@ -338,7 +350,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let macs = model.macs_per_action();
     let peak = peak_macs_per_sec(fast)?;
     let peak_bound_us = macs as f64 / peak * 1e6;
-    let q8_peak = int8_peak_macs_per_sec(fast);
+    let q8_peak = int8_peak_macs_per_sec(fast)?;
     let packed_bytes = |int8| -> anyhow::Result<usize> {
         Ok(PackedModel::new(model, Plan::new(fast).with_int8(int8))?.packed_bytes())
     };

@@ -306,12 +306,31 @@ fn quantize_blocks(x: &[f32], codes: &mut [i8], scales: &mut [f32]) {
         }
         let id = _mm512_set1_ps(id);
         for (h, v) in v.into_iter().enumerate() {
-            let r = _mm512_cvtps_epi32(_mm512_mul_ps(v, id));
-            let bytes = _mm512_cvtepi32_epi8(_mm512_add_epi32(r, _mm512_set1_epi32(128)));
-            // SAFETY: `q` holds 32 bytes; this writes 16 of them from 16 · h.
-            unsafe { _mm_storeu_si128(q.as_mut_ptr().add(16 * h) as *mut _, bytes) };
+            store_codes(&mut q[16 * h..16 * h + 16], v, id);
         }
     }
+}
+
+/// The 16 codes of `v` at inverse scale `id`, as unsigned bytes `code + 128`, into `q`.
+$(#[$f32])*
+#[inline]
+fn store_codes(q: &mut [i8], v: __m512, id: __m512) {
+    let r = _mm512_cvtps_epi32(_mm512_mul_ps(v, id));
+    let bytes = _mm512_cvtepi32_epi8(_mm512_add_epi32(r, _mm512_set1_epi32(128)));
+    assert!(q.len() >= 16);
+    // SAFETY: `q` holds at least the 16 bytes written.
+    unsafe { _mm_storeu_si128(q.as_mut_ptr() as *mut _, bytes) };
+}
+
+/// Lane-wise maxima of chunks 0 and 2 and of chunks 1 and 3 of `x` (into chunks 0 and 1) and
+/// of `y` (into chunks 2 and 3): each vector's 16 values folded to 8 partial maxima.
+$(#[$f32])*
+#[inline]
+fn fold_max(x: __m512, y: __m512) -> __m512 {
+    _mm512_max_ps(
+        _mm512_shuffle_f32x4::<0x44>(x, y),
+        _mm512_shuffle_f32x4::<0xEE>(x, y),
+    )
 }
 
 /// Four blocks of 32 (`x`, 128 values) into `q` and `d` as the block loop of
@@ -325,32 +344,25 @@ fn quantize_four(x: &[f32], q: &mut [i8], d: &mut [f32]) {
     let m: [__m512; 4] =
         core::array::from_fn(|j| _mm512_max_ps(_mm512_abs_ps(v[2 * j]), _mm512_abs_ps(v[2 * j + 1])));
     // Chunk j of `c` holds four partial maxima of block j; then each chunk's four lanes.
-    let a = _mm512_max_ps(
-        _mm512_shuffle_f32x4::<0x44>(m[0], m[1]),
-        _mm512_shuffle_f32x4::<0xEE>(m[0], m[1]),
-    );
-    let b = _mm512_max_ps(
-        _mm512_shuffle_f32x4::<0x44>(m[2], m[3]),
-        _mm512_shuffle_f32x4::<0xEE>(m[2], m[3]),
-    );
+    let (a, b) = (fold_max(m[0], m[1]), fold_max(m[2], m[3]));
     let c = _mm512_max_ps(
         _mm512_shuffle_f32x4::<0x88>(a, b),
         _mm512_shuffle_f32x4::<0xDD>(a, b),
     );
     let c = _mm512_max_ps(c, _mm512_permute_ps::<0x4E>(c));
     let amax = _mm512_max_ps(c, _mm512_permute_ps::<0xB1>(c));
-    let mut scales = [0.0f32; 16];
-    // SAFETY: `scales` holds 16 values.
-    unsafe { _mm512_storeu_ps(scales.as_mut_ptr(), _mm512_div_ps(amax, _mm512_set1_ps(127.0))) };
-    for (j, d) in d.iter_mut().enumerate() {
-        *d = scales[4 * j];
-    }
     let positive = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(amax, _mm512_setzero_ps());
     let id = _mm512_maskz_div_ps(positive, _mm512_set1_ps(127.0), amax);
     if _mm512_cmp_ps_mask::<_CMP_EQ_OQ>(id, _mm512_set1_ps(f32::INFINITY)) != 0 {
         // A block too small for its inverse (see `quantize_blocks`): block by block.
         quantize_blocks(x, q, d);
         return;
+    }
+    let mut scales = [0.0f32; 16];
+    // SAFETY: `scales` holds 16 values.
+    unsafe { _mm512_storeu_ps(scales.as_mut_ptr(), _mm512_div_ps(amax, _mm512_set1_ps(127.0))) };
+    for (j, d) in d.iter_mut().enumerate() {
+        *d = scales[4 * j];
     }
     let ids = [
         _mm512_shuffle_f32x4::<0x00>(id, id),
@@ -359,10 +371,7 @@ fn quantize_four(x: &[f32], q: &mut [i8], d: &mut [f32]) {
         _mm512_shuffle_f32x4::<0xFF>(id, id),
     ];
     for (h, v) in v.into_iter().enumerate() {
-        let r = _mm512_cvtps_epi32(_mm512_mul_ps(v, ids[h / 2]));
-        let bytes = _mm512_cvtepi32_epi8(_mm512_add_epi32(r, _mm512_set1_epi32(128)));
-        // SAFETY: `q` holds 128 bytes; this writes 16 of them from 16 · h.
-        unsafe { _mm_storeu_si128(q.as_mut_ptr().add(16 * h) as *mut _, bytes) };
+        store_codes(&mut q[16 * h..16 * h + 16], v, ids[h / 2]);
     }
 }
 

@@ -127,7 +127,8 @@ pub(crate) fn check_int8_panels(
 }
 
 /// `quantize` gives [`super::portable::quantize_q8_biased`]'s codes and scales on random
-/// blocks, a block of zeros, ties at half steps and a lone extreme value.
+/// blocks, a block of zeros, ties at half steps, a lone extreme value and a block too small
+/// for its inverse, in runs of 1 to 9 blocks.
 pub(crate) fn check_quantizer(what: &str, quantize: impl Fn(&[f32], &mut [i8], &mut [f32])) {
     // Lengths of 1 to 9 blocks: none, one or two runs of four blocks and their remainders.
     for blocks in 1..=9 {
