@@ -474,7 +474,7 @@ fn linear_panels(
         outputs: (n0, _),
         ..
     } = weights;
-    let product = |panel: &[f32], nr: usize, bias: &[f32], dest: &mut Dest<'_>, n: usize| {
+    let product = |(panel, stride): (&[f32], usize), nr, bias: &[f32], dest: &mut Dest<'_>, n| {
         let product = PanelProduct {
             a: input.a,
             lda: input.lda,
@@ -483,6 +483,7 @@ fn linear_panels(
             panel,
             bias,
             nr,
+            stride,
         };
         kernel.panel(&product, &mut dest.c[n - n0..], dest.ldc, dest.accumulate);
     };
@@ -491,9 +492,14 @@ fn linear_panels(
     if let Some(crate::packed::PackedTensor::F32 { cols, panels }) = packed(exec.pack, weights.slot)
     {
         if n0 % width == 0 {
-            weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
-                let panel = &panels[(n / width) * cols * width + k0 * width..][..k_len * width];
-                product(panel, nr, bias, &mut dest, n);
+            // Packed panels lie `cols · width` apart: a kernel that multiplies two at once
+            // takes them in one product.
+            let outputs = kernel.panel_outputs().unwrap_or(width);
+            let stride = cols * width;
+            weights.blocks_of((kernel, bias_values), outputs, |n, nr, bias| {
+                let len = (nr - 1) / width * stride + k_len * width;
+                let panel = &panels[(n / width) * stride + k0 * width..][..len];
+                product((panel, stride), nr, bias, &mut dest, n);
             });
             return;
         }
@@ -502,7 +508,7 @@ fn linear_panels(
     let (panel, rows) = exec.wbuf.split_at_mut(width * k_len);
     weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
         fill_f32_panel(&mut wd, width, (n, nr), (k0, k_len), rows, panel);
-        product(panel, nr, bias, &mut dest, n);
+        product((panel, 0), nr, bias, &mut dest, n);
     });
 }
 
@@ -621,17 +627,13 @@ impl RowSet {
 /// LayerNorm of the rows `rows` of `x` (width `h`) into the same rows of `out`.
 fn layer_norm_rows(
     kernel: Kernel,
-    (x, out): (&[f32], &mut [f32]),
+    (x, out): (&mut [f32], &mut [f32]),
     rows: RowSet,
     ln: (&[f32], &[f32]),
     eps: f32,
 ) {
-    let h = ln.0.len();
-    for i in 0..rows.count {
-        let r = rows.row(i);
-        let (src, dst) = (&x[r * h..(r + 1) * h], &mut out[r * h..(r + 1) * h]);
-        kernel.layer_norm(src, ln.0, ln.1, eps, dst);
-    }
+    let set = (rows.first, rows.step, rows.count);
+    kernel.layer_norm_rows(x, Some(out), set, ln, eps);
 }
 
 /// Where the queries of one attention chunk are: rows `chunk.0 .. chunk.1` of `rows`, in
@@ -695,6 +697,7 @@ fn attend_panels(
                     panel: p,
                     bias: &zero,
                     nr,
+                    stride: 0,
                 };
                 kernel.panel(&product, &mut scores[skip * tokens + k0..], tokens, false);
             }
@@ -729,6 +732,7 @@ fn attend_panels(
                         panel: p,
                         bias: &zero,
                         nr,
+                        stride: 0,
                     };
                     let first = at.rows.row(ia + g0) * at.hidden + off + c0;
                     let ldc = at.rows.step * at.hidden;
@@ -902,14 +906,9 @@ impl Model<'_> {
         }
         let g = |g: Global| self.tensor(Slot::Global(g));
         let (w, bias) = (g(Global::EmbedLnWeight)?, g(Global::EmbedLnBias)?);
-        let h = c.hidden;
         let (wv, bv) = ln_params(plan.kernel, &w, &bias, s.exec.wbuf);
-        for r in 0..b * tokens {
-            let row = &mut s.q[..h];
-            row.copy_from_slice(&s.x[r * h..(r + 1) * h]);
-            let out = &mut s.x[r * h..(r + 1) * h];
-            plan.kernel.layer_norm(row, wv, bv, c.ln_eps, out);
-        }
+        let every = (0, 1, b * tokens);
+        (plan.kernel).layer_norm_rows(s.x, None, every, (wv, bv), c.ln_eps);
         for layer in 0..c.n_layer {
             let last = layer + 1 == c.n_layer;
             let rows = if last {

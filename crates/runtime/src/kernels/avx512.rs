@@ -15,6 +15,10 @@ use core::arch::x86_64::{
 /// Output channels of a panel: two 16-lane vectors.
 pub(crate) const PANEL: usize = 32;
 
+/// Rows an f32 tile multiplies at once: its sums take 2 · MR of the 32 vector registers for
+/// one panel, 4 · MR for a pair.
+const MR: usize = 6;
+
 /// Whether this CPU runs AVX-512F (and the AVX2 kernel's F16C and FMA, for the decoders).
 pub(crate) fn available() -> bool {
     #[cfg(feature = "std")]
@@ -58,8 +62,16 @@ pub(crate) fn panel_q8(p: &PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: b
 pub(crate) use super::PanelProduct;
 
 /// Runs `p` into `c` (row stride `ldc`), adding to it when `accumulate`.
+///
+/// Up to two panels: outputs `PANEL ..` come from the panel [`PanelProduct::stride`] values
+/// on.
 pub(crate) fn panel(p: &PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    assert!(p.panel.len() >= p.k_len * PANEL && p.nr <= PANEL && p.bias.len() >= PANEL);
+    let (panels, len) = if p.nr > PANEL {
+        (2, p.stride + p.k_len * PANEL)
+    } else {
+        (1, p.k_len * PANEL)
+    };
+    assert!(p.nr <= 2 * PANEL && p.panel.len() >= len && p.bias.len() >= panels * PANEL);
     assert!(p.m == 0 || (p.m - 1) * p.lda + p.k_len <= p.a.len());
     assert!(p.m == 0 || (p.m - 1) * ldc + p.nr <= c.len());
     // SAFETY: AVX-512F was detected before this kernel was handed out; the ranges every
@@ -149,61 +161,99 @@ fn micro_q8<const R: usize>(
             }
         }
     }
-    store_rows(&acc, p.bias, p.nr, i, c, ldc, accumulate);
+    store_rows(&acc, p.bias, p.nr, i, (c, ldc, accumulate));
 }
 
 $(#[$f32])*
 pub(crate) fn panel_avx512(p: &super::PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    const MR: usize = 6;
-    let mut i = 0;
-    while i + MR <= p.m {
-        micro::<MR>(p, i, c, ldc, accumulate);
-        i += MR;
-    }
-    match p.m - i {
-        5 => micro::<5>(p, i, c, ldc, accumulate),
-        4 => micro::<4>(p, i, c, ldc, accumulate),
-        3 => micro::<3>(p, i, c, ldc, accumulate),
-        2 => micro::<2>(p, i, c, ldc, accumulate),
-        1 => micro::<1>(p, i, c, ldc, accumulate),
-        0 => {}
-        _ => unreachable!("fewer than MR rows remain"),
+    if p.nr > super::PANEL {
+        tiles::<4>(p, (c, ldc, accumulate));
+    } else {
+        tiles::<2>(p, (c, ldc, accumulate));
     }
 }
 
-/// Rows `i .. i + R` of `a` times the panel into `c`.
+/// The product in tiles of MR rows (the rest in one tile), each of `V` 16-lane vectors: two
+/// for one panel, four for a pair.
 $(#[$f32])*
 #[inline]
-fn micro<const R: usize>(
+fn tiles<const V: usize>(p: &super::PanelProduct<'_>, out: (&mut [f32], usize, bool)) {
+    let (c, ldc, accumulate) = out;
+    let tiles = p.m.div_ceil(super::MR);
+    // The cache lines of the panels after these, shared out among the tiles (see `micro`);
+    // none without a stride (a panel of the scratch, filled just before).
+    let lines = if p.stride == 0 {
+        0
+    } else {
+        V / 2 * p.k_len * super::PANEL / 16
+    };
+    let share = lines.div_ceil(tiles.max(1));
+    let mut i = 0;
+    for t in 0..tiles {
+        let pf = ((t * share).min(lines), ((t + 1) * share).min(lines));
+        let out = (&mut *c, ldc, accumulate);
+        match p.m - i {
+            1 => micro::<1, V>(p, i, out, pf),
+            2 => micro::<2, V>(p, i, out, pf),
+            3 => micro::<3, V>(p, i, out, pf),
+            4 => micro::<4, V>(p, i, out, pf),
+            5 => micro::<5, V>(p, i, out, pf),
+            _ => micro::<{ super::MR }, V>(p, i, out, pf),
+        }
+        i += super::MR;
+    }
+}
+
+/// Rows `i .. i + R` of `a` times the panel (`V` = 2) or the pair of panels (`V` = 4) into
+/// `c`, prefetching the lines `pf.0 .. pf.1` of the panels that follow in memory (a packed
+/// tensor's next ones, [`super::PanelProduct::stride`] apart), two per four steps: the
+/// first tile of a panel would otherwise wait for it from memory.
+$(#[$f32])*
+#[inline]
+fn micro<const R: usize, const V: usize>(
     p: &super::PanelProduct<'_>,
     i: usize,
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
+    (c, ldc, accumulate): (&mut [f32], usize, bool),
+    pf: (usize, usize),
 ) {
-    let mut acc = [[_mm512_setzero_ps(); 2]; R];
+    let mut acc = [[_mm512_setzero_ps(); V]; R];
     let a = p.a.as_ptr();
-    let w = p.panel.as_ptr();
-    // One step of the reduction: the panel's row k times each row's value k.
-    let step = |acc: &mut [[__m512; 2]; R], k: usize| {
-        // SAFETY: k < k_len and the panel holds k_len · super::PANEL values (checked by `panel`).
-        let (w0, w1) = unsafe {
-            (
-                _mm512_loadu_ps(w.add(k * super::PANEL)),
-                _mm512_loadu_ps(w.add(k * super::PANEL + 16)),
-            )
-        };
+    // Vector v of step k: lanes 16·(v % 2) .. of row k of the first panel (v < 2) or the
+    // second.
+    let w = [p.panel.as_ptr(), p.panel.as_ptr().wrapping_add(p.stride)];
+    let step = |acc: &mut [[__m512; V]; R], k: usize| {
+        let wv: [__m512; V] = core::array::from_fn(|v| {
+            // SAFETY: k < k_len, and each panel used holds k_len · super::PANEL values
+            // (checked by `panel`).
+            unsafe { _mm512_loadu_ps(w[v / 2].add(k * super::PANEL + 16 * (v % 2))) }
+        });
         for (r, acc) in acc.iter_mut().enumerate() {
             // SAFETY: (i + r) · lda + k < (m − 1) · lda + k_len <= a.len() (checked).
             let x = _mm512_set1_ps(unsafe { *a.add((i + r) * p.lda + k) });
-            acc[0] = _mm512_fmadd_ps(x, w0, acc[0]);
-            acc[1] = _mm512_fmadd_ps(x, w1, acc[1]);
+            for (acc, wv) in acc.iter_mut().zip(&wv) {
+                *acc = _mm512_fmadd_ps(x, *wv, *acc);
+            }
         }
     };
+    // The panels that follow: one stride on (one panel) or two and three (a pair). A
+    // prefetch never faults, so these addresses may lie past the tensor, or be the panel
+    // itself when there is no stride.
+    let lines = p.k_len * super::PANEL / 16;
+    let ahead = V / 2 * p.stride;
+    let line_at = |l: usize| {
+        let (panel, l) = if l < lines { (0, l) } else { (1, l - lines) };
+        w[0].wrapping_add(ahead + panel * p.stride + 16 * l)
+    };
+    let mut line = pf.0;
     // Four steps per iteration: the loads take constant offsets, and the loop's own
     // instructions (which compete with the multiply-adds for ports) are a quarter.
     let mut k = 0;
     while k + 4 <= p.k_len {
+        if line < pf.1 {
+            prefetch(line_at(line));
+            prefetch(line_at(line + 1));
+            line += 2;
+        }
         step(&mut acc, k);
         step(&mut acc, k + 1);
         step(&mut acc, k + 2);
@@ -214,31 +264,28 @@ fn micro<const R: usize>(
         step(&mut acc, k);
         k += 1;
     }
-    store_rows(&acc, p.bias, p.nr, i, c, ldc, accumulate);
+    store_rows(&acc, p.bias, p.nr, i, (c, ldc, accumulate));
 }
 
-/// Adds the bias to rows `i ..` of sums (two 16-lane halves each) and stores their first `nr`
-/// lanes into `c` (row stride `ldc`), added to what is there when `accumulate`.
+/// Adds the bias to rows `i ..` of sums (`V` 16-lane vectors each) and stores their first
+/// `nr` lanes into `c` (row stride `ldc`), added to what is there when `accumulate`.
 $(#[$f32])*
 #[inline]
-fn store_rows<const R: usize>(
-    acc: &[[__m512; 2]; R],
+fn store_rows<const R: usize, const V: usize>(
+    acc: &[[__m512; V]; R],
     bias: &[f32],
     nr: usize,
     i: usize,
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
+    (c, ldc, accumulate): (&mut [f32], usize, bool),
 ) {
-    let bias = [
-        // SAFETY: `bias` holds at least super::PANEL = 32 values (checked by the callers).
-        unsafe { _mm512_loadu_ps(bias.as_ptr()) },
-        unsafe { _mm512_loadu_ps(bias.as_ptr().add(16)) },
-    ];
+    let bias: [__m512; V] = core::array::from_fn(|v| {
+        // SAFETY: `bias` holds at least 16 · V values (checked by `panel`).
+        unsafe { _mm512_loadu_ps(bias.as_ptr().add(16 * v)) }
+    });
     for (r, acc) in acc.iter().enumerate() {
         let row = (i + r) * ldc;
-        for half in 0..2 {
-            let lanes = nr.saturating_sub(16 * half).min(16);
+        for v in 0..V {
+            let lanes = nr.saturating_sub(16 * v).min(16);
             if lanes == 0 {
                 continue;
             }
@@ -247,19 +294,19 @@ fn store_rows<const R: usize>(
             } else {
                 (1u16 << lanes) - 1
             };
-            let at = row + 16 * half;
-            let mut v = _mm512_add_ps(acc[half], bias[half]);
+            let at = row + 16 * v;
+            let mut sum = _mm512_add_ps(acc[v], bias[v]);
             // SAFETY: the lanes stored (masked to `lanes`) lie within row + nr <= c.len()
             // (every caller checks (m − 1) · ldc + nr <= c.len()).
             unsafe {
                 let dst = c.as_mut_ptr().add(at);
                 if accumulate {
-                    v = _mm512_add_ps(_mm512_maskz_loadu_ps(mask, dst), v);
+                    sum = _mm512_add_ps(_mm512_maskz_loadu_ps(mask, dst), sum);
                 }
                 if lanes == 16 {
-                    _mm512_storeu_ps(dst, v);
+                    _mm512_storeu_ps(dst, sum);
                 } else {
-                    _mm512_mask_storeu_ps(dst, mask, v);
+                    _mm512_mask_storeu_ps(dst, mask, sum);
                 }
             }
         }
@@ -415,6 +462,13 @@ mod native {
         _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
         _mm512_shuffle_f32x4, _mm512_storeu_ps, _mm_storeu_si128, _CMP_EQ_OQ, _CMP_GT_OQ,
     };
+    #[inline(always)]
+    fn prefetch(p: *const f32) {
+        // SAFETY: a prefetch does not fault, whatever the address.
+        unsafe {
+            core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(p as *const i8)
+        }
+    }
     kernels! {
         f32: #[target_feature(enable = "avx512f")];
         q8: #[target_feature(enable = "avx512f,avx512vnni")];
@@ -434,6 +488,7 @@ pub(crate) mod on_model {
         _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
         _mm512_shuffle_f32x4, _mm512_storeu_ps, _mm_storeu_si128, _CMP_EQ_OQ, _CMP_GT_OQ,
     };
+    fn prefetch(_: *const f32) {}
     kernels! {
         f32: ;
         q8: ;
@@ -565,9 +620,9 @@ mod tests {
 
     #[test]
     fn panels_are_fused_chains_in_order() {
-        check_panels(PANEL, "on the model", on_model::panel_avx512);
+        check_panels(PANEL, true, "on the model", on_model::panel_avx512);
         if available() {
-            check_panels(PANEL, "native", super::panel);
+            check_panels(PANEL, true, "native", super::panel);
         }
     }
 }

@@ -31,30 +31,47 @@ fn tails(width: usize) -> [usize; 6] {
     [1, 7, width / 2, width / 2 + 1, width - 1, width]
 }
 
-/// `kernel` gives [`panel_model`]'s outputs for f32 panels of `width` lanes.
+/// `kernel` gives [`panel_model`]'s outputs for f32 panels of `width` lanes, and for pairs of
+/// them (`nr` past `width`, the second panel a stride on) when `pairs`.
 pub(crate) fn check_panels(
     width: usize,
+    pairs: bool,
     what: &str,
     mut kernel: impl FnMut(&PanelProduct<'_>, &mut [f32], usize, bool),
 ) {
     let mut next = uniform(12345);
     let (m, lda, k_len) = (13, 50, 45);
+    // The second panel starts a little past the end of the first, as a packed tensor's
+    // next panel does when a product takes only some of its columns.
+    let stride = k_len * width + 3 * width;
     let a: Vec<f32> = (0..m * lda).map(|_| next()).collect();
-    let panel: Vec<f32> = (0..k_len * width).map(|_| next()).collect();
-    let bias: Vec<f32> = (0..width).map(|_| next()).collect();
-    for nr in tails(width) {
+    let panel: Vec<f32> = (0..stride + k_len * width).map(|_| next()).collect();
+    let bias: Vec<f32> = (0..2 * width).map(|_| next()).collect();
+    let widths = tails(width).into_iter().chain(
+        tails(width)
+            .into_iter()
+            .map(|t| t + width)
+            .filter(|_| pairs),
+    );
+    for nr in widths {
         for rows in 1..=m {
             for accumulate in [false, true] {
+                let (panel, bias) = if nr > width {
+                    (&panel[..], &bias[..])
+                } else {
+                    (&panel[..k_len * width], &bias[..width])
+                };
                 let p = PanelProduct {
                     a: &a,
                     lda,
                     m: rows,
                     k_len,
-                    panel: &panel,
-                    bias: &bias,
+                    panel,
+                    bias,
                     nr,
+                    stride,
                 };
-                let ldc = width + 8;
+                let ldc = 2 * width + 8;
                 let mut want = std::vec![0.5f32; rows * ldc];
                 let mut got = want.clone();
                 panel_model(&p, width, &mut want, ldc, accumulate);

@@ -36,11 +36,13 @@ pub(crate) struct CodeGroups<'a> {
 /// Rows of `W` decoded and multiplied at a time.
 pub const NR: usize = 4;
 
-/// The widest panel of any kernel (outputs computed at once from `[k][width]` weights).
-pub(crate) const MAX_PANEL: usize = 32;
+/// The most outputs any kernel computes in one product ([`Kernel::panel_outputs`]).
+pub(crate) const MAX_PANEL: usize = 64;
 
 /// One panel product: `c[i·ldc + j] (+)= bias[j] + Σₖ a[i·lda + k] · panel[k·width + j]` for
-/// `i < m`, `j < nr`, `k < k_len`, `width` the kernel's [`Kernel::panel_width`].
+/// `i < m`, `j < nr`, `k < k_len`, `width` the kernel's [`Kernel::panel_width`]; outputs
+/// `j ≥ width` (up to [`Kernel::panel_outputs`]) from a second panel, `stride` values on:
+/// `panel[stride + k·width + j − width]`.
 #[derive(Debug)]
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) struct PanelProduct<'a> {
@@ -48,11 +50,15 @@ pub(crate) struct PanelProduct<'a> {
     pub lda: usize,
     pub m: usize,
     pub k_len: usize,
-    /// `k_len · width` values, columns past `nr` zero.
+    /// `k_len · width` values, columns past `nr` zero (and a second panel `stride` on
+    /// when `nr > width`).
     pub panel: &'a [f32],
-    /// At least `width` values.
+    /// At least `width` values (`2 · width` for two panels).
     pub bias: &'a [f32],
     pub nr: usize,
+    /// Where the second panel starts, and where a packed tensor's next panel does (which a
+    /// kernel may prefetch): 0 when there is neither.
+    pub stride: usize,
 }
 
 /// Codes of 4 consecutive inputs of one output channel, side by side for `width` channels:
@@ -130,9 +136,14 @@ pub(crate) fn panel_model(
 ) {
     for i in 0..p.m {
         for j in 0..p.nr {
+            let (panel, jj) = if j < width {
+                (p.panel, j)
+            } else {
+                (&p.panel[p.stride..], j - width)
+            };
             let mut acc = 0.0f32;
             for k in 0..p.k_len {
-                acc = libm::fmaf(p.a[i * p.lda + k], p.panel[k * width + j], acc);
+                acc = libm::fmaf(p.a[i * p.lda + k], panel[k * width + jj], acc);
             }
             let v = acc + p.bias[j];
             let o = &mut c[i * ldc + j];
@@ -495,6 +506,19 @@ impl Kernel {
         }
     }
 
+    /// The most outputs one f32 panel product takes: [`Kernel::panel_width`], or two panels'
+    /// worth where the kernel multiplies pairs (AVX-512: four vectors per row, twice the
+    /// multiply-adds per load of an input value).
+    #[inline]
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    pub(crate) fn panel_outputs(&self) -> Option<usize> {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 | Isa::Avx512Vnni => Some(2 * avx512::PANEL),
+            _ => self.panel_width(),
+        }
+    }
+
     /// Whether the int8 mode's products run as int8 panels ([`Kernel::panel_q8`]).
     #[inline]
     pub(crate) fn int8_panels(&self) -> bool {
@@ -549,6 +573,27 @@ impl Kernel {
                 x86::layer_norm(x, w, b, eps, out)
             }
             _ => portable::layer_norm(x, w, b, eps, out),
+        }
+    }
+
+    /// LayerNorm of the rows `rows = (first, step, count)` (row `first + i · step` for
+    /// `i < count`, `ln.0.len()` values each) of `x` into the same rows of `out`, or of `x`
+    /// itself when `out` is `None`: each row the values of [`Kernel::layer_norm`].
+    #[inline]
+    pub(crate) fn layer_norm_rows(
+        &self,
+        x: &mut [f32],
+        out: Option<&mut [f32]>,
+        rows: (usize, usize, usize),
+        ln: (&[f32], &[f32]),
+        eps: f32,
+    ) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::layer_norm_rows(x, out, rows, ln, eps)
+            }
+            _ => portable::layer_norm_rows(x, out, rows, ln, eps),
         }
     }
 

@@ -149,12 +149,49 @@ pub(crate) fn transpose_rows(
 /// variance as 32 partial sums each, the same on every target.
 #[inline]
 pub(crate) fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
+    let (mean, inv) = layer_norm_stats(x, eps);
+    for (((o, v), w), b) in out.iter_mut().zip(x).zip(w).zip(b) {
+        *o = (v - mean) * inv * w + b;
+    }
+}
+
+/// [`layer_norm`]'s mean of `x` and `1 / √(var + eps)`.
+#[inline]
+fn layer_norm_stats(x: &[f32], eps: f32) -> (f32, f32) {
     let n = x.len() as f32;
     let mean = sum(x, |v| v) / n;
     let var = sum(x, |v| (v - mean) * (v - mean)) / n;
-    let inv = 1.0 / libm::sqrtf(var + eps);
-    for (((o, v), w), b) in out.iter_mut().zip(x).zip(w).zip(b) {
-        *o = (v - mean) * inv * w + b;
+    (mean, 1.0 / libm::sqrtf(var + eps))
+}
+
+/// [`layer_norm`] of the rows `first + i · step` (`i < count`, `w.len()` values each) of
+/// `x` into the same rows of `out`, or of `x` itself when `out` is `None`.
+#[inline]
+pub(crate) fn layer_norm_rows(
+    x: &mut [f32],
+    mut out: Option<&mut [f32]>,
+    (first, step, count): (usize, usize, usize),
+    (w, b): (&[f32], &[f32]),
+    eps: f32,
+) {
+    let h = w.len();
+    for i in 0..count {
+        let at = (first + i * step) * h;
+        let (mean, inv) = layer_norm_stats(&x[at..][..h], eps);
+        let norm = |v: f32, w: f32, b: f32| (v - mean) * inv * w + b;
+        match out.as_deref_mut() {
+            Some(out) => {
+                let src = x[at..][..h].iter().zip(w).zip(b);
+                for (o, ((v, w), b)) in out[at..][..h].iter_mut().zip(src) {
+                    *o = norm(*v, *w, *b);
+                }
+            }
+            None => {
+                for ((v, w), b) in x[at..][..h].iter_mut().zip(w).zip(b) {
+                    *v = norm(*v, *w, *b);
+                }
+            }
+        }
     }
 }
 
