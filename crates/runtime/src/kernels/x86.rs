@@ -958,6 +958,13 @@ mod tests {
                     "in place: row {r} of h {h}"
                 );
             }
+            let mut inplace = x.clone();
+            super::super::portable::layer_norm_rows(&mut inplace, None, set, (&w, &b), 1e-5);
+            for r in 0..rows {
+                let from = if r % step == 0 { &want } else { &x };
+                let (got, want) = (&inplace[r * h..][..h], &from[r * h..][..h]);
+                assert_eq!(bits(got), bits(want), "portable in place: row {r}, h {h}");
+            }
         }
     }
 }
