@@ -236,8 +236,7 @@ fn micro<const R: usize, const V: usize>(
         }
     };
     // The panels that follow: one stride on (one panel) or two and three (a pair). A
-    // prefetch never faults, so these addresses may lie past the tensor, or be the panel
-    // itself when there is no stride.
+    // prefetch never faults, so these addresses may lie past the tensor.
     let lines = p.k_len * super::PANEL / 16;
     let ahead = V / 2 * p.stride;
     let line_at = |l: usize| {
