@@ -36,8 +36,17 @@ pub struct RuntimeBenchArgs {
     pub json: bool,
 }
 
-/// Median microseconds per call of `f` over 7 runs of `n / 7` calls, after a warm-up.
-fn time_per_call(n: u64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+/// Microseconds per call of one path: the median of its 7 runs (what every `*_us_per_action`
+/// reports) and the fastest (on a shared machine noise only adds time, so the fastest run is
+/// the cleanest figure, and the one to set against the best peak probe).
+#[derive(Debug, Clone, Copy)]
+struct Timing {
+    median: f64,
+    best: f64,
+}
+
+/// [`Timing`] of `f` over 7 runs of `n / 7` calls, after a warm-up.
+fn time_runs(n: u64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<Timing> {
     let per_run = (n / 7).max(1);
     for _ in 0..per_run.min(20) {
         f()?;
@@ -50,7 +59,16 @@ fn time_per_call(n: u64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::R
         }
         runs.push(start.elapsed().as_secs_f64() * 1e6 / per_run as f64);
     }
-    Ok(dt_sim::Summary::of(&runs).median)
+    let summary = dt_sim::Summary::of(&runs);
+    Ok(Timing {
+        median: summary.median,
+        best: runs.iter().copied().fold(f64::INFINITY, f64::min),
+    })
+}
+
+/// Median microseconds per call of `f` over 7 runs of `n / 7` calls, after a warm-up.
+fn time_per_call(n: u64, f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+    Ok(time_runs(n, f)?.median)
 }
 
 /// Contexts per pass in the batched measurement (the evaluation's default batch).
@@ -74,8 +92,10 @@ struct RuntimeBench {
     avx2_q8_us_per_action: Option<f64>,
     avx_vnni_q8_us_per_action: Option<f64>,
     q8_us_per_action: f64,
+    q8_best_us_per_action: f64,
     q8_peak_gmacs_per_sec: Option<f64>,
     q8_fraction_of_peak: Option<f64>,
+    q8_best_fraction_of_peak: Option<f64>,
     q8_packed_bytes: usize,
     q8_scratch_bytes: usize,
     q8_max_abs_diff_vs_f32: f32,
@@ -89,6 +109,9 @@ struct RuntimeBench {
     peak_gmacs_per_sec: f64,
     peak_bound_us_per_action: f64,
     fraction_of_peak: f64,
+    /// The fastest of the 7 runs of one context, and its fraction of the best peak probe.
+    best_us_per_action: f64,
+    best_fraction_of_peak: f64,
     /// The board run: instructions per action counted on a Cortex-M4F, and the ESP32 time.
     esp32: Option<crate::board::BoardRecord>,
     /// Why there is no board run.
@@ -124,7 +147,7 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 /// runs; its action returned), the same decoding weights per product (a microcontroller's
 /// way), portable, AVX2 (when the fastest is another) and int8 activations (packed).
 struct SingleTimes {
-    fast_us: f64,
+    fast: Timing,
     action: Vec<f32>,
     decoded_us: f64,
     portable_us: f64,
@@ -132,7 +155,7 @@ struct SingleTimes {
     avx2: Option<(f64, f64)>,
     /// AVX-VNNI, weights packed, int8 µs per action.
     avx_vnni_q8: Option<f64>,
-    q8_us: f64,
+    q8: Timing,
     q8_diff: f32,
 }
 
@@ -142,10 +165,10 @@ fn time_packed(
     ctx: &Context<'_>,
     n: u64,
     out: &mut [f32],
-) -> anyhow::Result<f64> {
+) -> anyhow::Result<Timing> {
     let mut scratch = vec![0.0; packed.scratch_len()];
     let mut qscratch = vec![0i8; packed.qscratch_len()];
-    time_per_call(n, || {
+    time_runs(n, || {
         Ok(packed.infer_batch(std::slice::from_ref(ctx), &mut scratch, &mut qscratch, out)?)
     })
 }
@@ -154,7 +177,7 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
     let fast = Kernel::best();
     let mut out = vec![0.0; model.config().act_dim];
     let packed = PackedModel::new(*model, Plan::new(fast))?;
-    let fast_us = time_packed(&packed, ctx, n, &mut out)?;
+    let fast_time = time_packed(&packed, ctx, n, &mut out)?;
     let action = out.clone();
     let mut scratch = vec![0.0; model.scratch_len()];
     let mut time_kernel = |kernel: Kernel, out: &mut Vec<f32>| {
@@ -174,8 +197,8 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
             let f32 = PackedModel::new(*model, Plan::new(k))?;
             let q8 = PackedModel::new(*model, Plan::new(k).with_int8(true))?;
             Some((
-                time_packed(&f32, ctx, n, &mut out)?,
-                time_packed(&q8, ctx, n, &mut out)?,
+                time_packed(&f32, ctx, n, &mut out)?.median,
+                time_packed(&q8, ctx, n, &mut out)?.median,
             ))
         }
         _ => None,
@@ -184,21 +207,21 @@ fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<S
     let avx_vnni_q8 = match Kernel::avx_vnni() {
         Some(k) if k != fast => {
             let q8 = PackedModel::new(*model, Plan::new(k).with_int8(true))?;
-            Some(time_packed(&q8, ctx, n, &mut out)?)
+            Some(time_packed(&q8, ctx, n, &mut out)?.median)
         }
         _ => None,
     };
     let q8 = PackedModel::new(*model, Plan::new(fast).with_int8(true))?;
-    let q8_us = time_packed(&q8, ctx, n, &mut out)?;
+    let q8_time = time_packed(&q8, ctx, n, &mut out)?;
     Ok(SingleTimes {
-        fast_us,
+        fast: fast_time,
         q8_diff: max_abs_diff(&out, &action),
         action,
         decoded_us,
         portable_us,
         avx2,
         avx_vnni_q8,
-        q8_us,
+        q8: q8_time,
     })
 }
 
@@ -358,7 +381,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let report = RuntimeBench {
         model: source,
         kernel: fast.name(),
-        us_per_action: single.fast_us,
+        us_per_action: single.fast.median,
         decoded_us_per_action: single.decoded_us,
         packed_bytes: packed_bytes(false)?,
         batch: BENCH_BATCH,
@@ -370,22 +393,26 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         avx2_us_per_action: single.avx2.map(|a| a.0),
         avx2_q8_us_per_action: single.avx2.map(|a| a.1),
         avx_vnni_q8_us_per_action: single.avx_vnni_q8,
-        q8_us_per_action: single.q8_us,
+        q8_us_per_action: single.q8.median,
+        q8_best_us_per_action: single.q8.best,
         q8_peak_gmacs_per_sec: q8_peak.map(|p| p / 1e9),
-        q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8_us),
+        q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8.median),
+        q8_best_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8.best),
         q8_packed_bytes: packed_bytes(true)?,
         q8_scratch_bytes: 4 * model.scratch_len_q8() + model.qscratch_len(),
         q8_max_abs_diff_vs_f32: single.q8_diff,
         candle_us_per_action: candle.map(|c| c.0),
-        speedup_vs_candle: candle.map(|c| c.0 / single.fast_us),
+        speedup_vs_candle: candle.map(|c| c.0 / single.fast.median),
         pytorch_us_per_action: pytorch,
-        q8_speedup_vs_pytorch: pytorch.map(|p| p / single.q8_us),
+        q8_speedup_vs_pytorch: pytorch.map(|p| p / single.q8.median),
         blob_bytes: bytes.len(),
         scratch_bytes: model.scratch_bytes(),
         macs_per_action: macs,
         peak_gmacs_per_sec: peak / 1e9,
         peak_bound_us_per_action: peak_bound_us,
-        fraction_of_peak: peak_bound_us / single.fast_us,
+        fraction_of_peak: peak_bound_us / single.fast.median,
+        best_us_per_action: single.fast.best,
+        best_fraction_of_peak: peak_bound_us / single.fast.best,
         esp32,
         esp32_not_measured,
         max_abs_diff_vs_candle: candle.map(|c| c.1),
@@ -406,9 +433,13 @@ fn print_human(r: &RuntimeBench) {
         r.blob_bytes, r.scratch_bytes, r.macs_per_action
     );
     println!(
-        "runtime ({kernel}, {} bytes of packed weights): {:.0} µs per action; decoding the \
-         weights per product: {:.0} µs; portable kernel: {:.0} µs",
-        r.packed_bytes, r.us_per_action, r.decoded_us_per_action, r.portable_us_per_action
+        "runtime ({kernel}, {} bytes of packed weights): {:.0} µs per action (fastest run {:.0}); \
+         decoding the weights per product: {:.0} µs; portable kernel: {:.0} µs",
+        r.packed_bytes,
+        r.us_per_action,
+        r.best_us_per_action,
+        r.decoded_us_per_action,
+        r.portable_us_per_action
     );
     println!(
         "batches of {} contexts ({kernel}): {:.0} µs per action ({:.0}% of the f32 peak), {:.0} \
@@ -422,18 +453,26 @@ fn print_human(r: &RuntimeBench) {
         "int8 activations ({kernel}): {:.0} µs per action, {} bytes of scratch, actions within {:.1e} of f32",
         r.q8_us_per_action, r.q8_scratch_bytes, r.q8_max_abs_diff_vs_f32
     );
-    if let (Some(p), Some(f)) = (r.q8_peak_gmacs_per_sec, r.q8_fraction_of_peak) {
+    if let (Some(p), Some(f), Some(b)) = (
+        r.q8_peak_gmacs_per_sec,
+        r.q8_fraction_of_peak,
+        r.q8_best_fraction_of_peak,
+    ) {
         println!(
-            "this core's int8 dot-product peak ({kernel}): {p:.1} GMAC/s ({:.0}% of it reached)",
-            100.0 * f
+            "this core's int8 dot-product peak ({kernel}): {p:.1} GMAC/s ({:.0}% of it reached; \
+             {:.0}% in the fastest run)",
+            100.0 * f,
+            100.0 * b
         );
     }
     println!(
-        "this core's f32 FMA peak ({kernel}): {:.1} GMAC/s, so {} MACs take at least {:.0} µs ({:.0}% of peak reached)",
+        "this core's f32 FMA peak ({kernel}): {:.1} GMAC/s, so {} MACs take at least {:.0} µs \
+         ({:.0}% of peak reached; {:.0}% in the fastest run)",
         r.peak_gmacs_per_sec,
         r.macs_per_action,
         r.peak_bound_us_per_action,
-        100.0 * r.fraction_of_peak
+        100.0 * r.fraction_of_peak,
+        100.0 * r.best_fraction_of_peak
     );
     match r.candle_us_per_action {
         Some(cu) => println!(

@@ -200,9 +200,21 @@ fn bench_runtime_reports_every_field() {
         "peak_gmacs_per_sec",
         "fraction_of_peak",
         "batched_fraction_of_peak",
+        "best_fraction_of_peak",
     ] {
         assert!(v[key].as_f64().is_some_and(|f| f > 0.0), "{key}: {v}");
     }
+    // The fastest of the 7 runs is no slower than their median.
+    let (best, median) = (
+        v["best_us_per_action"].as_f64(),
+        v["us_per_action"].as_f64(),
+    );
+    assert!(best.unwrap() <= median.unwrap(), "{v}");
+    let (best, median) = (
+        v["q8_best_us_per_action"].as_f64(),
+        v["q8_us_per_action"].as_f64(),
+    );
+    assert!(best.unwrap() <= median.unwrap(), "{v}");
     // The ESP32 figure is measured on the emulated board, or says why not.
     match v["esp32"].as_object() {
         Some(b) => {
