@@ -19,7 +19,8 @@ pub struct RuntimeBenchArgs {
     /// randomly initialised, int4 with per-group scales (32)].
     #[arg(long, value_name = "FILE.tdt")]
     pub model: Option<PathBuf>,
-    /// Actions timed per kernel (split into 7 runs; the median run is reported).
+    /// Actions timed per kernel (split into 7 runs; the median run is reported, and for one
+    /// context the fastest too).
     #[arg(long, default_value_t = 350, value_parser = clap::value_parser!(u64).range(7..))]
     pub iterations: u64,
     /// Also time PyTorch's forward of a model of the same shape on one thread: the Python
