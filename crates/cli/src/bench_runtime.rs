@@ -375,6 +375,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let peak = peak_macs_per_sec(fast)?;
     let peak_bound_us = macs as f64 / peak * 1e6;
     let q8_peak = int8_peak_macs_per_sec(fast)?;
+    let fraction = |peak: f64, us: f64| macs as f64 / peak * 1e6 / us;
     let packed_bytes = |int8| -> anyhow::Result<usize> {
         Ok(PackedModel::new(model, Plan::new(fast).with_int8(int8))?.packed_bytes())
     };
@@ -387,9 +388,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         packed_bytes: packed_bytes(false)?,
         batch: BENCH_BATCH,
         batched_us_per_action: batched_us,
-        batched_fraction_of_peak: peak_bound_us / batched_us,
+        batched_fraction_of_peak: fraction(peak, batched_us),
         batched_q8_us_per_action: batched_q8_us,
-        batched_q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / batched_q8_us),
+        batched_q8_fraction_of_peak: q8_peak.map(|p| fraction(p, batched_q8_us)),
         portable_us_per_action: single.portable_us,
         avx2_us_per_action: single.avx2.map(|a| a.0),
         avx2_q8_us_per_action: single.avx2.map(|a| a.1),
@@ -397,8 +398,8 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         q8_us_per_action: single.q8.median,
         q8_best_us_per_action: single.q8.best,
         q8_peak_gmacs_per_sec: q8_peak.map(|p| p / 1e9),
-        q8_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8.median),
-        q8_best_fraction_of_peak: q8_peak.map(|p| macs as f64 / p * 1e6 / single.q8.best),
+        q8_fraction_of_peak: q8_peak.map(|p| fraction(p, single.q8.median)),
+        q8_best_fraction_of_peak: q8_peak.map(|p| fraction(p, single.q8.best)),
         q8_packed_bytes: packed_bytes(true)?,
         q8_scratch_bytes: 4 * model.scratch_len_q8() + model.qscratch_len(),
         q8_max_abs_diff_vs_f32: single.q8_diff,
@@ -411,9 +412,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         macs_per_action: macs,
         peak_gmacs_per_sec: peak / 1e9,
         peak_bound_us_per_action: peak_bound_us,
-        fraction_of_peak: peak_bound_us / single.fast.median,
+        fraction_of_peak: fraction(peak, single.fast.median),
         best_us_per_action: single.fast.best,
-        best_fraction_of_peak: peak_bound_us / single.fast.best,
+        best_fraction_of_peak: fraction(peak, single.fast.best),
         esp32,
         esp32_not_measured,
         max_abs_diff_vs_candle: candle.map(|c| c.1),

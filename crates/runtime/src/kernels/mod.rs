@@ -576,6 +576,18 @@ impl Kernel {
         }
     }
 
+    /// [`Kernel::layer_norm`] with `out` the row `x` itself.
+    #[inline]
+    pub(crate) fn layer_norm_in_place(&self, x: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
+                x86::layer_norm_in_place(x, w, b, eps)
+            }
+            _ => portable::layer_norm_in_place(x, w, b, eps),
+        }
+    }
+
     /// LayerNorm of the rows `rows = (first, step, count)` (row `first + i · step` for
     /// `i < count`, `ln.0.len()` values each) of `x` into the same rows of `out`, or of `x`
     /// itself when `out` is `None`: each row the values of [`Kernel::layer_norm`].
@@ -583,17 +595,18 @@ impl Kernel {
     pub(crate) fn layer_norm_rows(
         &self,
         x: &mut [f32],
-        out: Option<&mut [f32]>,
-        rows: (usize, usize, usize),
-        ln: (&[f32], &[f32]),
+        mut out: Option<&mut [f32]>,
+        (first, step, count): (usize, usize, usize),
+        (w, b): (&[f32], &[f32]),
         eps: f32,
     ) {
-        match self.0 {
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::AvxVnni | Isa::Avx512 | Isa::Avx512Vnni => {
-                x86::layer_norm_rows(x, out, rows, ln, eps)
+        let h = w.len();
+        for i in 0..count {
+            let at = (first + i * step) * h;
+            match out.as_deref_mut() {
+                Some(out) => self.layer_norm(&x[at..][..h], w, b, eps, &mut out[at..][..h]),
+                None => self.layer_norm_in_place(&mut x[at..][..h], w, b, eps),
             }
-            _ => portable::layer_norm_rows(x, out, rows, ln, eps),
         }
     }
 

@@ -164,34 +164,12 @@ fn layer_norm_stats(x: &[f32], eps: f32) -> (f32, f32) {
     (mean, 1.0 / libm::sqrtf(var + eps))
 }
 
-/// [`layer_norm`] of the rows `first + i · step` (`i < count`, `w.len()` values each) of
-/// `x` into the same rows of `out`, or of `x` itself when `out` is `None`.
+/// [`layer_norm`] with `out` the row `x` itself.
 #[inline]
-pub(crate) fn layer_norm_rows(
-    x: &mut [f32],
-    mut out: Option<&mut [f32]>,
-    (first, step, count): (usize, usize, usize),
-    (w, b): (&[f32], &[f32]),
-    eps: f32,
-) {
-    let h = w.len();
-    for i in 0..count {
-        let at = (first + i * step) * h;
-        let (mean, inv) = layer_norm_stats(&x[at..][..h], eps);
-        let norm = |v: f32, w: f32, b: f32| (v - mean) * inv * w + b;
-        match out.as_deref_mut() {
-            Some(out) => {
-                let src = x[at..][..h].iter().zip(w).zip(b);
-                for (o, ((v, w), b)) in out[at..][..h].iter_mut().zip(src) {
-                    *o = norm(*v, *w, *b);
-                }
-            }
-            None => {
-                for ((v, w), b) in x[at..][..h].iter_mut().zip(w).zip(b) {
-                    *v = norm(*v, *w, *b);
-                }
-            }
-        }
+pub(crate) fn layer_norm_in_place(x: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
+    let (mean, inv) = layer_norm_stats(x, eps);
+    for ((v, w), b) in x.iter_mut().zip(w).zip(b) {
+        *v = (*v - mean) * inv * w + b;
     }
 }
 

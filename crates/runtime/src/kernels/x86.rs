@@ -223,153 +223,44 @@ fn transpose_rows_avx2(
 /// The portable LayerNorm compiled for AVX2 (the same operations, so the same values).
 #[inline]
 pub(crate) fn layer_norm(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
-    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
-    unsafe { layer_norm_avx2(x, w, b, eps, out) }
+    let n = x.len();
+    assert!(w.len() >= n && b.len() >= n && out.len() >= n);
+    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes; n values of
+    // each are there (checked above), and `out` is another slice than `x`.
+    unsafe { layer_norm_avx2(x.as_ptr(), out.as_mut_ptr(), n, (w, b), eps) }
 }
 
-/// LayerNorm of the rows `first + i · step` (`i < count`, `w.len()` values each) of `x` into
-/// the same rows of `out`, or of `x` itself when `out` is `None`: [`layer_norm`]'s values,
-/// the statistics of [`LN_ROWS`] rows computed together.
+/// [`layer_norm`] with `out` the row `x` itself.
 #[inline]
-pub(crate) fn layer_norm_rows(
-    x: &mut [f32],
-    out: Option<&mut [f32]>,
-    rows: (usize, usize, usize),
-    (w, b): (&[f32], &[f32]),
-    eps: f32,
-) {
-    // SAFETY: the AVX2 kernel is only handed out after `available()` said yes.
-    unsafe { layer_norm_rows_avx2(x, out, rows, (w, b), eps) }
-}
-
-/// Rows whose LayerNorm statistics are computed together: one row's reductions are chains
-/// of dependent adds (and a square root and two divisions), so rows side by side keep the
-/// vector units busy.
-const LN_ROWS: usize = 4;
-
-#[target_feature(enable = "avx2,fma")]
-fn layer_norm_rows_avx2(
-    x: &mut [f32],
-    mut out: Option<&mut [f32]>,
-    (first, step, count): (usize, usize, usize),
-    (w, b): (&[f32], &[f32]),
-    eps: f32,
-) {
-    let h = w.len();
-    let at = |i: usize| (first + i * step) * h;
-    let mut i = 0;
-    while i < count {
-        let group = LN_ROWS.min(count - i);
-        let stats = if group == LN_ROWS {
-            let xs = &*x;
-            ln_stats::<LN_ROWS>(core::array::from_fn(|r| &xs[at(i + r)..][..h]), eps)
-        } else {
-            let mut one = [(0.0, 0.0); LN_ROWS];
-            for (r, st) in one.iter_mut().enumerate().take(group) {
-                *st = ln_stats::<1>([&x[at(i + r)..][..h]], eps)[0];
-            }
-            one
-        };
-        for (r, &(mean, inv)) in stats.iter().enumerate().take(group) {
-            let o = at(i + r);
-            match out.as_deref_mut() {
-                Some(out) => ln_apply(&x[o..][..h], (mean, inv), (w, b), &mut out[o..][..h]),
-                None => ln_apply_in_place(&mut x[o..][..h], (mean, inv), (w, b)),
-            }
-        }
-        i += group;
-    }
+pub(crate) fn layer_norm_in_place(x: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
+    let n = x.len();
+    assert!(w.len() >= n && b.len() >= n);
+    let p = x.as_mut_ptr();
+    // SAFETY: as for `layer_norm`; each value of the row is read before its place is
+    // written.
+    unsafe { layer_norm_avx2(p, p, n, (w, b), eps) }
 }
 
 /// [`super::portable::layer_norm`] in 8-lane vectors, the same values bit for bit: its 32
 /// partial sums are four vectors, halved in the same pairs (upper 16 onto lower 16, then 8,
-/// then 4, 2 and 1), the tail added in order, no fused multiply-adds.
-#[target_feature(enable = "avx2,fma")]
-fn layer_norm_avx2(x: &[f32], w: &[f32], b: &[f32], eps: f32, out: &mut [f32]) {
-    let n = x.len();
-    let stats = ln_stats::<1>([x], eps)[0];
-    ln_apply(x, stats, (&w[..n], &b[..n]), &mut out[..n]);
-}
-
-/// The mean and `1 / √(var + eps)` of each of `R` rows of one length, as the portable
-/// LayerNorm computes them (32 partial sums each, halved in its pairs, the tail in order);
-/// the rows' chains side by side.
-#[target_feature(enable = "avx2,fma")]
-fn ln_stats<const R: usize>(rows: [&[f32]; R], eps: f32) -> [(f32, f32); R] {
-    let n = rows[0].len();
-    let body = n / 32 * 32;
-    let nf = n as f32;
-    let reduce = |acc: [__m256; 4]| {
-        let h16 = [_mm256_add_ps(acc[0], acc[2]), _mm256_add_ps(acc[1], acc[3])];
-        let h8 = _mm256_add_ps(h16[0], h16[1]);
-        let h4 = _mm_add_ps(_mm256_castps256_ps128(h8), _mm256_extractf128_ps(h8, 1));
-        let h2 = _mm_add_ps(h4, _mm_movehl_ps(h4, h4));
-        let h1 = _mm_add_ss(h2, _mm_shuffle_ps(h2, h2, 1));
-        _mm_cvtss_f32(h1)
-    };
-    let mut acc = [[_mm256_setzero_ps(); 4]; R];
-    for c in (0..body).step_by(32) {
-        for (row, acc) in rows.iter().zip(acc.iter_mut()) {
-            for (l, acc) in acc.iter_mut().enumerate() {
-                // SAFETY: c + 8l + 8 <= body <= n, every row's length.
-                *acc = _mm256_add_ps(*acc, unsafe { load(row, c + 8 * l) });
-            }
-        }
-    }
-    let mean: [f32; R] =
-        core::array::from_fn(|r| rows[r][body..].iter().fold(reduce(acc[r]), |s, v| s + v) / nf);
-    let m: [__m256; R] = core::array::from_fn(|r| _mm256_set1_ps(mean[r]));
-    let mut acc = [[_mm256_setzero_ps(); 4]; R];
-    for c in (0..body).step_by(32) {
-        for r in 0..R {
-            for (l, acc) in acc[r].iter_mut().enumerate() {
-                // SAFETY: as above.
-                let d = _mm256_sub_ps(unsafe { load(rows[r], c + 8 * l) }, m[r]);
-                *acc = _mm256_add_ps(*acc, _mm256_mul_ps(d, d));
-            }
-        }
-    }
-    core::array::from_fn(|r| {
-        let tail = rows[r][body..].iter();
-        let var = tail.fold(reduce(acc[r]), |s, v| s + (v - mean[r]) * (v - mean[r])) / nf;
-        let inv = 1.0 / _mm_cvtss_f32(_mm_sqrt_ss(_mm_set_ss(var + eps)));
-        (mean[r], inv)
-    })
-}
-
-/// `out = (x − mean) · inv · w + b`, as the portable LayerNorm rounds it.
-#[target_feature(enable = "avx2,fma")]
-fn ln_apply(x: &[f32], stats: (f32, f32), (w, b): (&[f32], &[f32]), out: &mut [f32]) {
-    let n = x.len();
-    assert!(w.len() >= n && b.len() >= n && out.len() >= n);
-    // SAFETY: n values of each are there (checked above); `out` does not overlap `x`.
-    unsafe { ln_apply_raw(x.as_ptr(), out.as_mut_ptr(), n, stats, (w, b)) }
-}
-
-/// [`ln_apply`] with `out` the row itself.
-#[target_feature(enable = "avx2,fma")]
-fn ln_apply_in_place(x: &mut [f32], stats: (f32, f32), (w, b): (&[f32], &[f32])) {
-    let n = x.len();
-    assert!(w.len() >= n && b.len() >= n);
-    let p = x.as_mut_ptr();
-    // SAFETY: n values of each are there (checked above); each value of the row is read
-    // before its place is written.
-    unsafe { ln_apply_raw(p, p, n, stats, (w, b)) }
-}
-
-/// The body of [`ln_apply`]: `n` values at `x` into `n` at `out`, which is either `x` itself
-/// or does not overlap it.
+/// then 4, 2 and 1), the tail added in order, no fused multiply-adds. `n` values at `x`
+/// into `n` at `out`, which is either `x` itself or does not overlap it.
 ///
 /// # Safety
-/// `x`, `out`, `w` and `b` hold `n` values each.
+/// AVX2 and FMA are available; `x`, `out`, `w` and `b` hold `n` values each.
 #[target_feature(enable = "avx2,fma")]
-unsafe fn ln_apply_raw(
+unsafe fn layer_norm_avx2(
     x: *const f32,
     out: *mut f32,
     n: usize,
-    (mean, inv): (f32, f32),
     (w, b): (&[f32], &[f32]),
+    eps: f32,
 ) {
+    let (mean, inv) = {
+        // SAFETY: the caller's promise; this view of the row ends before anything is written.
+        let row = unsafe { core::slice::from_raw_parts(x, n) };
+        ln_stats(row, eps)
+    };
     let (m, vi) = (_mm256_set1_ps(mean), _mm256_set1_ps(inv));
     let body8 = n / 8 * 8;
     for c in (0..body8).step_by(8) {
@@ -384,6 +275,42 @@ unsafe fn ln_apply_raw(
         // SAFETY: i < n.
         unsafe { *out.add(i) = (*x.add(i) - mean) * inv * w[i] + b[i] };
     }
+}
+
+/// The mean of `x` and `1 / √(var + eps)`, as the portable LayerNorm computes them.
+#[target_feature(enable = "avx2,fma")]
+fn ln_stats(x: &[f32], eps: f32) -> (f32, f32) {
+    let n = x.len();
+    let body = n / 32 * 32;
+    let sum = |f: &dyn Fn(__m256) -> __m256, g: &dyn Fn(f32) -> f32| {
+        let mut acc = [_mm256_setzero_ps(); 4];
+        for c in (0..body).step_by(32) {
+            for (l, acc) in acc.iter_mut().enumerate() {
+                // SAFETY: c + 8l + 8 <= body <= n.
+                *acc = _mm256_add_ps(*acc, f(unsafe { load(x, c + 8 * l) }));
+            }
+        }
+        let h16 = [_mm256_add_ps(acc[0], acc[2]), _mm256_add_ps(acc[1], acc[3])];
+        let h8 = _mm256_add_ps(h16[0], h16[1]);
+        let h4 = _mm_add_ps(_mm256_castps256_ps128(h8), _mm256_extractf128_ps(h8, 1));
+        let h2 = _mm_add_ps(h4, _mm_movehl_ps(h4, h4));
+        let h1 = _mm_add_ss(h2, _mm_shuffle_ps(h2, h2, 1));
+        x[body..].iter().fold(_mm_cvtss_f32(h1), |s, v| s + g(*v))
+    };
+    let nf = n as f32;
+    let mean = sum(&|v| v, &|v| v) / nf;
+    let m = _mm256_set1_ps(mean);
+    let var = sum(
+        &|v| {
+            let d = _mm256_sub_ps(v, m);
+            _mm256_mul_ps(d, d)
+        },
+        &|v| (v - mean) * (v - mean),
+    ) / nf;
+    (
+        mean,
+        1.0 / _mm_cvtss_f32(_mm_sqrt_ss(_mm_set_ss(var + eps))),
+    )
 }
 
 #[inline]
@@ -892,9 +819,10 @@ mod tests {
 
     #[test]
     fn layer_norms_of_many_rows_give_each_row_the_portable_values() {
-        if !available() {
+        let Some(avx2) = super::super::Kernel::avx2() else {
             return;
-        }
+        };
+        let portable = super::super::Kernel::portable();
         let mut next = super::super::checks::xorshift(47);
         let mut value = move || (next() % 20001) as f32 * 1e-3 - 10.0;
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<std::vec::Vec<_>>();
@@ -920,50 +848,25 @@ mod tests {
                     &mut want[r.clone()],
                 );
             }
-            let mut got = std::vec![7.0f32; rows * h];
-            let mut src = x.clone();
-            layer_norm_rows(&mut src, Some(&mut got), (0, step, count), (&w, &b), 1e-5);
-            assert_eq!(
-                bits(&got),
-                bits(&want),
-                "into out: h {h} count {count} step {step}"
-            );
-            assert_eq!(src, x, "the input is left alone");
-            let mut portable = std::vec![7.0f32; rows * h];
-            let mut src = x.clone();
             let set = (0, step, count);
-            super::super::portable::layer_norm_rows(
-                &mut src,
-                Some(&mut portable),
-                set,
-                (&w, &b),
-                1e-5,
-            );
-            assert_eq!(
-                bits(&portable),
-                bits(&want),
-                "portable rows: h {h} count {count}"
-            );
-            // In place: the rows of the set normalised, the rows between them untouched.
-            let mut inplace = x.clone();
-            layer_norm_rows(&mut inplace, None, (0, step, count), (&w, &b), 1e-5);
-            for r in 0..rows {
-                let (got, from) = (
-                    &inplace[r * h..][..h],
-                    if r % step == 0 { &want } else { &x },
-                );
+            for (what, kernel) in [("avx2", avx2), ("portable", portable)] {
+                let mut got = std::vec![7.0f32; rows * h];
+                let mut src = x.clone();
+                kernel.layer_norm_rows(&mut src, Some(&mut got), set, (&w, &b), 1e-5);
                 assert_eq!(
-                    bits(got),
-                    bits(&from[r * h..][..h]),
-                    "in place: row {r} of h {h}"
+                    bits(&got),
+                    bits(&want),
+                    "{what} into out: h {h} count {count} step {step}"
                 );
-            }
-            let mut inplace = x.clone();
-            super::super::portable::layer_norm_rows(&mut inplace, None, set, (&w, &b), 1e-5);
-            for r in 0..rows {
-                let from = if r % step == 0 { &want } else { &x };
-                let (got, want) = (&inplace[r * h..][..h], &from[r * h..][..h]);
-                assert_eq!(bits(got), bits(want), "portable in place: row {r}, h {h}");
+                assert_eq!(src, x, "{what}: the input is left alone");
+                // In place: the rows of the set normalised, the rows between them untouched.
+                let mut inplace = x.clone();
+                kernel.layer_norm_rows(&mut inplace, None, set, (&w, &b), 1e-5);
+                for r in 0..rows {
+                    let from = if r % step == 0 { &want } else { &x };
+                    let (got, want) = (&inplace[r * h..][..h], &from[r * h..][..h]);
+                    assert_eq!(bits(got), bits(want), "{what} in place: row {r} of h {h}");
+                }
             }
         }
     }
