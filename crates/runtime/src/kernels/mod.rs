@@ -94,7 +94,7 @@ pub(crate) struct PanelQ8<'a> {
 
 /// The scalar meaning of an int8 panel product of `width` lanes (the same operations in the
 /// same order), for tests.
-#[cfg(test)]
+#[cfg(all(test, target_arch = "x86_64"))]
 pub(crate) fn panel_q8_model(
     p: &PanelQ8<'_>,
     width: usize,
@@ -126,7 +126,7 @@ pub(crate) fn panel_q8_model(
 
 /// The scalar meaning of a panel product of `width` lanes (tests): each output one fused
 /// multiply-add chain in order along the reduction, then the bias.
-#[cfg(test)]
+#[cfg(all(test, target_arch = "x86_64"))]
 pub(crate) fn panel_model(
     p: &PanelProduct<'_>,
     width: usize,
@@ -510,7 +510,7 @@ impl Kernel {
     /// worth where the kernel multiplies pairs (AVX-512: four vectors per row, twice the
     /// multiply-adds per load of an input value).
     #[inline]
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    #[cfg_attr(not(all(feature = "alloc", target_arch = "x86_64")), allow(dead_code))]
     pub(crate) fn panel_outputs(&self) -> Option<usize> {
         match self.0 {
             #[cfg(target_arch = "x86_64")]

@@ -448,7 +448,7 @@ fn walk_groups<const B: usize>(groups: &super::CodeGroups<'_>, out: &mut [f32]) 
 
 /// Set bits among the first `len` bits of `words` (least significant first).
 #[inline]
-#[cfg(any(target_arch = "x86_64", test))]
+#[cfg(target_arch = "x86_64")]
 pub(crate) fn set_bits(words: &[u64], len: usize) -> usize {
     let (full, rest) = (len / 64, len % 64);
     let mut n: usize = words[..full].iter().map(|w| w.count_ones() as usize).sum();

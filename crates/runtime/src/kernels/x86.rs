@@ -508,8 +508,28 @@ pub(crate) fn vnni_available() -> bool {
     }
 }
 
+/// Calls `$rows::<R, $mode>` over the rows of `$p`, `$mr` at a time (`$mr` at most 6) and
+/// then the rest in one call.
+macro_rules! q8_tiles {
+    ($p:ident, $c:ident, $ldc:ident, $accumulate:ident, $rows:ident, $mr:literal, $mode:ident) => {{
+        let mut i = 0;
+        while i + $mr <= $p.m {
+            $rows::<$mr, $mode>($p, i, $c, $ldc, $accumulate);
+            i += $mr;
+        }
+        match $p.m - i {
+            5 => $rows::<5, $mode>($p, i, $c, $ldc, $accumulate),
+            4 => $rows::<4, $mode>($p, i, $c, $ldc, $accumulate),
+            3 => $rows::<3, $mode>($p, i, $c, $ldc, $accumulate),
+            2 => $rows::<2, $mode>($p, i, $c, $ldc, $accumulate),
+            1 => $rows::<1, $mode>($p, i, $c, $ldc, $accumulate),
+            _ => {}
+        }
+    }};
+}
+
 /// [`panel_q8`] with AVX-VNNI: each channel's four products summed by one `vpdpbusd` (any
-/// i8 code), three rows at a time.
+/// i8 code), six rows at a time.
 pub(crate) fn panel_q8_vnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
     check_q8(p, c, ldc);
     // SAFETY: AVX2 and AVX-VNNI were detected before this kernel was handed out; the ranges
@@ -519,15 +539,7 @@ pub(crate) fn panel_q8_vnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, a
 
 #[target_feature(enable = "avx2,fma,avxvnni")]
 fn panel_q8_avxvnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    let mut i = 0;
-    while i + 3 <= p.m {
-        panel_q8_rows_vnni::<3, VNNI>(p, i, c, ldc, accumulate);
-        i += 3;
-    }
-    while i < p.m {
-        panel_q8_rows_vnni::<1, VNNI>(p, i, c, ldc, accumulate);
-        i += 1;
-    }
+    q8_tiles!(p, c, ldc, accumulate, panel_q8_rows_vnni, 6, VNNI);
 }
 
 /// A throughput probe of AVX-VNNI: `rounds` rounds of 12 independent 256-bit `vpdpbusd`.
@@ -573,26 +585,11 @@ fn check_q8(p: &super::PanelQ8<'_>, c: &[f32], ldc: usize) {
 #[target_feature(enable = "avx2,fma")]
 fn panel_q8_avx2(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
     // Codes up to 8: a block's 8 pair sums of at most 2 · 255 · 8 stay below 2¹⁵, so they add
-    // up in i16 and are widened once per block; four rows then fit the 16 registers. Wider
-    // codes widen every pair sum, two rows at a time (three spilled the weights).
-    let mut i = 0;
+    // up in i16 and are widened once per block. Wider codes widen every pair sum.
     if p.max_code <= 8 {
-        while i + 4 <= p.m {
-            panel_q8_rows::<4, NARROW>(p, i, c, ldc, accumulate);
-            i += 4;
-        }
-        while i < p.m {
-            panel_q8_rows::<1, NARROW>(p, i, c, ldc, accumulate);
-            i += 1;
-        }
-        return;
-    }
-    while i + 2 <= p.m {
-        panel_q8_rows::<2, WIDE>(p, i, c, ldc, accumulate);
-        i += 2;
-    }
-    if p.m > i {
-        panel_q8_rows::<1, WIDE>(p, i, c, ldc, accumulate);
+        q8_tiles!(p, c, ldc, accumulate, panel_q8_rows, 6, NARROW);
+    } else {
+        q8_tiles!(p, c, ldc, accumulate, panel_q8_rows, 5, WIDE);
     }
 }
 
@@ -617,72 +614,77 @@ fn $name<const R: usize, const MODE: u8>(
     accumulate: bool,
 ) {
     let nb = p.k_len / 32;
-    let mut acc = [[_mm256_setzero_ps(); 2]; R];
+    // The accumulators live in a stack tile, loaded and stored once per block (volatile, so
+    // that LLVM keeps them there): the registers hold the R rows' sums, two weight rows and
+    // a broadcast, and each weight row is loaded once for all R rows.
+    let mut tile = [[_mm256_setzero_ps(); 2]; R];
+    let t = tile.as_mut_ptr() as *mut __m256;
     let (qa, w) = (p.qa.as_ptr(), p.panel.as_ptr());
+    let (dw, wsum, da) = (p.dw.as_ptr(), p.wsum128.as_ptr(), p.da.as_ptr());
     let ones = _mm256_set1_epi16(1);
+    // SAFETY (every block's loads): b · PANEL + 16 <= nb · PANEL <= dw.len(), wsum128.len()
+    // (checked by `check_q8`).
+    let start = |b: usize, h: usize| unsafe {
+        _mm256_loadu_si256(wsum.add(b * PANEL + 8 * h) as *const __m256i)
+    };
     for b in 0..nb {
-        // SAFETY: b · PANEL + 16 <= nb · PANEL <= dw.len(), wsum128.len() (checked).
-        let (dw, start) = unsafe {
-            let (d, s) = (
-                p.dw.as_ptr().add(b * PANEL),
-                p.wsum128.as_ptr().add(b * PANEL),
-            );
-            (
-                [_mm256_loadu_ps(d), _mm256_loadu_ps(d.add(8))],
-                [
-                    _mm256_loadu_si256(s as *const __m256i),
-                    _mm256_loadu_si256(s.add(8) as *const __m256i),
-                ],
-            )
+        // Each sum starts from −128 · Σw, so it ends as the exact Σ qa · w (in `NARROW`
+        // mode the start is added with the block's widened pair sums).
+        let mut dots: [[__m256i; 2]; R] = if MODE == NARROW {
+            [[_mm256_setzero_si256(); 2]; R]
+        } else {
+            [[start(b, 0), start(b, 1)]; R]
         };
-        // Each sum starts from −128 · Σw, so it ends as the exact Σ qa · w.
-        let mut dots: [[__m256i; 2]; R] = [start; R];
-        let mut narrow = [[_mm256_setzero_si256(); 2]; R];
         for kk in 0..8 {
             let at = (b * 8 + kk) * PANEL * 4;
-            // SAFETY: at + 64 <= k_len · PANEL <= panel.len() (checked by `panel_q8`).
+            // SAFETY: at + 64 <= k_len · PANEL <= panel.len() (checked by `check_q8`).
             let (w0, w1) = unsafe {
                 (
                     _mm256_loadu_si256(w.add(at) as *const __m256i),
                     _mm256_loadu_si256(w.add(at + 32) as *const __m256i),
                 )
             };
-            for r in 0..R {
+            for (r, dot) in dots.iter_mut().enumerate() {
                 let o = (i + r) * p.k_len + b * 32 + kk * 4;
                 // SAFETY: o + 4 <= m · k_len <= qa.len() (checked).
                 let four = unsafe { (qa.add(o) as *const i32).read_unaligned() };
                 let a = _mm256_set1_epi32(four);
                 if MODE == VNNI {
-                    let ($dot, $a, $w0, $w1) = (&mut dots[r], a, w0, w1);
+                    let ($dot, $a, $w0, $w1) = (dot, a, w0, w1);
                     $vnni
                     continue;
                 }
                 let (p0, p1) = (_mm256_maddubs_epi16(a, w0), _mm256_maddubs_epi16(a, w1));
                 if MODE == NARROW {
-                    narrow[r][0] = _mm256_add_epi16(narrow[r][0], p0);
-                    narrow[r][1] = _mm256_add_epi16(narrow[r][1], p1);
+                    dot[0] = _mm256_add_epi16(dot[0], p0);
+                    dot[1] = _mm256_add_epi16(dot[1], p1);
                 } else {
-                    dots[r][0] = _mm256_add_epi32(dots[r][0], _mm256_madd_epi16(p0, ones));
-                    dots[r][1] = _mm256_add_epi32(dots[r][1], _mm256_madd_epi16(p1, ones));
+                    dot[0] = _mm256_add_epi32(dot[0], _mm256_madd_epi16(p0, ones));
+                    dot[1] = _mm256_add_epi32(dot[1], _mm256_madd_epi16(p1, ones));
                 }
             }
         }
-        if MODE == NARROW {
-            for (dot, narrow) in dots.iter_mut().zip(&narrow) {
-                dot[0] = _mm256_add_epi32(dot[0], _mm256_madd_epi16(narrow[0], ones));
-                dot[1] = _mm256_add_epi32(dot[1], _mm256_madd_epi16(narrow[1], ones));
-            }
-        }
-        for (r, (acc, dot)) in acc.iter_mut().zip(&dots).enumerate() {
-            let da = _mm256_set1_ps(p.da[(i + r) * nb + b]);
-            for h in 0..2 {
-                // Exact: |sums| < 2^24, so the i32 → f32 conversion is.
-                let exact = _mm256_cvtepi32_ps(dot[h]);
-                acc[h] = _mm256_fmadd_ps(exact, _mm256_mul_ps(da, dw[h]), acc[h]);
+        for (r, dot) in dots.iter().enumerate() {
+            // SAFETY: (i + r) · nb + b < m · nb <= da.len() (checked).
+            let da = _mm256_set1_ps(unsafe { *da.add((i + r) * nb + b) });
+            for (h, &dot) in dot.iter().enumerate() {
+                let dot = if MODE == NARROW {
+                    _mm256_add_epi32(start(b, h), _mm256_madd_epi16(dot, ones))
+                } else {
+                    dot
+                };
+                // SAFETY: see `start`; 2r + h < 2R, inside the tile.
+                unsafe {
+                    let s = _mm256_mul_ps(da, _mm256_loadu_ps(dw.add(b * PANEL + 8 * h)));
+                    let at = t.add(2 * r + h);
+                    // Exact: |sums| < 2^24, so the i32 → f32 conversion is.
+                    let exact = _mm256_cvtepi32_ps(dot);
+                    at.write_volatile(_mm256_fmadd_ps(exact, s, at.read_volatile()));
+                }
             }
         }
     }
-    store_rows(&acc, (p.bias, p.nr), i, (c, ldc), accumulate);
+    store_rows(&tile, (p.bias, p.nr), i, (c, ldc), accumulate);
 }
     };
 }
@@ -760,7 +762,7 @@ mod tests {
     #[test]
     fn int8_panels_are_their_scalar_model() {
         if available() {
-            // Codes up to 64 (two rows, pair sums widened), and up to 8 (sums kept in i16).
+            // Codes up to 64 (pair sums widened at once), and up to 8 (sums kept in i16).
             check_int8_panels(PANEL, 64, "avx2", panel_q8);
             check_int8_panels(PANEL, 8, "avx2", panel_q8);
         }
