@@ -83,6 +83,32 @@ fn store_rows<const R: usize>(
     (c, ldc): (&mut [f32], usize),
     accumulate: bool,
 ) {
+    if nr == PANEL {
+        // Whole rows in vectors: the same sums as below (`s + b`, then `o + v`).
+        let bias = &bias[..PANEL];
+        // SAFETY: `bias` holds 16 values.
+        let b = unsafe {
+            [
+                _mm256_loadu_ps(bias.as_ptr()),
+                _mm256_loadu_ps(bias.as_ptr().add(8)),
+            ]
+        };
+        for (r, acc) in acc.iter().enumerate() {
+            let row = &mut c[(i + r) * ldc..][..PANEL];
+            for (h, (acc, b)) in acc.iter().zip(b).enumerate() {
+                // SAFETY: `row` holds 16 values.
+                unsafe {
+                    let at = row.as_mut_ptr().add(8 * h);
+                    let mut v = _mm256_add_ps(*acc, b);
+                    if accumulate {
+                        v = _mm256_add_ps(_mm256_loadu_ps(at), v);
+                    }
+                    _mm256_storeu_ps(at, v);
+                }
+            }
+        }
+        return;
+    }
     for (r, acc) in acc.iter().enumerate() {
         let mut sums = [0.0f32; PANEL];
         // SAFETY: `sums` holds 16 values.
