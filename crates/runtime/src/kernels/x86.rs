@@ -54,22 +54,29 @@ pub(crate) fn panel(p: &super::PanelProduct<'_>, c: &mut [f32], ldc: usize, accu
     unsafe { panel_avx2(p, c, ldc, accumulate) }
 }
 
+/// Calls `$rows::<R>` (or `$rows::<R, $mode>`) over the rows of `$p`, `$mr` at a time
+/// (`$mr` at most 6), then the rest in one call.
+macro_rules! tiles {
+    ($p:ident, $c:ident, $ldc:ident, $acc:ident, $rows:ident, $mr:literal $(, $mode:ident)?) => {{
+        let mut i = 0;
+        while i + $mr <= $p.m {
+            $rows::<$mr $(, $mode)?>($p, i, $c, $ldc, $acc);
+            i += $mr;
+        }
+        match $p.m - i {
+            5 => $rows::<5 $(, $mode)?>($p, i, $c, $ldc, $acc),
+            4 => $rows::<4 $(, $mode)?>($p, i, $c, $ldc, $acc),
+            3 => $rows::<3 $(, $mode)?>($p, i, $c, $ldc, $acc),
+            2 => $rows::<2 $(, $mode)?>($p, i, $c, $ldc, $acc),
+            1 => $rows::<1 $(, $mode)?>($p, i, $c, $ldc, $acc),
+            _ => {}
+        }
+    }};
+}
+
 #[target_feature(enable = "avx2,fma")]
 fn panel_avx2(p: &super::PanelProduct<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    const MR: usize = 6;
-    let mut i = 0;
-    while i + MR <= p.m {
-        panel_rows::<MR>(p, i, c, ldc, accumulate);
-        i += MR;
-    }
-    match p.m - i {
-        5 => panel_rows::<5>(p, i, c, ldc, accumulate),
-        4 => panel_rows::<4>(p, i, c, ldc, accumulate),
-        3 => panel_rows::<3>(p, i, c, ldc, accumulate),
-        2 => panel_rows::<2>(p, i, c, ldc, accumulate),
-        1 => panel_rows::<1>(p, i, c, ldc, accumulate),
-        _ => {}
-    }
+    tiles!(p, c, ldc, accumulate, panel_rows, 6);
 }
 
 /// Adds the bias to rows `i ..` of sums (two 8-lane halves each) and stores their first `nr`
@@ -534,26 +541,6 @@ pub(crate) fn vnni_available() -> bool {
     }
 }
 
-/// Calls `$rows::<R, $mode>` over the rows of `$p`, `$mr` at a time (`$mr` at most 6) and
-/// then the rest in one call.
-macro_rules! q8_tiles {
-    ($p:ident, $c:ident, $ldc:ident, $accumulate:ident, $rows:ident, $mr:literal, $mode:ident) => {{
-        let mut i = 0;
-        while i + $mr <= $p.m {
-            $rows::<$mr, $mode>($p, i, $c, $ldc, $accumulate);
-            i += $mr;
-        }
-        match $p.m - i {
-            5 => $rows::<5, $mode>($p, i, $c, $ldc, $accumulate),
-            4 => $rows::<4, $mode>($p, i, $c, $ldc, $accumulate),
-            3 => $rows::<3, $mode>($p, i, $c, $ldc, $accumulate),
-            2 => $rows::<2, $mode>($p, i, $c, $ldc, $accumulate),
-            1 => $rows::<1, $mode>($p, i, $c, $ldc, $accumulate),
-            _ => {}
-        }
-    }};
-}
-
 /// [`panel_q8`] with AVX-VNNI: each channel's four products summed by one `vpdpbusd` (any
 /// i8 code), six rows at a time.
 pub(crate) fn panel_q8_vnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
@@ -565,7 +552,7 @@ pub(crate) fn panel_q8_vnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, a
 
 #[target_feature(enable = "avx2,fma,avxvnni")]
 fn panel_q8_avxvnni(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: bool) {
-    q8_tiles!(p, c, ldc, accumulate, panel_q8_rows_vnni, 6, VNNI);
+    tiles!(p, c, ldc, accumulate, panel_q8_rows_vnni, 6, VNNI);
 }
 
 /// A throughput probe of AVX-VNNI: `rounds` rounds of 12 independent 256-bit `vpdpbusd`.
@@ -613,9 +600,9 @@ fn panel_q8_avx2(p: &super::PanelQ8<'_>, c: &mut [f32], ldc: usize, accumulate: 
     // Codes up to 8: a block's 8 pair sums of at most 2 · 255 · 8 stay below 2¹⁵, so they add
     // up in i16 and are widened once per block. Wider codes widen every pair sum.
     if p.max_code <= 8 {
-        q8_tiles!(p, c, ldc, accumulate, panel_q8_rows, 6, NARROW);
+        tiles!(p, c, ldc, accumulate, panel_q8_rows, 6, NARROW);
     } else {
-        q8_tiles!(p, c, ldc, accumulate, panel_q8_rows, 5, WIDE);
+        tiles!(p, c, ldc, accumulate, panel_q8_rows, 5, WIDE);
     }
 }
 
