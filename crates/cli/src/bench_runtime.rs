@@ -32,9 +32,38 @@ pub struct RuntimeBenchArgs {
     /// thumbv7em-none-eabihf target are installed).
     #[arg(long)]
     pub no_board: bool,
+    /// The kernel to measure [default: the fastest this CPU runs]; another one shows what a
+    /// CPU with fewer instructions gets (e.g. `avx2` on an AVX-512 machine), with that
+    /// kernel's own peak probes.
+    #[arg(long, value_name = "NAME", value_parser = KERNEL_NAMES)]
+    pub kernel: Option<String>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Every kernel name `--kernel` takes ([`Kernel::name`]).
+const KERNEL_NAMES: [&str; 6] = [
+    "portable",
+    "avx2",
+    "avx-vnni",
+    "avx512",
+    "avx512-vnni",
+    "neon",
+];
+
+/// The kernel `--kernel` names, or the fastest; an error when this CPU cannot run it.
+fn chosen_kernel(name: Option<&str>) -> anyhow::Result<Kernel> {
+    let Some(name) = name else {
+        return Ok(Kernel::best());
+    };
+    Kernel::named(name).with_context(|| {
+        let here: Vec<_> = Kernel::available().map(|k| k.name()).collect();
+        format!(
+            "--kernel {name}: this CPU does not run that kernel; it runs {}",
+            here.join(", ")
+        )
+    })
 }
 
 /// Microseconds per call of one path: the median of its 7 runs (what every `*_us_per_action`
@@ -174,8 +203,12 @@ fn time_packed(
     })
 }
 
-fn time_single(model: &Model<'_>, ctx: &Context<'_>, n: u64) -> anyhow::Result<SingleTimes> {
-    let fast = Kernel::best();
+fn time_single(
+    model: &Model<'_>,
+    ctx: &Context<'_>,
+    n: u64,
+    fast: Kernel,
+) -> anyhow::Result<SingleTimes> {
     let mut out = vec![0.0; model.config().act_dim];
     let packed = PackedModel::new(*model, Plan::new(fast))?;
     let fast_time = time_packed(&packed, ctx, n, &mut out)?;
@@ -360,13 +393,13 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let full = OwnedContext::full(model.config());
     let ctx = full.view();
     let n = args.iterations;
+    let fast = chosen_kernel(args.kernel.as_deref())?;
     // First, so that a wrong `--pytorch` fails before minutes of timing.
     let pytorch = match &args.pytorch {
         Some(python) => pytorch_us(python, &model, n)?,
         None => None,
     };
-    let fast = Kernel::best();
-    let single = time_single(&model, &ctx, n)?;
+    let single = time_single(&model, &ctx, n, fast)?;
     let plan = Plan::new(fast).with_batch(BENCH_BATCH);
     let batched_us = time_batched(&model, &plan, &ctx, n, Some(&single.action))?;
     let batched_q8_us = time_batched(&model, &plan.with_int8(true), &ctx, n, None)?;

@@ -233,6 +233,54 @@ fn bench_runtime_reports_every_field() {
 }
 
 #[test]
+fn bench_runtime_measures_the_kernel_it_is_asked_for() {
+    let d = workdir("bench_runtime_kernel");
+    let (_, blob) = int4_blob(&d);
+    let bench = |kernel: &str| {
+        let model = blob.to_str().unwrap();
+        tinydt(&[
+            "bench",
+            "runtime",
+            "--model",
+            model,
+            "--iterations",
+            "7",
+            "--no-board",
+            "--kernel",
+            kernel,
+            "--json",
+        ])
+    };
+    // The portable kernel runs everywhere and has no int8 panels, so no int8 peak.
+    let v: serde_json::Value = serde_json::from_str(&ok(&bench("portable"))).unwrap();
+    assert_eq!(v["kernel"], "portable", "{v}");
+    assert!(v["q8_peak_gmacs_per_sec"].is_null(), "{v}");
+    // A kernel with int8 panels measures its own integer multiplier's peak (`vpmaddubsw`
+    // on AVX2), so its int8 path has a fraction of peak.
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+        && std::arch::is_x86_feature_detected!("f16c")
+    {
+        let v: serde_json::Value = serde_json::from_str(&ok(&bench("avx2"))).unwrap();
+        assert_eq!(v["kernel"], "avx2", "{v}");
+        for key in ["q8_peak_gmacs_per_sec", "q8_fraction_of_peak"] {
+            assert!(v[key].as_f64().is_some_and(|f| f > 0.0), "{key}: {v}");
+        }
+    }
+    // A kernel this CPU lacks is refused in one line that names the ones it has.
+    let absent = if cfg!(target_arch = "aarch64") {
+        "avx2"
+    } else {
+        "neon"
+    };
+    fails(
+        &bench(absent),
+        "this CPU does not run that kernel; it runs portable",
+    );
+}
+
+#[test]
 fn bad_files_and_arguments_get_one_clear_line() {
     let d = workdir("bad_inputs");
     let (ck, blob) = int4_blob(&d);

@@ -259,6 +259,11 @@ impl Kernel {
         .flatten()
     }
 
+    /// The kernel called `name` ([`Kernel::name`]), if this CPU runs it.
+    pub fn named(name: &str) -> Option<Kernel> {
+        Kernel::available().find(|k| k.name() == name)
+    }
+
     /// The fastest kernel this CPU runs.
     pub fn best() -> Kernel {
         Kernel::avx512_vnni()
@@ -477,15 +482,19 @@ impl Kernel {
         }
     }
 
-    /// The int8 products' throughput probe: `rounds` rounds of 24 independent `vpdpbusd` on
-    /// a kernel with int8 panels. Returns the multiply-accumulates done and a value that
-    /// depends on them all, or `None` on a kernel without int8 panels.
+    /// The int8 products' throughput probe on a kernel with int8 panels: `rounds` rounds of
+    /// independent `vpdpbusd` (24 of 512 bits with AVX-512 VNNI, 12 of 256 with AVX-VNNI) or,
+    /// on the AVX2 kernel, of 12 `vpmaddubsw` (the integer multiplier its panels use). Returns
+    /// the multiply-accumulates done and a value that depends on them all, or `None` on a
+    /// kernel without int8 panels.
     pub fn int8_peak_probe(&self, rounds: u64) -> Option<(u64, i32)> {
         match self.0 {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512Vnni => Some((rounds * 24 * 64, avx512::int8_peak_probe(rounds))),
             #[cfg(target_arch = "x86_64")]
             Isa::AvxVnni => Some((rounds * 12 * 32, x86::int8_peak_probe(rounds))),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => Some((rounds * 12 * 32, x86::int8_peak_probe_avx2(rounds))),
             _ => {
                 let _ = rounds;
                 None

@@ -573,16 +573,53 @@ fn int8_peak_probe_avxvnni(rounds: u64) -> i32 {
             *acc = _mm256_dpbusd_avx_epi32(*acc, a, b);
         }
     }
-    let mut lanes = [0i32; 8];
-    for acc in acc {
-        let mut l = [0i32; 8];
-        // SAFETY: `l` holds 8 values.
-        unsafe { _mm256_storeu_si256(l.as_mut_ptr() as *mut __m256i, acc) };
-        for (x, y) in lanes.iter_mut().zip(l) {
-            *x = x.wrapping_add(y);
+    sum_lanes(&acc)
+}
+
+/// A throughput probe of the AVX2 int8 products: `rounds` rounds of 12 independent 256-bit
+/// `vpmaddubsw` (32 u8 × i8 multiply-accumulates each, pairs summed to i16), each fed its own
+/// previous result as the unsigned bytes (so nothing is loop-invariant), the work of the
+/// AVX2 int8 panels' integer multiplier.
+pub(crate) fn int8_peak_probe_avx2(rounds: u64) -> i32 {
+    // SAFETY: only called on a kernel handed out after `available` said yes.
+    unsafe { maddubs_probe(rounds) }
+}
+
+#[target_feature(enable = "avx2")]
+fn maddubs_probe(rounds: u64) -> i32 {
+    let mut acc = [_mm256_setzero_si256(); 12];
+    for (i, acc) in acc.iter_mut().enumerate() {
+        *acc = _mm256_set1_epi16(probe_start(i as i16));
+    }
+    // Opaque starting values: nothing can be folded at compile time.
+    let mut acc = core::hint::black_box(acc);
+    let w = core::hint::black_box(_mm256_set1_epi32(PROBE_WEIGHTS as i32));
+    for _ in 0..rounds {
+        for acc in acc.iter_mut() {
+            *acc = _mm256_maddubs_epi16(*acc, w);
         }
     }
-    lanes.iter().fold(0i32, |a, b| a.wrapping_add(*b))
+    sum_lanes(&acc)
+}
+
+/// The weights of [`int8_peak_probe_avx2`]: bytes −1, 1, −1, 1 (little-endian).
+const PROBE_WEIGHTS: u32 = 0x01ff_01ff;
+
+/// Every i16 lane's starting value in the `i`-th chain of [`int8_peak_probe_avx2`].
+const fn probe_start(i: i16) -> i16 {
+    37 * (i + 1) + 5
+}
+
+/// The wrapping sum of every i32 lane of `acc` (the probes' checksum).
+fn sum_lanes(acc: &[__m256i]) -> i32 {
+    let mut total = 0i32;
+    for v in acc {
+        let mut l = [0i32; 8];
+        // SAFETY: `l` holds 8 values.
+        unsafe { _mm256_storeu_si256(l.as_mut_ptr() as *mut __m256i, *v) };
+        total = l.iter().fold(total, |a, b| a.wrapping_add(*b));
+    }
+    total
 }
 
 /// The ranges an int8 panel product touches, checked before its unchecked loads.
@@ -764,6 +801,31 @@ mod tests {
 
     use super::super::checks::{check_int8_panels, check_panels, check_quantizer};
     use super::*;
+
+    #[test]
+    fn the_avx2_int8_probe_is_vpmaddubsw_chains() {
+        if !available() {
+            return;
+        }
+        // The scalar meaning: each chain's i16 lanes (two bytes, low first, as u8) times the
+        // weight bytes (as i8), pairs summed with i16 saturation, fed back `rounds` times;
+        // the checksum wraps over every i32 lane (two i16 lanes, low first).
+        let w = PROBE_WEIGHTS.to_le_bytes().map(|b| b as i8 as i32);
+        for rounds in 0..6u64 {
+            let mut total = 0i32;
+            for i in 0..12 {
+                let mut v = probe_start(i);
+                for _ in 0..rounds {
+                    let [lo, hi] = v.to_le_bytes();
+                    let pair = lo as i32 * w[0] + hi as i32 * w[1];
+                    v = pair.clamp(i16::MIN as i32, i16::MAX as i32) as i16;
+                }
+                let lane = (v as u16 as u32 | ((v as u16 as u32) << 16)) as i32;
+                total = (0..8).fold(total, |t, _| t.wrapping_add(lane));
+            }
+            assert_eq!(int8_peak_probe_avx2(rounds), total, "{rounds} rounds");
+        }
+    }
 
     #[test]
     fn the_quantizer_gives_the_portable_codes() {
