@@ -141,7 +141,7 @@ impl BcModel {
             .broadcast_mul(&mask.unsqueeze(2)?)?
             .reshape((b, self.cfg.history * self.cfg.state_dim))?;
         for l in &self.layers {
-            x = drop.apply(&l.forward(&x)?.relu()?)?;
+            x = drop.apply(&crate::fused::relu(&l.forward(&x)?)?)?;
         }
         Ok(self.head.forward(&x)?.tanh()?)
     }

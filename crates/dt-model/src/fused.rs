@@ -1,12 +1,12 @@
-//! Fused CPU ops with their own backward pass: LayerNorm and the attention's masked, scaled
-//! softmax.
+//! Fused CPU ops with their own backward pass: LayerNorm, the attention's masked, scaled
+//! softmax and ReLU.
 //!
 //! Built from basic candle ops (as they first were, candle 0.11's fused versions having no
 //! backward), each was a dozen tensor passes forward and more backward, and the elementwise
 //! work outweighed the matrix products in training. Here each is one pass forward and one
 //! backward, over contiguous f32 rows.
 
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Shape, Tensor};
 
 use crate::error::Result;
 
@@ -226,6 +226,60 @@ pub fn masked_softmax(scores: &Tensor, allowed: &Tensor, scale: f64) -> Result<T
     )?)
 }
 
+/// `max(x, 0)`, candle's `relu` (the same expression), whose backward is one pass: candle's
+/// builds a zero tensor, compares, converts the mask to f32 and multiplies.
+struct Relu;
+
+impl CustomOp1 for Relu {
+    fn name(&self) -> &'static str {
+        "tinydt-relu"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = slice(s, l, "relu")?;
+        let y = x.iter().map(|v| v.max(0f32)).collect();
+        Ok((CpuStorage::F32(y), l.shape().clone()))
+    }
+
+    fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(x.apply_op2_no_bwd(&grad.contiguous()?, &ReluGrad)?))
+    }
+}
+
+/// ReLU's gradient: `grad · [x ≥ 0]`, candle's rule and arithmetic (a product with 1 or 0),
+/// bit for bit.
+struct ReluGrad;
+
+impl CustomOp2 for ReluGrad {
+    fn name(&self) -> &'static str {
+        "tinydt-relu-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (x, g) = (slice(s1, l1, "relu")?, slice(s2, l2, "relu gradient")?);
+        if x.len() != g.len() {
+            candle_core::bail!("relu gradient: {} values for {} inputs", g.len(), x.len());
+        }
+        let dx = x
+            .iter()
+            .zip(g)
+            .map(|(x, g)| g * if *x >= 0.0 { 1.0 } else { 0.0 })
+            .collect();
+        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+    }
+}
+
+/// `max(x, 0)` elementwise, with a one-pass backward.
+pub fn relu(x: &Tensor) -> Result<Tensor> {
+    Ok(x.contiguous()?.apply_op1(Relu)?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -309,5 +363,30 @@ mod tests {
         let gf = (fused * &g).unwrap().sum_all().unwrap().backward().unwrap();
         let gp = (plain * &g).unwrap().sum_all().unwrap().backward().unwrap();
         close(gf.get(&x).unwrap(), gp.get(&x).unwrap(), 1e-5);
+    }
+
+    #[test]
+    fn relu_and_its_gradient_are_candles_bit_for_bit() {
+        let dev = Device::Cpu;
+        // Both zeros, a NaN and both signs of gradient among ordinary values.
+        let mut xs = values(4 * 6, 0.0);
+        xs[..3].copy_from_slice(&[0.0, -0.0, f32::NAN]);
+        let x = Var::from_vec(xs, (4, 6), &dev).unwrap();
+        let g = Tensor::from_vec(values(4 * 6, 7.0), (4, 6), &dev).unwrap();
+        let bits = |t: &Tensor| -> Vec<u32> {
+            let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+            v.into_iter().map(f32::to_bits).collect()
+        };
+        let ours = relu(&x).unwrap();
+        let theirs = x.relu().unwrap();
+        assert_eq!(bits(&ours), bits(&theirs));
+        let go = (ours * &g).unwrap().sum_all().unwrap().backward().unwrap();
+        let gt = (theirs * &g)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        assert_eq!(bits(go.get(&x).unwrap()), bits(gt.get(&x).unwrap()));
     }
 }

@@ -31,7 +31,7 @@ impl Mlp {
     pub fn forward(&self, x: &Tensor, drop: &mut Dropout) -> Result<Tensor> {
         let h = self.c_fc.forward(x)?;
         let h = match self.activation {
-            Activation::Relu => h.relu()?,
+            Activation::Relu => crate::fused::relu(&h)?,
             Activation::GeluNew => h.gelu()?,
             Activation::Gelu => h.gelu_erf()?,
         };
