@@ -35,22 +35,12 @@ pub struct RuntimeBenchArgs {
     /// The kernel to measure [default: the fastest this CPU runs]; another one shows what a
     /// CPU with fewer instructions gets (e.g. `avx2` on an AVX-512 machine), with that
     /// kernel's own peak probes.
-    #[arg(long, value_name = "NAME", value_parser = KERNEL_NAMES)]
+    #[arg(long, value_name = "NAME", value_parser = Kernel::NAMES)]
     pub kernel: Option<String>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
 }
-
-/// Every kernel name `--kernel` takes ([`Kernel::name`]).
-const KERNEL_NAMES: [&str; 6] = [
-    "portable",
-    "avx2",
-    "avx-vnni",
-    "avx512",
-    "avx512-vnni",
-    "neon",
-];
 
 /// The kernel `--kernel` names, or the fastest; an error when this CPU cannot run it.
 fn chosen_kernel(name: Option<&str>) -> anyhow::Result<Kernel> {

@@ -259,6 +259,17 @@ impl Kernel {
         .flatten()
     }
 
+    /// The name of every kernel on some target ([`Kernel::name`]), whether or not this CPU
+    /// runs it.
+    pub const NAMES: [&'static str; 6] = [
+        "portable",
+        "avx2",
+        "avx-vnni",
+        "avx512",
+        "avx512-vnni",
+        "neon",
+    ];
+
     /// The kernel called `name` ([`Kernel::name`]), if this CPU runs it.
     pub fn named(name: &str) -> Option<Kernel> {
         Kernel::available().find(|k| k.name() == name)
@@ -706,6 +717,21 @@ mod tests {
             .chain(Kernel::avx_vnni())
             .chain(Kernel::avx512())
             .chain(Kernel::avx512_vnni())
+    }
+
+    #[test]
+    fn every_kernel_is_found_by_its_name() {
+        for k in all() {
+            assert!(
+                Kernel::NAMES.contains(&k.name()),
+                "{} is not in NAMES",
+                k.name()
+            );
+        }
+        for k in Kernel::available() {
+            assert_eq!(Kernel::named(k.name()), Some(k));
+        }
+        assert_eq!(Kernel::named("avx3"), None);
     }
 
     #[test]
