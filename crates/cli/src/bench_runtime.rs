@@ -213,9 +213,15 @@ fn time_single(
     if out != action {
         bail!("packed and decoded weights gave different actions: a bug, please report it");
     }
-    let portable_us = time_kernel(Kernel::portable(), &mut out)?;
-    // The AVX2 kernel too when the fastest is another (what a CPU without AVX-512 runs, in
-    // the same run): packed, f32 and int8.
+    // The portable kernel decodes per product: with `--kernel portable` that was the run
+    // just timed.
+    let portable_us = if fast == Kernel::portable() {
+        decoded_us
+    } else {
+        time_kernel(Kernel::portable(), &mut out)?
+    };
+    // The AVX2 kernel too when the measured one is another (what a CPU without AVX-512
+    // runs, in the same run): packed, f32 and int8.
     let avx2 = match Kernel::avx2() {
         Some(k) if k != fast => {
             let f32 = PackedModel::new(*model, Plan::new(k))?;
