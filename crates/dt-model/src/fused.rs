@@ -48,8 +48,8 @@ impl CustomOp3 for LayerNormOp {
         let b = slice(s3, l3, "layer norm bias")?;
         let h = w.len();
         let mut y = vec![0.0f32; x.len()];
-        for (xr, yr) in x.chunks_exact(h).zip(y.chunks_exact_mut(h)) {
-            let (mean, rstd) = moments(xr, self.eps);
+        let stats = row_moments(x, h, self.eps);
+        for ((xr, yr), &(mean, rstd)) in x.chunks_exact(h).zip(y.chunks_exact_mut(h)).zip(&stats) {
             for i in 0..h {
                 yr[i] = (xr[i] - mean) * rstd * w[i] + b[i];
             }
@@ -71,12 +71,13 @@ impl CustomOp3 for LayerNormOp {
         let mut dw = vec![0.0f32; h];
         let mut db = vec![0.0f32; h];
         let mut gxhat = vec![0.0f32; h];
-        for ((xr, gr), dxr) in xv
+        let stats = row_moments(&xv, h, self.eps);
+        for (((xr, gr), dxr), &(mean, rstd)) in xv
             .chunks_exact(h)
             .zip(gv.chunks_exact(h))
             .zip(dx.chunks_exact_mut(h))
+            .zip(&stats)
         {
-            let (mean, rstd) = moments(xr, self.eps);
             let (mut m1, mut m2) = (0.0f32, 0.0f32);
             for i in 0..h {
                 let xhat = (xr[i] - mean) * rstd;
@@ -101,11 +102,61 @@ impl CustomOp3 for LayerNormOp {
     }
 }
 
-/// Mean and 1/√(var + eps) of a row, accumulated in f64.
-fn moments(row: &[f32], eps: f32) -> (f32, f32) {
-    let n = row.len() as f64;
-    let mean = row.iter().map(|v| *v as f64).sum::<f64>() / n;
-    let var = row.iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / n;
+/// Mean and 1/√(var + eps) of each row of `x` (rows of `h` values), accumulated in f64.
+///
+/// Each row's two sums are sequential chains in index order; [`ROWS`] rows are summed side by
+/// side, so that the chains overlap instead of waiting on each other's additions (the same
+/// values as one row at a time, bit for bit).
+// Index loops: the value index outside and the rows inside is the point of the function.
+#[allow(clippy::needless_range_loop)]
+fn row_moments(x: &[f32], h: usize, eps: f32) -> Vec<(f32, f32)> {
+    let mut out = Vec::with_capacity(x.len() / h.max(1));
+    if h == 0 {
+        return out;
+    }
+    let mut groups = x.chunks_exact(ROWS * h);
+    for group in &mut groups {
+        let rows: [&[f32]; ROWS] = core::array::from_fn(|r| &group[r * h..(r + 1) * h]);
+        let mut sum = [-0.0f64; ROWS];
+        for i in 0..h {
+            for r in 0..ROWS {
+                sum[r] += rows[r][i] as f64;
+            }
+        }
+        let mean = sum.map(|s| s / h as f64);
+        let mut sq = [-0.0f64; ROWS];
+        for i in 0..h {
+            for r in 0..ROWS {
+                let d = rows[r][i] as f64 - mean[r];
+                sq[r] += d * d;
+            }
+        }
+        for r in 0..ROWS {
+            out.push(finish(mean[r], sq[r], h, eps));
+        }
+    }
+    for row in groups.remainder().chunks_exact(h) {
+        let mut sum = -0.0f64;
+        for v in row {
+            sum += *v as f64;
+        }
+        let mean = sum / h as f64;
+        let mut sq = -0.0f64;
+        for v in row {
+            let d = *v as f64 - mean;
+            sq += d * d;
+        }
+        out.push(finish(mean, sq, h, eps));
+    }
+    out
+}
+
+/// Rows whose sums [`row_moments`] interleaves.
+const ROWS: usize = 8;
+
+/// A row's mean and 1/√(var + eps) from its mean and its sum of squared deviations.
+fn finish(mean: f64, sq: f64, h: usize, eps: f32) -> (f32, f32) {
+    let var = sq / h as f64;
     (mean as f32, (1.0 / (var + eps as f64).sqrt()) as f32)
 }
 
@@ -289,6 +340,47 @@ mod tests {
         (0..n)
             .map(|i| ((i as f32 + k) * 0.731).sin() * 2.0)
             .collect()
+    }
+
+    /// The one-row moments this op had before [`row_moments`] interleaved rows.
+    fn moments_one_row(row: &[f32], eps: f32) -> (f32, f32) {
+        let n = row.len() as f64;
+        let mean = row.iter().map(|v| *v as f64).sum::<f64>() / n;
+        let var = row.iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / n;
+        (mean as f32, (1.0 / (var + eps as f64).sqrt()) as f32)
+    }
+
+    #[test]
+    fn interleaved_row_moments_are_each_rows_own_bit_for_bit() {
+        for (rows, h) in [
+            (1, 128),
+            (7, 128),
+            (8, 128),
+            (9, 5),
+            (19, 64),
+            (33, 3),
+            (3, 1),
+        ] {
+            let mut x = values(rows * h, rows as f32);
+            // Rows of wildly different scales, and one of negative zeros.
+            for (i, v) in x.iter_mut().enumerate() {
+                *v *= 10f32.powi((i / h % 7) as i32 - 3);
+            }
+            if rows > 2 {
+                x[2 * h..3 * h].fill(-0.0);
+            }
+            let got = row_moments(&x, h, 1e-5);
+            assert_eq!(got.len(), rows);
+            for (r, (mean, rstd)) in got.into_iter().enumerate() {
+                let (m, s) = moments_one_row(&x[r * h..(r + 1) * h], 1e-5);
+                assert_eq!(
+                    (mean.to_bits(), rstd.to_bits()),
+                    (m.to_bits(), s.to_bits()),
+                    "row {r} of {rows} × {h}"
+                );
+            }
+        }
+        assert!(row_moments(&[], 0, 1e-5).is_empty());
     }
 
     /// The same function from basic candle ops (what the model used before).
