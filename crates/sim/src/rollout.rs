@@ -244,12 +244,16 @@ impl EvalConfig {
         }
     }
 
-    /// The batch each worker runs: `batch`, but no more than an even share of the episodes.
+    /// The batch each worker runs: at most `batch`, and as even a split of the episodes into
+    /// groups as that allows, a whole number of rounds of groups for the workers. The groups
+    /// of a lockstep run take about the same time each, so 50 episodes on 2 workers in
+    /// batches of 16 (groups of 16, 16, 16 and 2) would keep one worker idle for most of a
+    /// group; batches of 13 (13, 13, 13, 11) do not.
     pub fn effective_batch(&self) -> usize {
-        let workers = Threads::resolve(self.threads, self.episodes).count;
-        self.batch
-            .max(1)
-            .min(self.episodes.div_ceil(workers).max(1))
+        let workers = Threads::resolve(self.threads, self.episodes).count.max(1);
+        let episodes = self.episodes.max(1);
+        let rounds = episodes.div_ceil(workers * self.batch.max(1));
+        episodes.div_ceil(workers * rounds).max(1)
     }
 }
 
@@ -459,6 +463,54 @@ impl EvalSummary {
             terms: RewardTerms::mean(&results.iter().map(|r| r.terms).collect::<Vec<_>>()),
             gait: GaitMetrics::mean(&results.iter().map(|r| r.gait).collect::<Vec<_>>()),
             velocity_error: Summary::of(&pick(|r| r.velocity_error)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::EvalConfig;
+
+    fn batch(episodes: usize, threads: usize, batch: usize) -> usize {
+        EvalConfig {
+            threads,
+            batch,
+            ..EvalConfig::new(episodes, 0)
+        }
+        .effective_batch()
+    }
+
+    #[test]
+    fn batches_split_the_episodes_into_even_rounds() {
+        // (episodes, workers, asked) → the batch: never larger than asked, every worker busy
+        // for the same number of groups, and no more groups than the asked batch needs.
+        for (episodes, threads, asked, want) in [
+            (50, 2, 16, 13),
+            (250, 2, 16, 16),
+            (100, 2, 16, 13),
+            (16, 2, 16, 8),
+            (20, 2, 16, 10),
+            (32, 2, 16, 16),
+            (1, 2, 16, 1),
+            (7, 1, 16, 7),
+            (10, 2, 1, 1),
+            (10, 2, 0, 1),
+        ] {
+            assert_eq!(
+                batch(episodes, threads, asked),
+                want,
+                "{episodes} {threads} {asked}"
+            );
+        }
+        for episodes in 1..200 {
+            for threads in 1..5 {
+                for asked in 1..20 {
+                    let b = batch(episodes, threads, asked);
+                    let rounds = |b: usize| episodes.div_ceil(b).div_ceil(threads);
+                    assert!(b >= 1 && b <= asked);
+                    assert!(rounds(b) <= rounds(asked), "{episodes} {threads} {asked}");
+                }
+            }
         }
     }
 }
