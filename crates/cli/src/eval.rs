@@ -33,8 +33,9 @@ pub struct EvalArgs {
     /// not depend on it.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Episodes each worker advances together, a `.tdt` blob serving them all with one
-    /// forward pass per step (0: the fastest, 16; at most 4096). Results do not depend on it.
+    /// Episodes each worker advances together, at most (lowered so that every worker gets as
+    /// many groups), a `.tdt` blob serving them all with one forward pass per step (0: the
+    /// fastest, 16; at most 4096). Results do not depend on it.
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=4096))]
     pub batch: u64,
     /// Run a `.tdt` blob in the int8-activation mode (ggml Q8_0 style: activations quantized
