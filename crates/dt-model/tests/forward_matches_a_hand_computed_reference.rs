@@ -5,14 +5,14 @@
 use candle_core::{Device, Tensor};
 use dt_model::{Batch, Checkpoint, Dropout, DtConfig, Normalization, Weights};
 
-fn toy() -> DtConfig {
+fn toy(n_head: usize) -> DtConfig {
     DtConfig {
         state_dim: 2,
         act_dim: 2,
         context: 3,
         hidden: 4,
         n_layer: 1,
-        n_head: 2,
+        n_head,
         mlp: 8,
         max_ep_len: 10,
         dropout: 0.0,
@@ -189,7 +189,14 @@ fn reference(
 
 #[test]
 fn candle_forward_equals_the_loop_reference_on_a_one_layer_toy() {
-    let cfg = toy();
+    // One head (q, k and v read in place from the fused projection) and two.
+    for n_head in [1, 2] {
+        forward_equals_the_reference(n_head);
+    }
+}
+
+fn forward_equals_the_reference(n_head: usize) {
+    let cfg = toy(n_head);
     let mut ck = Checkpoint::init(&cfg, Normalization::identity(2, 2), 3).unwrap();
     // Make biases and LayerNorm affine non-trivial, and weights large enough to matter.
     for (i, (name, p)) in ck.weights.iter_mut().enumerate() {

@@ -28,12 +28,12 @@ struct Setup {
 }
 
 impl Setup {
-    fn new(activation: Activation) -> Setup {
+    fn new(activation: Activation, n_head: usize) -> Setup {
         let cfg = DtConfig {
             context: 3,
             hidden: 16,
             n_layer: 2,
-            n_head: 2,
+            n_head,
             mlp: 32,
             max_ep_len: 20,
             dropout: 0.0,
@@ -83,9 +83,19 @@ impl Setup {
     }
 }
 
+/// Head counts the tests run with: one head (the paper's and the board's models, whose
+/// attention reads q, k and v in place) and two.
+const HEADS: [usize; 2] = [1, 2];
+
 #[test]
 fn every_parameter_of_the_action_path_gets_a_gradient() {
-    let s = Setup::new(Activation::Relu);
+    for n_head in HEADS {
+        every_parameter_gets_a_gradient(n_head);
+    }
+}
+
+fn every_parameter_gets_a_gradient(n_head: usize) {
+    let s = Setup::new(Activation::Relu, n_head);
     let grads = s.loss().backward().unwrap();
     let data = s.varmap.data().lock().unwrap();
     let mut checked = 0;
@@ -115,9 +125,15 @@ fn every_parameter_of_the_action_path_gets_a_gradient() {
 
 #[test]
 fn every_gradient_matches_central_finite_differences() {
+    for n_head in HEADS {
+        gradients_match_finite_differences(n_head);
+    }
+}
+
+fn gradients_match_finite_differences(n_head: usize) {
     // A smooth activation (ReLU's kink would break the differences) and fixed weights of a
     // size that gives every tensor gradients well above the differences' rounding.
-    let s = Setup::new(Activation::GeluNew);
+    let s = Setup::new(Activation::GeluNew, n_head);
     let data = s.varmap.data().lock().unwrap();
     let mut names: Vec<_> = data.keys().cloned().collect();
     names.sort();
@@ -167,7 +183,7 @@ fn every_gradient_matches_central_finite_differences() {
             let diff = (fd - g[i] as f64).abs();
             assert!(
                 diff <= 2e-4 + 2e-2 * fd.abs(),
-                "`{name}`[{i}]: backward {} against finite differences {fd}",
+                "{n_head} heads, `{name}`[{i}]: backward {} against finite differences {fd}",
                 g[i]
             );
         }
