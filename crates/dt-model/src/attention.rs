@@ -45,40 +45,27 @@ impl Attention {
         let (b, t, h) = x.dims3()?;
         let (nh, hd) = (self.n_head, self.head_dim);
         let qkv = self.c_attn.forward(x)?;
-        let heads = |m: Tensor, len: usize| -> Result<Tensor> {
-            Ok(m.reshape((b, len, nh, hd))?.transpose(1, 2)?.contiguous()?)
+        // q, k and v are strided views of `qkv` (`[b, heads, tokens, hd]`), which the
+        // products read in place: a copy of each, three a block, was most of a step's memory
+        // traffic.
+        let parts = qkv.reshape((b, t, 3, nh, hd))?;
+        let part = |i: usize| -> Result<Tensor> {
+            Ok(parts.narrow(2, i, 1)?.squeeze(2)?.transpose(1, 2)?)
         };
-        let (q, k, v, tq) = if nh == 1 {
-            // One head: q, k and v are strided views of `qkv`'s rows, which the products read
-            // in place (a copy of each, three a block, was most of a step's memory traffic).
-            let one =
-                |start: usize| -> Result<Tensor> { Ok(qkv.narrow(2, start, h)?.unsqueeze(1)?) };
-            let (q, tq) = if state_queries {
-                // The state tokens' rows: every third row of `qkv`, its first h columns.
-                let n = t / 3;
-                let rows = qkv.reshape((b, n, 3, 3 * h))?.narrow(2, 1, 1)?.squeeze(2)?;
-                (rows.narrow(2, 0, h)?.unsqueeze(1)?, n)
-            } else {
-                (one(0)?, t)
-            };
-            (q, one(h)?, one(2 * h)?, tq)
+        let (q, tq) = if state_queries {
+            // The state tokens' queries: every third token's first part.
+            let n = t / 3;
+            let tokens = qkv.reshape((b, n, 3, 3, nh, hd))?;
+            let q = tokens
+                .narrow(2, 1, 1)?
+                .squeeze(2)?
+                .narrow(2, 0, 1)?
+                .squeeze(2)?;
+            (q.transpose(1, 2)?, n)
         } else {
-            let (k, v) = (
-                heads(qkv.narrow(2, h, h)?, t)?,
-                heads(qkv.narrow(2, 2 * h, h)?, t)?,
-            );
-            let (q, tq) = if state_queries {
-                let n = t / 3;
-                let q = qkv
-                    .narrow(2, 0, h)?
-                    .reshape((b, n, 3, h))?
-                    .narrow(2, 1, 1)?;
-                (heads(q, n)?, n)
-            } else {
-                (heads(qkv.narrow(2, 0, h)?, t)?, t)
-            };
-            (q, k, v, tq)
+            (part(0)?, t)
         };
+        let (k, v) = (part(1)?, part(2)?);
         // Masked with a finite floor, never -inf: a fully masked (padding) row stays finite.
         let weights = masked_softmax(
             &crate::matmul::matmul(&q, &k.t()?)?,

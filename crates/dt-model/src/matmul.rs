@@ -26,20 +26,25 @@ struct SerialAffine;
 
 struct SerialMatmul;
 
-/// The batch step of an operand's layout (elements between consecutive matrices), as
-/// candle's matmul reads it.
-fn batch_step(l: &Layout, rows: usize, cols: usize) -> candle_core::Result<usize> {
-    let stride = l.stride();
-    let dims = l.dims();
-    let rank = stride.len();
-    Ok(match stride[..rank - 2] {
-        [s1, s] if s1 == s * dims[1] => s,
-        [_, s] if dims[0] == 1 => s,
-        [s, _] if dims[1] == 1 => s,
-        [s] => s,
-        [] => rows * cols,
-        _ => candle_core::bail!("serial matmul: a batch layout it does not read"),
-    })
+/// Where each matrix of an operand starts, in elements from the layout's start offset, in
+/// batch order (the leading dimensions row-major): each leading dimension steps by its own
+/// stride, so an operand may be a strided view into a wider tensor (one head's queries
+/// inside the fused q, k, v projection, say).
+fn batch_offsets(l: &Layout) -> Vec<usize> {
+    let (dims, stride) = (l.dims(), l.stride());
+    let lead = dims.len().saturating_sub(2);
+    let count: usize = dims[..lead].iter().product();
+    (0..count)
+        .map(|i| {
+            let mut rest = i;
+            let mut at = 0;
+            for d in (0..lead).rev() {
+                at += (rest % dims[d]) * stride[d];
+                rest /= dims[d];
+            }
+            at
+        })
+        .collect()
 }
 
 /// gemm's serial product into a row-major `m × n` block at `dst` (row stride n): `dst = lhs ·
@@ -121,21 +126,22 @@ impl CustomOp2 for SerialMatmul {
         let (sa, sb) = (l1.stride(), l2.stride());
         let (a_rs, a_cs) = (sa[rank - 2], sa[rank - 1]);
         let (b_rs, b_cs) = (sb[rank - 2], sb[rank - 1]);
-        let (a_step, b_step) = (batch_step(l1, m, k)?, batch_step(l2, k, n)?);
+        let (a_at, b_at) = (batch_offsets(l1), batch_offsets(l2));
         let a = &a[l1.start_offset()..];
         let b = &b[l2.start_offset()..];
         // Not zeroed: gemm writes every element (below). Zeroing it first was 2% of a step.
         let total = batch * m * n;
         let mut dst: Vec<f32> = Vec::with_capacity(total);
-        let need_a = batch.saturating_sub(1) * a_step + extent(m, k, a_rs, a_cs);
-        let need_b = batch.saturating_sub(1) * b_step + extent(k, n, b_rs, b_cs);
+        let last = |at: &[usize]| at.iter().copied().max().unwrap_or(0);
+        let need_a = last(&a_at) + extent(m, k, a_rs, a_cs);
+        let need_b = last(&b_at) + extent(k, n, b_rs, b_cs);
         if need_a > a.len() || need_b > b.len() {
             candle_core::bail!("serial matmul: a layout reaches past its storage");
         }
         for i in 0..batch {
-            let (lhs, rhs) = (&a[i * a_step..], &b[i * b_step..]);
+            let (lhs, rhs) = (&a[a_at[i]..], &b[b_at[i]..]);
             // SAFETY: gemm reads `lhs` at offsets below extent(m, k, a_rs, a_cs) and `rhs`
-            // below extent(k, n, b_rs, b_cs) (both checked above for every batch step) and
+            // below extent(k, n, b_rs, b_cs) (both checked above for every batch offset) and
             // writes the m·n elements of batch i with row stride n, column stride 1, all
             // inside `dst`'s capacity of batch·m·n, never reading them (no `read_dst`).
             unsafe {
@@ -311,6 +317,50 @@ mod tests {
         for v in [&va, &vb] {
             assert!(diff(g1.get(v).unwrap(), g2.get(v).unwrap()) < 1e-5);
         }
+        // Operands that are strided views with their own batch strides, as attention's heads
+        // inside the fused projection: `[2, 3, 5, 4]` and `[2, 3, 4, 6]` cut from wider
+        // tensors (two parts interleaved on a middle axis, heads on the next), against the
+        // product of dense copies, and candle's.
+        let wide_a: Vec<f32> = (0..2 * 5 * 2 * 3 * 4)
+            .map(|i| (i % 13) as f32 / 5.0 - 1.0)
+            .collect();
+        let wide_b: Vec<f32> = (0..2 * 6 * 2 * 3 * 4)
+            .map(|i| (i % 11) as f32 / 4.0 - 1.2)
+            .collect();
+        let view_a = t(&wide_a, &[2, 5, 2, 3, 4])
+            .narrow(2, 1, 1)
+            .unwrap()
+            .squeeze(2)
+            .unwrap()
+            .transpose(1, 2)
+            .unwrap();
+        let view_b = t(&wide_b, &[2, 6, 2, 3, 4])
+            .narrow(2, 0, 1)
+            .unwrap()
+            .squeeze(2)
+            .unwrap()
+            .transpose(1, 2)
+            .unwrap()
+            .t()
+            .unwrap();
+        assert!(!view_a.is_contiguous() && !view_b.is_contiguous());
+        // The copies keep the views' orientation (`b` as the transpose of a row-major
+        // matrix, as attention's kᵀ): gemm picks its path by which stride is 1.
+        let ca = view_a.contiguous().unwrap();
+        let cb = view_b.t().unwrap().contiguous().unwrap().t().unwrap();
+        let got = matmul(&view_a, &view_b).unwrap();
+        assert_eq!(got.dims(), &[2, 3, 5, 6]);
+        assert_eq!(
+            got.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            matmul(&ca, &cb)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap(),
+            "a strided view multiplies as its contiguous copy, bit for bit"
+        );
+        assert!(diff(&got, &ca.matmul(&cb).unwrap()) < 1e-6);
         // A 2-D product too.
         let x = t(&a[..12], &[3, 4]);
         let y = t(&b[..8], &[4, 2]);
