@@ -1097,6 +1097,7 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
             checkpoint_every: 250,
             resume: false,
             distill_from: None,
+            threads: 0,
         })
     };
     let train = |run: &TrainRun, name: &str| -> anyhow::Result<dt_model::TrainOutcome> {
@@ -1119,6 +1120,34 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
     Ok(record)
 }
 
+/// A trained student and its snapshots (`(step, file)`, in step order).
+struct Student {
+    outcome: dt_model::TrainOutcome,
+    snapshots: Vec<(usize, PathBuf)>,
+}
+
+/// Trains one student of [`train_tiny`], keeping a copy of its checkpoint at every save.
+fn train_student(
+    run: &TrainRun,
+    data: &Dataset,
+    bar: indicatif::ProgressBar,
+    dir: &Path,
+    student: usize,
+) -> anyhow::Result<Student> {
+    let mut snapshots = Vec::new();
+    let outcome = crate::train::train_with_bar(run, data, bar, &mut |log| {
+        let step = log.last().map_or(0, |p| p.step);
+        let path = dir.join(format!("student{student}.step{step}.safetensors"));
+        if !snapshots.iter().any(|(s, _)| *s == step) {
+            std::fs::copy(&run.out, &path)
+                .with_context(|| format!("{}: cannot write", path.display()))?;
+            snapshots.push((step, path));
+        }
+        Ok(())
+    })?;
+    Ok(Student { outcome, snapshots })
+}
+
 /// The board's model: [`TINY_STUDENTS`] students of [`DtConfig::tiny`]'s shape distilled from
 /// the run's decision transformer, [`TINY_STEPS_FACTOR`] × `train_steps` each. A small student
 /// that imitates its teacher closely offline still walks differently in closed loop from one
@@ -1139,33 +1168,65 @@ fn train_tiny(
         batch: crate::eval::DEFAULT_BATCH,
         ..EvalConfig::new(r.cfg.eval_episodes.min(16), selection_seed(r.cfg.seed))
     };
-    let mut candidates = Vec::new();
-    let mut outcomes = Vec::new();
-    for student in 0..TINY_STUDENTS {
-        let seed = r.cfg.seed.wrapping_add(student);
-        let run = TrainRun {
+    // The students train side by side, one thread each, when there are cores for both: a
+    // small model's step does not keep two cores busy (about 140% of two on the quick
+    // preset), so together they finish sooner. Their results do not depend on it.
+    let side_by_side = dt_sim::Threads::resolve(r.cfg.threads, TINY_STUDENTS as usize).count
+        >= TINY_STUDENTS as usize;
+    let runs: Vec<TrainRun> = (0..TINY_STUDENTS)
+        .map(|student| TrainRun {
             model: DtConfig::tiny(),
             schedule: TrainConfig {
                 steps,
-                seed,
+                seed: r.cfg.seed.wrapping_add(student),
                 ..base.schedule.clone()
             },
             out: dir.join(format!("student{student}.safetensors")),
             checkpoint_every: every,
             distill_from: Some(checkpoint_of(&r.models(), "dt")),
+            threads: if side_by_side { 1 } else { base.threads },
             ..base.clone()
-        };
-        let mut snapshots = Vec::new();
-        let out = crate::train::train_on_saving(&run, data, true, &mut |log| {
-            let step = log.last().map_or(0, |p| p.step);
-            let path = dir.join(format!("student{student}.step{step}.safetensors"));
-            if !snapshots.iter().any(|(s, _)| *s == step) {
-                std::fs::copy(&run.out, &path)
-                    .with_context(|| format!("{}: cannot write", path.display()))?;
-                snapshots.push((step, path));
-            }
-            Ok(())
-        })?;
+        })
+        .collect();
+    let bars = indicatif::MultiProgress::new();
+    let bar = |student: usize, run: &TrainRun| {
+        let bar = bars.add(indicatif::ProgressBar::new(run.schedule.steps as u64));
+        bar.set_prefix(format!("student {student} "));
+        bar
+    };
+    let trained: Vec<anyhow::Result<Student>> = if side_by_side {
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = runs
+                .iter()
+                .enumerate()
+                .map(|(student, run)| {
+                    let bar = bar(student, run);
+                    let dir = &dir;
+                    scope.spawn(move || train_student(run, data, bar, dir, student))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a training thread panicked")))
+                })
+                .collect()
+        })
+    } else {
+        runs.iter()
+            .enumerate()
+            .map(|(student, run)| train_student(run, data, bar(student, run), &dir, student))
+            .collect()
+    };
+    let mut candidates = Vec::new();
+    let mut outcomes = Vec::new();
+    for (student, (trained, run)) in trained.into_iter().zip(&runs).enumerate() {
+        let Student {
+            outcome: out,
+            snapshots,
+        } = trained?;
+        let seed = run.schedule.seed;
         eprintln!(
             "      tiny student {student}: final loss {:.5} in {:.1} s",
             out.final_loss, out.seconds
@@ -1182,7 +1243,7 @@ fn train_tiny(
             bar.finish_and_clear();
             let mean = EvalSummary::of(&results?).reward.mean;
             candidates.push(crate::records::TinyCandidate {
-                student: student as usize,
+                student,
                 seed,
                 step,
                 selection_return: mean,

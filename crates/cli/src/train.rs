@@ -164,6 +164,7 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<TrainRun> {
         checkpoint_every: args.checkpoint_every,
         resume: args.resume,
         distill_from: args.distill_from.clone(),
+        threads: 0,
     })
 }
 
@@ -186,9 +187,19 @@ pub fn train_on_saving(
     } else {
         ProgressBar::hidden()
     };
+    train_with_bar(run, data, bar, on_save)
+}
+
+/// [`train_on_saving`] drawing its progress on `bar` (one of several side by side, say).
+pub fn train_with_bar(
+    run: &TrainRun,
+    data: &Dataset,
+    bar: ProgressBar,
+    on_save: &mut dyn FnMut(&[LossPoint]) -> anyhow::Result<()>,
+) -> anyhow::Result<TrainOutcome> {
     bar.set_style(
         ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} steps (eta {eta}) {msg}",
+            "{spinner} {prefix}[{elapsed_precise}] {wide_bar} {pos}/{len} steps (eta {eta}) {msg}",
         )
         .expect("valid template"),
     );

@@ -59,6 +59,9 @@ pub struct TrainRun {
     /// demonstrations' windows instead of the demonstrations' own. Decision transformers only;
     /// the teacher must have been trained on the same data with the same return horizon.
     pub distill_from: Option<PathBuf>,
+    /// Threads for each step's shards (0: one per shard, as far as there are cores; see
+    /// [`crate::Trainer::set_threads`]). The results do not depend on it.
+    pub threads: usize,
 }
 
 /// What a finished run trained, as `tinydt train --json` prints it.
@@ -236,6 +239,7 @@ fn train_loop<L: Learner + Clone>(
     if let Some(t) = teacher {
         trainer.distill_from(t);
     }
+    trainer.set_threads(run.threads);
     let mut save = |t: &Trainer<L>| -> Result<()> {
         init.save_with(&t.weights()?, &run.out)?;
         t.save_state(&state_path)?;

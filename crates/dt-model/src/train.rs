@@ -279,22 +279,32 @@ pub struct Trainer<L: Learner> {
     teacher: Option<DecisionTransformer>,
 }
 
-/// One single-thread pool per shard (one pool in all on a one-core machine), made on first
-/// use: the explicit home of candle's threads during a step.
+/// One single-thread pool per shard (one pool in all on a one-core machine, or when the run
+/// was given one thread), made on first use: the explicit home of candle's threads during a
+/// step.
 #[derive(Default)]
-struct ShardPools(std::sync::OnceLock<Vec<rayon::ThreadPool>>);
+struct ShardPools {
+    pools: std::sync::OnceLock<Vec<rayon::ThreadPool>>,
+    /// Threads asked for (0: one per shard, as far as there are cores).
+    threads: usize,
+}
 
 impl ShardPools {
     fn get_or_try_init(&self) -> Result<&[rayon::ThreadPool]> {
-        if let Some(p) = self.0.get() {
+        if let Some(p) = self.pools.get() {
             return Ok(p);
         }
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let pools = (0..SHARDS.min(cores))
+        let threads = if self.threads == 0 {
+            cores
+        } else {
+            self.threads
+        };
+        let pools = (0..SHARDS.min(threads))
             .map(|_| rayon::ThreadPoolBuilder::new().num_threads(1).build())
             .collect::<std::result::Result<Vec<_>, _>>()
             .map_err(|e| ModelError::Config(format!("cannot start a training thread: {e}")))?;
-        Ok(self.0.get_or_init(|| pools))
+        Ok(self.pools.get_or_init(|| pools))
     }
 }
 
@@ -604,6 +614,15 @@ impl<L: Learner> Trainer<L> {
     /// teacher's context may be longer than the windows (it sees them left-padded).
     pub fn distill_from(&mut self, teacher: DecisionTransformer) {
         self.teacher = Some(teacher);
+    }
+
+    /// Runs the batch's [`SHARDS`] on at most `threads` threads (0, the default: one per
+    /// shard, as far as there are cores), so that two runs can share a machine side by side.
+    /// The results do not depend on it. Takes effect before the first step.
+    pub fn set_threads(&mut self, threads: usize) {
+        if self.pools.pools.get().is_none() {
+            self.pools.threads = threads;
+        }
     }
 
     /// The current weights.

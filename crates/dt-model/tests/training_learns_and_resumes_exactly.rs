@@ -148,6 +148,29 @@ fn a_resumed_run_ends_where_the_uninterrupted_one_does() {
 }
 
 #[test]
+fn the_thread_count_does_not_change_the_weights() {
+    // One thread runs the batch's shards one after the other, two side by side (where the
+    // machine has two cores); with dropout on, each shard draws its own mask either way.
+    let (d, norm) = normalized_data();
+    let cfg = DtConfig {
+        dropout: 0.1,
+        ..tiny()
+    };
+    let init = Checkpoint::init(&cfg, norm.clone(), 4).unwrap();
+    let run = |threads: usize| {
+        let mut t = Trainer::new(init.clone(), norm.clone(), schedule(20)).unwrap();
+        t.set_threads(threads);
+        while !t.is_done() {
+            t.step(&d).unwrap();
+        }
+        (t.weights().unwrap(), t.log().to_vec())
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(0));
+}
+
+#[test]
 fn a_diverging_run_stops_with_an_error() {
     let (d, norm, init) = start(1);
     let cfg = TrainConfig {
