@@ -616,7 +616,7 @@ impl<L: Learner> Trainer<L> {
         self.teacher = Some(teacher);
     }
 
-    /// Runs the batch's [`SHARDS`] on at most `threads` threads (0, the default: one per
+    /// Runs the batch's shards on at most `threads` threads (0, the default: one per
     /// shard, as far as there are cores), so that two runs can share a machine side by side.
     /// The results do not depend on it. Takes effect before the first step.
     pub fn set_threads(&mut self, threads: usize) {
