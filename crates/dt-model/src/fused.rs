@@ -107,8 +107,6 @@ impl CustomOp3 for LayerNormOp {
 /// Each row's two sums are sequential chains in index order; [`ROWS`] rows are summed side by
 /// side, so that the chains overlap instead of waiting on each other's additions (the same
 /// values as one row at a time, bit for bit).
-// Index loops: the value index outside and the rows inside is the point of the function.
-#[allow(clippy::needless_range_loop)]
 fn row_moments(x: &[f32], h: usize, eps: f32) -> Vec<(f32, f32)> {
     let mut out = Vec::with_capacity(x.len() / h.max(1));
     if h == 0 {
@@ -116,49 +114,41 @@ fn row_moments(x: &[f32], h: usize, eps: f32) -> Vec<(f32, f32)> {
     }
     let mut groups = x.chunks_exact(ROWS * h);
     for group in &mut groups {
-        let rows: [&[f32]; ROWS] = core::array::from_fn(|r| &group[r * h..(r + 1) * h]);
-        let mut sum = [-0.0f64; ROWS];
-        for i in 0..h {
-            for r in 0..ROWS {
-                sum[r] += rows[r][i] as f64;
-            }
-        }
-        let mean = sum.map(|s| s / h as f64);
-        let mut sq = [-0.0f64; ROWS];
-        for i in 0..h {
-            for r in 0..ROWS {
-                let d = rows[r][i] as f64 - mean[r];
-                sq[r] += d * d;
-            }
-        }
-        for r in 0..ROWS {
-            out.push(finish(mean[r], sq[r], h, eps));
-        }
+        out.extend(moments_of::<ROWS>(group, h, eps));
     }
     for row in groups.remainder().chunks_exact(h) {
-        let mut sum = -0.0f64;
-        for v in row {
-            sum += *v as f64;
-        }
-        let mean = sum / h as f64;
-        let mut sq = -0.0f64;
-        for v in row {
-            let d = *v as f64 - mean;
-            sq += d * d;
-        }
-        out.push(finish(mean, sq, h, eps));
+        out.extend(moments_of::<1>(row, h, eps));
     }
     out
 }
 
+/// The moments of the `N` rows of `h` values in `rows`, their sums side by side.
+// Index loops: the value index outside and the rows inside is the point of the function.
+#[allow(clippy::needless_range_loop)]
+fn moments_of<const N: usize>(rows: &[f32], h: usize, eps: f32) -> [(f32, f32); N] {
+    let rows: [&[f32]; N] = core::array::from_fn(|r| &rows[r * h..(r + 1) * h]);
+    let mut sum = [-0.0f64; N];
+    for i in 0..h {
+        for r in 0..N {
+            sum[r] += rows[r][i] as f64;
+        }
+    }
+    let mean = sum.map(|s| s / h as f64);
+    let mut sq = [-0.0f64; N];
+    for i in 0..h {
+        for r in 0..N {
+            let d = rows[r][i] as f64 - mean[r];
+            sq[r] += d * d;
+        }
+    }
+    core::array::from_fn(|r| {
+        let var = sq[r] / h as f64;
+        (mean[r] as f32, (1.0 / (var + eps as f64).sqrt()) as f32)
+    })
+}
+
 /// Rows whose sums [`row_moments`] interleaves.
 const ROWS: usize = 8;
-
-/// A row's mean and 1/√(var + eps) from its mean and its sum of squared deviations.
-fn finish(mean: f64, sq: f64, h: usize, eps: f32) -> (f32, f32) {
-    let var = sq / h as f64;
-    (mean as f32, (1.0 / (var + eps as f64).sqrt()) as f32)
-}
 
 /// LayerNorm over the last dimension of `x` with affine `w`, `b` (`[h]`).
 pub fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f64) -> Result<Tensor> {
