@@ -171,26 +171,17 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<TrainRun> {
 /// Trains `run` on `data` and returns what `--json` prints; `progress` shows a bar. The loss
 /// plot (`NAME.loss.svg`) is drawn at every checkpoint.
 pub fn train_on(run: &TrainRun, data: &Dataset, progress: bool) -> anyhow::Result<TrainOutcome> {
-    train_on_saving(run, data, progress, &mut |_| Ok(()))
-}
-
-/// [`train_on`], with `on_save` called after each checkpoint is written (with the loss log so
-/// far), to keep snapshots, say.
-pub fn train_on_saving(
-    run: &TrainRun,
-    data: &Dataset,
-    progress: bool,
-    on_save: &mut dyn FnMut(&[LossPoint]) -> anyhow::Result<()>,
-) -> anyhow::Result<TrainOutcome> {
     let bar = if progress {
         ProgressBar::new(run.schedule.steps as u64)
     } else {
         ProgressBar::hidden()
     };
-    train_with_bar(run, data, bar, on_save)
+    train_with_bar(run, data, bar, &mut |_| Ok(()))
 }
 
-/// [`train_on_saving`] drawing its progress on `bar` (one of several side by side, say).
+/// [`train_on`] drawing its progress on `bar` (one of several side by side, say), with
+/// `on_save` called after each checkpoint is written (with the loss log so far), to keep
+/// snapshots, say.
 pub fn train_with_bar(
     run: &TrainRun,
     data: &Dataset,
