@@ -7,7 +7,9 @@ use anyhow::{bail, Context as _};
 use clap::Args;
 use dt_compress::{checkpoint_config, import_blob, to_blob, ExportOptions};
 use dt_model::{Checkpoint, DtConfig, Normalization};
-use dt_runtime::{Context, Granularity, Kernel, Model, OwnedContext, PackedModel, Plan};
+use dt_runtime::{
+    BatchPolicy, Context, Granularity, Kernel, Model, OwnedContext, OwnedPolicy, PackedModel, Plan,
+};
 use serde::Serialize;
 
 use crate::model_policy::{blob_normalization, read_blob};
@@ -107,6 +109,13 @@ struct RuntimeBench {
     batched_fraction_of_peak: f64,
     batched_q8_us_per_action: f64,
     batched_q8_fraction_of_peak: Option<f64>,
+    /// A policy's step on a full, sliding window (what a robot and the evaluation run): one
+    /// episode, and a batch of episodes in lockstep, per action. Block 0's projections of the
+    /// window's older tokens are carried from the step before, so a step does fewer MACs than
+    /// `macs_per_action`.
+    policy_us_per_action: f64,
+    batched_policy_us_per_action: f64,
+    policy_macs_per_action: u64,
     portable_us_per_action: f64,
     avx2_us_per_action: Option<f64>,
     avx2_q8_us_per_action: Option<f64>,
@@ -279,6 +288,31 @@ fn time_batched(
     Ok(us)
 }
 
+/// A policy's steady state: `plan.batch` episodes (an [`OwnedPolicy`] for one, else a
+/// [`BatchPolicy`]) whose windows are full and slide each step, µs per action.
+fn time_policy(model: &Model<'_>, plan: &Plan, n: u64) -> anyhow::Result<f64> {
+    let c = model.config();
+    let full = OwnedContext::full(c);
+    let obs = &full.states[..c.state_dim];
+    let batch = plan.batch;
+    let target = 100.0;
+    let mut actions = vec![0.0; batch * c.act_dim];
+    let mut step: Box<dyn FnMut() -> anyhow::Result<()>> = if batch == 1 {
+        let mut policy = OwnedPolicy::with_plan(*model, *plan, target)?;
+        Box::new(move || Ok(policy.act(obs, 1.0, &mut actions)?))
+    } else {
+        let mut policy = BatchPolicy::new(*model, *plan, target)?;
+        let slots: Vec<usize> = (0..batch).collect();
+        let (views, rewards) = (vec![obs; batch], vec![1.0; batch]);
+        Box::new(move || Ok(policy.act(&slots, &views, &rewards, &mut actions)?))
+    };
+    for _ in 0..c.context {
+        step()?;
+    }
+    let calls = n.div_ceil(batch as u64).max(7);
+    Ok(time_per_call(calls, step)? / batch as f64)
+}
+
 /// candle's f32 forward of the same model: µs per action and the largest difference from
 /// the runtime's `action` (`None` when candle cannot represent the model).
 fn candle_parity(
@@ -399,6 +433,8 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let plan = Plan::new(fast).with_batch(BENCH_BATCH);
     let batched_us = time_batched(&model, &plan, &ctx, n, Some(&single.action))?;
     let batched_q8_us = time_batched(&model, &plan.with_int8(true), &ctx, n, None)?;
+    let policy_us = time_policy(&model, &plan.with_batch(1), n)?;
+    let batched_policy_us = time_policy(&model, &plan, n)?;
     let candle = candle_parity(&bytes, &model, &ctx, &single.action, n)?;
     let macs = model.macs_per_action();
     let peak = peak_macs_per_sec(fast)?;
@@ -420,6 +456,9 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         batched_fraction_of_peak: fraction(peak, batched_us),
         batched_q8_us_per_action: batched_q8_us,
         batched_q8_fraction_of_peak: q8_peak.map(|p| fraction(p, batched_q8_us)),
+        policy_us_per_action: policy_us,
+        batched_policy_us_per_action: batched_policy_us,
+        policy_macs_per_action: model.carried_macs_per_action(),
         portable_us_per_action: single.portable_us,
         avx2_us_per_action: single.avx2.map(|a| a.0),
         avx2_q8_us_per_action: single.avx2.map(|a| a.1),
@@ -479,6 +518,11 @@ fn print_human(r: &RuntimeBench) {
         r.batched_us_per_action,
         100.0 * r.batched_fraction_of_peak,
         r.batched_q8_us_per_action
+    );
+    println!(
+        "a policy's step on a full window, block 0 carried ({} MACs): {:.0} µs per action; in a \
+         batch of {}: {:.0} µs",
+        r.policy_macs_per_action, r.policy_us_per_action, r.batch, r.batched_policy_us_per_action
     );
     println!(
         "int8 activations ({kernel}): {:.0} µs per action, {} bytes of scratch, actions within {:.1e} of f32",

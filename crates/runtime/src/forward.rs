@@ -36,6 +36,17 @@ pub struct Context<'c> {
     pub timesteps: &'c [u32],
 }
 
+/// Block 0's queries, keys and values of one context's tokens, kept from earlier passes over
+/// the same window: rows of [`Model::carry_width`] values (queries, then keys and values),
+/// one per token from the context's first. The first `valid` rows hold what this pass would
+/// compute for those tokens (nothing in a window changes once pushed, so a sliding window
+/// keeps all but its newest three tokens); the pass computes the rest and writes them.
+#[derive(Debug)]
+pub(crate) struct Carried<'c> {
+    pub(crate) qkv: &'c mut [f32],
+    pub(crate) valid: usize,
+}
+
 /// How a forward pass runs: which kernel, how many contexts at once, and whether the
 /// activations are quantized to int8 (ggml `Q8_0` style) before the integer products.
 ///
@@ -787,6 +798,23 @@ impl Model<'_> {
         macs
     }
 
+    /// [`Model::macs_per_action`] of a policy's step on a full, sliding window: block 0's
+    /// queries, keys and values are projected for its three new tokens only, the window's
+    /// older ones carried from the step before.
+    pub fn carried_macs_per_action(&self) -> u64 {
+        let c = self.config();
+        let (t, h) = (3 * c.context as i64 - 1, c.hidden as i64);
+        let att = self.carry_width() as i64 / 3;
+        let (old, new) = ((t - 3).max(0), t.min(3));
+        let saved = if c.n_layer > 1 {
+            old * h * 3 * att
+        } else {
+            // The last block projects one query; carried, each new token's.
+            old * h * 2 * att - (new - 1) * h * att
+        };
+        (self.macs_per_action() as i64 - saved) as u64
+    }
+
     /// Bytes of scratch [`Model::infer`] needs.
     pub fn scratch_bytes(&self) -> usize {
         4 * self.scratch_len()
@@ -856,16 +884,22 @@ impl Model<'_> {
         qscratch: &mut [i8],
         actions: &mut [f32],
     ) -> Result<(), Error> {
-        self.run(plan, None, contexts, scratch, qscratch, actions)
+        self.run(plan, None, (contexts, None), scratch, qscratch, actions)
+    }
+
+    /// f32 values per token of a [`Carried`] context: block 0's queries, keys and values.
+    pub fn carry_width(&self) -> usize {
+        3 * self.layer(0).n_head * self.config().head_dim
     }
 
     /// [`Model::infer_batch`] with the weights packed in `pack` (made for this model and
-    /// plan), where it has them.
+    /// plan), where it has them, and block 0's projections of each context's leading tokens
+    /// carried from earlier passes, where given (one [`Carried`] per context).
     pub(crate) fn run(
         &self,
         plan: &Plan,
         pack: PackRef<'_>,
-        contexts: &[Context<'_>],
+        (contexts, mut carried): (&[Context<'_>], Option<&mut [Carried<'_>]>),
         scratch: &mut [f32],
         qscratch: &mut [i8],
         actions: &mut [f32],
@@ -899,8 +933,16 @@ impl Model<'_> {
         if got < needed {
             return Err(Error::ScratchTooSmall { needed, got });
         }
-        let mut s = Scratch::split(&sizes, (plan.kernel, pack), scratch, qscratch);
         let tokens = 3 * n - 1;
+        if let Some(carried) = carried.as_deref() {
+            let rows = tokens * self.carry_width();
+            if carried.len() != b || carried.iter().any(|k| k.qkv.len() < rows || k.valid > tokens) {
+                return Err(Error::BadInput(
+                    "carried projections must hold one context's tokens each",
+                ));
+            }
+        }
+        let mut s = Scratch::split(&sizes, (plan.kernel, pack), scratch, qscratch);
         for (e, ctx) in contexts.iter().enumerate() {
             self.embed(ctx, e * tokens, &mut s)?;
         }
@@ -924,7 +966,8 @@ impl Model<'_> {
                     count: b * tokens,
                 }
             };
-            self.block(layer as u16, tokens, b, rows, sizes.q_rows, &mut s)?;
+            let carried = carried.as_deref_mut().filter(|_| layer == 0);
+            self.block(layer as u16, (tokens, b), rows, (sizes.q_rows, carried), &mut s)?;
         }
         self.head(tokens, b, &mut s, actions)
     }
@@ -1065,25 +1108,26 @@ impl Model<'_> {
     fn block(
         &self,
         layer: u16,
-        tokens: usize,
-        b: usize,
+        (tokens, b): (usize, usize),
         rows: RowSet,
-        q_rows: usize,
+        queries: (usize, Option<&mut [Carried<'_>]>),
         s: &mut Scratch<'_>,
     ) -> Result<(), Error> {
-        self.attention(layer, (tokens, b), rows, q_rows, s)?;
+        self.attention(layer, (tokens, b), rows, queries, s)?;
         self.mlp(layer, rows, s)
     }
 
     /// `x += attention(ln_1(x))` for `rows`: keys and values of every row of the `b` contexts
     /// of `tokens` rows, then queries `q_rows` at a time; each chunk's output overwrites its
-    /// own (already consumed) rows of `xn`.
+    /// own (already consumed) rows of `xn`. With `carried` projections (block 0), only the
+    /// tokens they do not hold are normalised and projected, into them, and the keys, values
+    /// and queries are read from them.
     fn attention(
         &self,
         layer: u16,
         (tokens, b): (usize, usize),
         rows: RowSet,
-        q_rows: usize,
+        (q_rows, mut carried): (usize, Option<&mut [Carried<'_>]>),
         s: &mut Scratch<'_>,
     ) -> Result<(), Error> {
         let c = self.config();
@@ -1100,35 +1144,87 @@ impl Model<'_> {
         let (first, lda) = (rows.first * h, rows.step * h);
         let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
         let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
-        layer_norm_rows(kernel, (s.x, s.xn), all, ln, c.ln_eps);
         let slot = |p: Part| Slot::Layer(layer, p);
         let qkv = Weights::all(self, slot(Part::AttnWeight), slot(Part::AttnBias))?;
         let kv_weights = Weights {
             outputs: (att, 3 * att),
             ..qkv
         };
-        let input = Input {
-            a: s.xn,
-            lda: h,
-            m: b * tokens,
-            quantized: false,
+        let q_weights = Weights {
+            outputs: (0, att),
+            ..qkv
         };
-        linear(&mut s.exec, input, kv_weights, Dest::set(s.kv, 2 * att));
+        match carried.as_deref_mut() {
+            Some(carried) => {
+                let width = 3 * att;
+                // Each context's new tokens: its last rows.
+                let new = |e: usize, valid: usize| RowSet {
+                    first: e * tokens + valid,
+                    step: 1,
+                    count: tokens - valid,
+                };
+                for (e, carried) in carried.iter().enumerate() {
+                    layer_norm_rows(kernel, (s.x, s.xn), new(e, carried.valid), ln, c.ln_eps);
+                }
+                for (e, carried) in carried.iter_mut().enumerate() {
+                    let (valid, qkv) = (carried.valid, &mut *carried.qkv);
+                    if valid < tokens {
+                        let new = new(e, valid);
+                        let input = Input {
+                            a: &s.xn[new.first * h..],
+                            lda: h,
+                            m: new.count,
+                            quantized: false,
+                        };
+                        let dest = Dest::set(&mut qkv[valid * width + att..], width);
+                        linear(&mut s.exec, input, kv_weights, dest);
+                        // The same rows: their codes are made.
+                        let input = Input {
+                            quantized: true,
+                            ..input
+                        };
+                        linear(&mut s.exec, input, q_weights, Dest::set(&mut qkv[valid * width..], width));
+                    }
+                    let kv = &mut s.kv[e * tokens * 2 * att..][..tokens * 2 * att];
+                    for (dst, src) in kv.chunks_exact_mut(2 * att).zip(qkv.chunks_exact(width)) {
+                        dst.copy_from_slice(&src[att..]);
+                    }
+                }
+            }
+            None => {
+                layer_norm_rows(kernel, (s.x, s.xn), all, ln, c.ln_eps);
+                let input = Input {
+                    a: s.xn,
+                    lda: h,
+                    m: b * tokens,
+                    quantized: false,
+                };
+                linear(&mut s.exec, input, kv_weights, Dest::set(s.kv, 2 * att));
+            }
+        }
         let mut i0 = 0;
         while i0 < rows.count {
             let i1 = (i0 + q_rows).min(rows.count);
-            let input = Input {
-                a: &s.xn[rows.row(i0) * h..],
-                lda,
-                m: i1 - i0,
-                // All rows at once: the keys' and values' input, codes already made.
-                quantized: rows.count == b * tokens && i0 == 0 && i1 == rows.count,
-            };
-            let q_weights = Weights {
-                outputs: (0, att),
-                ..qkv
-            };
-            linear(&mut s.exec, input, q_weights, Dest::set(s.q, att));
+            match carried.as_deref() {
+                Some(carried) => {
+                    let q = s.q[..(i1 - i0) * att].chunks_exact_mut(att);
+                    for (i, q) in (i0..i1).zip(q) {
+                        let r = rows.row(i);
+                        let from = &carried[r / tokens].qkv[(r % tokens) * 3 * att..];
+                        q.copy_from_slice(&from[..att]);
+                    }
+                }
+                None => {
+                    let input = Input {
+                        a: &s.xn[rows.row(i0) * h..],
+                        lda,
+                        m: i1 - i0,
+                        // All rows at once: the keys' and values' input, codes already made.
+                        quantized: rows.count == b * tokens && i0 == 0 && i1 == rows.count,
+                    };
+                    linear(&mut s.exec, input, q_weights, Dest::set(s.q, att));
+                }
+            }
             #[cfg(target_arch = "x86_64")]
             if let Some(width) = kernel.panel_width() {
                 let geometry = AttentionRows {

@@ -109,7 +109,7 @@ mod owned {
     use alloc::vec;
     use alloc::vec::Vec;
 
-    use crate::forward::{Context, Plan};
+    use crate::forward::{Carried, Context, Plan};
     use crate::model::Model;
     use crate::names::{tensor_count, Global, Part, Slot};
     use crate::Error;
@@ -346,6 +346,21 @@ mod owned {
             self.model.qscratch_len_for(&self.plan)
         }
 
+        /// [`PackedModel::infer_batch`] with block 0's projections of each context's
+        /// leading tokens carried from earlier passes (one [`Carried`] per context; the
+        /// pass fills the rest of each).
+        pub(crate) fn infer_carried(
+            &self,
+            (contexts, carried): (&[Context<'_>], &mut [Carried<'_>]),
+            scratch: &mut [f32],
+            qscratch: &mut [i8],
+            actions: &mut [f32],
+        ) -> Result<(), Error> {
+            let plan = &self.plan;
+            let io = (contexts, Some(carried));
+            self.model.run(plan, self.pack(), io, scratch, qscratch, actions)
+        }
+
         /// [`Model::infer_batch`] with this model's plan and its packed weights.
         pub fn infer_batch(
             &self,
@@ -357,7 +372,7 @@ mod owned {
             self.model.run(
                 &self.plan,
                 self.pack(),
-                contexts,
+                (contexts, None),
                 scratch,
                 qscratch,
                 actions,

@@ -1,7 +1,7 @@
 //! Stateful policies: the window of the last K timesteps, and the policies that run a model
 //! over it (one episode in caller memory, one that owns its memory, a batch of episodes).
 
-use crate::forward::{Context, PackRef, Plan};
+use crate::forward::{Carried, Context, PackRef, Plan};
 use crate::kernels::Kernel;
 use crate::model::Model;
 use crate::Config;
@@ -60,6 +60,8 @@ pub struct Window<M, T> {
     return_scale: f32,
     len: usize,
     step: u32,
+    /// Timesteps that slid out of the window since the episode began.
+    slid: u64,
     return_to_go: f32,
 }
 
@@ -103,6 +105,7 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
             return_scale: config.return_scale,
             len: 0,
             step: 0,
+            slid: 0,
             return_to_go: target_return,
         })
     }
@@ -111,6 +114,7 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
     pub fn reset(&mut self, target_return: f32) {
         self.len = 0;
         self.step = 0;
+        self.slid = 0;
         self.return_to_go = target_return;
     }
 
@@ -163,6 +167,7 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
             memory.copy_within(r0 + 1..r0 + k, r0);
             timesteps.copy_within(1..k, 0);
             self.len -= 1;
+            self.slid += 1;
         }
         let i = self.len;
         memory[s0 + i * sd..s0 + (i + 1) * sd].copy_from_slice(observation);
@@ -194,12 +199,84 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
         }
     }
 
+    /// The episode's index of the window's first token (three per timestep): where a
+    /// [`Carry`] finds the tokens it holds.
+    fn first_token(&self) -> u64 {
+        3 * self.slid
+    }
+
+    /// Tokens the model reads from the window (three per timestep, less the newest action).
+    fn tokens(&self) -> usize {
+        (3 * self.len).saturating_sub(1)
+    }
+
     /// Keeps `action` as the newest timestep's action (the model reads it from the next step
     /// on). `action` holds `act_dim` values.
     pub fn record(&mut self, action: &[f32]) {
         let (ad, i) = (self.act_dim, self.len.saturating_sub(1));
         let (_, a0, _) = self.regions();
         self.memory.as_mut()[a0 + i * ad..a0 + (i + 1) * ad].copy_from_slice(action);
+    }
+}
+
+/// Block 0's queries, keys and values of a window's tokens, kept from one step to the next
+/// (in memory `M`): nothing in a window changes once pushed, so each step projects only its
+/// three new tokens, not all `3K − 1`. The actions are the same bits as without it.
+#[derive(Debug, Clone)]
+pub(crate) struct Carry<M> {
+    memory: M,
+    width: usize,
+    /// The episode's index of the token in row 0.
+    first: u64,
+    /// Rows that hold their token's projections.
+    valid: usize,
+}
+
+impl<M: AsMut<[f32]>> Carry<M> {
+    /// f32 values of memory a carry for `model` needs.
+    pub(crate) fn memory_len(model: &Model<'_>) -> usize {
+        (3 * model.config().context - 1) * model.carry_width()
+    }
+
+    /// An empty carry for `model` in `memory` ([`Carry::memory_len`] values).
+    pub(crate) fn new(model: &Model<'_>, memory: M) -> Carry<M> {
+        Carry {
+            memory,
+            width: model.carry_width(),
+            first: 0,
+            valid: 0,
+        }
+    }
+
+    /// Forgets every token (a new episode).
+    pub(crate) fn clear(&mut self) {
+        self.valid = 0;
+    }
+
+    /// The projections for a context of `tokens` tokens starting at the episode's token
+    /// `first`: the rows it still holds moved to the front, the rest to be computed.
+    pub(crate) fn align(&mut self, first: u64, tokens: usize) -> Carried<'_> {
+        let held = self.first..self.first + self.valid as u64;
+        self.valid = if held.contains(&first) {
+            let dropped = (first - self.first) as usize;
+            let w = self.width;
+            self.memory
+                .as_mut()
+                .copy_within(dropped * w..self.valid * w, 0);
+            (self.valid - dropped).min(tokens)
+        } else {
+            0
+        };
+        self.first = first;
+        Carried {
+            qkv: &mut self.memory.as_mut()[..tokens * self.width],
+            valid: self.valid,
+        }
+    }
+
+    /// The pass after [`Carry::align`] filled all `tokens` rows.
+    pub(crate) fn filled(&mut self, tokens: usize) {
+        self.valid = tokens;
     }
 }
 
@@ -273,7 +350,7 @@ impl<'m, 'b> Policy<'m, 'b> {
     ) -> Result<(), Error> {
         act_one(
             (&self.model, &self.plan, None),
-            &mut self.window,
+            (&mut self.window, None::<&mut Carry<&mut [f32]>>),
             self.scratch,
             &mut [],
             (observation, last_reward, action),
@@ -282,9 +359,9 @@ impl<'m, 'b> Policy<'m, 'b> {
 }
 
 /// One step of one window: push, infer, record.
-fn act_one<M, T>(
+fn act_one<M, T, C>(
     (model, plan, pack): (&Model<'_>, &Plan, PackRef<'_>),
-    window: &mut Window<M, T>,
+    (window, carry): (&mut Window<M, T>, Option<&mut Carry<C>>),
     scratch: &mut [f32],
     qscratch: &mut [i8],
     (observation, last_reward, action): (&[f32], f32, &mut [f32]),
@@ -292,6 +369,7 @@ fn act_one<M, T>(
 where
     M: AsRef<[f32]> + AsMut<[f32]>,
     T: AsRef<[u32]> + AsMut<[u32]>,
+    C: AsMut<[f32]>,
 {
     if action.len() != model.config().act_dim {
         return Err(Error::BadInput(
@@ -300,7 +378,18 @@ where
     }
     window.push(observation, last_reward)?;
     let ctx = window.context();
-    model.run(plan, pack, &[ctx], scratch, qscratch, action)?;
+    match carry {
+        Some(carry) => {
+            let tokens = window.tokens();
+            let carried = carry.align(window.first_token(), tokens);
+            let mut carried = [carried];
+            let contexts = (core::slice::from_ref(&ctx), Some(&mut carried[..]));
+            // A pass that fails writes only rows the carry does not count.
+            model.run(plan, pack, contexts, scratch, qscratch, action)?;
+            carry.filled(tokens);
+        }
+        None => model.run(plan, pack, (&[ctx], None), scratch, qscratch, action)?,
+    }
     window.record(action);
     Ok(())
 }
@@ -310,7 +399,7 @@ mod owned {
     use alloc::vec;
     use alloc::vec::Vec;
 
-    use super::{act_one, Window};
+    use super::{act_one, Carry, Window};
     use crate::forward::{Context, Plan};
     use crate::kernels::Kernel;
     use crate::model::Model;
@@ -318,6 +407,11 @@ mod owned {
     use crate::Error;
 
     type OwnedWindow = Window<Vec<f32>, Vec<u32>>;
+    type OwnedCarry = Carry<Vec<f32>>;
+
+    fn owned_carry(model: &Model<'_>) -> OwnedCarry {
+        Carry::new(model, vec![0.0; OwnedCarry::memory_len(model)])
+    }
 
     fn owned_window(model: &Model<'_>, target_return: f32) -> Result<OwnedWindow, Error> {
         let c = model.config();
@@ -337,6 +431,7 @@ mod owned {
         scratch: Vec<f32>,
         qscratch: Vec<i8>,
         window: OwnedWindow,
+        carry: OwnedCarry,
     }
 
     impl<'m> OwnedPolicy<'m> {
@@ -367,6 +462,7 @@ mod owned {
             OwnedPolicy {
                 scratch: vec![0.0; model.scratch_len()],
                 qscratch: vec![0; model.qscratch_len()],
+                carry: owned_carry(model.model()),
                 model,
                 window,
             }
@@ -375,6 +471,7 @@ mod owned {
         /// Starts a new episode conditioned on `target_return`.
         pub fn reset(&mut self, target_return: f32) {
             self.window.reset(target_return);
+            self.carry.clear();
         }
 
         /// See [`super::Policy::act`].
@@ -386,7 +483,7 @@ mod owned {
         ) -> Result<(), Error> {
             act_one(
                 (self.model.model(), self.model.plan(), self.model.pack()),
-                &mut self.window,
+                (&mut self.window, Some(&mut self.carry)),
                 &mut self.scratch,
                 &mut self.qscratch,
                 (observation, last_reward, action),
@@ -403,6 +500,7 @@ mod owned {
         scratch: Vec<f32>,
         qscratch: Vec<i8>,
         windows: Vec<OwnedWindow>,
+        carries: Vec<OwnedCarry>,
     }
 
     impl<'m> BatchPolicy<'m> {
@@ -415,6 +513,9 @@ mod owned {
             Ok(BatchPolicy {
                 scratch: vec![0.0; model.scratch_len()],
                 qscratch: vec![0; model.qscratch_len()],
+                carries: (0..model.plan().batch)
+                    .map(|_| owned_carry(model.model()))
+                    .collect(),
                 model,
                 windows,
             })
@@ -428,6 +529,7 @@ mod owned {
         /// Starts a new episode in `slot`, conditioned on `target_return`.
         pub fn reset(&mut self, slot: usize, target_return: f32) {
             self.windows[slot].reset(target_return);
+            self.carries[slot].clear();
         }
 
         /// One step for each slot of `slots` (distinct, each below [`BatchPolicy::slots`]):
@@ -473,9 +575,25 @@ mod owned {
                     .iter()
                     .map(|&k| self.windows[slots[k]].context())
                     .collect();
+                let tokens = self.windows[slots[group[0]]].tokens();
+                let mut carries: Vec<Option<&mut OwnedCarry>> =
+                    self.carries.iter_mut().map(Some).collect();
+                let mut carried = Vec::with_capacity(group.len());
+                for &k in &group {
+                    let carry = carries[slots[k]].take();
+                    let carry = carry.ok_or(Error::BadInput("a slot asked twice in one step"))?;
+                    carried.push(carry.align(self.windows[slots[k]].first_token(), tokens));
+                }
                 let out = &mut out[..group.len() * ad];
-                self.model
-                    .infer_batch(&contexts, &mut self.scratch, &mut self.qscratch, out)?;
+                self.model.infer_carried(
+                    (&contexts, &mut carried),
+                    &mut self.scratch,
+                    &mut self.qscratch,
+                    out,
+                )?;
+                for &k in &group {
+                    self.carries[slots[k]].filled(tokens);
+                }
                 for (i, &k) in group.iter().enumerate() {
                     actions[k * ad..(k + 1) * ad].copy_from_slice(&out[i * ad..(i + 1) * ad]);
                 }

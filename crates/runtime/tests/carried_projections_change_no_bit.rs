@@ -1,0 +1,198 @@
+//! The policies keep block 0's queries, keys and values of their window's tokens from one
+//! step to the next and project only the new tokens. Their actions are bit for bit those of
+//! a pass over the whole window, for every kernel, both precisions, any head count and
+//! encoding, through the window's slide and a new episode.
+
+mod common;
+
+use common::*;
+use dt_runtime::{
+    BatchPolicy, Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Plan, Scheme,
+    Slot,
+};
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// The action of a pass over `ctx` alone, nothing carried.
+fn whole(model: &Model<'_>, plan: &Plan, ctx: &Ctx) -> Vec<f32> {
+    let plan = plan.with_batch(1);
+    let mut scratch = vec![f32::NAN; model.scratch_len_for(&plan)];
+    let mut qscratch = vec![0i8; model.qscratch_len_for(&plan)];
+    let mut action = vec![0.0; model.config().act_dim];
+    let views = [ctx.view()];
+    model
+        .infer_batch(&plan, &views, &mut scratch, &mut qscratch, &mut action)
+        .unwrap();
+    action
+}
+
+/// An episode's history, as the window holds it.
+struct History {
+    all: Ctx,
+    rtg: f32,
+    steps: u32,
+}
+
+impl History {
+    fn new(target: f32) -> History {
+        let all = Ctx {
+            states: vec![],
+            actions: vec![],
+            returns_to_go: vec![],
+            timesteps: vec![],
+        };
+        History {
+            all,
+            rtg: target,
+            steps: 0,
+        }
+    }
+
+    /// The window after pushing `obs` with the previous action's `reward`.
+    fn push(&mut self, model: &Model<'_>, obs: &[f32], reward: f32) -> Ctx {
+        let c = model.config();
+        let (sd, ad) = (c.state_dim, c.act_dim);
+        if self.steps > 0 {
+            self.rtg -= reward;
+        }
+        self.all.states.extend(obs);
+        self.all.actions.extend(vec![0.0; ad]);
+        self.all.returns_to_go.push(self.rtg);
+        self.all.timesteps.push(self.steps);
+        self.steps += 1;
+        let len = self.all.returns_to_go.len();
+        let from = len - len.min(c.context);
+        Ctx {
+            states: self.all.states[from * sd..].to_vec(),
+            actions: self.all.actions[from * ad..].to_vec(),
+            returns_to_go: self.all.returns_to_go[from..].to_vec(),
+            timesteps: self.all.timesteps[from..].to_vec(),
+        }
+    }
+
+    fn record(&mut self, action: &[f32]) {
+        let len = self.all.actions.len();
+        self.all.actions[len - action.len()..].copy_from_slice(action);
+    }
+}
+
+/// Runs an `OwnedPolicy` with `plan` for `steps` steps (a new episode at step `reset`) and
+/// checks each action against a whole pass over the same window.
+fn check_policy(model: Model<'_>, plan: Plan, steps: u32, reset: u32) {
+    let c = *model.config();
+    let mut policy = OwnedPolicy::with_plan(model, plan, 40.0).unwrap();
+    let mut history = History::new(40.0);
+    let mut rng = Rng::new(7);
+    let mut reward = 0.0;
+    for step in 0..steps {
+        if step == reset {
+            policy.reset(25.0);
+            history = History::new(25.0);
+        }
+        let obs: Vec<f32> = (0..c.state_dim).map(|_| rng.uniform()).collect();
+        let mut action = vec![0.0; c.act_dim];
+        policy.act(&obs, reward, &mut action).unwrap();
+        let ctx = history.push(&model, &obs, reward);
+        let want = whole(&model, &plan, &ctx);
+        assert_eq!(
+            bits(&action),
+            bits(&want),
+            "{} int8 {} step {step}",
+            plan.kernel.name(),
+            plan.int8
+        );
+        history.record(&action);
+        reward = 1.0 + rng.uniform();
+    }
+}
+
+fn plans() -> Vec<Plan> {
+    Kernel::available()
+        .flat_map(|k| [Plan::new(k), Plan::new(k).with_int8(true)])
+        .collect()
+}
+
+#[test]
+fn a_policy_carrying_block_zero_acts_as_a_whole_pass_over_its_window() {
+    let config = tiny_config();
+    let q4 = Encoding::quant(4, Scheme::Symmetric, Granularity::Group(8));
+    // Two heads in every block, and one head in block 0 with two after it.
+    let layers = [
+        uniform_layers(&config, 2, 24),
+        vec![
+            LayerShape { n_head: 1, mlp: 24 },
+            LayerShape { n_head: 2, mlp: 16 },
+        ],
+    ];
+    for (i, layers) in layers.into_iter().enumerate() {
+        let w = random_weights(config, layers, 40 + i as u64);
+        let f32_blob = blob(&w, |_| Encoding::F32);
+        let q4_blob = blob(&w, |s| match s {
+            Slot::Layer(..) => q4,
+            _ => Encoding::F16,
+        });
+        for bytes in [&f32_blob, &q4_blob] {
+            let model = Model::parse(bytes).unwrap();
+            // K is 4: the window slides from step 4 on; a new episode at step 9.
+            for plan in plans() {
+                check_policy(model, plan, 14, 9);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_paper_model_at_int4_carries_bit_for_bit_too() {
+    let config = paper_config();
+    let w = random_weights(config, uniform_layers(&config, 1, 512), 41);
+    let q4 = Encoding::quant(4, Scheme::Symmetric, Granularity::Group(32));
+    let bytes = blob(&w, |_| q4);
+    let model = Model::parse(&bytes).unwrap();
+    for plan in plans() {
+        check_policy(model, plan, 24, 23);
+    }
+}
+
+#[test]
+fn a_batch_policy_carries_each_slot_through_uneven_groups() {
+    let tiny = Tiny::new(42);
+    let (config, model) = (tiny.config, tiny.model());
+    let (sd, ad) = (config.state_dim, config.act_dim);
+    for plan in plans() {
+        let mut batch = BatchPolicy::new(model, plan.with_batch(3), 40.0).unwrap();
+        let mut histories: Vec<History> = (0..3).map(|_| History::new(40.0)).collect();
+        let mut rng = Rng::new(8);
+        let mut rewards = [0.0f32; 3];
+        for step in 0..12 {
+            // Slot 1 starts again at step 3 (its windows are shorter from then on, a group of
+            // their own); slot 2 sits out steps 5 and 6 (its window does not move).
+            if step == 3 {
+                batch.reset(1, 25.0);
+                histories[1] = History::new(25.0);
+            }
+            let slots: Vec<usize> = if (5..7).contains(&step) {
+                vec![1, 0]
+            } else {
+                vec![2, 0, 1]
+            };
+            let obs: Vec<Vec<f32>> = slots
+                .iter()
+                .map(|_| (0..sd).map(|_| rng.uniform()).collect())
+                .collect();
+            let views: Vec<&[f32]> = obs.iter().map(Vec::as_slice).collect();
+            let r: Vec<f32> = slots.iter().map(|&s| rewards[s]).collect();
+            let mut actions = vec![0.0; slots.len() * ad];
+            batch.act(&slots, &views, &r, &mut actions).unwrap();
+            for (k, &s) in slots.iter().enumerate() {
+                let ctx = histories[s].push(&model, &obs[k], rewards[s]);
+                let got = &actions[k * ad..(k + 1) * ad];
+                let want = whole(&model, &plan, &ctx);
+                assert_eq!(bits(got), bits(&want), "{} step {step} slot {s}", plan.kernel.name());
+                histories[s].record(got);
+                rewards[s] = 1.0 + rng.uniform();
+            }
+        }
+    }
+}
