@@ -222,20 +222,25 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
 /// Block 0's queries, keys and values of a window's tokens, kept from one step to the next
 /// (in memory `M`): nothing in a window changes once pushed, so each step projects only its
 /// three new tokens, not all `3K − 1`. The actions are the same bits as without it.
+///
+/// The window's rows lie in order from row `at`, which moves three rows down each step; the
+/// memory holds two windows, so they are moved back to the top only every K steps or so.
 #[derive(Debug, Clone)]
 pub(crate) struct Carry<M> {
     memory: M,
     width: usize,
-    /// The episode's index of the token in row 0.
+    /// The episode's index of the token in row `at`.
     first: u64,
-    /// Rows that hold their token's projections.
+    /// The row of the window's first token.
+    at: usize,
+    /// Rows from `at` that hold their token's projections.
     valid: usize,
 }
 
 impl<M: AsMut<[f32]>> Carry<M> {
-    /// f32 values of memory a carry for `model` needs.
+    /// f32 values of memory a carry for `model` needs: two windows of tokens.
     pub(crate) fn memory_len(model: &Model<'_>) -> usize {
-        (3 * model.config().context - 1) * model.carry_width()
+        2 * 3 * model.config().context * model.carry_width()
     }
 
     /// An empty carry for `model` in `memory` ([`Carry::memory_len`] values).
@@ -244,6 +249,7 @@ impl<M: AsMut<[f32]>> Carry<M> {
             memory,
             width: model.carry_width(),
             first: 0,
+            at: 0,
             valid: 0,
         }
     }
@@ -254,22 +260,25 @@ impl<M: AsMut<[f32]>> Carry<M> {
     }
 
     /// The projections for a context of `tokens` tokens starting at the episode's token
-    /// `first`: the rows it still holds moved to the front, the rest to be computed.
+    /// `first`: the rows it still holds first, the rest to be computed.
     pub(crate) fn align(&mut self, first: u64, tokens: usize) -> Carried<'_> {
         let held = self.first..self.first + self.valid as u64;
-        self.valid = if held.contains(&first) {
+        if held.contains(&first) {
             let dropped = (first - self.first) as usize;
-            let w = self.width;
-            self.memory
-                .as_mut()
-                .copy_within(dropped * w..self.valid * w, 0);
-            (self.valid - dropped).min(tokens)
+            self.at += dropped;
+            self.valid = (self.valid - dropped).min(tokens);
         } else {
-            0
-        };
+            (self.at, self.valid) = (0, 0);
+        }
         self.first = first;
+        let w = self.width;
+        let memory = self.memory.as_mut();
+        if (self.at + tokens) * w > memory.len() {
+            memory.copy_within(self.at * w..(self.at + self.valid) * w, 0);
+            self.at = 0;
+        }
         Carried {
-            qkv: &mut self.memory.as_mut()[..tokens * self.width],
+            qkv: &mut memory[self.at * w..(self.at + tokens) * w],
             valid: self.valid,
         }
     }
