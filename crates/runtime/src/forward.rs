@@ -887,8 +887,8 @@ impl Model<'_> {
         self.run(plan, None, (contexts, None), scratch, qscratch, actions)
     }
 
-    /// f32 values per token of a [`Carried`] context: block 0's queries, keys and values.
-    pub fn carry_width(&self) -> usize {
+    /// f32 values per token a policy carries from step to step: block 0's query, key and value.
+    pub(crate) fn carry_width(&self) -> usize {
         3 * self.layer(0).n_head * self.config().head_dim
     }
 
@@ -936,7 +936,11 @@ impl Model<'_> {
         let tokens = 3 * n - 1;
         if let Some(carried) = carried.as_deref() {
             let rows = tokens * self.carry_width();
-            if carried.len() != b || carried.iter().any(|k| k.qkv.len() < rows || k.valid > tokens) {
+            if carried.len() != b
+                || carried
+                    .iter()
+                    .any(|k| k.qkv.len() < rows || k.valid > tokens)
+            {
                 return Err(Error::BadInput(
                     "carried projections must hold one context's tokens each",
                 ));
@@ -967,7 +971,13 @@ impl Model<'_> {
                 }
             };
             let carried = carried.as_deref_mut().filter(|_| layer == 0);
-            self.block(layer as u16, (tokens, b), rows, (sizes.q_rows, carried), &mut s)?;
+            self.block(
+                layer as u16,
+                (tokens, b),
+                rows,
+                (sizes.q_rows, carried),
+                &mut s,
+            )?;
         }
         self.head(tokens, b, &mut s, actions)
     }
@@ -1183,7 +1193,12 @@ impl Model<'_> {
                             quantized: true,
                             ..input
                         };
-                        linear(&mut s.exec, input, q_weights, Dest::set(&mut qkv[valid * width..], width));
+                        linear(
+                            &mut s.exec,
+                            input,
+                            q_weights,
+                            Dest::set(&mut qkv[valid * width..], width),
+                        );
                     }
                     let kv = &mut s.kv[e * tokens * 2 * att..][..tokens * 2 * att];
                     for (dst, src) in kv.chunks_exact_mut(2 * att).zip(qkv.chunks_exact(width)) {

@@ -358,7 +358,8 @@ mod owned {
         ) -> Result<(), Error> {
             let plan = &self.plan;
             let io = (contexts, Some(carried));
-            self.model.run(plan, self.pack(), io, scratch, qscratch, actions)
+            self.model
+                .run(plan, self.pack(), io, scratch, qscratch, actions)
         }
 
         /// [`Model::infer_batch`] with this model's plan and its packed weights.

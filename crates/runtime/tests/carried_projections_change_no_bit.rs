@@ -7,8 +7,7 @@ mod common;
 
 use common::*;
 use dt_runtime::{
-    BatchPolicy, Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Plan, Scheme,
-    Slot,
+    BatchPolicy, Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Plan, Scheme, Slot,
 };
 
 fn bits(v: &[f32]) -> Vec<u32> {
@@ -189,7 +188,12 @@ fn a_batch_policy_carries_each_slot_through_uneven_groups() {
                 let ctx = histories[s].push(&model, &obs[k], rewards[s]);
                 let got = &actions[k * ad..(k + 1) * ad];
                 let want = whole(&model, &plan, &ctx);
-                assert_eq!(bits(got), bits(&want), "{} step {step} slot {s}", plan.kernel.name());
+                assert_eq!(
+                    bits(got),
+                    bits(&want),
+                    "{} step {step} slot {s}",
+                    plan.kernel.name()
+                );
                 histories[s].record(got);
                 rewards[s] = 1.0 + rng.uniform();
             }
