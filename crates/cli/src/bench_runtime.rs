@@ -564,14 +564,27 @@ fn print_human(r: &RuntimeBench) {
         );
     }
     match (&r.esp32, &r.esp32_not_measured) {
-        (Some(b), _) => println!(
-            "ESP32: {:.2} M Cortex-M4F instructions per action (counted in QEMU), {:.1} ms at \
-             240 MHz and {} cycle per instruction ({:.0} Hz; 50 Hz needs 20 ms)",
-            b.instructions_per_action as f64 / 1e6,
-            b.esp32_ms,
-            crate::board::LX6_CYCLES_PER_INSTRUCTION,
-            b.esp32_hz
-        ),
+        (Some(b), _) => {
+            println!(
+                "ESP32: {:.2} M Cortex-M4F instructions per action (counted in QEMU), {:.1} ms \
+                 at 240 MHz and {} cycle per instruction ({:.0} Hz; 50 Hz needs 20 ms)",
+                b.instructions_per_action as f64 / 1e6,
+                b.esp32_ms,
+                crate::board::LX6_CYCLES_PER_INSTRUCTION,
+                b.esp32_hz
+            );
+            if let (Some(i), Some(ms), Some(bytes)) = (
+                b.policy_instructions_per_action,
+                b.policy_esp32_ms,
+                b.policy_memory_bytes,
+            ) {
+                println!(
+                    "ESP32, a policy's step carrying block 0 ({bytes} bytes of memory): {:.2} M \
+                     instructions, {ms:.1} ms",
+                    i as f64 / 1e6
+                );
+            }
+        }
         (None, Some(why)) => println!("ESP32: not measured: {why}"),
         (None, None) => {}
     }

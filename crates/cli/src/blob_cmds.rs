@@ -414,6 +414,9 @@ pub fn inspect_json(path: &Path, model: &Model<'_>) -> Value {
         "sparsity": stats.sparsity(),
         "scratch_bytes": model.scratch_bytes(),
         "policy_memory_bytes": 4 * Policy::memory_len(model),
+        "carrying_policy_memory_bytes": 4 * Policy::carrying_memory_len(model),
+        "carried_macs_per_action": model.carried_macs_per_action(),
+        "macs_per_action": model.macs_per_action(),
     })
 }
 
@@ -485,6 +488,11 @@ pub fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
     println!(
         "inference scratch: {} bytes; a Policy (scratch and its K-step window): {} bytes",
         v["scratch_bytes"], v["policy_memory_bytes"]
+    );
+    println!(
+        "a Policy given {} bytes carries block 0's projections from step to step: {} MACs a \
+         step instead of {} (the same actions)",
+        v["carrying_policy_memory_bytes"], v["carried_macs_per_action"], v["macs_per_action"]
     );
     Ok(())
 }

@@ -36,20 +36,45 @@ pub struct BoardRecord {
     pub scratch_bytes: u64,
     /// Largest difference between the board's action and the host's (`predict --portable`).
     pub max_abs_diff: f64,
+    /// Instructions of one step of a `Policy` given the memory to carry block 0's
+    /// projections (its window full and sliding): what a robot's loop runs.
+    pub policy_instructions_per_action: Option<u64>,
+    /// Its ESP32 time.
+    pub policy_esp32_ms: Option<f64>,
+    /// The memory that policy takes (bytes).
+    pub policy_memory_bytes: Option<u64>,
 }
 
 impl BoardRecord {
     /// The ESP32 time of `instructions`.
     pub fn of(instructions: u64, scratch_bytes: u64, max_abs_diff: f64) -> BoardRecord {
-        let ms = instructions as f64 * LX6_CYCLES_PER_INSTRUCTION / ESP32_HZ * 1e3;
+        let ms = esp32_ms(instructions);
         BoardRecord {
             instructions_per_action: instructions,
             esp32_ms: ms,
             esp32_hz: 1e3 / ms,
             scratch_bytes,
             max_abs_diff,
+            policy_instructions_per_action: None,
+            policy_esp32_ms: None,
+            policy_memory_bytes: None,
         }
     }
+
+    /// The same record with a carrying policy's step of `instructions` in `memory_bytes`.
+    pub fn with_policy(self, instructions: u64, memory_bytes: u64) -> BoardRecord {
+        BoardRecord {
+            policy_instructions_per_action: Some(instructions),
+            policy_esp32_ms: Some(esp32_ms(instructions)),
+            policy_memory_bytes: Some(memory_bytes),
+            ..self
+        }
+    }
+}
+
+/// What `instructions` take on the ESP32, ms.
+fn esp32_ms(instructions: u64) -> f64 {
+    instructions as f64 * LX6_CYCLES_PER_INSTRUCTION / ESP32_HZ * 1e3
 }
 
 /// The QEMU script of this source tree.
@@ -118,10 +143,14 @@ pub fn measure(blob: &Path, tinydt: &Path) -> anyhow::Result<BoardRecord> {
         v[k].as_f64()
             .with_context(|| format!("{}: the board run gave no `{k}`", blob.display()))
     };
-    Ok(BoardRecord::of(
+    let record = BoardRecord::of(
         number("instructions_per_action")? as u64,
         number("scratch_bytes")? as u64,
         number("max_abs_diff")?,
+    );
+    Ok(record.with_policy(
+        number("policy_instructions_per_action")? as u64,
+        number("policy_memory_bytes")? as u64,
     ))
 }
 

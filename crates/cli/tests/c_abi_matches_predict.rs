@@ -116,6 +116,9 @@ fn a_c_program_acts_as_tinydt_predict_does() {
         ];
         let want = floats(&ok(&tinydt(&args))["action"]);
         let got = floats(&line["action"]);
+        // The example's memory holds the carry: from step 1 on the policy projects only the
+        // new tokens, and acts as a whole pass over its window still.
+        assert_eq!(line["carrying"], true, "step {t}");
         assert_eq!(
             (got.len(), want.len()),
             (8, 8),

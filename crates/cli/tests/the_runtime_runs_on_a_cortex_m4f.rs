@@ -63,4 +63,10 @@ fn a_blob_acts_on_a_cortex_m4f_as_on_the_host() {
         "{v}"
     );
     assert_eq!(v["action"].as_array().unwrap().len(), 8);
+    // A policy step that carries block 0's projections does less than a whole pass.
+    let (whole, step) = (
+        v["instructions_per_action"].as_u64().unwrap(),
+        v["policy_instructions_per_action"].as_u64().unwrap(),
+    );
+    assert!(step > 10_000 && step < whole, "{v}");
 }

@@ -4,7 +4,9 @@
 # predict --context`; default: a full context) in QEMU's mps2-an386
 # machine (instructions counted with -icount shift=0: one per nanosecond of virtual time), runs
 # the same context through `tinydt predict --portable`, and prints one JSON line:
-#   target, machine, instructions_per_action, scratch_bytes, action, host_action, max_abs_diff.
+#   target, machine, instructions_per_action, scratch_bytes, policy_instructions_per_action (a
+#   step of a policy that carries block 0's projections, its window full), policy_memory_bytes,
+#   action, host_action, max_abs_diff.
 #
 #   crates/runtime/mcu/run-qemu.sh MODEL.tdt [CONTEXT.json]
 #
@@ -70,7 +72,9 @@ python3 - "$work/board.json" "$work/host.json" <<'PY'
 import json, sys
 board = json.load(open(sys.argv[1]))
 host = json.load(open(sys.argv[2]))["action"]
-out = {k: board[k] for k in ["target", "machine", "instructions_per_action", "scratch_bytes", "action"]}
+keys = ["target", "machine", "instructions_per_action", "scratch_bytes",
+        "policy_instructions_per_action", "policy_memory_bytes", "action"]
+out = {k: board[k] for k in keys}
 out["host_action"] = host
 out["max_abs_diff"] = max(abs(a - b) for a, b in zip(board["action"], host))
 print(json.dumps(out))

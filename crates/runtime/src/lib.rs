@@ -24,7 +24,10 @@
 //! - RAM for the scratch: [`Model::scratch_bytes`] (126 KiB for the paper's model: K 20,
 //!   hidden 128, 3 blocks, MLP 512, with the portable kernel a microcontroller runs; host
 //!   SIMD kernels take more) plus the window, [`Policy::memory_len`] f32s in all; the blob
-//!   itself can stay in flash.
+//!   itself can stay in flash. With [`Policy::carrying_memory_len`] (a window of block 0's
+//!   queries, keys and values more: 11 KiB for the board's tiny model, 89 KiB for the
+//!   paper's) a policy projects only each step's new tokens, the same actions with 10–18%
+//!   fewer multiply-adds.
 //! - Features: `alloc` adds the writer (module `writer`), `OwnedPolicy`, `BatchPolicy` and
 //!   [`Trajectory`] (one episode as plain arrays, shared by the episode reader and training);
 //!   `std` adds run-time detection of AVX2, AVX-512F and AVX-512 VNNI (without it, a kernel is

@@ -223,8 +223,9 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
 /// (in memory `M`): nothing in a window changes once pushed, so each step projects only its
 /// three new tokens, not all `3K − 1`. The actions are the same bits as without it.
 ///
-/// The window's rows lie in order from row `at`, which moves three rows down each step; the
-/// memory holds two windows, so they are moved back to the top only every K steps or so.
+/// The window's rows lie in order from row `at`, which moves three rows down each step, and
+/// go back to the top when the memory ends: a host's carry holds two windows of rows, so
+/// that happens about every K steps; a board's holds one, and moves them every step.
 #[derive(Debug, Clone)]
 pub(crate) struct Carry<M> {
     memory: M,
@@ -238,9 +239,15 @@ pub(crate) struct Carry<M> {
 }
 
 impl<M: AsMut<[f32]>> Carry<M> {
-    /// f32 values of memory a carry for `model` needs: two windows of tokens.
+    /// f32 values of memory a carry for `model` needs on a host: two windows of tokens.
     pub(crate) fn memory_len(model: &Model<'_>) -> usize {
         2 * 3 * model.config().context * model.carry_width()
+    }
+
+    /// The least memory a carry works in, one window of tokens (on a board: its rows move
+    /// back to the top every step).
+    pub(crate) fn window_len(model: &Model<'_>) -> usize {
+        (3 * model.config().context - 1) * model.carry_width()
     }
 
     /// An empty carry for `model` in `memory` ([`Carry::memory_len`] values).
@@ -292,13 +299,17 @@ impl<M: AsMut<[f32]>> Carry<M> {
 /// Runs a model step by step over an episode, in memory the caller provides.
 ///
 /// Each [`Policy::act`] pushes the observation into its [`Window`], runs the model on the
-/// window and records the action it returns.
+/// window and records the action it returns. Given [`Policy::carrying_memory_len`] values of
+/// memory instead of [`Policy::memory_len`], it also keeps block 0's queries, keys and values
+/// of the window's tokens from one step to the next and projects only the new ones: the same
+/// actions, bit for bit, with fewer multiply-adds a step ([`Model::carried_macs_per_action`]).
 #[derive(Debug)]
 pub struct Policy<'m, 'b> {
     model: Model<'m>,
     plan: Plan,
     scratch: &'b mut [f32],
     window: Window<&'b mut [f32], &'b mut [u32]>,
+    carry: Option<Carry<&'b mut [f32]>>,
 }
 
 impl<'m, 'b> Policy<'m, 'b> {
@@ -307,8 +318,16 @@ impl<'m, 'b> Policy<'m, 'b> {
         model.scratch_len() + Window::<&mut [f32], &mut [u32]>::memory_len(model.config().into())
     }
 
-    /// A policy over `memory` ([`Policy::memory_len`] values) and `timesteps` (K values),
-    /// conditioned on `target_return`, using the fastest kernel of this CPU.
+    /// f32 values of `memory` a policy for `model` needs to carry block 0's projections
+    /// from step to step: [`Policy::memory_len`] plus a window of rows (3K − 1 tokens of
+    /// three attention widths each).
+    pub fn carrying_memory_len(model: &Model<'_>) -> usize {
+        Self::memory_len(model) + Carry::<&mut [f32]>::window_len(model)
+    }
+
+    /// A policy over `memory` ([`Policy::memory_len`] values, or
+    /// [`Policy::carrying_memory_len`] to carry) and `timesteps` (K values), conditioned on
+    /// `target_return`, using the fastest kernel of this CPU.
     pub fn new(
         model: Model<'m>,
         memory: &'b mut [f32],
@@ -322,26 +341,46 @@ impl<'m, 'b> Policy<'m, 'b> {
                 got: memory.len(),
             });
         }
+        let carries = memory.len() >= Self::carrying_memory_len(&model);
         let (scratch, rest) = memory.split_at_mut(model.scratch_len());
+        let (rest, carry) = rest.split_at_mut(needed - model.scratch_len());
         let window = Window::new(model.config().into(), rest, timesteps, target_return)?;
+        let carry = carries.then(|| {
+            let len = Carry::<&mut [f32]>::window_len(&model);
+            Carry::new(&model, &mut carry[..len])
+        });
         Ok(Policy {
             model,
             plan: Plan::new(Kernel::best()),
             scratch,
             window,
+            carry,
         })
     }
 
+    /// Whether this policy carries block 0's projections from step to step (its memory
+    /// holds [`Policy::carrying_memory_len`] values).
+    pub fn carries(&self) -> bool {
+        self.carry.is_some()
+    }
+
     /// Uses `kernel` for the matrix products (one whose scratch fits this policy's memory:
-    /// every kernel's does unless it is the int8 mode).
+    /// every kernel's does unless it is the int8 mode). What the carry holds was computed by
+    /// the other kernel, so it starts again.
     pub fn with_kernel(mut self, kernel: Kernel) -> Self {
         self.plan.kernel = kernel;
+        if let Some(carry) = self.carry.as_mut() {
+            carry.clear();
+        }
         self
     }
 
     /// Starts a new episode conditioned on `target_return`.
     pub fn reset(&mut self, target_return: f32) {
         self.window.reset(target_return);
+        if let Some(carry) = self.carry.as_mut() {
+            carry.clear();
+        }
     }
 
     /// The return-to-go the last step was conditioned on (before any step: the target).
@@ -359,7 +398,7 @@ impl<'m, 'b> Policy<'m, 'b> {
     ) -> Result<(), Error> {
         act_one(
             (&self.model, &self.plan, None),
-            (&mut self.window, None::<&mut Carry<&mut [f32]>>),
+            (&mut self.window, self.carry.as_mut()),
             self.scratch,
             &mut [],
             (observation, last_reward, action),

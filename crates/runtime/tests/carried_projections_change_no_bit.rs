@@ -7,7 +7,8 @@ mod common;
 
 use common::*;
 use dt_runtime::{
-    BatchPolicy, Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Plan, Scheme, Slot,
+    BatchPolicy, Encoding, Granularity, Kernel, LayerShape, Model, OwnedPolicy, Plan, Policy,
+    Scheme, Slot,
 };
 
 fn bits(v: &[f32]) -> Vec<u32> {
@@ -196,6 +197,43 @@ fn a_batch_policy_carries_each_slot_through_uneven_groups() {
                 );
                 histories[s].record(got);
                 rewards[s] = 1.0 + rng.uniform();
+            }
+        }
+    }
+}
+
+#[test]
+fn a_board_policy_given_the_memory_carries_bit_for_bit() {
+    let tiny = Tiny::new(43);
+    let (c, model) = (tiny.config, tiny.model());
+    let (lean, carrying) = (
+        Policy::memory_len(&model),
+        Policy::carrying_memory_len(&model),
+    );
+    assert!(carrying > lean);
+    for kernel in Kernel::available() {
+        let plan = Plan::new(kernel);
+        for len in [lean, carrying - 1, carrying, carrying + 100] {
+            let mut memory = vec![f32::NAN; len];
+            let mut timesteps = vec![0u32; c.context];
+            let policy = Policy::new(model, &mut memory, &mut timesteps, 40.0).unwrap();
+            let mut policy = policy.with_kernel(kernel);
+            assert_eq!(policy.carries(), len >= carrying, "{len} values");
+            let mut history = History::new(40.0);
+            let mut rng = Rng::new(9);
+            let mut reward = 0.0;
+            for step in 0..13 {
+                if step == 6 {
+                    policy.reset(25.0);
+                    history = History::new(25.0);
+                }
+                let obs: Vec<f32> = (0..c.state_dim).map(|_| rng.uniform()).collect();
+                let mut action = vec![0.0; c.act_dim];
+                policy.act(&obs, reward, &mut action).unwrap();
+                let want = whole(&model, &plan, &history.push(&model, &obs, reward));
+                assert_eq!(bits(&action), bits(&want), "{} step {step}", kernel.name());
+                history.record(&action);
+                reward = 1.0 + rng.uniform();
             }
         }
     }

@@ -37,6 +37,9 @@ int main(int argc, char **argv) {
     int32_t rc = dt_check(blob, blob_len);
     if (rc < 0) { fprintf(stderr, "%s: %s\n", argv[1], dt_error_message(rc)); return 1; }
     size_t need = dt_policy_memory_bytes(blob, blob_len);
+    /* With this much the policy also carries block 0's projections: the same actions, faster. */
+    size_t carrying = dt_policy_carrying_memory_bytes(blob, blob_len);
+    if (carrying <= need) { fprintf(stderr, "carrying needs no more memory?\n"); return 1; }
     struct dt_policy *policy = NULL;
     rc = dt_policy_init(memory, sizeof memory, blob, blob_len, target, &policy);
     if (rc < 0) {
@@ -55,7 +58,7 @@ int main(int argc, char **argv) {
         print_floats(observation, sd);
         printf(",\"action\":");
         print_floats(action, ad);
-        printf(",\"memory_bytes\":%zu}\n", need);
+        printf(",\"memory_bytes\":%zu,\"carrying\":%s}\n", need, carrying <= sizeof memory ? "true" : "false");
         reward = 1.0f + 0.1f * (float)t;
     }
     /* Bad input is an error code, not a crash. */

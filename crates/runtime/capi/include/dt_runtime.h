@@ -63,8 +63,14 @@ int32_t dt_check(const uint8_t *blob, size_t blob_len);
 /* Bytes of memory dt_policy_init needs for this model; 0 if the blob is invalid. */
 size_t dt_policy_memory_bytes(const uint8_t *blob, size_t blob_len);
 
-/* Builds a policy in `memory` (16-byte aligned, dt_policy_memory_bytes(...) bytes or more)
- * conditioned on `target_return`, and stores it in *out. */
+/* Bytes of memory with which dt_policy_init makes a policy that keeps block 0's queries, keys
+ * and values of its window from step to step: the same actions, fewer multiply-adds a step
+ * (about 17% fewer for the board's tiny model); 0 if the blob is invalid. */
+size_t dt_policy_carrying_memory_bytes(const uint8_t *blob, size_t blob_len);
+
+/* Builds a policy in `memory` (16-byte aligned, dt_policy_memory_bytes(...) bytes or more;
+ * with dt_policy_carrying_memory_bytes(...) or more it carries) conditioned on
+ * `target_return`, and stores it in *out. */
 int32_t dt_policy_init(void *memory, size_t memory_bytes, const uint8_t *blob, size_t blob_len,
                        float target_return, struct dt_policy **out);
 

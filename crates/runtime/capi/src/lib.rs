@@ -123,9 +123,14 @@ const fn handle_bytes() -> usize {
     size_of::<Handle>().div_ceil(ALIGN) * ALIGN
 }
 
-/// (bytes in all, f32 values of policy memory, timesteps) for `model`.
-fn layout(model: &Model<'_>) -> (usize, usize, usize) {
-    let floats = Policy::memory_len(model);
+/// (bytes in all, f32 values of policy memory, timesteps) for `model`, with the memory to
+/// carry block 0's projections from step to step when `carrying`.
+fn layout(model: &Model<'_>, carrying: bool) -> (usize, usize, usize) {
+    let floats = if carrying {
+        Policy::carrying_memory_len(model)
+    } else {
+        Policy::memory_len(model)
+    };
     let k = model.config().context;
     (handle_bytes() + 4 * floats + 4 * k, floats, k)
 }
@@ -171,7 +176,25 @@ pub unsafe extern "C" fn dt_check(blob: *const u8, blob_len: usize) -> i32 {
 pub unsafe extern "C" fn dt_policy_memory_bytes(blob: *const u8, blob_len: usize) -> usize {
     // SAFETY: the caller's contract.
     match unsafe { bytes(blob, blob_len) }.map(Model::parse) {
-        Some(Ok(model)) => layout(&model).0,
+        Some(Ok(model)) => layout(&model, false).0,
+        _ => 0,
+    }
+}
+
+/// Bytes of memory with which `dt_policy_init` makes a policy that keeps block 0's queries,
+/// keys and values of its window from step to step (the same actions, fewer multiply-adds a
+/// step); 0 if the blob is invalid.
+///
+/// # Safety
+/// Unless NULL, `blob` points to `blob_len` readable bytes.
+#[no_mangle]
+pub unsafe extern "C" fn dt_policy_carrying_memory_bytes(
+    blob: *const u8,
+    blob_len: usize,
+) -> usize {
+    // SAFETY: the caller's contract.
+    match unsafe { bytes(blob, blob_len) }.map(Model::parse) {
+        Some(Ok(model)) => layout(&model, true).0,
         _ => 0,
     }
 }
@@ -202,7 +225,12 @@ pub unsafe extern "C" fn dt_policy_init(
         Ok(m) => m,
         Err(e) => return code(&e),
     };
-    let (needed, floats, k) = layout(&model);
+    let carrying = layout(&model, true);
+    let (needed, floats, k) = if memory_bytes >= carrying.0 {
+        carrying
+    } else {
+        layout(&model, false)
+    };
     if memory_bytes < needed {
         return ERR_MEMORY_TOO_SMALL;
     }

@@ -10,7 +10,7 @@ use core::fmt::Write;
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hio, syscall};
-use dt_runtime::{Context, Model};
+use dt_runtime::{Context, Model, Policy};
 
 /// Instructions per tick of the 25 MHz timer under `-icount shift=0`.
 const INSTRUCTIONS_PER_TICK: u64 = 40;
@@ -100,6 +100,38 @@ fn print_floats(out: &mut impl Write, v: &[f32]) {
     let _ = out.write_str("]");
 }
 
+/// Timer ticks of one step of a policy that carries block 0's projections, in its steady
+/// state: K steps first, so the window is full and slides, then the one timed. Its
+/// observations are the context's states, in turn.
+fn policy_step_ticks(model: Model<'_>, memory: &mut [f32], states: &[f32]) -> u32 {
+    let c = *model.config();
+    let needed = Policy::carrying_memory_len(&model);
+    if needed > memory.len() {
+        fail("the model's carrying policy is larger than this program's memory");
+    }
+    let mut timesteps = [0u32; MAX_K];
+    let memory = &mut memory[..needed];
+    let mut policy = Policy::new(model, memory, &mut timesteps[..c.context], 200.0)
+        .unwrap_or_else(|_| fail("cannot make a policy"));
+    if !policy.carries() {
+        fail("the policy does not carry in its carrying memory");
+    }
+    let mut action = [0.0f32; MAX_ACT];
+    let rows = states.len() / c.state_dim;
+    let mut step = |i: usize| {
+        let obs = &states[(i % rows) * c.state_dim..][..c.state_dim];
+        policy
+            .act(obs, 1.0, &mut action[..c.act_dim])
+            .unwrap_or_else(|_| fail("a policy step failed"));
+    };
+    for i in 0..c.context {
+        step(i);
+    }
+    let t0 = timer_value();
+    step(c.context);
+    t0 - timer_value()
+}
+
 #[entry]
 fn main() -> ! {
     // SAFETY: single-threaded program; the statics are used here only.
@@ -177,13 +209,16 @@ fn main() -> ! {
         .infer(&ctx, &mut scratch[..model.scratch_len()], &mut action[..ad])
         .unwrap_or_else(|_| fail("inference failed"));
     let ticks = t0 - timer_value();
+    let policy_ticks = policy_step_ticks(model, &mut scratch[..], &states[..n * sd]);
 
     let mut out = hio::hstdout().unwrap_or_else(|_| fail("no semihosting stdout"));
     let _ = write!(
         out,
-        "{{\"target\":\"thumbv7em-none-eabihf\",\"machine\":\"mps2-an386\",\"timer_ticks_per_action\":{ticks},\"instructions_per_action\":{},\"scratch_bytes\":{},\"action\":",
+        "{{\"target\":\"thumbv7em-none-eabihf\",\"machine\":\"mps2-an386\",\"timer_ticks_per_action\":{ticks},\"instructions_per_action\":{},\"scratch_bytes\":{},\"policy_instructions_per_action\":{},\"policy_memory_bytes\":{},\"action\":",
         ticks as u64 * INSTRUCTIONS_PER_TICK,
-        4 * model.scratch_len()
+        4 * model.scratch_len(),
+        policy_ticks as u64 * INSTRUCTIONS_PER_TICK,
+        4 * Policy::carrying_memory_len(&model)
     );
     print_floats(&mut out, &action[..ad]);
     let _ = out.write_str(",\"context\":{\"states\":[");
