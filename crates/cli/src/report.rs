@@ -196,6 +196,12 @@ pub struct VariantResult {
     /// Scratch the board's kernel needs (bytes).
     #[serde(default)]
     pub board_scratch_bytes: Option<u64>,
+    /// Milliseconds of one step on the ESP32 of a `Policy` given the memory to carry block 0's
+    /// projections (its window full), and that memory (bytes).
+    #[serde(default)]
+    pub esp32_policy_ms: Option<f64>,
+    #[serde(default)]
+    pub policy_memory_bytes: Option<u64>,
     /// Episode returns.
     pub reward: StatsRecord,
     /// Fraction of episodes that fell.
@@ -242,6 +248,8 @@ impl Parts<'_> {
                 esp32_ms: rec.board.map(|b| b.esp32_ms),
                 instructions_per_action: rec.board.map(|b| b.instructions_per_action),
                 board_scratch_bytes: rec.board.map(|b| b.scratch_bytes),
+                esp32_policy_ms: rec.board.and_then(|b| b.policy_esp32_ms),
+                policy_memory_bytes: rec.board.and_then(|b| b.policy_memory_bytes),
                 reward: e.summary.reward,
                 fall_rate: e.summary.fall_rate,
                 motion: (&e.summary).into(),
@@ -839,7 +847,7 @@ fn board_section(s: &mut String, r: &Report) {
     }
     let _ = writeln!(
         s,
-        "| board model | ESP32 ms/action | Hz | blob + board scratch (bytes) | in 160 KB of RAM | mean return | of fp32's |\n|---|---|---|---|---|---|---|"
+        "| board model | ESP32 ms/action | Hz | blob + board scratch (bytes) | in 160 KB of RAM | a carrying policy's step: ms (its memory, bytes) | mean return | of fp32's |\n|---|---|---|---|---|---|---|---|"
     );
     for v in board {
         let of_fp32 = fp32
@@ -866,9 +874,13 @@ fn board_section(s: &mut String, r: &Report) {
                 String::new(),
             ),
         };
+        let carrying = match (v.esp32_policy_ms, v.policy_memory_bytes) {
+            (Some(ms), Some(bytes)) => format!("{ms:.1} ({bytes})"),
+            _ => "not measured".into(),
+        };
         let _ = writeln!(
             s,
-            "| {} | {ms} | {hz} | {memory} | {fits} | {:.1} | {of_fp32} |",
+            "| {} | {ms} | {hz} | {memory} | {fits} | {carrying} | {:.1} | {of_fp32} |",
             v.id.label, v.reward.mean
         );
     }
