@@ -250,7 +250,7 @@ impl<M: AsMut<[f32]>> Carry<M> {
         (3 * model.config().context - 1) * model.carry_width()
     }
 
-    /// An empty carry for `model` in `memory` ([`Carry::memory_len`] values).
+    /// An empty carry for `model` in `memory` (at least [`Carry::window_len`] values).
     pub(crate) fn new(model: &Model<'_>, memory: M) -> Carry<M> {
         Carry {
             memory,
