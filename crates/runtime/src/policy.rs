@@ -448,7 +448,7 @@ mod owned {
     use alloc::vec::Vec;
 
     use super::{act_one, Carry, Window};
-    use crate::forward::{Context, Plan};
+    use crate::forward::{Carried, Context, Plan};
     use crate::kernels::Kernel;
     use crate::model::Model;
     use crate::packed::PackedModel;
@@ -616,22 +616,23 @@ mod owned {
             lengths.dedup();
             let mut out = vec![0.0; actions.len()];
             for n in lengths {
-                let group: Vec<usize> = (0..slots.len())
+                // In slot order, the order of the carries (a batch's order changes no bit).
+                let mut group: Vec<usize> = (0..slots.len())
                     .filter(|&k| self.windows[slots[k]].len() == n)
                     .collect();
+                group.sort_unstable_by_key(|&k| slots[k]);
                 let contexts: Vec<Context<'_>> = group
                     .iter()
                     .map(|&k| self.windows[slots[k]].context())
                     .collect();
                 let tokens = self.windows[slots[group[0]]].tokens();
-                let mut carries: Vec<Option<&mut OwnedCarry>> =
-                    self.carries.iter_mut().map(Some).collect();
-                let mut carried = Vec::with_capacity(group.len());
-                for &k in &group {
-                    let carry = carries[slots[k]].take();
-                    let carry = carry.ok_or(Error::BadInput("a slot asked twice in one step"))?;
-                    carried.push(carry.align(self.windows[slots[k]].first_token(), tokens));
-                }
+                let asked = |s: usize| group.iter().any(|&k| slots[k] == s);
+                let mut carried: Vec<Carried<'_>> = (self.carries.iter_mut())
+                    .zip(&self.windows)
+                    .enumerate()
+                    .filter(|&(s, _)| asked(s))
+                    .map(|(_, (carry, window))| carry.align(window.first_token(), tokens))
+                    .collect();
                 let out = &mut out[..group.len() * ad];
                 self.model.infer_carried(
                     (&contexts, &mut carried),
