@@ -9,29 +9,6 @@ use dt_runtime::{
     BatchPolicy, Encoding, Error, Granularity, Kernel, Model, OwnedPolicy, Plan, Scheme, Slot,
 };
 
-fn plans() -> Vec<Plan> {
-    Kernel::available()
-        .flat_map(|k| [Plan::new(k), Plan::new(k).with_int8(true)])
-        .collect()
-}
-
-fn alone(model: &Model<'_>, plan: &Plan, ctx: &Ctx) -> Vec<f32> {
-    let plan = plan.with_batch(1);
-    let mut scratch = vec![f32::NAN; model.scratch_len_for(&plan)];
-    let mut qscratch = vec![0i8; model.qscratch_len_for(&plan)];
-    let mut action = vec![0.0; model.config().act_dim];
-    model
-        .infer_batch(
-            &plan,
-            &[ctx.view()],
-            &mut scratch,
-            &mut qscratch,
-            &mut action,
-        )
-        .unwrap();
-    action
-}
-
 fn together(model: &Model<'_>, plan: &Plan, ctxs: &[Ctx]) -> Vec<f32> {
     let mut scratch = vec![f32::NAN; model.scratch_len_for(plan)];
     let mut qscratch = vec![0i8; model.qscratch_len_for(plan)];
@@ -41,10 +18,6 @@ fn together(model: &Model<'_>, plan: &Plan, ctxs: &[Ctx]) -> Vec<f32> {
         .infer_batch(plan, &views, &mut scratch, &mut qscratch, &mut actions)
         .unwrap();
     actions
-}
-
-fn bits(v: &[f32]) -> Vec<u32> {
-    v.iter().map(|x| x.to_bits()).collect()
 }
 
 fn check_model(bytes: &[u8]) {
@@ -87,11 +60,9 @@ fn batched_actions_are_bit_identical_to_single_ones() {
 
 #[test]
 fn batched_paper_model_at_int4_is_bit_identical_too() {
-    let config = paper_config();
-    let w = random_weights(config, uniform_layers(&config, 1, 512), 32);
-    let q4 = Encoding::quant(4, Scheme::Symmetric, Granularity::Group(32));
-    let bytes = blob(&w, |_| q4);
+    let bytes = paper_int4_blob(32);
     let model = Model::parse(&bytes).unwrap();
+    let config = *model.config();
     for plan in plans() {
         let ctxs: Vec<Ctx> = (0..4)
             .map(|e| random_context(&config, 20, 40 + e, 7 + e as u64))

@@ -11,73 +11,6 @@ use dt_runtime::{
     Scheme, Slot,
 };
 
-fn bits(v: &[f32]) -> Vec<u32> {
-    v.iter().map(|x| x.to_bits()).collect()
-}
-
-/// The action of a pass over `ctx` alone, nothing carried.
-fn whole(model: &Model<'_>, plan: &Plan, ctx: &Ctx) -> Vec<f32> {
-    let plan = plan.with_batch(1);
-    let mut scratch = vec![f32::NAN; model.scratch_len_for(&plan)];
-    let mut qscratch = vec![0i8; model.qscratch_len_for(&plan)];
-    let mut action = vec![0.0; model.config().act_dim];
-    let views = [ctx.view()];
-    model
-        .infer_batch(&plan, &views, &mut scratch, &mut qscratch, &mut action)
-        .unwrap();
-    action
-}
-
-/// An episode's history, as the window holds it.
-struct History {
-    all: Ctx,
-    rtg: f32,
-    steps: u32,
-}
-
-impl History {
-    fn new(target: f32) -> History {
-        let all = Ctx {
-            states: vec![],
-            actions: vec![],
-            returns_to_go: vec![],
-            timesteps: vec![],
-        };
-        History {
-            all,
-            rtg: target,
-            steps: 0,
-        }
-    }
-
-    /// The window after pushing `obs` with the previous action's `reward`.
-    fn push(&mut self, model: &Model<'_>, obs: &[f32], reward: f32) -> Ctx {
-        let c = model.config();
-        let (sd, ad) = (c.state_dim, c.act_dim);
-        if self.steps > 0 {
-            self.rtg -= reward;
-        }
-        self.all.states.extend(obs);
-        self.all.actions.extend(vec![0.0; ad]);
-        self.all.returns_to_go.push(self.rtg);
-        self.all.timesteps.push(self.steps);
-        self.steps += 1;
-        let len = self.all.returns_to_go.len();
-        let from = len - len.min(c.context);
-        Ctx {
-            states: self.all.states[from * sd..].to_vec(),
-            actions: self.all.actions[from * ad..].to_vec(),
-            returns_to_go: self.all.returns_to_go[from..].to_vec(),
-            timesteps: self.all.timesteps[from..].to_vec(),
-        }
-    }
-
-    fn record(&mut self, action: &[f32]) {
-        let len = self.all.actions.len();
-        self.all.actions[len - action.len()..].copy_from_slice(action);
-    }
-}
-
 /// Runs an `OwnedPolicy` with `plan` for `steps` steps (a new episode at step `reset`) and
 /// checks each action against a whole pass over the same window.
 fn check_policy(model: Model<'_>, plan: Plan, steps: u32, reset: u32) {
@@ -95,7 +28,7 @@ fn check_policy(model: Model<'_>, plan: Plan, steps: u32, reset: u32) {
         let mut action = vec![0.0; c.act_dim];
         policy.act(&obs, reward, &mut action).unwrap();
         let ctx = history.push(&model, &obs, reward);
-        let want = whole(&model, &plan, &ctx);
+        let want = alone(&model, &plan, &ctx);
         assert_eq!(
             bits(&action),
             bits(&want),
@@ -106,12 +39,6 @@ fn check_policy(model: Model<'_>, plan: Plan, steps: u32, reset: u32) {
         history.record(&action);
         reward = 1.0 + rng.uniform();
     }
-}
-
-fn plans() -> Vec<Plan> {
-    Kernel::available()
-        .flat_map(|k| [Plan::new(k), Plan::new(k).with_int8(true)])
-        .collect()
 }
 
 #[test]
@@ -145,10 +72,7 @@ fn a_policy_carrying_block_zero_acts_as_a_whole_pass_over_its_window() {
 
 #[test]
 fn the_paper_model_at_int4_carries_bit_for_bit_too() {
-    let config = paper_config();
-    let w = random_weights(config, uniform_layers(&config, 1, 512), 41);
-    let q4 = Encoding::quant(4, Scheme::Symmetric, Granularity::Group(32));
-    let bytes = blob(&w, |_| q4);
+    let bytes = paper_int4_blob(41);
     let model = Model::parse(&bytes).unwrap();
     for plan in plans() {
         check_policy(model, plan, 24, 23);
@@ -188,7 +112,7 @@ fn a_batch_policy_carries_each_slot_through_uneven_groups() {
             for (k, &s) in slots.iter().enumerate() {
                 let ctx = histories[s].push(&model, &obs[k], rewards[s]);
                 let got = &actions[k * ad..(k + 1) * ad];
-                let want = whole(&model, &plan, &ctx);
+                let want = alone(&model, &plan, &ctx);
                 assert_eq!(
                     bits(got),
                     bits(&want),
@@ -230,7 +154,7 @@ fn a_board_policy_given_the_memory_carries_bit_for_bit() {
                 let obs: Vec<f32> = (0..c.state_dim).map(|_| rng.uniform()).collect();
                 let mut action = vec![0.0; c.act_dim];
                 policy.act(&obs, reward, &mut action).unwrap();
-                let want = whole(&model, &plan, &history.push(&model, &obs, reward));
+                let want = alone(&model, &plan, &history.push(&model, &obs, reward));
                 assert_eq!(bits(&action), bits(&want), "{} step {step}", kernel.name());
                 history.record(&action);
                 reward = 1.0 + rng.uniform();

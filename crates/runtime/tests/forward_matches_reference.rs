@@ -217,38 +217,16 @@ fn policy_runs_the_sliding_window() {
     let target = 40.0f32;
     let mut policy = OwnedPolicy::new(model, target).unwrap();
     let mut rng = Rng::new(15);
-    let (sd, ad, k) = (config.state_dim, config.act_dim, config.context);
-    let mut hist = Ctx {
-        states: vec![],
-        actions: vec![],
-        returns_to_go: vec![],
-        timesteps: vec![],
-    };
-    let mut rtg = target;
+    let mut history = History::new(target);
     let mut reward = 0.0;
     for step in 0..10u32 {
-        let obs: Vec<f32> = (0..sd).map(|_| rng.uniform()).collect();
-        let mut action = vec![0.0; ad];
+        let obs: Vec<f32> = (0..config.state_dim).map(|_| rng.uniform()).collect();
+        let mut action = vec![0.0; config.act_dim];
         policy.act(&obs, reward, &mut action).unwrap();
-        if step > 0 {
-            rtg -= reward;
-        }
-        hist.states.extend(&obs);
-        hist.actions.extend(vec![0.0; ad]);
-        hist.returns_to_go.push(rtg);
-        hist.timesteps.push(step);
-        let n = hist.returns_to_go.len().min(k);
-        let from = hist.returns_to_go.len() - n;
-        let ctx = Ctx {
-            states: hist.states[from * sd..].to_vec(),
-            actions: hist.actions[from * ad..].to_vec(),
-            returns_to_go: hist.returns_to_go[from..].to_vec(),
-            timesteps: hist.timesteps[from..].to_vec(),
-        };
+        let ctx = history.push(&model, &obs, reward);
         let want = run(&model, Kernel::best(), &ctx);
         assert_eq!(action, want, "step {step}");
-        let len = hist.actions.len();
-        hist.actions[len - ad..].copy_from_slice(&action);
+        history.record(&action);
         reward = 1.0 + rng.uniform();
     }
 }

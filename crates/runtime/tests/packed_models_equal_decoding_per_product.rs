@@ -32,10 +32,6 @@ fn shapes() -> (Config, Vec<LayerShape>) {
     (config, layers)
 }
 
-fn bits(v: &[f32]) -> Vec<u32> {
-    v.iter().map(|x| x.to_bits()).collect()
-}
-
 /// The actions of 3 contexts with `plan`, decoded per product and packed.
 fn both(model: &Model<'_>, plan: Plan, ctxs: &[Ctx]) -> (Vec<f32>, Vec<f32>, usize) {
     let plan = plan.with_batch(ctxs.len());

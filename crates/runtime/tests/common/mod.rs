@@ -6,7 +6,9 @@ pub mod mixed;
 
 use dt_runtime::writer::{encode_tensor, write_blob, BlobSpec, EncodedTensor};
 use dt_runtime::{tensor_count, Global, Part};
-use dt_runtime::{Activation, Config, Encoding, LayerShape, Model, Slot};
+use dt_runtime::{
+    Activation, Config, Encoding, Granularity, Kernel, LayerShape, Model, Plan, Scheme, Slot,
+};
 
 /// Deterministic xorshift numbers in [-1, 1).
 pub struct Rng(u64);
@@ -366,4 +368,92 @@ pub fn max_rel_err(a: &[f32], b: &[f64]) -> f64 {
         .zip(b)
         .map(|(x, y)| (*x as f64 - y).abs() / y.abs().max(1.0))
         .fold(0.0, f64::max)
+}
+
+/// A vector's bit patterns, to compare actions bit for bit.
+pub fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// Every kernel this CPU runs, in f32 and in the int8 mode.
+pub fn plans() -> Vec<Plan> {
+    Kernel::available()
+        .flat_map(|k| [Plan::new(k), Plan::new(k).with_int8(true)])
+        .collect()
+}
+
+/// The action of `ctx` alone with `plan`, a whole pass (nothing carried).
+pub fn alone(model: &Model<'_>, plan: &Plan, ctx: &Ctx) -> Vec<f32> {
+    let plan = plan.with_batch(1);
+    let mut scratch = vec![f32::NAN; model.scratch_len_for(&plan)];
+    let mut qscratch = vec![0i8; model.qscratch_len_for(&plan)];
+    let mut action = vec![0.0; model.config().act_dim];
+    let views = [ctx.view()];
+    model
+        .infer_batch(&plan, &views, &mut scratch, &mut qscratch, &mut action)
+        .unwrap();
+    action
+}
+
+/// The paper-size model (one head, MLP 512) with random weights (`seed`), every tensor int4
+/// in groups of 32.
+pub fn paper_int4_blob(seed: u64) -> Vec<u8> {
+    let config = paper_config();
+    let w = random_weights(config, uniform_layers(&config, 1, 512), seed);
+    let q4 = Encoding::quant(4, Scheme::Symmetric, Granularity::Group(32));
+    blob(&w, |_| q4)
+}
+
+/// An episode's history as a policy's window holds it: push each observation with the
+/// previous action's reward, record the action the policy chose.
+pub struct History {
+    all: Ctx,
+    rtg: f32,
+    steps: u32,
+}
+
+impl History {
+    /// A new episode conditioned on `target`.
+    pub fn new(target: f32) -> History {
+        let all = Ctx {
+            states: vec![],
+            actions: vec![],
+            returns_to_go: vec![],
+            timesteps: vec![],
+        };
+        History {
+            all,
+            rtg: target,
+            steps: 0,
+        }
+    }
+
+    /// The window (the last K timesteps) after pushing `obs` with the previous action's
+    /// `reward` (ignored on the first step).
+    pub fn push(&mut self, model: &Model<'_>, obs: &[f32], reward: f32) -> Ctx {
+        let c = model.config();
+        let (sd, ad) = (c.state_dim, c.act_dim);
+        if self.steps > 0 {
+            self.rtg -= reward;
+        }
+        self.all.states.extend(obs);
+        self.all.actions.extend(vec![0.0; ad]);
+        self.all.returns_to_go.push(self.rtg);
+        self.all.timesteps.push(self.steps);
+        self.steps += 1;
+        let len = self.all.returns_to_go.len();
+        let from = len - len.min(c.context);
+        Ctx {
+            states: self.all.states[from * sd..].to_vec(),
+            actions: self.all.actions[from * ad..].to_vec(),
+            returns_to_go: self.all.returns_to_go[from..].to_vec(),
+            timesteps: self.all.timesteps[from..].to_vec(),
+        }
+    }
+
+    /// Keeps the newest step's `action`.
+    pub fn record(&mut self, action: &[f32]) {
+        let len = self.all.actions.len();
+        self.all.actions[len - action.len()..].copy_from_slice(action);
+    }
 }
