@@ -58,7 +58,7 @@ int main(int argc, char **argv) {
         print_floats(observation, sd);
         printf(",\"action\":");
         print_floats(action, ad);
-        printf(",\"memory_bytes\":%zu,\"carrying\":%s}\n", need, carrying <= sizeof memory ? "true" : "false");
+        printf(",\"memory_bytes\":%zu,\"carrying\":%s}\n", need, dt_policy_carries(policy) ? "true" : "false");
         reward = 1.0f + 0.1f * (float)t;
     }
     /* Bad input is an error code, not a crash. */
@@ -66,5 +66,7 @@ int main(int argc, char **argv) {
     if (dt_check(blob, 10) >= 0) return 3;
     if (dt_policy_init(memory + 1, sizeof memory - 1, blob, blob_len, target, &policy) != DT_ERR_MISALIGNED) return 3;
     if (dt_policy_init(memory, 16, blob, blob_len, target, &policy) != DT_ERR_MEMORY_TOO_SMALL) return 3;
+    /* In the least memory the policy runs, without carrying. */
+    if (dt_policy_init(memory, need, blob, blob_len, target, &policy) != 0 || dt_policy_carries(policy)) return 3;
     return 0;
 }

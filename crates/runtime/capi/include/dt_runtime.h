@@ -86,6 +86,10 @@ int32_t dt_policy_reset(struct dt_policy *policy, float target_return);
 size_t dt_policy_state_dim(const struct dt_policy *policy);
 size_t dt_policy_act_dim(const struct dt_policy *policy);
 
+/* 1 if the policy carries block 0's projections (dt_policy_init was given
+ * dt_policy_carrying_memory_bytes(...) or more), 0 if not or NULL. */
+int32_t dt_policy_carries(const struct dt_policy *policy);
+
 /* The on-board velocity estimator: the observation's velocity (values 8..10 of Bittle's 17),
  * from the IMU and the commanded joints, the same code the simulator's `--imu estimated` runs.
  * Tilt from the gyro pulled toward the accelerometer, gravity-compensated acceleration

@@ -330,6 +330,17 @@ pub unsafe extern "C" fn dt_policy_act_dim(policy: *const dt_policy) -> usize {
     unsafe { policy.as_ref() }.map_or(0, |h| h.act_dim)
 }
 
+/// 1 if the policy carries block 0's projections from step to step (it was given
+/// `dt_policy_carrying_memory_bytes` or more), 0 if not or NULL.
+///
+/// # Safety
+/// Unless NULL, `policy` comes from `dt_policy_init`.
+#[no_mangle]
+pub unsafe extern "C" fn dt_policy_carries(policy: *const dt_policy) -> i32 {
+    // SAFETY: the caller's contract.
+    unsafe { policy.as_ref() }.map_or(0, |h| i32::from(h.policy.carries()))
+}
+
 /// A static description of `code`.
 #[no_mangle]
 pub extern "C" fn dt_error_message(code: i32) -> *const c_char {
