@@ -70,7 +70,12 @@ fn save_then_load_is_exact_and_deterministic() {
             .act(&back.normalization, &ctx)
             .unwrap()
     );
-    assert!(!d.join("model.safetensors.partial").exists());
+    let partials: Vec<_> = std::fs::read_dir(&d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
+        .collect();
+    assert!(partials.is_empty(), "{partials:?}");
 }
 
 #[test]
@@ -206,4 +211,23 @@ fn bad_contexts_are_errors_not_panics() {
             }
         )
         .is_err());
+}
+
+#[test]
+fn writers_of_the_same_file_at_once_all_succeed() {
+    // As the board's two students, training side by side, both write their folder's
+    // config.json: each writer renames a whole file of its own into place.
+    let path = dir("same_file").join("config.json");
+    std::thread::scope(|s| {
+        for t in 0..8u8 {
+            let path = &path;
+            s.spawn(move || {
+                for _ in 0..50 {
+                    dt_model::write_atomic(path, &[t; 64]).unwrap();
+                }
+            });
+        }
+    });
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(bytes.len() == 64 && bytes.iter().all(|b| *b == bytes[0]));
 }
