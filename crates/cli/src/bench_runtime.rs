@@ -23,7 +23,7 @@ pub struct RuntimeBenchArgs {
     pub model: Option<PathBuf>,
     /// Actions timed per kernel (split into 7 runs; the median run is reported, and for one
     /// context the fastest too).
-    #[arg(long, default_value_t = 350, value_parser = clap::value_parser!(u64).range(7..))]
+    #[arg(long, default_value_t = 350, value_parser = crate::at_least::<7>)]
     pub iterations: u64,
     /// Also time PyTorch's forward of a model of the same shape on one thread: the Python
     /// interpreter to run `benches/infer_pytorch.py` with (it needs torch and transformers).
@@ -116,6 +116,9 @@ struct RuntimeBench {
     policy_us_per_action: f64,
     batched_policy_us_per_action: f64,
     policy_macs_per_action: u64,
+    /// The same step of one episode with int8 activations (the latency a robot's host sees on
+    /// the int8 path).
+    q8_policy_us_per_action: f64,
     portable_us_per_action: f64,
     avx2_us_per_action: Option<f64>,
     avx2_q8_us_per_action: Option<f64>,
@@ -435,6 +438,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
     let batched_q8_us = time_batched(&model, &plan.with_int8(true), &ctx, n, None)?;
     let policy_us = time_policy(&model, &plan.with_batch(1), n)?;
     let batched_policy_us = time_policy(&model, &plan, n)?;
+    let q8_policy_us = time_policy(&model, &plan.with_batch(1).with_int8(true), n)?;
     let candle = candle_parity(&bytes, &model, &ctx, &single.action, n)?;
     let macs = model.macs_per_action();
     let peak = peak_macs_per_sec(fast)?;
@@ -459,6 +463,7 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         policy_us_per_action: policy_us,
         batched_policy_us_per_action: batched_policy_us,
         policy_macs_per_action: model.carried_macs_per_action(),
+        q8_policy_us_per_action: q8_policy_us,
         portable_us_per_action: single.portable_us,
         avx2_us_per_action: single.avx2.map(|a| a.0),
         avx2_q8_us_per_action: single.avx2.map(|a| a.1),
@@ -521,8 +526,12 @@ fn print_human(r: &RuntimeBench) {
     );
     println!(
         "a policy's step on a full window, block 0 carried ({} MACs): {:.0} µs per action; in a \
-         batch of {}: {:.0} µs",
-        r.policy_macs_per_action, r.policy_us_per_action, r.batch, r.batched_policy_us_per_action
+         batch of {}: {:.0} µs; with int8 activations: {:.0} µs",
+        r.policy_macs_per_action,
+        r.policy_us_per_action,
+        r.batch,
+        r.batched_policy_us_per_action,
+        r.q8_policy_us_per_action
     );
     println!(
         "int8 activations ({kernel}): {:.0} µs per action, {} bytes of scratch, actions within {:.1e} of f32",

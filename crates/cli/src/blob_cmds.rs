@@ -169,7 +169,7 @@ impl CompressArgs {
     }
 }
 
-/// Writes `bytes` to `path` through `path.partial`, renamed once complete.
+/// Writes `bytes` to `path` through a `.partial` file of its own, renamed once complete.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     dt_model::write_atomic(path, bytes).map_err(|e| anyhow::anyhow!("{e}"))
 }

@@ -16,7 +16,7 @@ use crate::robot_args::RobotArgs;
 #[derive(Debug, Args)]
 pub struct CollectArgs {
     /// Number of episodes.
-    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value_t = 100, value_parser = crate::at_least::<1>)]
     pub episodes: u64,
     /// Output directory (created if missing): `episode-NNNNNN.mcap` and `dataset.json`.
     #[arg(long, value_name = "DIR")]

@@ -24,7 +24,7 @@ pub struct EvalArgs {
     #[command(flatten)]
     pub what: PolicyArgs,
     /// Number of episodes (20 s each by default).
-    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value_t = 20, value_parser = crate::at_least::<1>)]
     pub episodes: u64,
     /// Run seed: episode i uses a seed derived from it and i.
     #[arg(long, default_value_t = 0)]

@@ -11,7 +11,7 @@ use crate::robot_args::RobotArgs;
 #[derive(Debug, Args)]
 pub struct GaitsArgs {
     /// Episodes per gait.
-    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value_t = 20, value_parser = crate::at_least::<1>)]
     pub episodes: u64,
     /// Commanded forward speed (m/s).
     #[arg(long, default_value_t = 0.2)]

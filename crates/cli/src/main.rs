@@ -135,14 +135,94 @@ fn main() {
         Command::Render(args) => render::run(&args),
     };
     if let Err(err) = result {
-        eprintln!("error: {err:#}");
+        eprintln!("error: {}", error_line(&err));
         std::process::exit(1);
     }
+}
+
+/// Parses a count of at least `MIN` for clap. Its own range check names `u64::MAX` as the top
+/// of an open range ("0 is not in 1..18446744073709551615").
+pub(crate) fn at_least<const MIN: u64>(s: &str) -> Result<u64, String> {
+    let n: u64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a whole number"))?;
+    if n < MIN {
+        return Err(format!("{n} is too few: it must be at least {MIN}"));
+    }
+    Ok(n)
+}
+
+/// The one line an error prints: its context and causes joined by `: `, each cause once.
+/// Many errors already show their source in their own message (`{path}: {source}`), so
+/// anyhow's alternate form would print that source twice; a cause whose text the line already
+/// ends with is left out.
+fn error_line(err: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if line.is_empty() {
+            line = text;
+        } else if !line.ends_with(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+    }
+    line
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An error whose message already holds its source, as the crates' `{path}: {source}` do.
+    #[derive(Debug)]
+    struct WithSource {
+        source: std::io::Error,
+    }
+
+    impl std::fmt::Display for WithSource {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "demos/a.mcap: {}", self.source)
+        }
+    }
+
+    impl std::error::Error for WithSource {
+        fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+            Some(&self.source)
+        }
+    }
+
+    #[test]
+    fn counts_below_their_least_are_refused_by_name() {
+        assert_eq!(at_least::<1>("3"), Ok(3));
+        assert_eq!(at_least::<7>("7"), Ok(7));
+        assert_eq!(
+            at_least::<1>("0"),
+            Err("0 is too few: it must be at least 1".into())
+        );
+        assert_eq!(
+            at_least::<1>("-2"),
+            Err("`-2` is not a whole number".into())
+        );
+        assert_eq!(
+            at_least::<1>("nan"),
+            Err("`nan` is not a whole number".into())
+        );
+    }
+
+    #[test]
+    fn an_error_line_names_each_cause_once() {
+        let io = || std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let err = anyhow::Error::new(WithSource { source: io() }).context("reading demonstrations");
+        assert_eq!(
+            error_line(&err),
+            "reading demonstrations: demos/a.mcap: no such file"
+        );
+        // A cause not yet in the line is still printed.
+        let err = anyhow::Error::new(io()).context("collecting into out");
+        assert_eq!(error_line(&err), "collecting into out: no such file");
+        assert_eq!(error_line(&anyhow::anyhow!("plain")), "plain");
+    }
 
     /// The option number is mimalloc's purge delay: before anything sets it, it reads that
     /// option's default, 1000 ms in mimalloc 3 (10 ms in mimalloc 2), unless the environment
