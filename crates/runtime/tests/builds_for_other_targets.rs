@@ -1,14 +1,17 @@
-//! dt-runtime builds where the robot's code runs, not only on this host:
+//! dt-runtime builds, and runs, where the robot's code runs, not only on this host:
 //! - without std: the C ABI library (`capi/`, `#![no_std]`, its own panic handler, its own
 //!   workspace so no feature of another crate unifies in) must build; if anything in
 //!   dt-runtime's dependency tree linked std, it would fail with a duplicate `panic_impl`;
 //! - for a microcontroller: the same library for `thumbv7em-none-eabihf` (Cortex-M4F);
 //! - for aarch64: the NEON kernel is compiled for real (warnings denied), not only through the
-//!   scalar model of its intrinsics.
+//!   scalar model of its intrinsics; and from an x86-64 host, dt-runtime's whole test suite
+//!   runs as aarch64 code under QEMU's user-mode emulator, so the NEON kernel's real
+//!   instructions give the actions every other kernel gives (a Raspberry Pi's path).
 //!
 //! The cross targets need rustup's standard library for them; the test installs it with
 //! `rustup target add` when it is missing, and says loudly that it skipped when it cannot
-//! (.ci/run installs both).
+//! (.ci/run installs both). The aarch64 run also needs Debian's `qemu-user` and
+//! `gcc-aarch64-linux-gnu` (the linker and the C library); without them it says SKIPPED.
 
 use std::path::Path;
 use std::process::Command;
@@ -98,4 +101,67 @@ fn the_neon_kernel_compiles_for_aarch64() {
     args.extend(["--manifest-path", manifest, "--target-dir", target_dir]);
     let what = format!("dt-runtime does not compile for {AARCH64}");
     cargo_succeeds(&what, &args, Some("-D warnings"));
+}
+
+/// Where Debian's `libc6-arm64-cross` (pulled in by `gcc-aarch64-linux-gnu`) puts the aarch64
+/// C library and dynamic loader, which QEMU's `-L` needs to start a dynamically linked program.
+const AARCH64_SYSROOT: &str = "/usr/aarch64-linux-gnu";
+
+/// Whether `program` runs (`--version`).
+fn runs(program: &str) -> bool {
+    Command::new(program)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+#[test]
+fn the_runtime_passes_its_tests_as_aarch64_code_under_qemu() {
+    let test = "the_runtime_passes_its_tests_as_aarch64_code_under_qemu";
+    if !cfg!(target_arch = "x86_64") {
+        // On aarch64 itself the suite runs natively, NEON kernel included.
+        eprintln!("{test}: runs from an x86-64 host only (this one runs the suite natively)");
+        return;
+    }
+    if !installed_or_added(AARCH64, test) {
+        return;
+    }
+    let linker = "aarch64-linux-gnu-gcc";
+    if !runs("qemu-aarch64") || !runs(linker) || !Path::new(AARCH64_SYSROOT).is_dir() {
+        eprintln!(
+            "SKIPPED {test}: needs qemu-aarch64 and {linker} with the aarch64 C library in \
+             {AARCH64_SYSROOT} (Debian: apt-get install qemu-user gcc-aarch64-linux-gnu); \
+             .ci/run installs them"
+        );
+        return;
+    }
+    let manifest = concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml");
+    let target_dir = concat!(env!("CARGO_TARGET_TMPDIR"), "/aarch64-run");
+    let key = "target.aarch64-unknown-linux-gnu";
+    let linker_config = format!("{key}.linker=\"{linker}\"");
+    let runner_config = format!("{key}.runner=[\"qemu-aarch64\", \"-L\", \"{AARCH64_SYSROOT}\"]");
+    let out = Command::new(env!("CARGO"))
+        .args(["test", "--locked", "--features", "std", "--target", AARCH64])
+        .args(["--manifest-path", manifest, "--target-dir", target_dir])
+        .args(["--config", &linker_config, "--config", &runner_config])
+        .env_remove("RUSTFLAGS")
+        .output()
+        .expect("run cargo");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    // cargo stops at the first failing test binary, whose failures close its output.
+    let tail = |text: &str| {
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(60)..].join("\n")
+    };
+    assert!(
+        out.status.success(),
+        "dt-runtime's tests fail as aarch64 code under QEMU:\n{}\n{}",
+        tail(&stdout),
+        tail(&String::from_utf8_lossy(&out.stderr))
+    );
+    // The emulated CPU picked the NEON kernel, so every test that runs each kernel ran it.
+    assert!(
+        stdout.contains("neon_is_the_fastest_kernel_on_aarch64 ... ok"),
+        "the aarch64 run did not check that it runs the NEON kernel:\n{stdout}"
+    );
 }

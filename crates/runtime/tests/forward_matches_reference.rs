@@ -22,6 +22,15 @@ fn kernels() -> impl Iterator<Item = Kernel> {
     Kernel::available()
 }
 
+/// On aarch64 (a Raspberry Pi, or this suite under QEMU from an x86-64 host) the NEON kernel
+/// is the one picked, and so among the kernels every test here runs.
+#[cfg(target_arch = "aarch64")]
+#[test]
+fn neon_is_the_fastest_kernel_on_aarch64() {
+    assert_eq!(Kernel::best().name(), "neon");
+    assert!(kernels().any(|k| k.name() == "neon"));
+}
+
 #[test]
 fn f32_blob_matches_reference_at_every_context_length() {
     let tiny = Tiny::new(1);
