@@ -21,15 +21,80 @@ fn succeeded(out: &std::process::Output, what: &str) {
     );
 }
 
-fn have_cc() -> bool {
-    Command::new("cc").arg("--version").output().is_ok()
+/// Where the C programs are built for and how they run: the host's `cc`, or a cross compiler
+/// with the emulator that runs its programs.
+struct Toolchain {
+    /// rustup's target for the library (`None`: the host).
+    target: Option<&'static str>,
+    cc: &'static str,
+    /// The program and arguments a built program runs under (empty: run it directly).
+    runner: Vec<&'static str>,
 }
 
-/// Builds the static library and the example `name` (`examples/NAME.c`) against it; returns
-/// the program.
-fn build_example(dir: &Path, name: &str) -> PathBuf {
+/// Where Debian's `libc6-arm64-cross` puts the aarch64 C library and loader (QEMU's `-L`).
+const AARCH64_SYSROOT: &str = "/usr/aarch64-linux-gnu";
+
+fn runs(program: &str) -> bool {
+    Command::new(program).arg("--version").output().is_ok()
+}
+
+impl Toolchain {
+    /// The host's `cc`, if there is one (else why the test `test` skips).
+    fn host(test: &str) -> Option<Toolchain> {
+        if !runs("cc") {
+            eprintln!("SKIPPED {test}: no C compiler `cc` on PATH");
+            return None;
+        }
+        Some(Toolchain {
+            target: None,
+            cc: "cc",
+            runner: Vec::new(),
+        })
+    }
+
+    /// A Raspberry Pi's: aarch64 Linux, under `qemu-aarch64` (else why `test` skips).
+    fn aarch64(test: &str) -> Option<Toolchain> {
+        let target = "aarch64-unknown-linux-gnu";
+        let sysroot = Command::new("rustc")
+            .args(["--print", "sysroot"])
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+            .unwrap_or_default();
+        let std_lib = Path::new(&sysroot).join("lib/rustlib").join(target);
+        let cc = "aarch64-linux-gnu-gcc";
+        if !std_lib.is_dir() || !runs(cc) || !runs("qemu-aarch64") {
+            eprintln!(
+                "SKIPPED {test}: needs rustup's {target} target, {cc} and qemu-aarch64 \
+                 (rustup target add {target}; Debian: apt-get install qemu-user \
+                 gcc-aarch64-linux-gnu); .ci/run installs them"
+            );
+            return None;
+        }
+        Some(Toolchain {
+            target: Some(target),
+            cc,
+            runner: vec!["qemu-aarch64", "-L", AARCH64_SYSROOT],
+        })
+    }
+
+    /// A command that runs `program`.
+    fn command(&self, program: &Path) -> Command {
+        match self.runner.split_first() {
+            None => Command::new(program),
+            Some((emulator, args)) => {
+                let mut cmd = Command::new(emulator);
+                cmd.args(args).arg(program);
+                cmd
+            }
+        }
+    }
+}
+
+/// Builds the static library and the example `name` (`examples/NAME.c`) against it with
+/// `tc`; returns the program.
+fn build_example(dir: &Path, name: &str, tc: &Toolchain) -> PathBuf {
     let capi = concat!(env!("CARGO_MANIFEST_DIR"), "/../runtime/capi");
-    let target = concat!(env!("CARGO_TARGET_TMPDIR"), "/capi");
+    let target_dir = concat!(env!("CARGO_TARGET_TMPDIR"), "/capi");
     let manifest = format!("{capi}/Cargo.toml");
     let mut args = vec![
         "build",
@@ -38,7 +103,10 @@ fn build_example(dir: &Path, name: &str) -> PathBuf {
         "--manifest-path",
         &manifest,
     ];
-    args.extend(["--target-dir", target]);
+    args.extend(["--target-dir", target_dir]);
+    if let Some(target) = tc.target {
+        args.extend(["--target", target]);
+    }
     let out = Command::new(env!("CARGO"))
         .args(&args)
         .env_remove("RUSTFLAGS")
@@ -50,29 +118,49 @@ fn build_example(dir: &Path, name: &str) -> PathBuf {
         format!("-I{capi}/include"),
         format!("{capi}/examples/{name}.c"),
     );
-    let lib = format!("{target}/release/libdt_runtime_capi.a");
-    let out = Command::new("cc")
+    let lib = match tc.target {
+        Some(target) => format!("{target_dir}/{target}/release/libdt_runtime_capi.a"),
+        None => format!("{target_dir}/release/libdt_runtime_capi.a"),
+    };
+    let out = Command::new(tc.cc)
         .args([
             "-O2", "-Wall", "-Wextra", "-Werror", &include, &source, &lib, "-lm", "-o",
         ])
         .arg(&program)
         .output()
-        .expect("run cc");
-    succeeded(&out, "cc cannot build the example against the library");
+        .expect("run the C compiler");
+    succeeded(
+        &out,
+        "the C compiler cannot build the example against the library",
+    );
     program
 }
 
 #[test]
 fn a_c_program_acts_as_tinydt_predict_does() {
-    if !have_cc() {
-        eprintln!("SKIPPED a_c_program_acts_as_tinydt_predict_does: no C compiler `cc` on PATH");
-        return;
+    if let Some(tc) = Toolchain::host("a_c_program_acts_as_tinydt_predict_does") {
+        acts_as_predict(&tc, "c_abi");
     }
-    let d = workdir("c_abi");
-    let program = build_example(&d, "act");
+}
+
+#[test]
+fn a_c_program_on_a_raspberry_pi_acts_as_tinydt_predict_does() {
+    if let Some(tc) =
+        Toolchain::aarch64("a_c_program_on_a_raspberry_pi_acts_as_tinydt_predict_does")
+    {
+        acts_as_predict(&tc, "c_abi_aarch64");
+    }
+}
+
+/// The example `act` built with `tc` steps a policy as `tinydt predict --portable` acts on the
+/// same contexts, and a corrupted blob is an error code.
+fn acts_as_predict(tc: &Toolchain, name: &str) {
+    let d = workdir(name);
+    let program = build_example(&d, "act", tc);
     let (_, blob) = int4_blob(&d);
     let target = 150.0f32;
-    let out = Command::new(&program)
+    let out = tc
+        .command(&program)
         .args([blob.to_str().unwrap(), "3", &target.to_string()])
         .output()
         .unwrap();
@@ -137,7 +225,8 @@ fn a_c_program_acts_as_tinydt_predict_does() {
     bytes[20] ^= 0xff;
     let bad = d.join("bad.tdt");
     std::fs::write(&bad, bytes).unwrap();
-    let out = Command::new(&program)
+    let out = tc
+        .command(&program)
         .args([bad.to_str().unwrap(), "1", "1"])
         .output()
         .unwrap();
@@ -147,14 +236,23 @@ fn a_c_program_acts_as_tinydt_predict_does() {
 
 #[test]
 fn a_c_program_estimates_the_velocity_dt_runtime_does() {
-    if !have_cc() {
-        eprintln!(
-            "SKIPPED a_c_program_estimates_the_velocity_dt_runtime_does: no C compiler `cc` on PATH"
-        );
-        return;
+    if let Some(tc) = Toolchain::host("a_c_program_estimates_the_velocity_dt_runtime_does") {
+        estimates_as_dt_runtime(&tc, "c_abi_estimator");
     }
-    let d = workdir("c_abi_estimator");
-    let program = build_example(&d, "estimate");
+}
+
+#[test]
+fn a_c_program_on_a_raspberry_pi_estimates_the_velocity_dt_runtime_does() {
+    let test = "a_c_program_on_a_raspberry_pi_estimates_the_velocity_dt_runtime_does";
+    if let Some(tc) = Toolchain::aarch64(test) {
+        estimates_as_dt_runtime(&tc, "c_abi_estimator_aarch64");
+    }
+}
+
+/// The example `estimate` built with `tc` gives dt-runtime's velocity estimates.
+fn estimates_as_dt_runtime(tc: &Toolchain, name: &str) {
+    let d = workdir(name);
+    let program = build_example(&d, "estimate", tc);
     // A trot-like sweep of the joints with a swaying body, 300 periods.
     let balance = std::f32::consts::FRAC_PI_6;
     let inputs: Vec<[f32; 14]> = (0..300)
@@ -175,7 +273,8 @@ fn a_c_program_estimates_the_velocity_dt_runtime_does() {
         .iter()
         .map(|v| v.map(|x| format!("{x:.9e}")).join(" ") + "\n")
         .collect();
-    let mut child = Command::new(&program)
+    let mut child = tc
+        .command(&program)
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
