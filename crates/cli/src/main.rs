@@ -155,14 +155,14 @@ pub(crate) fn at_least<const MIN: u64>(s: &str) -> Result<u64, String> {
 /// The one line an error prints: its context and causes joined by `: `, each cause once.
 /// Many errors already show their source in their own message (`{path}: {source}`), so
 /// anyhow's alternate form would print that source twice; a cause whose text the line already
-/// ends with is left out.
+/// holds is left out.
 fn error_line(err: &anyhow::Error) -> String {
     let mut line = String::new();
     for cause in err.chain() {
         let text = cause.to_string();
         if line.is_empty() {
             line = text;
-        } else if !line.ends_with(&text) {
+        } else if !line.contains(&text) {
             line.push_str(": ");
             line.push_str(&text);
         }
@@ -178,11 +178,13 @@ mod tests {
     #[derive(Debug)]
     struct WithSource {
         source: std::io::Error,
+        /// Text after the source's.
+        hint: &'static str,
     }
 
     impl std::fmt::Display for WithSource {
         fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-            write!(f, "demos/a.mcap: {}", self.source)
+            write!(f, "demos/a.mcap: {}{}", self.source, self.hint)
         }
     }
 
@@ -213,10 +215,17 @@ mod tests {
     #[test]
     fn an_error_line_names_each_cause_once() {
         let io = || std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
-        let err = anyhow::Error::new(WithSource { source: io() }).context("reading demonstrations");
+        let with = |hint| WithSource { source: io(), hint };
+        let err = anyhow::Error::new(with("")).context("reading demonstrations");
         assert_eq!(
             error_line(&err),
             "reading demonstrations: demos/a.mcap: no such file"
+        );
+        // Held in the middle of the line, it is not repeated either.
+        let err = anyhow::Error::new(with(" (make them first)")).context("x");
+        assert_eq!(
+            error_line(&err),
+            "x: demos/a.mcap: no such file (make them first)"
         );
         // A cause not yet in the line is still printed.
         let err = anyhow::Error::new(io()).context("collecting into out");
