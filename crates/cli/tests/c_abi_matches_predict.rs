@@ -62,11 +62,12 @@ impl Toolchain {
             .unwrap_or_default();
         let std_lib = Path::new(&sysroot).join("lib/rustlib").join(target);
         let cc = "aarch64-linux-gnu-gcc";
-        if !std_lib.is_dir() || !runs(cc) || !runs("qemu-aarch64") {
+        let sysroot = Path::new(AARCH64_SYSROOT).is_dir();
+        if !std_lib.is_dir() || !runs(cc) || !runs("qemu-aarch64") || !sysroot {
             eprintln!(
-                "SKIPPED {test}: needs rustup's {target} target, {cc} and qemu-aarch64 \
-                 (rustup target add {target}; Debian: apt-get install qemu-user \
-                 gcc-aarch64-linux-gnu); .ci/run installs them"
+                "SKIPPED {test}: needs rustup's {target} target, {cc} and qemu-aarch64 with \
+                 the aarch64 C library in {AARCH64_SYSROOT} (rustup target add {target}; \
+                 Debian: apt-get install qemu-user gcc-aarch64-linux-gnu); .ci/run installs them"
             );
             return None;
         }
