@@ -63,7 +63,9 @@ impl ImuObserver {
     /// Starts the velocity estimate from rest, the joints at `joints` (call once the robot
     /// stands still).
     pub fn start(&mut self, joints: &Action) {
-        self.estimator.reset(self.reading.acceleration, joints);
+        // The IMU parser refuses out-of-range lines, so the reading is usable; were it not,
+        // the estimator would keep its initial state (at rest) rather than take it in.
+        let _ = self.estimator.reset(self.reading.acceleration, joints);
         self.reading.linear_velocity = [0.0; 3];
     }
 

@@ -501,31 +501,18 @@ pub fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
 fn inspect_mcap(args: &InspectArgs) -> anyhow::Result<()> {
     let name = args.file.display().to_string();
     let bytes = std::fs::read(&args.file).with_context(|| format!("{name}: cannot read"))?;
-    let t = dt_expert::read_episode(&bytes, &name)?;
-    let summary = mcap::Summary::read(&bytes)
-        .map_err(|e| anyhow::anyhow!("{name}: {e}"))?
-        .ok_or_else(|| anyhow::anyhow!("{name}: no summary section"))?;
-    let stats = summary.stats.clone().unwrap_or_default();
-    let mut topics: Vec<Value> = summary
-        .channels
-        .values()
-        .map(|c| {
-            json!({
-                "topic": c.topic,
-                "schema": c.schema.as_ref().map(|s| s.name.clone()),
-                "messages": stats.channel_message_counts.get(&c.id).copied().unwrap_or(0),
-            })
-        })
+    let file = dt_expert::inspect_episode(&bytes, &name)?;
+    let topics: Vec<Value> = file
+        .topics
+        .iter()
+        .map(|t| json!({"topic": t.topic, "schema": t.schema, "messages": t.messages}))
         .collect();
-    topics.sort_by(|a, b| a["topic"].as_str().cmp(&b["topic"].as_str()));
-    let duration = (stats
-        .message_end_time
-        .saturating_sub(stats.message_start_time)) as f64
-        / 1e9;
+    let duration = file.duration_s;
+    let t = &file.episode;
     let m = &t.meta;
     let v = json!({
-        "file": name, "topics": topics, "messages": stats.message_count, "duration_s": duration,
-        "attachments": stats.attachment_count, "gait": m.gait, "velocity": m.velocity,
+        "file": name, "topics": topics, "messages": file.messages, "duration_s": duration,
+        "attachments": file.attachments, "gait": m.gait, "velocity": m.velocity,
         "action_noise": m.action_noise, "return": m.episode_return, "length": m.length,
         "fell": m.fell, "forward_speed": m.forward_speed, "seed": m.seed,
     });
@@ -535,7 +522,7 @@ fn inspect_mcap(args: &InspectArgs) -> anyhow::Result<()> {
     }
     println!(
         "{name}: episode {} (seed {}), {} steps over {duration:.2} s, {} messages",
-        m.index, m.seed, m.length, stats.message_count
+        m.index, m.seed, m.length, file.messages
     );
     println!(
         "gait {} at {:.3} m/s commanded, action noise {:.3} rad: return {:.2}, forward speed {:.3} m/s{}",

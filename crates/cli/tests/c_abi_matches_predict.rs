@@ -304,7 +304,8 @@ fn estimates_as_dt_runtime(tc: &Toolchain, name: &str) {
     let mut e = dt_runtime::VelocityEstimator::bittle();
     let three = |v: &[f32]| [v[0], v[1], v[2]];
     let joints = |v: &[f32]| -> [f32; 8] { v[6..14].try_into().unwrap() };
-    e.reset(three(&parsed[0][3..]), &joints(&parsed[0]));
+    e.reset(three(&parsed[0][3..]), &joints(&parsed[0]))
+        .unwrap();
     let mut moved = 0.0f64;
     for (t, (line, c)) in parsed[1..].iter().zip(&got).enumerate() {
         let want = e.update(three(line), three(&line[3..]), &joints(line));

@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
 use crate::error::ExpertError;
+use crate::mcap_read::{self, Chunk, Record};
 
 /// The facts of one episode, stored as the `episode` metadata record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -538,7 +539,8 @@ fn bad(path: &str, what: impl Into<String>) -> ExpertError {
 }
 
 /// Decompresses a chunk within its stated size (bounded) and checks its CRC.
-fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
+fn check_chunk(header: &Chunk<'_>) -> Result<Vec<u8>, String> {
+    let data = header.records;
     let limit = (64 * data.len() as u64 + 4096).min(MAX_CHUNK_BYTES);
     if header.uncompressed_size > limit {
         return Err(format!(
@@ -548,7 +550,7 @@ fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u
         ));
     }
     let size = header.uncompressed_size as usize;
-    let plain = match header.compression.as_str() {
+    let plain = match header.compression {
         "" => data.to_vec(),
         "zstd" => zstd::bulk::decompress(data, size)
             .map_err(|e| format!("a chunk does not decompress: {e}"))?,
@@ -574,7 +576,12 @@ struct Scan {
     /// Channel id → (topic, schema id, message encoding).
     channels: BTreeMap<u16, (String, u16, String)>,
     records: Vec<StepRecord>,
+    first_time: u64,
     last_time: u64,
+    messages: u64,
+    /// Messages per channel id.
+    per_channel: BTreeMap<u16, u64>,
+    attachments: u64,
     meta: Option<EpisodeMeta>,
     /// Collect the robot's pose per step (for drawing), not only the training records.
     want_poses: bool,
@@ -594,30 +601,52 @@ pub struct Pose {
 
 impl Scan {
     /// Takes one record (from the file or from inside a chunk).
-    fn visit(&mut self, record: mcap::records::Record<'_>) -> Result<(), String> {
-        use mcap::records::Record;
+    fn visit(&mut self, record: Record<'_>) -> Result<(), String> {
         match record {
-            Record::Schema { header, .. } => {
-                self.schemas.insert(header.id, header.name);
+            Record::Schema { id, name } => {
+                self.schemas.insert(id, name.to_string());
             }
-            Record::Channel(c) => {
-                self.channels
-                    .insert(c.id, (c.topic, c.schema_id, c.message_encoding));
+            Record::Channel {
+                id,
+                schema_id,
+                topic,
+                message_encoding,
+            } => {
+                self.channels.insert(
+                    id,
+                    (topic.to_string(), schema_id, message_encoding.to_string()),
+                );
             }
-            Record::Metadata(m) if m.name == "episode" => {
-                self.meta = Some(EpisodeMeta::from_map(&m.metadata)?);
+            Record::Metadata { name, entries } if name == "episode" => {
+                let mut map = BTreeMap::new();
+                for (k, v) in entries {
+                    if map.insert(k.to_string(), v.to_string()).is_some() {
+                        return Err(format!("the episode metadata has `{k}` twice"));
+                    }
+                }
+                self.meta = Some(EpisodeMeta::from_map(&map)?);
             }
-            Record::Message { header, data } => {
-                if header.log_time < self.last_time {
+            Record::Attachment => self.attachments += 1,
+            Record::Message {
+                channel_id,
+                log_time,
+                data,
+            } => {
+                if log_time < self.last_time {
                     return Err("messages out of time order".into());
                 }
-                self.last_time = header.log_time;
+                if self.messages == 0 {
+                    self.first_time = log_time;
+                }
+                self.last_time = log_time;
+                self.messages += 1;
+                *self.per_channel.entry(channel_id).or_default() += 1;
                 let (topic, schema, encoding) = self
                     .channels
-                    .get(&header.channel_id)
+                    .get(&channel_id)
                     .ok_or("a message on an unknown channel")?;
                 if self.want_poses && (topic == "/tf" || topic == "/bittle/joints") {
-                    return self.visit_pose(topic == "/tf", &data);
+                    return self.visit_pose(topic == "/tf", data);
                 }
                 if topic != "/dt/step" {
                     return Ok(());
@@ -629,7 +658,7 @@ impl Scan {
                 }
                 let n = self.records.len();
                 let r: StepRecord =
-                    serde_json::from_slice(&data).map_err(|e| format!("record {n}: {e}"))?;
+                    serde_json::from_slice(data).map_err(|e| format!("record {n}: {e}"))?;
                 if r.step != n {
                     return Err(format!("record {n} has step {}", r.step));
                 }
@@ -684,17 +713,14 @@ pub fn read_poses(bytes: &[u8], path: &str) -> Result<Vec<Pose>, ExpertError> {
 }
 
 fn scan_file(bytes: &[u8], path: &str, scan: &mut Scan) -> Result<(), ExpertError> {
-    if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
-        return Err(bad(path, "not an MCAP file"));
-    }
-    for record in mcap::read::LinearReader::new(bytes).map_err(|e| bad(path, e.to_string()))? {
-        match record.map_err(|e| bad(path, e.to_string()))? {
-            mcap::records::Record::Chunk { header, data } => {
-                let plain = check_chunk(&header, &data).map_err(|what| bad(path, what))?;
-                for inner in mcap::read::LinearReader::sans_magic(&plain) {
-                    let inner = inner.map_err(|e| bad(path, e.to_string()))?;
-                    if matches!(inner, mcap::records::Record::Chunk { .. }) {
-                        return Err(bad(path, "a chunk inside a chunk"));
+    for record in mcap_read::records(bytes, true) {
+        match record.map_err(|what| bad(path, what))? {
+            Record::Chunk(chunk) => {
+                let plain = check_chunk(&chunk).map_err(|what| bad(path, what))?;
+                for inner in mcap_read::records(&plain, false) {
+                    let inner = inner.map_err(|what| bad(path, what))?;
+                    if matches!(inner, Record::Chunk(_) | Record::Header | Record::Footer) {
+                        return Err(bad(path, "a chunk holds a chunk, a header or a footer"));
                     }
                     scan.visit(inner).map_err(|what| bad(path, what))?;
                 }
@@ -713,8 +739,64 @@ fn scan_file(bytes: &[u8], path: &str, scan: &mut Scan) -> Result<(), ExpertErro
 /// size, and CRC-checked before any record inside them is parsed: mcap's own message stream
 /// trusts the record lengths inside a chunk and allocates whatever a corrupted one claims.
 pub fn read_episode(bytes: &[u8], path: &str) -> Result<Episode, ExpertError> {
+    inspect_episode(bytes, path).map(|f| f.episode)
+}
+
+/// A topic of an episode file and how many messages it holds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TopicCount {
+    /// The topic.
+    pub topic: String,
+    /// Its schema's name (`None` for a channel without one).
+    pub schema: Option<String>,
+    /// Messages on it.
+    pub messages: u64,
+}
+
+/// What `tinydt inspect` shows of an episode file, counted from its records (not from its
+/// summary section, which nothing checksums on the way in).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FileSummary {
+    /// The episode, validated as [`read_episode`] does.
+    pub episode: Episode,
+    /// Every channel's topic, by topic name.
+    pub topics: Vec<TopicCount>,
+    /// Messages in all.
+    pub messages: u64,
+    /// From the first message's log time to the last's (s).
+    pub duration_s: f64,
+    /// Attachment records in the data section and the summary (the writer puts each in the
+    /// data section only).
+    pub attachments: u64,
+}
+
+/// [`read_episode`] with the file's topics, message counts, duration and attachments.
+pub fn inspect_episode(bytes: &[u8], path: &str) -> Result<FileSummary, ExpertError> {
     let mut scan = Scan::default();
     scan_file(bytes, path, &mut scan)?;
+    let mut topics: Vec<TopicCount> = scan
+        .channels
+        .iter()
+        .map(|(id, (topic, schema, _))| TopicCount {
+            topic: topic.clone(),
+            schema: scan.schemas.get(schema).cloned(),
+            messages: scan.per_channel.get(id).copied().unwrap_or(0),
+        })
+        .collect();
+    topics.sort_by(|a, b| a.topic.cmp(&b.topic));
+    let (messages, attachments) = (scan.messages, scan.attachments);
+    let duration_s = scan.last_time.saturating_sub(scan.first_time) as f64 / 1e9;
+    Ok(FileSummary {
+        episode: episode_of(scan, path)?,
+        topics,
+        messages,
+        duration_s,
+        attachments,
+    })
+}
+
+/// The episode a finished scan holds, its metadata checked against its records.
+fn episode_of(scan: Scan, path: &str) -> Result<Episode, ExpertError> {
     let Scan { records, meta, .. } = scan;
     let meta =
         meta.ok_or_else(|| bad(path, "no `episode` metadata record: not a tinydt episode"))?;

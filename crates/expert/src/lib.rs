@@ -7,6 +7,7 @@ mod error;
 mod expert;
 mod gait;
 mod kinematics;
+mod mcap_read;
 mod selection;
 
 pub use collect::{
@@ -16,8 +17,9 @@ pub use collect::{
 pub use dt_runtime::Trajectory;
 pub use episode_file::schema as topic_schema;
 pub use episode_file::{
-    episodes_in, load_trajectories, read_episode, read_episode_file, read_poses, Episode,
-    EpisodeMeta, EpisodeWriter, OnBadFile, Pose, StepMessages, StepRecord, SCHEMAS,
+    episodes_in, inspect_episode, load_trajectories, read_episode, read_episode_file, read_poses,
+    Episode, EpisodeMeta, EpisodeWriter, FileSummary, OnBadFile, Pose, StepMessages, StepRecord,
+    TopicCount, SCHEMAS,
 };
 pub use error::ExpertError;
 pub use expert::{Command, Expert, StrideChange, PEAK_OVER_LIMIT};

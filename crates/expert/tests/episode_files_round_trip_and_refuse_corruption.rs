@@ -167,3 +167,52 @@ fn truncated_corrupted_and_foreign_files_are_refused_by_name() {
     assert_eq!(refused.len(), 2);
     assert!(refused[1].is_err());
 }
+
+/// `bytes` with one top-level record inserted right after the header record.
+fn with_record_after_header(bytes: &[u8], opcode: u8, body: &[u8]) -> Vec<u8> {
+    let header_len = u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
+    let at = 8 + 1 + 8 + header_len;
+    let mut out = bytes[..at].to_vec();
+    out.push(opcode);
+    out.extend((body.len() as u64).to_le_bytes());
+    out.extend(body);
+    out.extend(&bytes[at..]);
+    out
+}
+
+#[test]
+fn hostile_top_level_records_are_refused_and_skipped_never_a_panic() {
+    let d = run("hostile-records", 1, 1);
+    let path = d.join("episode-000000.mcap");
+    let bytes = std::fs::read(&path).unwrap();
+    // A top-level attachment of 32–35 bytes (no CRC covers it): mcap 0.26's reader panics
+    // slicing its body (checked against the reader before this one).
+    for len in 32..36 {
+        let b = with_record_after_header(&bytes, 0x09, &vec![0; len]);
+        let err = read_episode(&b, "short.mcap").unwrap_err().to_string();
+        assert!(
+            err.starts_with("short.mcap: ") && err.contains("attachment"),
+            "{err}"
+        );
+    }
+    // A schema whose name claims 4 GiB: refused before anything is reserved for it.
+    let mut schema = vec![9, 0];
+    schema.extend(u32::MAX.to_le_bytes());
+    let b = with_record_after_header(&bytes, 0x03, &schema);
+    let err = read_episode(&b, "huge.mcap").unwrap_err().to_string();
+    assert!(err.contains("claims 4294967295 bytes"), "{err}");
+    // In a directory, the bad file is skipped and the good one read.
+    let mixed = dir("hostile-mixed");
+    std::fs::create_dir_all(&mixed).unwrap();
+    std::fs::copy(&path, mixed.join("episode-000000.mcap")).unwrap();
+    std::fs::write(
+        mixed.join("episode-000001.mcap"),
+        with_record_after_header(&bytes, 0x09, &[0; 33]),
+    )
+    .unwrap();
+    let mut skipped = Vec::new();
+    let ok: Vec<_> = episodes_in(&mixed, OnBadFile::Skip, |e| skipped.push(e.to_string()))
+        .unwrap()
+        .collect();
+    assert_eq!((ok.len(), skipped.len()), (1, 1), "{skipped:?}");
+}

@@ -128,9 +128,12 @@ pub struct Layout {
 }
 
 impl Layout {
-    /// Total bytes.
+    /// Total bytes (saturating: `usize::MAX` stands for "more than this target can address").
     pub fn total(&self) -> usize {
-        self.mask + self.scales + self.zeros + self.values
+        self.mask
+            .saturating_add(self.scales)
+            .saturating_add(self.zeros)
+            .saturating_add(self.values)
     }
 }
 
@@ -139,28 +142,29 @@ pub fn group_count(rows: usize, cols: usize, granularity: Granularity) -> usize 
     match granularity {
         Granularity::Tensor => 1,
         Granularity::Channel => rows,
-        Granularity::Group(g) => rows * cols.div_ceil(g.max(1) as usize),
+        Granularity::Group(g) => rows.saturating_mul(cols.div_ceil(g.max(1) as usize)),
     }
 }
 
 /// The layout of a `rows × cols` tensor with `encoding`; `nnz` is the number of stored
-/// values when sparse (ignored when dense).
+/// values when sparse (ignored when dense). Every product saturates, so a shape too large for
+/// this target's `usize` (a 32-bit microcontroller's) never wraps to a small layout.
 pub fn layout(rows: usize, cols: usize, encoding: Encoding, nnz: usize) -> Layout {
     let (mask, v_rows, v_cols) = if encoding.sparse {
-        ((rows * cols).div_ceil(8), 1, nnz)
+        (rows.saturating_mul(cols).div_ceil(8), 1, nnz)
     } else {
         (0, rows, cols)
     };
-    let count = v_rows * v_cols;
+    let count = v_rows.saturating_mul(v_cols);
     match encoding.values {
         Values::F32 => Layout {
             mask,
-            values: 4 * count,
+            values: count.saturating_mul(4),
             ..Layout::default()
         },
         Values::F16 => Layout {
             mask,
-            values: 2 * count,
+            values: count.saturating_mul(2),
             ..Layout::default()
         },
         Values::Quant {
@@ -171,13 +175,13 @@ pub fn layout(rows: usize, cols: usize, encoding: Encoding, nnz: usize) -> Layou
             let groups = group_count(v_rows, v_cols, granularity);
             Layout {
                 mask,
-                scales: 2 * groups,
+                scales: groups.saturating_mul(2),
                 zeros: if scheme == Scheme::Asymmetric {
                     groups
                 } else {
                     0
                 },
-                values: v_rows * packed_len(v_cols, bits),
+                values: v_rows.saturating_mul(packed_len(v_cols, bits)),
             }
         }
     }

@@ -106,6 +106,12 @@ pub enum Error {
     },
     /// Writing: a value cannot be encoded (the text says why).
     Unencodable(&'static str),
+    /// The model needs more memory (a tensor's elements, a scratch or window) than this
+    /// target's address space holds: on a 32-bit microcontroller a size that would wrap.
+    TooLarge(&'static str),
+    /// An input value is finite but outside what the sensor or joint can physically report
+    /// (the text names the bound): a corrupted reading, refused like a NaN.
+    InputOutOfRange(&'static str),
 }
 
 impl fmt::Display for Error {
@@ -116,7 +122,11 @@ impl fmt::Display for Error {
             }
             Error::BadMagic => write!(f, "not a tinydt blob (bad magic; expected `TINYDT`)"),
             Error::UnsupportedVersion(v) => {
-                write!(f, "format version {v} is not supported (this runtime reads 1)")
+                write!(
+                    f,
+                    "format version {v} is not supported (this runtime reads 1 to {})",
+                    crate::format::VERSION
+                )
             }
             Error::LengthMismatch { header, actual } => write!(
                 f,
@@ -173,6 +183,8 @@ impl fmt::Display for Error {
                 "timestep {timestep} is past the model's maximum episode length {max}"
             ),
             Error::Unencodable(what) => write!(f, "cannot encode: {what}"),
+            Error::TooLarge(what) => write!(f, "too large for this target: {what}"),
+            Error::InputOutOfRange(what) => write!(f, "bad input: {what}"),
         }
     }
 }

@@ -19,6 +19,44 @@
 //! IMU model (dt-sim) and firmware (through the C ABI) run the same numbers. Body frame: x
 //! forward, y left, z up.
 
+use crate::Error;
+
+/// The largest angular rate an input may claim (rad/s): far past any IMU's range (an
+/// MPU-6050's is ±2000°/s, 35 rad/s), so only a corrupted reading is refused.
+pub const MAX_RATE: f32 = 1.0e3;
+/// The largest specific force an input may claim (m/s²): 1000 g, past any accelerometer's range.
+pub const MAX_SPECIFIC_FORCE: f32 = 1.0e4;
+/// The largest joint angle an input may claim (rad).
+pub const MAX_JOINT: f32 = 100.0;
+/// The velocity estimate is held within ±this per axis (m/s): a bound no walking robot
+/// reaches, so a burst of extreme (but in-range) readings cannot drive the state to infinity,
+/// and the leak and the odometry bring it back once the readings are sane.
+pub const MAX_SPEED: f32 = 50.0;
+
+/// Whether one update's inputs are usable: finite and within [`MAX_RATE`],
+/// [`MAX_SPECIFIC_FORCE`] and [`MAX_JOINT`].
+pub fn check_inputs(
+    gyro: &[f32; 3],
+    specific_force: &[f32; 3],
+    joints: &[f32; 8],
+) -> Result<(), Error> {
+    let within = |v: &[f32], bound: f32| v.iter().all(|x| x.abs() <= bound);
+    let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+    if !(finite(gyro) && finite(specific_force) && finite(joints)) {
+        return Err(Error::NonFiniteInput);
+    }
+    if !within(gyro, MAX_RATE) {
+        return Err(Error::InputOutOfRange("an angular rate beyond 1000 rad/s"));
+    }
+    if !within(specific_force, MAX_SPECIFIC_FORCE) {
+        return Err(Error::InputOutOfRange("a specific force beyond 10000 m/s²"));
+    }
+    if !within(joints, MAX_JOINT) {
+        return Err(Error::InputOutOfRange("a joint angle beyond 100 rad"));
+    }
+    Ok(())
+}
+
 /// One leg's geometry in the body frame, the way Bittle's legs are built: a shoulder joint and
 /// a knee joint both turning about the body's +y axis. A joint angle `q` turns a vector's
 /// (x, z) polar angle by `−q`.
@@ -156,11 +194,13 @@ impl VelocityEstimator {
 
     /// Starts over from rest, taking "up" from one accelerometer reading (the robot is assumed
     /// still) and the toes from the commanded joints (action order: shoulders LF, RF, RB, LB,
-    /// then knees).
-    pub fn reset(&mut self, specific_force: [f32; 3], joints: &[f32; 8]) {
+    /// then knees). Inputs [`check_inputs`] refuses leave the estimator as it was.
+    pub fn reset(&mut self, specific_force: [f32; 3], joints: &[f32; 8]) -> Result<(), Error> {
+        check_inputs(&[0.0; 3], &specific_force, joints)?;
         self.up = normalized(specific_force).unwrap_or([0.0, 0.0, 1.0]);
         self.velocity = [0.0; 3];
         self.toes = Some(self.toe_positions(joints));
+        Ok(())
     }
 
     /// The current estimate (m/s, body frame).
@@ -178,17 +218,26 @@ impl VelocityEstimator {
     /// low-pass filter below half the update rate: a single sample of a walking robot's gyro
     /// aliases the footfalls' vibration and the tilt drifts), and the joint angles commanded
     /// over the step just ended (rad, action order). Returns the new velocity estimate.
-    /// Non-finite inputs leave the state as it was.
+    /// Inputs [`check_inputs`] refuses (NaN, infinity, a corrupted reading's 3e38) leave the
+    /// state as it was; [`VelocityEstimator::try_update`] says why.
     pub fn update(
         &mut self,
         gyro: [f32; 3],
         specific_force: [f32; 3],
         joints: &[f32; 8],
     ) -> [f32; 3] {
-        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
-        if !(finite(&gyro) && finite(&specific_force) && finite(joints)) {
-            return self.velocity;
-        }
+        self.try_update(gyro, specific_force, joints)
+            .unwrap_or(self.velocity)
+    }
+
+    /// [`VelocityEstimator::update`], with the reason an input was refused.
+    pub fn try_update(
+        &mut self,
+        gyro: [f32; 3],
+        specific_force: [f32; 3],
+        joints: &[f32; 8],
+    ) -> Result<[f32; 3], Error> {
+        check_inputs(&gyro, &specific_force, joints)?;
         let c = self.config;
         let dt = c.dt;
         // Tilt: the world's up seen from a turning body turns the other way.
@@ -235,8 +284,16 @@ impl VelocityEstimator {
             }
         }
         self.toes = Some(toes);
-        self.velocity = v;
-        v
+        // Non-finite only from overflow inside a step (v finite, inputs in range): start the
+        // velocity over rather than keep an infinity forever.
+        self.velocity = v.map(|x| {
+            if x.is_finite() {
+                x.clamp(-MAX_SPEED, MAX_SPEED)
+            } else {
+                0.0
+            }
+        });
+        Ok(self.velocity)
     }
 
     fn toe_positions(&self, joints: &[f32; 8]) -> [[f32; 3]; 4] {
@@ -274,7 +331,7 @@ mod tests {
     #[test]
     fn a_still_robot_estimates_zero() {
         let mut e = VelocityEstimator::bittle();
-        e.reset([0.0, 0.0, 9.81], &BALANCE);
+        e.reset([0.0, 0.0, 9.81], &BALANCE).unwrap();
         for _ in 0..500 {
             e.update([0.0; 3], [0.0, 0.0, 9.81], &BALANCE);
         }
@@ -305,7 +362,7 @@ mod tests {
         )
         .unwrap();
         let mut q = BALANCE;
-        e.reset([0.0, 0.0, 9.81], &q);
+        e.reset([0.0, 0.0, 9.81], &q).unwrap();
         let leg = LegGeometry::BITTLE[0];
         let mut expected = 0.0;
         for _ in 0..10 {
@@ -333,7 +390,7 @@ mod tests {
         let mut q = BALANCE;
         q[5] -= 0.5;
         q[7] -= 0.5;
-        e.reset([0.0, 0.0, 9.81], &q);
+        e.reset([0.0, 0.0, 9.81], &q).unwrap();
         for _ in 0..50 {
             q[1] -= 0.01;
             q[3] -= 0.01;
@@ -347,7 +404,7 @@ mod tests {
         // Standing still with a 0.5 m/s² bias on x: the tilt absorbs it and the odometry holds
         // the velocity near zero.
         let mut e = VelocityEstimator::bittle();
-        e.reset([0.0, 0.0, 9.81], &BALANCE);
+        e.reset([0.0, 0.0, 9.81], &BALANCE).unwrap();
         for _ in 0..2000 {
             e.update([0.0; 3], [0.5, 0.0, 9.81], &BALANCE);
         }
@@ -366,7 +423,7 @@ mod tests {
             },
         )
         .unwrap();
-        e.reset([0.0, 0.0, 9.81], &BALANCE);
+        e.reset([0.0, 0.0, 9.81], &BALANCE).unwrap();
         for _ in 0..10 {
             e.update([1.0, 0.0, 0.0], [0.0, 0.0, 0.0], &BALANCE);
         }
@@ -382,9 +439,41 @@ mod tests {
         };
         assert!(VelocityEstimator::new(LegGeometry::BITTLE, bad).is_none());
         let mut e = VelocityEstimator::bittle();
-        e.reset([0.0, 0.0, 9.81], &BALANCE);
+        e.reset([0.0, 0.0, 9.81], &BALANCE).unwrap();
         let before = e.clone();
         e.update([f32::NAN, 0.0, 0.0], [0.0, 0.0, 9.81], &BALANCE);
         assert_eq!(e, before);
+        // A corrupted reading's 3e38 is refused like a NaN, by update and by reset.
+        let huge = [3e38f32; 3];
+        assert_eq!(
+            e.try_update(huge, huge, &BALANCE),
+            Err(Error::InputOutOfRange("an angular rate beyond 1000 rad/s"))
+        );
+        assert_eq!(e, before);
+        assert!(e.reset(huge, &BALANCE).is_err());
+        assert!(e.reset([f32::NAN; 3], &BALANCE).is_err());
+        assert!(e.reset([0.0, 0.0, 9.81], &[f32::INFINITY; 8]).is_err());
+        assert_eq!(e, before);
+    }
+
+    #[test]
+    fn extreme_in_range_readings_cannot_drive_the_estimate_to_infinity() {
+        // Before the speed bound, a second of 900 rad/s and 9000 m/s² (in range) made the
+        // explicit Euler step's ω × v term grow without bound: infinity, then NaN forever.
+        let mut e = VelocityEstimator::bittle();
+        e.reset([0.0, 0.0, 9.81], &BALANCE).unwrap();
+        for _ in 0..50 {
+            let v = e.update([900.0, -900.0, 900.0], [9000.0, -9000.0, 9000.0], &BALANCE);
+            assert!(
+                v.iter().all(|x| x.is_finite() && x.abs() <= MAX_SPEED),
+                "{v:?}"
+            );
+        }
+        // Sane readings again: the leak and the odometry bring it back to rest.
+        let mut v = e.velocity();
+        for _ in 0..2000 {
+            v = e.update([0.0; 3], [0.0, 0.0, 9.81], &BALANCE);
+        }
+        assert!(v.iter().all(|x| x.abs() < 0.01), "{v:?}");
     }
 }

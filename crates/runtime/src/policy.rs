@@ -110,12 +110,17 @@ impl<M: AsRef<[f32]> + AsMut<[f32]>, T: AsRef<[u32]> + AsMut<[u32]>> Window<M, T
         })
     }
 
-    /// Starts a new episode conditioned on `target_return`.
-    pub fn reset(&mut self, target_return: f32) {
+    /// Starts a new episode conditioned on `target_return`; a NaN or infinite target is
+    /// refused and leaves the window as it was.
+    pub fn reset(&mut self, target_return: f32) -> Result<(), Error> {
+        if !target_return.is_finite() {
+            return Err(Error::NonFiniteInput);
+        }
         self.len = 0;
         self.step = 0;
         self.slid = 0;
         self.return_to_go = target_return;
+        Ok(())
     }
 
     /// The return-to-go of the last pushed step (before any push: the target).
@@ -375,12 +380,14 @@ impl<'m, 'b> Policy<'m, 'b> {
         self
     }
 
-    /// Starts a new episode conditioned on `target_return`.
-    pub fn reset(&mut self, target_return: f32) {
-        self.window.reset(target_return);
+    /// Starts a new episode conditioned on `target_return`; a NaN or infinite target is
+    /// refused ([`Error::NonFiniteInput`]) and the policy keeps its episode.
+    pub fn reset(&mut self, target_return: f32) -> Result<(), Error> {
+        self.window.reset(target_return)?;
         if let Some(carry) = self.carry.as_mut() {
             carry.clear();
         }
+        Ok(())
     }
 
     /// The return-to-go the last step was conditioned on (before any step: the target).
@@ -516,10 +523,11 @@ mod owned {
             }
         }
 
-        /// Starts a new episode conditioned on `target_return`.
-        pub fn reset(&mut self, target_return: f32) {
-            self.window.reset(target_return);
+        /// Starts a new episode conditioned on `target_return` (see [`super::Policy::reset`]).
+        pub fn reset(&mut self, target_return: f32) -> Result<(), Error> {
+            self.window.reset(target_return)?;
             self.carry.clear();
+            Ok(())
         }
 
         /// See [`super::Policy::act`].
@@ -574,10 +582,12 @@ mod owned {
             self.windows.len()
         }
 
-        /// Starts a new episode in `slot`, conditioned on `target_return`.
-        pub fn reset(&mut self, slot: usize, target_return: f32) {
-            self.windows[slot].reset(target_return);
+        /// Starts a new episode in `slot`, conditioned on `target_return` (see
+        /// [`super::Policy::reset`]).
+        pub fn reset(&mut self, slot: usize, target_return: f32) -> Result<(), Error> {
+            self.windows[slot].reset(target_return)?;
             self.carries[slot].clear();
+            Ok(())
         }
 
         /// One step for each slot of `slots` (distinct, each below [`BatchPolicy::slots`]):
@@ -708,5 +718,17 @@ mod tests {
         assert_eq!(tokens(shape(5), 1e6, &[0.0, 0.0, 0.0, 0.0])[3], [4.0; 3]);
         // Past the episode's end: one step left, not a division by zero.
         assert_eq!(crate::return_token(6.0, 12, 5, 10, 10.0), 6.0);
+    }
+
+    #[test]
+    fn a_nan_target_is_refused_and_the_episode_goes_on() {
+        let mut w = Window::new(shape(0), [0.0f32; 9], [0u32; 3], 30.0).unwrap();
+        w.push(&[1.0], 0.0).unwrap();
+        assert_eq!(w.reset(f32::NAN), Err(Error::NonFiniteInput));
+        assert_eq!(w.reset(f32::INFINITY), Err(Error::NonFiniteInput));
+        // The window still holds its step and its target, and takes the next.
+        assert_eq!(w.context().returns_to_go, &[30.0]);
+        w.push(&[2.0], 5.0).unwrap();
+        assert_eq!(w.context().returns_to_go, &[30.0, 25.0]);
     }
 }

@@ -124,7 +124,9 @@ pub(crate) fn dequantize_with(code: u8, s: f32, zero: u8, bits: u8, scheme: Sche
 /// Bytes that `count` codes of `bits` take, packed.
 #[inline]
 pub fn packed_len(count: usize, bits: u8) -> usize {
-    (count * bits as usize).div_ceil(8)
+    // Saturating: on a 32-bit target a hostile shape must not wrap to a small length (a
+    // saturated one matches no real data length, so the parser refuses it).
+    count.saturating_mul(bits as usize).div_ceil(8)
 }
 
 /// Packs `codes` of `bits` each into `out` (length [`packed_len`]), least significant bit

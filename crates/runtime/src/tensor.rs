@@ -113,7 +113,9 @@ impl<'a> Tensor<'a> {
         full_check: bool,
     ) -> Result<Self, Error> {
         check_encoding(slot, encoding)?;
-        let count = rows * cols;
+        let count = rows.checked_mul(cols).ok_or(Error::TooLarge(
+            "a tensor has more elements than this target can address",
+        ))?;
         let mask = if encoding.sparse {
             sparse_mask(slot, data, count, stored, full_check)?
         } else if stored != count {

@@ -92,8 +92,8 @@ fn a_batch_policy_acts_as_one_policy_per_episode() {
     // Slot 1 ends after 4 steps and starts again with another target; the others go on.
     for step in 0..9 {
         if step == 4 {
-            batch.reset(1, 25.0);
-            singles[1].reset(25.0);
+            batch.reset(1, 25.0).unwrap();
+            singles[1].reset(25.0).unwrap();
         }
         let obs: Vec<Vec<f32>> = (0..3)
             .map(|_| (0..sd).map(|_| rng.uniform()).collect())

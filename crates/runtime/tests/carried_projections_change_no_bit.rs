@@ -21,7 +21,7 @@ fn check_policy(model: Model<'_>, plan: Plan, steps: u32, reset: u32) {
     let mut reward = 0.0;
     for step in 0..steps {
         if step == reset {
-            policy.reset(25.0);
+            policy.reset(25.0).unwrap();
             history = History::new(25.0);
         }
         let obs: Vec<f32> = (0..c.state_dim).map(|_| rng.uniform()).collect();
@@ -93,7 +93,7 @@ fn a_batch_policy_carries_each_slot_through_uneven_groups() {
             // Slot 1 starts again at step 3 (its windows are shorter from then on, a group of
             // their own); slot 2 sits out steps 5 and 6 (its window does not move).
             if step == 3 {
-                batch.reset(1, 25.0);
+                batch.reset(1, 25.0).unwrap();
                 histories[1] = History::new(25.0);
             }
             let slots: Vec<usize> = if (5..7).contains(&step) {
@@ -148,7 +148,7 @@ fn a_board_policy_given_the_memory_carries_bit_for_bit() {
             let mut reward = 0.0;
             for step in 0..13 {
                 if step == 6 {
-                    policy.reset(25.0);
+                    policy.reset(25.0).unwrap();
                     history = History::new(25.0);
                 }
                 let obs: Vec<f32> = (0..c.state_dim).map(|_| rng.uniform()).collect();

@@ -9,7 +9,7 @@ use common::mixed::mixed_blob;
 use common::*;
 use dt_runtime::format::{CONFIG_BYTES, ENTRY_BYTES, HEADER_BYTES};
 use dt_runtime::{tensor_count, Global, Part};
-use dt_runtime::{Error, Model, Slot};
+use dt_runtime::{Encoding, Error, Model, Slot};
 
 /// Rewrites the header's length and CRC so the payload's own validation is what answers.
 fn fix_header(blob: &mut [u8]) {
@@ -40,6 +40,17 @@ fn exercise(blob: &[u8]) -> Result<(), Error> {
 fn payload_offset_of_table(model: &Model<'_>) -> usize {
     let c = model.config();
     HEADER_BYTES + CONFIG_BYTES + 4 * c.n_layer + 4 * (2 * c.state_dim + 2 * c.act_dim)
+}
+
+/// Where `slot`'s table entry starts in a blob of [`wrapping_blob`]'s config (no parse).
+fn payload_table_entry(blob: &[u8], slot: Slot) -> usize {
+    let p = HEADER_BYTES;
+    let u16_at = |at: usize| u16::from_le_bytes([blob[p + at], blob[p + at + 1]]) as usize;
+    let (state_dim, act_dim, n_layer) = (u16_at(0), u16_at(2), u16_at(8));
+    p + CONFIG_BYTES
+        + 4 * n_layer
+        + 4 * (2 * state_dim + 2 * act_dim)
+        + slot.index(n_layer) * ENTRY_BYTES
 }
 
 fn entry_field(blob: &[u8], slot: Slot, field: usize) -> usize {
@@ -269,5 +280,58 @@ fn random_blobs_never_panic() {
         }
         fix_header(&mut b);
         assert!(exercise(&b).is_err());
+    }
+}
+
+/// A valid blob (hidden 4096, max_ep_len 1) whose timestep embedding is then made to claim
+/// `[2^20, 4096]` stored as `encoding`, with a stored count and data length of 0: 2^32
+/// elements, which wrap to 0 in a 32-bit `usize`. The CRC is fixed, so only the parser's
+/// arithmetic stands between it and an out-of-bounds read on the first act.
+fn wrapping_blob(encoding: [u8; 4]) -> Vec<u8> {
+    let mut config = tiny_config();
+    config.hidden = 4096;
+    config.n_layer = 1;
+    config.max_ep_len = 1;
+    let weights = random_weights(config, uniform_layers(&config, 1, 8), 1);
+    let int1 = Encoding::quant(
+        1,
+        dt_runtime::Scheme::Symmetric,
+        dt_runtime::Granularity::Tensor,
+    );
+    let mut b = blob(&weights, |slot| {
+        if slot.is_linear_weight() {
+            int1
+        } else {
+            Encoding::F32
+        }
+    });
+    let slot = Slot::Global(Global::TimestepEmbedding);
+    let at = |field| entry_field(&b, slot, field);
+    let (enc, rows, stored, len) = (at(48), at(56), at(64), at(72));
+    let p = HEADER_BYTES;
+    b[p + 12..p + 16].copy_from_slice(&(1u32 << 20).to_le_bytes());
+    b[enc..enc + 4].copy_from_slice(&encoding);
+    b[rows..rows + 4].copy_from_slice(&(1u32 << 20).to_le_bytes());
+    b[stored..stored + 4].copy_from_slice(&0u32.to_le_bytes());
+    b[len..len + 4].copy_from_slice(&0u32.to_le_bytes());
+    fix_header(&mut b);
+    b
+}
+
+#[test]
+fn a_shape_that_wraps_a_32_bit_usize_is_refused() {
+    // f32, sparse f32 (a 2^29-byte mask that wraps too), int4 per group of 32.
+    // (The group size, at 52, is 32 in the last.)
+    for encoding in [[0, 0, 0, 0], [0x80, 0, 0, 0], [2, 4, 0, 2]] {
+        let mut b = wrapping_blob(encoding);
+        if encoding[3] == 2 {
+            let at = payload_table_entry(&b, Slot::Global(Global::TimestepEmbedding)) + 52;
+            b[at..at + 2].copy_from_slice(&32u16.to_le_bytes());
+            fix_header(&mut b);
+        }
+        let err = exercise(&b).unwrap_err();
+        if usize::BITS == 32 {
+            assert!(matches!(err, Error::TooLarge(_)), "{encoding:?}: {err}");
+        }
     }
 }

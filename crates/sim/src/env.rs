@@ -380,7 +380,10 @@ impl Env {
         self.previous_action = c.initial_pose;
         let truth = self.imu_truth(Vec3::ZERO);
         let reading = self.imu.read(&truth, &mut self.noise);
-        self.estimator
+        // A refused reading (NaN from a broken model) also reaches the observation, where
+        // every policy refuses it; the estimator itself never takes it in.
+        let _ = self
+            .estimator
             .reset(reading.acceleration, &self.previous_action);
         let initial = self.previous_action;
         self.observation = self.make_observation(&initial, &reading);

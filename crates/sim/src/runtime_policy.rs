@@ -83,8 +83,9 @@ impl BatchPolicy for RuntimeBatch<'_> {
                 self.policy.slots()
             )));
         }
-        self.policy.reset(slot, self.target_return);
-        Ok(())
+        self.policy
+            .reset(slot, self.target_return)
+            .map_err(|e| PolicyError(e.to_string()))
     }
 
     fn act(

@@ -51,11 +51,14 @@ struct dt_policy;
 #define DT_ERR_TIMESTEP_OUT_OF_RANGE (-20)
 #define DT_ERR_UNENCODABLE          (-21)
 #define DT_ERR_OTHER                (-22)
+#define DT_ERR_TOO_LARGE            (-23) /* more memory than this target can address */
+#define DT_ERR_INPUT_OUT_OF_RANGE   (-24) /* a reading no sensor can report (3e38) */
 /* Errors of the call itself. */
 #define DT_ERR_NULL                 (-100) /* a pointer argument is NULL */
 #define DT_ERR_MISALIGNED           (-101) /* memory is not 16-byte aligned */
 #define DT_ERR_MEMORY_TOO_SMALL     (-102) /* memory_bytes < dt_policy_memory_bytes(...) */
 #define DT_ERR_BAD_SETTINGS         (-103) /* an estimator setting or leg value is unusable */
+#define DT_ERR_OVERLAP              (-104) /* observation and action, or blob and memory, overlap */
 
 /* 0 if `blob` is a valid model, else a negative error code. */
 int32_t dt_check(const uint8_t *blob, size_t blob_len);
@@ -70,16 +73,21 @@ size_t dt_policy_carrying_memory_bytes(const uint8_t *blob, size_t blob_len);
 
 /* Builds a policy in `memory` (16-byte aligned, dt_policy_memory_bytes(...) bytes or more;
  * with dt_policy_carrying_memory_bytes(...) or more it carries) conditioned on
- * `target_return`, and stores it in *out. */
+ * `target_return`, and stores it in *out. The blob must not lie inside `memory`
+ * (DT_ERR_OVERLAP). Calling it again on memory that holds a policy replaces that policy: the
+ * old pointer (the same address as the new one) then means the new policy; nothing to free. */
 int32_t dt_policy_init(void *memory, size_t memory_bytes, const uint8_t *blob, size_t blob_len,
                        float target_return, struct dt_policy **out);
 
 /* The next action (act_dim floats) for `observation` (state_dim floats); `last_reward` is what
- * the previous action earned (ignored on an episode's first step). */
+ * the previous action earned (ignored on an episode's first step). `observation` and `action`
+ * must not overlap (DT_ERR_OVERLAP). A NaN or infinite input returns DT_ERR_NON_FINITE_INPUT
+ * and leaves the window as it was. */
 int32_t dt_policy_act(struct dt_policy *policy, const float *observation, float last_reward,
                       float *action);
 
-/* Starts a new episode conditioned on `target_return`. */
+/* Starts a new episode conditioned on `target_return`; a NaN or infinite target returns
+ * DT_ERR_NON_FINITE_INPUT and keeps the current episode. */
 int32_t dt_policy_reset(struct dt_policy *policy, float target_return);
 
 /* The model's observation and action sizes (0 for a NULL policy). */
@@ -113,14 +121,17 @@ int32_t dt_estimator_init(void *memory, size_t memory_bytes, const float *legs, 
                           float gravity, struct dt_estimator **out);
 
 /* Starts over from rest: up from `specific_force` (3 floats), toes from `joints` (8 floats,
- * rad: shoulders LF, RF, RB, LB, then knees). */
+ * rad: shoulders LF, RF, RB, LB, then knees). A NaN or infinity (DT_ERR_NON_FINITE_INPUT) or a
+ * value past 10000 m/s² or 100 rad (DT_ERR_INPUT_OUT_OF_RANGE) leaves the estimator as it was. */
 int32_t dt_estimator_reset(struct dt_estimator *estimator, const float *specific_force,
                            const float *joints);
 
 /* One period: gyro (rad/s) and accelerometer (m/s², +g up at rest), 3 floats each, AVERAGED over
  * the period (integrate the IMU at its own rate: one sample aliases the footfalls), and the 8
  * joint angles commanded over it. Writes the velocity estimate (3 floats, m/s, x forward, y left,
- * z up). Non-finite inputs leave the estimate unchanged and return DT_ERR_NON_FINITE_INPUT. */
+ * z up). Non-finite inputs (DT_ERR_NON_FINITE_INPUT) and readings past 1000 rad/s, 10000 m/s² or
+ * 100 rad (DT_ERR_INPUT_OUT_OF_RANGE) leave the estimate unchanged; the estimate is held within
+ * ±50 m/s, so no run of readings drives it to infinity. */
 int32_t dt_estimator_update(struct dt_estimator *estimator, const float *gyro,
                             const float *specific_force, const float *joints, float *velocity);
 

@@ -45,6 +45,7 @@ const ERR_NULL: i32 = -100;
 const ERR_MISALIGNED: i32 = -101;
 const ERR_MEMORY_TOO_SMALL: i32 = -102;
 const ERR_BAD_SETTINGS: i32 = -103;
+const ERR_OVERLAP: i32 = -104;
 const ALIGN: usize = 16;
 
 /// Each `dt_runtime::Error` variant's code (`DT_ERR_*` in the header).
@@ -71,6 +72,8 @@ fn code(e: &Error) -> i32 {
         Error::NonFiniteInput => -19,
         Error::TimestepOutOfRange { .. } => -20,
         Error::Unencodable(_) => -21,
+        Error::TooLarge(_) => -23,
+        Error::InputOutOfRange(_) => -24,
         _ => -22,
     }
 }
@@ -81,7 +84,7 @@ fn message(code: i32) -> &'static [u8] {
         0 => b"ok\0",
         -1 => b"the blob is truncated\0",
         -2 => b"not a tinydt blob (bad magic; expected TINYDT)\0",
-        -3 => b"the blob's format version is not supported (this runtime reads 1)\0",
+        -3 => b"the blob's format version is not supported (this runtime reads 1 and 2)\0",
         -4 => b"the payload length differs from the header's (truncated or padded file)\0",
         -5 => b"CRC mismatch: the blob is corrupted\0",
         -6 => b"bad config in the blob\0",
@@ -101,10 +104,13 @@ fn message(code: i32) -> &'static [u8] {
         -20 => b"the episode is longer than the model's timestep embedding\0",
         -21 => b"the model cannot be encoded\0",
         -22 => b"other runtime error\0",
+        -23 => b"the model needs more memory than this target can address\0",
+        -24 => b"an input is outside what the sensor or joint can report (a corrupted reading)\0",
         ERR_NULL => b"a pointer argument is NULL\0",
         ERR_MISALIGNED => b"the memory block is not 16-byte aligned\0",
         ERR_MEMORY_TOO_SMALL => b"the memory block is smaller than dt_policy_memory_bytes() or dt_estimator_memory_bytes()\0",
         ERR_BAD_SETTINGS => b"an estimator setting is not finite and positive (period, gravity) or a leg value is not finite\0",
+        ERR_OVERLAP => b"two buffers overlap (the observation and the action, or the blob and the memory)\0",
         _ => b"unknown error code\0",
     }
 }
@@ -116,6 +122,12 @@ fn message(code: i32) -> &'static [u8] {
 unsafe fn bytes<'a>(blob: *const u8, len: usize) -> Option<&'a [u8]> {
     // SAFETY: the caller's contract.
     (!blob.is_null()).then(|| unsafe { core::slice::from_raw_parts(blob, len) })
+}
+
+/// Whether `a_len` bytes at `a` and `b_len` bytes at `b` share any byte.
+fn overlap(a: *const u8, a_len: usize, b: *const u8, b_len: usize) -> bool {
+    let (a, b) = (a as usize, b as usize);
+    a < b.saturating_add(b_len) && b < a.saturating_add(a_len)
 }
 
 /// Bytes a [`Handle`] takes, rounded up so the f32 memory after it stays aligned.
@@ -217,6 +229,9 @@ pub unsafe extern "C" fn dt_policy_init(
     if let Err(code) = check_block(memory, memory_bytes, None, out.is_null()) {
         return code;
     }
+    if overlap(memory as *const u8, memory_bytes, blob, blob_len) {
+        return ERR_OVERLAP;
+    }
     // SAFETY: the caller's contract; the blob outlives the policy ('static to Rust).
     let Some(blob) = (unsafe { bytes::<'static>(blob, blob_len) }) else {
         return ERR_NULL;
@@ -283,6 +298,17 @@ pub unsafe extern "C" fn dt_policy_act(
         return ERR_NULL;
     }
     // SAFETY: the caller's contract.
+    let (state_dim, act_dim) = unsafe { ((*policy).state_dim, (*policy).act_dim) };
+    let float = size_of::<f32>();
+    if overlap(
+        observation as *const u8,
+        state_dim * float,
+        action as *const u8,
+        act_dim * float,
+    ) {
+        return ERR_OVERLAP;
+    }
+    // SAFETY: the caller's contract; the two slices do not overlap (checked above).
     let (h, observation, action) = unsafe {
         let h = &mut *policy;
         let obs = core::slice::from_raw_parts(observation, h.state_dim);
@@ -303,10 +329,7 @@ pub unsafe extern "C" fn dt_policy_reset(policy: *mut dt_policy, target_return: 
     // SAFETY: the caller's contract.
     match unsafe { policy.as_mut() } {
         None => ERR_NULL,
-        Some(h) => {
-            h.policy.reset(target_return);
-            0
-        }
+        Some(h) => h.policy.reset(target_return).map_or_else(|e| code(&e), |()| 0),
     }
 }
 
@@ -438,8 +461,8 @@ pub unsafe extern "C" fn dt_estimator_reset(
         return ERR_NULL;
     }
     // SAFETY: the caller's contract.
-    unsafe { (*estimator).reset(floats(specific_force), &floats(joints)) };
-    0
+    let result = unsafe { (*estimator).reset(floats(specific_force), &floats(joints)) };
+    result.map_or_else(|e| code(&e), |()| 0)
 }
 
 /// One update, every period: the gyro (3 floats, rad/s) and the accelerometer (3 floats, m/s²,
@@ -476,13 +499,9 @@ pub unsafe extern "C" fn dt_estimator_update(
             floats::<8>(joints),
         )
     };
-    let finite = g.iter().chain(&f).chain(&q).all(|x| x.is_finite());
-    let v = e.update(g, f, &q);
+    let result = e.try_update(g, f, &q);
+    let v = e.velocity();
     // SAFETY: the caller's contract.
     unsafe { core::ptr::copy_nonoverlapping(v.as_ptr(), velocity, 3) };
-    if finite {
-        0
-    } else {
-        code(&Error::NonFiniteInput)
-    }
+    result.map_or_else(|e| code(&e), |_| 0)
 }
