@@ -169,9 +169,10 @@ impl CompressArgs {
     }
 }
 
-/// Writes `bytes` to `path` through a `.partial` file of its own, renamed once complete.
+/// Writes `bytes` to `path` through a `.partial` file of its own, synced and renamed once
+/// complete ([`dt_files::write_atomic`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    dt_model::write_atomic(path, bytes).map_err(|e| anyhow::anyhow!("{e}"))
+    dt_files::write_atomic(path, bytes).with_context(|| format!("{}: cannot write", path.display()))
 }
 
 /// The fine-tuning steps `args` ask for: `--finetune-steps`, or with `--data` 20% of the

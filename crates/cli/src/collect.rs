@@ -60,9 +60,13 @@ pub struct CollectArgs {
 
 /// What one shard collected, kept in `DIR/.shards/` until every episode is there.
 #[derive(Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CollectPart {
     /// The whole run's configuration.
     pub config: CollectConfig,
+    /// The robot the episodes ran on ([`crate::stamp::Digest::robot`]: URDF, servos, IMU,
+    /// randomisation): shards of another robot are not part of this run.
+    pub robot: String,
     /// `[index, count]`.
     pub shard: [usize; 2],
     /// Its episodes, `[first, end)`.
@@ -71,16 +75,53 @@ pub struct CollectPart {
     pub episodes: Vec<EpisodeMeta>,
 }
 
+impl CollectPart {
+    /// Checks the record against itself: its range is its shard's share of the run and its
+    /// episodes are exactly that range, in order (so a record claiming 10^15 episodes is
+    /// refused by what it holds, before anything is sized by the claim).
+    fn check(&self, path: &std::path::Path) -> anyhow::Result<()> {
+        let [index, count] = self.shard;
+        let total = self.config.episodes;
+        let bad = |what: &str| anyhow::anyhow!("{}: {what}", path.display());
+        if count == 0 || index >= count || count > crate::shard::MAX_SHARDS {
+            return Err(bad("not a shard of a run (index or count out of range)"));
+        }
+        let want = crate::shard::Shard { index, count }.range(total);
+        if self.range != [want.start, want.end] {
+            return Err(bad(
+                "its range is not its shard's share of the run's episodes",
+            ));
+        }
+        let in_order = self.episodes.len() == want.len()
+            && self.episodes.iter().zip(want).all(|(m, i)| m.index == i);
+        if !in_order {
+            return Err(bad("its episodes are not exactly its range, in order"));
+        }
+        Ok(())
+    }
+}
+
 fn parts_dir(dir: &std::path::Path) -> PathBuf {
     dir.join(".shards")
 }
 
+/// What the shard records in a folder add up to.
+#[derive(Debug)]
+pub struct PartsStatus {
+    /// Episodes of the run in no record yet.
+    pub missing: usize,
+    /// The run's configuration.
+    pub config: CollectConfig,
+    /// The robot it ran on.
+    pub robot: String,
+}
+
 /// Writes `dir/dataset.json` if the shards' records in `dir/.shards/` cover the whole run
-/// (and every file is there); returns how many episodes are still missing.
-pub fn index_from_parts(dir: &std::path::Path) -> anyhow::Result<(usize, Option<CollectConfig>)> {
+/// (and every file is there); says how many episodes are still missing.
+pub fn index_from_parts(dir: &std::path::Path) -> anyhow::Result<PartsStatus> {
     let pdir = parts_dir(dir);
-    let mut cfg: Option<(PathBuf, CollectConfig)> = None;
-    let mut metas: Vec<Option<EpisodeMeta>> = Vec::new();
+    let mut first: Option<(PathBuf, CollectConfig, String)> = None;
+    let mut metas: std::collections::BTreeMap<usize, EpisodeMeta> = Default::default();
     let entries = match std::fs::read_dir(&pdir) {
         Ok(e) => e,
         Err(_) => bail!(
@@ -96,53 +137,51 @@ pub fn index_from_parts(dir: &std::path::Path) -> anyhow::Result<(usize, Option<
     paths.sort();
     for path in &paths {
         let part: CollectPart = crate::records::read_json(path)?;
-        match &cfg {
-            Some((first, c)) if *c != part.config => bail!(
-                "{} and {}: shards of different runs (their collect options differ)",
-                first.display(),
+        part.check(path)?;
+        match &first {
+            Some((p0, c, robot)) if *c != part.config || *robot != part.robot => bail!(
+                "{} and {}: shards of different runs (their collect options or robots differ)",
+                p0.display(),
                 path.display()
             ),
             Some(_) => {}
-            None => {
-                metas = vec![None; part.config.episodes];
-                cfg = Some((path.clone(), part.config.clone()));
-            }
+            None => first = Some((path.clone(), part.config.clone(), part.robot.clone())),
         }
         for m in part.episodes {
-            let slot = metas.get_mut(m.index).ok_or_else(|| {
-                anyhow::anyhow!(
-                    "{}: episode {} is past the run's end",
-                    path.display(),
-                    m.index
-                )
-            })?;
-            match slot {
+            match metas.get(&m.index) {
                 Some(old) if *old != m => bail!(
                     "{}: episode {} differs from another shard's record of it",
                     path.display(),
                     m.index
                 ),
-                _ => *slot = Some(m),
+                _ => {
+                    metas.insert(m.index, m);
+                }
             }
         }
     }
-    let Some((_, cfg)) = cfg else {
+    let Some((_, config, robot)) = first else {
         bail!("{}: no shard records", pdir.display());
     };
-    let missing = metas.iter().filter(|m| m.is_none()).count();
+    let missing = config.episodes - metas.len();
+    let status = PartsStatus {
+        missing,
+        config,
+        robot,
+    };
     if missing > 0 {
-        return Ok((missing, Some(cfg)));
+        return Ok(status);
     }
-    let metas: Vec<EpisodeMeta> = metas.into_iter().flatten().collect();
+    let metas: Vec<EpisodeMeta> = metas.into_values().collect();
     for m in &metas {
         let file = dir.join(dt_expert::episode_file_name(m.index));
         if !file.is_file() {
             bail!("{}: missing, though a shard recorded it", file.display());
         }
     }
-    dt_expert::write_dataset_index(dir, &cfg, &metas)
+    dt_expert::write_dataset_index(dir, &status.config, &metas)
         .with_context(|| format!("{}", dir.display()))?;
-    Ok((0, Some(cfg)))
+    Ok(status)
 }
 
 /// Parses `MIN..MAX` (or a single value) given to `--flag`.
@@ -210,6 +249,9 @@ pub fn collect_shard(
             threads: 0,
             ..cfg.clone()
         },
+        robot: crate::stamp::Digest::default()
+            .robot(urdf, env_config)
+            .hex(),
         shard: [shard.index, shard.count],
         range: [range.start, range.end],
         episodes: metas.clone(),
@@ -224,33 +266,42 @@ pub fn collect_shard(
     Ok(metas)
 }
 
-/// Whether `dir` holds a whole run of `cfg` collected by shards (their records agree with
-/// `cfg` and `dataset.json` is written).
-pub fn sharded_run_complete(dir: &std::path::Path, cfg: &CollectConfig) -> anyhow::Result<bool> {
+/// Whether `dir` holds a whole run of `cfg` on `robot` ([`crate::stamp::Digest::robot`])
+/// collected by shards (their records agree with both and `dataset.json` is written).
+pub fn sharded_run_complete(
+    dir: &std::path::Path,
+    cfg: &CollectConfig,
+    robot: &str,
+) -> anyhow::Result<bool> {
     if !parts_dir(dir).is_dir() {
         return Ok(false);
     }
-    let (missing, found) = index_from_parts(dir)?;
+    let found = index_from_parts(dir)?;
     let want = CollectConfig {
         threads: 0,
         ..cfg.clone()
     };
-    match found {
-        Some(c) if c == want && missing == 0 => Ok(dir.join("dataset.json").is_file()),
-        Some(c) if c == want => bail!(
-            "{}: {missing} of {} episodes are in no shard's record yet; run the missing shards (or --force to collect all here)",
-            dir.display(),
-            c.episodes
-        ),
-        _ => Ok(false),
+    if found.config != want || found.robot != robot {
+        return Ok(false);
     }
+    if found.missing > 0 {
+        bail!(
+            "{}: {} of {} episodes are in no shard's record yet; run the missing shards (or --force to collect all here)",
+            dir.display(),
+            found.missing,
+            found.config.episodes
+        );
+    }
+    Ok(dir.join("dataset.json").is_file())
 }
 
 /// Runs `tinydt collect`.
 pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     if args.index {
-        let (missing, cfg) = index_from_parts(&args.out)?;
-        let total = cfg.map_or(0, |c| c.episodes);
+        let PartsStatus {
+            missing, config, ..
+        } = index_from_parts(&args.out)?;
+        let total = config.episodes;
         if missing > 0 {
             bail!(
                 "{}: {missing} of {total} episodes are in no shard's record yet; run the missing shards",
@@ -324,7 +375,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let metas = collected?;
     if let Some(s) = shard {
-        let (missing, _) = index_from_parts(&args.out)?;
+        let missing = index_from_parts(&args.out)?.missing;
         let label = s.label(total);
         if missing == 0 {
             eprintln!("{label}: done; every shard is in, dataset.json written");

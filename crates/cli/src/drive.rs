@@ -181,8 +181,7 @@ impl Outputs<'_> {
 
 /// The MCAP log of a drive: the simulator's episode writer, with what the robot reported.
 struct DriveLog {
-    writer: Option<EpisodeWriter<std::io::BufWriter<std::fs::File>>>,
-    partial: PathBuf,
+    writer: Option<EpisodeWriter<dt_files::AtomicFile>>,
     path: PathBuf,
 }
 
@@ -193,9 +192,8 @@ impl DriveLog {
         model: &std::sync::Arc<dt_sim::RobotModel>,
         policy: &str,
     ) -> anyhow::Result<DriveLog> {
-        let partial = path.with_extension("mcap.partial");
-        let file = std::fs::File::create(&partial)
-            .with_context(|| format!("{}: cannot create", partial.display()))?;
+        let file = dt_files::AtomicFile::create(path)
+            .with_context(|| format!("{}: cannot create", path.display()))?;
         let config = serde_json::json!({
             "source": "robot",
             "policy": policy,
@@ -203,17 +201,10 @@ impl DriveLog {
             "note": "joint positions are the commanded angles (the stock firmware measures none); \
                      the body pose is the IMU's yaw/pitch/roll at the standing height",
         });
-        let writer = EpisodeWriter::new(
-            std::io::BufWriter::new(file),
-            model.clone(),
-            &robot.urdf_text()?,
-            &config,
-            0.02,
-        )
-        .with_context(|| format!("{}", path.display()))?;
+        let writer = EpisodeWriter::new(file, model.clone(), &robot.urdf_text()?, &config, 0.02)
+            .with_context(|| format!("{}", path.display()))?;
         Ok(DriveLog {
             writer: Some(writer),
-            partial,
             path: path.to_path_buf(),
         })
     }
@@ -228,24 +219,12 @@ impl DriveLog {
 
     fn finish(mut self, meta: &EpisodeMeta) -> anyhow::Result<()> {
         if let Some(w) = self.writer.take() {
-            let out = w
-                .finish(meta)
-                .with_context(|| format!("{}", self.path.display()))?;
-            out.into_inner()
-                .map_err(|e| anyhow::anyhow!("{}: {e}", self.path.display()))?
-                .sync_all()?;
-            std::fs::rename(&self.partial, &self.path)
+            w.finish(meta)
+                .with_context(|| format!("{}", self.path.display()))?
+                .commit()
                 .with_context(|| format!("{}: cannot write", self.path.display()))?;
         }
         Ok(())
-    }
-}
-
-impl Drop for DriveLog {
-    fn drop(&mut self) {
-        if self.writer.is_some() {
-            let _ = std::fs::remove_file(&self.partial);
-        }
     }
 }
 

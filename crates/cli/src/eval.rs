@@ -282,7 +282,7 @@ fn run_identity(
         "target_return": what.target_return,
         "int8": what.int8,
         "robot_crc32": format!("{:08x}", crc32fast::hash(args.robot.urdf_text()?.as_bytes())),
-        "env": format!("{env_config:?}"),
+        "env": serde_json::to_value(env_config)?,
     }))
 }
 

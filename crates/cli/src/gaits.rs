@@ -64,11 +64,17 @@ fn merge(paths: &[std::path::PathBuf]) -> anyhow::Result<(SelectConfig, Vec<Gait
     for path in paths {
         let part: GaitsPart = crate::records::read_json(path)?;
         let [a, b] = part.range;
-        let in_range = part.outcomes.iter().all(|o| (a..b).contains(&o.index));
-        if !in_range || part.outcomes.len() != dt_expert::GaitKind::ALL.len() * b.saturating_sub(a)
+        // Every gait's every episode of the range, each once (a count alone would let one
+        // gait's episode stand in for another's).
+        let mut seen = std::collections::BTreeSet::new();
+        let each_once = part
+            .outcomes
+            .iter()
+            .all(|o| (a..b).contains(&o.index) && seen.insert((o.gait, o.index)));
+        if !each_once || part.outcomes.len() != dt_expert::GaitKind::ALL.len() * b.saturating_sub(a)
         {
             bail!(
-                "{}: its outcomes are not every gait's episodes {a}..{b}",
+                "{}: its outcomes are not every gait's episodes {a}..{b}, each once",
                 path.display()
             );
         }
@@ -149,7 +155,7 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
         let part = GaitsPart {
             run: json!({
                 "robot_crc32": format!("{:08x}", crc32fast::hash(args.robot.urdf_text()?.as_bytes())),
-                "env": format!("{env_config:?}"),
+                "env": serde_json::to_value(&env_config)?,
             }),
             velocity: cfg.velocity,
             episodes: cfg.episodes,

@@ -426,6 +426,7 @@ impl Run {
             c.train_steps,
             c.bc_top,
             c.return_horizon,
+            selection_episodes(c),
         ));
         Ok(d)
     }
@@ -502,8 +503,7 @@ impl Run {
     /// What the robot is: the URDF's text and every physics, servo and randomisation setting.
     fn robot_digest(&self) -> Digest {
         let mut d = Digest::default();
-        d.bytes(self.robot.urdf.as_bytes())
-            .bytes(format!("{:?}", self.robot.env).as_bytes());
+        d.robot(&self.robot.urdf, &self.robot.env);
         d
     }
 
@@ -854,8 +854,9 @@ fn collect_demos(r: &Run, gaits: &[GaitKind]) -> anyhow::Result<()> {
     let sets = demo_sets(r, gaits);
     // Shards (`pipeline --stage collect --shard I/N`) may have collected them already.
     let mut sharded = true;
+    let robot = r.robot_digest().hex();
     for (cfg, dir) in &sets {
-        sharded &= !r.force && crate::collect::sharded_run_complete(dir, cfg)?;
+        sharded &= !r.force && crate::collect::sharded_run_complete(dir, cfg, &robot)?;
     }
     if sharded {
         eprintln!("      demonstrations collected by shards: picked up");
@@ -1166,7 +1167,7 @@ fn train_tiny(
     let selection = EvalConfig {
         threads: crate::eval::threads_for(r.cfg.threads, r.cfg.eval_episodes),
         batch: crate::eval::DEFAULT_BATCH,
-        ..EvalConfig::new(r.cfg.eval_episodes.min(16), selection_seed(r.cfg.seed))
+        ..EvalConfig::new(selection_episodes(&r.cfg), selection_seed(r.cfg.seed))
     };
     // The students train side by side, one thread each, when there are cores for both: a
     // small model's step does not keep two cores busy (about 140% of two on the quick
@@ -1272,6 +1273,12 @@ fn train_tiny(
         selection_episodes: selection.episodes,
         candidates,
     })
+}
+
+/// The episodes each snapshot of the board's students is scored on: the evaluation's, up to
+/// 16 (part of the train stage's inputs: another count can choose another student).
+fn selection_episodes(c: &PipelineConfig) -> usize {
+    c.eval_episodes.min(16)
 }
 
 /// The seed of the episodes the board's model is selected on: apart from the

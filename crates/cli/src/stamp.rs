@@ -63,6 +63,13 @@ impl Digest {
         Ok(self)
     }
 
+    /// Adds what a robot is: its URDF's text and every physics, servo, IMU, reward,
+    /// randomisation and termination setting, by their JSON form (a stable format; Rust's
+    /// `Debug` text is not one).
+    pub fn robot(&mut self, urdf: &str, env: &dt_sim::EnvConfig) -> &mut Self {
+        self.bytes(urdf.as_bytes()).value(env)
+    }
+
     /// The digest as 16 hex digits.
     pub fn hex(&self) -> String {
         format!("{:016x}", self.0)
@@ -92,6 +99,24 @@ mod tests {
         let mut e = Digest::default();
         e.eat(b"");
         assert_eq!(e.hex(), "cbf29ce484222325");
+    }
+
+    #[test]
+    fn the_robot_digest_follows_every_setting_and_the_urdf() {
+        let env = dt_sim::EnvConfig::default();
+        let base = Digest::default().robot("<robot/>", &env).hex();
+        assert_eq!(base, Digest::default().robot("<robot/>", &env).hex());
+        let mut servo = env.clone();
+        servo.servo = dt_sim::ServoConfig::realistic();
+        let mut imu = env.clone();
+        imu.imu.velocity = dt_sim::ImuVelocity::Ideal;
+        for other in [
+            Digest::default().robot("<robot />", &env).hex(),
+            Digest::default().robot("<robot/>", &servo).hex(),
+            Digest::default().robot("<robot/>", &imu).hex(),
+        ] {
+            assert_ne!(other, base);
+        }
     }
 
     #[test]

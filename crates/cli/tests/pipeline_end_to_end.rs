@@ -258,7 +258,9 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     assert_eq!(err.matches("up to date, skipped").count(), 6, "{err}");
     assert_eq!(ok(&again)["variants"], report["variants"]);
 
-    // More evaluation episodes: only evaluation (and the report) run again.
+    // More evaluation episodes: evaluation runs again, and so does training, because the
+    // board's students are chosen on min(eval_episodes, 16) of them (the train stamp left
+    // that count out, and a test asserted the skip); the demonstrations stay.
     std::fs::write(
         &config,
         MINI.replace("eval_episodes = 2", "eval_episodes = 3"),
@@ -266,8 +268,16 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     .unwrap();
     let more = pipeline(&dir, &config);
     let err = String::from_utf8_lossy(&more.stderr).into_owned();
-    assert_eq!(err.matches("up to date, skipped").count(), 4, "{err}");
-    assert_eq!(ok(&more)["variants"][0]["reward"]["n"], 3);
+    for line in [
+        "[1/7] gaits: up to date",
+        "[2/7] collect: up to date",
+        "[3/7] train: done",
+        "[5/7] evaluate: done",
+    ] {
+        assert!(err.contains(line), "{line}: {err}");
+    }
+    let more = ok(&more);
+    assert_eq!(more["variants"][0]["reward"]["n"], 3);
 
     // A deleted blob: compress runs again, makes the same bytes, so evaluation stays skipped.
     let q1 = dir.join("models").join("q1.tdt");

@@ -365,6 +365,216 @@ fn merged_gaits_shards_print_what_the_unsharded_gaits_prints() {
         &tinydt(&["gaits", "--merge", &part(1)]),
         "episodes 0–1 are in no part",
     );
+    // A part holding one gait's episode twice and another's not at all (the same count) is
+    // refused (a count alone let it through: checked against the old merge).
+    let mut doctored: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(part(0)).unwrap()).unwrap();
+    let outcomes = doctored["outcomes"].as_array_mut().unwrap();
+    let gait = outcomes[0]["gait"].clone();
+    let other = outcomes.iter().position(|o| o["gait"] != gait).unwrap();
+    let mut twin = outcomes[0].clone();
+    twin["index"] = outcomes[other]["index"].clone();
+    if outcomes
+        .iter()
+        .any(|o| o["gait"] == gait && o["index"] == twin["index"])
+    {
+        twin["index"] = outcomes[0]["index"].clone();
+    }
+    outcomes[other] = twin;
+    std::fs::write(part(0), serde_json::to_vec(&doctored).unwrap()).unwrap();
+    fails_with(
+        &tinydt(&["gaits", "--merge", &part(0), &part(1)]),
+        "each once",
+    );
+}
+
+#[test]
+fn collect_shards_of_another_robot_or_a_doctored_record_are_refused() {
+    let root = workdir("shard-collect-hostile");
+    let dir = root.join("demos");
+    let out = dir.to_str().unwrap();
+    let base = ["collect", "--episodes", "4", "--seed", "3", "--out", out];
+    ok_text(&tinydt(&[&base[..], &["--shard", "0/2"]].concat()));
+    // The other half on another robot: not part of this run, and nothing is indexed (the old
+    // pickup compared only the collect options and wrote a dataset of two robots).
+    let o = tinydt(&[&base[..], &["--shard", "1/2", "--servo", "realistic"]].concat());
+    fails_with(&o, "robots differ");
+    assert!(!dir.join("dataset.json").exists());
+    std::fs::remove_file(dir.join(".shards").join("collect-1-of-2.json")).unwrap();
+    // A record claiming 10^15 episodes: refused by what it holds, not sized by the claim
+    // (the old index allocated a slot per claimed episode, and died).
+    let part = dir.join(".shards").join("collect-0-of-2.json");
+    let mut doctored: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&part).unwrap()).unwrap();
+    doctored["config"]["episodes"] = serde_json::json!(1_000_000_000_000_000u64);
+    std::fs::write(&part, serde_json::to_vec(&doctored).unwrap()).unwrap();
+    fails_with(
+        &tinydt(&["collect", "--out", out, "--index"]),
+        "not its shard's share",
+    );
+    assert!(!dir.join("dataset.json").exists());
+}
+
+/// Starts `tinydt ARGS` in the background.
+fn spawn(args: &[String]) -> std::process::Child {
+    Command::new(BIN)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// SIGKILLs `child` after `after`, unless it finished; whether it was killed.
+fn kill_after(child: &mut std::process::Child, after: Duration) -> bool {
+    let start = std::time::Instant::now();
+    while start.elapsed() < after {
+        if child.try_wait().unwrap().is_some() {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    true
+}
+
+/// The files of `dir` that are results (not a killed writer's `.partial`).
+fn results_in(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    files(dir)
+        .into_iter()
+        .filter(|(name, _)| !name.ends_with(".partial"))
+        .collect()
+}
+
+#[test]
+fn shards_running_at_once_and_killed_mid_run_leave_exact_results_or_a_refusal() {
+    let root = workdir("shard-kill");
+    let (whole, shards) = (root.join("whole"), root.join("shards"));
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let base: Vec<String> = [
+        "collect",
+        "--episodes",
+        "8",
+        "--seed",
+        "4",
+        "--threads",
+        "1",
+    ]
+    .map(String::from)
+    .to_vec();
+    ok_text(&tinydt(
+        &[base.clone(), vec!["--out".into(), s(&whole)]]
+            .concat()
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    ));
+    let expected: std::collections::BTreeMap<_, _> = files(&whole).into_iter().collect();
+    let shard_args = |i: usize| {
+        [
+            base.clone(),
+            vec![
+                "--out".into(),
+                s(&shards),
+                "--shard".into(),
+                format!("{i}/4"),
+            ],
+        ]
+        .concat()
+    };
+    // Four shards at once into one folder; two are killed part way (SIGKILL), at times that
+    // land inside episodes and inside their writes on different runs.
+    let mut children: Vec<_> = (0..4).map(|i| spawn(&shard_args(i))).collect();
+    let mut killed = Vec::new();
+    for (i, child) in children.iter_mut().enumerate() {
+        if i % 2 == 1 && kill_after(child, Duration::from_millis(150 + 170 * i as u64)) {
+            killed.push(i);
+        }
+    }
+    for child in &mut children {
+        let _ = child.wait();
+    }
+    // Each shard takes about 0.7 s alone, so the kills land inside their work.
+    assert!(!killed.is_empty(), "every shard finished before its kill");
+    // What survived is exact: every result file is the unsharded run's, byte for byte.
+    for (name, bytes) in results_in(&shards) {
+        assert_eq!(
+            Some(&bytes),
+            expected.get(&name),
+            "{name} differs from the unsharded run's"
+        );
+    }
+    if !killed.is_empty() {
+        assert!(
+            !shards.join("dataset.json").exists(),
+            "indexed without every shard"
+        );
+        fails_with(
+            &tinydt(&["collect", "--out", &s(&shards), "--index"]),
+            "are in no shard's record yet",
+        );
+    }
+    // The killed shards run again: the folder is the unsharded run's (their leftovers are only
+    // `.partial` files).
+    for i in &killed {
+        let args = shard_args(*i);
+        ok_text(&tinydt(
+            &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        ));
+    }
+    assert_eq!(results_in(&shards), files(&whole));
+
+    // Evaluation shards at once, writing their parts into one folder; one killed.
+    let parts = root.join("parts");
+    std::fs::create_dir_all(&parts).unwrap();
+    let eval = [
+        "eval",
+        "--policy",
+        "trot",
+        "--episodes",
+        "6",
+        "--seed",
+        "2",
+        "--threads",
+        "1",
+    ];
+    let whole_eval = ok_text(&tinydt(&[&eval[..], &["--json"]].concat()));
+    let part = |i: usize| s(&parts.join(format!("p{i}.json")));
+    let eval_args = |i: usize| {
+        [
+            &eval[..],
+            &["--shard", &format!("{i}/3"), "--out", &part(i)],
+        ]
+        .concat()
+        .iter()
+        .map(|a| a.to_string())
+        .collect::<Vec<_>>()
+    };
+    let mut children: Vec<_> = (0..3).map(|i| spawn(&eval_args(i))).collect();
+    let was_killed = kill_after(&mut children[1], Duration::from_millis(200));
+    for child in &mut children {
+        let _ = child.wait();
+    }
+    let merge = |ps: &[String]| {
+        let mut args = vec!["eval".to_string(), "--merge".into()];
+        args.extend(ps.iter().cloned());
+        args.push("--json".into());
+        tinydt(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let all = [part(0), part(1), part(2)];
+    if was_killed {
+        assert!(
+            !Path::new(&part(1)).exists(),
+            "a killed shard's part is in place"
+        );
+        fails_with(&merge(&all), "p1.json");
+        let args = eval_args(1);
+        ok_text(&tinydt(
+            &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        ));
+    }
+    assert_eq!(ok_text(&merge(&all)), whole_eval);
 }
 
 /// A single-node Slurm of our own (slurmctld and slurmd in the foreground on their own ports

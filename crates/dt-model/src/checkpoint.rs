@@ -244,22 +244,13 @@ impl Checkpoint {
     }
 }
 
-/// Writes `bytes` to `path` via a `.partial` file of this call's own, renamed once complete.
-/// Writers of the same path at once (the board's students training side by side share their
-/// folder's `config.json`) each rename a whole file of theirs, instead of one renaming the
-/// other's away.
+/// Writes `bytes` to `path` through a `.partial` file of this call's own, synced and renamed
+/// once complete ([`dt_files::write_atomic`]), its error naming `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    static WRITES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = WRITES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let mut partial = path.as_os_str().to_owned();
-    partial.push(format!(".{}-{n}.partial", std::process::id()));
-    let partial = PathBuf::from(partial);
-    let io = |source| ModelError::Io {
+    dt_files::write_atomic(path, bytes).map_err(|source| ModelError::Io {
         path: path.display().to_string(),
         source,
-    };
-    std::fs::write(&partial, bytes).map_err(io)?;
-    std::fs::rename(&partial, path).map_err(io)
+    })
 }
 
 /// `weights` as candle tensors on `device`, by name (what a `VarBuilder` reads).

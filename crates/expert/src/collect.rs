@@ -1,7 +1,6 @@
 //! Demonstrations: the experts in many randomised environments, in parallel, one MCAP file per
 //! episode plus `dataset.json`.
 
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -274,14 +273,10 @@ pub fn record_episode(
         seed,
         on_step,
     } = *what;
-    let mut partial = path.as_os_str().to_owned();
-    partial.push(".partial");
-    let partial = std::path::PathBuf::from(partial);
-    let file = std::fs::File::create(&partial).map_err(io(&partial))?;
+    let file = dt_files::AtomicFile::create(path).map_err(io(path))?;
     let dt = env.config().control_dt();
     let config = with_sim_settings(config, env.config());
-    let mut writer =
-        EpisodeWriter::new(BufWriter::new(file), env.model().clone(), urdf, &config, dt)?;
+    let mut writer = EpisodeWriter::new(file, env.model().clone(), urdf, &config, dt)?;
     let mut failure = None;
     let mut step = 0usize;
     let result = run_episode(env, policy, index, seed, &mut |_, t| {
@@ -319,17 +314,10 @@ pub fn record_episode(
             forward_speed: result.forward_speed,
             dt,
         };
-        let out = writer.finish(&meta)?;
-        out.into_inner()
-            .map_err(|e| io(&partial)(e.into_error()))?
-            .sync_all()
-            .map_err(io(&partial))?;
-        std::fs::rename(&partial, path).map_err(io(path))?;
+        writer.finish(&meta)?.commit().map_err(io(path))?;
         Ok(meta)
     })();
-    if outcome.is_err() {
-        let _ = std::fs::remove_file(&partial);
-    }
+    // On an error the writer (and its `.partial`) is dropped: nothing is left behind.
     outcome
 }
 
@@ -475,20 +463,19 @@ impl DatasetIndex {
     }
 }
 
-/// Writes `dir/dataset.json` (through a `.partial` file renamed once complete), keys in
-/// alphabetical order.
+/// Writes `dir/dataset.json` (through a `.partial` file of its own, synced and renamed once
+/// complete), keys in alphabetical order.
 pub fn write_dataset_index(
     dir: &Path,
     cfg: &CollectConfig,
     metas: &[EpisodeMeta],
 ) -> Result<PathBuf, ExpertError> {
     let path = dir.join("dataset.json");
-    let partial = dir.join("dataset.json.partial");
     let text = serde_json::to_value(DatasetIndex::of(cfg, metas))
         .and_then(|v| serde_json::to_vec_pretty(&v))
         .map_err(|e| ExpertError::Command(e.to_string()))?;
-    std::fs::write(&partial, text).map_err(io(&partial))?;
-    std::fs::rename(&partial, &path).map_err(io(&path))?;
+    // Shards finishing together each write the same index through a file of their own.
+    dt_files::write_atomic(&path, &text).map_err(io(&path))?;
     Ok(path)
 }
 
@@ -546,5 +533,49 @@ mod tests {
         let wrapped = with_sim_settings(&json!([1, 2]), &env);
         assert_eq!(wrapped["run"], json!([1, 2]));
         assert!(wrapped["sim"].is_object());
+    }
+
+    #[test]
+    fn shards_writing_the_index_at_once_each_leave_it_whole() {
+        // Two shards finishing together both write dataset.json; with one fixed `.partial`
+        // name (before dt-files) a rename found its file renamed away by the other, or put a
+        // half-written one in place.
+        let dir = std::env::temp_dir().join(format!("dt-expert-index-race-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = CollectConfig::default();
+        let metas: Vec<EpisodeMeta> = (0..2000)
+            .map(|index| EpisodeMeta {
+                index,
+                seed: index as u64,
+                gait: "trot".into(),
+                velocity: 0.1,
+                action_noise: 0.0,
+                static_friction: 0.9,
+                dynamic_friction: 0.8,
+                episode_return: 1.5,
+                length: 10,
+                fell: false,
+                forward_speed: 0.1,
+                dt: 0.02,
+            })
+            .collect();
+        std::thread::scope(|s| {
+            for _ in 0..6 {
+                s.spawn(|| {
+                    for _ in 0..15 {
+                        write_dataset_index(&dir, &cfg, &metas).unwrap();
+                    }
+                });
+            }
+        });
+        let back = DatasetIndex::read(&dir).unwrap();
+        assert_eq!(back.episodes.len(), 2000);
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["dataset.json"]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -617,7 +617,10 @@ impl Scan {
                     (topic.to_string(), schema_id, message_encoding.to_string()),
                 );
             }
-            Record::Metadata { name, entries } if name == "episode" => {
+            Record::Metadata {
+                name: "episode",
+                entries,
+            } => {
                 let mut map = BTreeMap::new();
                 for (k, v) in entries {
                     if map.insert(k.to_string(), v.to_string()).is_some() {

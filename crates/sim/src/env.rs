@@ -48,6 +48,7 @@ pub const BALANCE_POSE: Action = [std::f32::consts::FRAC_PI_6; ACTION_DIM];
 
 /// When an episode ends early because the robot fell.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct TerminationConfig {
     /// Largest tilt of the body's up axis from vertical (rad). Default 1.0 (57°).
     pub max_tilt: f32,
@@ -70,6 +71,7 @@ impl Default for TerminationConfig {
 
 /// Everything that defines the environment.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct EnvConfig {
     /// Physics integration and contacts.
     pub physics: PhysicsConfig,

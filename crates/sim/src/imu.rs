@@ -10,6 +10,7 @@ use crate::rng::Rng;
 
 /// Where the state's velocity comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub enum ImuVelocity {
     /// The true body velocity plus noise and bias (the paper's "IMU linear velocity"), which no
     /// IMU measures.
@@ -33,6 +34,7 @@ impl ImuVelocity {
 /// Noise and bias of the IMU. The MPU-6050 measures rates and specific force; the linear
 /// velocity is what its fused output (the paper's "IMU linear velocity") estimates.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct ImuConfig {
     /// White noise on each velocity axis (m/s, standard deviation). Default 0.02.
     pub velocity_noise: f32,

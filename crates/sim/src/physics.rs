@@ -20,6 +20,7 @@ const LIMIT_MARGIN: f32 = 0.05;
 
 /// Integration and contact settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct PhysicsConfig {
     /// Physics time step (s). Default 0.005 (200 Hz).
     pub dt: f32,

@@ -7,6 +7,7 @@ use crate::rng::Rng;
 /// Ranges of everything that changes from one episode to the next. Every range is sampled
 /// uniformly unless its doc says otherwise; [`RandomizationConfig::none`] turns all of it off.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct RandomizationConfig {
     /// Initial x and y of the body, uniform in ± this (m). Default 0.1.
     pub position: f32,

@@ -9,6 +9,7 @@ use crate::imu::ImuReading;
 /// `ω_z` the signed yaw rate (counter-clockwise positive, as the paper writes it: the term is
 /// a bonus, not a penalty); `Δa = ‖a_t − a_{t−1}‖₂` over the 8 joint targets (rad).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct RewardConfig {
     /// Weight of the horizontal speed. Default 2.
     pub horizontal_speed: f32,

@@ -8,6 +8,7 @@ use crate::error::SimError;
 /// implicitly by rapier's force-based joint motor (the default acceleration-based model
 /// would rescale the gains by each link's inertia, which is not what a servo does).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct ServoConfig {
     /// Proportional gain Kp (N·m/rad). Default: the paper's 5.25.
     pub stiffness: f32,
