@@ -355,13 +355,63 @@ pub enum ServeUntil {
     FirstRest,
 }
 
+/// For testing drivers: random bytes put on the line from the robot, as a noisy cable or a
+/// loose connector does. Seeded, so a test sees the same noise every run.
+#[derive(Debug, Clone)]
+pub struct LineNoise {
+    /// Probability of a random byte before each byte the firmware prints (0: none).
+    pub rate: f32,
+    state: u64,
+}
+
+impl LineNoise {
+    /// No noise.
+    pub fn none() -> LineNoise {
+        LineNoise::new(0.0, 0)
+    }
+
+    /// A random byte before each printed byte with probability `rate`, from `seed`.
+    pub fn new(rate: f32, seed: u64) -> LineNoise {
+        LineNoise {
+            rate,
+            state: seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1,
+        }
+    }
+
+    fn next(&mut self) -> u64 {
+        // xorshift64*
+        self.state ^= self.state >> 12;
+        self.state ^= self.state << 25;
+        self.state ^= self.state >> 27;
+        self.state.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    /// `bytes` as they arrive at the host.
+    pub fn apply(&mut self, bytes: &[u8]) -> Vec<u8> {
+        if self.rate <= 0.0 {
+            return bytes.to_vec();
+        }
+        let threshold = (self.rate.min(1.0) as f64 * u32::MAX as f64) as u64;
+        let mut out = Vec::with_capacity(bytes.len() + bytes.len() / 16 + 1);
+        for &b in bytes {
+            let r = self.next();
+            if (r >> 32) < threshold {
+                out.push(r as u8);
+            }
+            out.push(b);
+        }
+        out
+    }
+}
+
 /// Runs `emulator` in real time behind `link` until `until`; `on_event` sees every firmware
-/// event with the emulated time. Output that the terminal cannot take is kept (up to 64 KiB,
-/// then dropped as a UART would).
+/// event with the emulated time; what it prints passes through `noise`. Output that the
+/// terminal cannot take is kept (up to 64 KiB, then dropped as a UART would).
 pub fn serve(
     emulator: &mut Emulator,
     link: &mut PtyLink,
     until: ServeUntil,
+    noise: &mut LineNoise,
     stop: &AtomicBool,
     on_event: &mut dyn FnMut(u64, &Event),
 ) -> Result<(), BittleError> {
@@ -386,7 +436,7 @@ pub fn serve(
         for e in emulator.advance_to(now)? {
             on_event(emulator.now_ms(), &e);
         }
-        pending_out.extend(emulator.take_output());
+        pending_out.extend(noise.apply(&emulator.take_output()));
         if !pending_out.is_empty() {
             let n = link.write_some(&pending_out).map_err(io)?;
             pending_out.drain(..n);
@@ -421,6 +471,17 @@ mod tests {
             ..EnvConfig::deterministic()
         };
         Emulator::new(Env::bittle(config).unwrap(), FirmwareConfig::default(), 0).unwrap()
+    }
+
+    #[test]
+    fn line_noise_inserts_bytes_at_its_rate_and_keeps_every_original() {
+        let text = vec![b'a'; 100_000];
+        let noisy = LineNoise::new(0.01, 7).apply(&text);
+        let extra = noisy.len() - text.len();
+        assert!((800..1200).contains(&extra), "{extra}");
+        assert!(noisy.iter().filter(|&&b| b == b'a').count() >= text.len());
+        assert_eq!(noisy, LineNoise::new(0.01, 7).apply(&text));
+        assert_eq!(LineNoise::none().apply(b"ok"), b"ok");
     }
 
     #[test]

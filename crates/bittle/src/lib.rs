@@ -23,11 +23,13 @@ pub mod observe;
 pub mod protocol;
 mod robot;
 
-pub use emulator::{serve, yaw_pitch_roll, Emulator, PtyLink, RunSummary, ServeUntil};
+pub use emulator::{serve, yaw_pitch_roll, Emulator, LineNoise, PtyLink, RunSummary, ServeUntil};
 pub use firmware::{Event, Firmware, FirmwareConfig, DEFAULT_IMU_RATE_HZ};
 pub use observe::ImuObserver;
-pub use protocol::{parse_line, Command, CommandReader, ImuLine, Line, ProtocolError, Sensor};
-pub use robot::{echo_of, Identity, Robot};
+pub use protocol::{
+    parse_line, Command, CommandReader, ImuLine, Line, LineReader, ProtocolError, Sensor,
+};
+pub use robot::{echo_of, Answer, Echoes, Identity, LinkFaults, NoiseBudget, Robot};
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -72,6 +74,18 @@ pub enum BittleError {
     /// A command that cannot be encoded, or a line that does not decode.
     #[error(transparent)]
     Protocol(#[from] ProtocolError),
+    /// Most recent lines from the robot were unreadable: not a glitch but a bad link.
+    #[error("{path}: {bad} of the last {of} lines from the robot were unreadable (the wrong baud rate, a failing cable or connector); the last: {last}")]
+    Noise {
+        /// The port.
+        path: String,
+        /// Unreadable lines in the window.
+        bad: usize,
+        /// The window, in lines.
+        of: usize,
+        /// The last unreadable line's fault.
+        last: String,
+    },
     /// The emulator's pseudo-terminal.
     #[error("{}: {what}", path.display())]
     Link {

@@ -54,6 +54,10 @@ pub mod token {
 pub enum Command {
     /// `I`: these joints (index, degrees) move together.
     Indexed(Vec<(u8, i8)>),
+    /// `i`: the same move in ASCII (`i 8 30 9 30`). The firmware runs both the same way and
+    /// echoes each with its own token, so a driver alternating the two knows which frame an
+    /// echo answers.
+    IndexedAscii(Vec<(u8, i8)>),
     /// `L`: all 16 joints, index order.
     List([i8; DOF]),
     /// `d`: rest posture, servos off.
@@ -103,6 +107,7 @@ impl Command {
     pub fn token(&self) -> u8 {
         match self {
             Command::Indexed(_) => token::INDEXED_BIN,
+            Command::IndexedAscii(_) => token::INDEXED_ASC,
             Command::List(_) => token::LISTED_BIN,
             Command::Rest => token::REST,
             Command::Skill(_) => token::SKILL,
@@ -137,6 +142,13 @@ impl Command {
                 }
                 out.push(TERMINATOR);
             }
+            Command::IndexedAscii(pairs) => {
+                for &(index, angle) in pairs {
+                    check(index, angle)?;
+                    let _ = write!(Bytes(&mut out), " {index} {angle}");
+                }
+                out.push(b'\n');
+            }
             Command::List(angles) => {
                 for (index, &angle) in angles.iter().enumerate() {
                     check(index as u8, angle)?;
@@ -157,6 +169,16 @@ impl Command {
             return Err(ProtocolError::TooLong(out.len()));
         }
         Ok(out)
+    }
+}
+
+/// `write!` into a byte vector.
+struct Bytes<'a>(&'a mut Vec<u8>);
+
+impl std::fmt::Write for Bytes<'_> {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        self.0.extend_from_slice(s.as_bytes());
+        Ok(())
     }
 }
 
@@ -337,21 +359,26 @@ pub fn parse_line(raw: &[u8]) -> Result<Line, ProtocolError> {
             };
             let numbers =
                 split_numbers(rest).ok_or_else(|| malformed("IMU values do not parse"))?;
-            return match (colon, numbers.as_slice()) {
-                (true, [ax, ay, az, y, p, r]) => Ok(Line::Imu(ImuLine {
+            let imu = match (colon, numbers.as_slice()) {
+                (true, [ax, ay, az, y, p, r]) => ImuLine {
                     sensor,
                     acceleration: Some([*ax, *ay, *az]),
                     ypr: [*y, *p, *r],
-                })),
-                (false, [y, p, r]) => Ok(Line::Imu(ImuLine {
+                },
+                (false, [y, p, r]) => ImuLine {
                     sensor,
                     acceleration: None,
                     ypr: [*y, *p, *r],
-                })),
-                _ => Err(malformed(
-                    "an IMU line has 6 values after `ICM:` or 3 after `ICM`",
-                )),
+                },
+                _ => {
+                    return Err(malformed(
+                        "an IMU line has 6 values after `ICM:` or 3 after `ICM`",
+                    ))
+                }
             };
+            return check_imu(&imu, text)
+                .map(|()| Line::Imu(imu))
+                .map_err(malformed);
         }
     }
     let fields: Vec<&str> = text.split('\t').filter(|f| !f.is_empty()).collect();
@@ -369,6 +396,29 @@ pub fn parse_line(raw: &[u8]) -> Result<Line, ProtocolError> {
         return Ok(Line::JointAngles(angles));
     }
     Ok(Line::Text(text.to_string()))
+}
+
+/// The largest acceleration a `print6Axis` line may report (m/s²): 16 g, an IMU's widest range.
+pub const MAX_IMU_ACCELERATION: f32 = 160.0;
+
+/// Whether a parsed IMU line is one the firmware printed: its values within what an IMU
+/// reports (angles within ±360°, acceleration within ±[`MAX_IMU_ACCELERATION`]) and `text`
+/// exactly the firmware's fixed-width rendering of them. Line noise inserted into a
+/// fixed-width line changes its width, so a corrupted reading is refused rather than taken for
+/// a real one (a `3e38` is refused by its range).
+fn check_imu(imu: &ImuLine, text: &str) -> Result<(), &'static str> {
+    let accel = imu.acceleration.unwrap_or_default();
+    if accel.iter().any(|a| a.abs() > MAX_IMU_ACCELERATION)
+        || imu.ypr.iter().any(|a| a.abs() > 360.0)
+    {
+        return Err("an IMU value is outside what an IMU reports: line noise");
+    }
+    let canonical = imu.to_firmware_line();
+    // Trailing whitespace (the firmware's tab) carries no value.
+    if canonical.trim_end() != text.trim_end() {
+        return Err("an IMU line that is not the firmware's fixed-width format: line noise");
+    }
+    Ok(())
 }
 
 /// The numbers of a `%6.2f%6.2f…` run: fixed-width fields abut when a value fills its width
@@ -389,6 +439,53 @@ fn split_numbers(s: &str) -> Option<Vec<f32>> {
         .collect()
 }
 
+/// The longest line the host keeps (the firmware's longest, a joint table, is under 100 bytes).
+pub const MAX_LINE: usize = 512;
+
+/// The host's side of the framing: bytes in, lines out, resynchronising on noise. A run of more
+/// than [`MAX_LINE`] bytes without a line end is dropped up to the next `\n` (one bad line),
+/// and every line that does not decode is returned as its error, so the caller can count it
+/// and go on; the reader itself never stops and never holds more than [`MAX_LINE`] bytes.
+#[derive(Debug, Clone, Default)]
+pub struct LineReader {
+    line: Vec<u8>,
+    /// Bytes of an over-long run dropped since its start.
+    dropped: usize,
+}
+
+impl LineReader {
+    /// An empty reader.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Takes one byte; returns a line (or why it is not one) when `byte` ends it.
+    pub fn push(&mut self, byte: u8) -> Option<Result<Line, ProtocolError>> {
+        if byte != b'\n' {
+            if self.line.len() < MAX_LINE {
+                self.line.push(byte);
+            } else {
+                self.dropped += 1;
+            }
+            return None;
+        }
+        let result = if self.dropped > 0 {
+            Err(ProtocolError::Malformed {
+                line: String::from_utf8_lossy(&self.line[..40]).into_owned(),
+                why: format!(
+                    "no line end in {} bytes (line noise or the wrong baud rate)",
+                    MAX_LINE + self.dropped
+                ),
+            })
+        } else {
+            parse_line(&self.line)
+        };
+        self.line.clear();
+        self.dropped = 0;
+        Some(result)
+    }
+}
+
 /// `j`'s three printed lines after `=`: the index header and the angles (`list2String`).
 pub fn joint_table_lines(angles: &[i16; DOF]) -> String {
     let mut s = String::new();
@@ -406,6 +503,70 @@ pub fn joint_table_lines(angles: &[i16; DOF]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ascii_frames_are_what_the_firmware_parses() {
+        let c = Command::IndexedAscii(vec![(8, 30), (12, -55)]);
+        assert_eq!(c.encode().unwrap(), b"i 8 30 12 -55\n");
+        let mut r = CommandReader::new();
+        r.push(&c.encode().unwrap());
+        let got = r.poll(0).unwrap();
+        assert_eq!(
+            (got.token, got.payload.as_slice()),
+            (b'i', &b"8 30 12 -55"[..])
+        );
+    }
+
+    #[test]
+    fn line_noise_in_an_imu_line_is_refused_not_read() {
+        let golden = ICM_GOLDEN.trim_end_matches(['\r', '\n']);
+        let Ok(Line::Imu(truth)) = parse_line(golden.as_bytes()) else {
+            panic!("the golden line does not read");
+        };
+        // One byte inserted anywhere after the prefix: the fixed widths no longer hold, so the
+        // line is refused, or (in the trailing whitespace) read with the same values.
+        for at in 4..golden.len() {
+            for b in [b'7', b' ', b'-', b'.', b'e'] {
+                let mut noisy = golden.as_bytes().to_vec();
+                noisy.insert(at, b);
+                if let Ok(Line::Imu(imu)) = parse_line(&noisy) {
+                    let text = String::from_utf8_lossy(&noisy);
+                    assert_eq!(imu, truth, "{text:?} read as other values");
+                }
+            }
+        }
+        // A reading no IMU gives, even in the firmware's format.
+        let huge = ImuLine {
+            sensor: Sensor::Icm,
+            acceleration: Some([3e38, 0.0, 9.8]),
+            ypr: [0.0; 3],
+        };
+        assert!(parse_line(huge.to_firmware_line().trim_end().as_bytes()).is_err());
+    }
+
+    #[test]
+    fn the_line_reader_resynchronises_after_noise_and_long_runs() {
+        let mut r = LineReader::new();
+        let mut lines = Vec::new();
+        let mut feed = |bytes: &[u8], r: &mut LineReader| {
+            for &b in bytes {
+                if let Some(l) = r.push(b) {
+                    lines.push(l);
+                }
+            }
+        };
+        feed(b"\xff\x00junk\r\n", &mut r);
+        feed(&[b'x'; 2000], &mut r);
+        feed(b"\nI\r\n", &mut r);
+        feed(ICM_GOLDEN.as_bytes(), &mut r);
+        assert_eq!(lines.len(), 4);
+        assert!(lines[0].is_err());
+        assert!(
+            matches!(&lines[1], Err(ProtocolError::Malformed { why, .. }) if why.contains("no line end in 2000 bytes"))
+        );
+        assert_eq!(lines[2], Ok(Line::Token(b'I')));
+        assert!(matches!(lines[3], Ok(Line::Imu(_))));
+    }
 
     #[test]
     fn binary_frames_match_ardserial_packing() {

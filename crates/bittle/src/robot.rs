@@ -1,15 +1,23 @@
 //! The host's end of the link: a serial port to a robot running OpenCat ([`Robot`]).
+//!
+//! Built to survive a noisy line: the reader thread resynchronises on every line end
+//! ([`LineReader`]), a line that does not decode is counted and dropped ([`NoiseBudget`] gives
+//! up only when most recent lines are unreadable), the line channel and the IMU buffer are
+//! bounded, and a frame's echo is matched to the frame it answers ([`Echoes`]).
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::protocol::{parse_line, Command, ImuLine, Line, BAUD};
+use crate::protocol::{Command, ImuLine, Line, LineReader, ProtocolError, BAUD};
 use crate::BittleError;
 
-/// Longest line the host accepts (the firmware's longest, a joint table, is under 100 bytes).
-const MAX_LINE: usize = 512;
+/// Lines the reader thread may queue for the host before it drops the newest (and counts it).
+const LINE_QUEUE: usize = 1024;
+/// IMU lines kept between two [`Robot::take_imu`] calls (the oldest go first).
+const IMU_KEPT: usize = 1024;
 
 /// What the robot said about itself (`?`).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -20,15 +28,154 @@ pub struct Identity {
     pub version: String,
 }
 
+/// Unreadable lines among the most recent ones: a few (a boot glitch, a loose connector) are
+/// dropped and counted; a line where most are unreadable (the wrong baud rate, a cable that
+/// is failing) is a fault.
+#[derive(Debug, Clone)]
+pub struct NoiseBudget {
+    recent: VecDeque<bool>,
+    window: usize,
+    limit: usize,
+    bad: usize,
+    /// Every unreadable line since the start.
+    pub total_bad: usize,
+}
+
+impl Default for NoiseBudget {
+    /// Fault when 48 of the last 64 lines are unreadable (at 1% random bytes on the line, a
+    /// third of 45-byte IMU lines and 3% of echoes are).
+    fn default() -> Self {
+        NoiseBudget::new(64, 48)
+    }
+}
+
+impl NoiseBudget {
+    /// Fault when `limit` of the last `window` lines are unreadable.
+    pub fn new(window: usize, limit: usize) -> NoiseBudget {
+        NoiseBudget {
+            recent: VecDeque::with_capacity(window),
+            window: window.max(1),
+            limit: limit.max(1),
+            bad: 0,
+            total_bad: 0,
+        }
+    }
+
+    /// Counts one line; `false` once the window holds `limit` unreadable ones.
+    pub fn line(&mut self, readable: bool) -> bool {
+        if self.recent.len() == self.window && self.recent.pop_front() == Some(false) {
+            self.bad -= 1;
+        }
+        self.recent.push_back(readable);
+        if !readable {
+            self.bad += 1;
+            self.total_bad += 1;
+        }
+        self.bad < self.limit
+    }
+}
+
+/// A frame sent and not yet answered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Pending {
+    seq: u64,
+    token: u8,
+    sent: Instant,
+}
+
+/// An echo matched to the frame it answers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Answer {
+    /// The frame's number (from 0, in sending order).
+    pub seq: u64,
+    /// From sending it to its echo.
+    pub took: Duration,
+}
+
+/// Frames sent and their echoes. The firmware answers commands in the order it reads them, so
+/// an echo answers the oldest pending frame with its token, and every older pending frame (of
+/// the other token) was answered before it: its echo was lost in line noise. Sent with
+/// alternating tokens (`I`, `i`) and one at a time, a late echo of a frame already given up on
+/// has no frame of its token pending, and acknowledges nothing.
+#[derive(Debug, Clone, Default)]
+pub struct Echoes {
+    pending: VecDeque<Pending>,
+    next: u64,
+    /// Frames whose echo never came (lost in noise, or given up on).
+    pub lost: usize,
+    /// Echoes that matched no pending frame (late ones of frames given up on).
+    pub unmatched: usize,
+}
+
+impl Echoes {
+    /// Records a frame with `token` sent at `at`; returns its number.
+    pub fn sent(&mut self, token: u8, at: Instant) -> u64 {
+        let seq = self.next;
+        self.next += 1;
+        self.pending.push_back(Pending {
+            seq,
+            token,
+            sent: at,
+        });
+        seq
+    }
+
+    /// An echo of `token` arrived at `at`: the frame it answers, if any is pending.
+    pub fn received(&mut self, token: u8, at: Instant) -> Option<Answer> {
+        let Some(i) = self.pending.iter().position(|p| p.token == token) else {
+            self.unmatched += 1;
+            return None;
+        };
+        self.lost += i;
+        self.pending.drain(..i);
+        let p = self.pending.pop_front()?;
+        Some(Answer {
+            seq: p.seq,
+            took: at.saturating_duration_since(p.sent),
+        })
+    }
+
+    /// Gives up on frames pending since before `now − after` (their echo was lost); returns
+    /// how many.
+    pub fn expire(&mut self, now: Instant, after: Duration) -> usize {
+        let before = self.pending.len();
+        self.pending
+            .retain(|p| now.saturating_duration_since(p.sent) < after);
+        let gone = before - self.pending.len();
+        self.lost += gone;
+        gone
+    }
+
+    /// Whether a frame is waiting for its echo.
+    pub fn waiting(&self) -> bool {
+        !self.pending.is_empty()
+    }
+
+    /// Whether `token` is the echo of a frame (`I` or `i`).
+    pub fn is_frame_token(token: u8) -> bool {
+        matches!(token, b'I' | b'i')
+    }
+}
+
+/// What the reader thread passes on: a line, or why one was unreadable, or the port's end.
+type Read = Result<(Instant, Result<Line, ProtocolError>), BittleError>;
+
 /// A robot on a serial port. Opening sends nothing; [`Robot::connect`] is the first write.
 pub struct Robot {
     port: Box<dyn serialport::SerialPort>,
-    lines: Receiver<Result<(Instant, Line), BittleError>>,
+    lines: Receiver<Read>,
     stop: Arc<AtomicBool>,
+    dropped: Arc<AtomicUsize>,
     path: String,
     timeout: Duration,
-    imu: Vec<(Instant, ImuLine)>,
+    imu: VecDeque<(Instant, ImuLine)>,
     text: Vec<String>,
+    noise: NoiseBudget,
+    echoes: Echoes,
+    answers: Vec<Answer>,
+    last_answer: Instant,
+    frames_sent: u64,
+    last_frame_token: u8,
 }
 
 impl std::fmt::Debug for Robot {
@@ -54,60 +201,60 @@ pub fn echo_of(cmd: &Command) -> u8 {
     }
 }
 
+/// The reader thread: bytes from `reader` to lines on `tx`, until `stop` or the port fails.
+fn read_lines(
+    mut reader: Box<dyn serialport::SerialPort>,
+    tx: mpsc::SyncSender<Read>,
+    stop: Arc<AtomicBool>,
+    dropped: Arc<AtomicUsize>,
+    name: String,
+) {
+    let mut buf = [0u8; 512];
+    let mut lines = LineReader::new();
+    while !stop.load(Ordering::Relaxed) {
+        match reader.read(&mut buf) {
+            Ok(0) => std::thread::sleep(Duration::from_millis(2)),
+            Ok(n) => {
+                for &b in &buf[..n] {
+                    let Some(line) = lines.push(b) else { continue };
+                    match tx.try_send(Ok((Instant::now(), line))) {
+                        Ok(()) => {}
+                        Err(TrySendError::Full(_)) => {
+                            dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(TrySendError::Disconnected(_)) => return,
+                    }
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => {
+                let _ = tx.send(Err(BittleError::Serial {
+                    path: name,
+                    what: format!("read failed: {e}"),
+                }));
+                return;
+            }
+        }
+    }
+}
+
 impl Robot {
-    /// Opens `path` at 115200 baud; `timeout` is how long any answer may take.
+    /// Opens `path` at 115200 baud; `timeout` is how long the robot may go without answering
+    /// anything sent before it counts as gone.
     pub fn open(path: &str, timeout: Duration) -> Result<Robot, BittleError> {
         let port = serialport::new(path, BAUD)
             .timeout(Duration::from_millis(20))
             .open()
             .map_err(|e| open_error(path, e))?;
-        let mut reader = port.try_clone().map_err(|e| open_error(path, e))?;
-        let (tx, rx) = mpsc::channel();
+        let reader = port.try_clone().map_err(|e| open_error(path, e))?;
+        let (tx, rx) = mpsc::sync_channel(LINE_QUEUE);
         let stop = Arc::new(AtomicBool::new(false));
-        let stop_reader = stop.clone();
-        let name = path.to_string();
+        let dropped = Arc::new(AtomicUsize::new(0));
+        let (stop_reader, dropped_reader, name) = (stop.clone(), dropped.clone(), path.to_string());
         std::thread::Builder::new()
             .name("bittle-serial".into())
-            .spawn(move || {
-                let mut buf = [0u8; 512];
-                let mut line = Vec::new();
-                while !stop_reader.load(Ordering::Relaxed) {
-                    match reader.read(&mut buf) {
-                        Ok(0) => std::thread::sleep(Duration::from_millis(2)),
-                        Ok(n) => {
-                            for &b in &buf[..n] {
-                                if b == b'\n' {
-                                    let parsed = parse_line(&line).map_err(BittleError::Protocol);
-                                    line.clear();
-                                    if tx.send(parsed.map(|l| (Instant::now(), l))).is_err() {
-                                        return;
-                                    }
-                                } else {
-                                    line.push(b);
-                                    if line.len() > MAX_LINE {
-                                        let _ = tx.send(Err(BittleError::Protocol(
-                                            crate::protocol::ProtocolError::Malformed {
-                                                line: String::from_utf8_lossy(&line[..40]).into(),
-                                                why: format!("no line end in {MAX_LINE} bytes"),
-                                            },
-                                        )));
-                                        return;
-                                    }
-                                }
-                            }
-                        }
-                        Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
-                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                        Err(e) => {
-                            let _ = tx.send(Err(BittleError::Serial {
-                                path: name.clone(),
-                                what: format!("read failed: {e}"),
-                            }));
-                            return;
-                        }
-                    }
-                }
-            })
+            .spawn(move || read_lines(reader, tx, stop_reader, dropped_reader, name))
             .map_err(|e| BittleError::Serial {
                 path: path.into(),
                 what: format!("cannot start the reader thread: {e}"),
@@ -116,10 +263,17 @@ impl Robot {
             port,
             lines: rx,
             stop,
+            dropped,
             path: path.to_string(),
             timeout,
-            imu: Vec::new(),
+            imu: VecDeque::new(),
             text: Vec::new(),
+            noise: NoiseBudget::default(),
+            echoes: Echoes::default(),
+            answers: Vec::new(),
+            last_answer: Instant::now(),
+            frames_sent: 0,
+            last_frame_token: b'I',
         })
     }
 
@@ -144,8 +298,7 @@ impl Robot {
             }
         }
         self.text.clear();
-        self.send(&Command::Query)?;
-        self.wait_echo(b'?').map_err(|e| match e {
+        self.command(&Command::Query).map_err(|e| match e {
             BittleError::NoAnswer { waited, .. } => BittleError::NotABittle {
                 path: self.path.clone(),
                 why: format!("no answer to `?` within {waited:?}"),
@@ -176,42 +329,150 @@ impl Robot {
             })
     }
 
-    /// Sends `cmd` and waits for its echo; returns how long the answer took.
+    /// Sends a setup command (`?`, `g…`, `k…`, `d`: each means the same sent twice) and waits
+    /// for its echo, sending it again while none comes (an echo lost in line noise), for up to
+    /// the timeout in all; returns how long the answer took.
     pub fn command(&mut self, cmd: &Command) -> Result<Duration, BittleError> {
-        let sent = Instant::now();
-        self.send(cmd)?;
-        self.wait_echo(echo_of(cmd))?;
-        Ok(sent.elapsed())
+        let token = echo_of(cmd);
+        let start = Instant::now();
+        // Long enough for the slowest setup move (balance from rest, about 0.4 s).
+        let attempt = (self.timeout / 2).max(Duration::from_millis(50));
+        loop {
+            let sent = Instant::now();
+            self.send(cmd)?;
+            let deadline = (sent + attempt).min(start + self.timeout);
+            while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+                if let Some(Line::Token(t)) = self.next_line(left)? {
+                    if t == token {
+                        self.last_answer = Instant::now();
+                        return Ok(sent.elapsed());
+                    }
+                }
+            }
+            if start.elapsed() >= self.timeout {
+                return Err(BittleError::NoAnswer {
+                    path: self.path.clone(),
+                    token: token as char,
+                    waited: self.timeout,
+                });
+            }
+        }
     }
 
+    /// Sends one frame of joint targets without waiting, its token alternating `I` and `i`
+    /// so its echo is told apart from a late one of the frame before; returns its number.
+    pub fn send_frame(&mut self, pairs: Vec<(u8, i8)>) -> Result<u64, BittleError> {
+        let cmd = if self.frames_sent.is_multiple_of(2) {
+            Command::Indexed(pairs)
+        } else {
+            Command::IndexedAscii(pairs)
+        };
+        let token = cmd.token();
+        self.send(&cmd)?;
+        self.frames_sent += 1;
+        self.last_frame_token = token;
+        Ok(self.echoes.sent(token, Instant::now()))
+    }
+
+    /// Whether the last frame still waits for its echo.
+    pub fn frame_pending(&self) -> bool {
+        self.echoes.waiting()
+    }
+
+    /// Reads what has arrived (echoes matched, IMU kept), gives up on frames unanswered for
+    /// `lost_after`, and fails once nothing sent has been answered for the timeout.
+    pub fn poll_frames(&mut self, lost_after: Duration) -> Result<(), BittleError> {
+        self.poll()?;
+        self.echoes.expire(Instant::now(), lost_after);
+        if self.frames_sent > 0 && self.last_answer.elapsed() > self.timeout {
+            return Err(BittleError::NoAnswer {
+                path: self.path.clone(),
+                token: self.last_frame_token as char,
+                waited: self.timeout,
+            });
+        }
+        Ok(())
+    }
+
+    /// Frames answered since the last call (number and time to the echo).
+    pub fn take_answers(&mut self) -> Vec<Answer> {
+        std::mem::take(&mut self.answers)
+    }
+
+    /// What the link has seen go wrong: unreadable lines, lines dropped for a full queue,
+    /// frames whose echo never came, echoes of frames already given up on.
+    pub fn faults(&self) -> LinkFaults {
+        LinkFaults {
+            bad_lines: self.noise.total_bad,
+            dropped_lines: self.dropped.load(Ordering::Relaxed),
+            lost_echoes: self.echoes.lost,
+            late_echoes: self.echoes.unmatched,
+        }
+    }
+
+    fn reader_stopped(&self) -> BittleError {
+        BittleError::Serial {
+            path: self.path.clone(),
+            what: "the reader stopped".into(),
+        }
+    }
+
+    /// The next line within `wait` (`None`: none came, or it was unreadable and counted).
     fn next_line(&mut self, wait: Duration) -> Result<Option<Line>, BittleError> {
         match self.lines.recv_timeout(wait) {
-            Ok(Ok((at, line))) => {
-                match &line {
-                    Line::Imu(imu) => self.imu.push((at, *imu)),
-                    Line::Text(t) if t.starts_with("Undefined token") => {
-                        return Err(BittleError::Refused {
-                            path: self.path.clone(),
-                            what: t.clone(),
-                        })
-                    }
-                    Line::Text(t) => {
-                        self.text.push(t.clone());
-                        if self.text.len() > 32 {
-                            self.text.remove(0);
-                        }
-                    }
-                    _ => {}
-                }
-                Ok(Some(line))
-            }
-            Ok(Err(e)) => Err(e),
+            Ok(read) => self.take(read),
             Err(RecvTimeoutError::Timeout) => Ok(None),
-            Err(RecvTimeoutError::Disconnected) => Err(BittleError::Serial {
-                path: self.path.clone(),
-                what: "the reader stopped".into(),
-            }),
+            Err(RecvTimeoutError::Disconnected) => Err(self.reader_stopped()),
         }
+    }
+
+    /// Takes one thing the reader passed on: an unreadable line is counted against the noise
+    /// budget, an echo matched, an IMU line kept.
+    fn take(&mut self, read: Read) -> Result<Option<Line>, BittleError> {
+        let (at, line) = read?;
+        let line = match line {
+            Ok(line) => line,
+            Err(e) => {
+                if !self.noise.line(false) {
+                    return Err(BittleError::Noise {
+                        path: self.path.clone(),
+                        bad: self.noise.limit,
+                        of: self.noise.window,
+                        last: e.to_string(),
+                    });
+                }
+                return Ok(None);
+            }
+        };
+        self.noise.line(true);
+        match &line {
+            Line::Imu(imu) => {
+                if self.imu.len() == IMU_KEPT {
+                    self.imu.pop_front();
+                }
+                self.imu.push_back((at, *imu));
+            }
+            Line::Token(t) if Echoes::is_frame_token(*t) => {
+                if let Some(answer) = self.echoes.received(*t, at) {
+                    self.last_answer = at;
+                    self.answers.push(answer);
+                }
+            }
+            Line::Text(t) if t.starts_with("Undefined token") => {
+                return Err(BittleError::Refused {
+                    path: self.path.clone(),
+                    what: t.clone(),
+                })
+            }
+            Line::Text(t) => {
+                self.text.push(t.clone());
+                if self.text.len() > 32 {
+                    self.text.remove(0);
+                }
+            }
+            _ => {}
+        }
+        Ok(Some(line))
     }
 
     /// Waits for the line `token` alone (the firmware's acknowledgement), keeping IMU lines
@@ -229,6 +490,7 @@ impl Robot {
             }
             if let Some(Line::Token(t)) = self.next_line(left)? {
                 if t == token {
+                    self.last_answer = Instant::now();
                     return Ok(());
                 }
             }
@@ -237,14 +499,34 @@ impl Robot {
 
     /// Reads what has already arrived, without waiting.
     pub fn poll(&mut self) -> Result<(), BittleError> {
-        while self.next_line(Duration::ZERO)?.is_some() {}
-        Ok(())
+        loop {
+            match self.lines.try_recv() {
+                Ok(read) => {
+                    self.take(read)?;
+                }
+                Err(mpsc::TryRecvError::Empty) => return Ok(()),
+                Err(mpsc::TryRecvError::Disconnected) => return Err(self.reader_stopped()),
+            }
+        }
     }
 
     /// IMU lines received since the last call, with their arrival times.
     pub fn take_imu(&mut self) -> Vec<(Instant, ImuLine)> {
-        std::mem::take(&mut self.imu)
+        self.imu.drain(..).collect()
     }
+}
+
+/// What went wrong on the link without ending it (see [`Robot::faults`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkFaults {
+    /// Lines that did not decode (dropped).
+    pub bad_lines: usize,
+    /// Lines dropped because the host did not read them in time.
+    pub dropped_lines: usize,
+    /// Frames whose echo never came.
+    pub lost_echoes: usize,
+    /// Echoes that answered no pending frame.
+    pub late_echoes: usize,
 }
 
 fn open_error(path: &str, e: serialport::Error) -> BittleError {
@@ -262,5 +544,51 @@ fn open_error(path: &str, e: serialport::Error) -> BittleError {
     BittleError::Serial {
         path: path.into(),
         what,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_few_bad_lines_pass_and_a_bad_link_is_a_fault() {
+        let mut b = NoiseBudget::new(8, 6);
+        // One in three unreadable, for ever: never a fault.
+        for i in 0..300 {
+            assert!(b.line(i % 3 != 0), "line {i}");
+        }
+        // Six unreadable in a row: a fault at the sixth.
+        let mut b = NoiseBudget::new(8, 6);
+        for _ in 0..5 {
+            assert!(b.line(false));
+        }
+        assert!(!b.line(false));
+        assert_eq!(b.total_bad, 6);
+    }
+
+    #[test]
+    fn an_echo_answers_its_own_frame_and_a_lost_one_is_counted() {
+        let t0 = Instant::now();
+        let ms = |n| t0 + Duration::from_millis(n);
+        let mut e = Echoes::default();
+        let a = e.sent(b'I', ms(0));
+        assert_eq!(e.received(b'I', ms(30)).map(|x| x.seq), Some(a));
+        // Frame 1 (`i`): its echo is lost; frame 2 (`I`) is answered. Frame 1 was answered
+        // before it (the firmware answers in order), so it is counted lost.
+        e.sent(b'i', ms(40));
+        let c = e.sent(b'I', ms(60));
+        let answer = e.received(b'I', ms(90)).unwrap();
+        assert_eq!((answer.seq, answer.took), (c, Duration::from_millis(30)));
+        assert_eq!(e.lost, 1);
+        assert!(!e.waiting());
+        // A late echo of a frame given up on acknowledges nothing, not the next frame.
+        e.sent(b'i', ms(100));
+        assert_eq!(e.expire(ms(400), Duration::from_millis(250)), 1);
+        let d = e.sent(b'I', ms(410));
+        assert_eq!(e.received(b'i', ms(420)), None);
+        assert_eq!(e.unmatched, 1);
+        assert_eq!(e.received(b'I', ms(440)).map(|x| x.seq), Some(d));
+        assert_eq!(e.lost, 2);
     }
 }

@@ -27,9 +27,12 @@ Sequence: open the port (nothing is sent until the robot answers `?` as a Bittle
 (gyro balancing off: with it on the firmware adds its own corrections to every target), \
 `kbalance`, `gP` (stream the IMU), then one binary `I` frame of the 8 leg joints per control \
 period (50 Hz), each clamped to the firmware's angle limits and to --max-step degrees from \
-the last, waiting for the firmware's echo before the next. At the end, on Ctrl-C, when the \
-robot stops answering (--timeout-ms) or on a malformed line, it sends `d` (rest) and exits; \
-faults exit non-zero.
+the last, alternating `I` and its ASCII twin `i` so each echo is matched to its own frame, \
+the next sent once the last is answered. A line that does not decode (line noise, a boot \
+glitch) is dropped and counted, and a frame whose echo was lost is given up on after its \
+interpolation time; drive gives up only when 48 of the last 64 lines are unreadable. At the \
+end, on Ctrl-C, or when the robot answers nothing for --timeout-ms, it sends `d` (rest) and \
+exits; faults exit non-zero.
 
 What a learned policy receives from a stock firmware: the IMU as OpenCat prints it, \
 acceleration and yaw/pitch/roll, at a few lines per second (5 Hz on the slowest builds), no \
@@ -109,8 +112,19 @@ pub struct DriveSummary {
     pub seconds: f64,
     /// Control periods in that time.
     pub periods: usize,
-    /// Frames sent and acknowledged.
+    /// Frames sent (`I` and `i` alternating).
     pub frames: usize,
+    /// Frames whose echo came.
+    pub answered: usize,
+    /// Frames whose echo was lost in line noise (the firmware answered a later one first) or
+    /// did not come in time.
+    pub lost_echoes: usize,
+    /// Echoes of frames already given up on (they acknowledged nothing).
+    pub late_echoes: usize,
+    /// Lines from the robot that did not decode (line noise), dropped and counted.
+    pub bad_lines: usize,
+    /// Lines dropped because the host fell behind reading them.
+    pub dropped_lines: usize,
     /// Periods that held the previous frame because the last answer came late.
     pub held: usize,
     /// Frames clamped to the limits or to --max-step.
@@ -376,6 +390,13 @@ fn drive(
             summary.clamped,
             summary.ended
         );
+        if summary.bad_lines + summary.lost_echoes + summary.dropped_lines > 0 {
+            eprintln!(
+                "line noise: {} unreadable lines dropped, {} echoes lost, {} late, {} lines \
+                 dropped unread",
+                summary.bad_lines, summary.lost_echoes, summary.late_echoes, summary.dropped_lines
+            );
+        }
     }
     match result {
         Err(e) => Err(e.context("drive stopped; the robot was sent to rest")),
@@ -386,6 +407,58 @@ fn drive(
         Ok(()) => {
             rested.map_err(|e| anyhow::anyhow!("{e}").context("the robot did not acknowledge rest"))
         }
+    }
+}
+
+/// How long a frame's echo may take before it counts as lost in line noise: the firmware
+/// answers after interpolating the move, 8 ms per 2° of the largest change (at most
+/// `max_step`), plus the link's round trip with room to spare; never past `timeout`.
+fn lost_after(max_step: u16, timeout: Duration) -> Duration {
+    let interpolation = dt_bittle::firmware::FRAME_MS * u64::from(max_step.div_ceil(2));
+    Duration::from_millis(interpolation + 100).min(timeout)
+}
+
+/// The drive's state between periods: what was sent, what the policy saw.
+struct Drive {
+    history: History,
+    observer: ImuObserver,
+    /// The frame last sent (degrees) and the same in radians.
+    degrees: [i16; 8],
+    held: Action,
+    last_ypr: [f32; 3],
+}
+
+impl Drive {
+    /// A period passed holding the last frame (its echo had not come): recorded as such.
+    fn hold(&mut self, out: &mut Outputs<'_>, summary: &mut DriveSummary) -> anyhow::Result<()> {
+        let step = self.history.actions.len();
+        let state = *self
+            .history
+            .states
+            .last()
+            .expect("one state more than actions");
+        let r = RewardConfig::default().reward(&self.observer.reading(), &self.held, &self.held);
+        out.step(
+            &StepRecord {
+                step,
+                state,
+                action: self.held,
+                reward: r,
+            },
+            self.last_ypr,
+        )?;
+        summary.estimated_return += r as f64;
+        self.record(self.held, r);
+        summary.held += 1;
+        Ok(())
+    }
+
+    fn record(&mut self, action: Action, reward: f32) {
+        self.history.actions.push(action);
+        self.history.rewards.push(reward);
+        self.observer.advance(&action);
+        self.history.states.push(self.observer.state(&action));
+        self.held = action;
     }
 }
 
@@ -402,7 +475,6 @@ fn run_loop(
     robot.command(&Command::Skill("balance".into()))?;
     robot.command(&Command::Gyro("P".into()))?;
     let dt = 0.02;
-    let reward = RewardConfig::default();
     let mut observer = ImuObserver::new();
     let mut last_ypr = [0.0f32; 3];
     // Let the posture settle and the first IMU lines arrive.
@@ -413,89 +485,111 @@ fn run_loop(
     }
     let start = Instant::now();
     feed(robot, &mut observer, start, &mut last_ypr)?;
-    let mut held: Action = BALANCE_POSE;
-    let mut degrees = action_to_degrees(&held);
-    observer.start(&held);
-    let mut history = History {
-        dt,
-        states: vec![observer.state(&held)],
-        ..History::default()
+    observer.start(&BALANCE_POSE);
+    let mut d = Drive {
+        history: History {
+            dt,
+            states: vec![observer.state(&BALANCE_POSE)],
+            ..History::default()
+        },
+        observer,
+        degrees: action_to_degrees(&BALANCE_POSE),
+        held: BALANCE_POSE,
+        last_ypr,
     };
+    let lost = lost_after(args.max_step, Duration::from_millis(args.timeout_ms));
     let periods = (args.seconds / dt as f64).round() as usize;
-    loop {
-        if stop.load(Ordering::Relaxed) {
-            break;
+    let result = (|| {
+        loop {
+            let t = (start.elapsed().as_secs_f64() / dt as f64) as usize;
+            if stop.load(Ordering::Relaxed) || t >= periods {
+                return Ok(());
+            }
+            robot.poll_frames(lost)?;
+            answers.extend(
+                robot
+                    .take_answers()
+                    .iter()
+                    .map(|a| a.took.as_secs_f64() * 1e3),
+            );
+            feed(robot, &mut d.observer, start, &mut d.last_ypr)?;
+            // While the last frame's echo is out the firmware is still moving to it: hold.
+            if !robot.frame_pending() {
+                // Periods missed while the last frame was answered held that frame.
+                while d.history.actions.len() < t {
+                    d.hold(&mut out, summary)?;
+                }
+                act(args, policy, robot, &mut d, &mut out, summary, t)?;
+            }
+            summary.periods = d.history.actions.len();
+            // Sleep to the next period.
+            let next = start + Duration::from_secs_f64((t + 1) as f64 * dt as f64);
+            if let Some(wait) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
         }
-        let t = (start.elapsed().as_secs_f64() / dt as f64) as usize;
-        if t >= periods {
-            break;
-        }
-        feed(robot, &mut observer, start, &mut last_ypr)?;
-        // Periods missed while the last frame was answered held that frame.
-        while history.actions.len() < t {
-            let step = history.actions.len();
-            let state = *history.states.last().expect("one state more than actions");
-            let r = reward.reward(&observer.reading(), &held, &held);
-            let record = StepRecord {
-                step,
-                state,
-                action: held,
-                reward: r,
-            };
-            out.step(&record, last_ypr)?;
-            summary.estimated_return += r as f64;
-            history.actions.push(held);
-            history.rewards.push(r);
-            observer.advance(&held);
-            history.states.push(observer.state(&held));
-            summary.held += 1;
-        }
-        let state = observer.state(&held);
-        *history
-            .states
-            .last_mut()
-            .expect("one state more than actions") = state;
-        let action = policy
-            .act(&history)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", args.policy))?;
-        if let Some(i) = action.iter().position(|a| !a.is_finite()) {
-            bail!("{}: the policy's action {i} is {}", args.policy, action[i]);
-        }
-        let (frame, clamped) =
-            clamp_frame(&degrees, &action_to_degrees(&action), args.max_step as i16);
-        summary.clamped += clamped as usize;
-        let pairs = (0..8).map(|i| (OPENCAT_INDEX[i], frame[i])).collect();
-        let took = robot.command(&Command::Indexed(pairs))?;
-        answers.push(took.as_secs_f64() * 1e3);
-        summary.frames += 1;
-        degrees = frame.map(|d| d as i16);
-        let commanded: Action = degrees.map(to_radians);
-        let r = reward.reward(&observer.reading(), &commanded, &held);
-        summary.estimated_return += r as f64;
-        let record = StepRecord {
+    })();
+    answers.extend(
+        robot
+            .take_answers()
+            .iter()
+            .map(|a| a.took.as_secs_f64() * 1e3),
+    );
+    let faults = robot.faults();
+    summary.seconds = start.elapsed().as_secs_f64();
+    summary.periods = d.history.actions.len();
+    summary.imu_lines = d.observer.lines();
+    summary.answered = answers.len();
+    summary.lost_echoes = faults.lost_echoes;
+    summary.late_echoes = faults.late_echoes;
+    summary.bad_lines = faults.bad_lines;
+    summary.dropped_lines = faults.dropped_lines;
+    result
+}
+
+/// Period `t`: the policy's action for the state now, clamped, sent as one frame.
+fn act(
+    args: &DriveArgs,
+    policy: &mut dyn Policy,
+    robot: &mut Robot,
+    d: &mut Drive,
+    out: &mut Outputs<'_>,
+    summary: &mut DriveSummary,
+    t: usize,
+) -> anyhow::Result<()> {
+    let state = d.observer.state(&d.held);
+    *d.history
+        .states
+        .last_mut()
+        .expect("one state more than actions") = state;
+    let action = policy
+        .act(&d.history)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.policy))?;
+    if let Some(i) = action.iter().position(|a| !a.is_finite()) {
+        bail!("{}: the policy's action {i} is {}", args.policy, action[i]);
+    }
+    let (frame, clamped) = clamp_frame(
+        &d.degrees,
+        &action_to_degrees(&action),
+        args.max_step as i16,
+    );
+    summary.clamped += clamped as usize;
+    robot.send_frame((0..8).map(|i| (OPENCAT_INDEX[i], frame[i])).collect())?;
+    summary.frames += 1;
+    d.degrees = frame.map(|x| x as i16);
+    let commanded: Action = d.degrees.map(to_radians);
+    let r = RewardConfig::default().reward(&d.observer.reading(), &commanded, &d.held);
+    summary.estimated_return += r as f64;
+    out.step(
+        &StepRecord {
             step: t,
             state,
             action: commanded,
             reward: r,
-        };
-        out.step(&record, last_ypr)?;
-        history.actions.push(commanded);
-        history.rewards.push(r);
-        observer.advance(&commanded);
-        history.states.push(observer.state(&commanded));
-        held = commanded;
-        summary.seconds = start.elapsed().as_secs_f64();
-        summary.periods = history.actions.len();
-        summary.imu_lines = observer.lines();
-        // Sleep to the next period.
-        let next = start + Duration::from_secs_f64((t + 1) as f64 * dt as f64);
-        if let Some(wait) = next.checked_duration_since(Instant::now()) {
-            std::thread::sleep(wait);
-        }
-    }
-    summary.seconds = start.elapsed().as_secs_f64();
-    summary.periods = history.actions.len();
-    summary.imu_lines = observer.lines();
+        },
+        d.last_ypr,
+    )?;
+    d.record(commanded, r);
     Ok(())
 }
 

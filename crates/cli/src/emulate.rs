@@ -55,11 +55,19 @@ pub struct EmulateArgs {
     /// For testing drivers: after this many commands, print one line of line noise.
     #[arg(long, value_name = "N")]
     pub garble_after: Option<usize>,
+    /// For testing drivers: a random byte before each byte the robot prints with this
+    /// probability (0.01: 1%), like a noisy cable; seeded by --seed.
+    #[arg(long, value_name = "P", default_value_t = 0.0, value_parser = parse_noise)]
+    pub noise: f32,
     /// Print each drive's summary as a JSON line on stdout.
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
     pub robot: RobotArgs,
+}
+
+fn parse_noise(s: &str) -> Result<f32, String> {
+    crate::drive::parse_within(s, 0.0, 0.5, "(a probability)").map(|v| v as f32)
 }
 
 fn parse_rate(s: &str) -> Result<f32, String> {
@@ -127,7 +135,15 @@ pub fn run(args: &EmulateArgs) -> anyhow::Result<()> {
             }
         }
     };
-    let served = dt_bittle::serve(&mut emulator, &mut link, until, &stop, &mut on_event);
+    let mut noise = dt_bittle::LineNoise::new(args.noise, args.seed);
+    let served = dt_bittle::serve(
+        &mut emulator,
+        &mut link,
+        until,
+        &mut noise,
+        &stop,
+        &mut on_event,
+    );
     drop(link);
     if clamped > 0 {
         eprintln!("{clamped} moves had angles clamped to the firmware's limits");

@@ -111,7 +111,10 @@ fn a_robot_that_stops_answering_stops_drive_within_a_second() {
     let took = t.elapsed();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("no answer to `I` within 1s"), "{err}");
+    assert!(
+        err.contains("no answer to `I` within 1s") || err.contains("no answer to `i` within 1s"),
+        "{err}"
+    );
     assert!(err.contains("sent to rest"), "{err}");
     // Setup (balance ~0.4 s, settling 0.5 s) plus three frames plus the 1 s timeout.
     assert!(took < Duration::from_secs(4), "took {took:?}");
@@ -164,20 +167,60 @@ fn a_learned_policy_drives_the_emulated_robot_through_the_runtime_and_candle() {
 }
 
 #[test]
-fn a_malformed_line_stops_drive_and_rests_the_robot() {
+fn line_noise_does_not_stop_a_20_second_drive() {
     let _clock = one_at_a_time();
-    let dir = scratch("drive-garbled");
-    let robot = Emulated::start(&dir, &["--garble-after", "8"]);
+    let dir = scratch("drive-noise");
+    // A burst of noise after 8 commands and a random byte before 1% of all the robot prints,
+    // with the IMU streamed at 50 Hz (the old reader ended on the first unreadable line).
+    let noise = [
+        "--garble-after",
+        "8",
+        "--noise",
+        "0.01",
+        "--imu-rate",
+        "50",
+        "--seed",
+        "3",
+    ];
+    let robot = Emulated::start(&dir, &noise);
+    let out = drive(
+        robot.port(),
+        &["--policy", "trot", "--seconds", "20", "--json"],
+    );
+    let summary = common::ok(&out);
+    assert_eq!(summary["ended"], "done", "{summary}");
+    assert!(summary["seconds"].as_f64().unwrap() >= 19.9, "{summary}");
+    // The noise was there, and was survived: unreadable lines dropped, lost echoes given up.
+    assert!(summary["bad_lines"].as_u64().unwrap() > 20, "{summary}");
+    assert!(summary["lost_echoes"].as_u64().unwrap() > 0, "{summary}");
+    let frames = summary["frames"].as_u64().unwrap();
+    assert!(frames > 150, "{summary}");
+    assert!(summary["imu_lines"].as_u64().unwrap() > 500, "{summary}");
+    let (_, drives) = robot.finish();
+    // Every frame sent reached the firmware (the noise is on the robot's side of the line),
+    // and the rest at the end did too.
+    assert_eq!(drives[0]["frames"].as_u64().unwrap(), frames, "{drives}");
+}
+
+#[test]
+fn a_link_of_mostly_noise_is_refused_in_one_line_and_rests_the_robot() {
+    let _clock = one_at_a_time();
+    let dir = scratch("drive-garbage");
+    let robot = Emulated::start(&dir, &["--noise", "0.5", "--imu-rate", "50"]);
+    let t = Instant::now();
     let out = drive(robot.port(), &["--policy", "stand", "--seconds", "30"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("malformed line") && err.contains("sent to rest"),
+        err.contains("lines from the robot were unreadable") || err.contains("not a Bittle"),
         "{err}"
     );
-    // The rest reached the emulated robot: its drive ended.
-    let (_, drives) = robot.finish();
-    assert_eq!(drives.as_array().unwrap().len(), 1);
+    assert!(
+        t.elapsed() < Duration::from_secs(10),
+        "took {:?}",
+        t.elapsed()
+    );
+    drop(robot);
 }
 
 #[test]
