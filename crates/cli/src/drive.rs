@@ -76,6 +76,12 @@ pub struct DriveArgs {
     /// 127.0.0.1:8765].
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_ADDR)]
     pub live: Option<String>,
+    /// Allow a --live address other than loopback (as `eval --live-public`).
+    #[arg(long)]
+    pub live_public: bool,
+    /// A web page allowed to connect to --live from a browser (as `eval --live-origin`).
+    #[arg(long, value_name = "ORIGIN")]
+    pub live_origin: Vec<String>,
     /// Print the run's summary as one JSON line on stdout.
     #[arg(long)]
     pub json: bool,
@@ -309,6 +315,8 @@ fn drive(
     let live_args = crate::live::LiveArgs {
         live: args.live.clone(),
         realtime: false,
+        live_public: args.live_public,
+        live_origin: args.live_origin.clone(),
     };
     let live = crate::live::Live::start(
         &live_args,

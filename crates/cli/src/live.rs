@@ -24,6 +24,15 @@ pub struct LiveArgs {
     /// Run the episodes one at a time at wall-clock speed, for watching with --live.
     #[arg(long)]
     pub realtime: bool,
+    /// Allow a --live address other than loopback (0.0.0.0, a LAN address): anyone who can
+    /// reach it then watches the run, with no password.
+    #[arg(long)]
+    pub live_public: bool,
+    /// A web page (its origin, `https://host[:port]`) allowed to connect from a browser besides
+    /// the Foxglove web app; every other page is refused (clients that are not browsers send no
+    /// origin and connect).
+    #[arg(long, value_name = "ORIGIN")]
+    pub live_origin: Vec<String>,
 }
 
 impl LiveArgs {
@@ -51,6 +60,8 @@ struct Followed {
 
 /// A live Foxglove server for one run.
 pub struct Live {
+    /// Drops (stops listening) before the server.
+    _guard: crate::origin_guard::OriginGuard,
     server: Option<WebSocketServerHandle>,
     /// The server keeps only a weak reference to its context.
     _context: Arc<foxglove::Context>,
@@ -109,19 +120,55 @@ impl Live {
                 .with_context(|| format!("--live: channel {topic}"))?;
             channels.push((topic, channel));
         }
+        let loopback = host == "localhost"
+            || host
+                .parse::<std::net::IpAddr>()
+                .is_ok_and(|ip| ip.is_loopback());
+        if !loopback && !args.live_public {
+            anyhow::bail!(
+                "--live {addr}: that serves the run (the robot's pose, IMU, actions and rewards) \
+                 to anyone who can reach it, with no password; add --live-public to mean it, or \
+                 use {DEFAULT_ADDR}"
+            );
+        }
+        // The user's address is ours (the origin guard's); the Foxglove server sits behind it
+        // on a loopback port of its own.
+        let listener = std::net::TcpListener::bind((host, port)).map_err(|e| {
+            anyhow::anyhow!("--live {addr}: cannot listen there ({e}); is another server on that port? pick another with --live HOST:PORT")
+        })?;
         let server = foxglove::WebSocketServer::new()
             .name("tinydt")
             .context(&ctx)
-            .bind(host, port)
+            .bind("127.0.0.1", 0)
             .start_blocking()
-            .map_err(|e| {
-                anyhow::anyhow!("--live {addr}: cannot listen there ({e}); is another server on that port? pick another with --live HOST:PORT")
-            })?;
+            .map_err(|e| anyhow::anyhow!("--live: cannot start the Foxglove server ({e})"))?;
+        let mut origins: Vec<String> = crate::origin_guard::DEFAULT_ORIGINS
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        origins.extend(args.live_origin.iter().cloned());
+        let guard =
+            crate::origin_guard::OriginGuard::start(listener, server.port(), origins, |o| {
+                eprintln!(
+                "live: refused a browser connection from the page {o:?}; if it is yours, allow \
+                 it with --live-origin {o}"
+            )
+            })
+            .context("--live: cannot start the listener")?;
         eprintln!(
             "live: serving Foxglove at ws://{host}:{} (Foxglove: Open connection → Foxglove WebSocket)",
-            server.port()
+            guard.port()
         );
+        if !loopback {
+            eprintln!(
+                "live: WARNING: --live-public: anyone who can reach {host}:{} watches this run \
+                 (topics {}), with no password",
+                guard.port(),
+                SCHEMAS.map(|(t, _)| t).join(", ")
+            );
+        }
         Ok(Some(Live {
+            _guard: guard,
             server: Some(server),
             _context: ctx,
             channels,

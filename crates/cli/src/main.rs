@@ -13,6 +13,7 @@ mod eval;
 mod gaits;
 mod live;
 mod model_policy;
+mod origin_guard;
 mod pipeline;
 mod plot;
 mod predict;

@@ -163,3 +163,108 @@ fn a_busy_live_port_and_realtime_without_live_are_one_clear_error() {
     fails_with(&eval_stand(&["--realtime"]), "add --live");
     fails_with(&eval_stand(&["--live", "nonsense"]), "give HOST:PORT");
 }
+
+/// Sends a WebSocket upgrade to `addr` (with `origin`, if any) and returns the status line.
+fn upgrade(addr: &str, origin: Option<&str>) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let origin = origin.map_or(String::new(), |o| format!("Origin: {o}\r\n"));
+    write!(
+        s,
+        "GET / HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
+         Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n{origin}\r\n"
+    )
+    .unwrap();
+    let mut got = vec![0u8; 512];
+    let n = s.read(&mut got).unwrap_or(0);
+    String::from_utf8_lossy(&got[..n])
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .to_string()
+}
+
+#[test]
+fn a_web_page_cannot_read_the_live_view_and_a_public_address_needs_a_flag() {
+    // Foxglove's server checks no Origin: any page open in the user's browser could read a
+    // loopback server (checked: the old --live answered this page's upgrade with 101).
+    let mut eval = Command::new(BIN)
+        .args([
+            "eval",
+            "--policy",
+            "stand",
+            "--episodes",
+            "1",
+            "--live",
+            "127.0.0.1:0",
+        ])
+        .args(["--realtime", "--live-origin", "http://localhost:3000"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = eval.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let addr = loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(30))
+            .expect("a live address");
+        if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
+            break url.trim_start_matches("ws://").to_string();
+        }
+    };
+    assert!(upgrade(&addr, Some("https://evil.example")).contains(" 403 "));
+    // The refusal is reported, once, with how to allow the page.
+    let told = rx
+        .recv_timeout(Duration::from_secs(10))
+        .expect("a refusal line");
+    assert!(
+        told.contains("https://evil.example") && told.contains("--live-origin"),
+        "{told}"
+    );
+    assert!(upgrade(&addr, Some("https://app.foxglove.dev")).contains(" 101 "));
+    assert!(upgrade(&addr, Some("http://localhost:3000")).contains(" 101 "));
+    assert!(upgrade(&addr, None).contains(" 101 "));
+    let _ = eval.kill();
+    let _ = eval.wait();
+    // Every address but loopback needs --live-public, and then says what it exposes.
+    let free = std::net::TcpListener::bind("0.0.0.0:0").unwrap();
+    let port = free.local_addr().unwrap().port();
+    drop(free);
+    let public = format!("0.0.0.0:{port}");
+    fails_with(
+        &tinydt(&[
+            "eval",
+            "--policy",
+            "stand",
+            "--episodes",
+            "1",
+            "--live",
+            &public,
+        ]),
+        "add --live-public",
+    );
+    let out = tinydt(&[
+        "eval",
+        "--policy",
+        "stand",
+        "--episodes",
+        "1",
+        "--live",
+        &public,
+        "--live-public",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("WARNING") && err.contains("/dt/step") && err.contains("no password"),
+        "{err}"
+    );
+}
