@@ -79,7 +79,7 @@ impl CollectPart {
     /// Checks the record against itself: its range is its shard's share of the run and its
     /// episodes are exactly that range, in order (so a record claiming 10^15 episodes is
     /// refused by what it holds, before anything is sized by the claim).
-    fn check(&self, path: &std::path::Path) -> anyhow::Result<()> {
+    pub(crate) fn check(&self, path: &std::path::Path) -> anyhow::Result<()> {
         let [index, count] = self.shard;
         let total = self.config.episodes;
         let bad = |what: &str| anyhow::anyhow!("{}: {what}", path.display());

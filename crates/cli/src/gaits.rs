@@ -59,7 +59,9 @@ pub struct GaitsPart {
     pub outcomes: Vec<GaitOutcome>,
 }
 
-fn merge(paths: &[std::path::PathBuf]) -> anyhow::Result<(SelectConfig, Vec<GaitOutcome>)> {
+pub(crate) fn merge(
+    paths: &[std::path::PathBuf],
+) -> anyhow::Result<(SelectConfig, Vec<GaitOutcome>)> {
     let mut parts: Vec<(std::path::PathBuf, GaitsPart)> = Vec::new();
     for path in paths {
         let part: GaitsPart = crate::records::read_json(path)?;

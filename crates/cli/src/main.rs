@@ -10,6 +10,8 @@ mod conditioning;
 mod drive;
 mod emulate;
 mod eval;
+#[cfg(test)]
+mod fuzz_parts;
 mod gaits;
 mod live;
 mod model_policy;
@@ -29,6 +31,7 @@ use clap::{Parser, Subcommand};
 
 /// mimalloc keeps freed tensor buffers for reuse; with the system allocator every large
 /// tensor of a training step was a fresh mmap, page-faulted and zeroed by the kernel.
+#[cfg(not(test))]
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -112,6 +112,9 @@ pub enum Error {
     /// An input value is finite but outside what the sensor or joint can physically report
     /// (the text names the bound): a corrupted reading, refused like a NaN.
     InputOutOfRange(&'static str),
+    /// The inputs drove the model past f32's range (a return token of 1e38, say): the action
+    /// would have been NaN or infinite, so each is its neutral value (the action offset).
+    Overflow,
 }
 
 impl fmt::Display for Error {
@@ -185,6 +188,10 @@ impl fmt::Display for Error {
             Error::Unencodable(what) => write!(f, "cannot encode: {what}"),
             Error::TooLarge(what) => write!(f, "too large for this target: {what}"),
             Error::InputOutOfRange(what) => write!(f, "bad input: {what}"),
+            Error::Overflow => write!(
+                f,
+                "the inputs drive the model past f32's range; the action is the neutral one"
+            ),
         }
     }
 }

@@ -1109,6 +1109,14 @@ impl Model<'_> {
             let (offset, scale) = self.action_norm(i % ad);
             *out = offset + scale * y;
         }
+        if actions.iter().any(|a| !a.is_finite()) {
+            // Finite weights and inputs can still overflow f32 (a return token of 1e38, say):
+            // never hand a NaN to a servo. Each action is its neutral value instead.
+            for (i, out) in actions.iter_mut().enumerate() {
+                *out = self.action_norm(i % ad).0;
+            }
+            return Err(Error::Overflow);
+        }
         Ok(())
     }
 

@@ -67,7 +67,7 @@
 //! | 17 | u8 | flags: bit 0 = tanh on the action head; other bits 0 | |
 //! | 18 | u16 | return horizon H ([`Config::return_horizon`]; 0 in version 1) | ≤ `max_ep_len` |
 //! | 20 | f32 | LayerNorm epsilon | > 0 |
-//! | 24 | f32 | return scale (return tokens are divided by it) | > 0 |
+//! | 24 | f32 | return scale (return tokens are divided by it) | ≥ 1e-6 |
 //! | 28 | u32 | tensor count | 9 + 12·n_layer + 4 |
 //!
 //! Then `n_layer` layer records of 4 bytes: u16 heads (heads · head_dim ≤ hidden), u16 MLP

@@ -291,8 +291,11 @@ fn read_config(r: &mut Reader<'_>) -> Result<Config, Error> {
     if !(ln_eps.is_finite() && ln_eps > 0.0) {
         return Err(Error::BadNumber("ln_eps must be positive and finite"));
     }
-    if !(return_scale.is_finite() && return_scale > 0.0) {
-        return Err(Error::BadNumber("return_scale must be positive and finite"));
+    // A scale below 1e-6 turns any return into a token past f32's range.
+    if !(return_scale.is_finite() && return_scale >= 1e-6) {
+        return Err(Error::BadNumber(
+            "return_scale must be finite and at least 1e-6",
+        ));
     }
     Ok(Config {
         state_dim,

@@ -440,13 +440,34 @@ where
             let mut carried = [carried];
             let contexts = (core::slice::from_ref(&ctx), Some(&mut carried[..]));
             // A pass that fails writes only rows the carry does not count.
-            model.run(plan, pack, contexts, scratch, qscratch, action)?;
-            carry.filled(tokens);
+            let ran = model.run(plan, pack, contexts, scratch, qscratch, action);
+            if ran.is_ok() {
+                carry.filled(tokens);
+            }
+            finish(window, ran, action)
         }
-        None => model.run(plan, pack, (&[ctx], None), scratch, qscratch, action)?,
+        None => {
+            let ran = model.run(plan, pack, (&[ctx], None), scratch, qscratch, action);
+            finish(window, ran, action)
+        }
     }
-    window.record(action);
-    Ok(())
+}
+
+/// Records the step's action in the window: on success, and on an overflow too (the neutral
+/// action it returned stands for the step, so the window stays in step with the episode).
+fn finish<M, T>(
+    window: &mut Window<M, T>,
+    ran: Result<(), Error>,
+    action: &[f32],
+) -> Result<(), Error>
+where
+    M: AsRef<[f32]> + AsMut<[f32]>,
+    T: AsRef<[u32]> + AsMut<[u32]>,
+{
+    if matches!(ran, Ok(()) | Err(Error::Overflow)) {
+        window.record(action);
+    }
+    ran
 }
 
 #[cfg(feature = "alloc")]

@@ -3,6 +3,9 @@
 //!   workspace so no feature of another crate unifies in) must build; if anything in
 //!   dt-runtime's dependency tree linked std, it would fail with a duplicate `panic_impl`;
 //! - for a microcontroller: the same library for `thumbv7em-none-eabihf` (Cortex-M4F);
+//! - for a 32-bit target (i686, native on an x86-64 Linux host): the malformed-blob tests and
+//!   the library's unit tests run where `usize` is 32 bits, as on the Cortex-M4F and the ESP32
+//!   (a shape whose element count wraps there must be refused, not read);
 //! - for aarch64: the NEON kernel is compiled for real (warnings denied), not only through the
 //!   scalar model of its intrinsics; and from an x86-64 host, dt-runtime's whole test suite
 //!   runs as aarch64 code under QEMU's user-mode emulator, so the NEON kernel's real
@@ -17,6 +20,7 @@ use std::path::Path;
 use std::process::Command;
 
 const AARCH64: &str = "aarch64-unknown-linux-gnu";
+const I686: &str = "i686-unknown-linux-gnu";
 const CORTEX_M4F: &str = "thumbv7em-none-eabihf";
 const CAPI: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/capi/Cargo.toml");
 const CAPI_TARGET_DIR: &str = concat!(env!("CARGO_TARGET_TMPDIR"), "/capi");
@@ -163,5 +167,71 @@ fn the_runtime_passes_its_tests_as_aarch64_code_under_qemu() {
     assert!(
         stdout.contains("neon_is_the_fastest_kernel_on_aarch64 ... ok"),
         "the aarch64 run did not check that it runs the NEON kernel:\n{stdout}"
+    );
+}
+
+/// Whether `cc -m32` builds a program that runs here (a 32-bit C library and a kernel that
+/// runs 32-bit programs).
+fn runs_32_bit_programs() -> bool {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let (source, program) = (dir.join("m32.c"), dir.join("m32"));
+    std::fs::write(
+        &source,
+        "int main(void) { return sizeof(void *) == 4 ? 0 : 1; }\n",
+    )
+    .unwrap();
+    Command::new("cc")
+        .args([
+            "-m32",
+            source.to_str().unwrap(),
+            "-o",
+            program.to_str().unwrap(),
+        ])
+        .output()
+        .is_ok_and(|o| o.status.success())
+        && Command::new(&program).status().is_ok_and(|s| s.success())
+}
+
+#[test]
+fn the_runtime_refuses_malformed_blobs_as_32_bit_code() {
+    let test = "the_runtime_refuses_malformed_blobs_as_32_bit_code";
+    if !cfg!(all(target_arch = "x86_64", target_os = "linux")) {
+        eprintln!("{test}: runs from an x86-64 Linux host only");
+        return;
+    }
+    if !installed_or_added(I686, test) {
+        return;
+    }
+    if !runs_32_bit_programs() {
+        eprintln!(
+            "SKIPPED {test}: `cc -m32` cannot build a 32-bit program that runs here (Debian: \
+             apt-get install gcc-multilib); .ci/run installs it"
+        );
+        return;
+    }
+    let manifest = concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml");
+    let target_dir = concat!(env!("CARGO_TARGET_TMPDIR"), "/i686-run");
+    let out = Command::new(env!("CARGO"))
+        .args(["test", "--locked", "--features", "std", "--target", I686])
+        .args([
+            "--lib",
+            "--test",
+            "malformed_blobs_are_errors",
+            "--test",
+            "golden_blob",
+        ])
+        .args(["--manifest-path", manifest, "--target-dir", target_dir])
+        .env_remove("RUSTFLAGS")
+        .output()
+        .expect("run cargo");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "dt-runtime's tests fail as 32-bit code:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("a_shape_that_wraps_a_32_bit_usize_is_refused ... ok"),
+        "the 32-bit run did not check the wrapping shape:\n{stdout}"
     );
 }

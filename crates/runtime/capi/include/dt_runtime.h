@@ -53,6 +53,7 @@ struct dt_policy;
 #define DT_ERR_OTHER                (-22)
 #define DT_ERR_TOO_LARGE            (-23) /* more memory than this target can address */
 #define DT_ERR_INPUT_OUT_OF_RANGE   (-24) /* a reading no sensor can report (3e38) */
+#define DT_ERR_OVERFLOW             (-25) /* past f32's range: the action is the neutral one */
 /* Errors of the call itself. */
 #define DT_ERR_NULL                 (-100) /* a pointer argument is NULL */
 #define DT_ERR_MISALIGNED           (-101) /* memory is not 16-byte aligned */
@@ -82,7 +83,8 @@ int32_t dt_policy_init(void *memory, size_t memory_bytes, const uint8_t *blob, s
 /* The next action (act_dim floats) for `observation` (state_dim floats); `last_reward` is what
  * the previous action earned (ignored on an episode's first step). `observation` and `action`
  * must not overlap (DT_ERR_OVERLAP). A NaN or infinite input returns DT_ERR_NON_FINITE_INPUT
- * and leaves the window as it was. */
+ * and leaves the window as it was. Inputs that drive the model past f32's range (a target of
+ * 1e38) return DT_ERR_OVERFLOW with every action at its neutral value (never NaN). */
 int32_t dt_policy_act(struct dt_policy *policy, const float *observation, float last_reward,
                       float *action);
 

@@ -74,6 +74,7 @@ fn code(e: &Error) -> i32 {
         Error::Unencodable(_) => -21,
         Error::TooLarge(_) => -23,
         Error::InputOutOfRange(_) => -24,
+        Error::Overflow => -25,
         _ => -22,
     }
 }
@@ -106,6 +107,7 @@ fn message(code: i32) -> &'static [u8] {
         -22 => b"other runtime error\0",
         -23 => b"the model needs more memory than this target can address\0",
         -24 => b"an input is outside what the sensor or joint can report (a corrupted reading)\0",
+        -25 => b"the inputs drive the model past f32's range; the action is the neutral one\0",
         ERR_NULL => b"a pointer argument is NULL\0",
         ERR_MISALIGNED => b"the memory block is not 16-byte aligned\0",
         ERR_MEMORY_TOO_SMALL => b"the memory block is smaller than dt_policy_memory_bytes() or dt_estimator_memory_bytes()\0",
