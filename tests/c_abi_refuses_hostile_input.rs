@@ -84,13 +84,18 @@ fn build(target: Option<&str>, flags: &[&str]) -> PathBuf {
 
 /// The blobs: the corpus, then `cases` generated ones.
 fn blobs(cases: u64) -> Vec<Vec<u8>> {
+    blobs_from(0..cases)
+}
+
+/// The corpus, then the generated blobs of `seeds`.
+fn blobs_from(seeds: std::ops::Range<u64>) -> Vec<Vec<u8>> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz-corpus/blob");
     let mut paths: Vec<_> = std::fs::read_dir(&dir)
         .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
         .unwrap_or_default();
     paths.sort();
     let mut out: Vec<Vec<u8>> = paths.iter().map(|p| std::fs::read(p).unwrap()).collect();
-    out.extend((0..cases).map(|seed| fuzz_cases::blob_case(&mut Rng::new(seed))));
+    out.extend(seeds.map(|seed| fuzz_cases::blob_case(&mut Rng::new(seed))));
     out.retain(|b| b.len() < 1 << 20);
     out
 }
@@ -205,4 +210,18 @@ fn the_c_abi_refuses_hostile_blobs_as_32_bit_code() {
         return;
     }
     run(&build(Some(I686), &["-m32"]), &blobs(3_000), true);
+}
+
+#[test]
+#[ignore = "the local million-case run: cargo test --release -p tinydt-tests --test c_abi_refuses_hostile_input -- --ignored"]
+fn the_c_abi_refuses_a_million_hostile_blobs() {
+    let program = build(None, &[]);
+    let start = std::time::Instant::now();
+    let batch = 20_000u64;
+    for b in 0..50 {
+        let first = (1 << 40) + b * batch;
+        run(&program, &blobs_from(first..first + batch), false);
+    }
+    let rate = 1e6 / start.elapsed().as_secs_f64();
+    eprintln!("c-abi: 1000000 cases ({rate:.0} cases/s, generation and the Rust verdict included)");
 }

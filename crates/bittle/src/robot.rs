@@ -475,28 +475,6 @@ impl Robot {
         Ok(Some(line))
     }
 
-    /// Waits for the line `token` alone (the firmware's acknowledgement), keeping IMU lines
-    /// that arrive meanwhile.
-    pub fn wait_echo(&mut self, token: u8) -> Result<(), BittleError> {
-        let deadline = Instant::now() + self.timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Err(BittleError::NoAnswer {
-                    path: self.path.clone(),
-                    token: token as char,
-                    waited: self.timeout,
-                });
-            }
-            if let Some(Line::Token(t)) = self.next_line(left)? {
-                if t == token {
-                    self.last_answer = Instant::now();
-                    return Ok(());
-                }
-            }
-        }
-    }
-
     /// Reads what has already arrived, without waiting.
     pub fn poll(&mut self) -> Result<(), BittleError> {
         loop {

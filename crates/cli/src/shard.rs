@@ -169,13 +169,21 @@ pub fn check_cover(parts: &[(&std::path::Path, [usize; 2])], total: usize) -> an
             );
         }
         if a > next {
-            bail!("episodes {next}–{} are in no part", a - 1);
+            bail!(
+                "{}: episodes {next}–{} before its own are in no part",
+                path.display(),
+                a - 1
+            );
         }
         next = b;
         previous = Some(path);
     }
     if next < total {
-        bail!("episodes {next}–{} are in no part", total - 1);
+        let after = previous.map_or_else(String::new, |p| format!("{}: ", p.display()));
+        bail!(
+            "{after}episodes {next}–{} after it are in no part",
+            total - 1
+        );
     }
     Ok(())
 }
@@ -232,9 +240,9 @@ mod tests {
         let e = |parts: &[(&std::path::Path, [usize; 2])]| {
             check_cover(parts, 5).unwrap_err().to_string()
         };
-        assert!(e(&[(a, [0, 3])]).contains("episodes 3–4 are in no part"));
+        assert!(e(&[(a, [0, 3])]).contains("a: episodes 3–4 after it are in no part"));
         assert!(e(&[(a, [0, 3]), (b, [2, 5])]).contains("both have episode 2"));
-        assert!(e(&[(a, [1, 5])]).contains("episodes 0–0"));
+        assert!(e(&[(a, [1, 5])]).contains("a: episodes 0–0 before its own"));
         assert!(e(&[(a, [0, 5]), (b, [5, 3])]).contains("not a range"));
         assert!(e(&[(a, [0, 6])]).contains("not a range"));
     }

@@ -121,7 +121,7 @@ fn merged_eval_shards_print_what_the_unsharded_eval_prints() {
     // Missing, repeated and foreign parts are refused.
     fails_with(
         &tinydt(&["eval", "--merge", &part(0), &part(2)]),
-        "episodes 3–4 are in no part",
+        "episodes 3–4 before its own are in no part",
     );
     fails_with(
         &tinydt(&["eval", "--merge", &part(0), &part(0), &part(1), &part(2)]),
@@ -363,7 +363,7 @@ fn merged_gaits_shards_print_what_the_unsharded_gaits_prints() {
     );
     fails_with(
         &tinydt(&["gaits", "--merge", &part(1)]),
-        "episodes 0–1 are in no part",
+        "episodes 0–1 before its own are in no part",
     );
     // A part holding one gait's episode twice and another's not at all (the same count) is
     // refused (a count alone let it through: checked against the old merge).
