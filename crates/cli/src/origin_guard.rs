@@ -170,7 +170,14 @@ fn reply(client: &mut TcpStream, status: &str) -> std::io::Result<()> {
         client,
         "HTTP/1.1 {status}\r\nContent-Type: text/plain\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
         body.len()
-    )
+    )?;
+    // Close our side, then let the client close its own: a socket closed with bytes unread
+    // would reset the connection and could take the answer with it.
+    client.shutdown(Shutdown::Write)?;
+    client.set_read_timeout(Some(Duration::from_secs(2)))?;
+    let mut rest = [0u8; 1024];
+    while matches!(client.read(&mut rest), Ok(n) if n > 0) {}
+    Ok(())
 }
 
 #[cfg(test)]

@@ -177,9 +177,16 @@ fn upgrade(addr: &str, origin: Option<&str>) -> String {
          Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n{origin}\r\n"
     )
     .unwrap();
-    let mut got = vec![0u8; 512];
-    let n = s.read(&mut got).unwrap_or(0);
-    String::from_utf8_lossy(&got[..n])
+    // Up to the end of the status line (a refusal is then closed; an upgrade stays open).
+    let mut got = Vec::new();
+    let mut buf = [0u8; 512];
+    while !got.windows(2).any(|w| w == b"\r\n") {
+        match s.read(&mut buf) {
+            Ok(n) if n > 0 => got.extend_from_slice(&buf[..n]),
+            other => panic!("no status line from {addr}: {other:?} after {got:?}"),
+        }
+    }
+    String::from_utf8_lossy(&got)
         .lines()
         .next()
         .unwrap_or_default()
