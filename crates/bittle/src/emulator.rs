@@ -215,11 +215,14 @@ impl Emulator {
         run.next_tick_ms += control_ms;
         let action = self.firmware.leg_targets(self.sim_ms as u64);
         let reading: ImuReading = info.imu_truth;
+        // The yaw turned since the drive began, wrapped to ±π (the forward reward's heading).
+        let turned = dt_sim::yaw(info.base_orientation) - run.heading;
+        let turned = turned.sin().atan2(turned.cos()) as f32;
         let r = self
             .env
             .config()
             .reward
-            .reward(&reading, &action, &run.previous);
+            .reward(&reading, &action, &run.previous, turned);
         run.previous = action;
         let s = &mut run.summary;
         s.control_steps += 1;

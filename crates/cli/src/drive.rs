@@ -434,6 +434,10 @@ struct Drive {
     degrees: [i16; 8],
     held: Action,
     last_ypr: [f32; 3],
+    /// The IMU's yaw when driving began (degrees).
+    start_yaw: f32,
+    /// The reward the run is scored with (the robot arguments').
+    reward: RewardConfig,
 }
 
 impl Drive {
@@ -445,7 +449,7 @@ impl Drive {
             .states
             .last()
             .expect("one state more than actions");
-        let r = RewardConfig::default().reward(&self.observer.reading(), &self.held, &self.held);
+        let r = self.reward(&self.held, &self.held);
         out.step(
             &StepRecord {
                 step,
@@ -459,6 +463,14 @@ impl Drive {
         self.record(self.held, r);
         summary.held += 1;
         Ok(())
+    }
+
+    /// The step's reward as estimated from what the firmware reports, `previous` held before.
+    fn reward(&self, action: &Action, previous: &Action) -> f32 {
+        let turned = (self.last_ypr[0] - self.start_yaw).to_radians();
+        let turned = turned.sin().atan2(turned.cos());
+        self.reward
+            .reward(&self.observer.reading(), action, previous, turned)
     }
 
     fn record(&mut self, action: Action, reward: f32) {
@@ -483,6 +495,7 @@ fn run_loop(
     robot.command(&Command::Skill("balance".into()))?;
     robot.command(&Command::Gyro("P".into()))?;
     let dt = 0.02;
+    let reward = RewardConfig::of_kind(args.robot.reward.into());
     let mut observer = ImuObserver::new();
     let mut last_ypr = [0.0f32; 3];
     // Let the posture settle and the first IMU lines arrive.
@@ -504,6 +517,8 @@ fn run_loop(
         degrees: action_to_degrees(&BALANCE_POSE),
         held: BALANCE_POSE,
         last_ypr,
+        start_yaw: last_ypr[0],
+        reward,
     };
     let lost = lost_after(args.max_step, Duration::from_millis(args.timeout_ms));
     let periods = (args.seconds / dt as f64).round() as usize;
@@ -586,7 +601,7 @@ fn act(
     summary.frames += 1;
     d.degrees = frame.map(|x| x as i16);
     let commanded: Action = d.degrees.map(to_radians);
-    let r = RewardConfig::default().reward(&d.observer.reading(), &commanded, &d.held);
+    let r = d.reward(&commanded, &d.held);
     summary.estimated_return += r as f64;
     out.step(
         &StepRecord {

@@ -784,6 +784,7 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         evals: &evals,
         conditioning: Some(&conditioning),
         imu: run.robot.env.imu.velocity,
+        reward: run.robot.env.reward.kind,
     };
     let report = run.report(&parts, started)?;
     if args.json {

@@ -31,6 +31,8 @@ pub struct Parts<'a> {
     pub conditioning: Option<&'a ConditioningRecord>,
     /// Where the state's velocity came from.
     pub imu: dt_sim::ImuVelocity,
+    /// The reward the episodes earned.
+    pub reward: dt_sim::RewardKind,
 }
 
 /// `eval/conditioning.json`: the demonstrations' returns and each swept policy.
@@ -120,6 +122,10 @@ pub struct Report {
     /// noisy truth).
     #[serde(default = "ideal")]
     pub imu: String,
+    /// The reward the episodes earned: the paper's or the forward one (runs from before the
+    /// choice had the paper's).
+    #[serde(default)]
+    pub reward: dt_sim::RewardKind,
 }
 
 fn ideal() -> String {
@@ -271,6 +277,7 @@ impl Parts<'_> {
                 .conditioning
                 .map(|c| ConditioningReport::of(c, bc.summary.reward.mean)),
             imu: self.imu.name().into(),
+            reward: self.reward,
         })
     }
 }
@@ -482,15 +489,46 @@ fn change(a: f64, b: f64, digits: usize) -> String {
     format!("{a:.digits$} → {b:.digits$}{pct}")
 }
 
-/// The terms as `(name, value)` in [`TERMS`]' order.
-fn term_values(t: &dt_sim::RewardTerms) -> [(&'static str, f64); 6] {
-    let v = [t.speed, t.vertical, t.tilt, t.yaw, t.smoothness, t.clip];
-    std::array::from_fn(|i| (TERMS[i].0, v[i]))
+/// The terms of `kind`'s reward as `(name, colour)`, in [`term_values`]' order: the paper's
+/// six, or the forward reward's seven (its speed along the start, its turning penalty and its
+/// lateral term).
+fn terms_of(kind: dt_sim::RewardKind) -> &'static [(&'static str, &'static str)] {
+    match kind {
+        dt_sim::RewardKind::Paper => &TERMS,
+        dt_sim::RewardKind::Forward => &FORWARD_TERMS,
+    }
+}
+
+/// The terms as `(name, value)` in [`terms_of`]' order.
+fn term_values(t: &dt_sim::RewardTerms, kind: dt_sim::RewardKind) -> Vec<(&'static str, f64)> {
+    let v = match kind {
+        dt_sim::RewardKind::Paper => vec![t.speed, t.vertical, t.tilt, t.yaw, t.smoothness, t.clip],
+        dt_sim::RewardKind::Forward => {
+            vec![
+                t.speed,
+                t.lateral,
+                t.vertical,
+                t.tilt,
+                t.yaw,
+                t.smoothness,
+                t.clip,
+            ]
+        }
+    };
+    terms_of(kind)
+        .iter()
+        .zip(v)
+        .map(|((name, _), x)| (*name, x))
+        .collect()
 }
 
 /// How return and forward speed moved from `base` to `q4`, in words; when the return rose
 /// while the robot went forward more slowly, which term gave the most of the extra.
-fn together(base: (&StatsRecord, &Motion), q4: (&StatsRecord, &Motion)) -> String {
+fn together(
+    base: (&StatsRecord, &Motion),
+    q4: (&StatsRecord, &Motion),
+    kind: dt_sim::RewardKind,
+) -> String {
     let (more_return, more_speed) = (
         q4.0.mean >= base.0.mean,
         q4.1.forward_speed.mean >= base.1.forward_speed.mean,
@@ -500,11 +538,16 @@ fn together(base: (&StatsRecord, &Motion), q4: (&StatsRecord, &Motion)) -> Strin
         (false, false) => "both lower".into(),
         (false, true) => "less return but more forward progress".into(),
         (true, false) => {
-            let (b, q) = (term_values(&base.1.terms), term_values(&q4.1.terms));
-            let (name, gain) = (0..6)
-                .map(|i| (q[i].0, q[i].1 - b[i].1))
+            let (b, q) = (
+                term_values(&base.1.terms, kind),
+                term_values(&q4.1.terms, kind),
+            );
+            let (name, gain) = b
+                .iter()
+                .zip(&q)
+                .map(|(b, q)| (q.0, q.1 - b.1))
                 .max_by(|x, y| x.1.total_cmp(&y.1))
-                .expect("six terms");
+                .expect("the terms");
             format!(
                 "more return but less forward progress; the term that grew most is {name} ({gain:+.1} per episode)"
             )
@@ -528,13 +571,49 @@ fn headline(s: &mut String, r: &Report) {
             "**Q4 against {name}**: return {}, forward speed {} m/s: {}.\n",
             change(base.0.mean, q.0.mean, 1),
             change(base.1.forward_speed.mean, q.1.forward_speed.mean, 3),
-            together(base, q)
+            together(base, q, r.reward)
         );
     }
-    let _ = writeln!(
-        s,
-        "The reward pays horizontal speed in any direction and yaw rate, so return and forward progress can part ways; the movement tables and plots below show both.\n"
-    );
+    let _ = match r.reward {
+        dt_sim::RewardKind::Paper => writeln!(
+            s,
+            "The reward (the paper's) pays horizontal speed in any direction and yaw rate, so return and forward progress can part ways; the movement tables and plots below show both.\n"
+        ),
+        dt_sim::RewardKind::Forward => writeln!(
+            s,
+            "The reward (`--reward forward`) pays speed along the starting heading and charges sideways speed and turning either way.\n"
+        ),
+    };
+    walking_flags(s, r);
+}
+
+/// Every policy whose forward speed is under half the expert's, whatever its return.
+fn walking_flags(s: &mut String, r: &Report) {
+    let floor = 0.5 * r.expert.motion.forward_speed.mean;
+    let slow: Vec<String> = rows(r)
+        .iter()
+        .skip(1)
+        .filter(|row| row.motion.forward_speed.mean < floor)
+        .map(|row| {
+            format!(
+                "{} ({:.3} m/s, return {:.1})",
+                row.label, row.motion.forward_speed.mean, row.reward.mean
+            )
+        })
+        .collect();
+    if slow.is_empty() {
+        let _ = writeln!(
+            s,
+            "**Walking**: every policy goes forward at half the expert's speed ({floor:.3} m/s) or more.\n"
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "**Not walking forward** (under half the expert's {:.3} m/s, whatever the return): {}.\n",
+            r.expert.motion.forward_speed.mean,
+            slow.join(", ")
+        );
+    }
 }
 
 fn yes(b: bool) -> &'static str {
@@ -678,23 +757,27 @@ fn movement_tables(s: &mut String, r: &Report) {
     }
     let _ = writeln!(s, "\n## Return by reward term\n");
     let _ = writeln!(s, "Each term's sum per episode, mean over episodes; they add up to the return (`clip` is what the clip at 0 gave back).\n");
-    let _ = writeln!(
-        s,
-        "| policy | 2·v_xy | −v_z | −0.05·ω_xy | +0.5·ω_z | −0.01·δa | clip | return |"
-    );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    let names = terms_of(r.reward);
+    let header: Vec<&str> = names.iter().map(|(n, _)| *n).collect();
+    let _ = writeln!(s, "| policy | {} | return |", header.join(" | "));
+    let _ = writeln!(s, "|---|{}---|", "---|".repeat(names.len()));
     for row in &rows {
         let t = &row.motion.terms;
+        let cells: Vec<String> = term_values(t, r.reward)
+            .iter()
+            .map(|(name, v)| {
+                if name.contains("ω_z") {
+                    format!("{v:+.1}")
+                } else {
+                    format!("{v:.1}")
+                }
+            })
+            .collect();
         let _ = writeln!(
             s,
-            "| {} | {:.1} | {:.1} | {:.1} | {:+.1} | {:.1} | {:.1} | {:.1} |",
+            "| {} | {} | {:.1} |",
             row.label,
-            t.speed,
-            t.vertical,
-            t.tilt,
-            t.yaw,
-            t.smoothness,
-            t.clip,
+            cells.join(" | "),
             t.total()
         );
     }
@@ -724,6 +807,17 @@ const TERMS: [(&str, &str); 6] = [
     ("clip", "#969696"),
 ];
 
+/// The forward reward's terms' colours and names, in [`term_values`]' order.
+const FORWARD_TERMS: [(&str, &str); 7] = [
+    ("2·v_fwd", "#3182bd"),
+    ("−|v_lat|", "#6baed6"),
+    ("−v_z", "#e6550d"),
+    ("−0.05·ω_xy", "#fd8d3c"),
+    ("−0.5·|ω_z|", "#31a354"),
+    ("−0.01·δa", "#756bb1"),
+    ("clip", "#969696"),
+];
+
 /// Return and forward speed per policy, and the return split by term per policy.
 fn movement_plots(report: &Report) -> (String, String) {
     let rows = rows(report);
@@ -743,17 +837,17 @@ fn movement_plots(report: &Report) -> (String, String) {
     let terms: Vec<(String, Vec<f64>)> = rows
         .iter()
         .map(|r| {
-            let t = &r.motion.terms;
+            let values = term_values(&r.motion.terms, report.reward);
             (
                 r.label.to_string(),
-                vec![t.speed, t.vertical, t.tilt, t.yaw, t.smoothness, t.clip],
+                values.into_iter().map(|(_, v)| v).collect(),
             )
         })
         .collect();
     let stacked = stacked_bars(
         "Return by reward term, mean per episode",
         "reward",
-        &TERMS,
+        terms_of(report.reward),
         &terms,
     );
     (paired, stacked)
@@ -899,6 +993,15 @@ fn markdown(r: &Report, filmstrip: bool) -> String {
         r.expert.reward.n,
         or_null(r.fp32_safetensors_bytes)
     );
+    let _ = writeln!(
+        s,
+        "Reward: {} (`--reward {}`).\n",
+        match r.reward {
+            dt_sim::RewardKind::Paper => "the paper's equation 1",
+            dt_sim::RewardKind::Forward => "forward: speed along the starting heading, sideways speed and turning charged, the paper's vertical, tilt and smoothness terms kept",
+        },
+        r.reward.name()
+    );
     results_table(&mut s, r);
     if let Some(c) = &r.conditioning {
         conditioning_section(&mut s, c);
@@ -1028,6 +1131,7 @@ mod tests {
             evals: &evals,
             conditioning: Some(&conditioning),
             imu: dt_sim::ImuVelocity::Estimated,
+            reward: dt_sim::RewardKind::Paper,
         };
         let stages: Vec<StageTime> = [
             "gaits",

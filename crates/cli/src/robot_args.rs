@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use dt_sim::{EnvConfig, ImuVelocity, RobotModel, ServoConfig};
+use dt_sim::{EnvConfig, ImuVelocity, RewardConfig, RewardKind, RobotModel, ServoConfig};
 
 /// Servo presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -36,6 +36,25 @@ impl From<ImuMode> for ImuVelocity {
     }
 }
 
+/// Which reward the episodes earn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RewardMode {
+    /// The paper's equation 1: any horizontal speed and the yaw rate pay.
+    Paper,
+    /// Speed along the starting heading; lateral speed and turning either way cost (the
+    /// paper's vertical, tilt and smoothness terms kept).
+    Forward,
+}
+
+impl From<RewardMode> for RewardKind {
+    fn from(m: RewardMode) -> Self {
+        match m {
+            RewardMode::Paper => RewardKind::Paper,
+            RewardMode::Forward => RewardKind::Forward,
+        }
+    }
+}
+
 /// The robot and its servos.
 #[derive(Debug, Clone, Args)]
 pub struct RobotArgs {
@@ -54,6 +73,12 @@ pub struct RobotArgs {
     /// the paper's either way. A policy must be run with the velocity it was trained on.
     #[arg(long, value_enum, default_value_t = ImuMode::Estimated)]
     pub imu: ImuMode,
+    /// The reward: `paper` (equation 1: any horizontal speed pays, and turning left) or
+    /// `forward` (speed along the starting heading; sideways speed and turning cost). Returns,
+    /// the return token, BC's filter and the choice of snapshots all follow it; a policy is
+    /// best run with the reward it was trained on.
+    #[arg(long, value_enum, default_value_t = RewardMode::Paper)]
+    pub reward: RewardMode,
     /// Rapier solver iterations per physics step [default: 1]. Rapier's own default is 4.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub solver_iterations: Option<u64>,
@@ -86,6 +111,7 @@ impl RobotArgs {
             config.physics.solver_iterations = n as usize;
         }
         config.imu.velocity = self.imu.into();
+        config.reward = RewardConfig::of_kind(self.reward.into());
         config
     }
 

@@ -240,6 +240,7 @@ pub fn sim_settings(env: &EnvConfig) -> serde_json::Value {
         "initial_pose": env.initial_pose,
         "drop_height": env.drop_height,
         "imu_velocity": env.imu.velocity.name(),
+        "reward": env.reward.kind.name(),
     })
 }
 
@@ -526,6 +527,7 @@ mod tests {
         assert_eq!(sim["servo"]["max_speed"].as_f64(), Some(4.2f32 as f64));
         assert_eq!(sim["initial_pose"].as_array().map(Vec::len), Some(8));
         assert_eq!(sim["imu_velocity"], "estimated");
+        assert_eq!(sim["reward"], "paper");
         // Paper servos have no speed limit: null, not a number.
         let paper = with_sim_settings(&json!({}), &EnvConfig::default());
         assert!(paper["sim"]["servo"]["max_speed"].is_null());

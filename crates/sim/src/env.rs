@@ -225,6 +225,9 @@ pub struct Env {
     noise: Rng,
     step: usize,
     previous_action: Action,
+    /// The yaw turned since the episode began, the gyro's reading integrated (rad): the
+    /// forward reward's starting heading.
+    heading: f32,
     observation: State,
     info: StepInfo,
     done: bool,
@@ -327,6 +330,7 @@ impl Env {
             params,
             step: 0,
             previous_action: BALANCE_POSE,
+            heading: 0.0,
             observation: [0.0; STATE_DIM],
             info: StepInfo::default(),
             done: false,
@@ -380,6 +384,7 @@ impl Env {
         self.done = false;
         self.servo_time = 0.0;
         self.previous_action = c.initial_pose;
+        self.heading = 0.0;
         let truth = self.imu_truth(Vec3::ZERO);
         let reading = self.imu.read(&truth, &mut self.noise);
         // A refused reading (NaN from a broken model) also reaches the observation, where
@@ -436,7 +441,10 @@ impl Env {
         let acceleration = (v_after - v_before) / c.control_dt();
         let truth = self.imu_truth(acceleration);
         let reading = self.imu.read(&truth, &mut self.noise);
-        let terms = c.reward.terms(&reading, action, &self.previous_action);
+        self.heading += reading.angular_velocity[2] * c.control_dt();
+        let terms = c
+            .reward
+            .terms(&reading, action, &self.previous_action, self.heading);
         let reward = c.reward.total(&terms);
         self.previous_action = *action;
         // The estimator gets the gyro averaged over the step (the rotation over it), with the

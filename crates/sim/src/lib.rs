@@ -46,7 +46,7 @@ pub use parallel::{
 pub use physics::{Friction, Physics, PhysicsConfig};
 pub use policy::{BatchPolicy, EachEpisode, History, Policy, PolicyError, Stand, Trot};
 pub use randomization::{EpisodeParams, Push, RandomizationConfig};
-pub use reward::{RewardConfig, StepTerms};
+pub use reward::{RewardConfig, RewardKind, StepTerms};
 pub use rng::{episode_seed, Rng};
 pub use robot::{
     pose_from_urdf, Body, CollisionShape, Joint, JointKind, RobotModel, Shape, BITTLE_URDF,

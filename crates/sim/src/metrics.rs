@@ -55,6 +55,10 @@ pub struct RewardTerms {
     pub yaw: f64,
     /// `Σ −0.01·‖Δa‖`: action change (a penalty).
     pub smoothness: f64,
+    /// `Σ −|v_l|`: speed across the starting heading (the forward reward's penalty; 0 with the
+    /// paper's). Records from before it have none: read as 0.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub lateral: f64,
     /// What the clip at 0 added back.
     pub clip: f64,
 }
@@ -68,6 +72,7 @@ impl RewardTerms {
             terms.tilt,
             terms.yaw,
             terms.smoothness,
+            terms.lateral,
         ]
         .map(f64::from);
         self.speed += parts[0];
@@ -75,12 +80,19 @@ impl RewardTerms {
         self.tilt += parts[2];
         self.yaw += parts[3];
         self.smoothness += parts[4];
+        self.lateral += parts[5];
         self.clip += reward as f64 - parts.iter().sum::<f64>();
     }
 
     /// The sum of the terms: the return.
     pub fn total(&self) -> f64 {
-        self.speed + self.vertical + self.tilt + self.yaw + self.smoothness + self.clip
+        self.speed
+            + self.vertical
+            + self.tilt
+            + self.yaw
+            + self.smoothness
+            + self.lateral
+            + self.clip
     }
 
     /// The mean of `terms`, term by term (zeros for none).
@@ -93,6 +105,7 @@ impl RewardTerms {
             tilt: sum(|t| t.tilt),
             yaw: sum(|t| t.yaw),
             smoothness: sum(|t| t.smoothness),
+            lateral: sum(|t| t.lateral),
             clip: sum(|t| t.clip),
         }
     }
@@ -262,6 +275,7 @@ mod tests {
             tilt: -0.01,
             yaw: 0.02,
             smoothness: -0.003,
+            lateral: -0.01,
         };
         let negative = StepTerms {
             speed: 0.01,
