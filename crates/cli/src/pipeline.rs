@@ -9,6 +9,7 @@
 
 use std::cell::OnceCell;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -24,8 +25,8 @@ use serde_json::json;
 
 use crate::eval::{evaluate_policy, progress, PolicyRun};
 use crate::records::{
-    read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, SizeRecord, TrainRecord,
-    VariantId, VariantRecord,
+    read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, Selection, SizeRecord,
+    TrainRecord, VariantId, VariantRecord,
 };
 use crate::stamp::{Digest, Stamp};
 use crate::train::load_trajectories;
@@ -52,6 +53,12 @@ pub struct PipelineArgs {
     /// Redo every stage, even those whose outputs are up to date.
     #[arg(long)]
     pub force: bool,
+    /// Training draws: the first is the run itself; each further one trains the decision
+    /// transformer, BC and the board's model again with another seed on the same
+    /// demonstrations, makes fp32, Q4 and tiny from it and evaluates them on the same episodes
+    /// (in `draws/dN/`); the report gives every policy's mean and 95% interval across draws.
+    #[arg(long, value_name = "N")]
+    pub seeds: Option<usize>,
     /// Stop after this stage (gaits, collect, train, compress, evaluate, conditioning,
     /// report). With --shard (collect or evaluate only): run just that shard of that stage;
     /// the stages before it must be done, and a later plain `pipeline` picks the shards up.
@@ -113,6 +120,18 @@ pub struct PipelineConfig {
     /// Evaluation episodes per target of the sweep (the first of the evaluation seeds).
     #[serde(default = "default_sweep_episodes")]
     pub sweep_episodes: usize,
+    /// A snapshot of the decision transformer (or of a board student) is chosen on its
+    /// selection episodes' return only among those going forward at this fraction of the
+    /// expert's speed there or faster (the fastest, when none does).
+    #[serde(default = "default_selection_floor")]
+    pub selection_floor: f64,
+    /// Training draws on the same demonstrations (1: the run alone).
+    #[serde(default = "one")]
+    pub seeds: usize,
+    /// The decision transformer's and BC's learning rate at their last step, as a fraction of
+    /// the peak (a cosine from the warm-up's end; 1: constant).
+    #[serde(default = "constant_lr")]
+    pub final_lr_fraction: f64,
 }
 
 impl PipelineConfig {
@@ -137,6 +156,9 @@ impl PipelineConfig {
             heldout_episodes: default_heldout(),
             sweep_targets: default_sweep_targets(),
             sweep_episodes: default_sweep_episodes(),
+            selection_floor: default_selection_floor(),
+            seeds: 1,
+            final_lr_fraction: constant_lr(),
         };
         match name {
             "quick" => Ok(quick),
@@ -181,6 +203,15 @@ impl PipelineConfig {
                 bail!("config: {name} {v} must be a fraction in [0, 1]");
             }
         }
+        if !(1..=MAX_DRAWS).contains(&self.seeds) {
+            bail!("config: seeds {} must be 1 to {MAX_DRAWS}", self.seeds);
+        }
+        if !(0.0..=2.0).contains(&self.selection_floor) {
+            bail!(
+                "config: selection_floor {} must be 0 to 2 (a fraction of the expert's forward speed)",
+                self.selection_floor
+            );
+        }
         if self.bc_top == 0.0 {
             bail!("config: bc_top must be above 0");
         }
@@ -194,6 +225,18 @@ impl PipelineConfig {
 
 fn default_return_horizon() -> usize {
     dt_model::DEFAULT_RETURN_HORIZON
+}
+
+fn one() -> usize {
+    1
+}
+
+fn constant_lr() -> f64 {
+    1.0
+}
+
+fn default_selection_floor() -> f64 {
+    0.5
 }
 
 fn default_heldout() -> usize {
@@ -240,6 +283,9 @@ pub fn resolve(args: &PipelineArgs) -> anyhow::Result<PipelineConfig> {
             .try_into()
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         cfg.preset = preset;
+    }
+    if let Some(n) = args.seeds {
+        cfg.seeds = n;
     }
     if let Some(s) = args.seed {
         cfg.seed = s;
@@ -334,23 +380,34 @@ fn checkpoint_of(models: &Path, from: &str) -> PathBuf {
 }
 
 /// The robot every stage runs.
+#[derive(Clone)]
 struct Robot {
     model: Arc<RobotModel>,
     env: EnvConfig,
     urdf: String,
 }
 
-/// A run in progress: where, with what, and the stages' times so far.
+/// Most training draws a run may have.
+const MAX_DRAWS: usize = 20;
+
+/// A run in progress: where, with what, and the stages' times so far. A further training
+/// draw is a run of its own whose models, evaluations and stamps live in `draws/dN/`, on the
+/// first's demonstrations and gaits.
 struct Run {
+    /// Models, evaluations, stamps (and for the first draw, the report).
     dir: PathBuf,
+    /// Demonstrations, held-out episodes and `gaits.json`.
+    data_dir: PathBuf,
+    /// Which training draw (0: the run itself).
+    draw: usize,
     cfg: PipelineConfig,
     robot: Robot,
     force: bool,
     /// A shard runs: every earlier stage must be up to date, none is run.
     require_done: bool,
     times: Vec<StageTime>,
-    demos_digest: OnceCell<String>,
-    dataset: OnceCell<Dataset>,
+    demos_digest: Rc<OnceCell<String>>,
+    dataset: Rc<OnceCell<Dataset>>,
 }
 
 impl Run {
@@ -370,7 +427,9 @@ impl Run {
         )?;
         let (model, env) = args.robot.load()?;
         Ok(Run {
+            data_dir: dir.clone(),
             dir,
+            draw: 0,
             cfg,
             robot: Robot {
                 model,
@@ -380,9 +439,33 @@ impl Run {
             force: args.force,
             require_done: false,
             times: Vec::new(),
-            demos_digest: OnceCell::new(),
-            dataset: OnceCell::new(),
+            demos_digest: Rc::default(),
+            dataset: Rc::default(),
         })
+    }
+
+    /// Training draw `draw` (from 1) of this run, in `draws/dN/`.
+    fn draw_run(&self, draw: usize) -> anyhow::Result<Run> {
+        let dir = self.data_dir.join("draws").join(format!("d{draw}"));
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        Ok(Run {
+            dir,
+            data_dir: self.data_dir.clone(),
+            draw,
+            cfg: self.cfg.clone(),
+            robot: self.robot.clone(),
+            force: self.force,
+            require_done: false,
+            times: Vec::new(),
+            demos_digest: self.demos_digest.clone(),
+            dataset: self.dataset.clone(),
+        })
+    }
+
+    /// The training seed of this draw: the run's own for the first.
+    fn train_seed(&self) -> u64 {
+        draw_seed(self.cfg.seed, self.draw)
     }
 
     fn gaits_inputs(&self) -> Digest {
@@ -393,7 +476,7 @@ impl Run {
 
     fn collect_inputs(&self) -> anyhow::Result<Digest> {
         let mut d = self.robot_digest();
-        d.file(&self.dir.join("gaits.json"))?.value(&(
+        d.file(&self.data_dir.join("gaits.json"))?.value(&(
             "collect",
             self.cfg.seed,
             self.cfg.demos,
@@ -422,11 +505,13 @@ impl Run {
             "train with the board's tiny students",
             self.demos_digest()?,
             &c.preset,
-            c.seed,
+            self.train_seed(),
             c.train_steps,
             c.bc_top,
             c.return_horizon,
             selection_episodes(c),
+            c.selection_floor,
+            c.final_lr_fraction,
         ));
         Ok(d)
     }
@@ -452,7 +537,7 @@ impl Run {
     fn evaluate_inputs(&self) -> anyhow::Result<Digest> {
         let c = &self.cfg;
         let mut d = self.robot_digest();
-        d.file(&self.dir.join("gaits.json"))?
+        d.file(&self.data_dir.join("gaits.json"))?
             .file(&self.models().join("bc.safetensors"))?
             .files_in(&self.models(), ".tdt")?
             .value(&("evaluate", c.seed, c.eval_episodes, c.mcap_episodes));
@@ -485,11 +570,11 @@ impl Run {
     }
 
     fn demos(&self) -> PathBuf {
-        self.dir.join("demos")
+        self.data_dir.join("demos")
     }
 
     fn heldout(&self) -> PathBuf {
-        self.dir.join("heldout")
+        self.data_dir.join("heldout")
     }
 
     fn models(&self) -> PathBuf {
@@ -537,7 +622,12 @@ impl Run {
         make: impl FnOnce(&Run) -> anyhow::Result<T>,
     ) -> anyhow::Result<T> {
         let (n, name) = (stage.number(), stage.name());
-        let path = self.dir.join(".stamps").join(format!("{name}.json"));
+        let tag = match self.draw {
+            0 => String::new(),
+            d => format!(" (draw {})", d + 1),
+        };
+        let (name, stage_name) = (format!("{name}{tag}"), name);
+        let path = self.dir.join(".stamps").join(format!("{stage_name}.json"));
         let inputs = inputs.hex();
         let old = read_json::<Stamp>(&path)
             .ok()
@@ -549,7 +639,7 @@ impl Run {
                     Stage::COUNT
                 );
                 self.times.push(StageTime {
-                    name: name.into(),
+                    name: name.clone(),
                     seconds: old.seconds,
                     skipped: true,
                 });
@@ -558,7 +648,7 @@ impl Run {
         }
         if self.require_done {
             bail!(
-                "stage {name} is not done: run `tinydt pipeline --stage {name}` (with the same options) once before the shards"
+                "stage {stage_name} is not done: run `tinydt pipeline --stage {stage_name}` (with the same options) once before the shards"
             );
         }
         eprintln!("[{n}/{}] {name}: {what}", Stage::COUNT);
@@ -570,7 +660,7 @@ impl Run {
         std::fs::create_dir_all(self.dir.join(".stamps"))?;
         write_json(&path, &Stamp { inputs, seconds })?;
         self.times.push(StageTime {
-            name: name.into(),
+            name,
             seconds,
             skipped: false,
         });
@@ -678,7 +768,7 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         Stage::Gaits,
         &format!("scoring 6 gaits on {} episodes each", cfg.gait_episodes),
         &run.gaits_inputs(),
-        |r| read_json(&r.dir.join("gaits.json")),
+        |r| read_json(&r.data_dir.join("gaits.json")),
         select_gaits,
     )?;
     if gaits.selected.is_empty() {
@@ -706,11 +796,98 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     if stop(Stage::Collect) {
         return Ok(());
     }
+    let Some(first) = model_stages(&mut run, &all, gaits.selected[0], last, shard)? else {
+        return Ok(());
+    };
+    // Further training draws: the same demonstrations and evaluation episodes, another seed.
+    let subset: Vec<NamedVariant> = all
+        .iter()
+        .filter(|v| DRAWN.contains(&v.name.as_str()))
+        .cloned()
+        .collect();
+    let mut draws = vec![Draw {
+        seed: run.train_seed(),
+        evals: first.evals.clone(),
+        conditioning: first.conditioning.clone(),
+    }];
+    for d in 1..cfg.seeds {
+        let mut dr = run.draw_run(d)?;
+        let out = model_stages(&mut dr, &subset, gaits.selected[0], None, None)?
+            .context("a draw runs every stage")?;
+        run.times.append(&mut dr.times);
+        draws.push(Draw {
+            seed: dr.train_seed(),
+            evals: out.evals,
+            conditioning: out.conditioning,
+        });
+    }
+    let parts = crate::report::Parts {
+        cfg: &cfg,
+        gaits: &gaits,
+        variants: &all,
+        records: &first.records,
+        evals: &first.evals,
+        conditioning: Some(&first.conditioning),
+        imu: run.robot.env.imu.velocity,
+        reward: run.robot.env.reward.kind,
+        draws: if cfg.seeds > 1 { &draws } else { &[] },
+    };
+    let report = run.report(&parts, started)?;
+    if args.json {
+        println!("{}", crate::records::to_json_line(&report)?);
+    } else {
+        println!("{}", crate::report::summary(&report));
+        println!("report: {}", run.dir.join("report.md").display());
+    }
+    Ok(())
+}
+
+/// The variants every further training draw makes.
+const DRAWN: [&str; 3] = ["fp32", "q4", "tiny"];
+
+/// The training seed of draw `draw` of a run seeded `seed` (draw 0: `seed` itself).
+pub fn draw_seed(seed: u64, draw: usize) -> u64 {
+    match draw {
+        0 => seed,
+        d => seed.wrapping_add((d as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+    }
+}
+
+/// One training draw's evaluations, for the report's seed study.
+#[derive(Debug, Clone)]
+pub struct Draw {
+    /// Its training seed.
+    pub seed: u64,
+    /// The expert, BC, then its variants.
+    pub evals: Vec<EvalRecord>,
+    /// Its fp32 and Q4 swept over target returns.
+    pub conditioning: crate::report::ConditioningRecord,
+}
+
+/// What a draw's model stages made.
+struct ModelOutputs {
+    records: Vec<VariantRecord>,
+    evals: Vec<EvalRecord>,
+    conditioning: crate::report::ConditioningRecord,
+}
+
+/// The stages of one training draw on the run's demonstrations: train, compress `all`,
+/// evaluate them, sweep their conditioning. `None` when `last` stops before the end or a shard
+/// ran.
+fn model_stages(
+    run: &mut Run,
+    all: &[NamedVariant],
+    gait: GaitKind,
+    last: Option<Stage>,
+    shard: Option<crate::shard::Shard>,
+) -> anyhow::Result<Option<ModelOutputs>> {
+    let cfg = run.cfg.clone();
+    let stop = |stage: Stage| last == Some(stage);
     run.stage::<TrainRecord>(
         Stage::Train,
         &format!(
-            "decision transformer and BC, {} steps each; the board's tiny DT, {TINY_STUDENTS} \
-             students distilled for {} steps",
+            "decision transformer (its snapshots scored on selection episodes) and BC, {} steps \
+             each; the board's tiny DT, {TINY_STUDENTS} students distilled for {} steps",
             cfg.train_steps,
             cfg.train_steps * TINY_STEPS_FACTOR
         ),
@@ -722,7 +899,7 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         train_models,
     )?;
     if stop(Stage::Train) {
-        return Ok(());
+        return Ok(None);
     }
     let records = run.stage(
         Stage::Compress,
@@ -733,13 +910,14 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
             present(&r.models(), records.iter().map(|v| v.file.as_str()))?;
             Ok(records)
         },
-        |r| compress_variants(r, &all),
+        |r| compress_variants(r, all),
     )?;
     if stop(Stage::Compress) {
-        return Ok(());
+        return Ok(None);
     }
     if let (Some(s), Some(Stage::Evaluate)) = (shard, last) {
-        return evaluate_shard(&run, &all, gaits.selected[0], s);
+        evaluate_shard(run, all, gait, s)?;
+        return Ok(None);
     }
     let evals = run.stage(
         Stage::Evaluate,
@@ -750,15 +928,15 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         ),
         &run.evaluate_inputs()?,
         |r| {
-            policies(r, &all)
+            policies(r, all)
                 .iter()
                 .map(|p| read_json(&eval_file(r, &p.name)))
                 .collect()
         },
-        |r| evaluate_policies(r, &all, gaits.selected[0]),
+        |r| evaluate_policies(r, all, gait),
     )?;
     if stop(Stage::Evaluate) {
-        return Ok(());
+        return Ok(None);
     }
     let conditioning = run.stage(
         Stage::Conditioning,
@@ -773,27 +951,13 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         sweep_conditioning,
     )?;
     if stop(Stage::Conditioning) {
-        return Ok(());
+        return Ok(None);
     }
-
-    let parts = crate::report::Parts {
-        cfg: &cfg,
-        gaits: &gaits,
-        variants: &all,
-        records: &records,
-        evals: &evals,
-        conditioning: Some(&conditioning),
-        imu: run.robot.env.imu.velocity,
-        reward: run.robot.env.reward.kind,
-    };
-    let report = run.report(&parts, started)?;
-    if args.json {
-        println!("{}", crate::records::to_json_line(&report)?);
-    } else {
-        println!("{}", crate::report::summary(&report));
-        println!("report: {}", run.dir.join("report.md").display());
-    }
-    Ok(())
+    Ok(Some(ModelOutputs {
+        records,
+        evals,
+        conditioning,
+    }))
 }
 
 /// An error unless every one of `files` is in `dir`: a skipped stage's outputs must still be
@@ -1089,7 +1253,8 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
             model: DtConfig::preset(&r.cfg.preset)?,
             schedule: TrainConfig {
                 steps: r.cfg.train_steps,
-                seed: r.cfg.seed,
+                seed: r.train_seed(),
+                final_lr_fraction: r.cfg.final_lr_fraction,
                 batch_size: 64,
                 ..TrainConfig::preset(&r.cfg.preset)?
             },
@@ -1110,16 +1275,134 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
         );
         Ok(out)
     };
-    let dt = train(&run(ModelKind::Dt, "dt")?, "dt")?;
+    let (dt, dt_selection) = train_dt(r, data, run(ModelKind::Dt, "dt")?)?;
     let bc = train(&run(ModelKind::Bc, "bc")?, "bc")?;
     let tiny = train_tiny(r, data, run(ModelKind::Dt, "tiny")?)?;
     let record = TrainRecord {
         dt,
+        dt_selection: Some(dt_selection),
         bc,
         tiny: Some(tiny),
     };
     write_json(&r.models().join("train.json"), &record)?;
     Ok(record)
+}
+
+/// The decision transformer: trained with a checkpoint every 250 steps, each from the second
+/// half of training kept, exported to fp32 and run on the selection episodes, and the best by
+/// [`Selection::choose`] (the floor on forward progress first, then the return) becomes
+/// `models/dt.safetensors`, which the variants and the board's students start from. One
+/// training draw's last step can stand still where an earlier one walks (the quick preset's
+/// seed 0: 0.009 m/s at the end).
+fn train_dt(
+    r: &Run,
+    data: &Dataset,
+    run: TrainRun,
+) -> anyhow::Result<(dt_model::TrainOutcome, Selection)> {
+    let dir = r.models().join("snapshots");
+    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let bar = indicatif::ProgressBar::new(run.schedule.steps as u64);
+    let Student { outcome, snapshots } = train_student(&run, data, bar, &dir, "dt")?;
+    eprintln!(
+        "      dt: final loss {:.5} in {:.1} s",
+        outcome.final_loss, outcome.seconds
+    );
+    let (selection, expert_speed) = selection_episodes_and_floor(r)?;
+    let fp32 = variants(&r.cfg)
+        .into_iter()
+        .find(|v| v.name == "fp32")
+        .context("the fp32 variant")?;
+    let half = run.schedule.steps / 2;
+    let mut candidates = Vec::new();
+    for (step, path) in snapshots.into_iter().filter(|(step, _)| *step >= half) {
+        let ck = crate::model_policy::read_checkpoint(&path)?;
+        let made = dt_compress::compress(&ck, &fp32.variant, None, |_| {})
+            .with_context(|| format!("{}: cannot export", path.display()))?;
+        let blob = path.with_extension("tdt");
+        crate::blob_cmds::write_atomic(&blob, &made.blob)?;
+        let summary = score(r, selection, &blob, &format!("dt step {step}"))?;
+        candidates.push(candidate(0, run.schedule.seed, step, &summary, path));
+    }
+    let chosen = Selection::choose(
+        candidates,
+        selection.episodes,
+        expert_speed,
+        r.cfg.selection_floor,
+    )
+    .context("the decision transformer saved no snapshot in its second half")?;
+    let winner = chosen.winner();
+    std::fs::copy(&winner.file, &run.out)
+        .with_context(|| format!("{}: cannot write", run.out.display()))?;
+    report_choice("dt", &chosen);
+    Ok((outcome, chosen))
+}
+
+/// The episodes snapshots are scored on, and the expert's mean forward speed there.
+fn selection_episodes_and_floor(r: &Run) -> anyhow::Result<(EvalConfig, f64)> {
+    let selection = EvalConfig {
+        threads: crate::eval::threads_for(r.cfg.threads, selection_episodes(&r.cfg)),
+        batch: crate::eval::DEFAULT_BATCH,
+        ..EvalConfig::new(selection_episodes(&r.cfg), selection_seed(r.cfg.seed))
+    };
+    let gaits: GaitsRecord = read_json(&r.data_dir.join("gaits.json"))?;
+    let what = eval_run("expert", gaits.selected[0]);
+    let expert = evaluate_policy(&r.robot.model, &r.robot.env, selection, &what, &|_| {})?;
+    Ok((selection, EvalSummary::of(&expert).forward_speed.mean))
+}
+
+/// `policy` run on the selection episodes.
+fn score(
+    r: &Run,
+    selection: EvalConfig,
+    policy: &Path,
+    label: &str,
+) -> anyhow::Result<EvalSummary> {
+    let bar = progress(
+        selection.episodes as u64,
+        &format!("selection episodes ({label})"),
+    );
+    let what = eval_run(&policy.display().to_string(), GaitKind::Trot);
+    let results = evaluate_policy(&r.robot.model, &r.robot.env, selection, &what, &|_| {
+        bar.inc(1)
+    });
+    bar.finish_and_clear();
+    Ok(EvalSummary::of(&results?))
+}
+
+fn candidate(
+    student: usize,
+    seed: u64,
+    step: usize,
+    summary: &EvalSummary,
+    file: PathBuf,
+) -> crate::records::Candidate {
+    crate::records::Candidate {
+        student,
+        seed,
+        step,
+        selection_return: summary.reward.mean,
+        forward_speed: summary.forward_speed.mean,
+        lateral_drift: summary.lateral_drift.mean,
+        file,
+    }
+}
+
+/// One line on what a selection chose.
+fn report_choice(name: &str, s: &Selection) {
+    let w = s.winner();
+    eprintln!(
+        "      {name}: the snapshot at step {} of {} candidates (selection return {:.1}, forward {:.3} m/s against the expert's {:.3}{})",
+        w.step,
+        s.candidates.len(),
+        w.selection_return,
+        w.forward_speed,
+        s.expert_speed,
+        if s.floor_met {
+            String::new()
+        } else {
+            format!("; none reached {:.0}% of it, so the fastest", 100.0 * s.floor_fraction)
+        }
+    );
 }
 
 /// A trained student and its snapshots (`(step, file)`, in step order).
@@ -1128,18 +1411,18 @@ struct Student {
     snapshots: Vec<(usize, PathBuf)>,
 }
 
-/// Trains one student of [`train_tiny`], keeping a copy of its checkpoint at every save.
+/// Trains `run`, keeping a copy of its checkpoint at every save as `dir/STEM.stepN.safetensors`.
 fn train_student(
     run: &TrainRun,
     data: &Dataset,
     bar: indicatif::ProgressBar,
     dir: &Path,
-    student: usize,
+    stem: &str,
 ) -> anyhow::Result<Student> {
     let mut snapshots = Vec::new();
     let outcome = crate::train::train_with_bar(run, data, bar, &mut |log| {
         let step = log.last().map_or(0, |p| p.step);
-        let path = dir.join(format!("student{student}.step{step}.safetensors"));
+        let path = dir.join(format!("{stem}.step{step}.safetensors"));
         if !snapshots.iter().any(|(s, _)| *s == step) {
             std::fs::copy(&run.out, &path)
                 .with_context(|| format!("{}: cannot write", path.display()))?;
@@ -1165,11 +1448,7 @@ fn train_tiny(
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let steps = r.cfg.train_steps * TINY_STEPS_FACTOR;
     let every = steps.div_ceil(TINY_SNAPSHOTS).max(1);
-    let selection = EvalConfig {
-        threads: crate::eval::threads_for(r.cfg.threads, r.cfg.eval_episodes),
-        batch: crate::eval::DEFAULT_BATCH,
-        ..EvalConfig::new(selection_episodes(&r.cfg), selection_seed(r.cfg.seed))
-    };
+    let (selection, expert_speed) = selection_episodes_and_floor(r)?;
     // The students train side by side, one thread each, when there are cores for both: a
     // small model's step does not keep two cores busy (about 140% of two on the quick
     // preset), so together they finish sooner. Their results do not depend on it.
@@ -1180,7 +1459,7 @@ fn train_tiny(
             model: DtConfig::tiny(),
             schedule: TrainConfig {
                 steps,
-                seed: r.cfg.seed.wrapping_add(student),
+                seed: r.train_seed().wrapping_add(student),
                 ..base.schedule.clone()
             },
             out: dir.join(format!("student{student}.safetensors")),
@@ -1204,7 +1483,8 @@ fn train_tiny(
                 .map(|(student, run)| {
                     let bar = bar(student, run);
                     let dir = &dir;
-                    scope.spawn(move || train_student(run, data, bar, dir, student))
+                    let stem = format!("student{student}");
+                    scope.spawn(move || train_student(run, data, bar, dir, &stem))
                 })
                 .collect();
             handles
@@ -1218,7 +1498,10 @@ fn train_tiny(
     } else {
         runs.iter()
             .enumerate()
-            .map(|(student, run)| train_student(run, data, bar(student, run), &dir, student))
+            .map(|(student, run)| {
+                let stem = format!("student{student}");
+                train_student(run, data, bar(student, run), &dir, &stem)
+            })
             .collect()
     };
     let mut candidates = Vec::new();
@@ -1234,45 +1517,30 @@ fn train_tiny(
             out.final_loss, out.seconds
         );
         for (step, path) in snapshots {
-            let bar = progress(
-                selection.episodes as u64,
-                &format!("selection episodes (student {student}, step {step})"),
-            );
-            let what = eval_run(&path.display().to_string(), GaitKind::Trot);
-            let results = evaluate_policy(&r.robot.model, &r.robot.env, selection, &what, &|_| {
-                bar.inc(1)
-            });
-            bar.finish_and_clear();
-            let mean = EvalSummary::of(&results?).reward.mean;
-            candidates.push(crate::records::TinyCandidate {
-                student,
-                seed,
-                step,
-                selection_return: mean,
-                file: path,
-            });
+            let label = format!("student {student}, step {step}");
+            let summary = score(r, selection, &path, &label)?;
+            candidates.push(candidate(student, seed, step, &summary, path));
         }
         outcomes.push(out);
     }
-    let best = candidates
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.selection_return.total_cmp(&b.1.selection_return))
-        .map(|(i, _)| i)
-        .context("no tiny student was trained")?;
-    let chosen = &candidates[best];
-    let out = checkpoint_of(&r.models(), "tiny");
-    std::fs::copy(&chosen.file, &out)
-        .with_context(|| format!("{}: cannot write", out.display()))?;
-    eprintln!(
-        "      tiny: student {} at step {} (selection return {:.1} on {} episodes)",
-        chosen.student, chosen.step, chosen.selection_return, selection.episodes
-    );
-    Ok(crate::records::TinyRecord {
-        outcome: outcomes[chosen.student].clone(),
-        chosen: best,
-        selection_episodes: selection.episodes,
+    let chosen = Selection::choose(
         candidates,
+        selection.episodes,
+        expert_speed,
+        r.cfg.selection_floor,
+    )
+    .context("no tiny student was trained")?;
+    let winner = chosen.winner();
+    let out = checkpoint_of(&r.models(), "tiny");
+    std::fs::copy(&winner.file, &out)
+        .with_context(|| format!("{}: cannot write", out.display()))?;
+    report_choice("tiny", &chosen);
+    Ok(crate::records::TinyRecord {
+        outcome: outcomes[winner.student].clone(),
+        chosen: chosen.chosen,
+        selection_episodes: selection.episodes,
+        floor: Some((chosen.expert_speed, chosen.floor_fraction)),
+        candidates: chosen.candidates,
     })
 }
 

@@ -52,11 +52,90 @@ pub struct GaitsRecord {
 pub struct TrainRecord {
     /// The decision transformer.
     pub dt: dt_model::TrainOutcome,
+    /// How its snapshot was chosen (runs from before the choice kept the last step).
+    #[serde(default)]
+    pub dt_selection: Option<Selection>,
     /// The BC baseline.
     pub bc: dt_model::TrainOutcome,
     /// The decision transformer for the robot's board ([`dt_model::DtConfig::tiny`]).
     #[serde(default)]
     pub tiny: Option<TinyRecord>,
+}
+
+/// How a model's snapshot was chosen: every candidate run on selection episodes (seeds apart
+/// from the evaluation's), those that go forward at the floor or faster kept, the best return
+/// among them chosen (the fastest, when none reaches the floor).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Selection {
+    /// Index of the chosen one in `candidates`.
+    pub chosen: usize,
+    /// Episodes each candidate ran.
+    pub episodes: usize,
+    /// The expert's mean forward speed on the same episodes (m/s).
+    pub expert_speed: f64,
+    /// The floor: this fraction of the expert's speed.
+    pub floor_fraction: f64,
+    /// Whether the chosen one reached the floor.
+    pub floor_met: bool,
+    /// Every snapshot considered.
+    pub candidates: Vec<Candidate>,
+}
+
+/// One snapshot a selection considered.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Candidate {
+    /// Which student (0 for the decision transformer itself).
+    pub student: usize,
+    /// Its training seed.
+    pub seed: u64,
+    /// The optimizer step of the snapshot.
+    pub step: usize,
+    /// Its mean return on the selection episodes.
+    pub selection_return: f64,
+    /// Its mean forward speed there (m/s).
+    pub forward_speed: f64,
+    /// Its mean lateral drift there (m).
+    pub lateral_drift: f64,
+    /// The snapshot's checkpoint.
+    pub file: std::path::PathBuf,
+}
+
+impl Selection {
+    /// The choice among `candidates`: the best return among those at `floor_fraction` ×
+    /// `expert_speed` or faster, else the fastest.
+    pub fn choose(
+        candidates: Vec<Candidate>,
+        episodes: usize,
+        expert_speed: f64,
+        floor_fraction: f64,
+    ) -> Option<Selection> {
+        let floor = floor_fraction * expert_speed;
+        let best = |keep: &dyn Fn(&Candidate) -> bool, key: &dyn Fn(&Candidate) -> f64| {
+            candidates
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| keep(c))
+                .max_by(|a, b| key(a.1).total_cmp(&key(b.1)))
+                .map(|(i, _)| i)
+        };
+        let walking = best(&|c| c.forward_speed >= floor, &|c| c.selection_return);
+        let chosen = walking.or_else(|| best(&|_| true, &|c| c.forward_speed))?;
+        Some(Selection {
+            chosen,
+            episodes,
+            expert_speed,
+            floor_fraction,
+            floor_met: walking.is_some(),
+            candidates,
+        })
+    }
+
+    /// The chosen candidate.
+    pub fn winner(&self) -> &Candidate {
+        &self.candidates[self.chosen]
+    }
 }
 
 /// How the board's model was made: students distilled from the decision transformer, their
@@ -71,23 +150,11 @@ pub struct TinyRecord {
     /// Episodes each candidate ran.
     pub selection_episodes: usize,
     /// Every snapshot considered.
-    pub candidates: Vec<TinyCandidate>,
-}
-
-/// One snapshot of one student.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TinyCandidate {
-    /// Which student.
-    pub student: usize,
-    /// Its training seed.
-    pub seed: u64,
-    /// The optimizer step of the snapshot.
-    pub step: usize,
-    /// Its mean return on the selection episodes.
-    pub selection_return: f64,
-    /// The snapshot's checkpoint.
-    pub file: std::path::PathBuf,
+    pub candidates: Vec<Candidate>,
+    /// The expert's mean forward speed on the selection episodes, and the floor's fraction of
+    /// it (runs from before the floor chose on return alone).
+    #[serde(default)]
+    pub floor: Option<(f64, f64)>,
 }
 
 /// How a variant was pruned and fine-tuned.
@@ -209,6 +276,35 @@ mod tests {
             "{err:#}"
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn cand(step: usize, ret: f64, speed: f64) -> Candidate {
+        Candidate {
+            student: 0,
+            seed: 0,
+            step,
+            selection_return: ret,
+            forward_speed: speed,
+            lateral_drift: 0.0,
+            file: format!("s{step}").into(),
+        }
+    }
+
+    #[test]
+    fn selection_takes_the_best_return_among_walkers_else_the_fastest() {
+        // The highest return turns on the spot (0.02 m/s): the floor (half of 0.1) leaves it.
+        let c = vec![
+            cand(1, 400.0, 0.02),
+            cand(2, 300.0, 0.08),
+            cand(3, 250.0, 0.09),
+        ];
+        let s = Selection::choose(c, 16, 0.1, 0.5).unwrap();
+        assert_eq!((s.winner().step, s.floor_met), (2, true));
+        // None walks: the fastest.
+        let c = vec![cand(1, 400.0, 0.02), cand(2, 300.0, 0.03)];
+        let s = Selection::choose(c, 16, 0.1, 0.5).unwrap();
+        assert_eq!((s.winner().step, s.floor_met), (2, false));
+        assert!(Selection::choose(Vec::new(), 16, 0.1, 0.5).is_none());
     }
 
     #[test]

@@ -33,6 +33,8 @@ pub struct Parts<'a> {
     pub imu: dt_sim::ImuVelocity,
     /// The reward the episodes earned.
     pub reward: dt_sim::RewardKind,
+    /// Every training draw of a seed study, the run itself first (empty without one).
+    pub draws: &'a [crate::pipeline::Draw],
 }
 
 /// `eval/conditioning.json`: the demonstrations' returns and each swept policy.
@@ -126,6 +128,152 @@ pub struct Report {
     /// choice had the paper's).
     #[serde(default)]
     pub reward: dt_sim::RewardKind,
+    /// The seed study: every training draw's results and each policy's spread across them
+    /// (runs of one draw have none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed_study: Option<SeedStudy>,
+}
+
+/// Several training draws on the same demonstrations, evaluated on the same episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeedStudy {
+    /// Each draw's training seed, in draw order (the run's own first).
+    pub seeds: Vec<u64>,
+    /// Each policy every draw made.
+    pub policies: Vec<PolicySpread>,
+}
+
+/// One policy across the draws.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicySpread {
+    /// File stem (`fp32`, `q4`, `tiny`, `bc`).
+    pub name: String,
+    /// Display label.
+    pub label: String,
+    /// Mean episode return.
+    pub reward: Spread,
+    /// Mean forward speed (m/s).
+    pub forward_speed: Spread,
+    /// Mean lateral drift (m).
+    pub lateral_drift: Spread,
+    /// Fraction of episodes that fell.
+    pub fall_rate: Spread,
+    /// The sweep's mean |achieved − target| as a fraction of the 10th–90th percentile range
+    /// (fp32 and Q4, which are swept).
+    pub conditioning_error: Option<Spread>,
+}
+
+/// A quantity's value in each draw, their mean and its 95% interval (Student's t over the
+/// draws).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Spread {
+    /// Each draw's value, in draw order.
+    pub values: Vec<f64>,
+    /// Their mean.
+    pub mean: f64,
+    /// The 95% interval of the mean: `mean ± t · s / √n`.
+    pub low: f64,
+    /// See `low`.
+    pub high: f64,
+}
+
+/// Student's t, 97.5th percentile, for 1 to 20 degrees of freedom.
+const T_975: [f64; 20] = [
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+    2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+];
+
+impl Spread {
+    /// The spread of `values` (at least one).
+    pub fn of(values: Vec<f64>) -> Spread {
+        let n = values.len().max(1) as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let half = if values.len() < 2 {
+            0.0
+        } else {
+            let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+            let t = T_975[(values.len() - 2).min(T_975.len() - 1)];
+            t * (var / n).sqrt()
+        };
+        Spread {
+            values,
+            mean,
+            low: mean - half,
+            high: mean + half,
+        }
+    }
+
+    /// Largest minus smallest draw.
+    pub fn range(&self) -> f64 {
+        let (lo, hi) = self
+            .values
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(*v), b.max(*v))
+            });
+        hi - lo
+    }
+}
+
+/// The seed study of `draws`: BC and every variant each draw made.
+fn seed_study(draws: &[crate::pipeline::Draw], variants: &[NamedVariant]) -> Option<SeedStudy> {
+    if draws.len() < 2 {
+        return None;
+    }
+    let names: Vec<&str> = draws[0]
+        .evals
+        .iter()
+        .map(|e| e.name.as_str())
+        .filter(|n| *n != "expert")
+        .filter(|n| draws.iter().all(|d| d.evals.iter().any(|e| e.name == *n)))
+        .collect();
+    let policies = names
+        .iter()
+        .map(|name| {
+            let eval = |d: &crate::pipeline::Draw| {
+                d.evals
+                    .iter()
+                    .find(|e| e.name == *name)
+                    .map(|e| e.summary)
+                    .expect("present in every draw")
+            };
+            let each = |f: &dyn Fn(&dt_sim::EvalSummary) -> f64| {
+                Spread::of(draws.iter().map(|d| f(&eval(d))).collect())
+            };
+            let conditioning: Option<Vec<f64>> = draws
+                .iter()
+                .map(|d| {
+                    d.conditioning
+                        .policies
+                        .iter()
+                        .find(|c| c.policy == *name)
+                        .map(|c| c.error_fraction)
+                })
+                .collect();
+            PolicySpread {
+                name: name.to_string(),
+                label: match *name {
+                    "bc" => "BC baseline".into(),
+                    n => variants
+                        .iter()
+                        .find(|v| v.name == n)
+                        .map_or_else(|| n.to_string(), |v| v.label.clone()),
+                },
+                reward: each(&|s| s.reward.mean),
+                forward_speed: each(&|s| s.forward_speed.mean),
+                lateral_drift: each(&|s| s.lateral_drift.mean),
+                fall_rate: each(&|s| s.fall_rate),
+                conditioning_error: conditioning.map(Spread::of),
+            }
+        })
+        .collect();
+    Some(SeedStudy {
+        seeds: draws.iter().map(|d| d.seed).collect(),
+        policies,
+    })
 }
 
 fn ideal() -> String {
@@ -278,6 +426,7 @@ impl Parts<'_> {
                 .map(|c| ConditioningReport::of(c, bc.summary.reward.mean)),
             imu: self.imu.name().into(),
             reward: self.reward,
+            seed_study: seed_study(self.draws, self.variants),
         })
     }
 }
@@ -411,6 +560,32 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
         save(
             "conditioning.svg",
             conditioning_chart(c, &record.demos.returns),
+        )?;
+    }
+    if let Some(study) = &report.seed_study {
+        let group = |f: &dyn Fn(&PolicySpread) -> &Spread| -> Vec<(String, Vec<f64>)> {
+            study
+                .policies
+                .iter()
+                .map(|p| (p.label.clone(), f(p).values.clone()))
+                .collect()
+        };
+        let n = study.seeds.len();
+        save(
+            "seed_study_return.svg",
+            box_plot(
+                &format!("Mean return of each of {n} training draws"),
+                "mean episode return",
+                &group(&|p| &p.reward),
+            ),
+        )?;
+        save(
+            "seed_study_speed.svg",
+            box_plot(
+                &format!("Forward speed of each of {n} training draws"),
+                "mean forward speed (m/s)",
+                &group(&|p| &p.forward_speed),
+            ),
         )?;
     }
     let (paired, stacked) = movement_plots(report);
@@ -612,6 +787,30 @@ fn walking_flags(s: &mut String, r: &Report) {
             "**Not walking forward** (under half the expert's {:.3} m/s, whatever the return): {}.\n",
             r.expert.motion.forward_speed.mean,
             slow.join(", ")
+        );
+    }
+    // A failing Q4 and what fine-tuning at 4 bits made of it.
+    let speed = |name: &str| {
+        r.variants
+            .iter()
+            .find(|v| v.id.name == name)
+            .map(|v| (v.id.label.as_str(), v.motion.forward_speed.mean))
+    };
+    if let Some((_, q4)) = speed("q4").filter(|(_, v)| *v < floor) {
+        let rescued: Vec<String> = ["qat4", "p_ft_q4"]
+            .iter()
+            .filter_map(|n| speed(n))
+            .filter(|(_, v)| *v >= floor)
+            .map(|(label, v)| format!("{label} ({v:.3} m/s)"))
+            .collect();
+        let _ = writeln!(
+            s,
+            "Q4 ({q4:.3} m/s) fails the floor; {}.\n",
+            if rescued.is_empty() {
+                "neither QAT-4 nor P+FT+Q4 rescues it".to_string()
+            } else {
+                format!("fine-tuning at 4 bits rescues it: {}", rescued.join(", "))
+            }
         );
     }
 }
@@ -896,6 +1095,79 @@ fn results_table(s: &mut String, r: &Report) {
     }
 }
 
+/// `mean [low, high]` with `digits` decimals.
+fn interval(x: &Spread, digits: usize) -> String {
+    format!(
+        "{:.digits$} [{:.digits$}, {:.digits$}]",
+        x.mean, x.low, x.high
+    )
+}
+
+/// The seed study: each policy's mean and 95% interval across training draws, and the draws.
+fn seed_study_section(s: &mut String, study: &SeedStudy, r: &Report) {
+    let n = study.seeds.len();
+    let _ = writeln!(
+        s,
+        "## Training draws
+"
+    );
+    let _ = writeln!(
+        s,
+        "{n} draws: the decision transformer, BC and the board's model trained with seeds {:?} on the same demonstrations, each draw's fp32, Q4 and tiny evaluated on the same {} episodes. Mean across draws and its 95% interval (Student's t).\n",
+        study.seeds,
+        r.expert.reward.n
+    );
+    let _ = writeln!(s, "| policy | return | forward speed (m/s) | lateral drift (m) | fall rate | conditioning error / range |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    for p in &study.policies {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} |",
+            p.label,
+            interval(&p.reward, 1),
+            interval(&p.forward_speed, 3),
+            interval(&p.lateral_drift, 2),
+            interval(&p.fall_rate, 3),
+            p.conditioning_error
+                .as_ref()
+                .map_or_else(|| "—".into(), |c| interval(c, 2))
+        );
+    }
+    let _ = writeln!(s, "\nEach draw:\n");
+    let _ = writeln!(
+        s,
+        "| policy | {} |",
+        (0..n)
+            .map(|d| format!("draw {} (seed {})", d + 1, study.seeds[d]))
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    let _ = writeln!(s, "|---|{}", "---|".repeat(n));
+    for p in &study.policies {
+        let cells: Vec<String> = (0..n)
+            .map(|d| {
+                format!(
+                    "{:.1}, {:.3} m/s",
+                    p.reward.values[d], p.forward_speed.values[d]
+                )
+            })
+            .collect();
+        let _ = writeln!(s, "| {} | {} |", p.label, cells.join(" | "));
+    }
+    if let Some(fp32) = study.policies.iter().find(|p| p.name == "fp32") {
+        let spread = fp32.reward.range();
+        let _ = writeln!(
+            s,
+            "\nfp32's return across draws: {:.1} to {:.1}, a spread of {:.1} = {:.0}% of the mean.\n",
+            fp32.reward.values.iter().copied().fold(f64::INFINITY, f64::min),
+            fp32.reward.values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            spread,
+            100.0 * spread / fp32.reward.mean.abs().max(1e-9)
+        );
+    }
+    let _ = writeln!(s, "![return across draws](plots/seed_study_return.svg)\n\n![forward speed across draws](plots/seed_study_speed.svg)\n");
+}
+
 /// Bittle's ESP32 static RAM a firmware can give the policy (of its 520 KB).
 const ESP32_RAM_BUDGET: u64 = 160 * 1024;
 
@@ -1007,6 +1279,9 @@ fn markdown(r: &Report, filmstrip: bool) -> String {
         conditioning_section(&mut s, c);
     }
     movement_tables(&mut s, r);
+    if let Some(study) = &r.seed_study {
+        seed_study_section(&mut s, study, r);
+    }
     board_section(&mut s, r);
     let _ = writeln!(s, "\n## Plots\n");
     let _ = writeln!(s, "Return per bit width (the paper's Fig. 2):\n\n![reward per bit width](plots/reward_per_bits.svg)\n");
@@ -1108,6 +1383,18 @@ mod tests {
     /// layout and numbers cannot drift unnoticed. A change that means to alter the report
     /// updates the golden files (the failing run writes `*.actual` beside them).
     #[test]
+    fn a_spread_is_the_mean_and_students_interval() {
+        let s = Spread::of(vec![10.0, 12.0, 14.0]);
+        assert_eq!(s.mean, 12.0);
+        // s = 2, n = 3, t(2) = 4.303: ± 4.303 · 2 / √3.
+        let half = 4.303 * 2.0 / 3f64.sqrt();
+        assert!((s.high - 12.0 - half).abs() < 1e-9 && (12.0 - s.low - half).abs() < 1e-9);
+        assert_eq!(s.range(), 4.0);
+        let one = Spread::of(vec![5.0]);
+        assert_eq!((one.low, one.mean, one.high), (5.0, 5.0, 5.0));
+    }
+
+    #[test]
     fn the_report_matches_its_golden_files() {
         let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/report");
         let cfg = PipelineConfig::preset("quick").unwrap();
@@ -1132,6 +1419,7 @@ mod tests {
             conditioning: Some(&conditioning),
             imu: dt_sim::ImuVelocity::Estimated,
             reward: dt_sim::RewardKind::Paper,
+            draws: &[],
         };
         let stages: Vec<StageTime> = [
             "gaits",

@@ -59,6 +59,10 @@ pub struct TrainArgs {
     /// Peak learning rate (default: the preset's).
     #[arg(long)]
     pub lr: Option<f64>,
+    /// The learning rate at the last step, as a fraction of the peak: a cosine from the end
+    /// of the warm-up (1: constant, the DT paper's schedule).
+    #[arg(long, value_name = "F", default_value_t = 1.0)]
+    pub final_lr: f64,
     /// Seed of the initial weights, batches and dropout.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -150,6 +154,7 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<TrainRun> {
     if let Some(s) = args.steps {
         schedule.steps = s;
     }
+    schedule.final_lr_fraction = args.final_lr;
     if let Some(lr) = args.lr {
         schedule.lr = lr;
     }

@@ -169,12 +169,29 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     let tiny = &train["tiny"];
     let candidates = tiny["candidates"].as_array().unwrap();
     assert_eq!(candidates.len(), 6, "{tiny}");
-    let chosen = &candidates[tiny["chosen"].as_u64().unwrap() as usize];
-    let best = candidates
-        .iter()
-        .map(|c| c["selection_return"].as_f64().unwrap())
-        .fold(f64::MIN, f64::max);
-    assert_eq!(chosen["selection_return"].as_f64(), Some(best));
+    let (expert_speed, fraction) = (
+        tiny["floor"][0].as_f64().unwrap(),
+        tiny["floor"][1].as_f64().unwrap(),
+    );
+    chosen_by_the_floor(
+        candidates,
+        tiny["chosen"].as_u64().unwrap(),
+        fraction * expert_speed,
+    );
+    // The decision transformer: its snapshots from the second half of training scored the
+    // same way, the chosen one copied to dt.safetensors.
+    let dt = &train["dt_selection"];
+    let floor = dt["floor_fraction"].as_f64().unwrap() * dt["expert_speed"].as_f64().unwrap();
+    let dt_candidates = dt["candidates"].as_array().unwrap();
+    assert!(!dt_candidates.is_empty(), "{dt}");
+    chosen_by_the_floor(dt_candidates, dt["chosen"].as_u64().unwrap(), floor);
+    let chosen_file = dt_candidates[dt["chosen"].as_u64().unwrap() as usize]["file"]
+        .as_str()
+        .unwrap();
+    assert_eq!(
+        std::fs::read(chosen_file).unwrap(),
+        std::fs::read(dir.join("models/dt.safetensors")).unwrap()
+    );
     assert!(dir.join("models/board/tiny.safetensors").exists());
     assert_eq!(report["imu"], "estimated");
     for v in variants {
@@ -290,6 +307,51 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     assert!(err.contains("[5/7] evaluate: up to date"), "{err}");
     assert!(err.contains("[6/7] conditioning: up to date"), "{err}");
     assert_eq!(std::fs::read(&q1).unwrap(), before);
+
+    // A second training draw: only its own stages run, on the same demonstrations; the report
+    // gives each policy's value in both draws and their interval.
+    let (c, d) = (config.to_str().unwrap(), dir.to_str().unwrap());
+    let two = tinydt(&[
+        "pipeline", "--config", c, "--out", d, "--json", "--seeds", "2",
+    ]);
+    let err = String::from_utf8_lossy(&two.stderr).into_owned();
+    let two = ok(&two);
+    for line in [
+        "[3/7] train: up to date",
+        "[3/7] train (draw 2): decision",
+        "[6/7] conditioning (draw 2): done",
+    ] {
+        assert!(err.contains(line), "{line}: {err}");
+    }
+    assert!(!err.contains("collect: done"), "{err}");
+    let study = &two["seed_study"];
+    assert_eq!(study["seeds"].as_array().unwrap().len(), 2, "{study}");
+    assert_eq!(study["seeds"][0], 0);
+    let names: Vec<&str> = study["policies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["bc", "fp32", "q4", "tiny"], "{study}");
+    let fp32 = &study["policies"][1];
+    assert_eq!(
+        fp32["reward"]["values"][0],
+        two["variants"][0]["reward"]["mean"]
+    );
+    assert!(
+        fp32["conditioning_error"]["values"]
+            .as_array()
+            .unwrap()
+            .len()
+            == 2
+    );
+    let low = fp32["reward"]["low"].as_f64().unwrap();
+    assert!(low <= fp32["reward"]["mean"].as_f64().unwrap());
+    assert!(dir.join("draws/d1/models/dt.safetensors").exists());
+    assert!(dir.join("plots/seed_study_return.svg").exists());
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("## Training draws"), "{md}");
 }
 
 #[test]
@@ -326,4 +388,32 @@ fn bad_pipeline_input_is_one_clear_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("bogus.mcap"), "{err}");
     assert!(!root.join("x.svg").exists());
+}
+
+/// `chosen` is the best selection return among the candidates at `floor` or faster, or the
+/// fastest when none is.
+fn chosen_by_the_floor(candidates: &[serde_json::Value], chosen: u64, floor: f64) {
+    let get = |c: &serde_json::Value, k: &str| c[k].as_f64().unwrap();
+    let walking: Vec<_> = candidates
+        .iter()
+        .filter(|c| get(c, "forward_speed") >= floor)
+        .collect();
+    let want = if walking.is_empty() {
+        candidates
+            .iter()
+            .map(|c| get(c, "forward_speed"))
+            .fold(f64::MIN, f64::max)
+    } else {
+        walking
+            .iter()
+            .map(|c| get(c, "selection_return"))
+            .fold(f64::MIN, f64::max)
+    };
+    let c = &candidates[chosen as usize];
+    let key = if walking.is_empty() {
+        "forward_speed"
+    } else {
+        "selection_return"
+    };
+    assert_eq!(get(c, key), want, "{candidates:?}");
 }

@@ -105,6 +105,20 @@ struct StepConstants {
 
 /// The learning rate at `step` (from 0): linear warm-up to `lr` over `warmup` steps, then
 /// constant (the reference implementation's schedule).
+/// The learning rate of step `step` (from 0) of `cfg`: the warm-up, then a cosine from `lr`
+/// to `lr · final_lr_fraction` at the last step (constant when the fraction is 1).
+pub fn scheduled_lr(cfg: &crate::TrainConfig, step: usize) -> f64 {
+    let warm = warmup_lr(cfg.lr, cfg.warmup_steps, step);
+    if cfg.final_lr_fraction >= 1.0 || step < cfg.warmup_steps {
+        return warm;
+    }
+    let span = cfg.steps.saturating_sub(cfg.warmup_steps + 1).max(1) as f64;
+    let t = ((step - cfg.warmup_steps) as f64 / span).min(1.0);
+    let f = cfg.final_lr_fraction;
+    cfg.lr * (f + (1.0 - f) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()))
+}
+
+/// Linear warm-up of `lr` over `warmup` steps.
 pub fn warmup_lr(lr: f64, warmup: usize, step: usize) -> f64 {
     if warmup == 0 {
         lr
@@ -281,6 +295,22 @@ mod tests {
         assert_eq!(warmup_lr(1.0, 4, 3), 1.0);
         assert_eq!(warmup_lr(1.0, 4, 100), 1.0);
         assert_eq!(warmup_lr(0.5, 0, 0), 0.5);
+        let cfg = crate::TrainConfig {
+            steps: 110,
+            warmup_steps: 10,
+            lr: 1.0,
+            final_lr_fraction: 0.1,
+            ..crate::TrainConfig::default()
+        };
+        assert_eq!(scheduled_lr(&cfg, 9), 1.0);
+        assert_eq!(scheduled_lr(&cfg, 10), 1.0);
+        assert!((scheduled_lr(&cfg, 60) - 0.55).abs() < 0.01);
+        assert!((scheduled_lr(&cfg, 109) - 0.1).abs() < 1e-12);
+        let constant = crate::TrainConfig {
+            final_lr_fraction: 1.0,
+            ..cfg
+        };
+        assert_eq!(scheduled_lr(&constant, 109), 1.0);
     }
 
     #[test]

@@ -21,7 +21,7 @@ use crate::dropout::Dropout;
 use crate::error::{ModelError, Result};
 use crate::model::DecisionTransformer;
 use crate::norm::Normalization;
-use crate::optim::{clip_factor, grad_norm, warmup_lr, AdamW, AdamWParams};
+use crate::optim::{clip_factor, grad_norm, scheduled_lr, AdamW, AdamWParams};
 use crate::Checkpoint;
 
 /// How to train.
@@ -41,6 +41,15 @@ pub struct TrainConfig {
     pub weight_decay: f64,
     /// Seed of batches and dropout.
     pub seed: u64,
+    /// The learning rate at the last step as a fraction of `lr`, reached by a cosine from the
+    /// end of the warm-up. Default 1 (constant after the warm-up, the DT paper's). Files from
+    /// before it trained at a constant rate.
+    #[serde(default = "constant")]
+    pub final_lr_fraction: f64,
+}
+
+fn constant() -> f64 {
+    1.0
 }
 
 impl Default for TrainConfig {
@@ -53,6 +62,7 @@ impl Default for TrainConfig {
             grad_clip: 0.25,
             weight_decay: 1e-4,
             seed: 0,
+            final_lr_fraction: 1.0,
         }
     }
 }
@@ -72,6 +82,12 @@ impl TrainConfig {
         }
         if !(self.grad_clip.is_finite() && self.grad_clip > 0.0) {
             return bad(format!("gradient clip {} must be positive", self.grad_clip));
+        }
+        if !(self.final_lr_fraction.is_finite() && (0.0..=1.0).contains(&self.final_lr_fraction)) {
+            return bad(format!(
+                "final learning-rate fraction {} must be 0 to 1",
+                self.final_lr_fraction
+            ));
         }
         if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
             return bad(format!("weight decay {} must be ≥ 0", self.weight_decay));
@@ -584,7 +600,7 @@ impl<L: Learner> Trainer<L> {
         if !value.is_finite() || !norm.is_finite() {
             return Err(ModelError::Diverged { step: i + 1 });
         }
-        let lr = warmup_lr(self.cfg.lr, self.cfg.warmup_steps, i);
+        let lr = scheduled_lr(&self.cfg, i);
         self.opt.step(
             &self.vars,
             &grads,

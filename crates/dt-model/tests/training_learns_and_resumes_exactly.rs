@@ -64,6 +64,7 @@ fn schedule(steps: usize) -> TrainConfig {
         grad_clip: 1.0,
         weight_decay: 0.0,
         seed: 5,
+        final_lr_fraction: 1.0,
     }
 }
 
@@ -134,6 +135,34 @@ fn a_resumed_run_ends_where_the_uninterrupted_one_does() {
     }
     assert_eq!(resumed.weights().unwrap(), straight.weights().unwrap());
     assert_eq!(resumed.log(), straight.log());
+
+    // With a decaying rate (a cosine to a tenth over the 30 steps), a run stopped at step 12
+    // and resumed lands where the straight run does.
+    let decaying = TrainConfig {
+        final_lr_fraction: 0.1,
+        ..schedule(30)
+    };
+    let mut t = Trainer::new(init.clone(), norm.clone(), decaying.clone()).unwrap();
+    let mut straight_decay = Trainer::new(init.clone(), norm.clone(), decaying.clone()).unwrap();
+    while !straight_decay.is_done() {
+        straight_decay.step(&d).unwrap();
+    }
+    for _ in 0..12 {
+        t.step(&d).unwrap();
+    }
+    t.save_state(&state).unwrap();
+    let mut resumed = Trainer::resume(init.clone(), norm.clone(), decaying, &state).unwrap();
+    while !resumed.is_done() {
+        resumed.step(&d).unwrap();
+    }
+    assert_eq!(
+        resumed.weights().unwrap(),
+        straight_decay.weights().unwrap()
+    );
+    assert_ne!(
+        straight_decay.weights().unwrap(),
+        straight.weights().unwrap()
+    );
 
     // Another learning rate is another run: refused, naming what was saved.
     let other = TrainConfig {
