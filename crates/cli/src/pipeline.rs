@@ -26,7 +26,7 @@ use serde_json::json;
 use crate::eval::{evaluate_policy, progress, PolicyRun};
 use crate::records::{
     read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, Selection, SizeRecord,
-    TrainRecord, VariantId, VariantRecord,
+    TrainRecord, VariantId, VariantRecord, Yardstick,
 };
 use crate::stamp::{Digest, Stamp};
 use crate::train::load_trajectories;
@@ -1307,29 +1307,33 @@ fn train_dt(
         "      dt: final loss {:.5} in {:.1} s",
         outcome.final_loss, outcome.seconds
     );
-    let (selection, expert_speed) = selection_episodes_and_floor(r)?;
-    let fp32 = variants(&r.cfg)
-        .into_iter()
-        .find(|v| v.name == "fp32")
-        .context("the fp32 variant")?;
-    let half = run.schedule.steps / 2;
+    let (selection, yardstick) = selection_episodes_and_floor(r)?;
+    let made = variants(&r.cfg);
+    let of = |name: &str| made.iter().find(|v| v.name == name);
+    let fp32 = of("fp32").context("the fp32 variant")?;
     let mut candidates = Vec::new();
-    for (step, path) in snapshots.into_iter().filter(|(step, _)| *step >= half) {
+    for (step, path) in scored_snapshots(snapshots, run.schedule.steps) {
         let ck = crate::model_policy::read_checkpoint(&path)?;
-        let made = dt_compress::compress(&ck, &fp32.variant, None, |_| {})
-            .with_context(|| format!("{}: cannot export", path.display()))?;
-        let blob = path.with_extension("tdt");
-        crate::blob_cmds::write_atomic(&blob, &made.blob)?;
-        let summary = score(r, selection, &blob, &format!("dt step {step}"))?;
-        candidates.push(candidate(0, run.schedule.seed, step, &summary, path));
+        let label = format!("dt step {step}");
+        let summary = score(r, selection, &export(&ck, fp32, &path, "tdt")?, &label)?;
+        let mut c = candidate(0, run.schedule.seed, step, &summary, path.clone());
+        if let Some(q4) = of("q4") {
+            let q = score(
+                r,
+                selection,
+                &export(&ck, q4, &path, "q4.tdt")?,
+                &format!("{label}, Q4"),
+            )?;
+            c.q4 = Some(crate::records::Score {
+                selection_return: q.reward.mean,
+                forward_speed: q.forward_speed.mean,
+                lateral_drift: q.lateral_drift.mean,
+            });
+        }
+        candidates.push(c);
     }
-    let chosen = Selection::choose(
-        candidates,
-        selection.episodes,
-        expert_speed,
-        r.cfg.selection_floor,
-    )
-    .context("the decision transformer saved no snapshot in its second half")?;
+    let chosen = Selection::choose(candidates, yardstick)
+        .context("the decision transformer saved no snapshot in its second half")?;
     let winner = chosen.winner();
     std::fs::copy(&winner.file, &run.out)
         .with_context(|| format!("{}: cannot write", run.out.display()))?;
@@ -1337,8 +1341,31 @@ fn train_dt(
     Ok((outcome, chosen))
 }
 
-/// The episodes snapshots are scored on, and the expert's mean forward speed there.
-fn selection_episodes_and_floor(r: &Run) -> anyhow::Result<(EvalConfig, f64)> {
+/// The snapshots worth scoring: those of the second half of training, one every 500 steps
+/// (and the last).
+fn scored_snapshots(snapshots: Vec<(usize, PathBuf)>, steps: usize) -> Vec<(usize, PathBuf)> {
+    snapshots
+        .into_iter()
+        .filter(|(step, _)| *step >= steps / 2 && (step % 500 == 0 || *step == steps))
+        .collect()
+}
+
+/// `ck` made into `variant` beside `path` (with `extension`): the blob to score.
+fn export(
+    ck: &dt_model::Checkpoint,
+    variant: &NamedVariant,
+    path: &Path,
+    extension: &str,
+) -> anyhow::Result<PathBuf> {
+    let made = dt_compress::compress(ck, &variant.variant, None, |_| {})
+        .with_context(|| format!("{}: cannot make {}", path.display(), variant.label))?;
+    let blob = path.with_extension(extension);
+    crate::blob_cmds::write_atomic(&blob, &made.blob)?;
+    Ok(blob)
+}
+
+/// The episodes snapshots are scored on, and the expert there.
+fn selection_episodes_and_floor(r: &Run) -> anyhow::Result<(EvalConfig, Yardstick)> {
     let selection = EvalConfig {
         threads: crate::eval::threads_for(r.cfg.threads, selection_episodes(&r.cfg)),
         batch: crate::eval::DEFAULT_BATCH,
@@ -1346,8 +1373,20 @@ fn selection_episodes_and_floor(r: &Run) -> anyhow::Result<(EvalConfig, f64)> {
     };
     let gaits: GaitsRecord = read_json(&r.data_dir.join("gaits.json"))?;
     let what = eval_run("expert", gaits.selected[0]);
-    let expert = evaluate_policy(&r.robot.model, &r.robot.env, selection, &what, &|_| {})?;
-    Ok((selection, EvalSummary::of(&expert).forward_speed.mean))
+    let expert = EvalSummary::of(&evaluate_policy(
+        &r.robot.model,
+        &r.robot.env,
+        selection,
+        &what,
+        &|_| {},
+    )?);
+    let yardstick = Yardstick {
+        episodes: selection.episodes,
+        expert_speed: expert.forward_speed.mean,
+        expert_drift: expert.lateral_drift.mean.abs(),
+        floor_fraction: r.cfg.selection_floor,
+    };
+    Ok((selection, yardstick))
 }
 
 /// `policy` run on the selection episodes.
@@ -1383,6 +1422,7 @@ fn candidate(
         selection_return: summary.reward.mean,
         forward_speed: summary.forward_speed.mean,
         lateral_drift: summary.lateral_drift.mean,
+        q4: None,
         file,
     }
 }
@@ -1390,18 +1430,34 @@ fn candidate(
 /// One line on what a selection chose.
 fn report_choice(name: &str, s: &Selection) {
     let w = s.winner();
+    let q4 =
+        w.q4.map(|q| {
+            format!(
+                "; its Q4 {:.1}, {:.3} m/s",
+                q.selection_return, q.forward_speed
+            )
+        })
+        .unwrap_or_default();
+    let verdict = match (s.floor_met, s.drift_met) {
+        (true, true) => String::new(),
+        (true, false) => format!(
+            "; every walker drifted past the expert's {:.2} m + {} m",
+            s.expert_drift,
+            Selection::DRIFT_MARGIN
+        ),
+        (false, _) => format!(
+            "; none reached {:.0}% of it, so the fastest",
+            100.0 * s.floor_fraction
+        ),
+    };
     eprintln!(
-        "      {name}: the snapshot at step {} of {} candidates (selection return {:.1}, forward {:.3} m/s against the expert's {:.3}{})",
+        "      {name}: the snapshot at step {} of {} candidates (selection return {:.1}, forward {:.3} m/s, drift {:+.2} m{q4}; the expert's {:.3} m/s{verdict})",
         w.step,
         s.candidates.len(),
         w.selection_return,
         w.forward_speed,
+        w.lateral_drift,
         s.expert_speed,
-        if s.floor_met {
-            String::new()
-        } else {
-            format!("; none reached {:.0}% of it, so the fastest", 100.0 * s.floor_fraction)
-        }
     );
 }
 
@@ -1448,7 +1504,12 @@ fn train_tiny(
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let steps = r.cfg.train_steps * TINY_STEPS_FACTOR;
     let every = steps.div_ceil(TINY_SNAPSHOTS).max(1);
-    let (selection, expert_speed) = selection_episodes_and_floor(r)?;
+    let (selection, yardstick) = selection_episodes_and_floor(r)?;
+    let made = variants(&r.cfg);
+    let fp32 = made
+        .iter()
+        .find(|v| v.name == "fp32")
+        .context("the fp32 variant")?;
     // The students train side by side, one thread each, when there are cores for both: a
     // small model's step does not keep two cores busy (about 140% of two on the quick
     // preset), so together they finish sooner. Their results do not depend on it.
@@ -1517,19 +1578,16 @@ fn train_tiny(
             out.final_loss, out.seconds
         );
         for (step, path) in snapshots {
+            // Scored through the runtime (an fp32 blob), which batches episodes; candle
+            // steps them one at a time.
             let label = format!("student {student}, step {step}");
-            let summary = score(r, selection, &path, &label)?;
+            let ck = crate::model_policy::read_checkpoint(&path)?;
+            let summary = score(r, selection, &export(&ck, fp32, &path, "tdt")?, &label)?;
             candidates.push(candidate(student, seed, step, &summary, path));
         }
         outcomes.push(out);
     }
-    let chosen = Selection::choose(
-        candidates,
-        selection.episodes,
-        expert_speed,
-        r.cfg.selection_floor,
-    )
-    .context("no tiny student was trained")?;
+    let chosen = Selection::choose(candidates, yardstick).context("no tiny student was trained")?;
     let winner = chosen.winner();
     let out = checkpoint_of(&r.models(), "tiny");
     std::fs::copy(&winner.file, &out)
@@ -1537,10 +1595,7 @@ fn train_tiny(
     report_choice("tiny", &chosen);
     Ok(crate::records::TinyRecord {
         outcome: outcomes[winner.student].clone(),
-        chosen: chosen.chosen,
-        selection_episodes: selection.episodes,
-        floor: Some((chosen.expert_speed, chosen.floor_fraction)),
-        candidates: chosen.candidates,
+        selection: chosen,
     })
 }
 

@@ -166,25 +166,20 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     // The board's model: the best of its distilled students' snapshots, and every variant's
     // time on the ESP32 measured on the emulated Cortex-M4F (where QEMU is installed).
     let train = json_file(&dir.join("models/train.json"));
-    let tiny = &train["tiny"];
+    let tiny = &train["tiny"]["selection"];
     let candidates = tiny["candidates"].as_array().unwrap();
     assert_eq!(candidates.len(), 6, "{tiny}");
-    let (expert_speed, fraction) = (
-        tiny["floor"][0].as_f64().unwrap(),
-        tiny["floor"][1].as_f64().unwrap(),
-    );
-    chosen_by_the_floor(
-        candidates,
-        tiny["chosen"].as_u64().unwrap(),
-        fraction * expert_speed,
-    );
+    chosen_by_the_floor(tiny);
     // The decision transformer: its snapshots from the second half of training scored the
     // same way, the chosen one copied to dt.safetensors.
     let dt = &train["dt_selection"];
-    let floor = dt["floor_fraction"].as_f64().unwrap() * dt["expert_speed"].as_f64().unwrap();
     let dt_candidates = dt["candidates"].as_array().unwrap();
     assert!(!dt_candidates.is_empty(), "{dt}");
-    chosen_by_the_floor(dt_candidates, dt["chosen"].as_u64().unwrap(), floor);
+    assert!(
+        dt_candidates[0]["q4"]["forward_speed"].is_f64(),
+        "the Q4 of each is scored: {dt}"
+    );
+    chosen_by_the_floor(dt);
     let chosen_file = dt_candidates[dt["chosen"].as_u64().unwrap() as usize]["file"]
         .as_str()
         .unwrap();
@@ -390,30 +385,43 @@ fn bad_pipeline_input_is_one_clear_error() {
     assert!(!root.join("x.svg").exists());
 }
 
-/// `chosen` is the best selection return among the candidates at `floor` or faster, or the
-/// fastest when none is.
-fn chosen_by_the_floor(candidates: &[serde_json::Value], chosen: u64, floor: f64) {
-    let get = |c: &serde_json::Value, k: &str| c[k].as_f64().unwrap();
-    let walking: Vec<_> = candidates
-        .iter()
-        .filter(|c| get(c, "forward_speed") >= floor)
-        .collect();
-    let want = if walking.is_empty() {
-        candidates
-            .iter()
-            .map(|c| get(c, "forward_speed"))
-            .fold(f64::MIN, f64::max)
-    } else {
-        walking
-            .iter()
-            .map(|c| get(c, "selection_return"))
-            .fold(f64::MIN, f64::max)
+/// The selection `s` chose by its rule: each candidate judged by the worse of its fp32 and Q4
+/// scores, the best return among those at the floor and within the drift cap, else at the
+/// floor, else the fastest.
+fn chosen_by_the_floor(s: &serde_json::Value) {
+    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
+    let floor = f(s, "floor_fraction") * f(s, "expert_speed");
+    let cap = f(s, "expert_drift") + 0.3;
+    let worst = |c: &serde_json::Value| {
+        let mut w = (
+            f(c, "selection_return"),
+            f(c, "forward_speed"),
+            f(c, "lateral_drift").abs(),
+        );
+        if c["q4"].is_object() {
+            let q = &c["q4"];
+            w = (
+                w.0.min(f(q, "selection_return")),
+                w.1.min(f(q, "forward_speed")),
+                w.2.max(f(q, "lateral_drift").abs()),
+            );
+        }
+        w
     };
-    let c = &candidates[chosen as usize];
-    let key = if walking.is_empty() {
-        "forward_speed"
-    } else {
-        "selection_return"
+    let candidates = s["candidates"].as_array().unwrap();
+    let ws: Vec<_> = candidates.iter().map(worst).collect();
+    let pick = |keep: &dyn Fn(&(f64, f64, f64)) -> bool, key: &dyn Fn(&(f64, f64, f64)) -> f64| {
+        ws.iter()
+            .filter(|w| keep(w))
+            .map(key)
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))))
     };
-    assert_eq!(get(c, key), want, "{candidates:?}");
+    let chosen = ws[s["chosen"].as_u64().unwrap() as usize];
+    if let Some(best) = pick(&|w| w.1 >= floor && w.2 <= cap, &|w| w.0) {
+        assert_eq!(chosen.0, best, "{s}");
+    } else if let Some(best) = pick(&|w| w.1 >= floor, &|w| w.0) {
+        assert_eq!(chosen.0, best, "{s}");
+    } else {
+        assert_eq!(Some(chosen.1), pick(&|_| true, &|w| w.1), "{s}");
+    }
 }
