@@ -132,6 +132,13 @@ pub struct PipelineConfig {
     /// the peak (a cosine from the warm-up's end; 1: constant).
     #[serde(default = "constant_lr")]
     pub final_lr_fraction: f64,
+    /// Students distilled for the board's model (each snapshot of each is a candidate).
+    #[serde(default = "default_tiny_students")]
+    pub tiny_students: usize,
+    /// Optimizer steps of each student, as a multiple of `train_steps` (a small model
+    /// imitating a teacher needs more steps than the teacher did).
+    #[serde(default = "default_tiny_steps_factor")]
+    pub tiny_steps_factor: usize,
 }
 
 impl PipelineConfig {
@@ -159,6 +166,11 @@ impl PipelineConfig {
             selection_floor: default_selection_floor(),
             seeds: 1,
             final_lr_fraction: constant_lr(),
+            // One student on both cores for twice the steps: a quick run's draws are several
+            // minutes shorter, and on the quick preset's selection episodes the second
+            // student's snapshots were never the only straight walker (BENCHMARKS.md).
+            tiny_students: 1,
+            tiny_steps_factor: 2,
         };
         match name {
             "quick" => Ok(quick),
@@ -170,6 +182,8 @@ impl PipelineConfig {
                 eval_episodes: 250,
                 heldout_episodes: 20,
                 sweep_episodes: 50,
+                tiny_students: default_tiny_students(),
+                tiny_steps_factor: default_tiny_steps_factor(),
                 ..quick
             }),
             other => bail!("--preset {other}: expected quick or paper"),
@@ -215,6 +229,13 @@ impl PipelineConfig {
         if self.bc_top == 0.0 {
             bail!("config: bc_top must be above 0");
         }
+        if !(1..=MAX_TINY_STUDENTS).contains(&self.tiny_students) || self.tiny_steps_factor == 0 {
+            bail!(
+                "config: tiny_students {} must be 1 to {MAX_TINY_STUDENTS} and tiny_steps_factor {} at least 1",
+                self.tiny_students,
+                self.tiny_steps_factor
+            );
+        }
         Ok(())
     }
 
@@ -238,6 +259,17 @@ fn constant_lr() -> f64 {
 fn default_selection_floor() -> f64 {
     0.5
 }
+
+fn default_tiny_students() -> usize {
+    2
+}
+
+fn default_tiny_steps_factor() -> usize {
+    3
+}
+
+/// The most board students a run distils.
+const MAX_TINY_STUDENTS: usize = 8;
 
 fn default_heldout() -> usize {
     10
@@ -512,6 +544,7 @@ impl Run {
             selection_episodes(c),
             c.selection_floor,
             c.final_lr_fraction,
+            (c.tiny_students, c.tiny_steps_factor),
         ));
         Ok(d)
     }
@@ -887,9 +920,13 @@ fn model_stages(
         Stage::Train,
         &format!(
             "decision transformer (its snapshots scored on selection episodes) and BC, {} steps \
-             each; the board's tiny DT, {TINY_STUDENTS} students distilled for {} steps",
+             each; the board's tiny DT, {} distilled for {} steps",
             cfg.train_steps,
-            cfg.train_steps * TINY_STEPS_FACTOR
+            match cfg.tiny_students {
+                1 => "1 student".to_string(),
+                n => format!("{n} students"),
+            },
+            cfg.train_steps * cfg.tiny_steps_factor
         ),
         &run.train_inputs()?,
         |r| {
@@ -1236,10 +1273,6 @@ fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningReco
     Ok(record)
 }
 
-/// Students distilled for the board's model, and the optimizer steps of each as a multiple of
-/// `train_steps` (a small model imitating a teacher needs more steps than the teacher did).
-const TINY_STUDENTS: u64 = 2;
-const TINY_STEPS_FACTOR: usize = 3;
 /// Snapshots of each student the selection considers (evenly spaced, the last included).
 const TINY_SNAPSHOTS: usize = 3;
 
@@ -1489,8 +1522,8 @@ fn train_student(
     Ok(Student { outcome, snapshots })
 }
 
-/// The board's model: [`TINY_STUDENTS`] students of [`DtConfig::tiny`]'s shape distilled from
-/// the run's decision transformer, [`TINY_STEPS_FACTOR`] × `train_steps` each. A small student
+/// The board's model: `tiny_students` students of [`DtConfig::tiny`]'s shape distilled from
+/// the run's decision transformer, `tiny_steps_factor` × `train_steps` each. A small student
 /// that imitates its teacher closely offline still walks differently in closed loop from one
 /// seed or snapshot to the next (measured on the quick preset: 226 to 320 against the teacher's
 /// 324), so [`TINY_SNAPSHOTS`] snapshots of each are run on selection episodes, seeds apart from
@@ -1502,7 +1535,8 @@ fn train_tiny(
 ) -> anyhow::Result<crate::records::TinyRecord> {
     let dir = r.models().join("board");
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    let steps = r.cfg.train_steps * TINY_STEPS_FACTOR;
+    let steps = r.cfg.train_steps * r.cfg.tiny_steps_factor;
+    let students = r.cfg.tiny_students;
     let every = steps.div_ceil(TINY_SNAPSHOTS).max(1);
     let (selection, yardstick) = selection_episodes_and_floor(r)?;
     let made = variants(&r.cfg);
@@ -1513,9 +1547,9 @@ fn train_tiny(
     // The students train side by side, one thread each, when there are cores for both: a
     // small model's step does not keep two cores busy (about 140% of two on the quick
     // preset), so together they finish sooner. Their results do not depend on it.
-    let side_by_side = dt_sim::Threads::resolve(r.cfg.threads, TINY_STUDENTS as usize).count
-        >= TINY_STUDENTS as usize;
-    let runs: Vec<TrainRun> = (0..TINY_STUDENTS)
+    let side_by_side =
+        students > 1 && dt_sim::Threads::resolve(r.cfg.threads, students).count >= students;
+    let runs: Vec<TrainRun> = (0..students as u64)
         .map(|student| TrainRun {
             model: DtConfig::tiny(),
             schedule: TrainConfig {

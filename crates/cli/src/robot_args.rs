@@ -69,8 +69,8 @@ pub struct RobotArgs {
     #[arg(long)]
     pub no_randomization: bool,
     /// The state's velocity: `estimated` on board from the IMU and the commanded joints (what
-    /// a real robot can run), or `ideal`, the paper's true velocity plus noise. The reward is
-    /// the paper's either way. A policy must be run with the velocity it was trained on.
+    /// a real robot can run), or `ideal`, the paper's true velocity plus noise. The reward does
+    /// not depend on it. A policy must be run with the velocity it was trained on.
     #[arg(long, value_enum, default_value_t = ImuMode::Estimated)]
     pub imu: ImuMode,
     /// The reward: `paper` (equation 1: any horizontal speed pays, and turning left) or

@@ -168,7 +168,10 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     let train = json_file(&dir.join("models/train.json"));
     let tiny = &train["tiny"]["selection"];
     let candidates = tiny["candidates"].as_array().unwrap();
-    assert_eq!(candidates.len(), 6, "{tiny}");
+    // Three snapshots of each student (the quick preset distils one).
+    let students = resolved["tiny_students"].as_integer().unwrap();
+    assert_eq!(students, 1);
+    assert_eq!(candidates.len() as i64, 3 * students, "{tiny}");
     chosen_by_the_floor(tiny);
     // The decision transformer: its snapshots from the second half of training scored the
     // same way, the chosen one copied to dt.safetensors.
@@ -364,6 +367,13 @@ fn bad_pipeline_input_is_one_clear_error() {
     std::fs::write(&config, "bits = [9]\n").unwrap();
     let out = pipeline(&root.join("run"), &config);
     assert!(String::from_utf8_lossy(&out.stderr).contains("bits 9"));
+    std::fs::write(&config, "tiny_students = 0\n").unwrap();
+    let out = pipeline(&root.join("run"), &config);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("tiny_students 0"),
+        "{err}"
+    );
     let out = tinydt(&[
         "pipeline",
         "--preset",

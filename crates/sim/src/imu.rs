@@ -49,8 +49,8 @@ pub struct ImuConfig {
     pub gyro_bias: f32,
     /// Per-episode accelerometer bias, uniform in ± this (m/s²). Default 0.5 (about 50 mg).
     pub accel_bias: f32,
-    /// The state's velocity: estimated on board (default) or the noisy truth. The reward is the
-    /// paper's either way, from the noisy true velocity, so returns stay comparable.
+    /// The state's velocity: estimated on board (default) or the noisy truth. The reward does
+    /// not depend on it (it reads the noisy true velocity), so returns stay comparable.
     pub velocity: ImuVelocity,
 }
 
