@@ -166,9 +166,9 @@ impl PipelineConfig {
             selection_floor: default_selection_floor(),
             seeds: 1,
             final_lr_fraction: constant_lr(),
-            // One student on both cores for twice the steps: a quick run's draws are several
-            // minutes shorter, and on the quick preset's selection episodes the second
-            // student's snapshots were never the only straight walker (BENCHMARKS.md).
+            // One student on both cores for twice the steps (six snapshots of it): the train
+            // stage takes 148 s instead of 331 (two for three times; BENCHMARKS.md).
+            // The paper preset keeps two.
             tiny_students: 1,
             tiny_steps_factor: 2,
         };
@@ -1273,8 +1273,15 @@ fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningReco
     Ok(record)
 }
 
-/// Snapshots of each student the selection considers (evenly spaced, the last included).
-const TINY_SNAPSHOTS: usize = 3;
+/// Snapshots of the board's students the selection considers, all students together (each
+/// student's evenly spaced, its last included, and at least [`TINY_SNAPSHOTS_EACH`] of each).
+const TINY_SNAPSHOTS: usize = 6;
+const TINY_SNAPSHOTS_EACH: usize = 3;
+
+/// How many snapshots of each of `students` the selection considers.
+fn tiny_snapshots_each(students: usize) -> usize {
+    (TINY_SNAPSHOTS / students.max(1)).max(TINY_SNAPSHOTS_EACH)
+}
 
 /// Stage 3: the decision transformer, the BC baseline and the board's tiny decision
 /// transformer (`models/`, `models/board/`, `models/train.json`).
@@ -1526,7 +1533,7 @@ fn train_student(
 /// the run's decision transformer, `tiny_steps_factor` × `train_steps` each. A small student
 /// that imitates its teacher closely offline still walks differently in closed loop from one
 /// seed or snapshot to the next (measured on the quick preset: 226 to 320 against the teacher's
-/// 324), so [`TINY_SNAPSHOTS`] snapshots of each are run on selection episodes, seeds apart from
+/// 324), so [`tiny_snapshots_each`] snapshots of each are run on selection episodes, seeds apart from
 /// the evaluation's, and the best becomes `models/board/tiny.safetensors`.
 fn train_tiny(
     r: &Run,
@@ -1537,7 +1544,7 @@ fn train_tiny(
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let steps = r.cfg.train_steps * r.cfg.tiny_steps_factor;
     let students = r.cfg.tiny_students;
-    let every = steps.div_ceil(TINY_SNAPSHOTS).max(1);
+    let every = steps.div_ceil(tiny_snapshots_each(students)).max(1);
     let (selection, yardstick) = selection_episodes_and_floor(r)?;
     let made = variants(&r.cfg);
     let fp32 = made

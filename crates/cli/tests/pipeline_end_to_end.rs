@@ -168,10 +168,9 @@ fn a_miniature_pipeline_makes_every_artefact_and_they_agree() {
     let train = json_file(&dir.join("models/train.json"));
     let tiny = &train["tiny"]["selection"];
     let candidates = tiny["candidates"].as_array().unwrap();
-    // Three snapshots of each student (the quick preset distils one).
-    let students = resolved["tiny_students"].as_integer().unwrap();
-    assert_eq!(students, 1);
-    assert_eq!(candidates.len() as i64, 3 * students, "{tiny}");
+    // Six snapshots of the one student the quick preset distils.
+    assert_eq!(resolved["tiny_students"].as_integer(), Some(1));
+    assert_eq!(candidates.len(), 6, "{tiny}");
     chosen_by_the_floor(tiny);
     // The decision transformer: its snapshots from the second half of training scored the
     // same way, the chosen one copied to dt.safetensors.
