@@ -354,9 +354,15 @@ impl Drop for PtyLink {
 pub enum ServeUntil {
     /// Until `stop` is set.
     Stopped,
-    /// Until the first drive ends with a rest (or `stop`).
+    /// Until the first drive ends with a rest and the host has then sent nothing for
+    /// [`REST_LINGER`] (or `stop`): a host whose rest echo was lost in line noise sends the
+    /// rest again, and is answered.
     FirstRest,
 }
+
+/// How long [`ServeUntil::FirstRest`] goes on serving a silent host after the rest: two of
+/// `Robot::command`'s resend intervals at the longest timeout `drive` takes (1 s).
+pub const REST_LINGER: Duration = Duration::from_millis(1000);
 
 /// For testing drivers: random bytes put on the line from the robot, as a noisy cable or a
 /// loose connector does. Seeded, so a test sees the same noise every run.
@@ -427,12 +433,14 @@ pub fn serve(
         path: path.clone(),
         what: e.to_string(),
     };
+    let mut heard = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         loop {
             let n = link.read_available(&mut buf).map_err(io)?;
             if n == 0 {
                 break;
             }
+            heard = Instant::now();
             emulator.receive(&buf[..n]);
         }
         let now = base + start.elapsed().as_millis() as u64;
@@ -452,9 +460,8 @@ pub fn serve(
             && !emulator.finished().is_empty()
             && !emulator.firmware().busy()
             && pending_out.is_empty()
+            && heard.elapsed() >= REST_LINGER
         {
-            // Let the last echo reach the host before the terminal goes away.
-            std::thread::sleep(Duration::from_millis(50));
             break;
         }
         std::thread::sleep(Duration::from_millis(1));

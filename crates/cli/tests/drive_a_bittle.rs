@@ -203,6 +203,47 @@ fn line_noise_does_not_stop_a_20_second_drive() {
 }
 
 #[test]
+fn the_emulator_answers_a_rest_sent_again_after_its_echo_was_lost() {
+    // A host whose rest echo was lost in line noise sends `d` again; `emulate --once` must
+    // still be there to answer it (it used to end 50 ms after the first rest, and the host's
+    // resend met a closed port: the noisy drive above failed now and then).
+    let _clock = one_at_a_time();
+    let dir = scratch("drive-rest-again");
+    let robot = Emulated::start(&dir, &[]);
+    let out = drive(robot.port(), &["--policy", "stand", "--seconds", "1"]);
+    common::ok_text(&out);
+    // The host's resend comes half its timeout (at most 0.5 s) after the first rest.
+    std::thread::sleep(Duration::from_millis(400));
+    let mut port = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(robot.port())
+        .expect("the emulator's terminal is still there");
+    use std::io::{Read, Write};
+    port.write_all(b"d\n").unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut b = [0u8; 256];
+        while let Ok(n) = port.read(&mut b) {
+            if n == 0 || tx.send(b[..n].to_vec()).is_err() {
+                break;
+            }
+        }
+    });
+    let t = Instant::now();
+    let mut heard = Vec::new();
+    while !heard.windows(2).any(|w| w == b"d\n" || w == b"d\r") {
+        let left = Duration::from_secs(2).saturating_sub(t.elapsed());
+        match rx.recv_timeout(left) {
+            Ok(bytes) => heard.extend(bytes),
+            Err(_) => panic!("no echo of the second rest: {heard:?}"),
+        }
+    }
+    let (_, drives) = robot.finish();
+    assert!(!drives.as_array().unwrap().is_empty(), "{drives}");
+}
+
+#[test]
 fn a_link_of_mostly_noise_is_refused_in_one_line_and_rests_the_robot() {
     let _clock = one_at_a_time();
     let dir = scratch("drive-garbage");
