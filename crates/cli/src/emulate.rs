@@ -41,7 +41,8 @@ pub struct EmulateArgs {
     /// protective shift.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Exit after the first drive ends with a rest (`d`).
+    /// Exit after the first drive ends with a rest (`d`) and the host has then sent nothing
+    /// for a second (a rest sent again, its echo lost in line noise, is answered).
     #[arg(long)]
     pub once: bool,
     /// Write every drive's summary (return, displacement, speed, frames) to this JSON file
