@@ -25,7 +25,7 @@ use serde_json::json;
 
 use crate::eval::{evaluate_policy, progress, PolicyRun};
 use crate::records::{
-    read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, Selection, SizeRecord,
+    read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, Score, Selection, SizeRecord,
     TrainRecord, VariantId, VariantRecord, Yardstick,
 };
 use crate::stamp::{Digest, Stamp};
@@ -228,6 +228,17 @@ impl PipelineConfig {
         }
         if self.bc_top == 0.0 {
             bail!("config: bc_top must be above 0");
+        }
+        if self
+            .train_steps
+            .checked_mul(self.tiny_steps_factor)
+            .is_none()
+        {
+            bail!(
+                "config: train_steps {} × tiny_steps_factor {} is too many steps",
+                self.train_steps,
+                self.tiny_steps_factor
+            );
         }
         if !(1..=MAX_TINY_STUDENTS).contains(&self.tiny_students) || self.tiny_steps_factor == 0 {
             bail!(
@@ -1315,9 +1326,10 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
         );
         Ok(out)
     };
-    let (dt, dt_selection) = train_dt(r, data, run(ModelKind::Dt, "dt")?)?;
+    let scoring = Scoring::new(r)?;
+    let (dt, dt_selection) = train_dt(r, data, run(ModelKind::Dt, "dt")?, &scoring)?;
     let bc = train(&run(ModelKind::Bc, "bc")?, "bc")?;
-    let tiny = train_tiny(r, data, run(ModelKind::Dt, "tiny")?)?;
+    let tiny = train_tiny(r, data, run(ModelKind::Dt, "tiny")?, &scoring)?;
     let record = TrainRecord {
         dt,
         dt_selection: Some(dt_selection),
@@ -1328,9 +1340,10 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
     Ok(record)
 }
 
-/// The decision transformer: trained with a checkpoint every 250 steps, each from the second
-/// half of training kept, exported to fp32 and run on the selection episodes, and the best by
-/// [`Selection::choose`] (the floor on forward progress first, then the return) becomes
+/// The decision transformer: trained with a checkpoint every 250 steps, those of the second
+/// half of training every 500 steps (and the last) exported to fp32 and Q4 and run on the
+/// selection episodes, and the best by [`Selection::choose`] (each judged by its worse
+/// variant: the floor on forward progress and the drift cap first, then the return) becomes
 /// `models/dt.safetensors`, which the variants and the board's students start from. One
 /// training draw's last step can stand still where an earlier one walks (the quick preset's
 /// seed 0: 0.009 m/s at the end).
@@ -1338,6 +1351,7 @@ fn train_dt(
     r: &Run,
     data: &Dataset,
     run: TrainRun,
+    scoring: &Scoring,
 ) -> anyhow::Result<(dt_model::TrainOutcome, Selection)> {
     let dir = r.models().join("snapshots");
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -1347,32 +1361,18 @@ fn train_dt(
         "      dt: final loss {:.5} in {:.1} s",
         outcome.final_loss, outcome.seconds
     );
-    let (selection, yardstick) = selection_episodes_and_floor(r)?;
-    let made = variants(&r.cfg);
-    let of = |name: &str| made.iter().find(|v| v.name == name);
-    let fp32 = of("fp32").context("the fp32 variant")?;
     let mut candidates = Vec::new();
     for (step, path) in scored_snapshots(snapshots, run.schedule.steps) {
         let ck = crate::model_policy::read_checkpoint(&path)?;
         let label = format!("dt step {step}");
-        let summary = score(r, selection, &export(&ck, fp32, &path, "tdt")?, &label)?;
-        let mut c = candidate(0, run.schedule.seed, step, &summary, path.clone());
-        if let Some(q4) = of("q4") {
-            let q = score(
-                r,
-                selection,
-                &export(&ck, q4, &path, "q4.tdt")?,
-                &format!("{label}, Q4"),
-            )?;
-            c.q4 = Some(crate::records::Score {
-                selection_return: q.reward.mean,
-                forward_speed: q.forward_speed.mean,
-                lateral_drift: q.lateral_drift.mean,
-            });
+        let fp32 = scoring.score(r, &ck, &scoring.fp32, &path, "tdt", &label)?;
+        let mut c = candidate(0, run.schedule.seed, step, fp32, path.clone());
+        if let Some(q4) = &scoring.q4 {
+            c.q4 = Some(scoring.score(r, &ck, q4, &path, "q4.tdt", &format!("{label}, Q4"))?);
         }
         candidates.push(c);
     }
-    let chosen = Selection::choose(candidates, yardstick)
+    let chosen = Selection::choose(candidates, scoring.yardstick)
         .context("the decision transformer saved no snapshot in its second half")?;
     let winner = chosen.winner();
     std::fs::copy(&winner.file, &run.out)
@@ -1390,78 +1390,92 @@ fn scored_snapshots(snapshots: Vec<(usize, PathBuf)>, steps: usize) -> Vec<(usiz
         .collect()
 }
 
-/// `ck` made into `variant` beside `path` (with `extension`): the blob to score.
-fn export(
-    ck: &dt_model::Checkpoint,
-    variant: &NamedVariant,
-    path: &Path,
-    extension: &str,
-) -> anyhow::Result<PathBuf> {
-    let made = dt_compress::compress(ck, &variant.variant, None, |_| {})
-        .with_context(|| format!("{}: cannot make {}", path.display(), variant.label))?;
-    let blob = path.with_extension(extension);
-    crate::blob_cmds::write_atomic(&blob, &made.blob)?;
-    Ok(blob)
+/// How the train stage scores snapshots: the selection episodes, the expert on them (run
+/// once for the DT's and the students' selections) and the variants a snapshot is exported as.
+struct Scoring {
+    episodes: EvalConfig,
+    yardstick: Yardstick,
+    fp32: NamedVariant,
+    /// The run's Q4, where its bit widths make one.
+    q4: Option<NamedVariant>,
 }
 
-/// The episodes snapshots are scored on, and the expert there.
-fn selection_episodes_and_floor(r: &Run) -> anyhow::Result<(EvalConfig, Yardstick)> {
-    let selection = EvalConfig {
-        threads: crate::eval::threads_for(r.cfg.threads, selection_episodes(&r.cfg)),
-        batch: crate::eval::DEFAULT_BATCH,
-        ..EvalConfig::new(selection_episodes(&r.cfg), selection_seed(r.cfg.seed))
-    };
-    let gaits: GaitsRecord = read_json(&r.data_dir.join("gaits.json"))?;
-    let what = eval_run("expert", gaits.selected[0]);
-    let expert = EvalSummary::of(&evaluate_policy(
-        &r.robot.model,
-        &r.robot.env,
-        selection,
-        &what,
-        &|_| {},
-    )?);
-    let yardstick = Yardstick {
-        episodes: selection.episodes,
-        expert_speed: expert.forward_speed.mean,
-        expert_drift: expert.lateral_drift.mean.abs(),
-        floor_fraction: r.cfg.selection_floor,
-    };
-    Ok((selection, yardstick))
-}
+impl Scoring {
+    fn new(r: &Run) -> anyhow::Result<Scoring> {
+        let episodes = EvalConfig {
+            threads: crate::eval::threads_for(r.cfg.threads, selection_episodes(&r.cfg)),
+            batch: crate::eval::DEFAULT_BATCH,
+            ..EvalConfig::new(selection_episodes(&r.cfg), selection_seed(r.cfg.seed))
+        };
+        let gaits: GaitsRecord = read_json(&r.data_dir.join("gaits.json"))?;
+        let what = eval_run("expert", gaits.selected[0]);
+        let expert = EvalSummary::of(&evaluate_policy(
+            &r.robot.model,
+            &r.robot.env,
+            episodes,
+            &what,
+            &|_| {},
+        )?);
+        let yardstick = Yardstick {
+            episodes: episodes.episodes,
+            expert_speed: expert.forward_speed.mean,
+            expert_drift: expert.lateral_drift.mean.abs(),
+            floor_fraction: r.cfg.selection_floor,
+        };
+        let made = variants(&r.cfg);
+        let take = |name: &str| made.iter().find(|v| v.name == name).cloned();
+        let fp32 = take("fp32").context("the fp32 variant")?;
+        let q4 = take("q4");
+        Ok(Scoring {
+            episodes,
+            yardstick,
+            fp32,
+            q4,
+        })
+    }
 
-/// `policy` run on the selection episodes.
-fn score(
-    r: &Run,
-    selection: EvalConfig,
-    policy: &Path,
-    label: &str,
-) -> anyhow::Result<EvalSummary> {
-    let bar = progress(
-        selection.episodes as u64,
-        &format!("selection episodes ({label})"),
-    );
-    let what = eval_run(&policy.display().to_string(), GaitKind::Trot);
-    let results = evaluate_policy(&r.robot.model, &r.robot.env, selection, &what, &|_| {
-        bar.inc(1)
-    });
-    bar.finish_and_clear();
-    Ok(EvalSummary::of(&results?))
+    /// `ck` made into `variant` beside `path` (with `extension`) and run on the selection
+    /// episodes through dt-runtime.
+    fn score(
+        &self,
+        r: &Run,
+        ck: &dt_model::Checkpoint,
+        variant: &NamedVariant,
+        path: &Path,
+        extension: &str,
+        label: &str,
+    ) -> anyhow::Result<Score> {
+        let made = dt_compress::compress(ck, &variant.variant, None, |_| {})
+            .with_context(|| format!("{}: cannot make {}", path.display(), variant.label))?;
+        let blob = path.with_extension(extension);
+        crate::blob_cmds::write_atomic(&blob, &made.blob)?;
+        let bar = progress(
+            self.episodes.episodes as u64,
+            &format!("selection episodes ({label})"),
+        );
+        let what = eval_run(&blob.display().to_string(), GaitKind::Trot);
+        let results = evaluate_policy(&r.robot.model, &r.robot.env, self.episodes, &what, &|_| {
+            bar.inc(1)
+        });
+        bar.finish_and_clear();
+        Ok(Score::of(&EvalSummary::of(&results?)))
+    }
 }
 
 fn candidate(
     student: usize,
     seed: u64,
     step: usize,
-    summary: &EvalSummary,
+    score: Score,
     file: PathBuf,
 ) -> crate::records::Candidate {
     crate::records::Candidate {
         student,
         seed,
         step,
-        selection_return: summary.reward.mean,
-        forward_speed: summary.forward_speed.mean,
-        lateral_drift: summary.lateral_drift.mean,
+        selection_return: score.selection_return,
+        forward_speed: score.forward_speed,
+        lateral_drift: score.lateral_drift,
         q4: None,
         file,
     }
@@ -1539,18 +1553,13 @@ fn train_tiny(
     r: &Run,
     data: &Dataset,
     base: TrainRun,
+    scoring: &Scoring,
 ) -> anyhow::Result<crate::records::TinyRecord> {
     let dir = r.models().join("board");
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let steps = r.cfg.train_steps * r.cfg.tiny_steps_factor;
     let students = r.cfg.tiny_students;
     let every = steps.div_ceil(tiny_snapshots_each(students)).max(1);
-    let (selection, yardstick) = selection_episodes_and_floor(r)?;
-    let made = variants(&r.cfg);
-    let fp32 = made
-        .iter()
-        .find(|v| v.name == "fp32")
-        .context("the fp32 variant")?;
     // The students train side by side, one thread each, when there are cores for both: a
     // small model's step does not keep two cores busy (about 140% of two on the quick
     // preset), so together they finish sooner. Their results do not depend on it.
@@ -1623,12 +1632,13 @@ fn train_tiny(
             // steps them one at a time.
             let label = format!("student {student}, step {step}");
             let ck = crate::model_policy::read_checkpoint(&path)?;
-            let summary = score(r, selection, &export(&ck, fp32, &path, "tdt")?, &label)?;
-            candidates.push(candidate(student, seed, step, &summary, path));
+            let score = scoring.score(r, &ck, &scoring.fp32, &path, "tdt", &label)?;
+            candidates.push(candidate(student, seed, step, score, path));
         }
         outcomes.push(out);
     }
-    let chosen = Selection::choose(candidates, yardstick).context("no tiny student was trained")?;
+    let chosen =
+        Selection::choose(candidates, scoring.yardstick).context("no tiny student was trained")?;
     let winner = chosen.winner();
     let out = checkpoint_of(&r.models(), "tiny");
     std::fs::copy(&winner.file, &out)

@@ -125,6 +125,17 @@ pub struct Score {
     pub lateral_drift: f64,
 }
 
+impl Score {
+    /// The means of `summary`.
+    pub fn of(summary: &dt_sim::EvalSummary) -> Score {
+        Score {
+            selection_return: summary.reward.mean,
+            forward_speed: summary.forward_speed.mean,
+            lateral_drift: summary.lateral_drift.mean,
+        }
+    }
+}
+
 impl Candidate {
     /// The worse of its scores (fp32's and Q4's, where there is one): return, speed and
     /// |drift|.

@@ -373,6 +373,14 @@ fn bad_pipeline_input_is_one_clear_error() {
         !out.status.success() && err.contains("tiny_students 0"),
         "{err}"
     );
+    std::fs::write(&config, "tiny_steps_factor = 9223372036854775807\n").unwrap();
+    let out = pipeline(&root.join("run"), &config);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("too many steps"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
     let out = tinydt(&[
         "pipeline",
         "--preset",
