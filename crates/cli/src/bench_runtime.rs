@@ -12,7 +12,7 @@ use dt_runtime::{
 };
 use serde::Serialize;
 
-use crate::model_policy::{blob_normalization, read_blob};
+use dt_eval::load::{blob_normalization, read_blob};
 
 /// Options of `tinydt bench runtime`.
 #[derive(Debug, Args)]
@@ -94,7 +94,7 @@ fn time_per_call(n: u64, f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Resul
 }
 
 /// Contexts per pass in the batched measurement (the evaluation's default batch).
-const BENCH_BATCH: usize = crate::eval::DEFAULT_BATCH;
+const BENCH_BATCH: usize = dt_eval::DEFAULT_BATCH;
 
 /// What `tinydt bench runtime --json` prints.
 #[derive(Debug, Serialize)]

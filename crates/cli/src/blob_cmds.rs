@@ -10,7 +10,7 @@ use dt_model::{Dataset, TrainConfig};
 use dt_runtime::{Granularity, Model, Policy, Scheme};
 use serde_json::{json, Value};
 
-use crate::model_policy::{parse_blob, read_blob, read_checkpoint};
+use dt_eval::load::{parse_blob, read_blob, read_checkpoint};
 
 /// Which values share a scale.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -249,7 +249,7 @@ impl CompressArgs {
             (None, _) => bail!("--finetune-steps needs --data DIR (the demonstrations)"),
             (Some(dir), _) => {
                 let name = dir.display().to_string();
-                let trajectories = crate::train::load_trajectories(dir)?;
+                let trajectories = dt_eval::load::load_trajectories(dir)?;
                 Dataset::new(trajectories, dt_sim::STATE_DIM, dt_sim::ACTION_DIM)
                     .map(Some)
                     .map_err(|e| anyhow::anyhow!("{name}: {e}"))

@@ -314,7 +314,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    let shard = crate::shard::Shard::resolve(&args.shard, &crate::shard::process_env)?;
+    let shard = args.shard.resolve()?;
     let (model, env_config) = args.robot.load()?;
     let gaits = args
         .gaits

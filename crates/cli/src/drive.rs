@@ -11,13 +11,10 @@ use clap::Args;
 use dt_bittle::joints::{action_to_degrees, clamp_frame, to_radians, OPENCAT_INDEX};
 use dt_bittle::{Command, ImuObserver, Robot};
 use dt_expert::{EpisodeMeta, EpisodeWriter, StepRecord};
-use dt_sim::{Action, History, Policy, RewardConfig, Stand, StepInfo, Trot, BALANCE_POSE};
+use dt_sim::{Action, History, Policy, RewardConfig, StepInfo, BALANCE_POSE};
 use serde::Serialize;
 
-use crate::model_policy::{
-    blob_normalization, builtin_expert, check_sizes, parse_blob, read_any_checkpoint, read_blob,
-    target_return, AnyCheckpoint, BcPolicy, CandlePolicy, PolicyArgs, PolicySource,
-};
+use crate::model_policy::PolicyArgs;
 use crate::robot_args::RobotArgs;
 
 /// `tinydt drive`.
@@ -250,52 +247,12 @@ impl DriveLog {
 
 /// Runs `tinydt drive`.
 pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
-    let source = PolicySource::parse(&args.policy)?;
     let (model, env_config) = args.robot.load()?;
-    let target = |norm: &dt_model::Normalization, max_ep_len: usize| {
-        target_return(args.what.target_return, &args.policy, norm, max_ep_len)
-    };
     // Everything that can fail on the host is checked before the port is opened.
-    match source {
-        PolicySource::Builtin(name) => match name.as_str() {
-            "stand" => drive(args, &model, &mut Stand),
-            "trot" => drive(args, &model, &mut Trot::default()),
-            _ => {
-                let mut expert =
-                    builtin_expert(&model, &env_config, &args.what.gait, args.what.velocity)?;
-                drive(args, &model, &mut expert)
-            }
-        },
-        PolicySource::Blob(path) => {
-            let bytes = read_blob(&path)?;
-            let blob = parse_blob(&path, &bytes)?;
-            let c = blob.config();
-            check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
-            let target = target(&blob_normalization(&blob), c.max_ep_len)?;
-            let plan = dt_runtime::Plan::new(dt_runtime::Kernel::best());
-            let mut policy = dt_sim::RuntimePolicy::new(blob, plan, target)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-            drive(args, &model, &mut policy)
-        }
-        PolicySource::Checkpoint(path) => {
-            let name = path.display().to_string();
-            let build = |e| anyhow::anyhow!("{name}: cannot build the model: {e}");
-            match read_any_checkpoint(&path)? {
-                AnyCheckpoint::Dt(ck) => {
-                    check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
-                    let target = target(&ck.normalization, ck.config.max_ep_len)?;
-                    let dt = ck.model().map_err(build)?;
-                    let mut policy = CandlePolicy::new(&dt, &ck.normalization, target)?;
-                    drive(args, &model, &mut policy)
-                }
-                AnyCheckpoint::Bc(ck) => {
-                    check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
-                    let bc = ck.model().map_err(build)?;
-                    drive(args, &model, &mut BcPolicy::new(&bc, &ck.normalization))
-                }
-            }
-        }
-    }
+    let what = args.what.run(&args.policy, false)?;
+    let loaded = dt_eval::LoadedPolicy::load(&what, &model, &env_config)?;
+    let mut policy = loaded.policy();
+    drive(args, &model, policy.as_mut())
 }
 
 fn drive(

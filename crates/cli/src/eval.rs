@@ -1,19 +1,13 @@
 //! `tinydt eval`: a policy on N randomised episodes.
 
-use anyhow::Context;
 use clap::Args;
-use dt_sim::{
-    evaluate_batched_observed, evaluate_observed, EpisodeResult, EvalConfig, EvalSummary, OnStep,
-    RuntimeBatch, Stand, Threads, Trot,
-};
+use dt_eval::shard::{EvalPart, PART_FORMAT};
+use dt_eval::{batch_or_default, PolicyRun};
+use dt_sim::{EvalConfig, EvalSummary, Threads};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::model_policy::{
-    blob_normalization, check_sizes, parse_blob, read_any_checkpoint, read_blob, AnyCheckpoint,
-    BcPolicy, CandlePolicy, PolicyArgs, PolicySource,
-};
+use crate::model_policy::PolicyArgs;
 use crate::robot_args::RobotArgs;
-use dt_model::Normalization;
 
 /// Evaluate a policy.
 #[derive(Debug, Args)]
@@ -77,210 +71,16 @@ pub struct EvalArgs {
     pub robot: RobotArgs,
 }
 
-/// What to evaluate: a policy (as `--policy` names it) and the options that shape it.
-#[derive(Debug, Clone)]
-pub struct PolicyRun {
-    /// `stand`, `trot`, `expert`, a `.tdt` blob or a `.safetensors` checkpoint.
-    pub policy: String,
-    /// The expert's gait.
-    pub gait: String,
-    /// The expert's commanded speed (m/s).
-    pub velocity: f32,
-    /// The return a decision transformer is conditioned on (default: the model's).
-    pub target_return: Option<f32>,
-    /// A blob runs in the int8-activation mode.
-    pub int8: bool,
-}
-
-/// The robot and what to run on it.
-struct Job<'a> {
-    model: &'a std::sync::Arc<dt_sim::RobotModel>,
-    env_config: &'a dt_sim::EnvConfig,
-    config: EvalConfig,
-    what: &'a PolicyRun,
-    on_done: &'a (dyn Fn(&EpisodeResult) + Sync),
-    on_step: OnStep<'a>,
-}
-
-type Results = Result<Vec<EpisodeResult>, dt_sim::RolloutError>;
-
-impl Job<'_> {
-    /// The return to condition on: `--target-return`, or the model's default (the best
-    /// demonstration return, or with a return horizon the best reward rate held throughout).
-    fn target(&self, norm: &Normalization, max_ep_len: usize) -> anyhow::Result<f32> {
-        crate::model_policy::target_return(
-            self.what.target_return,
-            &self.what.policy,
-            norm,
-            max_ep_len,
-        )
-    }
-
-    fn each<P: dt_sim::Policy>(&self, make: impl Fn(usize) -> P + Sync) -> Results {
-        evaluate_observed(
-            self.model,
-            self.env_config,
-            self.config,
-            make,
-            self.on_done,
-            self.on_step,
-        )
-    }
-
-    fn builtin(&self, name: &str) -> anyhow::Result<Results> {
-        Ok(match name {
-            "stand" => self.each(|_| Stand),
-            "expert" => {
-                // No action noise, so every episode's expert is the same: built (legs, stride
-                // scan) once and cloned.
-                let expert = crate::model_policy::builtin_expert(
-                    self.model,
-                    self.env_config,
-                    &self.what.gait,
-                    self.what.velocity,
-                )?;
-                self.each(|_| expert.clone())
-            }
-            _ => self.each(|_| Trot::default()),
-        })
-    }
-
-    /// A `.tdt` blob through dt-runtime, episodes served in lockstep batches.
-    fn blob(&self, path: &std::path::Path) -> anyhow::Result<Results> {
-        let bytes = read_blob(path)?;
-        let blob = parse_blob(path, &bytes)?;
-        let c = blob.config();
-        check_sizes(&path.display().to_string(), c.state_dim, c.act_dim)?;
-        let target = self.target(&blob_normalization(&blob), c.max_ep_len)?;
-        let plan = |batch| {
-            dt_runtime::Plan::new(dt_runtime::Kernel::best())
-                .with_batch(batch)
-                .with_int8(self.what.int8)
-        };
-        RuntimeBatch::new(blob, plan(1), target)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        // Checked just above: a batch of the same model and target cannot fail to build.
-        let make = |batch| RuntimeBatch::new(blob, plan(batch), target).expect("checked model");
-        Ok(evaluate_batched_observed(
-            self.model,
-            self.env_config,
-            self.config,
-            make,
-            self.on_done,
-            self.on_step,
-        ))
-    }
-
-    /// A `.safetensors` checkpoint through candle.
-    fn checkpoint(&self, path: &std::path::Path) -> anyhow::Result<Results> {
-        let name = path.display().to_string();
-        let build = |e| anyhow::anyhow!("{name}: cannot build the model: {e}");
-        Ok(match read_any_checkpoint(path)? {
-            AnyCheckpoint::Dt(ck) => {
-                let target = self.target(&ck.normalization, ck.config.max_ep_len)?;
-                check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
-                let dt = ck.model().map_err(build)?;
-                let norm = &ck.normalization;
-                CandlePolicy::new(&dt, norm, target)?;
-                self.each(|_| CandlePolicy::new(&dt, norm, target).expect("checked target"))
-            }
-            AnyCheckpoint::Bc(ck) => {
-                check_sizes(&name, ck.config.state_dim, ck.config.act_dim)?;
-                let bc = ck.model().map_err(build)?;
-                let norm = &ck.normalization;
-                self.each(|_| BcPolicy::new(&bc, norm))
-            }
-        })
-    }
-}
-
-/// Runs `what` on `config.episodes` randomised episodes (results in index order).
-pub fn evaluate_policy(
-    model: &std::sync::Arc<dt_sim::RobotModel>,
-    env_config: &dt_sim::EnvConfig,
-    config: EvalConfig,
-    what: &PolicyRun,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
-) -> anyhow::Result<Vec<EpisodeResult>> {
-    evaluate_policy_observed(model, env_config, config, what, on_done, &|_, _| {})
-}
-
-/// [`evaluate_policy`] with `on_step` seeing every step (the live view).
-pub fn evaluate_policy_observed(
-    model: &std::sync::Arc<dt_sim::RobotModel>,
-    env_config: &dt_sim::EnvConfig,
-    config: EvalConfig,
-    what: &PolicyRun,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
-    on_step: OnStep<'_>,
-) -> anyhow::Result<Vec<EpisodeResult>> {
-    let job = Job {
-        model,
-        env_config,
-        config,
-        what,
-        on_done,
-        on_step,
-    };
-    let results = match PolicySource::parse(&what.policy)? {
-        PolicySource::Builtin(name) => job.builtin(&name)?,
-        PolicySource::Blob(path) => job.blob(&path)?,
-        PolicySource::Checkpoint(path) => job.checkpoint(&path)?,
-    };
-    results.context("evaluation failed")
-}
-
-/// One shard's episodes, as `eval --shard I/N --out PART.json` writes them.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-pub struct EvalPart {
-    /// `tinydt eval part 1`.
-    pub format: String,
-    /// `--policy`.
-    pub policy: String,
-    /// CRC-32 and length of the policy's file (`builtin` for stand, trot, expert).
-    pub policy_digest: String,
-    /// Everything else the results depend on: options and the robot.
-    pub run: serde_json::Value,
-    /// Run seed.
-    pub seed: u64,
-    /// Episodes of the whole run.
-    pub episodes: usize,
-    /// Which shard, `[index, count]`.
-    pub shard: [usize; 2],
-    /// Its episodes, `[first, end)`.
-    pub range: [usize; 2],
-    /// Their results, in index order.
-    pub results: Vec<EpisodeResult>,
-}
-
-const PART_FORMAT: &str = "tinydt eval part 1";
-
-fn policy_digest(policy: &str) -> anyhow::Result<String> {
-    match PolicySource::parse(policy)? {
-        PolicySource::Builtin(_) => Ok("builtin".into()),
-        PolicySource::Blob(p) | PolicySource::Checkpoint(p) => {
-            let bytes =
-                std::fs::read(&p).with_context(|| format!("{}: cannot read", p.display()))?;
-            Ok(format!(
-                "crc32 {:08x}, {} bytes",
-                crc32fast::hash(&bytes),
-                bytes.len()
-            ))
-        }
-    }
-}
-
 /// What else a part's results depend on (compared by `--merge`).
 fn run_identity(
     args: &EvalArgs,
     env_config: &dt_sim::EnvConfig,
-    what: &PolicyRun,
 ) -> anyhow::Result<serde_json::Value> {
     Ok(serde_json::json!({
-        "gait": what.gait,
-        "velocity": what.velocity,
-        "target_return": what.target_return,
-        "int8": what.int8,
+        "gait": args.what.gait,
+        "velocity": args.what.velocity,
+        "target_return": args.what.target_return,
+        "int8": args.int8,
         "robot_crc32": format!("{:08x}", crc32fast::hash(args.robot.urdf_text()?.as_bytes())),
         "env": serde_json::to_value(env_config)?,
     }))
@@ -306,7 +106,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         .policy
         .clone()
         .ok_or_else(|| anyhow::anyhow!("--policy is required (or --merge PART.json...)"))?;
-    let shard = crate::shard::Shard::resolve(&args.shard, &crate::shard::process_env)?;
+    let shard = args.shard.resolve()?;
     if shard.is_some() != args.out.is_some() {
         anyhow::bail!(
             "--shard and --out PART.json go together: a shard writes its part for --merge"
@@ -331,13 +131,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         first: range.start,
         ..EvalConfig::new(range.len(), args.seed)
     };
-    let what = PolicyRun {
-        policy: policy.clone(),
-        gait: args.what.gait.clone(),
-        velocity: args.what.velocity,
-        target_return: args.what.target_return,
-        int8: args.int8,
-    };
+    let what = args.what.run(&policy, args.int8)?;
     if let Some(n) = args.target_sweep {
         if shard.is_some() {
             anyhow::bail!("--target-sweep runs whole; drop --shard");
@@ -347,8 +141,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let label = shard.unwrap_or(crate::shard::Shard::ALL).label(total);
     let (identity, digest) = match shard {
         Some(_) => (
-            run_identity(args, &env_config, &what)?,
-            policy_digest(&policy)?,
+            run_identity(args, &env_config)?,
+            dt_eval::policy_digest(&what.spec)?,
         ),
         None => (serde_json::Value::Null, String::new()),
     };
@@ -361,7 +155,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                 live.step(index, t);
             }
         };
-        evaluate_policy_observed(
+        dt_eval::evaluate_observed(
             &model,
             &env_config,
             config,
@@ -393,59 +187,15 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     }
 }
 
-/// Reads `paths` and joins their episodes, checking they are the parts of one run with every
-/// episode exactly once. Returns the policy and the results in index order.
-pub fn merge_parts(paths: &[std::path::PathBuf]) -> anyhow::Result<(String, Vec<EpisodeResult>)> {
-    let mut parts: Vec<(std::path::PathBuf, EvalPart)> = Vec::new();
-    for path in paths {
-        let part: EvalPart = crate::records::read_json(path)?;
-        if part.format != PART_FORMAT {
-            anyhow::bail!("{}: not a `tinydt eval --shard` part", path.display());
-        }
-        let [a, b] = part.range;
-        let indices_ok = part.results.len() == b.saturating_sub(a)
-            && part
-                .results
-                .iter()
-                .enumerate()
-                .all(|(k, r)| r.index == a + k);
-        if !indices_ok || b > part.episodes {
-            anyhow::bail!(
-                "{}: its results are not episodes {a}–{} of {}",
-                path.display(),
-                b.saturating_sub(1),
-                part.episodes
-            );
-        }
-        if let Some((first_path, first)) = parts.first() {
-            let same = first.policy == part.policy
-                && first.policy_digest == part.policy_digest
-                && first.run == part.run
-                && first.seed == part.seed
-                && first.episodes == part.episodes;
-            if !same {
-                anyhow::bail!(
-                    "{} and {}: parts of different runs (policy, its file, seed, episode count, options or robot differ)",
-                    first_path.display(),
-                    path.display()
-                );
-            }
-        }
-        parts.push((path.clone(), part));
-    }
-    let total = parts.first().map_or(0, |(_, p)| p.episodes);
-    let ranges: Vec<_> = parts
+/// Reads `paths` and joins their episodes ([`dt_eval::shard::merge_parts`]).
+pub fn merge_parts(
+    paths: &[std::path::PathBuf],
+) -> anyhow::Result<(String, Vec<dt_sim::EpisodeResult>)> {
+    let parts = paths
         .iter()
-        .map(|(path, p)| (path.as_path(), p.range))
-        .collect();
-    crate::shard::check_cover(&ranges, total)?;
-    parts.sort_by_key(|(_, p)| p.range[0]);
-    let policy = parts
-        .first()
-        .map(|(_, p)| p.policy.clone())
-        .unwrap_or_default();
-    let results = parts.into_iter().flat_map(|(_, p)| p.results).collect();
-    Ok((policy, results))
+        .map(|path| Ok((path.clone(), crate::records::read_json::<EvalPart>(path)?)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok(dt_eval::shard::merge_parts(parts)?)
 }
 
 /// `tinydt eval --target-sweep N`.
@@ -457,8 +207,8 @@ fn run_sweep(
     config: EvalConfig,
     what: &PolicyRun,
 ) -> anyhow::Result<()> {
-    use crate::conditioning::{measure, table, DemoReturns};
-    let name = what.policy.as_str();
+    use dt_eval::conditioning::{measure, DemoReturns, Measurement, RobotEnv};
+    let name = &what.spec.name();
     let policy = std::path::Path::new(name);
     if !(name.ends_with(".tdt") || name.ends_with(".safetensors")) {
         anyhow::bail!(
@@ -494,43 +244,31 @@ fn run_sweep(
     };
     // Read before the sweep, so a bad directory fails at once.
     let probe_episodes = match &probe_dir {
-        Some(dir) => Some(crate::train::load_trajectories(dir)?),
+        Some(dir) => Some(dt_eval::load::load_trajectories(dir)?),
         None => None,
     };
     let bar = progress(
         (demos.targets(n).len() * config.episodes) as u64,
         "episodes (all targets)",
     );
-    let c = measure(
-        (model, env),
-        config,
+    let measurement = Measurement {
         what,
         name,
-        (&demos, n),
-        probe_episodes.map(|e| (e, args.seed)),
-        &|| bar.inc(1),
-    );
+        demos: &demos,
+        targets: n,
+        probe_on: probe_episodes.map(|e| (e, args.seed)),
+    };
+    let c = measure(&RobotEnv { model, env }, config, measurement, &|| {
+        bar.inc(1)
+    });
     bar.finish_and_clear();
     let c = c?;
     if args.json {
         println!("{}", crate::records::to_json_line(&c)?);
     } else {
-        print!("{}", table(&c, &demos));
+        print!("{}", crate::conditioning::table(&c, &demos));
     }
     Ok(())
-}
-
-/// Episodes a worker serves together when `--batch` is 0: the fastest measured
-/// (BENCHMARKS.md, `tinydt eval --batch`).
-pub const DEFAULT_BATCH: usize = 16;
-
-/// `--batch`, 0 meaning [`DEFAULT_BATCH`].
-pub fn batch_or_default(batch: usize) -> usize {
-    if batch == 0 {
-        DEFAULT_BATCH
-    } else {
-        batch
-    }
 }
 
 /// `--threads` for `work` items, lowered (with a note on stderr) past 4 per core or past the

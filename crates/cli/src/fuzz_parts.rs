@@ -69,7 +69,7 @@ fn valid_parts(kind: usize, total: usize, count: usize) -> Vec<Value> {
                     range: [r.start, r.end],
                     episodes: r.map(meta).collect(),
                 }),
-                1 => serde_json::to_value(crate::eval::EvalPart {
+                1 => serde_json::to_value(dt_eval::shard::EvalPart {
                     format: "tinydt eval part 1".into(),
                     policy: "trot".into(),
                     policy_digest: "builtin".into(),

@@ -144,7 +144,7 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
         threads: crate::eval::threads_for(args.threads, 6 * args.episodes as usize),
         keep: args.keep,
     };
-    let shard = crate::shard::Shard::resolve(&args.shard, &crate::shard::process_env)?;
+    let shard = args.shard.resolve()?;
     if shard.is_some() != args.out.is_some() {
         bail!("--shard and --out PART.json go together: a shard writes its part for --merge");
     }

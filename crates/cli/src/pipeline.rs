@@ -23,13 +23,14 @@ use dt_sim::{episode_seed, EnvConfig, EvalConfig, EvalSummary, RobotModel, ACTIO
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::eval::{evaluate_policy, progress, PolicyRun};
+use crate::eval::progress;
 use crate::records::{
     read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, Score, Selection, SizeRecord,
     TrainRecord, VariantId, VariantRecord, Yardstick,
 };
 use crate::stamp::{Digest, Stamp};
-use crate::train::load_trajectories;
+use dt_eval::load::load_trajectories;
+use dt_eval::{evaluate as evaluate_policy, PolicyRun};
 
 /// Run the whole study: demonstrations, training, compression, evaluation, report.
 #[derive(Debug, Args)]
@@ -798,7 +799,7 @@ pub fn variants(cfg: &PipelineConfig) -> Vec<NamedVariant> {
 pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let last = args.stage.as_deref().and_then(Stage::named);
-    let shard = crate::shard::Shard::resolve(&args.shard, &crate::shard::process_env)?;
+    let shard = args.shard.resolve()?;
     if shard.is_some() && !matches!(last, Some(Stage::Collect | Stage::Evaluate)) {
         bail!("--shard runs one shard of one stage: add --stage collect or --stage evaluate");
     }
@@ -1152,12 +1153,12 @@ fn evaluate_shard(
     std::fs::create_dir_all(&dir)?;
     let config = EvalConfig {
         threads: crate::eval::threads_for(r.cfg.threads, range.len().max(1)),
-        batch: crate::eval::DEFAULT_BATCH,
+        batch: dt_eval::DEFAULT_BATCH,
         first: range.start,
         ..EvalConfig::new(range.len(), eval_seed(r.cfg.seed))
     };
     for Evaluated { name, policy } in policies(r, all) {
-        let what = eval_run(&policy, gait);
+        let what = eval_run(&policy, gait)?;
         let bar = progress(
             range.len() as u64,
             &format!("{} ({name})", shard.label(total)),
@@ -1238,37 +1239,34 @@ fn swept(cfg: &PipelineConfig) -> Vec<&'static str> {
 /// Stage 6: fp32 and Q4 across target returns, and the return-token probe on the held-out
 /// demonstrations (`eval/conditioning.json`).
 fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningRecord> {
-    use crate::conditioning::{measure, DemoReturns};
+    use dt_eval::conditioning::{measure, DemoReturns, Measurement, RobotEnv};
     let demos = DemoReturns::read(&r.demos())?;
     let n = r.cfg.sweep_targets;
     let config = EvalConfig {
         threads: crate::eval::threads_for(r.cfg.threads, r.cfg.sweep_episodes),
-        batch: crate::eval::DEFAULT_BATCH,
+        batch: dt_eval::DEFAULT_BATCH,
         ..EvalConfig::new(r.cfg.sweep_episodes, eval_seed(r.cfg.seed))
     };
-    let heldout = crate::train::load_trajectories(&r.heldout())?;
+    let heldout = dt_eval::load::load_trajectories(&r.heldout())?;
     let mut policies = Vec::new();
     for name in swept(&r.cfg) {
-        let what = PolicyRun {
-            policy: r.models().join(format!("{name}.tdt")).display().to_string(),
-            gait: "trot".into(),
-            velocity: 0.2,
-            target_return: None,
-            int8: false,
-        };
+        let what = dt_eval::PolicySpec::blob(r.models().join(format!("{name}.tdt"))).run();
         let bar = progress(
             (demos.targets(n).len() * config.episodes) as u64,
             &format!("episodes ({name}, all targets)"),
         );
-        let c = measure(
-            (&r.robot.model, &r.robot.env),
-            config,
-            &what,
+        let robot = RobotEnv {
+            model: &r.robot.model,
+            env: &r.robot.env,
+        };
+        let measurement = Measurement {
+            what: &what,
             name,
-            (&demos, n),
-            Some((heldout.clone(), r.cfg.seed)),
-            &|| bar.inc(1),
-        );
+            demos: &demos,
+            targets: n,
+            probe_on: Some((heldout.clone(), r.cfg.seed)),
+        };
+        let c = measure(&robot, config, measurement, &|| bar.inc(1));
         bar.finish_and_clear();
         let c = c?;
         eprintln!(
@@ -1363,7 +1361,7 @@ fn train_dt(
     );
     let mut candidates = Vec::new();
     for (step, path) in scored_snapshots(snapshots, run.schedule.steps) {
-        let ck = crate::model_policy::read_checkpoint(&path)?;
+        let ck = dt_eval::load::read_checkpoint(&path)?;
         let label = format!("dt step {step}");
         let fp32 = scoring.score(r, &ck, &scoring.fp32, &path, "tdt", &label)?;
         let mut c = candidate(0, run.schedule.seed, step, fp32, path.clone());
@@ -1404,11 +1402,11 @@ impl Scoring {
     fn new(r: &Run) -> anyhow::Result<Scoring> {
         let episodes = EvalConfig {
             threads: crate::eval::threads_for(r.cfg.threads, selection_episodes(&r.cfg)),
-            batch: crate::eval::DEFAULT_BATCH,
+            batch: dt_eval::DEFAULT_BATCH,
             ..EvalConfig::new(selection_episodes(&r.cfg), selection_seed(r.cfg.seed))
         };
         let gaits: GaitsRecord = read_json(&r.data_dir.join("gaits.json"))?;
-        let what = eval_run("expert", gaits.selected[0]);
+        let what = eval_run("expert", gaits.selected[0])?;
         let expert = EvalSummary::of(&evaluate_policy(
             &r.robot.model,
             &r.robot.env,
@@ -1453,7 +1451,7 @@ impl Scoring {
             self.episodes.episodes as u64,
             &format!("selection episodes ({label})"),
         );
-        let what = eval_run(&blob.display().to_string(), GaitKind::Trot);
+        let what = eval_run(&blob.display().to_string(), GaitKind::Trot)?;
         let results = evaluate_policy(&r.robot.model, &r.robot.env, self.episodes, &what, &|_| {
             bar.inc(1)
         });
@@ -1631,7 +1629,7 @@ fn train_tiny(
             // Scored through the runtime (an fp32 blob), which batches episodes; candle
             // steps them one at a time.
             let label = format!("student {student}, step {step}");
-            let ck = crate::model_policy::read_checkpoint(&path)?;
+            let ck = dt_eval::load::read_checkpoint(&path)?;
             let score = scoring.score(r, &ck, &scoring.fp32, &path, "tdt", &label)?;
             candidates.push(candidate(student, seed, step, score, path));
         }
@@ -1671,7 +1669,9 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
         .collect::<std::collections::BTreeSet<_>>()
         .into_iter()
         .map(|from| {
-            crate::model_policy::read_checkpoint(&checkpoint_of(&models, from)).map(|c| (from, c))
+            dt_eval::load::read_checkpoint(&checkpoint_of(&models, from))
+                .map(|c| (from, c))
+                .map_err(anyhow::Error::from)
         })
         .collect::<anyhow::Result<_>>()?;
     let fp32_bytes = std::fs::metadata(models.join("dt.safetensors"))?.len();
@@ -1789,13 +1789,13 @@ fn evaluate_policies(
     std::fs::create_dir_all(r.eval_dir())?;
     let config = EvalConfig {
         threads: crate::eval::threads_for(r.cfg.threads, r.cfg.eval_episodes),
-        batch: crate::eval::DEFAULT_BATCH,
+        batch: dt_eval::DEFAULT_BATCH,
         ..EvalConfig::new(r.cfg.eval_episodes, eval_seed(r.cfg.seed))
     };
     let mut records = Vec::new();
     let inputs = r.evaluate_inputs()?.hex();
     for Evaluated { name, policy } in policies(r, all) {
-        let what = eval_run(&policy, gait);
+        let what = eval_run(&policy, gait)?;
         let results = match sharded_results(r, &name, &inputs)? {
             Some(results) if !r.force => {
                 eprintln!("      {name}: evaluated by shards, picked up");
@@ -1836,14 +1836,8 @@ fn evaluate_policies(
 }
 
 /// How the evaluate stage runs `policy`.
-fn eval_run(policy: &str, gait: GaitKind) -> PolicyRun {
-    PolicyRun {
-        policy: policy.to_string(),
-        gait: gait.name().to_string(),
-        velocity: 0.2,
-        target_return: None,
-        int8: false,
-    }
+fn eval_run(policy: &str, gait: GaitKind) -> anyhow::Result<PolicyRun> {
+    Ok(dt_eval::PolicySpec::parse(policy, gait.name(), 0.2, false)?.run())
 }
 
 /// The evaluation seed of a run: apart from the demonstrations' seed.
@@ -1854,8 +1848,8 @@ pub fn eval_seed(seed: u64) -> u64 {
 /// Median µs per action of a blob on a full context, as a host policy runs it (fastest
 /// kernel, weights packed once), and its scratch bytes.
 fn latency(path: &Path) -> anyhow::Result<(f64, usize)> {
-    let bytes = crate::model_policy::read_blob(path)?;
-    let m = crate::model_policy::parse_blob(path, &bytes)?;
+    let bytes = dt_eval::load::read_blob(path)?;
+    let m = dt_eval::load::parse_blob(path, &bytes)?;
     let at = |e: dt_runtime::Error| anyhow::anyhow!("{}: {e}", path.display());
     let packed = dt_runtime::PackedModel::new(m, dt_runtime::Plan::new(dt_runtime::Kernel::best()))
         .map_err(at)?;
@@ -1879,23 +1873,21 @@ fn latency(path: &Path) -> anyhow::Result<(f64, usize)> {
 /// Writes the first `mcap_episodes` evaluation episodes of `what` as MCAP
 /// (`eval/NAME-episode-NNNNNN.mcap`).
 fn record_mcap(r: &Run, what: &PolicyRun, name: &str, seed: u64) -> anyhow::Result<()> {
-    use crate::model_policy::PolicySource;
     let mut env = dt_sim::Env::new(r.robot.model.clone(), r.robot.env.clone())?;
-    let source = PolicySource::parse(&what.policy)?;
-    let blob_bytes = match &source {
-        PolicySource::Blob(p) => Some(crate::model_policy::read_blob(p)?),
-        _ => None,
-    };
+    let loaded = dt_eval::LoadedPolicy::load(what, &r.robot.model, &r.robot.env)?;
     let actor = Actor {
         name: name.to_string(),
-        velocity: what.velocity,
+        velocity: match what.spec {
+            dt_eval::PolicySpec::Expert { velocity, .. } => velocity,
+            _ => 0.2,
+        },
         action_noise: 0.0,
     };
     for i in 0..r.cfg.mcap_episodes {
         let path = r
             .eval_dir()
             .join(format!("{name}-{}", dt_expert::episode_file_name(i)));
-        let config = json!({"pipeline_policy": name, "policy": what.policy, "eval_seed": seed, "episode_index": i});
+        let config = json!({"pipeline_policy": name, "policy": what.spec.name(), "eval_seed": seed, "episode_index": i});
         let recording = Recording {
             urdf: &r.robot.urdf,
             config: &config,
@@ -1904,31 +1896,7 @@ fn record_mcap(r: &Run, what: &PolicyRun, name: &str, seed: u64) -> anyhow::Resu
             seed: episode_seed(seed, i as u64),
             on_step: &|_, _| {},
         };
-        let mut policy: Box<dyn dt_sim::Policy + '_> = match (&source, &blob_bytes) {
-            (PolicySource::Builtin(_), _) => {
-                let command = dt_expert::Command {
-                    gait: GaitKind::parse(&what.gait)?.gait(),
-                    velocity: what.velocity,
-                    action_noise: 0.0,
-                    seed: 0,
-                };
-                Box::new(
-                    dt_expert::Expert::new(&r.robot.model, command)?
-                        .paced_for(r.robot.env.servo.max_speed)?,
-                )
-            }
-            (PolicySource::Blob(p), Some(bytes)) => {
-                let blob = crate::model_policy::parse_blob(p, bytes)?;
-                let target = blob.config().default_target();
-                let plan = dt_runtime::Plan::new(dt_runtime::Kernel::best());
-                Box::new(
-                    dt_sim::RuntimePolicy::new(blob, plan, target)
-                        .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
-                )
-            }
-            _ => bail!("{name}: only the expert and blobs are recorded"),
-        };
-        dt_expert::record_episode(&mut env, policy.as_mut(), &recording, &path)?;
+        dt_expert::record_episode(&mut env, loaded.policy().as_mut(), &recording, &path)?;
     }
     Ok(())
 }

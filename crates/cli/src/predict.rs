@@ -9,7 +9,8 @@ use serde_json::json;
 
 use dt_runtime::OwnedContext;
 
-use crate::model_policy::{parse_blob, read_blob, read_checkpoint, PolicySource};
+use dt_eval::load::{parse_blob, read_blob, read_checkpoint};
+use dt_eval::PolicySpec;
 
 /// Print the action a model takes for a context.
 #[derive(Debug, Args)]
@@ -93,8 +94,9 @@ impl ContextFile {
 pub fn run(args: &PredictArgs) -> anyhow::Result<()> {
     let name = args.context.display().to_string();
     let ctx = ContextFile::read(&args.context)?;
-    let action = match PolicySource::parse(&args.model.display().to_string())? {
-        PolicySource::Blob(path) => {
+    let spec = PolicySpec::parse(&args.model.display().to_string(), "trot", 0.0, false)?;
+    let action = match spec {
+        PolicySpec::Blob { path, .. } => {
             let bytes = read_blob(&path)?;
             let model = parse_blob(&path, &bytes)?;
             let c = *model.config();
@@ -111,7 +113,7 @@ pub fn run(args: &PredictArgs) -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
             out
         }
-        PolicySource::Checkpoint(path) => {
+        PolicySpec::Checkpoint { path } => {
             let ck = read_checkpoint(&path)?;
             let rc = ctx.for_model(&name, ck.config.state_dim, ck.config.act_dim)?;
             let model = ck
@@ -121,7 +123,7 @@ pub fn run(args: &PredictArgs) -> anyhow::Result<()> {
                 .act(&ck.normalization, &rc.view())
                 .map_err(|e| anyhow::anyhow!("{name}: {e}"))?
         }
-        PolicySource::Builtin(_) => {
+        _ => {
             bail!("--model must be a .safetensors checkpoint or a .tdt blob")
         }
     };

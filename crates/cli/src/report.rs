@@ -41,9 +41,9 @@ pub struct Parts<'a> {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ConditioningRecord {
     /// The returns the sweep spans.
-    pub demos: crate::conditioning::DemoReturns,
+    pub demos: dt_eval::DemoReturns,
     /// fp32, then Q4.
-    pub policies: Vec<crate::conditioning::Conditioning>,
+    pub policies: Vec<dt_eval::Conditioning>,
 }
 
 /// The conditioning in `report.json`: the sweep of each policy and the targets.
@@ -58,7 +58,7 @@ pub struct ConditioningReport {
     /// Filtered BC's mean return on the evaluation episodes.
     pub bc_mean: f64,
     /// fp32, then Q4.
-    pub policies: Vec<crate::conditioning::Conditioning>,
+    pub policies: Vec<dt_eval::Conditioning>,
     /// Targets: Spearman ≥ 0.9 and mean |achieved − target| ≤ 25% of the range (fp32).
     pub tracks_target: bool,
     /// fp32 at its best target ≥ filtered BC's mean return.

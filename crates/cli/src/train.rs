@@ -1,13 +1,13 @@
 //! `tinydt train`: a decision transformer (or the BC baseline) on a directory of
 //! demonstrations, with a loss log, a plot, checkpoints and `--resume`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
+use dt_eval::load::load_trajectories;
 use dt_model::{
     sibling, Dataset, DtConfig, LossPoint, ModelKind, TrainConfig, TrainOutcome, TrainRun,
-    Trajectory,
 };
 use dt_sim::{ACTION_DIM, STATE_DIM};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -88,16 +88,6 @@ pub struct TrainArgs {
     /// Print one JSON object when done.
     #[arg(long)]
     pub json: bool,
-}
-
-/// Reads every episode of `dir` as a plain trajectory (a bad file is an error naming it).
-pub fn load_trajectories(dir: &Path) -> anyhow::Result<Vec<Trajectory>> {
-    dt_expert::load_trajectories(dir).with_context(|| {
-        format!(
-            "reading demonstrations (make them with `tinydt collect --out {}`)",
-            dir.display()
-        )
-    })
 }
 
 /// Runs `tinydt train`.
