@@ -366,7 +366,7 @@ fn pytorch_us(python: &std::path::Path, model: &Model<'_>, n: u64) -> anyhow::Re
         ("--threads", "1".to_string()),
     ];
     let flat: Vec<&str> = args.iter().flat_map(|(k, v)| [*k, v.as_str()]).collect();
-    let out = crate::bench::python_bench("--pytorch", python, "infer_pytorch.py", &flat)?;
+    let out = crate::python_bench::python_bench("--pytorch", python, "infer_pytorch.py", &flat)?;
     let us = out["us_per_action"].as_f64();
     Ok(Some(us.context(
         "--pytorch: benches/infer_pytorch.py printed no us_per_action",

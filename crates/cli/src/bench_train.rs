@@ -156,7 +156,7 @@ fn pytorch(python: &std::path::Path, args: &TrainBenchArgs) -> anyhow::Result<Va
         .map(|n| n.get().to_string())
         .unwrap_or_else(|_| "1".into());
     let (batch, steps) = (args.batch_size.to_string(), args.steps.to_string());
-    crate::bench::python_bench(
+    crate::python_bench::python_bench(
         "--pytorch",
         python,
         "train_pytorch.py",

@@ -10,6 +10,7 @@ use dt_model::{Dataset, TrainConfig};
 use dt_runtime::{Granularity, Model, Policy, Scheme};
 use serde_json::{json, Value};
 
+use crate::records::write_atomic;
 use dt_eval::load::{parse_blob, read_blob, read_checkpoint};
 
 /// Which values share a scale.
@@ -169,12 +170,6 @@ impl CompressArgs {
     }
 }
 
-/// Writes `bytes` to `path` through a `.partial` file of its own, synced and renamed once
-/// complete ([`dt_files::write_atomic`]).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    dt_files::write_atomic(path, bytes).with_context(|| format!("{}: cannot write", path.display()))
-}
-
 /// The fine-tuning steps `args` ask for: `--finetune-steps`, or with `--data` 20% of the
 /// model's own training.
 fn finetune_steps(args: &CompressArgs) -> usize {
@@ -274,7 +269,7 @@ pub fn compress(args: &CompressArgs) -> anyhow::Result<()> {
     let variant = args.variant(steps);
     variant.validate().map_err(|e| flag_error(&e))?;
     let data = args.finetune_data(steps)?;
-    let bar = crate::eval::progress(steps as u64, "fine-tuning steps");
+    let bar = crate::progress::progress(steps as u64, "fine-tuning steps");
     if steps == 0 {
         bar.finish_and_clear();
     }

@@ -9,7 +9,7 @@ use dt_expert::{CollectConfig, EpisodeMeta, GaitKind};
 use dt_sim::Summary;
 use serde_json::json;
 
-use crate::eval::progress;
+use crate::progress::progress;
 use crate::robot_args::RobotArgs;
 
 /// Run the experts in randomised environments and write one MCAP file per episode.
@@ -324,7 +324,10 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     let cfg = CollectConfig {
         episodes: args.episodes as usize,
         seed: args.seed,
-        threads: crate::eval::threads_for(args.live.workers(args.threads), args.episodes as usize),
+        threads: crate::progress::threads_for(
+            args.live.workers(args.threads),
+            args.episodes as usize,
+        ),
         gaits,
         velocity: match &args.velocity {
             Some(v) => parse_range("velocity", v)?,

@@ -3,8 +3,9 @@
 use clap::Args;
 use dt_eval::shard::{EvalPart, PART_FORMAT};
 use dt_eval::{batch_or_default, PolicyRun};
-use dt_sim::{EvalConfig, EvalSummary, Threads};
-use indicatif::{ProgressBar, ProgressStyle};
+use dt_sim::{EvalConfig, EvalSummary};
+
+use crate::progress::{progress, threads_for};
 
 use crate::model_policy::PolicyArgs;
 use crate::robot_args::RobotArgs;
@@ -269,32 +270,6 @@ fn run_sweep(
         print!("{}", crate::conditioning::table(&c, &demos));
     }
     Ok(())
-}
-
-/// `--threads` for `work` items, lowered (with a note on stderr) past 4 per core or past the
-/// work.
-pub fn threads_for(requested: usize, work: usize) -> usize {
-    let t = Threads::resolve(requested, work);
-    if let Some(asked) = t.clamped_from {
-        eprintln!(
-            "note: --threads {asked} lowered to {} ({} cores, {work} items of work)",
-            t.count,
-            dt_sim::available_cores()
-        );
-    }
-    t.count
-}
-
-/// A progress bar on stderr (hidden when stderr is not a terminal).
-pub fn progress(len: u64, unit: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template(&format!(
-            "{{spinner}} [{{elapsed_precise}}] {{wide_bar}} {{pos}}/{{len}} {unit} (eta {{eta}})"
-        ))
-        .expect("valid template"),
-    );
-    bar
 }
 
 fn print_table(name: &str, s: &EvalSummary) {

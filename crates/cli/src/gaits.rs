@@ -141,7 +141,7 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
         velocity: args.velocity,
         episodes: args.episodes as usize,
         seed: args.seed,
-        threads: crate::eval::threads_for(args.threads, 6 * args.episodes as usize),
+        threads: crate::progress::threads_for(args.threads, 6 * args.episodes as usize),
         keep: args.keep,
     };
     let shard = args.shard.resolve()?;

@@ -15,19 +15,22 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use dt_compress::{ExportOptions, Order, PruneSpec, Variant};
+use dt_compress::Order;
 use dt_expert::{collect, select, Actor, CollectConfig, GaitKind, Recording, SelectConfig};
 use dt_model::{Dataset, DtConfig, ModelKind, TrainConfig, TrainRun};
-use dt_runtime::Granularity;
 use dt_sim::{episode_seed, EnvConfig, EvalConfig, EvalSummary, RobotModel, ACTION_DIM, STATE_DIM};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::eval::progress;
+use crate::catalogue::{checkpoint_of, swept, variants, NamedVariant, DRAWN};
+use crate::catalogue::{BC, EXPERT, FP32, Q4, TINY};
+use crate::progress::progress;
 use crate::records::{
     read_json, write_json, EvalRecord, GaitsRecord, PruneRecord, Score, Selection, SizeRecord,
     TrainRecord, VariantId, VariantRecord, Yardstick,
 };
+use crate::records::{ConditioningRecord, Draw, StageTime};
+pub use crate::run_config::PipelineConfig;
 use crate::stamp::{Digest, Stamp};
 use dt_eval::load::load_trajectories;
 use dt_eval::{evaluate as evaluate_policy, PolicyRun};
@@ -75,226 +78,6 @@ pub struct PipelineArgs {
     pub robot: crate::robot_args::RobotArgs,
 }
 
-/// Every option of a run. A preset fills them; `--config` and flags override.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PipelineConfig {
-    /// The model and training preset (`quick`, `paper`).
-    pub preset: String,
-    /// Run seed.
-    pub seed: u64,
-    /// Simulation threads (0: every core).
-    pub threads: usize,
-    /// Episodes per candidate gait when selecting gaits.
-    pub gait_episodes: usize,
-    /// Demonstrations to collect.
-    pub demos: usize,
-    /// Training steps of the decision transformer and of the BC baseline.
-    pub train_steps: usize,
-    /// BC trains on this best fraction of the demonstrations.
-    pub bc_top: f32,
-    /// The decision transformer's return token: mean reward per step over this many control
-    /// steps (0: the return to the episode's end, the original DT).
-    #[serde(default = "default_return_horizon")]
-    pub return_horizon: usize,
-    /// Evaluation episodes per policy (the same seeds for every one).
-    pub eval_episodes: usize,
-    /// Bit widths of the quantized variants (Q8 … Q1).
-    pub bits: Vec<u8>,
-    /// Values per quantization scale.
-    pub group_size: u16,
-    /// Unstructured (L1) pruning fraction of the P variants.
-    pub prune_unstructured: f32,
-    /// Structured (L2, MLP neurons) pruning fraction of the P variants.
-    pub prune_structured: f32,
-    /// Fine-tuning after pruning (P+FT+Q4) and QAT, as a fraction of `train_steps`.
-    pub finetune_fraction: f32,
-    /// Evaluation episodes of the expert, fp32 and Q4 also written as MCAP.
-    pub mcap_episodes: usize,
-    /// Held-out demonstrations (never trained on) that the return-token probe reads.
-    #[serde(default = "default_heldout")]
-    pub heldout_episodes: usize,
-    /// Targets of the conditioning sweep between the demonstrations' 10th and 90th
-    /// percentile return (the best and 1.25 × the best are added).
-    #[serde(default = "default_sweep_targets")]
-    pub sweep_targets: usize,
-    /// Evaluation episodes per target of the sweep (the first of the evaluation seeds).
-    #[serde(default = "default_sweep_episodes")]
-    pub sweep_episodes: usize,
-    /// A snapshot of the decision transformer (or of a board student) is chosen on its
-    /// selection episodes' return only among those going forward at this fraction of the
-    /// expert's speed there or faster (the fastest, when none does).
-    #[serde(default = "default_selection_floor")]
-    pub selection_floor: f64,
-    /// Training draws on the same demonstrations (1: the run alone).
-    #[serde(default = "one")]
-    pub seeds: usize,
-    /// The decision transformer's and BC's learning rate at their last step, as a fraction of
-    /// the peak (a cosine from the warm-up's end; 1: constant).
-    #[serde(default = "constant_lr")]
-    pub final_lr_fraction: f64,
-    /// Students distilled for the board's model (each snapshot of each is a candidate).
-    #[serde(default = "default_tiny_students")]
-    pub tiny_students: usize,
-    /// Optimizer steps of each student, as a multiple of `train_steps` (a small model
-    /// imitating a teacher needs more steps than the teacher did).
-    #[serde(default = "default_tiny_steps_factor")]
-    pub tiny_steps_factor: usize,
-}
-
-impl PipelineConfig {
-    /// A preset's configuration.
-    pub fn preset(name: &str) -> anyhow::Result<PipelineConfig> {
-        let quick = PipelineConfig {
-            preset: "quick".into(),
-            seed: 0,
-            threads: 0,
-            gait_episodes: 10,
-            demos: 200,
-            train_steps: 3000,
-            bc_top: 0.5,
-            return_horizon: dt_model::DEFAULT_RETURN_HORIZON,
-            eval_episodes: 20,
-            bits: vec![8, 7, 6, 5, 4, 3, 2, 1],
-            group_size: 32,
-            prune_unstructured: 0.3,
-            prune_structured: 0.25,
-            finetune_fraction: 0.2,
-            mcap_episodes: 1,
-            heldout_episodes: default_heldout(),
-            sweep_targets: default_sweep_targets(),
-            sweep_episodes: default_sweep_episodes(),
-            selection_floor: default_selection_floor(),
-            seeds: 1,
-            final_lr_fraction: constant_lr(),
-            // One student on both cores for twice the steps (six snapshots of it): the train
-            // stage takes 148 s instead of 331 (two for three times; BENCHMARKS.md).
-            // The paper preset keeps two.
-            tiny_students: 1,
-            tiny_steps_factor: 2,
-        };
-        match name {
-            "quick" => Ok(quick),
-            "paper" => Ok(PipelineConfig {
-                preset: "paper".into(),
-                gait_episodes: 20,
-                demos: 1500,
-                train_steps: 4000,
-                eval_episodes: 250,
-                heldout_episodes: 20,
-                sweep_episodes: 50,
-                tiny_students: default_tiny_students(),
-                tiny_steps_factor: default_tiny_steps_factor(),
-                ..quick
-            }),
-            other => bail!("--preset {other}: expected quick or paper"),
-        }
-    }
-
-    /// Checks the numbers.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        if self.demos == 0 || self.eval_episodes == 0 || self.train_steps == 0 {
-            bail!("config: demos, eval_episodes and train_steps must be at least 1");
-        }
-        if self.gait_episodes == 0 {
-            bail!("config: gait_episodes must be at least 1");
-        }
-        if self.heldout_episodes == 0 || self.sweep_episodes == 0 || self.sweep_targets < 2 {
-            bail!("config: heldout_episodes and sweep_episodes must be at least 1, sweep_targets at least 2");
-        }
-        if let Some(b) = self.bits.iter().find(|b| !(1..=8).contains(*b)) {
-            bail!("config: bits {b} is not 1 to 8");
-        }
-        if self.group_size == 0 {
-            bail!("config: group_size must be at least 1");
-        }
-        for (v, name) in [
-            (self.bc_top, "bc_top"),
-            (self.prune_unstructured, "prune_unstructured"),
-            (self.prune_structured, "prune_structured"),
-            (self.finetune_fraction, "finetune_fraction"),
-        ] {
-            if !(0.0..=1.0).contains(&v) {
-                bail!("config: {name} {v} must be a fraction in [0, 1]");
-            }
-        }
-        if !(1..=MAX_DRAWS).contains(&self.seeds) {
-            bail!("config: seeds {} must be 1 to {MAX_DRAWS}", self.seeds);
-        }
-        if !(0.0..=2.0).contains(&self.selection_floor) {
-            bail!(
-                "config: selection_floor {} must be 0 to 2 (a fraction of the expert's forward speed)",
-                self.selection_floor
-            );
-        }
-        if self.bc_top == 0.0 {
-            bail!("config: bc_top must be above 0");
-        }
-        if self
-            .train_steps
-            .checked_mul(self.tiny_steps_factor)
-            .is_none()
-        {
-            bail!(
-                "config: train_steps {} × tiny_steps_factor {} is too many steps",
-                self.train_steps,
-                self.tiny_steps_factor
-            );
-        }
-        if !(1..=MAX_TINY_STUDENTS).contains(&self.tiny_students) || self.tiny_steps_factor == 0 {
-            bail!(
-                "config: tiny_students {} must be 1 to {MAX_TINY_STUDENTS} and tiny_steps_factor {} at least 1",
-                self.tiny_students,
-                self.tiny_steps_factor
-            );
-        }
-        Ok(())
-    }
-
-    fn finetune_steps(&self) -> usize {
-        ((self.train_steps as f64 * self.finetune_fraction as f64).round() as usize).max(1)
-    }
-}
-
-fn default_return_horizon() -> usize {
-    dt_model::DEFAULT_RETURN_HORIZON
-}
-
-fn one() -> usize {
-    1
-}
-
-fn constant_lr() -> f64 {
-    1.0
-}
-
-fn default_selection_floor() -> f64 {
-    0.5
-}
-
-fn default_tiny_students() -> usize {
-    2
-}
-
-fn default_tiny_steps_factor() -> usize {
-    3
-}
-
-/// The most board students a run distils.
-const MAX_TINY_STUDENTS: usize = 8;
-
-fn default_heldout() -> usize {
-    10
-}
-
-fn default_sweep_targets() -> usize {
-    7
-}
-
-fn default_sweep_episodes() -> usize {
-    20
-}
-
 /// The configuration `args` describe: the preset, then the file, then the flags.
 pub fn resolve(args: &PipelineArgs) -> anyhow::Result<PipelineConfig> {
     let file: Option<toml::Table> = match &args.config {
@@ -339,17 +122,6 @@ pub fn resolve(args: &PipelineArgs) -> anyhow::Result<PipelineConfig> {
     }
     cfg.validate()?;
     Ok(cfg)
-}
-
-/// One stage's timing for the report.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StageTime {
-    /// Stage name.
-    pub name: String,
-    /// Seconds it took when it ran.
-    pub seconds: f64,
-    /// Whether this run skipped it (up to date).
-    pub skipped: bool,
 }
 
 /// The pipeline's stages, in order.
@@ -399,30 +171,6 @@ impl Stage {
     }
 }
 
-/// A variant the pipeline makes.
-#[derive(Debug, Clone)]
-pub struct NamedVariant {
-    /// File stem (`q4`).
-    pub name: String,
-    /// Display label (`Q4`).
-    pub label: String,
-    /// The checkpoint it is made from ([`checkpoint_of`]): `dt`, or `tiny` for the board's
-    /// model.
-    pub from: &'static str,
-    /// How it is made.
-    pub variant: Variant,
-}
-
-/// Where the train stage writes the checkpoint `from` (a [`NamedVariant::from`]):
-/// `models/dt.safetensors`, or the board's `models/board/tiny.safetensors` (in its own folder,
-/// as each decision transformer has its own `config.json` beside it).
-fn checkpoint_of(models: &Path, from: &str) -> PathBuf {
-    match from {
-        "tiny" => models.join("board").join("tiny.safetensors"),
-        other => models.join(format!("{other}.safetensors")),
-    }
-}
-
 /// The robot every stage runs.
 #[derive(Clone)]
 struct Robot {
@@ -430,9 +178,6 @@ struct Robot {
     env: EnvConfig,
     urdf: String,
 }
-
-/// Most training draws a run may have.
-const MAX_DRAWS: usize = 20;
 
 /// A run in progress: where, with what, and the stages' times so far. A further training
 /// draw is a run of its own whose models, evaluations and stamps live in `draws/dN/`, on the
@@ -465,7 +210,7 @@ impl Run {
             .unwrap_or_else(|| PathBuf::from("runs").join(&cfg.preset));
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
-        crate::blob_cmds::write_atomic(
+        crate::records::write_atomic(
             &dir.join("config.toml"),
             toml::to_string_pretty(&cfg)?.as_bytes(),
         )?;
@@ -565,7 +310,7 @@ impl Run {
         let c = &self.cfg;
         let mut d = Digest::default();
         d.file(&self.models().join("dt.safetensors"))?
-            .file(&checkpoint_of(&self.models(), "tiny"))?
+            .file(&checkpoint_of(&self.models(), TINY))?
             .value(&(
                 "compress on the board",
                 self.demos_digest()?,
@@ -713,88 +458,6 @@ impl Run {
     }
 }
 
-/// The variants the pipeline makes.
-pub fn variants(cfg: &PipelineConfig) -> Vec<NamedVariant> {
-    let g = Granularity::Group(cfg.group_size);
-    let train = TrainConfig {
-        lr: 3e-4,
-        warmup_steps: cfg.finetune_steps() / 10,
-        seed: cfg.seed,
-        ..TrainConfig::default()
-    };
-    let plain = |export: ExportOptions| Variant {
-        export,
-        prune: PruneSpec::default(),
-        order: Order::PruneThenQuantize,
-        finetune_steps: 0,
-        qat: false,
-        train: train.clone(),
-    };
-    let p = PruneSpec {
-        unstructured: cfg.prune_unstructured,
-        structured: cfg.prune_structured,
-        heads: 0.0,
-        global: false,
-    };
-    let q4 = ExportOptions::quantized(4, g);
-    let named = |name: &str, label: &str, variant: Variant| NamedVariant {
-        name: name.into(),
-        label: label.into(),
-        from: "dt",
-        variant,
-    };
-    let mut v = vec![named("fp32", "fp32", plain(ExportOptions::fp32()))];
-    for &b in &cfg.bits {
-        v.push(named(
-            &format!("q{b}"),
-            &format!("Q{b}"),
-            plain(ExportOptions::quantized(b, g)),
-        ));
-    }
-    let pruned = |v: Variant| Variant { prune: p, ..v };
-    let ft = cfg.finetune_steps();
-    v.extend([
-        named("p", "P", pruned(plain(ExportOptions::fp32()))),
-        named("p_q4", "P+Q4", pruned(plain(q4))),
-        named(
-            "q4_p",
-            "Q4+P",
-            Variant {
-                order: Order::QuantizeThenPrune,
-                ..pruned(plain(q4))
-            },
-        ),
-        named(
-            "p_ft_q4",
-            "P+FT+Q4",
-            Variant {
-                finetune_steps: ft,
-                ..pruned(plain(q4))
-            },
-        ),
-        named(
-            "qat4",
-            "QAT-4",
-            Variant {
-                finetune_steps: ft,
-                qat: true,
-                ..plain(q4)
-            },
-        ),
-    ]);
-    // The board's model, as trained and in 8 bits.
-    for (name, label, export) in [
-        ("tiny", "tiny", ExportOptions::fp32()),
-        ("tiny_q8", "tiny-Q8", ExportOptions::quantized(8, g)),
-    ] {
-        v.push(NamedVariant {
-            from: "tiny",
-            ..named(name, label, plain(export))
-        });
-    }
-    v
-}
-
 /// Runs `tinydt pipeline`: the list of stages.
 pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     let started = Instant::now();
@@ -887,9 +550,6 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The variants every further training draw makes.
-const DRAWN: [&str; 3] = ["fp32", "q4", "tiny"];
-
 /// The training seed of draw `draw` of a run seeded `seed` (draw 0: `seed` itself).
 pub fn draw_seed(seed: u64, draw: usize) -> u64 {
     match draw {
@@ -898,22 +558,11 @@ pub fn draw_seed(seed: u64, draw: usize) -> u64 {
     }
 }
 
-/// One training draw's evaluations, for the report's seed study.
-#[derive(Debug, Clone)]
-pub struct Draw {
-    /// Its training seed.
-    pub seed: u64,
-    /// The expert, BC, then its variants.
-    pub evals: Vec<EvalRecord>,
-    /// Its fp32 and Q4 swept over target returns.
-    pub conditioning: crate::report::ConditioningRecord,
-}
-
 /// What a draw's model stages made.
 struct ModelOutputs {
     records: Vec<VariantRecord>,
     evals: Vec<EvalRecord>,
-    conditioning: crate::report::ConditioningRecord,
+    conditioning: ConditioningRecord,
 }
 
 /// The stages of one training draw on the run's demonstrations: train, compress `all`,
@@ -1152,7 +801,7 @@ fn evaluate_shard(
     let dir = eval_shard_dir(r);
     std::fs::create_dir_all(&dir)?;
     let config = EvalConfig {
-        threads: crate::eval::threads_for(r.cfg.threads, range.len().max(1)),
+        threads: crate::progress::threads_for(r.cfg.threads, range.len().max(1)),
         batch: dt_eval::DEFAULT_BATCH,
         first: range.start,
         ..EvalConfig::new(range.len(), eval_seed(r.cfg.seed))
@@ -1227,23 +876,14 @@ pub fn heldout_seed(seed: u64) -> u64 {
     seed ^ 0x4e1d_0a7e
 }
 
-/// The variants the conditioning stage sweeps: fp32, and Q4 when the run makes it.
-fn swept(cfg: &PipelineConfig) -> Vec<&'static str> {
-    let mut v = vec!["fp32"];
-    if cfg.bits.contains(&4) {
-        v.push("q4");
-    }
-    v
-}
-
 /// Stage 6: fp32 and Q4 across target returns, and the return-token probe on the held-out
 /// demonstrations (`eval/conditioning.json`).
-fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningRecord> {
+fn sweep_conditioning(r: &Run) -> anyhow::Result<ConditioningRecord> {
     use dt_eval::conditioning::{measure, DemoReturns, Measurement, RobotEnv};
     let demos = DemoReturns::read(&r.demos())?;
     let n = r.cfg.sweep_targets;
     let config = EvalConfig {
-        threads: crate::eval::threads_for(r.cfg.threads, r.cfg.sweep_episodes),
+        threads: crate::progress::threads_for(r.cfg.threads, r.cfg.sweep_episodes),
         batch: dt_eval::DEFAULT_BATCH,
         ..EvalConfig::new(r.cfg.sweep_episodes, eval_seed(r.cfg.seed))
     };
@@ -1277,7 +917,7 @@ fn sweep_conditioning(r: &Run) -> anyhow::Result<crate::report::ConditioningReco
         );
         policies.push(c);
     }
-    let record = crate::report::ConditioningRecord { demos, policies };
+    let record = ConditioningRecord { demos, policies };
     write_json(&r.eval_dir().join("conditioning.json"), &record)?;
     Ok(record)
 }
@@ -1326,8 +966,8 @@ fn train_models(r: &Run) -> anyhow::Result<TrainRecord> {
     };
     let scoring = Scoring::new(r)?;
     let (dt, dt_selection) = train_dt(r, data, run(ModelKind::Dt, "dt")?, &scoring)?;
-    let bc = train(&run(ModelKind::Bc, "bc")?, "bc")?;
-    let tiny = train_tiny(r, data, run(ModelKind::Dt, "tiny")?, &scoring)?;
+    let bc = train(&run(ModelKind::Bc, BC)?, BC)?;
+    let tiny = train_tiny(r, data, run(ModelKind::Dt, TINY)?, &scoring)?;
     let record = TrainRecord {
         dt,
         dt_selection: Some(dt_selection),
@@ -1401,12 +1041,12 @@ struct Scoring {
 impl Scoring {
     fn new(r: &Run) -> anyhow::Result<Scoring> {
         let episodes = EvalConfig {
-            threads: crate::eval::threads_for(r.cfg.threads, selection_episodes(&r.cfg)),
+            threads: crate::progress::threads_for(r.cfg.threads, selection_episodes(&r.cfg)),
             batch: dt_eval::DEFAULT_BATCH,
             ..EvalConfig::new(selection_episodes(&r.cfg), selection_seed(r.cfg.seed))
         };
         let gaits: GaitsRecord = read_json(&r.data_dir.join("gaits.json"))?;
-        let what = eval_run("expert", gaits.selected[0])?;
+        let what = eval_run(EXPERT, gaits.selected[0])?;
         let expert = EvalSummary::of(&evaluate_policy(
             &r.robot.model,
             &r.robot.env,
@@ -1422,8 +1062,8 @@ impl Scoring {
         };
         let made = variants(&r.cfg);
         let take = |name: &str| made.iter().find(|v| v.name == name).cloned();
-        let fp32 = take("fp32").context("the fp32 variant")?;
-        let q4 = take("q4");
+        let fp32 = take(FP32).context("the fp32 variant")?;
+        let q4 = take(Q4);
         Ok(Scoring {
             episodes,
             yardstick,
@@ -1446,7 +1086,7 @@ impl Scoring {
         let made = dt_compress::compress(ck, &variant.variant, None, |_| {})
             .with_context(|| format!("{}: cannot make {}", path.display(), variant.label))?;
         let blob = path.with_extension(extension);
-        crate::blob_cmds::write_atomic(&blob, &made.blob)?;
+        crate::records::write_atomic(&blob, &made.blob)?;
         let bar = progress(
             self.episodes.episodes as u64,
             &format!("selection episodes ({label})"),
@@ -1638,10 +1278,10 @@ fn train_tiny(
     let chosen =
         Selection::choose(candidates, scoring.yardstick).context("no tiny student was trained")?;
     let winner = chosen.winner();
-    let out = checkpoint_of(&r.models(), "tiny");
+    let out = checkpoint_of(&r.models(), TINY);
     std::fs::copy(&winner.file, &out)
         .with_context(|| format!("{}: cannot write", out.display()))?;
-    report_choice("tiny", &chosen);
+    report_choice(TINY, &chosen);
     Ok(crate::records::TinyRecord {
         outcome: outcomes[winner.student].clone(),
         selection: chosen,
@@ -1700,7 +1340,7 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
         bar.finish_and_clear();
         let made = made.with_context(|| format!("variant {name}"))?;
         let file = format!("{name}.tdt");
-        crate::blob_cmds::write_atomic(&models.join(&file), &made.blob)?;
+        crate::records::write_atomic(&models.join(&file), &made.blob)?;
         let m = dt_runtime::Model::parse(&made.blob)?;
         let stats = dt_compress::BlobStats::of(&m);
         // A board run that fails is reported once and not retried: the variants stay, without
@@ -1764,11 +1404,11 @@ fn policies(r: &Run, all: &[NamedVariant]) -> Vec<Evaluated> {
     let file = |f: String| r.models().join(f).display().to_string();
     let mut out = vec![
         Evaluated {
-            name: "expert".into(),
-            policy: "expert".into(),
+            name: EXPERT.into(),
+            policy: EXPERT.into(),
         },
         Evaluated {
-            name: "bc".into(),
+            name: BC.into(),
             policy: file("bc.safetensors".into()),
         },
     ];
@@ -1788,7 +1428,7 @@ fn evaluate_policies(
 ) -> anyhow::Result<Vec<EvalRecord>> {
     std::fs::create_dir_all(r.eval_dir())?;
     let config = EvalConfig {
-        threads: crate::eval::threads_for(r.cfg.threads, r.cfg.eval_episodes),
+        threads: crate::progress::threads_for(r.cfg.threads, r.cfg.eval_episodes),
         batch: dt_eval::DEFAULT_BATCH,
         ..EvalConfig::new(r.cfg.eval_episodes, eval_seed(r.cfg.seed))
     };
@@ -1827,7 +1467,7 @@ fn evaluate_policies(
             "      {name}: mean return {:.1}",
             record.summary.reward.mean
         );
-        if ["expert", "fp32", "q4"].contains(&name.as_str()) {
+        if [EXPERT, FP32, Q4].contains(&name.as_str()) {
             record_mcap(r, &what, &name, config.seed)?;
         }
         records.push(record);

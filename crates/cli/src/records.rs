@@ -24,9 +24,15 @@ pub fn to_json_line(value: &impl Serialize) -> anyhow::Result<String> {
     Ok(serde_json::to_value(value)?.to_string())
 }
 
+/// Writes `bytes` to `path` through a `.partial` file of its own, synced and renamed once
+/// complete ([`dt_files::write_atomic`]).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    dt_files::write_atomic(path, bytes).with_context(|| format!("{}: cannot write", path.display()))
+}
+
 /// Writes `value` to `path` atomically as pretty JSON.
 pub fn write_json(path: &Path, value: &impl Serialize) -> anyhow::Result<()> {
-    crate::blob_cmds::write_atomic(path, &to_json_pretty(value)?)
+    write_atomic(path, &to_json_pretty(value)?)
 }
 
 /// Reads `path` as a `T`.
@@ -408,4 +414,35 @@ mod tests {
             r#"{"max":0.0,"mean":2.5,"median":0.0,"min":0.0,"n":1,"p25":0.0,"p75":0.0,"std":0.0}"#
         );
     }
+}
+
+/// One stage's timing for the report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageTime {
+    /// Stage name.
+    pub name: String,
+    /// Seconds it took when it ran.
+    pub seconds: f64,
+    /// Whether this run skipped it (up to date).
+    pub skipped: bool,
+}
+
+/// One training draw's evaluations, for the report's seed study.
+#[derive(Debug, Clone)]
+pub struct Draw {
+    /// Its training seed.
+    pub seed: u64,
+    /// The expert, BC, then its variants.
+    pub evals: Vec<EvalRecord>,
+    /// Its fp32 and Q4 swept over target returns.
+    pub conditioning: ConditioningRecord,
+}
+
+/// `eval/conditioning.json`: the demonstrations' returns and each swept policy.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConditioningRecord {
+    /// The returns the sweep spans.
+    pub demos: dt_eval::DemoReturns,
+    /// fp32, then Q4.
+    pub policies: Vec<dt_eval::Conditioning>,
 }

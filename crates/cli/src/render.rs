@@ -152,7 +152,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         })
         .collect();
     let svg = filmstrip(&rows, args.frames as usize, args.start, args.every)?;
-    crate::blob_cmds::write_atomic(&args.out, svg.as_bytes())?;
+    crate::records::write_atomic(&args.out, svg.as_bytes())?;
     println!("wrote {}", args.out.display());
     Ok(())
 }

@@ -8,11 +8,14 @@ use anyhow::Context;
 use dt_expert::GaitKind;
 use serde::{Deserialize, Serialize};
 
-use crate::pipeline::{NamedVariant, PipelineConfig, StageTime};
+use crate::catalogue::NamedVariant;
+use crate::catalogue::{BC, EXPERT, FP32, P, P_FT_Q4, P_Q4, Q4, Q4_P, QAT4, TINY};
 use crate::plot::{bar_chart, box_plot, line_chart, paired_bars, stacked_bars, Series};
 use crate::records::{
     write_json, EvalRecord, GaitsRecord, SizeRecord, StatsRecord, VariantId, VariantRecord,
 };
+use crate::records::{ConditioningRecord, Draw, StageTime};
+use crate::run_config::PipelineConfig;
 
 /// What the report is built from: the stages' records.
 #[derive(Debug, Clone, Copy)]
@@ -34,16 +37,7 @@ pub struct Parts<'a> {
     /// The reward the episodes earned.
     pub reward: dt_sim::RewardKind,
     /// Every training draw of a seed study, the run itself first (empty without one).
-    pub draws: &'a [crate::pipeline::Draw],
-}
-
-/// `eval/conditioning.json`: the demonstrations' returns and each swept policy.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ConditioningRecord {
-    /// The returns the sweep spans.
-    pub demos: dt_eval::DemoReturns,
-    /// fp32, then Q4.
-    pub policies: Vec<dt_eval::Conditioning>,
+    pub draws: &'a [Draw],
 }
 
 /// The conditioning in `report.json`: the sweep of each policy and the targets.
@@ -71,7 +65,7 @@ impl ConditioningReport {
     /// The report of `record` with BC's mean return `bc_mean`.
     pub fn of(record: &ConditioningRecord, bc_mean: f64) -> ConditioningReport {
         let find = |n: &str| record.policies.iter().find(|p| p.policy == n);
-        let (fp32, q4) = (find("fp32"), find("q4"));
+        let (fp32, q4) = (find(FP32), find(Q4));
         let q4_keeps =
             match (fp32, q4) {
                 (Some(f), Some(q)) => f.points.iter().zip(&q.points).all(|(a, b)| {
@@ -122,8 +116,8 @@ pub struct Report {
     pub conditioning: Option<ConditioningReport>,
     /// The state's velocity: `estimated` (dt-runtime's on-board estimator) or `ideal` (the
     /// noisy truth).
-    #[serde(default = "ideal")]
-    pub imu: String,
+    #[serde(default = "ideal", with = "imu_name")]
+    pub imu: dt_sim::ImuVelocity,
     /// The reward the episodes earned: the paper's or the forward one (runs from before the
     /// choice had the paper's).
     #[serde(default)]
@@ -219,7 +213,7 @@ impl Spread {
 }
 
 /// The seed study of `draws`: BC and every variant each draw made.
-fn seed_study(draws: &[crate::pipeline::Draw], variants: &[NamedVariant]) -> Option<SeedStudy> {
+fn seed_study(draws: &[Draw], variants: &[NamedVariant]) -> Option<SeedStudy> {
     if draws.len() < 2 {
         return None;
     }
@@ -227,13 +221,13 @@ fn seed_study(draws: &[crate::pipeline::Draw], variants: &[NamedVariant]) -> Opt
         .evals
         .iter()
         .map(|e| e.name.as_str())
-        .filter(|n| *n != "expert")
+        .filter(|n| *n != EXPERT)
         .filter(|n| draws.iter().all(|d| d.evals.iter().any(|e| e.name == *n)))
         .collect();
     let policies = names
         .iter()
         .map(|name| {
-            let eval = |d: &crate::pipeline::Draw| {
+            let eval = |d: &Draw| {
                 d.evals
                     .iter()
                     .find(|e| e.name == *name)
@@ -256,7 +250,7 @@ fn seed_study(draws: &[crate::pipeline::Draw], variants: &[NamedVariant]) -> Opt
             PolicySpread {
                 name: name.to_string(),
                 label: match *name {
-                    "bc" => "BC baseline".into(),
+                    BC => "BC baseline".into(),
                     n => variants
                         .iter()
                         .find(|v| v.name == n)
@@ -276,8 +270,28 @@ fn seed_study(draws: &[crate::pipeline::Draw], variants: &[NamedVariant]) -> Opt
     })
 }
 
-fn ideal() -> String {
-    "ideal".into()
+/// Reports from before the estimator had the paper's velocity.
+fn ideal() -> dt_sim::ImuVelocity {
+    dt_sim::ImuVelocity::Ideal
+}
+
+/// [`dt_sim::ImuVelocity`] as its name (`estimated`, `ideal`), as `--imu` spells it.
+mod imu_name {
+    use dt_sim::ImuVelocity;
+
+    pub fn serialize<S: serde::Serializer>(v: &ImuVelocity, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(v.name())
+    }
+
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<ImuVelocity, D::Error> {
+        let name = <String as serde::Deserialize>::deserialize(d)?;
+        [ImuVelocity::Estimated, ImuVelocity::Ideal]
+            .into_iter()
+            .find(|v| v.name() == name)
+            .ok_or_else(|| {
+                serde::de::Error::custom(format!("imu {name:?}: expected estimated or ideal"))
+            })
+    }
 }
 
 /// A policy's evaluation in the report.
@@ -409,7 +423,7 @@ impl Parts<'_> {
                 motion: (&e.summary).into(),
             });
         }
-        let bc = self.eval("bc")?;
+        let bc = self.eval(BC)?;
         Ok(Report {
             preset: self.cfg.preset.clone(),
             seed: self.cfg.seed,
@@ -418,13 +432,13 @@ impl Parts<'_> {
             total_seconds,
             gaits: self.gaits.selected.clone(),
             fp32_safetensors_bytes: self.records.first().map(|r| r.fp32_safetensors_bytes),
-            expert: self.eval("expert")?.into(),
+            expert: self.eval(EXPERT)?.into(),
             bc: bc.into(),
             variants,
             conditioning: self
                 .conditioning
                 .map(|c| ConditioningReport::of(c, bc.summary.reward.mean)),
-            imu: self.imu.name().into(),
+            imu: self.imu,
             reward: self.reward,
             seed_study: seed_study(self.draws, self.variants),
         })
@@ -434,11 +448,11 @@ impl Parts<'_> {
 /// The paper's numbers where it gives them (Isaac Gym, fp32 pickle sizes).
 fn paper_reference(name: &str) -> (&'static str, &'static str) {
     match name {
-        "fp32" => ("196.5 (mean of 250)", "0%"),
-        "q4" => ("≈ fp32 (median)", "≈ 30%"),
-        "p" => ("lower median", "≈ 9%"),
-        "p_q4" | "q4_p" => ("Q4+P > P+Q4", "≈ 30%"),
-        "p_ft_q4" => ("> P+Q4", "≈ 30%"),
+        FP32 => ("196.5 (mean of 250)", "0%"),
+        Q4 => ("≈ fp32 (median)", "≈ 30%"),
+        P => ("lower median", "≈ 9%"),
+        P_Q4 | Q4_P => ("Q4+P > P+Q4", "≈ 30%"),
+        P_FT_Q4 => ("> P+Q4", "≈ 30%"),
         _ => ("", ""),
     }
 }
@@ -478,7 +492,7 @@ pub fn write(
     let report = parts.report(stages, total_seconds)?;
     let filmstrip = drawn.filmstrip;
     write_json(&dir.join("report.json"), &report)?;
-    crate::blob_cmds::write_atomic(
+    crate::records::write_atomic(
         &dir.join("report.md"),
         markdown(&report, filmstrip).as_bytes(),
     )?;
@@ -521,11 +535,11 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
             })
             .collect()
     };
-    let mut bit_names = vec!["fp32".to_string()];
+    let mut bit_names = vec![FP32.to_string()];
     bit_names.extend(parts.cfg.bits.iter().map(|b| format!("q{b}")));
     let bit_refs: Vec<&str> = bit_names.iter().map(String::as_str).collect();
     let save =
-        |name: &str, svg: String| crate::blob_cmds::write_atomic(&plots.join(name), svg.as_bytes());
+        |name: &str, svg: String| crate::records::write_atomic(&plots.join(name), svg.as_bytes());
     save(
         "reward_per_bits.svg",
         box_plot(
@@ -539,7 +553,7 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
         box_plot(
             "Return per episode: quantization, pruning and fine-tuning",
             "episode return",
-            &group(&["fp32", "q4", "p", "p_q4", "q4_p", "p_ft_q4", "qat4"]),
+            &group(&[FP32, Q4, P, P_Q4, Q4_P, P_FT_Q4, QAT4]),
         ),
     )?;
     let bars: Vec<(String, f64)> = report
@@ -591,7 +605,7 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
     let (paired, stacked) = movement_plots(report);
     save("return_and_speed.svg", paired)?;
     save("reward_terms.svg", stacked)?;
-    let strips: Vec<(String, std::path::PathBuf)> = ["expert", "fp32", "q4"]
+    let strips: Vec<(String, std::path::PathBuf)> = [EXPERT, FP32, Q4]
         .iter()
         .map(|n| {
             (
@@ -733,12 +747,12 @@ fn together(
 /// The opening lines: Q4 against fp32 and against the expert, return and forward speed together.
 fn headline(s: &mut String, r: &Report) {
     let find = |name: &str| r.variants.iter().find(|v| v.id.name == name);
-    let (Some(q4), Some(fp32)) = (find("q4"), find("fp32")) else {
+    let (Some(q4), Some(fp32)) = (find(Q4), find(FP32)) else {
         return;
     };
     let q = (&q4.reward, &q4.motion);
     for (name, base) in [
-        ("fp32", (&fp32.reward, &fp32.motion)),
+        (FP32, (&fp32.reward, &fp32.motion)),
         ("the expert", (&r.expert.reward, &r.expert.motion)),
     ] {
         let _ = writeln!(
@@ -796,8 +810,8 @@ fn walking_flags(s: &mut String, r: &Report) {
             .find(|v| v.id.name == name)
             .map(|v| (v.id.label.as_str(), v.motion.forward_speed.mean))
     };
-    if let Some((_, q4)) = speed("q4").filter(|(_, v)| *v < floor) {
-        let rescued: Vec<String> = ["qat4", "p_ft_q4"]
+    if let Some((_, q4)) = speed(Q4).filter(|(_, v)| *v < floor) {
+        let rescued: Vec<String> = [QAT4, P_FT_Q4]
             .iter()
             .filter_map(|n| speed(n))
             .filter(|(_, v)| *v >= floor)
@@ -1154,7 +1168,7 @@ fn seed_study_section(s: &mut String, study: &SeedStudy, r: &Report) {
             .collect();
         let _ = writeln!(s, "| {} | {} |", p.label, cells.join(" | "));
     }
-    if let Some(fp32) = study.policies.iter().find(|p| p.name == "fp32") {
+    if let Some(fp32) = study.policies.iter().find(|p| p.name == FP32) {
         let spread = fp32.reward.range();
         let _ = writeln!(
             s,
@@ -1174,12 +1188,12 @@ const ESP32_RAM_BUDGET: u64 = 160 * 1024;
 /// What runs on the robot's own board: the observation it can make, and the models' cost there.
 fn board_section(s: &mut String, r: &Report) {
     let _ = writeln!(s, "\n## On the robot's board\n");
-    let velocity = match r.imu.as_str() {
-        "estimated" => "estimated on board by dt-runtime's velocity estimator (IMU tilt filter, integrated acceleration, leg odometry of the commanded joints), what the robot's own firmware can compute",
-        _ => "the paper's: the true body velocity plus noise, which no IMU measures (`--imu ideal`)",
+    let velocity = match r.imu {
+        dt_sim::ImuVelocity::Estimated => "estimated on board by dt-runtime's velocity estimator (IMU tilt filter, integrated acceleration, leg odometry of the commanded joints), what the robot's own firmware can compute",
+        dt_sim::ImuVelocity::Ideal => "the paper's: the true body velocity plus noise, which no IMU measures (`--imu ideal`)",
     };
     let _ = writeln!(s, "The state's velocity was {velocity}.");
-    let fp32 = r.variants.iter().find(|v| v.id.name == "fp32");
+    let fp32 = r.variants.iter().find(|v| v.id.name == FP32);
     if r.expert.motion.velocity_error.n > 0 {
         let _ = writeln!(
             s,
@@ -1206,7 +1220,7 @@ fn board_section(s: &mut String, r: &Report) {
     let board: Vec<&VariantResult> = r
         .variants
         .iter()
-        .filter(|v| v.id.name.starts_with("tiny"))
+        .filter(|v| v.id.name.starts_with(TINY))
         .collect();
     if board.is_empty() {
         return;
@@ -1337,7 +1351,7 @@ pub fn summary(r: &Report) -> String {
         "{:<10} {:>10} {:>9} {:>10} {:>9}",
         "policy", "bytes", "reduction", "return", "falls"
     );
-    for (name, v) in [("expert", &r.expert), ("bc", &r.bc)] {
+    for (name, v) in [(EXPERT, &r.expert), (BC, &r.bc)] {
         let _ = writeln!(
             s,
             "{:<10} {:>10} {:>9} {:>10} {:>8.1}%",
@@ -1398,7 +1412,7 @@ mod tests {
     fn the_report_matches_its_golden_files() {
         let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/report");
         let cfg = PipelineConfig::preset("quick").unwrap();
-        let all = crate::pipeline::variants(&cfg);
+        let all = crate::catalogue::variants(&cfg);
         let gaits: GaitsRecord = read_json(&golden.join("gaits.json")).unwrap();
         let records: Vec<VariantRecord> = read_json(&golden.join("variants.json")).unwrap();
         let names = ["expert", "bc"]
