@@ -1,15 +1,14 @@
-//! The firmware in front of the simulator ([`Emulator`]), and a pseudo-terminal that makes it
-//! look like a robot's serial port ([`PtyLink`], [`serve`]).
+//! The firmware in front of the simulator ([`Emulator`]), served in real time on a link's
+//! robot end ([`serve`]: a pseudo-terminal, [`crate::PtyLink`], or an in-process
+//! [`crate::memory_link`]).
 
-use std::fs::File;
-use std::io::{Read, Write};
-use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use dt_sim::{Action, Env, ImuReading};
 
 use crate::firmware::{Event, Firmware, FirmwareConfig};
+use crate::link::Endpoint;
 use crate::protocol::{token, ImuLine, Sensor};
 use crate::BittleError;
 
@@ -33,6 +32,15 @@ pub struct RunSummary {
     pub fell: bool,
     /// Joint frames (`I`, `i`, `L`) the firmware acted on.
     pub frames: usize,
+}
+
+/// What happened in the emulated robot.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EmulatorEvent {
+    /// The firmware did something.
+    Firmware(Event),
+    /// A drive ended with a rest: what the robot did in it.
+    DriveEnded(RunSummary),
 }
 
 #[derive(Debug, Clone)]
@@ -145,8 +153,9 @@ impl Emulator {
         imu_line(self.sensor, self.env.info())
     }
 
-    /// Emulates up to `t_ms`; returns what the firmware did meanwhile.
-    pub fn advance_to(&mut self, t_ms: u64) -> Result<Vec<Event>, BittleError> {
+    /// Emulates up to `t_ms`; returns what the firmware did meanwhile, and the drives that
+    /// ended.
+    pub fn advance_to(&mut self, t_ms: u64) -> Result<Vec<EmulatorEvent>, BittleError> {
         let dt_ms = self.env.config().physics.dt as f64 * 1000.0;
         let control_ms = self.env.config().control_dt() as f64 * 1000.0;
         let mut events = Vec::new();
@@ -157,8 +166,8 @@ impl Emulator {
             firmware.tick(now, || imu_line(sensor, info));
             for e in self.firmware.take_events() {
                 let ended = self.note(&e, now);
-                events.push(e);
-                events.extend(ended.map(Event::DriveEnded));
+                events.push(EmulatorEvent::Firmware(e));
+                events.extend(ended.map(EmulatorEvent::DriveEnded));
             }
             while self.sim_ms + dt_ms <= now as f64 + 1e-9 {
                 let targets = self.firmware.leg_targets(self.sim_ms as u64);
@@ -239,116 +248,6 @@ impl Emulator {
     }
 }
 
-/// A pseudo-terminal whose far end (a symlink at `link`) looks like a robot's serial port.
-/// The symlink is removed when this is dropped.
-#[derive(Debug)]
-pub struct PtyLink {
-    master: File,
-    /// Held open so the master never reads end-of-file between two clients.
-    _slave: File,
-    link: PathBuf,
-    slave_path: PathBuf,
-}
-
-impl PtyLink {
-    /// Creates the terminal pair, puts its far end in raw mode and points `link` at it. An
-    /// existing `link` is replaced only if it is a symlink (a stale emulator's).
-    pub fn create(link: &Path) -> Result<PtyLink, BittleError> {
-        use nix::fcntl::{fcntl, FcntlArg, OFlag};
-        use nix::pty::{grantpt, posix_openpt, ptsname_r, unlockpt};
-        use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
-        let err = |what: &str, e: nix::Error| BittleError::Link {
-            path: link.to_path_buf(),
-            what: format!("{what}: {e}"),
-        };
-        match std::fs::symlink_metadata(link) {
-            Ok(m) if m.file_type().is_symlink() => {
-                std::fs::remove_file(link).map_err(|e| BittleError::Link {
-                    path: link.to_path_buf(),
-                    what: format!("cannot replace the old symlink: {e}"),
-                })?;
-            }
-            Ok(_) => {
-                return Err(BittleError::Link {
-                    path: link.to_path_buf(),
-                    what: "exists and is not a symlink; choose another --link path".into(),
-                })
-            }
-            Err(_) => {}
-        }
-        let master =
-            posix_openpt(OFlag::O_RDWR | OFlag::O_NOCTTY).map_err(|e| err("posix_openpt", e))?;
-        grantpt(&master).map_err(|e| err("grantpt", e))?;
-        unlockpt(&master).map_err(|e| err("unlockpt", e))?;
-        let slave_path = PathBuf::from(ptsname_r(&master).map_err(|e| err("ptsname", e))?);
-        let slave = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .open(&slave_path)
-            .map_err(|e| BittleError::Link {
-                path: slave_path.clone(),
-                what: e.to_string(),
-            })?;
-        let mut t = tcgetattr(&slave).map_err(|e| err("tcgetattr", e))?;
-        cfmakeraw(&mut t);
-        tcsetattr(&slave, SetArg::TCSANOW, &t).map_err(|e| err("tcsetattr", e))?;
-        let master: File = std::os::fd::OwnedFd::from(master).into();
-        let flags = fcntl(&master, FcntlArg::F_GETFL).map_err(|e| err("fcntl", e))?;
-        fcntl(
-            &master,
-            FcntlArg::F_SETFL(OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK),
-        )
-        .map_err(|e| err("fcntl", e))?;
-        std::os::unix::fs::symlink(&slave_path, link).map_err(|e| BittleError::Link {
-            path: link.to_path_buf(),
-            what: format!("cannot create the symlink: {e}"),
-        })?;
-        Ok(PtyLink {
-            master,
-            _slave: slave,
-            link: link.to_path_buf(),
-            slave_path,
-        })
-    }
-
-    /// The terminal the symlink points at (`/dev/pts/N`).
-    pub fn slave_path(&self) -> &Path {
-        &self.slave_path
-    }
-
-    /// The symlink.
-    pub fn link(&self) -> &Path {
-        &self.link
-    }
-
-    /// Bytes the host wrote, without waiting.
-    fn read_available(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        match self.master.read(buf) {
-            Ok(n) => Ok(n),
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(0),
-            // EIO: no far end open (cannot happen while we hold the slave, but harmless).
-            Err(e) if e.raw_os_error() == Some(5) => Ok(0),
-            Err(e) => Err(e),
-        }
-    }
-
-    /// Writes what fits without waiting; returns how much. (A UART with nobody listening
-    /// drops bytes too; the pty's buffer is a few kilobytes.)
-    fn write_some(&mut self, data: &[u8]) -> std::io::Result<usize> {
-        match self.master.write(data) {
-            Ok(n) => Ok(n),
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(0),
-            Err(e) => Err(e),
-        }
-    }
-}
-
-impl Drop for PtyLink {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.link);
-    }
-}
-
 /// How [`serve`] ends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ServeUntil {
@@ -418,17 +317,17 @@ impl LineNoise {
 /// terminal cannot take is kept (up to 64 KiB, then dropped as a UART would).
 pub fn serve(
     emulator: &mut Emulator,
-    link: &mut PtyLink,
+    link: &mut dyn Endpoint,
     until: ServeUntil,
     noise: &mut LineNoise,
     stop: &AtomicBool,
-    on_event: &mut dyn FnMut(u64, &Event),
+    on_event: &mut dyn FnMut(u64, &EmulatorEvent),
 ) -> Result<(), BittleError> {
     let start = Instant::now();
     let base = emulator.now_ms();
     let mut pending_out: Vec<u8> = Vec::new();
     let mut buf = [0u8; 4096];
-    let path = link.link.clone();
+    let path = std::path::PathBuf::from(link.name());
     let io = |e: std::io::Error| BittleError::Link {
         path: path.clone(),
         what: e.to_string(),

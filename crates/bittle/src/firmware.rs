@@ -93,8 +93,6 @@ pub enum Event {
     Clamped,
     /// The firmware went silent (`silent_after`).
     WentSilent,
-    /// A drive ended with a rest ([`crate::Emulator`] adds these).
-    DriveEnded(crate::emulator::RunSummary),
 }
 
 #[derive(Debug, Clone)]
@@ -213,7 +211,7 @@ impl Firmware {
     }
 
     /// The leg joints' targets now, in our order and radians.
-    pub fn leg_targets(&self, now_ms: u64) -> dt_sim::Action {
+    pub fn leg_targets(&self, now_ms: u64) -> crate::joints::Action {
         let all = self.servo_targets(now_ms);
         OPENCAT_INDEX.map(|i| all[i as usize].to_radians())
     }

@@ -5,11 +5,16 @@
 //! positively about the body +y axis; same number on a left/right pair is a mirror-symmetric
 //! pose), so the mapping is index 8 + i and degrees = radians · 180/π, with no sign flips or
 //! offsets. The firmware's own postures check it: `balance` is 30° on all eight (our
-//! [`dt_sim::BALANCE_POSE`]), `rest` is shoulders 75°, knees −55°.
-
-use dt_sim::{Action, ACTION_DIM};
+//! [`balance_pose`], dt-sim's `BALANCE_POSE`), `rest` is shoulders 75°, knees −55°.
 
 use crate::protocol::{DOF, FRAME_LIMIT};
+
+pub use dt_runtime::{Action, ACTION_DIM};
+
+/// The firmware's `balance` posture as our action (30° on every joint).
+pub fn balance_pose() -> Action {
+    degrees_to_action(&BALANCE_DEG)
+}
 
 /// Firmware index of each of our joints.
 pub const OPENCAT_INDEX: [u8; ACTION_DIM] = [8, 9, 10, 11, 12, 13, 14, 15];
@@ -98,7 +103,7 @@ mod tests {
 
     #[test]
     fn firmware_postures_are_ours() {
-        assert_eq!(degrees_to_action(&BALANCE_DEG), dt_sim::BALANCE_POSE);
+        assert_eq!(balance_pose(), dt_sim::BALANCE_POSE);
         assert_eq!(action_to_degrees(&dt_sim::BALANCE_POSE), [30; 8]);
         let rest = degrees_to_action(&REST_DEG);
         assert_eq!(

@@ -6,29 +6,53 @@
 //!   functions ([`Command::encode`], [`CommandReader`], [`parse_line`]).
 //! - [`joints`]: our 8 joints in radians ↔ the firmware's indices 8–15 in degrees, its angle
 //!   limits and postures.
-//! - [`Robot`]: a serial port with read timeouts; opening sends nothing, [`Robot::connect`]
-//!   asks `?` and checks a Bittle answers.
+//! - [`Link`]: the bytes to a robot, a serial port ([`SerialLink`]) or an in-process pipe
+//!   ([`memory_link`]) to an emulator.
+//! - [`Robot`]: OpenCat over a link; opening sends nothing, [`Robot::connect`] asks `?` and
+//!   checks a Bittle answers.
 //! - [`observe`]: the state a host-side policy can build from the stock firmware's IMU lines.
-//! - [`Firmware`] (the firmware's behaviour on a millisecond clock) and [`Emulator`] (it in
-//!   front of [`dt_sim::Env`]), served on a pseudo-terminal by [`serve`] through [`PtyLink`].
+//! - [`Driver`]: the 50 Hz control loop over a [`Robot`], with a [`Pilot`] choosing actions:
+//!   clamps, timeouts, holds, rest on exit.
+//! - [`Firmware`]: the firmware's behaviour on a millisecond clock, without any physics.
+//! - With the `emulator` feature: `Emulator` (the firmware in front of dt-sim's `Env`),
+//!   served in real time by `serve` on a pseudo-terminal (`PtyLink`, Unix) or the robot's
+//!   end of a [`memory_link`].
+//!
+//! Without `emulator` the crate needs serialport and dt-runtime (no_std, libm) only: no
+//! simulator, no rapier, no Unix-only code.
 //!
 //! Read from OpenCatEsp32 at commit 9cac32e (`src/moduleManager.h` `read_serial`,
 //! `src/reaction.h`, `src/motion.h` `transform`/`calibratedPWM`, `src/imu.h` `print6Axis`,
 //! `src/OpenCat.h` tokens and `angleLimit`, `src/InstinctBittleESP.h` postures).
 
+mod driver;
+#[cfg(feature = "emulator")]
 pub mod emulator;
 pub mod firmware;
 pub mod joints;
+mod link;
 pub mod observe;
 pub mod protocol;
+#[cfg(all(unix, feature = "emulator"))]
+mod pty;
 mod robot;
 
-pub use emulator::{serve, yaw_pitch_roll, Emulator, LineNoise, PtyLink, RunSummary, ServeUntil};
+pub use driver::{
+    lost_after, DriveError, DriveOutcome, DriveStep, DriveSummary, Driver, DriverConfig, Pilot,
+    CONTROL_DT,
+};
+#[cfg(feature = "emulator")]
+pub use emulator::{
+    serve, yaw_pitch_roll, Emulator, EmulatorEvent, LineNoise, RunSummary, ServeUntil,
+};
 pub use firmware::{Event, Firmware, FirmwareConfig, DEFAULT_IMU_RATE_HZ};
+pub use link::{memory_link, Endpoint, Link, MemoryEndpoint, MemoryLink, SerialLink, READ_WAIT};
 pub use observe::ImuObserver;
 pub use protocol::{
     parse_line, Command, CommandReader, ImuLine, Line, LineReader, ProtocolError, Sensor,
 };
+#[cfg(all(unix, feature = "emulator"))]
+pub use pty::PtyLink;
 pub use robot::{echo_of, Answer, Echoes, Identity, LinkFaults, NoiseBudget, Robot};
 
 use std::path::PathBuf;
@@ -95,6 +119,7 @@ pub enum BittleError {
         what: String,
     },
     /// The simulator behind the emulator.
+    #[cfg(feature = "emulator")]
     #[error("simulator: {0}")]
     Sim(#[from] dt_sim::SimError),
 }

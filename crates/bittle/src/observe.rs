@@ -13,7 +13,7 @@
 //! firmware that streams the IMU at the control rate with rates, or the policy and the
 //! estimator running on the board (dt-runtime's C ABI).
 
-use dt_sim::{make_state, Action, ImuReading, State, VelocityEstimator};
+use dt_runtime::{make_state, Action, ImuReading, State, VelocityEstimator};
 
 use crate::protocol::{ImuLine, Sensor};
 

@@ -11,7 +11,8 @@ use std::sync::mpsc::{self, Receiver, RecvTimeoutError, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::protocol::{Command, ImuLine, Line, LineReader, ProtocolError, BAUD};
+use crate::link::{Link, SerialLink};
+use crate::protocol::{Command, ImuLine, Line, LineReader, ProtocolError};
 use crate::BittleError;
 
 /// Lines the reader thread may queue for the host before it drops the newest (and counts it).
@@ -160,9 +161,10 @@ impl Echoes {
 /// What the reader thread passes on: a line, or why one was unreadable, or the port's end.
 type Read = Result<(Instant, Result<Line, ProtocolError>), BittleError>;
 
-/// A robot on a serial port. Opening sends nothing; [`Robot::connect`] is the first write.
+/// A robot over a [`Link`] (a serial port, or an emulator in process). Opening sends
+/// nothing; [`Robot::connect`] is the first write.
 pub struct Robot {
-    port: Box<dyn serialport::SerialPort>,
+    port: Box<dyn Link>,
     lines: Receiver<Read>,
     stop: Arc<AtomicBool>,
     dropped: Arc<AtomicUsize>,
@@ -176,6 +178,7 @@ pub struct Robot {
     last_answer: Instant,
     frames_sent: u64,
     last_frame_token: u8,
+    identity: Option<Identity>,
 }
 
 impl std::fmt::Debug for Robot {
@@ -203,7 +206,7 @@ pub fn echo_of(cmd: &Command) -> u8 {
 
 /// The reader thread: bytes from `reader` to lines on `tx`, until `stop` or the port fails.
 fn read_lines(
-    mut reader: Box<dyn serialport::SerialPort>,
+    mut reader: Box<dyn std::io::Read + Send>,
     tx: mpsc::SyncSender<Read>,
     stop: Arc<AtomicBool>,
     dropped: Arc<AtomicUsize>,
@@ -243,28 +246,33 @@ impl Robot {
     /// Opens `path` at 115200 baud; `timeout` is how long the robot may go without answering
     /// anything sent before it counts as gone.
     pub fn open(path: &str, timeout: Duration) -> Result<Robot, BittleError> {
-        let port = serialport::new(path, BAUD)
-            .timeout(Duration::from_millis(20))
-            .open()
-            .map_err(|e| open_error(path, e))?;
-        let reader = port.try_clone().map_err(|e| open_error(path, e))?;
+        Robot::over(Box::new(SerialLink::open(path)?), timeout)
+    }
+
+    /// A robot reached through `link`; `timeout` as for [`Robot::open`].
+    pub fn over(mut link: Box<dyn Link>, timeout: Duration) -> Result<Robot, BittleError> {
+        let path = link.name().to_string();
+        let reader = link.reader().map_err(|e| BittleError::Serial {
+            path: path.clone(),
+            what: e.to_string(),
+        })?;
         let (tx, rx) = mpsc::sync_channel(LINE_QUEUE);
         let stop = Arc::new(AtomicBool::new(false));
         let dropped = Arc::new(AtomicUsize::new(0));
-        let (stop_reader, dropped_reader, name) = (stop.clone(), dropped.clone(), path.to_string());
+        let (stop_reader, dropped_reader, name) = (stop.clone(), dropped.clone(), path.clone());
         std::thread::Builder::new()
             .name("bittle-serial".into())
             .spawn(move || read_lines(reader, tx, stop_reader, dropped_reader, name))
             .map_err(|e| BittleError::Serial {
-                path: path.into(),
+                path: path.clone(),
                 what: format!("cannot start the reader thread: {e}"),
             })?;
         Ok(Robot {
-            port,
+            port: link,
             lines: rx,
             stop,
             dropped,
-            path: path.to_string(),
+            path,
             timeout,
             imu: VecDeque::new(),
             text: Vec::new(),
@@ -274,12 +282,18 @@ impl Robot {
             last_answer: Instant::now(),
             frames_sent: 0,
             last_frame_token: b'I',
+            identity: None,
         })
     }
 
     /// The port's path.
     pub fn path(&self) -> &str {
         &self.path
+    }
+
+    /// How long the robot may go without answering before it counts as gone.
+    pub fn timeout(&self) -> Duration {
+        self.timeout
     }
 
     /// Waits up to `boot_wait` for the boot banner (opening the BiBoard's USB port resets it;
@@ -314,7 +328,14 @@ impl Robot {
                 why: format!("it answered `?` with {text:?}, not a Bittle model"),
             });
         }
-        Ok(Identity { model, version })
+        let id = Identity { model, version };
+        self.identity = Some(id.clone());
+        Ok(id)
+    }
+
+    /// What the robot said it is, once [`Robot::connect`] has succeeded.
+    pub fn identity(&self) -> Option<&Identity> {
+        self.identity.as_ref()
     }
 
     /// Writes `cmd` (nothing else).
@@ -505,24 +526,6 @@ pub struct LinkFaults {
     pub lost_echoes: usize,
     /// Echoes that answered no pending frame.
     pub late_echoes: usize,
-}
-
-fn open_error(path: &str, e: serialport::Error) -> BittleError {
-    let what = match e.kind() {
-        serialport::ErrorKind::NoDevice => format!("no such serial port, or it is busy ({e})"),
-        serialport::ErrorKind::Io(std::io::ErrorKind::NotFound) => "no such serial port".into(),
-        serialport::ErrorKind::Io(std::io::ErrorKind::PermissionDenied) => {
-            "permission denied (add yourself to the `dialout` group)".into()
-        }
-        _ if e.to_string().contains("busy") => {
-            "busy: another program has it open (a serial monitor, Petoi's app?)".into()
-        }
-        _ => e.to_string(),
-    };
-    BittleError::Serial {
-        path: path.into(),
-        what,
-    }
 }
 
 #[cfg(test)]

@@ -4,14 +4,13 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use clap::Args;
-use dt_bittle::joints::{action_to_degrees, clamp_frame, to_radians, OPENCAT_INDEX};
-use dt_bittle::{Command, ImuObserver, Robot};
+use dt_bittle::{DriveStep, DriveSummary, Driver, DriverConfig, Robot};
 use dt_expert::{EpisodeMeta, EpisodeWriter, StepRecord};
-use dt_sim::{Action, History, Policy, RewardConfig, StepInfo, BALANCE_POSE};
+use dt_sim::{Policy, RewardConfig, StepInfo};
 use serde::Serialize;
 
 use crate::model_policy::PolicyArgs;
@@ -104,45 +103,13 @@ fn parse_boot_wait(s: &str) -> Result<f64, String> {
     parse_within(s, 0.0, 30.0, "seconds")
 }
 
-/// What `drive` reports.
-#[derive(Debug, Default, Serialize)]
-pub struct DriveSummary {
-    /// The robot's model and firmware version.
-    pub robot: String,
+/// What `drive --json` prints: the driver's summary and the policy.
+#[derive(Debug, Serialize)]
+struct Printed<'a> {
     /// The policy.
-    pub policy: String,
-    /// Seconds driven.
-    pub seconds: f64,
-    /// Control periods in that time.
-    pub periods: usize,
-    /// Frames sent (`I` and `i` alternating).
-    pub frames: usize,
-    /// Frames whose echo came.
-    pub answered: usize,
-    /// Frames whose echo was lost in line noise (the firmware answered a later one first) or
-    /// did not come in time.
-    pub lost_echoes: usize,
-    /// Echoes of frames already given up on (they acknowledged nothing).
-    pub late_echoes: usize,
-    /// Lines from the robot that did not decode (line noise), dropped and counted.
-    pub bad_lines: usize,
-    /// Lines dropped because the host fell behind reading them.
-    pub dropped_lines: usize,
-    /// Periods that held the previous frame because the last answer came late.
-    pub held: usize,
-    /// Frames clamped to the limits or to --max-step.
-    pub clamped: usize,
-    /// Median and largest time to the firmware's echo (ms).
-    pub answer_ms_median: f64,
-    /// Largest time to an echo (ms).
-    pub answer_ms_max: f64,
-    /// IMU lines received.
-    pub imu_lines: usize,
-    /// The paper's reward summed, as estimated from what the firmware reports (the velocity is
-    /// the on-board estimator's, run on the host).
-    pub estimated_return: f64,
-    /// How it ended: `done`, `ctrl-c`, or the fault.
-    pub ended: String,
+    policy: &'a str,
+    #[serde(flatten)]
+    summary: &'a DriveSummary,
 }
 
 /// `[x, y, z, w]` of yaw, pitch, roll (degrees; z, then y, then x).
@@ -184,8 +151,14 @@ struct Outputs<'a> {
 }
 
 impl Outputs<'_> {
-    fn step(&mut self, record: &StepRecord, ypr: [f32; 3]) -> anyhow::Result<()> {
-        let info = robot_info(record, ypr);
+    fn step(&mut self, step: &DriveStep) -> anyhow::Result<()> {
+        let record = &StepRecord {
+            step: step.step,
+            state: step.state,
+            action: step.action,
+            reward: step.reward,
+        };
+        let info = robot_info(record, step.ypr);
         if let Some(live) = self.live {
             live.show(0, record, &info, false);
         }
@@ -288,40 +261,22 @@ fn drive(
         "connected: {} (firmware {}) on {}",
         id.model, id.version, args.port
     );
-    let mut summary = DriveSummary {
-        robot: format!("{} {}", id.model, id.version),
-        policy: args.policy.clone(),
-        ..DriveSummary::default()
-    };
-    let mut answers = Vec::new();
-    let result = run_loop(
-        args,
-        policy,
-        &mut robot,
-        &stop,
-        Outputs {
-            log: log.as_mut(),
-            live: live.as_ref(),
+    let driver = Driver {
+        config: DriverConfig {
+            seconds: args.seconds,
+            max_step: args.max_step,
+            ..DriverConfig::default()
         },
-        &mut summary,
-        &mut answers,
-    );
-    summary.answer_ms_max = answers.iter().copied().fold(0.0, f64::max);
-    summary.answer_ms_median = dt_sim::Summary::of(&answers).median;
-    // Whatever happened: rest. After a fault the robot may not answer, so `d` is only sent;
-    // otherwise streaming stops and the rest is acknowledged.
-    let rested = match &result {
-        Err(_) => robot.send(&Command::Rest),
-        Ok(()) => robot
-            .command(&Command::Gyro("p".into()))
-            .and_then(|_| robot.command(&Command::Rest))
-            .map(|_| ()),
     };
-    summary.ended = match (&result, stop.load(Ordering::Relaxed)) {
-        (Err(e), _) => format!("fault: {e:#}"),
-        (Ok(()), true) => "ctrl-c".into(),
-        (Ok(()), false) => "done".into(),
+    let reward = RewardConfig::of_kind(args.robot.reward.into());
+    let mut pilot = dt_eval::SimPilot::new(&args.policy, policy, reward);
+    let mut out = Outputs {
+        log: log.as_mut(),
+        live: live.as_ref(),
     };
+    let mut on_step = |step: &DriveStep| out.step(step).map_err(|e| format!("{e:#}"));
+    let outcome = driver.run(&mut robot, &mut pilot, &stop, &mut on_step);
+    let summary = outcome.summary;
     if let Some(log) = log {
         let meta = EpisodeMeta {
             index: 0,
@@ -339,251 +294,48 @@ fn drive(
         };
         log.finish(&meta)?;
     }
-    if args.json {
-        println!("{}", crate::records::to_json_line(&summary)?);
-    } else {
-        eprintln!(
-            "{:.1} s, {} frames in {} periods ({} held), answers median {:.1} ms / max {:.1} ms, \
-             {} IMU lines, {} clamped; ended: {}",
-            summary.seconds,
-            summary.frames,
-            summary.periods,
-            summary.held,
-            summary.answer_ms_median,
-            summary.answer_ms_max,
-            summary.imu_lines,
-            summary.clamped,
-            summary.ended
-        );
-        if summary.bad_lines + summary.lost_echoes + summary.dropped_lines > 0 {
-            eprintln!(
-                "line noise: {} unreadable lines dropped, {} echoes lost, {} late, {} lines \
-                 dropped unread",
-                summary.bad_lines, summary.lost_echoes, summary.late_echoes, summary.dropped_lines
-            );
-        }
-    }
-    match result {
-        Err(e) => Err(e.context("drive stopped; the robot was sent to rest")),
-        Ok(()) if stop.load(Ordering::Relaxed) => {
+    print_summary(args, &summary)?;
+    match outcome.result {
+        Err(e) => Err(anyhow::Error::from(e).context("drive stopped; the robot was sent to rest")),
+        Ok(()) if outcome.stopped => {
             eprintln!("stopped by Ctrl-C; the robot rests");
             Ok(())
         }
-        Ok(()) => {
-            rested.map_err(|e| anyhow::anyhow!("{e}").context("the robot did not acknowledge rest"))
-        }
+        Ok(()) => outcome
+            .rest
+            .map_err(|e| anyhow::anyhow!("{e}").context("the robot did not acknowledge rest")),
     }
 }
 
-/// How long a frame's echo may take before it counts as lost in line noise: the firmware
-/// answers after interpolating the move, 8 ms per 2° of the largest change (at most
-/// `max_step`), plus the link's round trip with room to spare; never past `timeout`.
-fn lost_after(max_step: u16, timeout: Duration) -> Duration {
-    let interpolation = dt_bittle::firmware::FRAME_MS * u64::from(max_step.div_ceil(2));
-    Duration::from_millis(interpolation + 100).min(timeout)
-}
-
-/// The drive's state between periods: what was sent, what the policy saw.
-struct Drive {
-    history: History,
-    observer: ImuObserver,
-    /// The frame last sent (degrees) and the same in radians.
-    degrees: [i16; 8],
-    held: Action,
-    last_ypr: [f32; 3],
-    /// The IMU's yaw when driving began (degrees).
-    start_yaw: f32,
-    /// The reward the run is scored with (the robot arguments').
-    reward: RewardConfig,
-}
-
-impl Drive {
-    /// A period passed holding the last frame (its echo had not come): recorded as such.
-    fn hold(&mut self, out: &mut Outputs<'_>, summary: &mut DriveSummary) -> anyhow::Result<()> {
-        let step = self.history.actions.len();
-        let state = *self
-            .history
-            .states
-            .last()
-            .expect("one state more than actions");
-        let r = self.reward(&self.held, &self.held);
-        out.step(
-            &StepRecord {
-                step,
-                state,
-                action: self.held,
-                reward: r,
-            },
-            self.last_ypr,
-        )?;
-        summary.estimated_return += r as f64;
-        self.record(self.held, r);
-        summary.held += 1;
-        Ok(())
+/// The summary as one JSON line (`--json`) or a few lines on stderr.
+fn print_summary(args: &DriveArgs, summary: &DriveSummary) -> anyhow::Result<()> {
+    if args.json {
+        let printed = Printed {
+            policy: &args.policy,
+            summary,
+        };
+        println!("{}", crate::records::to_json_line(&printed)?);
+        return Ok(());
     }
-
-    /// The step's reward as estimated from what the firmware reports, `previous` held before.
-    fn reward(&self, action: &Action, previous: &Action) -> f32 {
-        let turned = (self.last_ypr[0] - self.start_yaw).to_radians();
-        let turned = turned.sin().atan2(turned.cos());
-        self.reward
-            .reward(&self.observer.reading(), action, previous, turned)
-    }
-
-    fn record(&mut self, action: Action, reward: f32) {
-        self.history.actions.push(action);
-        self.history.rewards.push(reward);
-        self.observer.advance(&action);
-        self.history.states.push(self.observer.state(&action));
-        self.held = action;
-    }
-}
-
-fn run_loop(
-    args: &DriveArgs,
-    policy: &mut dyn Policy,
-    robot: &mut Robot,
-    stop: &AtomicBool,
-    mut out: Outputs<'_>,
-    summary: &mut DriveSummary,
-    answers: &mut Vec<f64>,
-) -> anyhow::Result<()> {
-    robot.command(&Command::Gyro("b".into()))?;
-    robot.command(&Command::Skill("balance".into()))?;
-    robot.command(&Command::Gyro("P".into()))?;
-    let dt = 0.02;
-    let reward = RewardConfig::of_kind(args.robot.reward.into());
-    let mut observer = ImuObserver::new();
-    let mut last_ypr = [0.0f32; 3];
-    // Let the posture settle and the first IMU lines arrive.
-    let settle = Instant::now();
-    while settle.elapsed() < Duration::from_millis(500) && !stop.load(Ordering::Relaxed) {
-        robot.poll()?;
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let start = Instant::now();
-    feed(robot, &mut observer, start, &mut last_ypr)?;
-    observer.start(&BALANCE_POSE);
-    let mut d = Drive {
-        history: History {
-            dt,
-            states: vec![observer.state(&BALANCE_POSE)],
-            ..History::default()
-        },
-        observer,
-        degrees: action_to_degrees(&BALANCE_POSE),
-        held: BALANCE_POSE,
-        last_ypr,
-        start_yaw: last_ypr[0],
-        reward,
-    };
-    let lost = lost_after(args.max_step, Duration::from_millis(args.timeout_ms));
-    let periods = (args.seconds / dt as f64).round() as usize;
-    let result = (|| {
-        loop {
-            let t = (start.elapsed().as_secs_f64() / dt as f64) as usize;
-            if stop.load(Ordering::Relaxed) || t >= periods {
-                return Ok(());
-            }
-            robot.poll_frames(lost)?;
-            answers.extend(
-                robot
-                    .take_answers()
-                    .iter()
-                    .map(|a| a.took.as_secs_f64() * 1e3),
-            );
-            feed(robot, &mut d.observer, start, &mut d.last_ypr)?;
-            // While the last frame's echo is out the firmware is still moving to it: hold.
-            if !robot.frame_pending() {
-                // Periods missed while the last frame was answered held that frame.
-                while d.history.actions.len() < t {
-                    d.hold(&mut out, summary)?;
-                }
-                act(args, policy, robot, &mut d, &mut out, summary, t)?;
-            }
-            summary.periods = d.history.actions.len();
-            // Sleep to the next period.
-            let next = start + Duration::from_secs_f64((t + 1) as f64 * dt as f64);
-            if let Some(wait) = next.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
-            }
-        }
-    })();
-    answers.extend(
-        robot
-            .take_answers()
-            .iter()
-            .map(|a| a.took.as_secs_f64() * 1e3),
+    eprintln!(
+        "{:.1} s, {} frames in {} periods ({} held), answers median {:.1} ms / max {:.1} ms, \
+         {} IMU lines, {} clamped; ended: {}",
+        summary.seconds,
+        summary.frames,
+        summary.periods,
+        summary.held,
+        summary.answer_ms_median,
+        summary.answer_ms_max,
+        summary.imu_lines,
+        summary.clamped,
+        summary.ended
     );
-    let faults = robot.faults();
-    summary.seconds = start.elapsed().as_secs_f64();
-    summary.periods = d.history.actions.len();
-    summary.imu_lines = d.observer.lines();
-    summary.answered = answers.len();
-    summary.lost_echoes = faults.lost_echoes;
-    summary.late_echoes = faults.late_echoes;
-    summary.bad_lines = faults.bad_lines;
-    summary.dropped_lines = faults.dropped_lines;
-    result
-}
-
-/// Period `t`: the policy's action for the state now, clamped, sent as one frame.
-fn act(
-    args: &DriveArgs,
-    policy: &mut dyn Policy,
-    robot: &mut Robot,
-    d: &mut Drive,
-    out: &mut Outputs<'_>,
-    summary: &mut DriveSummary,
-    t: usize,
-) -> anyhow::Result<()> {
-    let state = d.observer.state(&d.held);
-    *d.history
-        .states
-        .last_mut()
-        .expect("one state more than actions") = state;
-    let action = policy
-        .act(&d.history)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args.policy))?;
-    if let Some(i) = action.iter().position(|a| !a.is_finite()) {
-        bail!("{}: the policy's action {i} is {}", args.policy, action[i]);
-    }
-    let (frame, clamped) = clamp_frame(
-        &d.degrees,
-        &action_to_degrees(&action),
-        args.max_step as i16,
-    );
-    summary.clamped += clamped as usize;
-    robot.send_frame((0..8).map(|i| (OPENCAT_INDEX[i], frame[i])).collect())?;
-    summary.frames += 1;
-    d.degrees = frame.map(|x| x as i16);
-    let commanded: Action = d.degrees.map(to_radians);
-    let r = d.reward(&commanded, &d.held);
-    summary.estimated_return += r as f64;
-    out.step(
-        &StepRecord {
-            step: t,
-            state,
-            action: commanded,
-            reward: r,
-        },
-        d.last_ypr,
-    )?;
-    d.record(commanded, r);
-    Ok(())
-}
-
-/// Reads what arrived; IMU lines go to `observer`, the newest angles to `ypr`.
-fn feed(
-    robot: &mut Robot,
-    observer: &mut ImuObserver,
-    start: Instant,
-    ypr: &mut [f32; 3],
-) -> anyhow::Result<()> {
-    robot.poll()?;
-    for (at, line) in robot.take_imu() {
-        observer.update(at.saturating_duration_since(start).as_secs_f64(), &line);
-        *ypr = line.ypr;
+    if summary.bad_lines + summary.lost_echoes + summary.dropped_lines > 0 {
+        eprintln!(
+            "line noise: {} unreadable lines dropped, {} echoes lost, {} late, {} lines \
+             dropped unread",
+            summary.bad_lines, summary.lost_echoes, summary.late_echoes, summary.dropped_lines
+        );
     }
     Ok(())
 }

@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use clap::Args;
-use dt_bittle::{Emulator, Event, FirmwareConfig, PtyLink, RunSummary, ServeUntil};
+use dt_bittle::{Emulator, EmulatorEvent, Event, FirmwareConfig, PtyLink, RunSummary, ServeUntil};
 
 use crate::robot_args::RobotArgs;
 
@@ -107,30 +107,30 @@ pub fn run(args: &EmulateArgs) -> anyhow::Result<()> {
     };
     let mut clamped = 0usize;
     let json = args.json;
-    let mut on_event = |t: u64, e: &Event| match e {
-        Event::Clamped => clamped += 1,
-        Event::Command { .. } => {}
-        Event::NotEmulated(what) => eprintln!(
+    let mut on_event = |t: u64, e: &EmulatorEvent| match e {
+        EmulatorEvent::Firmware(Event::Clamped) => clamped += 1,
+        EmulatorEvent::Firmware(Event::Command { .. }) => {}
+        EmulatorEvent::Firmware(Event::NotEmulated(what)) => eprintln!(
             "{:>8.3} s: {what}: acknowledged, not emulated",
             t as f64 / 1e3
         ),
-        Event::Undefined(tok) => {
+        EmulatorEvent::Firmware(Event::Undefined(tok)) => {
             eprintln!(
                 "{:>8.3} s: undefined token {:?}",
                 t as f64 / 1e3,
                 *tok as char
             )
         }
-        Event::Overflow(tok) => eprintln!(
+        EmulatorEvent::Firmware(Event::Overflow(tok)) => eprintln!(
             "{:>8.3} s: `{}` command overflowed the firmware's buffer: dropped",
             t as f64 / 1e3,
             *tok as char
         ),
-        Event::WentSilent => eprintln!(
+        EmulatorEvent::Firmware(Event::WentSilent) => eprintln!(
             "{:>8.3} s: stopped answering (--silent-after)",
             t as f64 / 1e3
         ),
-        Event::DriveEnded(run) => {
+        EmulatorEvent::DriveEnded(run) => {
             if let Err(e) = print_drive(run, json) {
                 eprintln!("{e:#}");
             }

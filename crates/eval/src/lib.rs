@@ -9,6 +9,7 @@
 //!   episodes served in lockstep batches by dt-runtime.
 //! - [`conditioning`]: does a decision transformer obey its target return (the sweep and the
 //!   return token's probe).
+//! - [`SimPilot`]: any of them driving a real Bittle through [`dt_bittle::Driver`].
 //! - [`shard`]: one share of a run's episodes, and the parts of a sharded evaluation merged
 //!   back into exactly the unsharded results.
 //!
@@ -27,6 +28,7 @@ pub mod conditioning;
 mod error;
 mod evaluate;
 pub mod load;
+mod pilot;
 pub mod shard;
 mod spec;
 
@@ -36,4 +38,5 @@ pub use error::EvalError;
 pub use evaluate::{
     batch_or_default, evaluate, evaluate_observed, policy_digest, LoadedPolicy, DEFAULT_BATCH,
 };
+pub use pilot::SimPilot;
 pub use spec::{PolicyRun, PolicySpec, POLICY_NAMES};

@@ -134,6 +134,7 @@ mod forward;
 mod kernels;
 mod model;
 mod names;
+mod observation;
 mod packed;
 mod policy;
 pub mod quant;
@@ -152,6 +153,7 @@ pub use forward::{Context, Plan};
 pub use kernels::Kernel;
 pub use model::{shape_of, Model};
 pub use names::{tensor_count, Global, Part, Slot};
+pub use observation::{make_state, Action, ImuReading, State, ACTION_DIM, STATE_DIM};
 #[cfg(feature = "alloc")]
 pub use packed::PackedModel;
 #[cfg(feature = "alloc")]

@@ -245,6 +245,7 @@ pub(crate) struct Carry<M> {
 
 impl<M: AsMut<[f32]>> Carry<M> {
     /// f32 values of memory a carry for `model` needs on a host: two windows of tokens.
+    #[cfg(feature = "alloc")]
     pub(crate) fn memory_len(model: &Model<'_>) -> usize {
         2 * 3 * model.config().context * model.carry_width()
     }

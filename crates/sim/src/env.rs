@@ -16,16 +16,7 @@ use crate::robot::{RobotModel, Shape};
 use crate::servo::ServoConfig;
 use dt_runtime::{EstimatorConfig, VelocityEstimator};
 
-/// Number of actuated joints (and action values).
-pub const ACTION_DIM: usize = 8;
-/// Number of state values: previous action (8), IMU linear velocity (3), angular velocity (3),
-/// specific force (3).
-pub const STATE_DIM: usize = 17;
-
-/// An action: 8 joint position targets (rad) in OpenCat order.
-pub type Action = [f32; ACTION_DIM];
-/// A state as the policy sees it (see [`STATE_DIM`] for the layout).
-pub type State = [f32; STATE_DIM];
+pub use dt_runtime::{make_state, Action, State, ACTION_DIM, STATE_DIM};
 
 /// The Bittle joints the environment drives, in OpenCat order (indices 8–15): shoulders LF, RF,
 /// RB, LB, then knees LF, RF, RB, LB.
@@ -534,7 +525,7 @@ impl Env {
     fn imu_truth(&self, acceleration: Vec3) -> ImuReading {
         let pose = self.physics.body_pose(0);
         let (v, w) = self.physics.body_velocity(0);
-        ImuReading::exact(
+        crate::imu::exact_reading(
             pose.rotation,
             v,
             w,
@@ -573,16 +564,6 @@ impl Env {
             truncated: false,
         }
     }
-}
-
-/// Assembles the 17-value state.
-pub fn make_state(previous_action: &Action, imu: &ImuReading) -> State {
-    let mut s = [0.0; STATE_DIM];
-    s[..8].copy_from_slice(previous_action);
-    s[8..11].copy_from_slice(&imu.linear_velocity);
-    s[11..14].copy_from_slice(&imu.angular_velocity);
-    s[14..17].copy_from_slice(&imu.acceleration);
-    s
 }
 
 fn build_physics(

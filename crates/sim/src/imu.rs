@@ -88,27 +88,16 @@ impl ImuConfig {
     }
 }
 
-/// One IMU reading, body frame (x forward, y left, z up).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ImuReading {
-    /// Linear velocity (m/s).
-    pub linear_velocity: [f32; 3],
-    /// Angular velocity (rad/s).
-    pub angular_velocity: [f32; 3],
-    /// Specific force (m/s²): +9.81 along body z when level and at rest.
-    pub acceleration: [f32; 3],
-}
+pub use dt_runtime::ImuReading;
 
-impl ImuReading {
-    /// The exact reading of a body with orientation `rotation`, world-frame velocity `v`,
-    /// angular velocity `w` and acceleration `a`, under gravity `g` (m/s², downward).
-    pub fn exact(rotation: Rot3, v: Vec3, w: Vec3, a: Vec3, g: f32) -> Self {
-        let inv = rotation.inverse();
-        Self {
-            linear_velocity: (inv * v).to_array(),
-            angular_velocity: (inv * w).to_array(),
-            acceleration: (inv * (a + Vec3::new(0.0, 0.0, g))).to_array(),
-        }
+/// The exact reading of a body with orientation `rotation`, world-frame velocity `v`,
+/// angular velocity `w` and acceleration `a`, under gravity `g` (m/s², downward).
+pub fn exact_reading(rotation: Rot3, v: Vec3, w: Vec3, a: Vec3, g: f32) -> ImuReading {
+    let inv = rotation.inverse();
+    ImuReading {
+        linear_velocity: (inv * v).to_array(),
+        angular_velocity: (inv * w).to_array(),
+        acceleration: (inv * (a + Vec3::new(0.0, 0.0, g))).to_array(),
     }
 }
 
@@ -176,11 +165,11 @@ mod tests {
 
     #[test]
     fn accelerometer_reads_plus_g_upward_at_rest() {
-        let r = ImuReading::exact(Rot3::IDENTITY, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, 9.81);
+        let r = exact_reading(Rot3::IDENTITY, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, 9.81);
         assert_eq!(r.acceleration, [0.0, 0.0, 9.81]);
         // Rolled 90 degrees about +x: body +y now points up, so that is where +g reads.
         let rolled = Rot3::from_rotation_x(std::f32::consts::FRAC_PI_2);
-        let r = ImuReading::exact(rolled, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, 9.81);
+        let r = exact_reading(rolled, Vec3::ZERO, Vec3::ZERO, Vec3::ZERO, 9.81);
         assert!(
             (r.acceleration[1] - 9.81).abs() < 1e-5,
             "{:?}",
@@ -191,7 +180,7 @@ mod tests {
     #[test]
     fn velocities_are_turned_into_the_body_frame() {
         let yawed = Rot3::from_rotation_z(std::f32::consts::FRAC_PI_2);
-        let r = ImuReading::exact(yawed, Vec3::Y, Vec3::Z, Vec3::ZERO, 0.0);
+        let r = exact_reading(yawed, Vec3::Y, Vec3::Z, Vec3::ZERO, 0.0);
         assert!((Vec3::from(r.linear_velocity) - Vec3::X).length() < 1e-6);
         assert!((Vec3::from(r.angular_velocity) - Vec3::Z).length() < 1e-6);
     }

@@ -35,7 +35,7 @@ pub use env::{
     BALANCE_POSE, BITTLE_FEET, BITTLE_JOINTS, STATE_DIM,
 };
 pub use error::{SimError, UrdfError};
-pub use imu::{Imu, ImuConfig, ImuReading, ImuVelocity};
+pub use imu::{exact_reading, Imu, ImuConfig, ImuReading, ImuVelocity};
 pub use legs::{LegPoints, Legs};
 pub use metrics::{
     roll_pitch, stock_gait_similarity, yaw, GaitMetrics, RewardTerms, BITTLE_TROT, BITTLE_WALK,
