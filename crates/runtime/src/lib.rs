@@ -123,6 +123,7 @@ extern crate alloc;
 extern crate std;
 
 mod bytes;
+pub mod codes;
 mod config;
 pub mod crc32;
 mod encoding;

@@ -12,6 +12,7 @@ use core::ffi::c_char;
 use core::mem::{align_of, size_of};
 use core::panic::PanicInfo;
 
+use dt_runtime::codes::code_of;
 use dt_runtime::{EstimatorConfig, Error, LegGeometry, Model, Policy, VelocityEstimator};
 
 extern "C" {
@@ -41,80 +42,21 @@ pub struct Handle {
 /// The opaque C type.
 pub type dt_policy = Handle;
 
-const ERR_NULL: i32 = -100;
-const ERR_MISALIGNED: i32 = -101;
-const ERR_MEMORY_TOO_SMALL: i32 = -102;
-const ERR_BAD_SETTINGS: i32 = -103;
-const ERR_OVERLAP: i32 = -104;
+const ERR_NULL: i32 = code_of("DT_ERR_NULL");
+const ERR_MISALIGNED: i32 = code_of("DT_ERR_MISALIGNED");
+const ERR_MEMORY_TOO_SMALL: i32 = code_of("DT_ERR_MEMORY_TOO_SMALL");
+const ERR_BAD_SETTINGS: i32 = code_of("DT_ERR_BAD_SETTINGS");
+const ERR_OVERLAP: i32 = code_of("DT_ERR_OVERLAP");
 const ALIGN: usize = 16;
 
-/// Each `dt_runtime::Error` variant's code (`DT_ERR_*` in the header).
+/// Each `dt_runtime::Error` variant's code (`DT_ERR_*` in the header, dt-runtime's table).
 fn code(e: &Error) -> i32 {
-    match e {
-        Error::Truncated { .. } => -1,
-        Error::BadMagic => -2,
-        Error::UnsupportedVersion(_) => -3,
-        Error::LengthMismatch { .. } => -4,
-        Error::CrcMismatch { .. } => -5,
-        Error::BadConfig(_) => -6,
-        Error::BadNumber(_) => -7,
-        Error::TensorCount { .. } => -8,
-        Error::TensorName(_) => -9,
-        Error::BadShape { .. } => -10,
-        Error::UnknownEncoding { .. } => -11,
-        Error::BadQuantization { .. } => -12,
-        Error::DataOutOfBounds(_) => -13,
-        Error::DataLength { .. } => -14,
-        Error::NonFinite(_) => -15,
-        Error::MaskPadding(_) => -16,
-        Error::ScratchTooSmall { .. } => -17,
-        Error::BadInput(_) => -18,
-        Error::NonFiniteInput => -19,
-        Error::TimestepOutOfRange { .. } => -20,
-        Error::Unencodable(_) => -21,
-        Error::TooLarge(_) => -23,
-        Error::InputOutOfRange(_) => -24,
-        Error::Overflow => -25,
-        _ => -22,
-    }
+    e.code()
 }
 
 /// The message of each code, NUL-terminated.
 fn message(code: i32) -> &'static [u8] {
-    match code {
-        0 => b"ok\0",
-        -1 => b"the blob is truncated\0",
-        -2 => b"not a tinydt blob (bad magic; expected TINYDT)\0",
-        -3 => b"the blob's format version is not supported (this runtime reads 1 and 2)\0",
-        -4 => b"the payload length differs from the header's (truncated or padded file)\0",
-        -5 => b"CRC mismatch: the blob is corrupted\0",
-        -6 => b"bad config in the blob\0",
-        -7 => b"a number in the blob is out of range, NaN or infinite\0",
-        -8 => b"the tensor table has the wrong number of entries\0",
-        -9 => b"a tensor table entry has the wrong name\0",
-        -10 => b"a tensor has another shape than the config implies\0",
-        -11 => b"a tensor has an unknown encoding\0",
-        -12 => b"a tensor has a bad quantization\0",
-        -13 => b"a tensor's data lies outside the data section\0",
-        -14 => b"a tensor's data length does not fit its shape and encoding\0",
-        -15 => b"a tensor holds a NaN or an infinity\0",
-        -16 => b"a sparsity mask has bits past the last element\0",
-        -17 => b"the scratch memory is too small for this model\0",
-        -18 => b"bad input\0",
-        -19 => b"NaN or infinity in the observation or the reward\0",
-        -20 => b"the episode is longer than the model's timestep embedding\0",
-        -21 => b"the model cannot be encoded\0",
-        -22 => b"other runtime error\0",
-        -23 => b"the model needs more memory than this target can address\0",
-        -24 => b"an input is outside what the sensor or joint can report (a corrupted reading)\0",
-        -25 => b"the inputs drive the model past f32's range; the action is the neutral one\0",
-        ERR_NULL => b"a pointer argument is NULL\0",
-        ERR_MISALIGNED => b"the memory block is not 16-byte aligned\0",
-        ERR_MEMORY_TOO_SMALL => b"the memory block is smaller than dt_policy_memory_bytes() or dt_estimator_memory_bytes()\0",
-        ERR_BAD_SETTINGS => b"an estimator setting is not finite and positive (period, gravity) or a leg value is not finite\0",
-        ERR_OVERLAP => b"two buffers overlap (the observation and the action, or the blob and the memory)\0",
-        _ => b"unknown error code\0",
-    }
+    dt_runtime::codes::message(code).as_bytes()
 }
 
 /// `blob` as a slice, or `None` when NULL.
