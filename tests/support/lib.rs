@@ -5,6 +5,16 @@
 #[doc = include_str!("../../README.md")]
 pub struct ReadmeSnippets;
 
+/// docs/runtime.md's Rust snippets, compiled the same way.
+#[cfg(doctest)]
+#[doc = include_str!("../../docs/runtime.md")]
+pub struct RuntimeSnippets;
+
+/// docs/robot.md's Rust snippets, compiled the same way.
+#[cfg(doctest)]
+#[doc = include_str!("../../docs/robot.md")]
+pub struct RobotSnippets;
+
 use dt_model::{Checkpoint, DtConfig, Normalization};
 use dt_runtime::OwnedContext;
 

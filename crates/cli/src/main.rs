@@ -6,6 +6,7 @@ mod bench_train;
 mod blob_cmds;
 mod board;
 mod catalogue;
+mod cli_reference;
 mod collect;
 mod conditioning;
 mod drive;
@@ -97,6 +98,9 @@ enum Command {
     /// Emulate a Bittle's firmware over the simulator behind a pseudo-terminal, for `drive`
     /// without a robot.
     Emulate(emulate::EmulateArgs),
+    /// Print every command's help as Markdown (docs/cli.md).
+    #[command(hide = true)]
+    CliReference,
 }
 
 /// candle 0.11 runs large elementwise operations on a process-wide pool of spinning threads
@@ -141,6 +145,11 @@ fn main() {
         Command::Train(args) => train::run(&args),
         Command::Pipeline(args) => pipeline::run(&args),
         Command::Render(args) => render::run(&args),
+        Command::CliReference => {
+            use clap::CommandFactory;
+            print!("{}", cli_reference::markdown(Cli::command()));
+            Ok(())
+        }
     };
     if let Err(err) = result {
         eprintln!("error: {}", error_line(&err));
