@@ -99,7 +99,7 @@ pub(crate) use owned::Pack;
 #[cfg(feature = "alloc")]
 pub use owned::PackedModel;
 #[cfg(all(feature = "alloc", target_arch = "x86_64"))]
-pub(crate) use owned::PackedTensor;
+pub(crate) use owned::{PackedTensor, Q8Panels};
 
 #[cfg(feature = "alloc")]
 mod owned {
@@ -168,7 +168,54 @@ mod owned {
         Values(Vec<f32>),
     }
 
+    /// A tensor's int8 panels, as [`PackedTensor::q8_panels`] gives them.
+    #[derive(Debug, Clone, Copy)]
+    pub(crate) struct Q8Panels<'p> {
+        /// Columns of the tensor.
+        pub(crate) cols: usize,
+        /// `[cols / 32][8][width][4]` codes per panel.
+        pub(crate) panels: &'p [i8],
+        /// Per-32 scales, `[cols / 32][width]` per panel.
+        pub(crate) dw: &'p [f32],
+        /// Per-32 code sums × 128, laid out as `dw`.
+        pub(crate) wsum128: &'p [f32],
+    }
+
     impl PackedTensor {
+        /// Its f32 panels (`[cols][width]` each) and the tensor's columns, if it is packed so.
+        pub(crate) fn f32_panels(&self) -> Option<(usize, &[f32])> {
+            match self {
+                PackedTensor::F32 { cols, panels } => Some((*cols, panels)),
+                _ => None,
+            }
+        }
+
+        /// Its int8 panels with their scales and sums, if it is packed so.
+        pub(crate) fn q8_panels(&self) -> Option<Q8Panels<'_>> {
+            match self {
+                PackedTensor::Q8 {
+                    cols,
+                    panels,
+                    dw,
+                    wsum128,
+                } => Some(Q8Panels {
+                    cols: *cols,
+                    panels,
+                    dw,
+                    wsum128,
+                }),
+                _ => None,
+            }
+        }
+
+        /// A vector's decoded values, if it is one.
+        pub(crate) fn values(&self) -> Option<&[f32]> {
+            match self {
+                PackedTensor::Values(v) => Some(v),
+                _ => None,
+            }
+        }
+
         /// Bytes it holds.
         fn bytes(&self) -> usize {
             match self {

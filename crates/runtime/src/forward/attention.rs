@@ -1,0 +1,275 @@
+//! Causal self-attention of a block: keys and values of every token, queries a chunk at a
+//! time, scores and their softmax, on a row kernel or as panel products.
+
+use super::linear::{linear, Dest, Input, Weights};
+use super::norm::{layer_norm_rows, ln_params, RowSet};
+use super::scratch::Scratch;
+use super::Carried;
+#[cfg(target_arch = "x86_64")]
+use crate::kernels::{Kernel, MAX_PANEL};
+use crate::model::Model;
+use crate::names::{Part, Slot};
+use crate::Error;
+
+/// Where the queries of one attention chunk are: rows `chunk.0 .. chunk.1` of `rows`, in
+/// contexts of `tokens` rows, with `heads.0` heads of `heads.1` values in rows `hidden` wide.
+#[cfg(target_arch = "x86_64")]
+pub(super) struct AttentionRows {
+    pub(super) rows: RowSet,
+    pub(super) chunk: (usize, usize),
+    pub(super) tokens: usize,
+    pub(super) heads: (usize, usize),
+    pub(super) hidden: usize,
+}
+
+/// Causal attention of a chunk of queries as panel products, context by context and head by
+/// head: the scores of every query by every key up to the last query's (`Q·Kᵀ`, keys laid out
+/// `width` at a time as panels), a softmax per query over its own keys (the later ones zero),
+/// then `P·V` (values `width` columns at a time) into the queries' rows of `out`.
+#[cfg(target_arch = "x86_64")]
+pub(super) fn attend_panels(
+    (kernel, width): (Kernel, usize),
+    at: &AttentionRows,
+    (q, kv): (&[f32], &[f32]),
+    scores: &mut [f32],
+    panel: &mut [f32],
+    out: &mut [f32],
+) {
+    use crate::kernels::PanelProduct;
+    let (n_head, hd) = at.heads;
+    let (att, tokens) = (n_head * hd, at.tokens);
+    let zero = [0.0f32; MAX_PANEL];
+    let inv_scale = 1.0 / libm::sqrtf(hd as f32);
+    let (i0, i1) = at.chunk;
+    let mut ia = i0;
+    while ia < i1 {
+        // The chunk's queries of this context: ia .. ib.
+        let context = at.rows.row(ia) / tokens;
+        let mut ib = ia + 1;
+        while ib < i1 && at.rows.row(ib) / tokens == context {
+            ib += 1;
+        }
+        let m = ib - ia;
+        let keys = at.rows.row(ib - 1) % tokens + 1;
+        let kv = &kv[context * tokens * 2 * att..];
+        for head in 0..n_head {
+            let off = head * hd;
+            // scores[i][j] = q_i · k_j for j < keys.
+            for k0 in (0..keys).step_by(width) {
+                let nr = width.min(keys - k0);
+                // Queries before key k0 see none of these keys (causal): skip their rows.
+                let skip = (0..m)
+                    .take_while(|&i| at.rows.row(ia + i) % tokens < k0)
+                    .count();
+                let p = &mut panel[..hd * width];
+                let keys_at = &kv[k0 * 2 * att + off..];
+                kernel.transpose_rows(keys_at, 2 * att, (nr, hd), width, p);
+                let product = PanelProduct {
+                    a: &q[(ia - i0 + skip) * att + off..],
+                    lda: att,
+                    m: m - skip,
+                    k_len: hd,
+                    panel: p,
+                    bias: &zero,
+                    nr,
+                    stride: 0,
+                };
+                kernel.panel(&product, &mut scores[skip * tokens + k0..], tokens, false);
+            }
+            for i in 0..m {
+                let pos = at.rows.row(ia + i) % tokens;
+                let row = &mut scores[i * tokens..i * tokens + keys];
+                kernel.softmax_row(row, pos, inv_scale);
+            }
+            // out_i = Σ_j p_ij · v_j, `width` value columns at a time, for the queries whose
+            // keys end in one block of `width` together (each sums over the keys up to that block's end:
+            // the later ones are zeros, which add nothing).
+            for c0 in (0..hd).step_by(width) {
+                let nr = width.min(hd - c0);
+                let p = &mut panel[..keys * width];
+                for (j, dst) in p.chunks_exact_mut(width).enumerate() {
+                    let v = &kv[j * 2 * att + att + off + c0..][..nr];
+                    dst[..nr].copy_from_slice(v);
+                    dst[nr..].fill(0.0);
+                }
+                let mut g0 = 0;
+                while g0 < m {
+                    let end = (at.rows.row(ia + g0) % tokens / width + 1) * width;
+                    let g1 = g0
+                        + (g0..m)
+                            .take_while(|&i| at.rows.row(ia + i) % tokens < end)
+                            .count();
+                    let product = PanelProduct {
+                        a: &scores[g0 * tokens..],
+                        lda: tokens,
+                        m: g1 - g0,
+                        k_len: end.min(keys),
+                        panel: p,
+                        bias: &zero,
+                        nr,
+                        stride: 0,
+                    };
+                    let first = at.rows.row(ia + g0) * at.hidden + off + c0;
+                    let ldc = at.rows.step * at.hidden;
+                    kernel.panel(&product, &mut out[first..], ldc, false);
+                    g0 = g1;
+                }
+            }
+        }
+        ia = ib;
+    }
+}
+
+impl Model<'_> {
+    /// `x += attention(ln_1(x))` for `rows`: keys and values of every row of the `b` contexts
+    /// of `tokens` rows, then queries `q_rows` at a time; each chunk's output overwrites its
+    /// own (already consumed) rows of `xn`. With `carried` projections (block 0), only the
+    /// tokens they do not hold are normalised and projected, into them, and the keys, values
+    /// and queries are read from them.
+    pub(super) fn attention(
+        &self,
+        layer: u16,
+        (tokens, b): (usize, usize),
+        rows: RowSet,
+        (q_rows, mut carried): (usize, Option<&mut [Carried<'_>]>),
+        s: &mut Scratch<'_>,
+    ) -> Result<(), Error> {
+        let c = self.config();
+        let (h, hd) = (c.hidden, c.head_dim);
+        let kernel = s.exec.kernel;
+        let shape = self.layer(layer as usize);
+        let att = shape.n_head * hd;
+        let t = |p: Part| self.tensor(Slot::Layer(layer, p));
+        let all = RowSet {
+            first: 0,
+            step: 1,
+            count: b * tokens,
+        };
+        let (first, lda) = (rows.first * h, rows.step * h);
+        let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
+        let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
+        let slot = |p: Part| Slot::Layer(layer, p);
+        let qkv = Weights::all(self, slot(Part::AttnWeight), slot(Part::AttnBias))?;
+        let kv_weights = Weights {
+            outputs: (att, 3 * att),
+            ..qkv
+        };
+        let q_weights = Weights {
+            outputs: (0, att),
+            ..qkv
+        };
+        match carried.as_deref_mut() {
+            Some(carried) => {
+                let width = 3 * att;
+                // Each context's new tokens: its last rows.
+                let new = |e: usize, valid: usize| RowSet {
+                    first: e * tokens + valid,
+                    step: 1,
+                    count: tokens - valid,
+                };
+                for (e, carried) in carried.iter().enumerate() {
+                    layer_norm_rows(kernel, (s.x, s.xn), new(e, carried.valid), ln, c.ln_eps);
+                }
+                for (e, carried) in carried.iter_mut().enumerate() {
+                    let (valid, qkv) = (carried.valid, &mut *carried.qkv);
+                    if valid < tokens {
+                        let new = new(e, valid);
+                        let input = Input {
+                            a: &s.xn[new.first * h..],
+                            lda: h,
+                            m: new.count,
+                            quantized: false,
+                        };
+                        let dest = Dest::set(&mut qkv[valid * width + att..], width);
+                        linear(&mut s.exec, input, kv_weights, dest);
+                        // The same rows: their codes are made.
+                        let input = Input {
+                            quantized: true,
+                            ..input
+                        };
+                        linear(
+                            &mut s.exec,
+                            input,
+                            q_weights,
+                            Dest::set(&mut qkv[valid * width..], width),
+                        );
+                    }
+                    let kv = &mut s.kv[e * tokens * 2 * att..][..tokens * 2 * att];
+                    for (dst, src) in kv.chunks_exact_mut(2 * att).zip(qkv.chunks_exact(width)) {
+                        dst.copy_from_slice(&src[att..]);
+                    }
+                }
+            }
+            None => {
+                layer_norm_rows(kernel, (s.x, s.xn), all, ln, c.ln_eps);
+                let input = Input {
+                    a: s.xn,
+                    lda: h,
+                    m: b * tokens,
+                    quantized: false,
+                };
+                linear(&mut s.exec, input, kv_weights, Dest::set(s.kv, 2 * att));
+            }
+        }
+        let mut i0 = 0;
+        while i0 < rows.count {
+            let i1 = (i0 + q_rows).min(rows.count);
+            match carried.as_deref() {
+                Some(carried) => {
+                    let q = s.q[..(i1 - i0) * att].chunks_exact_mut(att);
+                    for (i, q) in (i0..i1).zip(q) {
+                        let r = rows.row(i);
+                        let from = &carried[r / tokens].qkv[(r % tokens) * 3 * att..];
+                        q.copy_from_slice(&from[..att]);
+                    }
+                }
+                None => {
+                    let input = Input {
+                        a: &s.xn[rows.row(i0) * h..],
+                        lda,
+                        m: i1 - i0,
+                        // All rows at once: the keys' and values' input, codes already made.
+                        quantized: rows.count == b * tokens && i0 == 0 && i1 == rows.count,
+                    };
+                    linear(&mut s.exec, input, q_weights, Dest::set(s.q, att));
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            if let Some(width) = kernel.panel_width() {
+                let geometry = AttentionRows {
+                    rows,
+                    chunk: (i0, i1),
+                    tokens,
+                    heads: (shape.n_head, hd),
+                    hidden: h,
+                };
+                let (kernel, qkv) = ((kernel, width), (&*s.q, &*s.kv));
+                attend_panels(kernel, &geometry, qkv, s.scores, s.exec.wbuf, s.xn);
+                i0 = i1;
+                continue;
+            }
+            for i in i0..i1 {
+                let r = rows.row(i);
+                let (context, pos) = (r / tokens, r % tokens);
+                let kv = &s.kv[context * tokens * 2 * att..];
+                for head in 0..shape.n_head {
+                    let q = &s.q[(i - i0) * att + head * hd..][..hd];
+                    let out = &mut s.xn[r * h + head * hd..][..hd];
+                    let scores = &mut s.scores[..=pos];
+                    kernel.attend(q, kv, (head * hd, att), scores, out);
+                }
+            }
+            i0 = i1;
+        }
+        let proj = Weights::all(self, slot(Part::AttnProjWeight), slot(Part::AttnProjBias))?;
+        let input = Input {
+            a: &s.xn[first..],
+            lda,
+            m: rows.count,
+            quantized: false,
+        };
+        let dest = Dest::add(&mut s.x[first..], lda);
+        linear(&mut s.exec, input, proj, dest);
+        Ok(())
+    }
+}
