@@ -367,30 +367,16 @@ impl Firmware {
             self.gyro_balance = true;
             self.println("G");
         }
+        self.dispatch(t, &cmd.payload, now_ms);
+        self.last_token = t;
+    }
+
+    /// What the firmware does for token `t` with payload `p` (`reaction()`).
+    fn dispatch(&mut self, t: u8, p: &[u8], now_ms: u64) {
         let echo = format!("{}\r\n", t as char);
-        let p = &cmd.payload;
         match t {
             token::INDEXED_BIN | token::INDEXED_ASC => {
-                let pairs: Vec<(i32, f32)> = if t == token::INDEXED_BIN {
-                    // newCmd[cmdLen] is `~` (126): an odd payload's last angle reads it.
-                    (0..p.len())
-                        .step_by(2)
-                        .map(|i| {
-                            let angle = p.get(i + 1).map_or(126, |&b| b as i8 as i32);
-                            (p[i] as i8 as i32, angle as f32)
-                        })
-                        .collect()
-                } else {
-                    let numbers: Vec<i32> = String::from_utf8_lossy(p)
-                        .split([' ', ',', '\t'])
-                        .filter_map(|s| s.parse().ok())
-                        .collect();
-                    numbers
-                        .chunks(2)
-                        .filter(|c| c.len() == 2)
-                        .map(|c| (c[0], c[1] as f32))
-                        .collect()
-                };
+                let pairs = indexed_pairs(t, p);
                 if pairs.is_empty() {
                     self.print(&echo);
                 } else {
@@ -403,29 +389,8 @@ impl Firmware {
                     self.start_move(target, now_ms, &echo, false);
                 }
             }
-            token::LISTED_BIN => {
-                // transform() reads 16 values from newCmd whatever its length: past the
-                // payload come `~` (126) and the string's end (0).
-                let target = std::array::from_fn(|i| match p.get(i) {
-                    Some(&b) => b as i8 as f32,
-                    None if i == p.len() => 126.0,
-                    None => 0.0,
-                });
-                self.start_move(target, now_ms, &echo, false);
-            }
-            token::REST => {
-                self.gyro_balance = false;
-                self.println("g");
-                if p.is_empty() {
-                    let rest = REST_DEG.map(|d| d as f32);
-                    self.stream_imu = false;
-                    self.start_move(rest, now_ms, &echo, true);
-                } else {
-                    self.events
-                        .push(Event::NotEmulated("d <joint> (one servo off)".into()));
-                    self.print(&echo);
-                }
-            }
+            token::LISTED_BIN => self.start_move(listed_target(p), now_ms, &echo, false),
+            token::REST => self.rest(p, now_ms, &echo),
             token::SKILL => {
                 let name = String::from_utf8_lossy(p).into_owned();
                 match self.posture(&name) {
@@ -437,37 +402,8 @@ impl Firmware {
                     }
                 }
             }
-            token::GYRO => {
-                let mut reply = t;
-                if p.is_empty() {
-                    self.gyro_balance = !self.gyro_balance;
-                    reply = if self.gyro_balance { b'G' } else { b'g' };
-                }
-                for &c in p {
-                    match c {
-                        b'B' | b'b' => self.gyro_balance = c == b'B',
-                        b'P' | b'p' => {
-                            self.stream_imu = c == b'P';
-                            self.next_imu_ms = now_ms;
-                            self.print_imu_once = c == b'p';
-                        }
-                        b'F' | b'f' => reply = if c == b'F' { b'G' } else { b'g' },
-                        _ => {}
-                    }
-                }
-                self.println(&(reply as char).to_string());
-            }
-            token::JOINTS => {
-                self.println("=");
-                let angles = self.current.map(|a| a as i16);
-                if p.is_empty() {
-                    self.print(&joint_table_lines(&angles));
-                } else {
-                    let i: usize = String::from_utf8_lossy(p).trim().parse().unwrap_or(0);
-                    self.println(&angles.get(i).copied().unwrap_or(0).to_string());
-                }
-                self.print(&echo);
-            }
+            token::GYRO => self.gyro(p, now_ms),
+            token::JOINTS => self.joints(p, &echo),
             token::QUERY => {
                 let (m, v) = (self.config.model.clone(), self.config.version.clone());
                 self.println(&m);
@@ -487,8 +423,90 @@ impl Firmware {
                 self.print(&echo);
             }
         }
-        self.last_token = t;
     }
+
+    /// `d`: balancing off, streaming off, and the rest posture (`d <joint>` is not emulated).
+    fn rest(&mut self, p: &[u8], now_ms: u64, echo: &str) {
+        self.gyro_balance = false;
+        self.println("g");
+        if p.is_empty() {
+            let rest = REST_DEG.map(|d| d as f32);
+            self.stream_imu = false;
+            self.start_move(rest, now_ms, echo, true);
+        } else {
+            self.events
+                .push(Event::NotEmulated("d <joint> (one servo off)".into()));
+            self.print(echo);
+        }
+    }
+
+    /// `g…`: the gyro switches (balancing, IMU streaming or one print, fine adjustment).
+    fn gyro(&mut self, p: &[u8], now_ms: u64) {
+        let mut reply = token::GYRO;
+        if p.is_empty() {
+            self.gyro_balance = !self.gyro_balance;
+            reply = if self.gyro_balance { b'G' } else { b'g' };
+        }
+        for &c in p {
+            match c {
+                b'B' | b'b' => self.gyro_balance = c == b'B',
+                b'P' | b'p' => {
+                    self.stream_imu = c == b'P';
+                    self.next_imu_ms = now_ms;
+                    self.print_imu_once = c == b'p';
+                }
+                b'F' | b'f' => reply = if c == b'F' { b'G' } else { b'g' },
+                _ => {}
+            }
+        }
+        self.println(&(reply as char).to_string());
+    }
+
+    /// `j`: every joint's angle as a table, or one joint's.
+    fn joints(&mut self, p: &[u8], echo: &str) {
+        self.println("=");
+        let angles = self.current.map(|a| a as i16);
+        if p.is_empty() {
+            self.print(&joint_table_lines(&angles));
+        } else {
+            let i: usize = String::from_utf8_lossy(p).trim().parse().unwrap_or(0);
+            self.println(&angles.get(i).copied().unwrap_or(0).to_string());
+        }
+        self.print(echo);
+    }
+}
+
+/// The (index, angle) pairs of an `I` (binary) or `i` (ASCII) frame's payload.
+fn indexed_pairs(t: u8, p: &[u8]) -> Vec<(i32, f32)> {
+    if t == token::INDEXED_BIN {
+        // newCmd[cmdLen] is `~` (126): an odd payload's last angle reads it.
+        return (0..p.len())
+            .step_by(2)
+            .map(|i| {
+                let angle = p.get(i + 1).map_or(126, |&b| b as i8 as i32);
+                (p[i] as i8 as i32, angle as f32)
+            })
+            .collect();
+    }
+    let numbers: Vec<i32> = String::from_utf8_lossy(p)
+        .split([' ', ',', '\t'])
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    numbers
+        .chunks(2)
+        .filter(|c| c.len() == 2)
+        .map(|c| (c[0], c[1] as f32))
+        .collect()
+}
+
+/// The 16 angles of an `L` frame: transform() reads 16 values from newCmd whatever its
+/// length, and past the payload come `~` (126) and the string's end (0).
+fn listed_target(p: &[u8]) -> [f32; DOF] {
+    std::array::from_fn(|i| match p.get(i) {
+        Some(&b) => b as i8 as f32,
+        None if i == p.len() => 126.0,
+        None => 0.0,
+    })
 }
 
 /// Tokens OpenCatEsp32 defines (`T_*` in `src/OpenCat.h`) besides the ones modelled.

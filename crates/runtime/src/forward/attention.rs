@@ -9,6 +9,7 @@ use super::Carried;
 use crate::kernels::{Kernel, MAX_PANEL};
 use crate::model::Model;
 use crate::names::{Part, Slot};
+use crate::tensor::Tensor;
 use crate::Error;
 
 /// Where the queries of one attention chunk are: rows `chunk.0 .. chunk.1` of `rows`, in
@@ -120,6 +121,30 @@ pub(super) fn attend_panels(
     }
 }
 
+/// One block's attention weights and sizes, as its steps share them.
+#[derive(Clone, Copy)]
+struct Layer<'t> {
+    /// The model's hidden size.
+    hidden: usize,
+    /// Attention width: heads × head size.
+    att: usize,
+    /// Heads and their size.
+    heads: (usize, usize),
+    /// `ln_1`'s weight and bias.
+    ln: (Tensor<'t>, Tensor<'t>),
+    /// The keys' and values' part of the QKV projection.
+    kv_weights: Weights<'t>,
+    /// The queries' part.
+    q_weights: Weights<'t>,
+}
+
+/// The stacked contexts a block runs on: `b` of `tokens` rows each.
+#[derive(Clone, Copy)]
+struct Stack {
+    tokens: usize,
+    b: usize,
+}
+
 impl Model<'_> {
     /// `x += attention(ln_1(x))` for `rows`: keys and values of every row of the `b` contexts
     /// of `tokens` rows, then queries `q_rows` at a time; each chunk's output overwrites its
@@ -134,133 +159,41 @@ impl Model<'_> {
         (q_rows, mut carried): (usize, Option<&mut [Carried<'_>]>),
         s: &mut Scratch<'_>,
     ) -> Result<(), Error> {
-        let c = self.config();
-        let (h, hd) = (c.hidden, c.head_dim);
-        let kernel = s.exec.kernel;
+        let h = self.config().hidden;
         let shape = self.layer(layer as usize);
+        let hd = self.config().head_dim;
         let att = shape.n_head * hd;
-        let t = |p: Part| self.tensor(Slot::Layer(layer, p));
-        let all = RowSet {
-            first: 0,
-            step: 1,
-            count: b * tokens,
-        };
-        let (first, lda) = (rows.first * h, rows.step * h);
-        let (ln_w, ln_b) = (t(Part::Ln1Weight)?, t(Part::Ln1Bias)?);
-        let ln = ln_params(kernel, &ln_w, &ln_b, s.exec.wbuf);
         let slot = |p: Part| Slot::Layer(layer, p);
         let qkv = Weights::all(self, slot(Part::AttnWeight), slot(Part::AttnBias))?;
-        let kv_weights = Weights {
-            outputs: (att, 3 * att),
-            ..qkv
+        let l = Layer {
+            hidden: h,
+            att,
+            heads: (shape.n_head, hd),
+            ln: (
+                self.tensor(slot(Part::Ln1Weight))?,
+                self.tensor(slot(Part::Ln1Bias))?,
+            ),
+            kv_weights: Weights {
+                outputs: (att, 3 * att),
+                ..qkv
+            },
+            q_weights: Weights {
+                outputs: (0, att),
+                ..qkv
+            },
         };
-        let q_weights = Weights {
-            outputs: (0, att),
-            ..qkv
-        };
+        let stack = Stack { tokens, b };
         match carried.as_deref_mut() {
-            Some(carried) => {
-                let width = 3 * att;
-                // Each context's new tokens: its last rows.
-                let new = |e: usize, valid: usize| RowSet {
-                    first: e * tokens + valid,
-                    step: 1,
-                    count: tokens - valid,
-                };
-                for (e, carried) in carried.iter().enumerate() {
-                    layer_norm_rows(kernel, (s.x, s.xn), new(e, carried.valid), ln, c.ln_eps);
-                }
-                for (e, carried) in carried.iter_mut().enumerate() {
-                    let (valid, qkv) = (carried.valid, &mut *carried.qkv);
-                    if valid < tokens {
-                        let new = new(e, valid);
-                        let input = Input {
-                            a: &s.xn[new.first * h..],
-                            lda: h,
-                            m: new.count,
-                            quantized: false,
-                        };
-                        let dest = Dest::set(&mut qkv[valid * width + att..], width);
-                        linear(&mut s.exec, input, kv_weights, dest);
-                        // The same rows: their codes are made.
-                        let input = Input {
-                            quantized: true,
-                            ..input
-                        };
-                        linear(
-                            &mut s.exec,
-                            input,
-                            q_weights,
-                            Dest::set(&mut qkv[valid * width..], width),
-                        );
-                    }
-                    let kv = &mut s.kv[e * tokens * 2 * att..][..tokens * 2 * att];
-                    for (dst, src) in kv.chunks_exact_mut(2 * att).zip(qkv.chunks_exact(width)) {
-                        dst.copy_from_slice(&src[att..]);
-                    }
-                }
-            }
-            None => {
-                layer_norm_rows(kernel, (s.x, s.xn), all, ln, c.ln_eps);
-                let input = Input {
-                    a: s.xn,
-                    lda: h,
-                    m: b * tokens,
-                    quantized: false,
-                };
-                linear(&mut s.exec, input, kv_weights, Dest::set(s.kv, 2 * att));
-            }
+            Some(carried) => self.project_carried(&l, stack, carried, s),
+            None => self.project_keys_values(&l, stack, s),
         }
         let mut i0 = 0;
         while i0 < rows.count {
             let i1 = (i0 + q_rows).min(rows.count);
-            match carried.as_deref() {
-                Some(carried) => {
-                    let q = s.q[..(i1 - i0) * att].chunks_exact_mut(att);
-                    for (i, q) in (i0..i1).zip(q) {
-                        let r = rows.row(i);
-                        let from = &carried[r / tokens].qkv[(r % tokens) * 3 * att..];
-                        q.copy_from_slice(&from[..att]);
-                    }
-                }
-                None => {
-                    let input = Input {
-                        a: &s.xn[rows.row(i0) * h..],
-                        lda,
-                        m: i1 - i0,
-                        // All rows at once: the keys' and values' input, codes already made.
-                        quantized: rows.count == b * tokens && i0 == 0 && i1 == rows.count,
-                    };
-                    linear(&mut s.exec, input, q_weights, Dest::set(s.q, att));
-                }
-            }
-            #[cfg(target_arch = "x86_64")]
-            if let Some(width) = kernel.panel_width() {
-                let geometry = AttentionRows {
-                    rows,
-                    chunk: (i0, i1),
-                    tokens,
-                    heads: (shape.n_head, hd),
-                    hidden: h,
-                };
-                let (kernel, qkv) = ((kernel, width), (&*s.q, &*s.kv));
-                attend_panels(kernel, &geometry, qkv, s.scores, s.exec.wbuf, s.xn);
-                i0 = i1;
-                continue;
-            }
-            for i in i0..i1 {
-                let r = rows.row(i);
-                let (context, pos) = (r / tokens, r % tokens);
-                let kv = &s.kv[context * tokens * 2 * att..];
-                for head in 0..shape.n_head {
-                    let q = &s.q[(i - i0) * att + head * hd..][..hd];
-                    let out = &mut s.xn[r * h + head * hd..][..hd];
-                    let scores = &mut s.scores[..=pos];
-                    kernel.attend(q, kv, (head * hd, att), scores, out);
-                }
-            }
+            attend_chunk(&l, stack, (rows, (i0, i1)), carried.as_deref(), s);
             i0 = i1;
         }
+        let (first, lda) = (rows.first * h, rows.step * h);
         let proj = Weights::all(self, slot(Part::AttnProjWeight), slot(Part::AttnProjBias))?;
         let input = Input {
             a: &s.xn[first..],
@@ -271,5 +204,133 @@ impl Model<'_> {
         let dest = Dest::add(&mut s.x[first..], lda);
         linear(&mut s.exec, input, proj, dest);
         Ok(())
+    }
+
+    /// Block 0 with carried projections: each context's tokens the carry lacks (its last
+    /// rows) normalised and projected into the carry, then every token's keys and values
+    /// copied from it into `s.kv`.
+    fn project_carried(
+        &self,
+        l: &Layer<'_>,
+        Stack { tokens, .. }: Stack,
+        carried: &mut [Carried<'_>],
+        s: &mut Scratch<'_>,
+    ) {
+        let c = self.config();
+        let (h, att) = (c.hidden, l.att);
+        let width = 3 * att;
+        let ln = ln_params(s.exec.kernel, &l.ln.0, &l.ln.1, s.exec.wbuf);
+        // Each context's new tokens: its last rows.
+        let new = |e: usize, valid: usize| RowSet {
+            first: e * tokens + valid,
+            step: 1,
+            count: tokens - valid,
+        };
+        for (e, carried) in carried.iter().enumerate() {
+            let rows = new(e, carried.valid);
+            layer_norm_rows(s.exec.kernel, (s.x, s.xn), rows, ln, c.ln_eps);
+        }
+        for (e, carried) in carried.iter_mut().enumerate() {
+            let (valid, qkv) = (carried.valid, &mut *carried.qkv);
+            if valid < tokens {
+                let new = new(e, valid);
+                let input = Input {
+                    a: &s.xn[new.first * h..],
+                    lda: h,
+                    m: new.count,
+                    quantized: false,
+                };
+                let dest = Dest::set(&mut qkv[valid * width + att..], width);
+                linear(&mut s.exec, input, l.kv_weights, dest);
+                // The same rows: their codes are made.
+                let input = Input {
+                    quantized: true,
+                    ..input
+                };
+                let dest = Dest::set(&mut qkv[valid * width..], width);
+                linear(&mut s.exec, input, l.q_weights, dest);
+            }
+            let kv = &mut s.kv[e * tokens * 2 * att..][..tokens * 2 * att];
+            for (dst, src) in kv.chunks_exact_mut(2 * att).zip(qkv.chunks_exact(width)) {
+                dst.copy_from_slice(&src[att..]);
+            }
+        }
+    }
+
+    /// Every row normalised, and its keys and values projected into `s.kv`.
+    fn project_keys_values(&self, l: &Layer<'_>, Stack { tokens, b }: Stack, s: &mut Scratch<'_>) {
+        let c = self.config();
+        let ln = ln_params(s.exec.kernel, &l.ln.0, &l.ln.1, s.exec.wbuf);
+        let all = RowSet {
+            first: 0,
+            step: 1,
+            count: b * tokens,
+        };
+        layer_norm_rows(s.exec.kernel, (s.x, s.xn), all, ln, c.ln_eps);
+        let input = Input {
+            a: s.xn,
+            lda: c.hidden,
+            m: b * tokens,
+            quantized: false,
+        };
+        linear(&mut s.exec, input, l.kv_weights, Dest::set(s.kv, 2 * l.att));
+    }
+}
+
+/// Queries `i0 .. i1` of `rows` (from the carry, or projected from `s.xn`) attended over
+/// their contexts' keys and values, their outputs into their rows of `s.xn`.
+fn attend_chunk(
+    l: &Layer<'_>,
+    Stack { tokens, b }: Stack,
+    (rows, (i0, i1)): (RowSet, (usize, usize)),
+    carried: Option<&[Carried<'_>]>,
+    s: &mut Scratch<'_>,
+) {
+    let kernel = s.exec.kernel;
+    let ((n_head, hd), att) = (l.heads, l.att);
+    let h = l.hidden;
+    match carried {
+        Some(carried) => {
+            let q = s.q[..(i1 - i0) * att].chunks_exact_mut(att);
+            for (i, q) in (i0..i1).zip(q) {
+                let r = rows.row(i);
+                let from = &carried[r / tokens].qkv[(r % tokens) * 3 * att..];
+                q.copy_from_slice(&from[..att]);
+            }
+        }
+        None => {
+            let input = Input {
+                a: &s.xn[rows.row(i0) * h..],
+                lda: rows.step * h,
+                m: i1 - i0,
+                // All rows at once: the keys' and values' input, codes already made.
+                quantized: rows.count == b * tokens && i0 == 0 && i1 == rows.count,
+            };
+            linear(&mut s.exec, input, l.q_weights, Dest::set(s.q, att));
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if let Some(width) = kernel.panel_width() {
+        let geometry = AttentionRows {
+            rows,
+            chunk: (i0, i1),
+            tokens,
+            heads: l.heads,
+            hidden: h,
+        };
+        let (kernel, qkv) = ((kernel, width), (&*s.q, &*s.kv));
+        attend_panels(kernel, &geometry, qkv, s.scores, s.exec.wbuf, s.xn);
+        return;
+    }
+    for i in i0..i1 {
+        let r = rows.row(i);
+        let (context, pos) = (r / tokens, r % tokens);
+        let kv = &s.kv[context * tokens * 2 * att..];
+        for head in 0..n_head {
+            let q = &s.q[(i - i0) * att + head * hd..][..hd];
+            let out = &mut s.xn[r * h + head * hd..][..hd];
+            let scores = &mut s.scores[..=pos];
+            kernel.attend(q, kv, (head * hd, att), scores, out);
+        }
     }
 }
