@@ -136,7 +136,11 @@ struct RuntimeBench {
     pytorch_us_per_action: Option<f64>,
     q8_speedup_vs_pytorch: Option<f64>,
     blob_bytes: usize,
+    /// Scratch of one context with the kernel measured.
     scratch_bytes: usize,
+    /// Scratch of one context on a microcontroller (the portable kernel, what the
+    /// Cortex-M4F runs).
+    board_scratch_bytes: usize,
     macs_per_action: u64,
     peak_gmacs_per_sec: f64,
     peak_bound_us_per_action: f64,
@@ -481,7 +485,8 @@ pub fn run(args: &RuntimeBenchArgs) -> anyhow::Result<()> {
         pytorch_us_per_action: pytorch,
         q8_speedup_vs_pytorch: pytorch.map(|p| p / single.q8.median),
         blob_bytes: bytes.len(),
-        scratch_bytes: model.scratch_bytes(),
+        scratch_bytes: 4 * model.scratch_len_for(&Plan::new(fast)),
+        board_scratch_bytes: 4 * model.scratch_len_for(&Plan::new(Kernel::portable())),
         macs_per_action: macs,
         peak_gmacs_per_sec: peak / 1e9,
         peak_bound_us_per_action: peak_bound_us,
@@ -504,8 +509,8 @@ fn print_human(r: &RuntimeBench) {
     let kernel = r.kernel;
     println!("model: {}", r.model);
     println!(
-        "blob {} bytes, scratch {} bytes, {} MACs per action",
-        r.blob_bytes, r.scratch_bytes, r.macs_per_action
+        "blob {} bytes, scratch {} bytes with {kernel} ({} on a microcontroller), {} MACs per action",
+        r.blob_bytes, r.scratch_bytes, r.board_scratch_bytes, r.macs_per_action
     );
     println!(
         "runtime ({kernel}, {} bytes of packed weights): {:.0} µs per action (fastest run {:.0}); \

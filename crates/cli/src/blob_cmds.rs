@@ -7,7 +7,7 @@ use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use dt_compress::{ExportOptions, Order, PruneSpec, Targets, Variant};
 use dt_model::{Dataset, TrainConfig};
-use dt_runtime::{Granularity, Model, Policy, Scheme};
+use dt_runtime::{Granularity, Kernel, Model, Plan, Policy, Scheme};
 use serde_json::{json, Value};
 
 use crate::records::write_atomic;
@@ -352,10 +352,12 @@ impl Written<'_> {
             100.0 * (1.0 - ratio)
         );
         println!(
-            "{} parameters, {:.1}% zero; inference needs {} bytes of scratch",
+            "{} parameters, {:.1}% zero; inference needs {} bytes of scratch here, {} on a \
+             microcontroller",
             stats.params,
             100.0 * stats.sparsity(),
-            self.model.scratch_bytes()
+            self.model.scratch_bytes(),
+            4 * self.model.scratch_len_for(&Plan::new(Kernel::portable()))
         );
         if let Some(l) = self.final_loss {
             println!("fine-tuned {} steps, final loss {l:.5}", self.steps);
@@ -409,6 +411,8 @@ pub fn inspect_json(path: &Path, model: &Model<'_>) -> Value {
         "params": stats.params,
         "sparsity": stats.sparsity(),
         "scratch_bytes": model.scratch_bytes(),
+        "kernel": Kernel::best().name(),
+        "board_scratch_bytes": 4 * model.scratch_len_for(&Plan::new(Kernel::portable())),
         "policy_memory_bytes": 4 * Policy::memory_len(model),
         "carrying_policy_memory_bytes": 4 * Policy::carrying_memory_len(model),
         "carried_macs_per_action": model.carried_macs_per_action(),
@@ -482,8 +486,13 @@ pub fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
         v["blob_bytes"]
     );
     println!(
-        "inference scratch: {} bytes; a Policy (scratch and its K-step window): {} bytes",
-        v["scratch_bytes"], v["policy_memory_bytes"]
+        "inference scratch: {} bytes with this CPU's {} kernel, {} bytes on a microcontroller \
+         (the portable kernel, as the Cortex-M4F runs); a Policy here (scratch and its K-step \
+         window): {} bytes",
+        v["scratch_bytes"],
+        v["kernel"].as_str().unwrap_or(""),
+        v["board_scratch_bytes"],
+        v["policy_memory_bytes"]
     );
     println!(
         "a Policy given {} bytes carries block 0's projections from step to step: {} MACs a \

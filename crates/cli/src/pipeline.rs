@@ -507,28 +507,7 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
     let Some(first) = model_stages(&mut run, &all, gaits.selected[0], last, shard)? else {
         return Ok(());
     };
-    // Further training draws: the same demonstrations and evaluation episodes, another seed.
-    let subset: Vec<NamedVariant> = all
-        .iter()
-        .filter(|v| DRAWN.contains(&v.name.as_str()))
-        .cloned()
-        .collect();
-    let mut draws = vec![Draw {
-        seed: run.train_seed(),
-        evals: first.evals.clone(),
-        conditioning: first.conditioning.clone(),
-    }];
-    for d in 1..cfg.seeds {
-        let mut dr = run.draw_run(d)?;
-        let out = model_stages(&mut dr, &subset, gaits.selected[0], None, None)?
-            .context("a draw runs every stage")?;
-        run.times.append(&mut dr.times);
-        draws.push(Draw {
-            seed: dr.train_seed(),
-            evals: out.evals,
-            conditioning: out.conditioning,
-        });
-    }
+    let draws = training_draws(&mut run, &all, &first, gaits.selected[0])?;
     let parts = crate::report::Parts {
         cfg: &cfg,
         gaits: &gaits,
@@ -548,6 +527,38 @@ pub fn run(args: &PipelineArgs) -> anyhow::Result<()> {
         println!("report: {}", run.dir.join("report.md").display());
     }
     Ok(())
+}
+
+/// The run's own draw (`first`), then the further training draws: the same demonstrations and
+/// evaluation episodes, another seed, the [`DRAWN`] variants of `all`.
+fn training_draws(
+    run: &mut Run,
+    all: &[NamedVariant],
+    first: &ModelOutputs,
+    gait: GaitKind,
+) -> anyhow::Result<Vec<Draw>> {
+    let subset: Vec<NamedVariant> = all
+        .iter()
+        .filter(|v| DRAWN.contains(&v.name.as_str()))
+        .cloned()
+        .collect();
+    let mut draws = vec![Draw {
+        seed: run.train_seed(),
+        evals: first.evals.clone(),
+        conditioning: first.conditioning.clone(),
+    }];
+    for d in 1..run.cfg.seeds {
+        let mut dr = run.draw_run(d)?;
+        let out =
+            model_stages(&mut dr, &subset, gait, None, None)?.context("a draw runs every stage")?;
+        run.times.append(&mut dr.times);
+        draws.push(Draw {
+            seed: dr.train_seed(),
+            evals: out.evals,
+            conditioning: out.conditioning,
+        });
+    }
+    Ok(draws)
 }
 
 /// The training seed of draw `draw` of a run seeded `seed` (draw 0: `seed` itself).
@@ -1181,20 +1192,10 @@ fn train_student(
     Ok(Student { outcome, snapshots })
 }
 
-/// The board's model: `tiny_students` students of [`DtConfig::tiny`]'s shape distilled from
-/// the run's decision transformer, `tiny_steps_factor` × `train_steps` each. A small student
-/// that imitates its teacher closely offline still walks differently in closed loop from one
-/// seed or snapshot to the next (measured on the quick preset: 226 to 320 against the teacher's
-/// 324), so [`tiny_snapshots_each`] snapshots of each are run on selection episodes, seeds apart from
-/// the evaluation's, and the best becomes `models/board/tiny.safetensors`.
-fn train_tiny(
-    r: &Run,
-    data: &Dataset,
-    base: TrainRun,
-    scoring: &Scoring,
-) -> anyhow::Result<crate::records::TinyRecord> {
-    let dir = r.models().join("board");
-    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+/// The board's students' training runs (each `tiny_steps_factor` × `train_steps`, its own
+/// seed, snapshots every so many steps, distilled from the run's decision transformer), and
+/// whether they train side by side.
+fn student_runs(r: &Run, base: &TrainRun, dir: &Path) -> (Vec<TrainRun>, bool) {
     let steps = r.cfg.train_steps * r.cfg.tiny_steps_factor;
     let students = r.cfg.tiny_students;
     let every = steps.div_ceil(tiny_snapshots_each(students)).max(1);
@@ -1203,7 +1204,7 @@ fn train_tiny(
     // preset), so together they finish sooner. Their results do not depend on it.
     let side_by_side =
         students > 1 && dt_sim::Threads::resolve(r.cfg.threads, students).count >= students;
-    let runs: Vec<TrainRun> = (0..students as u64)
+    let runs = (0..students as u64)
         .map(|student| TrainRun {
             model: DtConfig::tiny(),
             schedule: TrainConfig {
@@ -1218,41 +1219,69 @@ fn train_tiny(
             ..base.clone()
         })
         .collect();
+    (runs, side_by_side)
+}
+
+/// Trains `runs` on `data`, side by side on threads of their own or one after the other, a
+/// progress bar each.
+fn train_students(
+    runs: &[TrainRun],
+    data: &Dataset,
+    dir: &Path,
+    side_by_side: bool,
+) -> Vec<anyhow::Result<Student>> {
     let bars = indicatif::MultiProgress::new();
     let bar = |student: usize, run: &TrainRun| {
         let bar = bars.add(indicatif::ProgressBar::new(run.schedule.steps as u64));
         bar.set_prefix(format!("student {student} "));
         bar
     };
-    let trained: Vec<anyhow::Result<Student>> = if side_by_side {
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = runs
-                .iter()
-                .enumerate()
-                .map(|(student, run)| {
-                    let bar = bar(student, run);
-                    let dir = &dir;
-                    let stem = format!("student{student}");
-                    scope.spawn(move || train_student(run, data, bar, dir, &stem))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err(anyhow::anyhow!("a training thread panicked")))
-                })
-                .collect()
-        })
-    } else {
-        runs.iter()
+    if !side_by_side {
+        return runs
+            .iter()
             .enumerate()
             .map(|(student, run)| {
                 let stem = format!("student{student}");
-                train_student(run, data, bar(student, run), &dir, &stem)
+                train_student(run, data, bar(student, run), dir, &stem)
+            })
+            .collect();
+    }
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = runs
+            .iter()
+            .enumerate()
+            .map(|(student, run)| {
+                let bar = bar(student, run);
+                let stem = format!("student{student}");
+                scope.spawn(move || train_student(run, data, bar, dir, &stem))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a training thread panicked")))
             })
             .collect()
-    };
+    })
+}
+
+/// The board's model: `tiny_students` students of [`DtConfig::tiny`]'s shape distilled from
+/// the run's decision transformer, `tiny_steps_factor` × `train_steps` each. A small student
+/// that imitates its teacher closely offline still walks differently in closed loop from one
+/// seed or snapshot to the next (measured on the quick preset: 226 to 320 against the teacher's
+/// 324), so [`tiny_snapshots_each`] snapshots of each are run on selection episodes, seeds apart from
+/// the evaluation's, and the best becomes `models/board/tiny.safetensors`.
+fn train_tiny(
+    r: &Run,
+    data: &Dataset,
+    base: TrainRun,
+    scoring: &Scoring,
+) -> anyhow::Result<crate::records::TinyRecord> {
+    let dir = r.models().join("board");
+    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let (runs, side_by_side) = student_runs(r, &base, &dir);
+    let trained = train_students(&runs, data, &dir, side_by_side);
     let mut candidates = Vec::new();
     let mut outcomes = Vec::new();
     for (student, (trained, run)) in trained.into_iter().zip(&runs).enumerate() {

@@ -1,7 +1,11 @@
 //! The typed records a run's stages write and read back: `gaits.json`, `models/train.json`,
 //! `models/variants.json`, `eval/NAME.json` (and `tinydt eval --json`). Each is a serde struct
-//! written atomically and read back as that type; a missing or wrong field is an error naming
-//! the file, never a silent default.
+//! written atomically and read back as that type; a wrong field, or a missing one the record
+//! has always had, is an error naming the file. The fields added since a record's first
+//! version have `#[serde(default)]` so that an older run's files still read: each is an
+//! `Option` whose absence means "not measured" or "not made" (the snapshot choice, the board's
+//! model and its cost, a blob's timing), except `Yardstick::expert_drift` and
+//! `Selection::drift_met`, which read as 0 and false (their docs say so).
 //!
 //! Files are pretty JSON with keys in alphabetical order (written through
 //! [`serde_json::Value`]), the layout every run directory has had.
@@ -80,14 +84,15 @@ pub struct Selection {
     pub episodes: usize,
     /// The expert's mean forward speed on the same episodes (m/s).
     pub expert_speed: f64,
-    /// The expert's mean |lateral drift| there (m).
+    /// The expert's mean |lateral drift| there (m); 0 in runs from before the drift cap.
     #[serde(default)]
     pub expert_drift: f64,
     /// The floor: this fraction of the expert's speed.
     pub floor_fraction: f64,
     /// Whether the chosen one reached the floor.
     pub floor_met: bool,
-    /// Whether it also kept within the drift cap (the expert's + [`Selection::DRIFT_MARGIN`]).
+    /// Whether it also kept within the drift cap (the expert's + [`Selection::DRIFT_MARGIN`]);
+    /// false in runs from before the cap.
     #[serde(default)]
     pub drift_met: bool,
     /// Every snapshot considered.

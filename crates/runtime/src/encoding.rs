@@ -1,7 +1,5 @@
 //! How a tensor's values are stored, and the byte layout that follows from it.
 
-use crate::quant::packed_len;
-
 /// How a group's range maps to codes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Scheme {
@@ -213,6 +211,14 @@ impl core::fmt::Display for Encoding {
         }
         Ok(())
     }
+}
+
+/// Bytes that `count` codes of `bits` take, packed.
+#[inline]
+pub fn packed_len(count: usize, bits: u8) -> usize {
+    // Saturating: on a 32-bit target a hostile shape must not wrap to a small length (a
+    // saturated one matches no real data length, so the parser refuses it).
+    count.saturating_mul(bits as usize).div_ceil(8)
 }
 
 #[cfg(test)]

@@ -137,6 +137,9 @@ mod model;
 mod names;
 mod observation;
 mod packed;
+#[cfg(feature = "alloc")]
+mod packed_model;
+mod plan;
 mod policy;
 pub mod quant;
 mod tensor;
@@ -150,13 +153,14 @@ pub use encoding::{Encoding, Granularity, Scheme, Values};
 pub use error::Error;
 pub use estimator::{check_inputs, EstimatorConfig, LegGeometry, VelocityEstimator};
 pub use estimator::{MAX_JOINT, MAX_RATE, MAX_SPECIFIC_FORCE, MAX_SPEED};
-pub use forward::{Context, Plan};
+pub use forward::Context;
 pub use kernels::Kernel;
 pub use model::{shape_of, Model};
 pub use names::{tensor_count, Global, Part, Slot};
 pub use observation::{make_state, Action, ImuReading, State, ACTION_DIM, STATE_DIM};
 #[cfg(feature = "alloc")]
-pub use packed::PackedModel;
+pub use packed_model::PackedModel;
+pub use plan::Plan;
 #[cfg(feature = "alloc")]
 pub use policy::{BatchPolicy, OwnedPolicy};
 pub use policy::{Policy, Window, WindowShape};

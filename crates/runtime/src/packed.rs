@@ -97,7 +97,6 @@ pub(crate) fn fill_q8_panel(
 #[cfg(feature = "alloc")]
 pub(crate) use owned::Pack;
 #[cfg(feature = "alloc")]
-pub use owned::PackedModel;
 #[cfg(all(feature = "alloc", target_arch = "x86_64"))]
 pub(crate) use owned::{PackedTensor, Q8Panels};
 
@@ -109,9 +108,9 @@ mod owned {
     use alloc::vec;
     use alloc::vec::Vec;
 
-    use crate::forward::{Carried, Context, Plan};
     use crate::model::Model;
     use crate::names::{tensor_count, Global, Part, Slot};
+    use crate::plan::Plan;
     use crate::Error;
 
     /// `len` zeroed values whose first one starts a 64-byte cache line, so that a kernel's
@@ -265,7 +264,7 @@ mod owned {
 
     impl Pack {
         /// Packs `model`'s weights for `plan` (nothing on a kernel without panels).
-        fn new(model: &Model<'_>, plan: &Plan) -> Result<Pack, Error> {
+        pub(crate) fn new(model: &Model<'_>, plan: &Plan) -> Result<Pack, Error> {
             let n_layer = model.config().n_layer;
             let mut tensors: Vec<Option<PackedTensor>> =
                 (0..tensor_count(n_layer)).map(|_| None).collect();
@@ -290,7 +289,7 @@ mod owned {
             self.tensors.get(slot.index(self.n_layer))?.as_ref()
         }
 
-        fn bytes(&self) -> usize {
+        pub(crate) fn bytes(&self) -> usize {
             self.tensors.iter().flatten().map(PackedTensor::bytes).sum()
         }
     }
@@ -340,92 +339,6 @@ mod owned {
             fill_f32_panel(&mut wd, width, (n, nr), (0, cols), &mut rows_buf, panel);
         }
         PackedTensor::F32 { cols, panels }
-    }
-
-    /// A model with its weights laid out once for one plan's kernel: on a host (AVX2 or
-    /// AVX-512), no weight is decoded or transposed per action. Its actions are bit for bit those of
-    /// [`Model::infer_batch`] with the same plan; on kernels without panels it is that.
-    #[derive(Debug)]
-    pub struct PackedModel<'m> {
-        model: Model<'m>,
-        plan: Plan,
-        pack: Pack,
-    }
-
-    impl<'m> PackedModel<'m> {
-        /// Packs `model` for `plan` (its batch size is the most contexts a pass may serve).
-        pub fn new(model: Model<'m>, plan: Plan) -> Result<PackedModel<'m>, Error> {
-            let plan = plan.with_batch(plan.batch.max(1));
-            Ok(PackedModel {
-                pack: Pack::new(&model, &plan)?,
-                model,
-                plan,
-            })
-        }
-
-        /// The model.
-        pub fn model(&self) -> &Model<'m> {
-            &self.model
-        }
-
-        /// The plan it was packed for.
-        pub fn plan(&self) -> &Plan {
-            &self.plan
-        }
-
-        /// Its packed weights, for the forward pass.
-        pub(crate) fn pack(&self) -> crate::forward::PackRef<'_> {
-            Some(&self.pack)
-        }
-
-        /// Bytes of packed weights it holds (0 on a kernel without panels).
-        pub fn packed_bytes(&self) -> usize {
-            self.pack.bytes()
-        }
-
-        /// f32 values of scratch a pass needs ([`Model::scratch_len_for`] of the plan).
-        pub fn scratch_len(&self) -> usize {
-            self.model.scratch_len_for(&self.plan)
-        }
-
-        /// i8 values of the second scratch a pass needs ([`Model::qscratch_len_for`]).
-        pub fn qscratch_len(&self) -> usize {
-            self.model.qscratch_len_for(&self.plan)
-        }
-
-        /// [`PackedModel::infer_batch`] with block 0's projections of each context's
-        /// leading tokens carried from earlier passes (one [`Carried`] per context; the
-        /// pass fills the rest of each).
-        pub(crate) fn infer_carried(
-            &self,
-            (contexts, carried): (&[Context<'_>], &mut [Carried<'_>]),
-            scratch: &mut [f32],
-            qscratch: &mut [i8],
-            actions: &mut [f32],
-        ) -> Result<(), Error> {
-            let plan = &self.plan;
-            let io = (contexts, Some(carried));
-            self.model
-                .run(plan, self.pack(), io, scratch, qscratch, actions)
-        }
-
-        /// [`Model::infer_batch`] with this model's plan and its packed weights.
-        pub fn infer_batch(
-            &self,
-            contexts: &[Context<'_>],
-            scratch: &mut [f32],
-            qscratch: &mut [i8],
-            actions: &mut [f32],
-        ) -> Result<(), Error> {
-            self.model.run(
-                &self.plan,
-                self.pack(),
-                (contexts, None),
-                scratch,
-                qscratch,
-                actions,
-            )
-        }
     }
 }
 

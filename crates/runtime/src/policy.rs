@@ -1,9 +1,10 @@
 //! Stateful policies: the window of the last K timesteps, and the policies that run a model
 //! over it (one episode in caller memory, one that owns its memory, a batch of episodes).
 
-use crate::forward::{Carried, Context, PackRef, Plan};
+use crate::forward::{Carried, Context, PackRef};
 use crate::kernels::Kernel;
 use crate::model::Model;
+use crate::plan::Plan;
 use crate::Config;
 use crate::Error;
 
@@ -477,10 +478,11 @@ mod owned {
     use alloc::vec::Vec;
 
     use super::{act_one, Carry, Window};
-    use crate::forward::{Carried, Context, Plan};
+    use crate::forward::{Carried, Context};
     use crate::kernels::Kernel;
     use crate::model::Model;
-    use crate::packed::PackedModel;
+    use crate::packed_model::PackedModel;
+    use crate::plan::Plan;
     use crate::Error;
 
     type OwnedWindow = Window<Vec<f32>, Vec<u32>>;

@@ -18,6 +18,7 @@
 //! A zero scale (an all-zero group) gives codes that dequantize to 0. The asymmetric range
 //! always holds 0, so pruned weights stay exactly 0.
 
+pub use crate::encoding::packed_len;
 use crate::encoding::Scheme;
 use crate::f16::{f16_to_f32, f32_to_f16};
 use crate::Error;
@@ -119,14 +120,6 @@ pub(crate) fn dequantize_with(code: u8, s: f32, zero: u8, bits: u8, scheme: Sche
         (Scheme::Symmetric, _) => (code as i32 - (1i32 << (bits - 1))) as f32 * s,
         (Scheme::Asymmetric, _) => (code as i32 - zero as i32) as f32 * s,
     }
-}
-
-/// Bytes that `count` codes of `bits` take, packed.
-#[inline]
-pub fn packed_len(count: usize, bits: u8) -> usize {
-    // Saturating: on a 32-bit target a hostile shape must not wrap to a small length (a
-    // saturated one matches no real data length, so the parser refuses it).
-    count.saturating_mul(bits as usize).div_ceil(8)
 }
 
 /// Packs `codes` of `bits` each into `out` (length [`packed_len`]), least significant bit

@@ -16,23 +16,8 @@ use crate::robot::{RobotModel, Shape};
 use crate::servo::ServoConfig;
 use dt_runtime::{EstimatorConfig, VelocityEstimator};
 
+pub use crate::legs::{BITTLE_FEET, BITTLE_JOINTS};
 pub use dt_runtime::{make_state, Action, State, ACTION_DIM, STATE_DIM};
-
-/// The Bittle joints the environment drives, in OpenCat order (indices 8–15): shoulders LF, RF,
-/// RB, LB, then knees LF, RF, RB, LB.
-pub const BITTLE_JOINTS: [&str; ACTION_DIM] = [
-    "lf_shoulder_joint",
-    "rf_shoulder_joint",
-    "rb_shoulder_joint",
-    "lb_shoulder_joint",
-    "lf_knee_joint",
-    "rf_knee_joint",
-    "rb_knee_joint",
-    "lb_knee_joint",
-];
-
-/// The links carrying the toe spheres, in leg order LF, RF, RB, LB.
-pub const BITTLE_FEET: [&str; 4] = ["lf_shank", "rf_shank", "rb_shank", "lb_shank"];
 
 /// The "balance" stance: all eight joints at +30°.
 pub const BALANCE_POSE: Action = [std::f32::consts::FRAC_PI_6; ACTION_DIM];

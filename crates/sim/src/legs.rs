@@ -3,10 +3,25 @@
 
 use rapier3d::math::{Pose, Rot3, Vec3};
 
-use crate::env::{BITTLE_FEET, BITTLE_JOINTS};
 use crate::error::SimError;
 use crate::robot::{RobotModel, Shape};
-use dt_runtime::LegGeometry;
+use dt_runtime::{LegGeometry, ACTION_DIM};
+
+/// The Bittle joints the environment drives, in OpenCat order (indices 8–15): shoulders LF, RF,
+/// RB, LB, then knees LF, RF, RB, LB.
+pub const BITTLE_JOINTS: [&str; ACTION_DIM] = [
+    "lf_shoulder_joint",
+    "rf_shoulder_joint",
+    "rb_shoulder_joint",
+    "lb_shoulder_joint",
+    "lf_knee_joint",
+    "rf_knee_joint",
+    "rb_knee_joint",
+    "lb_knee_joint",
+];
+
+/// The links carrying the toe spheres, in leg order LF, RF, RB, LB.
+pub const BITTLE_FEET: [&str; 4] = ["lf_shank", "rf_shank", "rb_shank", "lb_shank"];
 
 /// One leg's points in the world (m).
 #[derive(Debug, Clone, Copy, PartialEq)]

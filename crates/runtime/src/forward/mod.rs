@@ -22,6 +22,7 @@ mod scratch;
 use crate::kernels::Kernel;
 use crate::model::Model;
 use crate::names::{Global, Slot};
+use crate::plan::Plan;
 use crate::Error;
 
 use norm::{ln_params, RowSet};
@@ -51,42 +52,6 @@ pub struct Context<'c> {
 pub(crate) struct Carried<'c> {
     pub(crate) qkv: &'c mut [f32],
     pub(crate) valid: usize,
-}
-
-/// How a forward pass runs: which kernel, how many contexts at once, and whether the
-/// activations are quantized to int8 (ggml `Q8_0` style) before the integer products.
-///
-/// The scratch a pass needs depends on all three: ask [`Model::scratch_len_for`] and
-/// [`Model::qscratch_len_for`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Plan {
-    /// The kernel of the matrix products.
-    pub kernel: Kernel,
-    /// Contexts served by one pass (1 or more).
-    pub batch: usize,
-    /// Int8 activations for the products whose weights allow it (see [`Model::infer_q8`]).
-    pub int8: bool,
-}
-
-impl Plan {
-    /// One context at a time in f32 with `kernel`.
-    pub const fn new(kernel: Kernel) -> Plan {
-        Plan {
-            kernel,
-            batch: 1,
-            int8: false,
-        }
-    }
-
-    /// The same plan serving `batch` contexts at once.
-    pub const fn with_batch(self, batch: usize) -> Plan {
-        Plan { batch, ..self }
-    }
-
-    /// The same plan with int8 activations (`true`) or f32 ones.
-    pub const fn with_int8(self, int8: bool) -> Plan {
-        Plan { int8, ..self }
-    }
 }
 
 impl Model<'_> {

@@ -1,10 +1,10 @@
 //! The scratch a pass runs in, split into its regions, and what the products run with.
 
-use super::Plan;
 use crate::kernels::{Kernel, NR};
 use crate::model::Model;
 #[cfg(target_arch = "x86_64")]
 use crate::names::Slot;
+use crate::plan::Plan;
 
 /// Queries computed at a time in the attention of a non-final block when serving one
 /// context with a row kernel (it keeps a microcontroller's scratch small).
