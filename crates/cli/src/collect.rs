@@ -58,131 +58,9 @@ pub struct CollectArgs {
     pub robot: RobotArgs,
 }
 
-/// What one shard collected, kept in `DIR/.shards/` until every episode is there.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CollectPart {
-    /// The whole run's configuration.
-    pub config: CollectConfig,
-    /// The robot the episodes ran on ([`crate::stamp::Digest::robot`]: URDF, servos, IMU,
-    /// randomisation): shards of another robot are not part of this run.
-    pub robot: String,
-    /// `[index, count]`.
-    pub shard: [usize; 2],
-    /// Its episodes, `[first, end)`.
-    pub range: [usize; 2],
-    /// Their facts, in index order.
-    pub episodes: Vec<EpisodeMeta>,
-}
-
-impl CollectPart {
-    /// Checks the record against itself: its range is its shard's share of the run and its
-    /// episodes are exactly that range, in order (so a record claiming 10^15 episodes is
-    /// refused by what it holds, before anything is sized by the claim).
-    pub(crate) fn check(&self, path: &std::path::Path) -> anyhow::Result<()> {
-        let [index, count] = self.shard;
-        let total = self.config.episodes;
-        let bad = |what: &str| anyhow::anyhow!("{}: {what}", path.display());
-        if count == 0 || index >= count || count > crate::shard::MAX_SHARDS {
-            return Err(bad("not a shard of a run (index or count out of range)"));
-        }
-        let want = crate::shard::Shard { index, count }.range(total);
-        if self.range != [want.start, want.end] {
-            return Err(bad(
-                "its range is not its shard's share of the run's episodes",
-            ));
-        }
-        let in_order = self.episodes.len() == want.len()
-            && self.episodes.iter().zip(want).all(|(m, i)| m.index == i);
-        if !in_order {
-            return Err(bad("its episodes are not exactly its range, in order"));
-        }
-        Ok(())
-    }
-}
-
-fn parts_dir(dir: &std::path::Path) -> PathBuf {
-    dir.join(".shards")
-}
-
-/// What the shard records in a folder add up to.
-#[derive(Debug)]
-pub struct PartsStatus {
-    /// Episodes of the run in no record yet.
-    pub missing: usize,
-    /// The run's configuration.
-    pub config: CollectConfig,
-    /// The robot it ran on.
-    pub robot: String,
-}
-
-/// Writes `dir/dataset.json` if the shards' records in `dir/.shards/` cover the whole run
-/// (and every file is there); says how many episodes are still missing.
-pub fn index_from_parts(dir: &std::path::Path) -> anyhow::Result<PartsStatus> {
-    let pdir = parts_dir(dir);
-    let mut first: Option<(PathBuf, CollectConfig, String)> = None;
-    let mut metas: std::collections::BTreeMap<usize, EpisodeMeta> = Default::default();
-    let entries = match std::fs::read_dir(&pdir) {
-        Ok(e) => e,
-        Err(_) => bail!(
-            "{}: no shard records (run `tinydt collect --shard I/N --out {}` first)",
-            pdir.display(),
-            dir.display()
-        ),
-    };
-    let mut paths: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().and_then(|x| x.to_str()) == Some("json"))
-        .collect();
-    paths.sort();
-    for path in &paths {
-        let part: CollectPart = crate::records::read_json(path)?;
-        part.check(path)?;
-        match &first {
-            Some((p0, c, robot)) if *c != part.config || *robot != part.robot => bail!(
-                "{} and {}: shards of different runs (their collect options or robots differ)",
-                p0.display(),
-                path.display()
-            ),
-            Some(_) => {}
-            None => first = Some((path.clone(), part.config.clone(), part.robot.clone())),
-        }
-        for m in part.episodes {
-            match metas.get(&m.index) {
-                Some(old) if *old != m => bail!(
-                    "{}: episode {} differs from another shard's record of it",
-                    path.display(),
-                    m.index
-                ),
-                _ => {
-                    metas.insert(m.index, m);
-                }
-            }
-        }
-    }
-    let Some((_, config, robot)) = first else {
-        bail!("{}: no shard records", pdir.display());
-    };
-    let missing = config.episodes - metas.len();
-    let status = PartsStatus {
-        missing,
-        config,
-        robot,
-    };
-    if missing > 0 {
-        return Ok(status);
-    }
-    let metas: Vec<EpisodeMeta> = metas.into_values().collect();
-    for m in &metas {
-        let file = dir.join(dt_expert::episode_file_name(m.index));
-        if !file.is_file() {
-            bail!("{}: missing, though a shard recorded it", file.display());
-        }
-    }
-    dt_expert::write_dataset_index(dir, &status.config, &metas)
-        .with_context(|| format!("{}", dir.display()))?;
-    Ok(status)
-}
+#[cfg(test)]
+pub use dt_eval::collect_parts::CollectPart;
+pub use dt_eval::collect_parts::{index_from_parts, sharded_run_complete, PartsStatus};
 
 /// Parses `MIN..MAX` (or a single value) given to `--flag`.
 pub fn parse_range(flag: &str, s: &str) -> anyhow::Result<[f32; 2]> {
@@ -218,81 +96,28 @@ fn parse_segments(s: &str) -> anyhow::Result<Option<[f32; 2]>> {
     Ok(Some(r))
 }
 
-/// Collects `shard`'s episodes of the run `cfg` into `dir`, records them in
-/// `dir/.shards/collect-I-of-N.json` and writes `dir/dataset.json` if that completed the run.
+/// Collects `shard`'s episodes of the run `cfg` into `dir` ([`dt_eval::collect_parts::collect_shard`]),
+/// the robot's digest from [`crate::stamp::Digest::robot`].
 pub fn collect_shard(
-    (model, env_config, urdf): (
-        &std::sync::Arc<dt_sim::RobotModel>,
-        &dt_sim::EnvConfig,
-        &str,
-    ),
+    robot: &dt_eval::collect_parts::Robot<'_>,
     cfg: &CollectConfig,
     shard: crate::shard::Shard,
     dir: &std::path::Path,
     on_done: &(dyn Fn(&EpisodeMeta) + Sync),
     on_step: dt_sim::OnStep<'_>,
 ) -> anyhow::Result<Vec<EpisodeMeta>> {
-    let range = shard.range(cfg.episodes);
-    let metas = dt_expert::collect_range(
-        model,
-        env_config,
-        urdf,
-        cfg,
-        range.clone(),
+    let digest = crate::stamp::Digest::default()
+        .robot(robot.urdf, robot.env)
+        .hex();
+    let job = dt_eval::collect_parts::ShardJob {
+        config: cfg,
+        shard,
         dir,
-        on_done,
-        on_step,
-    )
-    .with_context(|| format!("collecting into {}", dir.display()))?;
-    let part = CollectPart {
-        config: CollectConfig {
-            threads: 0,
-            ..cfg.clone()
-        },
-        robot: crate::stamp::Digest::default()
-            .robot(urdf, env_config)
-            .hex(),
-        shard: [shard.index, shard.count],
-        range: [range.start, range.end],
-        episodes: metas.clone(),
+        robot_digest: &digest,
     };
-    let pdir = parts_dir(dir);
-    std::fs::create_dir_all(&pdir).with_context(|| format!("{}: cannot create", pdir.display()))?;
-    crate::records::write_json(
-        &pdir.join(format!("collect-{}-of-{}.json", shard.index, shard.count)),
-        &part,
-    )?;
-    index_from_parts(dir)?;
-    Ok(metas)
-}
-
-/// Whether `dir` holds a whole run of `cfg` on `robot` ([`crate::stamp::Digest::robot`])
-/// collected by shards (their records agree with both and `dataset.json` is written).
-pub fn sharded_run_complete(
-    dir: &std::path::Path,
-    cfg: &CollectConfig,
-    robot: &str,
-) -> anyhow::Result<bool> {
-    if !parts_dir(dir).is_dir() {
-        return Ok(false);
-    }
-    let found = index_from_parts(dir)?;
-    let want = CollectConfig {
-        threads: 0,
-        ..cfg.clone()
-    };
-    if found.config != want || found.robot != robot {
-        return Ok(false);
-    }
-    if found.missing > 0 {
-        bail!(
-            "{}: {} of {} episodes are in no shard's record yet; run the missing shards (or --force to collect all here)",
-            dir.display(),
-            found.missing,
-            found.config.episodes
-        );
-    }
-    Ok(dir.join("dataset.json").is_file())
+    Ok(dt_eval::collect_parts::collect_shard(
+        robot, &job, on_done, on_step,
+    )?)
 }
 
 /// Runs `tinydt collect`.
@@ -367,7 +192,11 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         .and_then(|metas| dt_expert::write_dataset_index(&args.out, &cfg, &metas).map(|_| metas))
         .with_context(|| format!("collecting into {}", args.out.display())),
         Some(s) => collect_shard(
-            (&model, &env_config, &urdf),
+            &dt_eval::collect_parts::Robot {
+                model: &model,
+                env: &env_config,
+                urdf: &urdf,
+            },
             &cfg,
             s,
             &args.out,

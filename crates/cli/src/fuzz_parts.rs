@@ -274,7 +274,7 @@ fn part_check(bytes: &[u8]) -> Result<(), String> {
                     Ok(())
                 }
                 Ok(_) => Ok(()),
-                Err(e) => named(&e, &dir),
+                Err(e) => named(&anyhow::Error::from(e), &dir),
             }
         }
         1 => match crate::eval::merge_parts(&files) {

@@ -763,14 +763,12 @@ fn collect_shard(r: &Run, gaits: &[GaitKind], shard: crate::shard::Shard) -> any
         let label = shard.label(cfg.episodes);
         let bar = progress(shard.range(cfg.episodes).len() as u64, &label);
         let on_done = |_: &dt_expert::EpisodeMeta| bar.inc(1);
-        let done = crate::collect::collect_shard(
-            (&r.robot.model, &r.robot.env, &r.robot.urdf),
-            &cfg,
-            shard,
-            &dir,
-            &on_done,
-            &|_, _| {},
-        );
+        let robot = dt_eval::collect_parts::Robot {
+            model: &r.robot.model,
+            env: &r.robot.env,
+            urdf: &r.robot.urdf,
+        };
+        let done = crate::collect::collect_shard(&robot, &cfg, shard, &dir, &on_done, &|_, _| {});
         bar.finish_and_clear();
         done?;
         eprintln!(

@@ -10,6 +10,8 @@
 //! - [`conditioning`]: does a decision transformer obey its target return (the sweep and the
 //!   return token's probe).
 //! - [`SimPilot`]: any of them driving a real Bittle through [`dt_bittle::Driver`].
+//! - [`selection`]: a model chosen among its training snapshots by how they walk.
+//! - [`collect_parts`]: a collection split into shards, indexed once every shard is in.
 //! - [`shard`]: one share of a run's episodes, and the parts of a sharded evaluation merged
 //!   back into exactly the unsharded results.
 //!
@@ -24,11 +26,13 @@
 //! ```
 
 mod adapters;
+pub mod collect_parts;
 pub mod conditioning;
 mod error;
 mod evaluate;
 pub mod load;
 mod pilot;
+pub mod selection;
 pub mod shard;
 mod spec;
 
