@@ -115,9 +115,9 @@ impl<'c> Dest<'c> {
     }
 }
 
-/// `dest[i][n − n0] (+)= bias[n] + Σₖ a[i][k] · W[n][k0 + k]` for the input's rows and the
-/// weights' outputs: NR weight rows decoded at a time, each multiplied with every input row.
-pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Dest<'_>) {
+/// Whether a product runs in the int8 mode, and on int8 panels: where it does, the input
+/// rows are quantized into the buffers (unless the previous product left their codes there).
+fn quantize_input(exec: &mut Exec<'_>, input: Input<'_>, weights: &Weights<'_>) -> (bool, bool) {
     let kernel = exec.kernel;
     let Input {
         a,
@@ -125,13 +125,7 @@ pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>
         m,
         quantized,
     } = input;
-    let Weights {
-        w,
-        k0,
-        k_len,
-        outputs: (n0, _),
-        ..
-    } = weights;
+    let (w, k0, k_len) = (weights.w, weights.k0, weights.k_len);
     // The int8 panels, where this kernel has them for these codes; else, on a row kernel,
     // its int8 products (or f32 ones for codes the int8 mode does not take).
     let panels_q8 = exec.q8.is_some() && w.int8_panels_with(kernel, k0, k_len);
@@ -163,6 +157,25 @@ pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>
         }
         _ => false,
     };
+    (int8, panels_q8)
+}
+
+/// `dest[i][n − n0] (+)= bias[n] + Σₖ a[i][k] · W[n][k0 + k]` for the input's rows and the
+/// weights' outputs: NR weight rows decoded at a time, each multiplied with every input row.
+pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>, dest: Dest<'_>) {
+    let kernel = exec.kernel;
+    let Input { a, lda, m, .. } = input;
+    let Weights {
+        w,
+        k0,
+        k_len,
+        outputs: (n0, _),
+        ..
+    } = weights;
+    let (int8, panels_q8) = quantize_input(exec, input, &weights);
+    // Only x86's kernels have int8 panels.
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = panels_q8;
     let (ldc, accumulate) = (dest.ldc, dest.accumulate);
     #[cfg(target_arch = "x86_64")]
     if let Some(width) = kernel.panel_width() {

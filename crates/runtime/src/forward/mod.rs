@@ -43,6 +43,14 @@ pub struct Context<'c> {
     pub timesteps: &'c [u32],
 }
 
+/// The lengths of a pass's buffers, for [`Model::check_pass`].
+#[derive(Debug, Clone, Copy)]
+struct BufferLens {
+    scratch: usize,
+    qscratch: usize,
+    actions: usize,
+}
+
 /// Block 0's queries, keys and values of one context's tokens, kept from earlier passes over
 /// the same window: rows of [`Model::carry_width`] values (queries, then keys and values),
 /// one per token from the context's first. The first `valid` rows hold what this pass would
@@ -204,46 +212,13 @@ impl Model<'_> {
     ) -> Result<(), Error> {
         let c = *self.config();
         let b = contexts.len();
-        if b == 0 || b > plan.batch.max(1) {
-            return Err(Error::BadInput(
-                "a batch must hold 1 to plan.batch contexts",
-            ));
-        }
-        let n = self.check_context(&contexts[0])?;
-        for ctx in &contexts[1..] {
-            if self.check_context(ctx)? != n {
-                return Err(Error::BadInput(
-                    "every context of a batch must hold the same number of timesteps",
-                ));
-            }
-        }
-        if actions.len() != b * c.act_dim {
-            return Err(Error::BadInput(
-                "the action buffer must hold act_dim values per context",
-            ));
-        }
-        let sizes = Sizes::of(self, plan);
-        let (needed, got) = (sizes.total(), scratch.len());
-        if got < needed {
-            return Err(Error::ScratchTooSmall { needed, got });
-        }
-        let (needed, got) = (sizes.q8_codes(), qscratch.len());
-        if got < needed {
-            return Err(Error::ScratchTooSmall { needed, got });
-        }
+        let lens = BufferLens {
+            scratch: scratch.len(),
+            qscratch: qscratch.len(),
+            actions: actions.len(),
+        };
+        let (n, sizes) = self.check_pass(plan, contexts, carried.as_deref(), lens)?;
         let tokens = 3 * n - 1;
-        if let Some(carried) = carried.as_deref() {
-            let rows = tokens * self.carry_width();
-            if carried.len() != b
-                || carried
-                    .iter()
-                    .any(|k| k.qkv.len() < rows || k.valid > tokens)
-            {
-                return Err(Error::BadInput(
-                    "carried projections must hold one context's tokens each",
-                ));
-            }
-        }
         let mut s = Scratch::split(&sizes, (plan.kernel, pack), scratch, qscratch);
         for (e, ctx) in contexts.iter().enumerate() {
             self.embed(ctx, e * tokens, &mut s)?;
@@ -278,6 +253,59 @@ impl Model<'_> {
             )?;
         }
         self.head(tokens, b, &mut s, actions)
+    }
+
+    /// Checks a pass's batch, each context, the action buffer, both scratches and the carried
+    /// projections, in that order; returns the contexts' timesteps and the scratch's sizes.
+    fn check_pass(
+        &self,
+        plan: &Plan,
+        contexts: &[Context<'_>],
+        carried: Option<&[Carried<'_>]>,
+        lens: BufferLens,
+    ) -> Result<(usize, Sizes), Error> {
+        let b = contexts.len();
+        if b == 0 || b > plan.batch.max(1) {
+            return Err(Error::BadInput(
+                "a batch must hold 1 to plan.batch contexts",
+            ));
+        }
+        let n = self.check_context(&contexts[0])?;
+        for ctx in &contexts[1..] {
+            if self.check_context(ctx)? != n {
+                return Err(Error::BadInput(
+                    "every context of a batch must hold the same number of timesteps",
+                ));
+            }
+        }
+        if lens.actions != b * self.config().act_dim {
+            return Err(Error::BadInput(
+                "the action buffer must hold act_dim values per context",
+            ));
+        }
+        let sizes = Sizes::of(self, plan);
+        let (needed, got) = (sizes.total(), lens.scratch);
+        if got < needed {
+            return Err(Error::ScratchTooSmall { needed, got });
+        }
+        let (needed, got) = (sizes.q8_codes(), lens.qscratch);
+        if got < needed {
+            return Err(Error::ScratchTooSmall { needed, got });
+        }
+        let tokens = 3 * n - 1;
+        if let Some(carried) = carried {
+            let rows = tokens * self.carry_width();
+            if carried.len() != b
+                || carried
+                    .iter()
+                    .any(|k| k.qkv.len() < rows || k.valid > tokens)
+            {
+                return Err(Error::BadInput(
+                    "carried projections must hold one context's tokens each",
+                ));
+            }
+        }
+        Ok((n, sizes))
     }
 
     fn check_context(&self, ctx: &Context<'_>) -> Result<usize, Error> {
