@@ -330,6 +330,23 @@ fn raw_window(model: &Model<'_>, data: &Dataset, w: WindowAt) -> Raw {
     }
 }
 
+/// Window i takes the tokens of window `partners(n, seed)[i]`: a seeded shuffle, never itself
+/// (when there are two windows or more).
+fn partners(n: usize, seed: u64) -> Vec<usize> {
+    let mut partner: Vec<usize> = (0..n).collect();
+    let mut rng = Rng::new(seed, 0x0070_726f_6265);
+    for i in (1..n).rev() {
+        let j = ((rng.uniform(0.0, 1.0) * (i + 1) as f32) as usize).min(i);
+        partner.swap(i, j);
+    }
+    for (i, p) in partner.iter_mut().enumerate() {
+        if *p == i {
+            *p = (i + 1) % n;
+        }
+    }
+    partner
+}
+
 /// The probes of `model` on up to `max_windows` full windows of `episodes` (held-out
 /// demonstrations), evenly spaced through each episode; the shuffle is seeded by `seed`.
 pub fn probe(
@@ -358,20 +375,8 @@ pub fn probe(
         .step_by(stride)
         .map(|w| raw_window(model, &data, *w))
         .collect();
-    // Window i takes the tokens of window partner[i]: a seeded shuffle, never itself (when
-    // there are two windows or more).
     let n = windows.len();
-    let mut partner: Vec<usize> = (0..n).collect();
-    let mut rng = Rng::new(seed, 0x0070_726f_6265);
-    for i in (1..n).rev() {
-        let j = ((rng.uniform(0.0, 1.0) * (i + 1) as f32) as usize).min(i);
-        partner.swap(i, j);
-    }
-    for (i, p) in partner.iter_mut().enumerate() {
-        if *p == i {
-            *p = (i + 1) % n;
-        }
-    }
+    let partner = partners(n, seed);
     let mut scratch = vec![0.0; model.scratch_len()];
     let mut act = |w: &Raw, tokens: &[f32]| -> Result<Vec<f32>> {
         let ctx = Context {
@@ -420,6 +425,16 @@ pub fn probe(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_window_takes_another_windows_tokens() {
+        for n in [2, 3, 10, 401] {
+            let p = partners(n, 7);
+            assert!(p.iter().enumerate().all(|(i, j)| i != *j && *j < n), "{n}");
+            assert_eq!(p, partners(n, 7), "seeded");
+        }
+        assert_eq!(partners(1, 7), vec![0]);
+    }
 
     #[test]
     fn spearman_ranks_with_ties() {
