@@ -230,56 +230,13 @@ impl Env {
     /// An environment for `model`, which must have the Bittle joints and feet by name.
     pub fn new(model: Arc<RobotModel>, config: EnvConfig) -> Result<Self, SimError> {
         config.validate()?;
-        let mut joint_map = [0; ACTION_DIM];
-        let mut limits = [[f32::NEG_INFINITY, f32::INFINITY]; ACTION_DIM];
-        for (i, name) in BITTLE_JOINTS.iter().enumerate() {
-            joint_map[i] = model
-                .joint_index(name)
-                .ok_or_else(|| SimError::MissingJoint(name.to_string()))?;
-            if let Some(l) = model.joints[joint_map[i]].limits {
-                limits[i] = l;
-            }
-        }
-        let mut toes = [(0, 0); 4];
-        let mut toe_offsets = [Vec3::ZERO; 4];
-        let mut toe_radius = 0.0;
-        for (i, foot) in BITTLE_FEET.iter().enumerate() {
-            let body = model
-                .body_of_link(foot)
-                .ok_or_else(|| SimError::MissingFootLink(foot.to_string()))?;
-            let (shape, radius, offset) = model.bodies[body]
-                .shapes
-                .iter()
-                .enumerate()
-                .find_map(|(s, c)| match c.shape {
-                    Shape::Ball { radius } => Some((s, radius, c.pose.translation)),
-                    _ => None,
-                })
-                .ok_or_else(|| SimError::NoToe(foot.to_string()))?;
-            toes[i] = (body, shape);
-            toe_offsets[i] = offset;
-            toe_radius = radius;
-        }
-        let estimator = {
-            let legs = Legs::of(&model)?.geometry(&model);
-            let legs = match (config.imu.velocity, legs) {
-                (_, Ok(legs)) => legs,
-                (ImuVelocity::Ideal, Err(_)) => dt_runtime::LegGeometry::BITTLE,
-                (ImuVelocity::Estimated, Err(e)) => return Err(e),
-            };
-            let settings = EstimatorConfig {
-                dt: config.control_dt(),
-                gravity: config.physics.gravity,
-                ..EstimatorConfig::default()
-            };
-            VelocityEstimator::new(legs, settings).ok_or_else(|| {
-                SimError::Config(format!(
-                    "the velocity estimator cannot run with a control period of {} s and \
-                     gravity {} m/s²",
-                    settings.dt, settings.gravity
-                ))
-            })?
-        };
+        let (joint_map, limits) = joints_of(&model)?;
+        let Toes {
+            toes,
+            offsets: toe_offsets,
+            radius: toe_radius,
+        } = toes_of(&model)?;
+        let estimator = estimator_for(&model, &config)?;
         let params = config
             .randomization
             .sample(0, config.control_dt(), config.max_steps);
@@ -549,6 +506,82 @@ impl Env {
             truncated: false,
         }
     }
+}
+
+/// The model's index of each Bittle joint, in our order, and its limits (rad; none: ±∞).
+fn joints_of(
+    model: &RobotModel,
+) -> Result<([usize; ACTION_DIM], [[f32; 2]; ACTION_DIM]), SimError> {
+    let mut joint_map = [0; ACTION_DIM];
+    let mut limits = [[f32::NEG_INFINITY, f32::INFINITY]; ACTION_DIM];
+    for (i, name) in BITTLE_JOINTS.iter().enumerate() {
+        joint_map[i] = model
+            .joint_index(name)
+            .ok_or_else(|| SimError::MissingJoint(name.to_string()))?;
+        if let Some(l) = model.joints[joint_map[i]].limits {
+            limits[i] = l;
+        }
+    }
+    Ok((joint_map, limits))
+}
+
+/// Each foot's toe: its body and ball shape, the ball's offset in the body, and its radius.
+struct Toes {
+    toes: [(usize, usize); 4],
+    offsets: [Vec3; 4],
+    radius: f32,
+}
+
+/// The toes of the model's four feet (each shank's ball shape).
+fn toes_of(model: &RobotModel) -> Result<Toes, SimError> {
+    let mut toes = [(0, 0); 4];
+    let mut offsets = [Vec3::ZERO; 4];
+    let mut radius = 0.0;
+    for (i, foot) in BITTLE_FEET.iter().enumerate() {
+        let body = model
+            .body_of_link(foot)
+            .ok_or_else(|| SimError::MissingFootLink(foot.to_string()))?;
+        let (shape, r, offset) = model.bodies[body]
+            .shapes
+            .iter()
+            .enumerate()
+            .find_map(|(s, c)| match c.shape {
+                Shape::Ball { radius } => Some((s, radius, c.pose.translation)),
+                _ => None,
+            })
+            .ok_or_else(|| SimError::NoToe(foot.to_string()))?;
+        toes[i] = (body, shape);
+        offsets[i] = offset;
+        radius = r;
+    }
+    Ok(Toes {
+        toes,
+        offsets,
+        radius,
+    })
+}
+
+/// The on-board velocity estimator for the model's legs (Bittle's when the model's cannot be
+/// read and the state does not use it) at the control period.
+fn estimator_for(model: &RobotModel, config: &EnvConfig) -> Result<VelocityEstimator, SimError> {
+    let legs = Legs::of(model)?.geometry(model);
+    let legs = match (config.imu.velocity, legs) {
+        (_, Ok(legs)) => legs,
+        (ImuVelocity::Ideal, Err(_)) => dt_runtime::LegGeometry::BITTLE,
+        (ImuVelocity::Estimated, Err(e)) => return Err(e),
+    };
+    let settings = EstimatorConfig {
+        dt: config.control_dt(),
+        gravity: config.physics.gravity,
+        ..EstimatorConfig::default()
+    };
+    VelocityEstimator::new(legs, settings).ok_or_else(|| {
+        SimError::Config(format!(
+            "the velocity estimator cannot run with a control period of {} s and \
+             gravity {} m/s²",
+            settings.dt, settings.gravity
+        ))
+    })
 }
 
 fn build_physics(
