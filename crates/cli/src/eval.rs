@@ -122,16 +122,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         &args.robot.urdf_text()?,
         env_config.control_dt(),
     )?;
-    let config = EvalConfig {
-        threads: threads_for(args.live.workers(args.threads), range.len().max(1)),
-        batch: if args.live.realtime {
-            1
-        } else {
-            batch_or_default(args.batch as usize)
-        },
-        first: range.start,
-        ..EvalConfig::new(range.len(), args.seed)
-    };
+    let config = eval_config(args, &range);
     let what = args.what.run(&policy, args.int8)?;
     if let Some(n) = args.target_sweep {
         if shard.is_some() {
@@ -147,26 +138,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         ),
         None => (serde_json::Value::Null, String::new()),
     };
-    let bar = progress(range.len() as u64, &label);
-    let results = if range.is_empty() {
-        Ok(Vec::new())
-    } else {
-        let on_step = |index: usize, t: &dt_sim::Transition<'_>| {
-            if let Some(live) = &live {
-                live.step(index, t);
-            }
-        };
-        dt_eval::evaluate_observed(
-            &model,
-            &env_config,
-            config,
-            &what,
-            &|_| bar.inc(1),
-            &on_step,
-        )
+    let robot = dt_eval::RobotEnv {
+        model: &model,
+        env: &env_config,
     };
-    bar.finish_and_clear();
-    let results = results?;
+    let results = evaluate_shown(&robot, config, &what, live.as_ref(), &label)?;
     match (shard, &args.out) {
         (Some(s), Some(out)) => {
             let part = EvalPart {
@@ -186,6 +162,50 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         }
         _ => print_summary(args.json, &policy, &EvalSummary::of(&results)),
     }
+}
+
+/// The evaluation of `args` for the run's episodes `range`.
+fn eval_config(args: &EvalArgs, range: &std::ops::Range<usize>) -> EvalConfig {
+    EvalConfig {
+        threads: threads_for(args.live.workers(args.threads), range.len().max(1)),
+        batch: if args.live.realtime {
+            1
+        } else {
+            batch_or_default(args.batch as usize)
+        },
+        first: range.start,
+        ..EvalConfig::new(range.len(), args.seed)
+    }
+}
+
+/// Evaluates `what` on `config`'s episodes with a progress bar labelled `label`, every step
+/// shown by the live view when there is one.
+fn evaluate_shown(
+    robot: &dt_eval::RobotEnv<'_>,
+    config: EvalConfig,
+    what: &PolicyRun,
+    live: Option<&crate::live::Live>,
+    label: &str,
+) -> anyhow::Result<Vec<dt_sim::EpisodeResult>> {
+    if config.episodes == 0 {
+        return Ok(Vec::new());
+    }
+    let bar = progress(config.episodes as u64, label);
+    let on_step = |index: usize, t: &dt_sim::Transition<'_>| {
+        if let Some(live) = live {
+            live.step(index, t);
+        }
+    };
+    let results = dt_eval::evaluate_observed(
+        robot.model,
+        robot.env,
+        config,
+        what,
+        &|_| bar.inc(1),
+        &on_step,
+    );
+    bar.finish_and_clear();
+    Ok(results?)
 }
 
 /// Reads `paths` and joins their episodes ([`dt_eval::shard::merge_parts`]).
