@@ -107,33 +107,11 @@ pub fn run(args: &EmulateArgs) -> anyhow::Result<()> {
     };
     let mut clamped = 0usize;
     let json = args.json;
-    let mut on_event = |t: u64, e: &EmulatorEvent| match e {
-        EmulatorEvent::Firmware(Event::Clamped) => clamped += 1,
-        EmulatorEvent::Firmware(Event::Command { .. }) => {}
-        EmulatorEvent::Firmware(Event::NotEmulated(what)) => eprintln!(
-            "{:>8.3} s: {what}: acknowledged, not emulated",
-            t as f64 / 1e3
-        ),
-        EmulatorEvent::Firmware(Event::Undefined(tok)) => {
-            eprintln!(
-                "{:>8.3} s: undefined token {:?}",
-                t as f64 / 1e3,
-                *tok as char
-            )
-        }
-        EmulatorEvent::Firmware(Event::Overflow(tok)) => eprintln!(
-            "{:>8.3} s: `{}` command overflowed the firmware's buffer: dropped",
-            t as f64 / 1e3,
-            *tok as char
-        ),
-        EmulatorEvent::Firmware(Event::WentSilent) => eprintln!(
-            "{:>8.3} s: stopped answering (--silent-after)",
-            t as f64 / 1e3
-        ),
-        EmulatorEvent::DriveEnded(run) => {
-            if let Err(e) = print_drive(run, json) {
-                eprintln!("{e:#}");
-            }
+    let mut on_event = |t: u64, e: &EmulatorEvent| {
+        if let EmulatorEvent::Firmware(Event::Clamped) = e {
+            clamped += 1;
+        } else {
+            report_event(t, e, json);
         }
     };
     let mut noise = dt_bittle::LineNoise::new(args.noise, args.seed);
@@ -158,6 +136,32 @@ pub fn run(args: &EmulateArgs) -> anyhow::Result<()> {
         crate::records::write_json(path, &runs)?;
     }
     Ok(())
+}
+
+/// What the emulator prints of `e`, which happened at `t` (ms).
+fn report_event(t: u64, e: &EmulatorEvent, json: bool) {
+    let s = t as f64 / 1e3;
+    match e {
+        EmulatorEvent::Firmware(Event::Clamped | Event::Command { .. }) => {}
+        EmulatorEvent::Firmware(Event::NotEmulated(what)) => {
+            eprintln!("{s:>8.3} s: {what}: acknowledged, not emulated")
+        }
+        EmulatorEvent::Firmware(Event::Undefined(tok)) => {
+            eprintln!("{s:>8.3} s: undefined token {:?}", *tok as char)
+        }
+        EmulatorEvent::Firmware(Event::Overflow(tok)) => eprintln!(
+            "{s:>8.3} s: `{}` command overflowed the firmware's buffer: dropped",
+            *tok as char
+        ),
+        EmulatorEvent::Firmware(Event::WentSilent) => {
+            eprintln!("{s:>8.3} s: stopped answering (--silent-after)")
+        }
+        EmulatorEvent::DriveEnded(run) => {
+            if let Err(e) = print_drive(run, json) {
+                eprintln!("{e:#}");
+            }
+        }
+    }
 }
 
 fn print_drive(run: &RunSummary, json: bool) -> anyhow::Result<()> {

@@ -576,6 +576,20 @@ struct ModelOutputs {
     conditioning: ConditioningRecord,
 }
 
+/// What the train stage's line says it does.
+fn train_stage_line(cfg: &PipelineConfig) -> String {
+    format!(
+        "decision transformer (its snapshots scored on selection episodes) and BC, {} steps \
+         each; the board's tiny DT, {} distilled for {} steps",
+        cfg.train_steps,
+        match cfg.tiny_students {
+            1 => "1 student".to_string(),
+            n => format!("{n} students"),
+        },
+        cfg.train_steps * cfg.tiny_steps_factor
+    )
+}
+
 /// The stages of one training draw on the run's demonstrations: train, compress `all`,
 /// evaluate them, sweep their conditioning. `None` when `last` stops before the end or a shard
 /// ran.
@@ -590,16 +604,7 @@ fn model_stages(
     let stop = |stage: Stage| last == Some(stage);
     run.stage::<TrainRecord>(
         Stage::Train,
-        &format!(
-            "decision transformer (its snapshots scored on selection episodes) and BC, {} steps \
-             each; the board's tiny DT, {} distilled for {} steps",
-            cfg.train_steps,
-            match cfg.tiny_students {
-                1 => "1 student".to_string(),
-                n => format!("{n} students"),
-            },
-            cfg.train_steps * cfg.tiny_steps_factor
-        ),
+        &train_stage_line(&cfg),
         &run.train_inputs()?,
         |r| {
             present(&r.models(), ["dt.safetensors", "bc.safetensors"])?;
@@ -1383,30 +1388,16 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
             },
             None => None,
         };
+        let size = SizeRecord {
+            file_bytes: made.blob.len() as u64,
+            params: stats.params,
+            sparsity: stats.sparsity(),
+            size_reduction: 1.0 - made.blob.len() as f64 / fp32_bytes as f64,
+        };
         records.push(VariantRecord {
-            id: VariantId {
-                name: name.clone(),
-                label: label.clone(),
-                bits: v.export.bits,
-                prune: PruneRecord {
-                    unstructured: v.prune.unstructured,
-                    structured: v.prune.structured,
-                    order: match v.order {
-                        Order::PruneThenQuantize => "pq",
-                        Order::QuantizeThenPrune => "qp",
-                    }
-                    .into(),
-                    finetune_steps: v.finetune_steps,
-                    qat: v.qat,
-                },
-            },
+            id: variant_id(name, label, v),
             file,
-            size: SizeRecord {
-                file_bytes: made.blob.len() as u64,
-                params: stats.params,
-                sparsity: stats.sparsity(),
-                size_reduction: 1.0 - made.blob.len() as f64 / fp32_bytes as f64,
-            },
+            size,
             fp32_safetensors_bytes: fp32_bytes,
             scratch_bytes: m.scratch_bytes(),
             board: on_board,
@@ -1418,6 +1409,26 @@ fn compress_variants(r: &Run, all: &[NamedVariant]) -> anyhow::Result<Vec<Varian
     }
     write_json(&models.join("variants.json"), &records)?;
     Ok(records)
+}
+
+/// How the variant `name` (`label`) is made, as its record says.
+fn variant_id(name: &str, label: &str, v: &dt_compress::Variant) -> VariantId {
+    VariantId {
+        name: name.to_string(),
+        label: label.to_string(),
+        bits: v.export.bits,
+        prune: PruneRecord {
+            unstructured: v.prune.unstructured,
+            structured: v.prune.structured,
+            order: match v.order {
+                Order::PruneThenQuantize => "pq",
+                Order::QuantizeThenPrune => "qp",
+            }
+            .into(),
+            finetune_steps: v.finetune_steps,
+            qat: v.qat,
+        },
+    }
 }
 
 /// A policy the evaluate stage runs: its name and what `--policy` it is.
