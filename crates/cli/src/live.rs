@@ -86,6 +86,33 @@ fn wall_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+/// `HOST:PORT` (an IPv6 host in brackets) of `--live`.
+fn host_port(addr: &str) -> anyhow::Result<(&str, u16)> {
+    addr.rsplit_once(':')
+        .and_then(|(h, p)| {
+            p.parse::<u16>()
+                .ok()
+                .map(|p| (h.trim_matches(['[', ']']), p))
+        })
+        .ok_or_else(|| anyhow::anyhow!("--live {addr}: give HOST:PORT, e.g. {DEFAULT_ADDR}"))
+}
+
+/// One channel of `ctx` per topic of an episode file, with its JSON schema.
+fn channels(ctx: &Arc<foxglove::Context>) -> anyhow::Result<Vec<(&'static str, Arc<RawChannel>)>> {
+    let mut channels = Vec::new();
+    for (topic, name) in SCHEMAS {
+        let schema = serde_json::to_vec(&dt_expert::topic_schema(name))?;
+        let channel = ctx
+            .channel_builder(topic)
+            .message_encoding("json")
+            .schema(Schema::new(name, "jsonschema", schema))
+            .build_raw()
+            .with_context(|| format!("--live: channel {topic}"))?;
+        channels.push((topic, channel));
+    }
+    Ok(channels)
+}
+
 impl Live {
     /// Starts the server `args` ask for (`None` without `--live`). `dt` is the control period.
     pub fn start(
@@ -100,26 +127,9 @@ impl Live {
             }
             return Ok(None);
         };
-        let (host, port) = addr
-            .rsplit_once(':')
-            .and_then(|(h, p)| {
-                p.parse::<u16>()
-                    .ok()
-                    .map(|p| (h.trim_matches(['[', ']']), p))
-            })
-            .ok_or_else(|| anyhow::anyhow!("--live {addr}: give HOST:PORT, e.g. {DEFAULT_ADDR}"))?;
+        let (host, port) = host_port(addr)?;
         let ctx = foxglove::Context::new();
-        let mut channels = Vec::new();
-        for (topic, name) in SCHEMAS {
-            let schema = serde_json::to_vec(&dt_expert::topic_schema(name))?;
-            let channel = ctx
-                .channel_builder(topic)
-                .message_encoding("json")
-                .schema(Schema::new(name, "jsonschema", schema))
-                .build_raw()
-                .with_context(|| format!("--live: channel {topic}"))?;
-            channels.push((topic, channel));
-        }
+        let channels = channels(&ctx)?;
         let loopback = host == "localhost"
             || host
                 .parse::<std::net::IpAddr>()
