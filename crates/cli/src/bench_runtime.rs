@@ -563,6 +563,11 @@ fn print_human(r: &RuntimeBench) {
         100.0 * r.fraction_of_peak,
         100.0 * r.best_fraction_of_peak
     );
+    print_baselines(r);
+}
+
+/// The lines of `print_human` about the other implementations and the board.
+fn print_baselines(r: &RuntimeBench) {
     match r.candle_us_per_action {
         Some(cu) => println!(
             "candle f32 forward of the same model: {cu:.0} µs per action ({:.2}x slower)",

@@ -536,7 +536,7 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
             .collect()
     };
     let mut bit_names = vec![FP32.to_string()];
-    bit_names.extend(parts.cfg.bits.iter().map(|b| format!("q{b}")));
+    bit_names.extend(parts.cfg.bits.iter().map(|&b| crate::catalogue::quantized(b)));
     let bit_refs: Vec<&str> = bit_names.iter().map(String::as_str).collect();
     let save =
         |name: &str, svg: String| crate::records::write_atomic(&plots.join(name), svg.as_bytes());
@@ -577,30 +577,7 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
         )?;
     }
     if let Some(study) = &report.seed_study {
-        let group = |f: &dyn Fn(&PolicySpread) -> &Spread| -> Vec<(String, Vec<f64>)> {
-            study
-                .policies
-                .iter()
-                .map(|p| (p.label.clone(), f(p).values.clone()))
-                .collect()
-        };
-        let n = study.seeds.len();
-        save(
-            "seed_study_return.svg",
-            box_plot(
-                &format!("Mean return of each of {n} training draws"),
-                "mean episode return",
-                &group(&|p| &p.reward),
-            ),
-        )?;
-        save(
-            "seed_study_speed.svg",
-            box_plot(
-                &format!("Forward speed of each of {n} training draws"),
-                "mean forward speed (m/s)",
-                &group(&|p| &p.forward_speed),
-            ),
-        )?;
+        seed_study_plots(study, &save)?;
     }
     let (paired, stacked) = movement_plots(report);
     save("return_and_speed.svg", paired)?;
@@ -619,6 +596,38 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
         save("filmstrip.svg", crate::render::filmstrip_of(&strips)?)?;
     }
     Ok(!strips.is_empty())
+}
+
+/// The seed study's two plots: each policy's mean return and forward speed across draws.
+fn seed_study_plots(
+    study: &SeedStudy,
+    save: &dyn Fn(&str, String) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let group = |f: &dyn Fn(&PolicySpread) -> &Spread| -> Vec<(String, Vec<f64>)> {
+        study
+            .policies
+            .iter()
+            .map(|p| (p.label.clone(), f(p).values.clone()))
+            .collect()
+    };
+    let n = study.seeds.len();
+    save(
+        "seed_study_return.svg",
+        box_plot(
+            &format!("Mean return of each of {n} training draws"),
+            "mean episode return",
+            &group(&|p| &p.reward),
+        ),
+    )?;
+    save(
+        "seed_study_speed.svg",
+        box_plot(
+            &format!("Forward speed of each of {n} training draws"),
+            "mean forward speed (m/s)",
+            &group(&|p| &p.forward_speed),
+        ),
+    )?;
+    Ok(())
 }
 
 /// `{:.1}` of a statistic.
