@@ -84,22 +84,10 @@ pub fn histogram(values: &[f64], lo: f64, hi: f64, bins: usize) -> Vec<usize> {
     counts
 }
 
-fn chart(
-    title: &str,
-    (x_label, y_label): (&str, &str),
-    series: &[Series<'_>],
-    log_y: bool,
-    hist: &[f64],
-) -> String {
-    let fy = |y: f64| if log_y { y.log10() } else { y };
-    let pts: Vec<(f64, f64)> = series
-        .iter()
-        .flat_map(|s| s.points.iter().copied())
-        .filter(|(x, y)| x.is_finite() && y.is_finite() && (!log_y || *y > 0.0))
-        .map(|(x, y)| (x, fy(y)))
-        .collect();
+/// The axes' ranges of `pts` and `hist` (x only): `(x0, x1, y0, y1)`, never empty.
+fn extent(pts: &[(f64, f64)], hist: &[f64]) -> (f64, f64, f64, f64) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (x, y) in &pts {
+    for (x, y) in pts {
         x0 = x0.min(*x);
         x1 = x1.max(*x);
         y0 = y0.min(*y);
@@ -118,6 +106,55 @@ fn chart(
     if y1 <= y0 {
         y1 = y0 + 1.0;
     }
+    (x0, x1, y0, y1)
+}
+
+/// The demonstrations' histogram under a chart's lines (grey bars a quarter of its height),
+/// and its legend below the `series` lines' legends.
+fn draw_histogram(out: &mut String, hist: &[f64], (x0, x1): (f64, f64), series: usize) {
+    let pw = W - LEFT - RIGHT;
+    let ph = H - TOP - BOTTOM;
+    const BINS: usize = 20;
+    let counts = histogram(hist, x0, x1, BINS);
+    let tallest = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
+    for (i, c) in counts.iter().enumerate().filter(|(_, c)| **c > 0) {
+        let h = 0.25 * ph * *c as f64 / tallest;
+        let _ = writeln!(
+            out,
+            r##"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{h:.1}" fill="#d9d9d9"/>"##,
+            LEFT + pw * i as f64 / BINS as f64,
+            TOP + ph - h,
+            pw / BINS as f64 - 1.0,
+        );
+    }
+    if !hist.is_empty() {
+        let ly = TOP + 14.0 + 16.0 * series as f64;
+        let _ = writeln!(
+            out,
+            r##"<rect x="{:.1}" y="{:.1}" width="20" height="8" fill="#d9d9d9"/><text x="{:.1}" y="{:.1}">demonstrations (count)</text>"##,
+            LEFT + pw - 200.0,
+            ly - 4.0,
+            LEFT + pw - 174.0,
+            ly + 4.0,
+        );
+    }
+}
+
+fn chart(
+    title: &str,
+    (x_label, y_label): (&str, &str),
+    series: &[Series<'_>],
+    log_y: bool,
+    hist: &[f64],
+) -> String {
+    let fy = |y: f64| if log_y { y.log10() } else { y };
+    let pts: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|(x, y)| x.is_finite() && y.is_finite() && (!log_y || *y > 0.0))
+        .map(|(x, y)| (x, fy(y)))
+        .collect();
+    let (x0, x1, y0, y1) = extent(&pts, hist);
     let pw = W - LEFT - RIGHT;
     let ph = H - TOP - BOTTOM;
     let sx = |x: f64| LEFT + (x - x0) / (x1 - x0) * pw;
@@ -142,30 +179,7 @@ fn chart(
         escape(x_label)
     );
     y_title(&mut out, y_label);
-    const BINS: usize = 20;
-    let counts = histogram(hist, x0, x1, BINS);
-    let tallest = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
-    for (i, c) in counts.iter().enumerate().filter(|(_, c)| **c > 0) {
-        let h = 0.25 * ph * *c as f64 / tallest;
-        let _ = writeln!(
-            out,
-            r##"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{h:.1}" fill="#d9d9d9"/>"##,
-            LEFT + pw * i as f64 / BINS as f64,
-            TOP + ph - h,
-            pw / BINS as f64 - 1.0,
-        );
-    }
-    if !hist.is_empty() {
-        let ly = TOP + 14.0 + 16.0 * series.len() as f64;
-        let _ = writeln!(
-            out,
-            r##"<rect x="{:.1}" y="{:.1}" width="20" height="8" fill="#d9d9d9"/><text x="{:.1}" y="{:.1}">demonstrations (count)</text>"##,
-            LEFT + pw - 200.0,
-            ly - 4.0,
-            LEFT + pw - 174.0,
-            ly + 4.0,
-        );
-    }
+    draw_histogram(&mut out, hist, (x0, x1), series.len());
     for (i, s) in series.iter().enumerate() {
         let path: Vec<String> = s
             .points
