@@ -74,38 +74,7 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
         let handles: Vec<_> = (0..args.threads)
             .map(|t| {
                 let (model, config) = (model.clone(), config.clone());
-                scope.spawn(move || -> anyhow::Result<(u64, f64)> {
-                    let mut env = Env::new(model, config)?;
-                    let mut trot = Trot::default();
-                    let mut history = History {
-                        dt: env.config().control_dt(),
-                        ..History::default()
-                    };
-                    let mut seed = t;
-                    let mut run = |env: &mut Env, steps: Option<u64>, until: Option<Instant>| {
-                        let mut n = 0u64;
-                        loop {
-                            if steps.is_some_and(|s| n >= s)
-                                || until.is_some_and(|u| Instant::now() >= u)
-                            {
-                                return Ok::<u64, anyhow::Error>(n);
-                            }
-                            let action = trot.act(&history)?;
-                            let step = env.step(&action)?;
-                            history.actions.push(action);
-                            n += 1;
-                            if step.done {
-                                seed += 1000;
-                                env.reset(seed);
-                                history.actions.clear();
-                            }
-                        }
-                    };
-                    run(&mut env, Some(200), None)?;
-                    let start = Instant::now();
-                    let n = run(&mut env, None, Some(start + duration))?;
-                    Ok((n, start.elapsed().as_secs_f64()))
-                })
+                scope.spawn(move || trot_for(Env::new(model, config)?, t, duration))
             })
             .collect();
         handles
@@ -164,6 +133,38 @@ fn sim(args: &SimBenchArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Control steps of the open-loop trot in `env` for `duration` after 200 to warm up (episodes
+/// that end start again from seeds `first_seed` + 1000 k), and the seconds they took.
+fn trot_for(mut env: Env, first_seed: u64, duration: Duration) -> anyhow::Result<(u64, f64)> {
+    let mut trot = Trot::default();
+    let mut history = History {
+        dt: env.config().control_dt(),
+        ..History::default()
+    };
+    let mut seed = first_seed;
+    let mut run = |env: &mut Env, steps: Option<u64>, until: Option<Instant>| {
+        let mut n = 0u64;
+        loop {
+            if steps.is_some_and(|s| n >= s) || until.is_some_and(|u| Instant::now() >= u) {
+                return Ok::<u64, anyhow::Error>(n);
+            }
+            let action = trot.act(&history)?;
+            let step = env.step(&action)?;
+            history.actions.push(action);
+            n += 1;
+            if step.done {
+                seed += 1000;
+                env.reset(seed);
+                history.actions.clear();
+            }
+        }
+    };
+    run(&mut env, Some(200), None)?;
+    let start = Instant::now();
+    let n = run(&mut env, None, Some(start + duration))?;
+    Ok((n, start.elapsed().as_secs_f64()))
 }
 
 /// MuJoCo's speed on the same robot, from `benches/sim_mujoco.py`.

@@ -536,7 +536,13 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
             .collect()
     };
     let mut bit_names = vec![FP32.to_string()];
-    bit_names.extend(parts.cfg.bits.iter().map(|&b| crate::catalogue::quantized(b)));
+    bit_names.extend(
+        parts
+            .cfg
+            .bits
+            .iter()
+            .map(|&b| crate::catalogue::quantized(b)),
+    );
     let bit_refs: Vec<&str> = bit_names.iter().map(String::as_str).collect();
     let save =
         |name: &str, svg: String| crate::records::write_atomic(&plots.join(name), svg.as_bytes());
