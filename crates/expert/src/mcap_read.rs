@@ -187,32 +187,9 @@ fn parse(opcode: u8, body: &[u8]) -> Result<Record<'_>, String> {
                 data: c.bytes,
             }
         }
-        op::CHUNK => {
-            c.u64()?;
-            c.u64()?;
-            let uncompressed_size = c.u64()?;
-            let uncompressed_crc = c.u32()?;
-            let compression = c.string()?;
-            let len = c.u64()?;
-            Record::Chunk(Chunk {
-                uncompressed_size,
-                uncompressed_crc,
-                compression,
-                records: c.take(len)?,
-            })
-        }
+        op::CHUNK => chunk(&mut c)?,
         op::ATTACHMENT => {
-            c.u64()?;
-            c.u64()?;
-            c.string()?;
-            c.string()?;
-            let len = c.u64()?;
-            c.take(len)?;
-            let covered = body.len() - c.bytes.len();
-            let stored = c.u32()?;
-            if stored != 0 && stored != crc32(&body[..covered]) {
-                return Err("attachment CRC mismatch: the file is corrupted".into());
-            }
+            check_attachment(&mut c, body)?;
             Record::Attachment
         }
         _ => {
@@ -221,6 +198,38 @@ fn parse(opcode: u8, body: &[u8]) -> Result<Record<'_>, String> {
             Record::Metadata { name, entries }
         }
     })
+}
+
+/// A chunk record's body from its start time on.
+fn chunk<'a>(c: &mut Cursor<'a>) -> Result<Record<'a>, String> {
+    c.u64()?;
+    c.u64()?;
+    let uncompressed_size = c.u64()?;
+    let uncompressed_crc = c.u32()?;
+    let compression = c.string()?;
+    let len = c.u64()?;
+    Ok(Record::Chunk(Chunk {
+        uncompressed_size,
+        uncompressed_crc,
+        compression,
+        records: c.take(len)?,
+    }))
+}
+
+/// Reads an attachment record (`body`, at `c`'s start) and checks its CRC when it has one.
+fn check_attachment(c: &mut Cursor<'_>, body: &[u8]) -> Result<(), String> {
+    c.u64()?;
+    c.u64()?;
+    c.string()?;
+    c.string()?;
+    let len = c.u64()?;
+    c.take(len)?;
+    let covered = body.len() - c.bytes.len();
+    let stored = c.u32()?;
+    if stored != 0 && stored != crc32(&body[..covered]) {
+        return Err("attachment CRC mismatch: the file is corrupted".into());
+    }
+    Ok(())
 }
 
 /// The records of `bytes` in order: a whole file (magic, records up to the footer, magic) when
