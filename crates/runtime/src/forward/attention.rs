@@ -36,10 +36,8 @@ pub(super) fn attend_panels(
     panel: &mut [f32],
     out: &mut [f32],
 ) {
-    use crate::kernels::PanelProduct;
     let (n_head, hd) = at.heads;
     let (att, tokens) = (n_head * hd, at.tokens);
-    let zero = [0.0f32; MAX_PANEL];
     let inv_scale = 1.0 / libm::sqrtf(hd as f32);
     let (i0, i1) = at.chunk;
     let mut ia = i0;
@@ -50,74 +48,114 @@ pub(super) fn attend_panels(
         while ib < i1 && at.rows.row(ib) / tokens == context {
             ib += 1;
         }
-        let m = ib - ia;
-        let keys = at.rows.row(ib - 1) % tokens + 1;
+        let group = QueryGroup {
+            at,
+            first: ia,
+            m: ib - ia,
+            keys: at.rows.row(ib - 1) % tokens + 1,
+            kernel: (kernel, width),
+        };
         let kv = &kv[context * tokens * 2 * att..];
         for head in 0..n_head {
             let off = head * hd;
-            // scores[i][j] = q_i · k_j for j < keys.
-            for k0 in (0..keys).step_by(width) {
-                let nr = width.min(keys - k0);
-                // Queries before key k0 see none of these keys (causal): skip their rows.
-                let skip = (0..m)
-                    .take_while(|&i| at.rows.row(ia + i) % tokens < k0)
-                    .count();
-                let p = &mut panel[..hd * width];
-                let keys_at = &kv[k0 * 2 * att + off..];
-                kernel.transpose_rows(keys_at, 2 * att, (nr, hd), width, p);
+            let q = &q[(ia - i0) * att + off..];
+            group.scores(q, &kv[off..], scores, panel);
+            for i in 0..group.m {
+                let pos = at.rows.row(ia + i) % tokens;
+                let row = &mut scores[i * tokens..i * tokens + group.keys];
+                kernel.softmax_row(row, pos, inv_scale);
+            }
+            group.values(&kv[att + off..], scores, panel, &mut out[off..]);
+        }
+        ia = ib;
+    }
+}
+
+/// One context's queries of an attention chunk: `m` rows of `at.rows` from `first`, which see
+/// its first `keys` tokens.
+#[cfg(target_arch = "x86_64")]
+struct QueryGroup<'a> {
+    at: &'a AttentionRows,
+    first: usize,
+    m: usize,
+    keys: usize,
+    kernel: (Kernel, usize),
+}
+
+#[cfg(target_arch = "x86_64")]
+impl QueryGroup<'_> {
+    /// `scores[i][j] = q_i · k_j` for `j < keys`, keys `width` at a time as panels (`q`: the
+    /// head's queries, rows `att` apart; `keys`: the head's keys, rows `2 att` apart).
+    fn scores(&self, q: &[f32], keys: &[f32], scores: &mut [f32], panel: &mut [f32]) {
+        use crate::kernels::PanelProduct;
+        let (kernel, width) = self.kernel;
+        let (at, tokens) = (self.at, self.at.tokens);
+        let (n_head, hd) = at.heads;
+        let att = n_head * hd;
+        let zero = [0.0f32; MAX_PANEL];
+        for k0 in (0..self.keys).step_by(width) {
+            let nr = width.min(self.keys - k0);
+            // Queries before key k0 see none of these keys (causal): skip their rows.
+            let skip = (0..self.m)
+                .take_while(|&i| at.rows.row(self.first + i) % tokens < k0)
+                .count();
+            let p = &mut panel[..hd * width];
+            let keys_at = &keys[k0 * 2 * att..];
+            kernel.transpose_rows(keys_at, 2 * att, (nr, hd), width, p);
+            let product = PanelProduct {
+                a: &q[skip * att..],
+                lda: att,
+                m: self.m - skip,
+                k_len: hd,
+                panel: p,
+                bias: &zero,
+                nr,
+                stride: 0,
+            };
+            kernel.panel(&product, &mut scores[skip * tokens + k0..], tokens, false);
+        }
+    }
+
+    /// `out_i = Σ_j p_ij · v_j` (`values`: the head's values, rows `2 att` apart; `out`: the
+    /// head's columns of the queries' rows), `width` value columns at a time, for the queries
+    /// whose keys end in one block of `width` together (each sums over the keys up to that
+    /// block's end: the later ones are zeros, which add nothing).
+    fn values(&self, values: &[f32], scores: &[f32], panel: &mut [f32], out: &mut [f32]) {
+        use crate::kernels::PanelProduct;
+        let (kernel, width) = self.kernel;
+        let (at, tokens) = (self.at, self.at.tokens);
+        let (n_head, hd) = at.heads;
+        let att = n_head * hd;
+        let zero = [0.0f32; MAX_PANEL];
+        for c0 in (0..hd).step_by(width) {
+            let nr = width.min(hd - c0);
+            let p = &mut panel[..self.keys * width];
+            for (j, dst) in p.chunks_exact_mut(width).enumerate() {
+                let v = &values[j * 2 * att + c0..][..nr];
+                dst[..nr].copy_from_slice(v);
+                dst[nr..].fill(0.0);
+            }
+            let mut g0 = 0;
+            while g0 < self.m {
+                let row = |i: usize| at.rows.row(self.first + i) % tokens;
+                let end = (row(g0) / width + 1) * width;
+                let g1 = g0 + (g0..self.m).take_while(|&i| row(i) < end).count();
                 let product = PanelProduct {
-                    a: &q[(ia - i0 + skip) * att + off..],
-                    lda: att,
-                    m: m - skip,
-                    k_len: hd,
+                    a: &scores[g0 * tokens..],
+                    lda: tokens,
+                    m: g1 - g0,
+                    k_len: end.min(self.keys),
                     panel: p,
                     bias: &zero,
                     nr,
                     stride: 0,
                 };
-                kernel.panel(&product, &mut scores[skip * tokens + k0..], tokens, false);
-            }
-            for i in 0..m {
-                let pos = at.rows.row(ia + i) % tokens;
-                let row = &mut scores[i * tokens..i * tokens + keys];
-                kernel.softmax_row(row, pos, inv_scale);
-            }
-            // out_i = Σ_j p_ij · v_j, `width` value columns at a time, for the queries whose
-            // keys end in one block of `width` together (each sums over the keys up to that block's end:
-            // the later ones are zeros, which add nothing).
-            for c0 in (0..hd).step_by(width) {
-                let nr = width.min(hd - c0);
-                let p = &mut panel[..keys * width];
-                for (j, dst) in p.chunks_exact_mut(width).enumerate() {
-                    let v = &kv[j * 2 * att + att + off + c0..][..nr];
-                    dst[..nr].copy_from_slice(v);
-                    dst[nr..].fill(0.0);
-                }
-                let mut g0 = 0;
-                while g0 < m {
-                    let end = (at.rows.row(ia + g0) % tokens / width + 1) * width;
-                    let g1 = g0
-                        + (g0..m)
-                            .take_while(|&i| at.rows.row(ia + i) % tokens < end)
-                            .count();
-                    let product = PanelProduct {
-                        a: &scores[g0 * tokens..],
-                        lda: tokens,
-                        m: g1 - g0,
-                        k_len: end.min(keys),
-                        panel: p,
-                        bias: &zero,
-                        nr,
-                        stride: 0,
-                    };
-                    let first = at.rows.row(ia + g0) * at.hidden + off + c0;
-                    let ldc = at.rows.step * at.hidden;
-                    kernel.panel(&product, &mut out[first..], ldc, false);
-                    g0 = g1;
-                }
+                let first = at.rows.row(self.first + g0) * at.hidden + c0;
+                let ldc = at.rows.step * at.hidden;
+                kernel.panel(&product, &mut out[first..], ldc, false);
+                g0 = g1;
             }
         }
-        ia = ib;
     }
 }
 
