@@ -258,6 +258,51 @@ struct Inserted {
     first: Option<MultibodyJointHandle>,
 }
 
+/// Rapier's integration parameters for `config`.
+fn integration_parameters(config: &PhysicsConfig) -> IntegrationParameters {
+    let mut params = IntegrationParameters {
+        dt: config.dt,
+        length_unit: config.length_unit,
+        num_solver_iterations: config.solver_iterations,
+        num_internal_pgs_iterations: config.pgs_iterations,
+        ..IntegrationParameters::default()
+    };
+    // No continuous collision detection. Rapier 0.36 sweeps every fast dynamic body, whatever
+    // its `ccd_enabled`, and a Bittle's toes count as fast against their 5 mm size. But a
+    // toe moves at most about 3 mm in a 5 ms step, and the floor is a 200 m slab: nothing
+    // can tunnel. The sweeps were 4% of a step.
+    params.max_ccd_substeps = 0;
+    params
+}
+
+/// Each model joint's slot: its link and axis in the multibody, its servo and passive
+/// damping, and its set point and target at `q0`.
+fn joint_slots(
+    model: &RobotModel,
+    joints: &Inserted,
+    servos: &[Option<ServoConfig>],
+    (q0, passive): (&[f32], &[f32]),
+) -> Vec<JointSlot> {
+    model
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| JointSlot {
+            link: joints.links[j],
+            axis: joints.axes[j],
+            kind: joint.kind,
+            local_axis: joint.axis,
+            parent: joint.parent,
+            child: joint.child,
+            servo: servos[j],
+            passive_damping: passive[j],
+            set_point: q0[j],
+            target: q0[j],
+            limits: joint.limits,
+        })
+        .collect()
+}
+
 /// Every joint of `model` in one multibody.
 fn insert_joints(
     model: &RobotModel,
@@ -358,19 +403,7 @@ impl Physics {
     ) -> Self {
         assert_eq!(servos.len(), model.joints.len());
         assert_eq!(q0.len(), model.joints.len());
-        let mut params = IntegrationParameters {
-            dt: config.dt,
-            length_unit: config.length_unit,
-            num_solver_iterations: config.solver_iterations,
-            num_internal_pgs_iterations: config.pgs_iterations,
-            ..IntegrationParameters::default()
-        };
-        // No continuous collision detection. Rapier 0.36 sweeps every fast dynamic body, whatever
-        // its `ccd_enabled`, and a Bittle's toes count as fast against their 5 mm size. But a
-        // toe moves at most about 3 mm in a 5 ms step, and the floor is a 200 m slab: nothing
-        // can tunnel. The sweeps were 4% of a step.
-        params.max_ccd_substeps = 0;
-
+        let params = integration_parameters(config);
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
         let mut multibody_joints = MultibodyJointSet::new();
@@ -412,24 +445,7 @@ impl Physics {
             ground,
             body_handles,
             body_colliders,
-            joints: model
-                .joints
-                .iter()
-                .enumerate()
-                .map(|(j, joint)| JointSlot {
-                    link: joints.links[j],
-                    axis: joints.axes[j],
-                    kind: joint.kind,
-                    local_axis: joint.axis,
-                    parent: joint.parent,
-                    child: joint.child,
-                    servo: servos[j],
-                    passive_damping: passive[j],
-                    set_point: q0[j],
-                    target: q0[j],
-                    limits: joint.limits,
-                })
-                .collect(),
+            joints: joint_slots(model, &joints, servos, (q0, &passive)),
             push: None,
         }
     }
@@ -472,6 +488,28 @@ impl Physics {
         if let Some(push) = self.push {
             self.bodies[self.body_handles[0]].add_force(push, false);
         }
+        self.drive_joints(dt);
+        self.pipeline.step(
+            self.gravity,
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &self.hook,
+            &(),
+        );
+    }
+
+    /// Each joint's limit armed when it is near, and each servo's command for this step: its
+    /// spring toward the slewed set point, or past its torque limit that torque on the two
+    /// bodies.
+    fn drive_joints(&mut self, dt: f32) {
         if let Some(link_id) = self.link_id() {
             let mb = self
                 .multibody_joints
@@ -526,21 +564,6 @@ impl Physics {
                 }
             }
         }
-        self.pipeline.step(
-            self.gravity,
-            &self.params,
-            &mut self.islands,
-            &mut self.broad_phase,
-            &mut self.narrow_phase,
-            &mut self.bodies,
-            &mut self.colliders,
-            &mut self.impulse_joints,
-            &mut self.multibody_joints,
-            &mut self.soft_bodies,
-            &mut self.ccd,
-            &self.hook,
-            &(),
-        );
     }
 
     /// Position of every model joint (rad or m).
