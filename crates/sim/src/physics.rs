@@ -281,7 +281,8 @@ fn joint_slots(
     model: &RobotModel,
     joints: &Inserted,
     servos: &[Option<ServoConfig>],
-    (q0, passive): (&[f32], &[f32]),
+    q0: &[f32],
+    passive: &[f32],
 ) -> Vec<JointSlot> {
     model
         .joints
@@ -445,7 +446,7 @@ impl Physics {
             ground,
             body_handles,
             body_colliders,
-            joints: joint_slots(model, &joints, servos, (q0, &passive)),
+            joints: joint_slots(model, &joints, servos, q0, &passive),
             push: None,
         }
     }

@@ -132,6 +132,85 @@ fn policy_step_ticks(model: Model<'_>, memory: &mut [f32], states: &[f32]) -> u3
     t0 - timer_value()
 }
 
+/// The context the board runs: read from `context.bin` or made up as `bench runtime`'s.
+struct ContextBuf {
+    states: [f32; MAX_K * MAX_STATE],
+    actions: [f32; MAX_K * MAX_ACT],
+    returns: [f32; MAX_K],
+    timesteps: [u32; MAX_K],
+}
+
+impl ContextBuf {
+    /// Fills the buffers for a model of config `c`; returns the timesteps and action rows.
+    /// `context.bin` (from run-qemu.sh): u32 n, u32 action rows, then the states, actions and
+    /// returns-to-go as f32 and the timesteps as u32, little-endian. Without it, the full
+    /// context `tinydt bench runtime` times (`OwnedContext::full`, written out here: this
+    /// program has no allocator).
+    fn load(&mut self, c: &dt_runtime::Config) -> (usize, usize) {
+        let (k, sd, ad) = (c.context, c.state_dim, c.act_dim);
+        let mut file = [0u8; 4 * (2 + MAX_K * (MAX_STATE + MAX_ACT + 2))];
+        let Some(len) = read_host_file(b"context.bin\0", &mut file) else {
+            let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
+            for (i, s) in self.states[..k * sd].iter_mut().enumerate() {
+                *s = ((i * 7919) % 200) as f32 / 100.0 - 1.0;
+            }
+            for (i, a) in self.actions[..(k - 1) * ad].iter_mut().enumerate() {
+                *a = ((i * 104_729) % 200) as f32 / 200.0 - 0.5;
+            }
+            for i in 0..k {
+                self.returns[i] = 200.0 - i as f32;
+                self.timesteps[i] = (first + i as u32).min(c.max_ep_len as u32 - 1);
+            }
+            return (k, k - 1);
+        };
+        let (n, na) = (word(&file, 0) as usize, word(&file, 1) as usize);
+        let words = 2 + n * sd + na * ad + 2 * n;
+        if n == 0 || n > k || (na != n && na + 1 != n) || len != 4 * words {
+            fail("context.bin does not fit this model");
+        }
+        let f = |i: usize| f32::from_bits(word(&file, i));
+        let mut at = 2;
+        for v in self.states[..n * sd]
+            .iter_mut()
+            .chain(&mut self.actions[..na * ad])
+        {
+            *v = f(at);
+            at += 1;
+        }
+        for r in self.returns[..n].iter_mut() {
+            *r = f(at);
+            at += 1;
+        }
+        for t in self.timesteps[..n].iter_mut() {
+            *t = word(&file, at);
+            at += 1;
+        }
+        (n, na)
+    }
+
+    /// The context as JSON (`states`, `actions`, `returns_to_go`, `timesteps`), `n` timesteps
+    /// and `n_act` action rows of a model with `sd` observations and `ad` actions.
+    fn print(&self, out: &mut impl Write, n: usize, n_act: usize, sd: usize, ad: usize) {
+        let _ = out.write_str("{\"states\":[");
+        for i in 0..n {
+            let _ = out.write_str(if i == 0 { "" } else { "," });
+            print_floats(out, &self.states[i * sd..(i + 1) * sd]);
+        }
+        let _ = out.write_str("],\"actions\":[");
+        for i in 0..n_act {
+            let _ = out.write_str(if i == 0 { "" } else { "," });
+            print_floats(out, &self.actions[i * ad..(i + 1) * ad]);
+        }
+        let _ = out.write_str("],\"returns_to_go\":");
+        print_floats(out, &self.returns[..n]);
+        let _ = out.write_str(",\"timesteps\":[");
+        for (i, t) in self.timesteps[..n].iter().enumerate() {
+            let _ = write!(out, "{}{t}", if i == 0 { "" } else { "," });
+        }
+        let _ = out.write_str("]}");
+    }
+}
+
 #[entry]
 fn main() -> ! {
     // SAFETY: single-threaded program; the statics are used here only.
@@ -149,53 +228,19 @@ fn main() -> ! {
     if k > MAX_K || sd > MAX_STATE || ad > MAX_ACT || model.scratch_len() > MAX_SCRATCH {
         fail("the model is larger than this program's buffers");
     }
-    let mut states = [0.0f32; MAX_K * MAX_STATE];
-    let mut actions = [0.0f32; MAX_K * MAX_ACT];
-    let mut returns = [0.0f32; MAX_K];
-    let mut timesteps = [0u32; MAX_K];
-    // `context.bin` (from run-qemu.sh): u32 n, u32 action rows, then the states, actions and
-    // returns-to-go as f32 and the timesteps as u32, little-endian. Without it, the full
-    // context `tinydt bench runtime` times (`OwnedContext::full`, written out here: this
-    // program has no allocator).
-    let mut file = [0u8; 4 * (2 + MAX_K * (MAX_STATE + MAX_ACT + 2))];
-    let (n, n_act) = match read_host_file(b"context.bin\0", &mut file) {
-        Some(len) => {
-            let (n, na) = (word(&file, 0) as usize, word(&file, 1) as usize);
-            let words = 2 + n * sd + na * ad + 2 * n;
-            if n == 0 || n > k || (na != n && na + 1 != n) || len != 4 * words {
-                fail("context.bin does not fit this model");
-            }
-            let f = |i: usize| f32::from_bits(word(&file, i));
-            let mut at = 2;
-            for v in states[..n * sd].iter_mut().chain(&mut actions[..na * ad]) {
-                *v = f(at);
-                at += 1;
-            }
-            for r in returns[..n].iter_mut() {
-                *r = f(at);
-                at += 1;
-            }
-            for t in timesteps[..n].iter_mut() {
-                *t = word(&file, at);
-                at += 1;
-            }
-            (n, na)
-        }
-        None => {
-            let first = c.max_ep_len.saturating_sub(k).min(500) as u32;
-            for (i, s) in states[..k * sd].iter_mut().enumerate() {
-                *s = ((i * 7919) % 200) as f32 / 100.0 - 1.0;
-            }
-            for (i, a) in actions[..(k - 1) * ad].iter_mut().enumerate() {
-                *a = ((i * 104_729) % 200) as f32 / 200.0 - 0.5;
-            }
-            for i in 0..k {
-                returns[i] = 200.0 - i as f32;
-                timesteps[i] = (first + i as u32).min(c.max_ep_len as u32 - 1);
-            }
-            (k, k - 1)
-        }
+    let mut buf = ContextBuf {
+        states: [0.0; MAX_K * MAX_STATE],
+        actions: [0.0; MAX_K * MAX_ACT],
+        returns: [0.0; MAX_K],
+        timesteps: [0; MAX_K],
     };
+    let (n, n_act) = buf.load(&c);
+    let ContextBuf {
+        states,
+        actions,
+        returns,
+        timesteps,
+    } = &buf;
     let ctx = Context {
         states: &states[..n * sd],
         actions: &actions[..n_act * ad],
@@ -221,22 +266,8 @@ fn main() -> ! {
         4 * Policy::carrying_memory_len(&model)
     );
     print_floats(&mut out, &action[..ad]);
-    let _ = out.write_str(",\"context\":{\"states\":[");
-    for i in 0..n {
-        let _ = out.write_str(if i == 0 { "" } else { "," });
-        print_floats(&mut out, &states[i * sd..(i + 1) * sd]);
-    }
-    let _ = out.write_str("],\"actions\":[");
-    for i in 0..n_act {
-        let _ = out.write_str(if i == 0 { "" } else { "," });
-        print_floats(&mut out, &actions[i * ad..(i + 1) * ad]);
-    }
-    let _ = out.write_str("],\"returns_to_go\":");
-    print_floats(&mut out, &returns[..n]);
-    let _ = out.write_str(",\"timesteps\":[");
-    for (i, t) in timesteps[..n].iter().enumerate() {
-        let _ = write!(out, "{}{t}", if i == 0 { "" } else { "," });
-    }
-    let _ = out.write_str("]}}\n");
+    let _ = out.write_str(",\"context\":");
+    buf.print(&mut out, n, n_act, sd, ad);
+    let _ = out.write_str("}\n");
     stop(debug::EXIT_SUCCESS)
 }
