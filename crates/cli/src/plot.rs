@@ -111,7 +111,7 @@ fn extent(pts: &[(f64, f64)], hist: &[f64]) -> (f64, f64, f64, f64) {
 
 /// The demonstrations' histogram under a chart's lines (grey bars a quarter of its height),
 /// and its legend below the `series` lines' legends.
-fn draw_histogram(out: &mut String, hist: &[f64], (x0, x1): (f64, f64), series: usize) {
+fn draw_histogram(out: &mut String, hist: &[f64], x0: f64, x1: f64, series: usize) {
     let pw = W - LEFT - RIGHT;
     let ph = H - TOP - BOTTOM;
     const BINS: usize = 20;
@@ -179,7 +179,7 @@ fn chart(
         escape(x_label)
     );
     y_title(&mut out, y_label);
-    draw_histogram(&mut out, hist, (x0, x1), series.len());
+    draw_histogram(&mut out, hist, x0, x1, series.len());
     for (i, s) in series.iter().enumerate() {
         let path: Vec<String> = s
             .points
