@@ -5,15 +5,15 @@ use crate::kernels::Kernel;
 /// How a forward pass runs: which kernel, how many contexts at once, and whether the
 /// activations are quantized to int8 (ggml `Q8_0` style) before the integer products.
 ///
-/// The scratch a pass needs depends on all three: ask [`Model::scratch_len_for`] and
-/// [`Model::qscratch_len_for`].
+/// The scratch a pass needs depends on all three: ask [`crate::Model::scratch_len_for`] and
+/// [`crate::Model::qscratch_len_for`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Plan {
     /// The kernel of the matrix products.
     pub kernel: Kernel,
     /// Contexts served by one pass (1 or more).
     pub batch: usize,
-    /// Int8 activations for the products whose weights allow it (see [`Model::infer_q8`]).
+    /// Int8 activations for the products whose weights allow it (see [`crate::Model::infer_q8`]).
     pub int8: bool,
 }
 
