@@ -224,7 +224,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
     // Everything that can fail on the host is checked before the port is opened.
     let what = args.what.run(&args.policy, false)?;
     let loaded = dt_eval::LoadedPolicy::load(&what, &model, &env_config)?;
-    let mut policy = loaded.policy();
+    let mut policy = loaded.policy()?;
     drive(args, &model, policy.as_mut())
 }
 

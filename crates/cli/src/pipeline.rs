@@ -1574,7 +1574,7 @@ fn record_mcap(r: &Run, what: &PolicyRun, name: &str, seed: u64) -> anyhow::Resu
             seed: episode_seed(seed, i as u64),
             on_step: &|_, _| {},
         };
-        dt_expert::record_episode(&mut env, loaded.policy().as_mut(), &recording, &path)?;
+        dt_expert::record_episode(&mut env, loaded.policy()?.as_mut(), &recording, &path)?;
     }
     Ok(())
 }

@@ -121,8 +121,8 @@ impl LoadedPolicy {
     }
 
     /// The policy for one episode (a blob runs on its fastest kernel, one context at a time).
-    pub fn policy(&self) -> Box<dyn Policy + '_> {
-        match &self.kind {
+    pub fn policy(&self) -> Result<Box<dyn Policy + '_>> {
+        Ok(match &self.kind {
             Kind::Stand => Box::new(Stand),
             Kind::Trot => Box::new(Trot::default()),
             Kind::Expert(e) => Box::new(e.as_ref().clone()),
@@ -131,21 +131,18 @@ impl LoadedPolicy {
                 target,
                 int8,
             } => {
-                let blob = dt_runtime::Model::parse(bytes).expect("parsed when loaded");
-                Box::new(
-                    dt_sim::RuntimePolicy::new(blob, blob_plan(*int8, 1), *target)
-                        .expect("checked when loaded"),
-                )
+                let blob = dt_runtime::Model::parse(bytes)?;
+                let policy = dt_sim::RuntimePolicy::new(blob, blob_plan(*int8, 1), *target)
+                    .map_err(|e| EvalError::invalid(format!("{}: {e}", self.name)))?;
+                Box::new(policy)
             }
             Kind::Dt {
                 model,
                 norm,
                 target,
-            } => Box::new(
-                crate::CandlePolicy::new(model, norm, *target).expect("checked when loaded"),
-            ),
+            } => Box::new(crate::CandlePolicy::new(model, norm, *target)?),
             Kind::Bc { model, norm } => Box::new(crate::BcPolicy::new(model, norm)),
-        }
+        })
     }
 
     /// Runs it on `config.episodes` randomised episodes (results in index order), calling
