@@ -177,8 +177,11 @@ impl LoadedPolicy {
                 target,
                 int8,
             } => {
-                let blob = dt_runtime::Model::parse(bytes).expect("parsed when loaded");
-                // Checked when loaded: a batch of the same model and target cannot fail.
+                let blob = dt_runtime::Model::parse(bytes)?;
+                // The largest batch this run serves, checked once: a smaller one of the same
+                // model and target cannot fail to build.
+                RuntimeBatch::new(blob, blob_plan(*int8, config.batch.max(1)), *target)
+                    .map_err(|e| EvalError::invalid(format!("{}: {e}", self.name)))?;
                 let make = |batch| {
                     RuntimeBatch::new(blob, blob_plan(*int8, batch), *target)
                         .expect("checked model")
