@@ -10,8 +10,8 @@ use dt_model::{Dataset, TrainConfig};
 use dt_runtime::{Granularity, Kernel, Model, Plan, Policy, Scheme};
 use serde_json::{json, Value};
 
-use crate::records::write_atomic;
 use dt_eval::load::{parse_blob, read_blob, read_checkpoint};
+use dt_study::records::write_atomic;
 
 /// Which values share a scale.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

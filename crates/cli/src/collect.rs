@@ -58,9 +58,7 @@ pub struct CollectArgs {
     pub robot: RobotArgs,
 }
 
-#[cfg(test)]
-pub use dt_eval::collect_parts::CollectPart;
-pub use dt_eval::collect_parts::{index_from_parts, sharded_run_complete, PartsStatus};
+use dt_eval::collect_parts::{index_from_parts, PartsStatus};
 
 /// Parses `MIN..MAX` (or a single value) given to `--flag`.
 pub fn parse_range(flag: &str, s: &str) -> anyhow::Result<[f32; 2]> {
@@ -94,30 +92,6 @@ fn parse_segments(s: &str) -> anyhow::Result<Option<[f32; 2]>> {
         bail!("--segments {s}: segments must last more than 0 s (or say `none`)");
     }
     Ok(Some(r))
-}
-
-/// Collects `shard`'s episodes of the run `cfg` into `dir` ([`dt_eval::collect_parts::collect_shard`]),
-/// the robot's digest from [`crate::stamp::Digest::robot`].
-pub fn collect_shard(
-    robot: &dt_eval::collect_parts::Robot<'_>,
-    cfg: &CollectConfig,
-    shard: crate::shard::Shard,
-    dir: &std::path::Path,
-    on_done: &(dyn Fn(&EpisodeMeta) + Sync),
-    on_step: dt_sim::OnStep<'_>,
-) -> anyhow::Result<Vec<EpisodeMeta>> {
-    let digest = crate::stamp::Digest::default()
-        .robot(robot.urdf, robot.env)
-        .hex();
-    let job = dt_eval::collect_parts::ShardJob {
-        config: cfg,
-        shard,
-        dir,
-        robot_digest: &digest,
-    };
-    Ok(dt_eval::collect_parts::collect_shard(
-        robot, &job, on_done, on_step,
-    )?)
 }
 
 /// Runs `tinydt collect`.
@@ -178,31 +152,28 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
             live.step(index, t);
         }
     };
+    let robot = dt_expert::Robot {
+        model: &model,
+        env: &env_config,
+        urdf: &urdf,
+    };
     let collected = match shard {
-        None => dt_expert::collect_range(
-            &model,
-            &env_config,
-            &urdf,
-            &cfg,
-            0..total,
-            &args.out,
-            &|_| bar.inc(1),
-            &on_step,
-        )
-        .and_then(|metas| dt_expert::write_dataset_index(&args.out, &cfg, &metas).map(|_| metas))
-        .with_context(|| format!("collecting into {}", args.out.display())),
-        Some(s) => collect_shard(
-            &dt_eval::collect_parts::Robot {
-                model: &model,
-                env: &env_config,
-                urdf: &urdf,
-            },
+        None => {
+            dt_expert::collect_range(&robot, &cfg, 0..total, &args.out, &|_| bar.inc(1), &on_step)
+                .and_then(|metas| {
+                    dt_expert::write_dataset_index(&args.out, &cfg, &metas).map(|_| metas)
+                })
+                .with_context(|| format!("collecting into {}", args.out.display()))
+        }
+        Some(s) => dt_study::pipeline::collect_shard_into(
+            &robot,
             &cfg,
             s,
             &args.out,
             &|_| bar.inc(1),
             &on_step,
-        ),
+        )
+        .map_err(anyhow::Error::from),
     };
     bar.finish_and_clear();
     let metas = collected?;

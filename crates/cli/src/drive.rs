@@ -314,7 +314,7 @@ fn print_summary(args: &DriveArgs, summary: &DriveSummary) -> anyhow::Result<()>
             policy: &args.policy,
             summary,
         };
-        println!("{}", crate::records::to_json_line(&printed)?);
+        println!("{}", dt_study::records::to_json_line(&printed)?);
         return Ok(());
     }
     eprintln!(

@@ -133,7 +133,7 @@ pub fn run(args: &EmulateArgs) -> anyhow::Result<()> {
         if let Some(current) = emulator.current() {
             runs.push(current);
         }
-        crate::records::write_json(path, &runs)?;
+        dt_study::records::write_json(path, &runs)?;
     }
     Ok(())
 }
@@ -166,7 +166,7 @@ fn report_event(t: u64, e: &EmulatorEvent, json: bool) {
 
 fn print_drive(run: &RunSummary, json: bool) -> anyhow::Result<()> {
     if json {
-        println!("{}", crate::records::to_json_line(run)?);
+        println!("{}", dt_study::records::to_json_line(run)?);
     } else {
         eprintln!(
             "drive: {:.2} s, {} frames, return {:.1}, forward {:+.3} m ({:.3} m/s){}",

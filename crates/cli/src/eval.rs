@@ -90,7 +90,7 @@ fn run_identity(
 /// Prints `summary` as `eval` does.
 fn print_summary(json: bool, policy: &str, summary: &EvalSummary) -> anyhow::Result<()> {
     if json {
-        println!("{}", crate::records::to_json_line(summary)?);
+        println!("{}", dt_study::records::to_json_line(summary)?);
     } else {
         print_table(policy, summary);
     }
@@ -100,7 +100,7 @@ fn print_summary(json: bool, policy: &str, summary: &EvalSummary) -> anyhow::Res
 /// Runs `tinydt eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if !args.merge.is_empty() {
-        let (policy, results) = merge_parts(&args.merge)?;
+        let (policy, results) = dt_study::shards::merge_eval(&args.merge)?;
         return print_summary(args.json, &policy, &EvalSummary::of(&results));
     }
     let policy = args
@@ -156,7 +156,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                 range: [range.start, range.end],
                 results,
             };
-            crate::records::write_json(out, &part)?;
+            dt_study::records::write_json(out, &part)?;
             eprintln!("{label}: written to {}", out.display());
             Ok(())
         }
@@ -206,17 +206,6 @@ fn evaluate_shown(
     );
     bar.finish_and_clear();
     Ok(results?)
-}
-
-/// Reads `paths` and joins their episodes ([`dt_eval::shard::merge_parts`]).
-pub fn merge_parts(
-    paths: &[std::path::PathBuf],
-) -> anyhow::Result<(String, Vec<dt_sim::EpisodeResult>)> {
-    let parts = paths
-        .iter()
-        .map(|path| Ok((path.clone(), crate::records::read_json::<EvalPart>(path)?)))
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    Ok(dt_eval::shard::merge_parts(parts)?)
 }
 
 /// `tinydt eval --target-sweep N`.
@@ -285,7 +274,7 @@ fn run_sweep(
     bar.finish_and_clear();
     let c = c?;
     if args.json {
-        println!("{}", crate::records::to_json_line(&c)?);
+        println!("{}", dt_study::records::to_json_line(&c)?);
     } else {
         print!("{}", crate::conditioning::table(&c, &demos));
     }

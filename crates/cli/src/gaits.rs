@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context};
 use clap::Args;
-use dt_expert::{gait_outcomes, score_gaits, GaitOutcome, GaitScore, SelectConfig};
+use dt_expert::{gait_outcomes, score_gaits, GaitScore, SelectConfig};
 use serde_json::json;
 
 use crate::robot_args::RobotArgs;
@@ -40,94 +40,10 @@ pub struct GaitsArgs {
     pub robot: RobotArgs,
 }
 
-/// One shard of `gaits`.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-pub struct GaitsPart {
-    /// Everything the outcomes depend on: the selection's options and the robot.
-    pub run: serde_json::Value,
-    /// Velocity, episodes, seed, keep.
-    pub velocity: f32,
-    /// Episodes per gait in the whole run.
-    pub episodes: usize,
-    /// Run seed.
-    pub seed: u64,
-    /// Gaits to keep.
-    pub keep: usize,
-    /// `[first, end)`.
-    pub range: [usize; 2],
-    /// Its outcomes.
-    pub outcomes: Vec<GaitOutcome>,
-}
-
-pub(crate) fn merge(
-    paths: &[std::path::PathBuf],
-) -> anyhow::Result<(SelectConfig, Vec<GaitOutcome>)> {
-    let mut parts: Vec<(std::path::PathBuf, GaitsPart)> = Vec::new();
-    for path in paths {
-        let part: GaitsPart = crate::records::read_json(path)?;
-        let [a, b] = part.range;
-        // Every gait's every episode of the range, each once (a count alone would let one
-        // gait's episode stand in for another's).
-        let mut seen = std::collections::BTreeSet::new();
-        let each_once = part
-            .outcomes
-            .iter()
-            .all(|o| (a..b).contains(&o.index) && seen.insert((o.gait, o.index)));
-        if !each_once || part.outcomes.len() != dt_expert::GaitKind::ALL.len() * b.saturating_sub(a)
-        {
-            bail!(
-                "{}: its outcomes are not every gait's episodes {a}..{b}, each once",
-                path.display()
-            );
-        }
-        if let Some((p0, first)) = parts.first() {
-            if (
-                first.velocity,
-                first.episodes,
-                first.seed,
-                first.keep,
-                &first.run,
-            ) != (
-                part.velocity,
-                part.episodes,
-                part.seed,
-                part.keep,
-                &part.run,
-            ) {
-                bail!(
-                    "{} and {}: parts of different runs",
-                    p0.display(),
-                    path.display()
-                );
-            }
-        }
-        parts.push((path.clone(), part));
-    }
-    let Some((_, first)) = parts.first() else {
-        bail!("--merge: no parts");
-    };
-    let ranges: Vec<_> = parts
-        .iter()
-        .map(|(path, p)| (path.as_path(), p.range))
-        .collect();
-    crate::shard::check_cover(&ranges, first.episodes)?;
-    let cfg = SelectConfig {
-        velocity: first.velocity,
-        episodes: first.episodes,
-        seed: first.seed,
-        threads: 0,
-        keep: first.keep,
-    };
-    let mut outcomes: Vec<GaitOutcome> = parts.into_iter().flat_map(|(_, p)| p.outcomes).collect();
-    let order = |g: dt_expert::GaitKind| dt_expert::GaitKind::ALL.iter().position(|&k| k == g);
-    outcomes.sort_by_key(|o| (order(o.gait), o.index));
-    Ok((cfg, outcomes))
-}
-
 /// Runs `tinydt gaits`.
 pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
     if !args.merge.is_empty() {
-        let (cfg, outcomes) = merge(&args.merge)?;
+        let (cfg, outcomes) = dt_study::shards::merge_gaits(&args.merge)?;
         return print(args.json, &cfg, &score_gaits(&cfg, &outcomes));
     }
     if !(args.velocity.is_finite() && args.velocity >= 0.0) {
@@ -154,7 +70,7 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
         .label(cfg.episodes);
     let outcomes = gait_outcomes(&model, &env_config, &cfg, range.clone())?;
     if let (Some(_), Some(out)) = (shard, &args.out) {
-        let part = GaitsPart {
+        let part = dt_study::shards::GaitsPart {
             run: json!({
                 "robot_crc32": format!("{:08x}", crc32fast::hash(args.robot.urdf_text()?.as_bytes())),
                 "env": serde_json::to_value(&env_config)?,
@@ -166,7 +82,7 @@ pub fn run(args: &GaitsArgs) -> anyhow::Result<()> {
             range: [range.start, range.end],
             outcomes,
         };
-        crate::records::write_json(out, &part).with_context(|| format!("{}", out.display()))?;
+        dt_study::records::write_json(out, &part).with_context(|| format!("{}", out.display()))?;
         eprintln!("{label}: written to {}", out.display());
         return Ok(());
     }

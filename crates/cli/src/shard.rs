@@ -3,7 +3,7 @@
 //! the shards together give exactly the unsharded run.
 
 use clap::Args;
-pub use dt_eval::shard::{check_cover, Shard};
+pub use dt_eval::shard::Shard;
 
 /// The sharding options of `collect`, `eval` and `pipeline`.
 #[derive(Debug, Clone, Default, Args)]

@@ -6,13 +6,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use dt_eval::load::load_trajectories;
-use dt_model::{
-    sibling, Dataset, DtConfig, LossPoint, ModelKind, TrainConfig, TrainOutcome, TrainRun,
-};
+use dt_model::{sibling, Dataset, DtConfig, ModelKind, TrainConfig, TrainOutcome, TrainRun};
 use dt_sim::{ACTION_DIM, STATE_DIM};
-use indicatif::{ProgressBar, ProgressStyle};
-
-use crate::plot::{line_chart, Series};
+use dt_study::Progress;
 
 /// Which model to train (`--model`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -97,7 +93,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let v = train_on(&train_run(args)?, &data, true)?;
     if args.json {
-        println!("{}", crate::records::to_json_line(&v)?);
+        println!("{}", dt_study::records::to_json_line(&v)?);
     } else {
         println!(
             "trained {} ({} parameters) on {} episodes ({} steps): {} steps in {:.1} s, final loss {:.5}",
@@ -166,92 +162,15 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<TrainRun> {
 /// Trains `run` on `data` and returns what `--json` prints; `progress` shows a bar. The loss
 /// plot (`NAME.loss.svg`) is drawn at every checkpoint.
 pub fn train_on(run: &TrainRun, data: &Dataset, progress: bool) -> anyhow::Result<TrainOutcome> {
-    let bar = if progress {
-        ProgressBar::new(run.schedule.steps as u64)
+    let counter = if progress {
+        crate::progress::Bars.counter(run.schedule.steps as u64, "steps")
     } else {
-        ProgressBar::hidden()
+        Box::new(dt_study::Quiet)
     };
-    train_with_bar(run, data, bar, &mut |_| Ok(()))
-}
-
-/// [`train_on`] drawing its progress on `bar` (one of several side by side, say), with
-/// `on_save` called after each checkpoint is written (with the loss log so far), to keep
-/// snapshots, say.
-pub fn train_with_bar(
-    run: &TrainRun,
-    data: &Dataset,
-    bar: ProgressBar,
-    on_save: &mut dyn FnMut(&[LossPoint]) -> anyhow::Result<()>,
-) -> anyhow::Result<TrainOutcome> {
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} {prefix}[{elapsed_precise}] {wide_bar} {pos}/{len} steps (eta {eta}) {msg}",
-        )
-        .expect("valid template"),
-    );
-    let out = dt_model::train(
+    Ok(dt_study::training::train(
         run,
         data,
-        &mut |p| {
-            bar.set_position(p.step as u64);
-            if p.step % 10 == 0 {
-                bar.set_message(format!("loss {:.5}", p.loss));
-            }
-        },
-        &mut |log| {
-            let svg = loss_plot(log);
-            dt_model::write_atomic(&sibling(&run.out, "loss.svg"), svg.as_bytes())?;
-            on_save(log).map_err(|e| dt_model::ModelError::Config(format!("{e:#}")))
-        },
-    );
-    bar.finish_and_clear();
-    out.with_context(|| format!("training {}", run.out.display()))
-}
-
-/// The loss log drawn: every batch loss and their moving mean.
-fn loss_plot(log: &[LossPoint]) -> String {
-    let raw: Vec<(f64, f64)> = log.iter().map(|p| (p.step as f64, p.loss as f64)).collect();
-    line_chart(
-        "Training loss (action MSE, normalised)",
-        "step",
-        "loss (log scale)",
-        &[
-            Series {
-                label: "batch loss",
-                points: raw.clone(),
-                colour: "#9ecae1",
-            },
-            Series {
-                label: "moving mean (50)",
-                points: moving_mean(&raw, 50),
-                colour: "#08519c",
-            },
-        ],
-        true,
-    )
-}
-
-/// Trailing mean over `w` points.
-pub fn moving_mean(points: &[(f64, f64)], w: usize) -> Vec<(f64, f64)> {
-    let mut out = Vec::with_capacity(points.len());
-    let mut sum = 0.0;
-    for (i, (x, y)) in points.iter().enumerate() {
-        sum += y;
-        if i >= w {
-            sum -= points[i - w].1;
-        }
-        out.push((*x, sum / (i + 1).min(w) as f64));
-    }
-    out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_moving_mean_trails() {
-        let m = moving_mean(&[(1.0, 2.0), (2.0, 4.0), (3.0, 6.0)], 2);
-        assert_eq!(m, vec![(1.0, 2.0), (2.0, 3.0), (3.0, 5.0)]);
-    }
+        &*counter,
+        &mut |_| Ok(()),
+    )?)
 }

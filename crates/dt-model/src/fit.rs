@@ -139,7 +139,8 @@ pub fn train(
                 Some(path) => Some(teacher(path, &run.model, &norm)?),
                 None => None,
             };
-            let (log, params) = train_loop(run, init, &norm, data, teacher, on_step, on_save)?;
+            let hooks = Hooks { on_step, on_save };
+            let (log, params) = train_loop(run, init, &norm, data, teacher, hooks)?;
             (log, params, None)
         }
         ModelKind::Bc => {
@@ -155,7 +156,8 @@ pub fn train(
                 )));
             }
             let init = BcCheckpoint::init(&config, norm.clone(), seed)?;
-            let (log, params) = train_loop(run, init, &norm, &best, None, on_step, on_save)?;
+            let hooks = Hooks { on_step, on_save };
+            let (log, params) = train_loop(run, init, &norm, &best, None, hooks)?;
             (log, params, Some(best))
         }
     };
@@ -214,15 +216,21 @@ fn teacher(path: &Path, student: &DtConfig, norm: &Normalization) -> Result<Deci
     t.model()
 }
 
+/// What sees a training run as it goes: every logged step, and the whole log at each save.
+struct Hooks<'a> {
+    on_step: &'a mut dyn FnMut(&LossPoint),
+    on_save: &'a mut dyn FnMut(&[LossPoint]) -> Result<()>,
+}
+
 fn train_loop<L: Learner + Clone>(
     run: &TrainRun,
     init: L,
     norm: &Normalization,
     data: &Dataset,
     teacher: Option<DecisionTransformer>,
-    on_step: &mut dyn FnMut(&LossPoint),
-    on_save: &mut dyn FnMut(&[LossPoint]) -> Result<()>,
+    hooks: Hooks<'_>,
 ) -> Result<(Vec<LossPoint>, usize)> {
+    let Hooks { on_step, on_save } = hooks;
     let state_path = sibling(&run.out, "state.safetensors");
     let norm = norm.clone();
     let mut trainer = if run.resume {

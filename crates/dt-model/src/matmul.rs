@@ -47,22 +47,32 @@ fn batch_offsets(l: &Layout) -> Vec<usize> {
         .collect()
 }
 
+/// One operand of [`gemm_rows`]: where its first element is, and its row and column strides.
+#[derive(Clone, Copy)]
+struct Operand {
+    at: *const f32,
+    rs: usize,
+    cs: usize,
+}
+
+/// The product's shape: `m × k` times `k × n`.
+#[derive(Clone, Copy)]
+struct Dims {
+    m: usize,
+    n: usize,
+    k: usize,
+}
+
 /// gemm's serial product into a row-major `m × n` block at `dst` (row stride n): `dst = lhs ·
-/// rhs`, or `dst += lhs · rhs` with `read_dst`. Each operand is a pointer and its (row, column)
-/// strides.
+/// rhs`, or `dst += lhs · rhs` with `read_dst`.
 ///
 /// # Safety
 /// `lhs` must be readable at every offset below `extent(m, k, rs, cs)` and `rhs` below
 /// `extent(k, n, rs, cs)`; `dst` writable for `m · n` values, and initialised if `read_dst`.
 /// Without `read_dst` gemm never reads `dst` (gemm-common sets alpha to zero and its kernels
 /// then store without loading; with k = 0 it stores zeros).
-unsafe fn gemm_rows(
-    dst: *mut f32,
-    read_dst: bool,
-    (m, n, k): (usize, usize, usize),
-    (lhs, l_rs, l_cs): (*const f32, usize, usize),
-    (rhs, r_rs, r_cs): (*const f32, usize, usize),
-) {
+unsafe fn gemm_rows(dst: *mut f32, read_dst: bool, dims: Dims, lhs: Operand, rhs: Operand) {
+    let Dims { m, n, k } = dims;
     // SAFETY: the caller's contract above is gemm's.
     unsafe {
         gemm::gemm(
@@ -73,12 +83,12 @@ unsafe fn gemm_rows(
             1,
             n as isize,
             read_dst,
-            lhs,
-            l_cs as isize,
-            l_rs as isize,
-            rhs,
-            r_cs as isize,
-            r_rs as isize,
+            lhs.at,
+            lhs.cs as isize,
+            lhs.rs as isize,
+            rhs.at,
+            rhs.cs as isize,
+            rhs.rs as isize,
             if read_dst { 1.0 } else { 0.0 },
             1.0,
             false,
@@ -148,9 +158,17 @@ impl CustomOp2 for SerialMatmul {
                 gemm_rows(
                     dst.as_mut_ptr().add(i * m * n),
                     false,
-                    (m, n, k),
-                    (lhs.as_ptr(), a_rs, a_cs),
-                    (rhs.as_ptr(), b_rs, b_cs),
+                    Dims { m, n, k },
+                    Operand {
+                        at: lhs.as_ptr(),
+                        rs: a_rs,
+                        cs: a_cs,
+                    },
+                    Operand {
+                        at: rhs.as_ptr(),
+                        rs: b_rs,
+                        cs: b_cs,
+                    },
                 )
             }
         }
@@ -227,9 +245,17 @@ impl CustomOp3 for SerialAffine {
             gemm_rows(
                 dst.as_mut_ptr(),
                 true,
-                (m, n, k),
-                (x.as_ptr(), x_rs, x_cs),
-                (w.as_ptr(), w_rs, w_cs),
+                Dims { m, n, k },
+                Operand {
+                    at: x.as_ptr(),
+                    rs: x_rs,
+                    cs: x_cs,
+                },
+                Operand {
+                    at: w.as_ptr(),
+                    rs: w_rs,
+                    cs: w_cs,
+                },
             )
         }
         Ok((CpuStorage::F32(dst), Shape::from((m, n))))

@@ -59,17 +59,18 @@ fn linear(x: &[f64], wt: &[f32], b: &[f32]) -> Vec<f64> {
     affine(x, b, |i, o| wt[o * inp + i])
 }
 
-/// One sequence: rows of states, actions, rtg, timesteps, mask. Returns the tanh action of
-/// every state token.
-fn reference(
-    ws: &Weights,
-    cfg: &DtConfig,
-    s: &[Vec<f64>],
-    a: &[Vec<f64>],
-    r: &[f64],
-    ts: &[usize],
-    mask: &[bool],
-) -> Vec<Vec<f64>> {
+/// One sequence: rows of states and actions, returns-to-go, timesteps and the mask.
+struct Sequence<'a> {
+    s: Vec<Vec<f64>>,
+    a: Vec<Vec<f64>>,
+    r: Vec<f64>,
+    ts: Vec<usize>,
+    mask: &'a [bool],
+}
+
+/// The tanh action of every state token of `seq`.
+fn reference(ws: &Weights, cfg: &DtConfig, seq: &Sequence<'_>) -> Vec<Vec<f64>> {
+    let Sequence { s, a, r, ts, mask } = seq;
     let h = cfg.hidden;
     let n = s.len();
     let time = |t: usize| -> Vec<f64> {
@@ -249,15 +250,14 @@ fn forward_equals_the_reference(n_head: usize) {
                 .map(|t| (0..d).map(|j| v[(bi * n + t) * d + j] as f64).collect())
                 .collect()
         };
-        let want = reference(
-            &ck.weights,
-            &cfg,
-            &rows(&st, 2),
-            &rows(&ac, 2),
-            &(0..n).map(|t| rt[bi * n + t] as f64).collect::<Vec<_>>(),
-            &(0..n).map(|t| ts[bi * n + t] as usize).collect::<Vec<_>>(),
-            &mask[bi * n..(bi + 1) * n],
-        );
+        let seq = Sequence {
+            s: rows(&st, 2),
+            a: rows(&ac, 2),
+            r: (0..n).map(|t| rt[bi * n + t] as f64).collect(),
+            ts: (0..n).map(|t| ts[bi * n + t] as usize).collect(),
+            mask: &mask[bi * n..(bi + 1) * n],
+        };
+        let want = reference(&ck.weights, &cfg, &seq);
         for t in 0..n {
             if !mask[bi * n + t] {
                 continue;

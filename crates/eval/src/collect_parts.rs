@@ -162,17 +162,7 @@ pub fn index_from_parts(dir: &Path) -> Result<PartsStatus> {
     Ok(status)
 }
 
-/// The robot a collection runs on: its model, environment and URDF text (written into each
-/// episode file).
-#[derive(Debug, Clone, Copy)]
-pub struct Robot<'a> {
-    /// The robot.
-    pub model: &'a std::sync::Arc<dt_sim::RobotModel>,
-    /// Its environment.
-    pub env: &'a dt_sim::EnvConfig,
-    /// Its URDF.
-    pub urdf: &'a str,
-}
+pub use dt_expert::Robot;
 
 /// One shard of a collection: the run's configuration, which share, the folder it shares with
 /// the other shards, and the robot's digest its record carries.
@@ -198,17 +188,8 @@ pub fn collect_shard(
 ) -> Result<Vec<EpisodeMeta>> {
     let (cfg, shard, dir) = (job.config, job.shard, job.dir);
     let range = shard.range(cfg.episodes);
-    let metas = dt_expert::collect_range(
-        robot.model,
-        robot.env,
-        robot.urdf,
-        cfg,
-        range.clone(),
-        dir,
-        on_done,
-        on_step,
-    )
-    .map_err(|e| EvalError::invalid(format!("collecting into {}: {e}", dir.display())))?;
+    let metas = dt_expert::collect_range(robot, cfg, range.clone(), dir, on_done, on_step)
+        .map_err(|e| EvalError::invalid(format!("collecting into {}: {e}", dir.display())))?;
     let part = CollectPart {
         config: CollectConfig {
             threads: 0,

@@ -42,11 +42,7 @@ enum Kind {
     Stand,
     Trot,
     Expert(Box<dt_expert::Expert>),
-    Blob {
-        bytes: Vec<u8>,
-        target: f32,
-        int8: bool,
-    },
+    Blob(Blob),
     Dt {
         model: Box<DecisionTransformer>,
         norm: Normalization,
@@ -82,11 +78,11 @@ impl LoadedPolicy {
                 let target = target(&blob_normalization(&blob), c.max_ep_len)?;
                 RuntimeBatch::new(blob, blob_plan(*int8, 1), target)
                     .map_err(|e| EvalError::file(path, e))?;
-                Kind::Blob {
+                Kind::Blob(Blob {
                     bytes,
                     target,
                     int8: *int8,
-                }
+                })
             }
             PolicySpec::Checkpoint { path } => {
                 let build = |e| EvalError::file(path, format!("cannot build the model: {e}"));
@@ -115,6 +111,11 @@ impl LoadedPolicy {
         Ok(LoadedPolicy { name, kind })
     }
 
+    /// dt-runtime's refusal of this policy's blob, naming it.
+    fn refused(&self, e: impl std::fmt::Display) -> EvalError {
+        EvalError::invalid(format!("{}: {e}", self.name))
+    }
+
     /// Its name as `--policy` gives it.
     pub fn name(&self) -> &str {
         &self.name
@@ -126,15 +127,10 @@ impl LoadedPolicy {
             Kind::Stand => Box::new(Stand),
             Kind::Trot => Box::new(Trot::default()),
             Kind::Expert(e) => Box::new(e.as_ref().clone()),
-            Kind::Blob {
-                bytes,
-                target,
-                int8,
-            } => {
-                let blob = dt_runtime::Model::parse(bytes)?;
-                let policy = dt_sim::RuntimePolicy::new(blob, blob_plan(*int8, 1), *target)
-                    .map_err(|e| EvalError::invalid(format!("{}: {e}", self.name)))?;
-                Box::new(policy)
+            Kind::Blob(b) => {
+                let (blob, plan) = (b.model()?, blob_plan(b.int8, 1));
+                let policy = dt_sim::RuntimePolicy::new(blob, plan, b.target);
+                Box::new(policy.map_err(|e| self.refused(e))?)
             }
             Kind::Dt {
                 model,
@@ -172,20 +168,13 @@ impl LoadedPolicy {
             Kind::Expert(e) => {
                 sim_evaluate(robot, env, config, |_| e.as_ref().clone(), on_done, on_step)
             }
-            Kind::Blob {
-                bytes,
-                target,
-                int8,
-            } => {
-                let blob = dt_runtime::Model::parse(bytes)?;
+            Kind::Blob(b) => {
+                let blob = b.model()?;
+                let batch = |n| RuntimeBatch::new(blob, blob_plan(b.int8, n), b.target);
                 // The largest batch this run serves, checked once: a smaller one of the same
                 // model and target cannot fail to build.
-                RuntimeBatch::new(blob, blob_plan(*int8, config.batch.max(1)), *target)
-                    .map_err(|e| EvalError::invalid(format!("{}: {e}", self.name)))?;
-                let make = |batch| {
-                    RuntimeBatch::new(blob, blob_plan(*int8, batch), *target)
-                        .expect("checked model")
-                };
+                batch(config.batch.max(1)).map_err(|e| self.refused(e))?;
+                let make = |n| batch(n).expect("checked model");
                 evaluate_batched_observed(robot, env, config, make, on_done, on_step)
             }
             Kind::Dt {
@@ -203,6 +192,20 @@ impl LoadedPolicy {
             }
         };
         Ok(results?)
+    }
+}
+
+/// A blob read and checked by [`LoadedPolicy::load`].
+#[derive(Debug)]
+struct Blob {
+    bytes: Vec<u8>,
+    target: f32,
+    int8: bool,
+}
+
+impl Blob {
+    fn model(&self) -> Result<dt_runtime::Model<'_>> {
+        Ok(dt_runtime::Model::parse(&self.bytes)?)
     }
 }
 

@@ -332,28 +332,33 @@ pub fn collect(
     dir: &Path,
     on_done: &(dyn Fn(&EpisodeMeta) + Sync),
 ) -> Result<Vec<EpisodeMeta>, ExpertError> {
-    let metas = collect_range(
+    let robot = Robot {
         model,
-        env_config,
+        env: env_config,
         urdf,
-        cfg,
-        0..cfg.episodes,
-        dir,
-        on_done,
-        &|_, _| {},
-    )?;
+    };
+    let metas = collect_range(&robot, cfg, 0..cfg.episodes, dir, on_done, &|_, _| {})?;
     write_dataset_index(dir, cfg, &metas)?;
     Ok(metas)
+}
+
+/// The robot a collection runs on: its model, environment and URDF text (written into each
+/// episode file).
+#[derive(Debug, Clone, Copy)]
+pub struct Robot<'a> {
+    /// The robot.
+    pub model: &'a Arc<RobotModel>,
+    /// Its environment.
+    pub env: &'a EnvConfig,
+    /// Its URDF.
+    pub urdf: &'a str,
 }
 
 /// Collects episodes `range` of the run `cfg` into `dir` (the same files, byte for byte,
 /// that [`collect`] writes for those indices), without `dataset.json`: one shard of a run.
 /// `on_step` sees every step as it is recorded (a live view, say).
-#[allow(clippy::too_many_arguments)]
 pub fn collect_range(
-    model: &Arc<RobotModel>,
-    env_config: &EnvConfig,
-    urdf: &str,
+    robot: &Robot<'_>,
     cfg: &CollectConfig,
     range: std::ops::Range<usize>,
     dir: &Path,
@@ -371,12 +376,12 @@ pub fn collect_range(
     dt_sim::map_indexed(
         cfg.threads,
         range.len(),
-        || Env::new(model.clone(), env_config.clone()),
+        || Env::new(robot.model.clone(), robot.env.clone()),
         |env, k| {
             let env = env
                 .as_mut()
                 .map_err(|e| ExpertError::Command(e.to_string()))?;
-            let meta = collect_episode(env, urdf, cfg, range.start + k, dir, on_step)?;
+            let meta = collect_episode(env, robot.urdf, cfg, range.start + k, dir, on_step)?;
             on_done(&meta);
             Ok(meta)
         },

@@ -200,16 +200,22 @@ fn quat_mul(a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
     ]
 }
 
-/// One `foxglove.FrameTransform`; `parent` and `child` are already JSON strings.
-fn push_frame(
-    out: &mut String,
-    sec: u64,
-    nsec: u64,
-    parent: &str,
-    child: &str,
-    p: [f32; 3],
-    q: [f32; 4],
-) {
+/// A frame of `/tf`: `child`'s pose in `parent`'s (names already JSON strings).
+struct Frame<'a> {
+    parent: &'a str,
+    child: &'a str,
+    translation: [f32; 3],
+    rotation: [f32; 4],
+}
+
+/// One `foxglove.FrameTransform` stamped `(sec, nsec)`.
+fn push_frame(out: &mut String, (sec, nsec): (u64, u64), frame: &Frame<'_>) {
+    let Frame {
+        parent,
+        child,
+        translation: p,
+        rotation: q,
+    } = frame;
     let _ = write!(
         out,
         "{{\"timestamp\":{{\"sec\":{sec},\"nsec\":{nsec}}},\"parent_frame_id\":{parent},\"child_frame_id\":{child},\"translation\":{{\"x\":{},\"y\":{},\"z\":{}}},\"rotation\":{{\"x\":{},\"y\":{},\"z\":{},\"w\":{}}}}}",
@@ -285,18 +291,15 @@ impl StepMessages {
 
     /// `/tf`'s message: the floating base and every joint's frame at `t_ns`.
     fn push_transforms(&self, out: &mut String, t_ns: u64, info: &StepInfo) {
-        let (sec, nsec) = (t_ns / 1_000_000_000, t_ns % 1_000_000_000);
+        let stamp = (t_ns / 1_000_000_000, t_ns % 1_000_000_000);
         out.push_str("{\"transforms\":[");
-        let base = &self.frame_names[0];
-        push_frame(
-            out,
-            sec,
-            nsec,
-            "\"world\"",
-            base,
-            info.base_position,
-            info.base_orientation,
-        );
+        let base = Frame {
+            parent: "\"world\"",
+            child: &self.frame_names[0],
+            translation: info.base_position,
+            rotation: info.base_orientation,
+        };
+        push_frame(out, stamp, &base);
         for (j, joint) in self.model.joints.iter().enumerate() {
             let q = self.joint_action[j].map_or(0.0, |i| info.joint_positions[i]);
             let (s, c) = (0.5 * q).sin_cos();
@@ -305,11 +308,13 @@ impl StepMessages {
             let rot = quat_mul([r.x, r.y, r.z, r.w], [a.x * s, a.y * s, a.z * s, c]);
             let t = joint.origin.translation;
             out.push(',');
-            let (parent, child) = (
-                &self.frame_names[joint.parent],
-                &self.frame_names[joint.child],
-            );
-            push_frame(out, sec, nsec, parent, child, [t.x, t.y, t.z], rot);
+            let frame = Frame {
+                parent: &self.frame_names[joint.parent],
+                child: &self.frame_names[joint.child],
+                translation: [t.x, t.y, t.z],
+                rotation: rot,
+            };
+            push_frame(out, stamp, &frame);
         }
         out.push_str("]}");
     }

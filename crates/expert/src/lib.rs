@@ -13,6 +13,7 @@ mod selection;
 pub use collect::{
     collect, collect_episode, collect_range, episode_expert, episode_file_name, record_episode,
     sim_settings, write_dataset_index, Actor, CollectConfig, DatasetIndex, IndexEntry, Recording,
+    Robot,
 };
 pub use dt_runtime::Trajectory;
 pub use episode_file::schema as topic_schema;

@@ -1,6 +1,6 @@
 //! The Python baselines (PyTorch, MuJoCo) a benchmark compares against.
 
-use anyhow::Context;
+use crate::error::{bail, Context};
 
 /// Runs `python benches/SCRIPT ARGS` (a PyTorch or MuJoCo baseline, asked for by the option
 /// `flag`) and parses the JSON object it prints last; any failure is one error naming the
@@ -10,7 +10,7 @@ pub fn python_bench(
     python: &std::path::Path,
     script: &str,
     args: &[&str],
-) -> anyhow::Result<serde_json::Value> {
+) -> crate::Result<serde_json::Value> {
     let path = format!("{}/../../benches/{script}", env!("CARGO_MANIFEST_DIR"));
     let output = std::process::Command::new(python)
         .arg(&path)
@@ -23,7 +23,7 @@ pub fn python_bench(
         let hint = missing_module(last)
             .map(|m| format!(" (install it: {} -m pip install {m})", python.display()))
             .unwrap_or_default();
-        anyhow::bail!("{flag}: {path} failed: {last}{hint}");
+        bail!("{flag}: {path} failed: {last}{hint}");
     }
     let text = String::from_utf8_lossy(&output.stdout);
     let line = text.lines().last().unwrap_or("");

@@ -507,6 +507,20 @@ pub fn escape(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// Trailing mean over `w` points.
+pub fn moving_mean(points: &[(f64, f64)], w: usize) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(points.len());
+    let mut sum = 0.0;
+    for (i, (x, y)) in points.iter().enumerate() {
+        sum += y;
+        if i >= w {
+            sum -= points[i - w].1;
+        }
+        out.push((*x, sum / (i + 1).min(w) as f64));
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -587,5 +601,11 @@ mod tests {
         assert_eq!(svg.matches("<polyline").count(), 2);
         assert!(svg.contains("train &lt;loss&gt;"));
         assert!(!svg.contains("NaN"));
+    }
+
+    #[test]
+    fn the_moving_mean_trails() {
+        let m = moving_mean(&[(1.0, 2.0), (2.0, 4.0), (3.0, 6.0)], 2);
+        assert_eq!(m, vec![(1.0, 2.0), (2.0, 3.0), (3.0, 5.0)]);
     }
 }

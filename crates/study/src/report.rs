@@ -4,7 +4,7 @@
 use std::fmt::Write;
 use std::path::Path;
 
-use anyhow::Context;
+use crate::error::Context;
 use dt_expert::GaitKind;
 use serde::{Deserialize, Serialize};
 
@@ -390,7 +390,7 @@ impl From<&EvalRecord> for PolicyResult {
 }
 
 impl Parts<'_> {
-    fn eval(&self, name: &str) -> anyhow::Result<&EvalRecord> {
+    fn eval(&self, name: &str) -> crate::Result<&EvalRecord> {
         self.evals
             .iter()
             .find(|e| e.name == name)
@@ -398,7 +398,7 @@ impl Parts<'_> {
     }
 
     /// `report.json`'s content.
-    pub fn report(&self, stages: &[StageTime], total_seconds: f64) -> anyhow::Result<Report> {
+    pub fn report(&self, stages: &[StageTime], total_seconds: f64) -> crate::Result<Report> {
         let mut variants = Vec::new();
         for v in self.variants {
             let rec = self
@@ -462,7 +462,7 @@ fn loss_series(csv: &Path) -> Vec<(f64, f64)> {
         return Vec::new();
     };
     // A trailing mean over 50 steps: the batch loss is noisy.
-    crate::train::moving_mean(&dt_model::read_loss_csv(&text), 50)
+    crate::plot::moving_mean(&dt_model::read_loss_csv(&text), 50)
 }
 
 /// The plots the report shows, drawn into `dir/plots` (they do not depend on the stage times,
@@ -473,7 +473,7 @@ pub struct Drawn {
 }
 
 /// Draws `plots/*.svg` into `dir`.
-pub fn draw(dir: &Path, parts: &Parts<'_>) -> anyhow::Result<Drawn> {
+pub fn draw(dir: &Path, parts: &Parts<'_>) -> crate::Result<Drawn> {
     let report = parts.report(&[], 0.0)?;
     Ok(Drawn {
         filmstrip: plots(dir, parts, &report)?,
@@ -488,7 +488,7 @@ pub fn write(
     drawn: Drawn,
     stages: &[StageTime],
     total_seconds: f64,
-) -> anyhow::Result<Report> {
+) -> crate::Result<Report> {
     let report = parts.report(stages, total_seconds)?;
     let filmstrip = drawn.filmstrip;
     write_json(&dir.join("report.json"), &report)?;
@@ -522,7 +522,7 @@ fn loss_chart(models: &Path) -> String {
 }
 
 /// Draws `plots/*.svg`; returns whether there is a filmstrip.
-fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool> {
+fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> crate::Result<bool> {
     let eval = dir.join("eval");
     let plots = dir.join("plots");
     std::fs::create_dir_all(&plots)?;
@@ -599,7 +599,7 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
         .filter(|(_, p)| p.exists())
         .collect();
     if !strips.is_empty() {
-        save("filmstrip.svg", crate::render::filmstrip_of(&strips)?)?;
+        save("filmstrip.svg", crate::filmstrip::filmstrip_of(&strips)?)?;
     }
     Ok(!strips.is_empty())
 }
@@ -607,8 +607,8 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> anyhow::Result<bool>
 /// The seed study's two plots: each policy's mean return and forward speed across draws.
 fn seed_study_plots(
     study: &SeedStudy,
-    save: &dyn Fn(&str, String) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
+    save: &dyn Fn(&str, String) -> crate::Result<()>,
+) -> crate::Result<()> {
     let group = |f: &dyn Fn(&PolicySpread) -> &Spread| -> Vec<(String, Vec<f64>)> {
         study
             .policies
@@ -1450,23 +1450,15 @@ mod tests {
             reward: dt_sim::RewardKind::Paper,
             draws: &[],
         };
-        let stages: Vec<StageTime> = [
-            "gaits",
-            "collect",
-            "train",
-            "compress",
-            "evaluate",
-            "conditioning",
-            "report",
-        ]
-        .iter()
-        .enumerate()
-        .map(|(i, name)| StageTime {
-            name: name.to_string(),
-            seconds: 1.5 * i as f64,
-            skipped: i == 1,
-        })
-        .collect();
+        let stages: Vec<StageTime> = crate::pipeline::Stage::ALL
+            .iter()
+            .enumerate()
+            .map(|(i, stage)| StageTime {
+                name: stage.name().to_string(),
+                seconds: 1.5 * i as f64,
+                skipped: i == 1,
+            })
+            .collect();
         let dir = std::env::temp_dir().join(format!("tinydt-report-golden-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let drawn = draw(&dir, &parts).unwrap();

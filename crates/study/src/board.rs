@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use anyhow::{bail, Context};
+use crate::error::{bail, Context};
 use serde::{Deserialize, Serialize};
 
 /// Bittle's ESP32 (BiBoard): Xtensa LX6 at 240 MHz.
@@ -123,7 +123,7 @@ pub fn unavailable() -> Option<String> {
 
 /// Runs `blob` on the emulated board (a full context, as `bench runtime` times) and returns its
 /// measured cost. `tinydt` is the binary that checks the board's action (`predict`).
-pub fn measure(blob: &Path, tinydt: &Path) -> anyhow::Result<BoardRecord> {
+pub fn measure(blob: &Path, tinydt: &Path) -> crate::Result<BoardRecord> {
     let out = Command::new("bash")
         .arg(script())
         .arg(blob)

@@ -4,8 +4,8 @@
 //! and repeated fields and elements), read and merged as `--index` and `--merge` read them.
 //! They must be refused with an error naming the file, or merged into a whole, exact run;
 //! never a panic, never an allocation sized by a count the file claims.
-//! `cargo test -p dt-cli --bin tinydt fuzz` runs the CI budget; the local million-case run is
-//! `cargo test --release -p dt-cli --bin tinydt fuzz -- --ignored`.
+//! `cargo test -p dt-study --test shard_parts_are_refused_or_merged_exactly` runs the CI budget;
+//! the local million-case run adds `--release` and `-- --ignored`.
 
 use std::path::{Path, PathBuf};
 
@@ -55,10 +55,10 @@ fn result(index: usize) -> dt_sim::EpisodeResult {
 fn valid_parts(kind: usize, total: usize, count: usize) -> Vec<Value> {
     (0..count)
         .map(|index| {
-            let shard = crate::shard::Shard { index, count };
+            let shard = dt_eval::shard::Shard { index, count };
             let r = shard.range(total);
             let v = match kind {
-                0 => serde_json::to_value(crate::collect::CollectPart {
+                0 => serde_json::to_value(dt_eval::collect_parts::CollectPart {
                     config: dt_expert::CollectConfig {
                         episodes: total,
                         threads: 0,
@@ -80,7 +80,7 @@ fn valid_parts(kind: usize, total: usize, count: usize) -> Vec<Value> {
                     range: [r.start, r.end],
                     results: r.map(result).collect(),
                 }),
-                _ => serde_json::to_value(crate::gaits::GaitsPart {
+                _ => serde_json::to_value(dt_study::shards::GaitsPart {
                     run: json!({"robot_crc32": "00000000"}),
                     velocity: 0.1,
                     episodes: total,
@@ -233,8 +233,8 @@ fn scratch() -> PathBuf {
     d
 }
 
-fn named(e: &anyhow::Error, dir: &Path) -> Result<(), String> {
-    let text = format!("{e:#}");
+fn named(e: &dyn std::error::Error, dir: &Path) -> Result<(), String> {
+    let text = dt_study::error_line(e);
     if text.contains(&dir.display().to_string()) {
         Ok(())
     } else {
@@ -265,7 +265,7 @@ fn part_check(bytes: &[u8]) -> Result<(), String> {
             for i in 0..8 {
                 std::fs::write(dir.join(dt_expert::episode_file_name(i)), b"").expect("scratch");
             }
-            match crate::collect::index_from_parts(&dir) {
+            match dt_eval::collect_parts::index_from_parts(&dir) {
                 Ok(status) if status.missing == 0 => {
                     let index = dt_expert::DatasetIndex::read(&dir).map_err(|e| e.to_string())?;
                     if index.episodes.len() != status.config.episodes {
@@ -274,10 +274,10 @@ fn part_check(bytes: &[u8]) -> Result<(), String> {
                     Ok(())
                 }
                 Ok(_) => Ok(()),
-                Err(e) => named(&anyhow::Error::from(e), &dir),
+                Err(e) => named(&e, &dir),
             }
         }
-        1 => match crate::eval::merge_parts(&files) {
+        1 => match dt_study::shards::merge_eval(&files) {
             Ok((_, results)) => {
                 let exact = results.iter().enumerate().all(|(i, r)| r.index == i);
                 exact
@@ -286,7 +286,7 @@ fn part_check(bytes: &[u8]) -> Result<(), String> {
             }
             Err(e) => named(&e, &dir),
         },
-        _ => match crate::gaits::merge(&files) {
+        _ => match dt_study::shards::merge_gaits(&files) {
             Ok((cfg, outcomes)) => {
                 let whole = outcomes.len() == dt_expert::GaitKind::ALL.len() * cfg.episodes;
                 whole
@@ -327,7 +327,7 @@ fn fuzz_shard_part_records_are_refused_or_merged_exactly() {
 }
 
 #[test]
-#[ignore = "the local million-case run: cargo test --release -p dt-cli --bin tinydt fuzz -- --ignored"]
+#[ignore = "the local million-case run: cargo test --release -p dt-study --test shard_parts_are_refused_or_merged_exactly -- --ignored"]
 fn fuzz_shard_part_records_a_million_cases() {
     run(&parts_target(), Path::new(CORPUS), Budget::LOCAL, 2);
 }

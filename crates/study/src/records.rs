@@ -12,7 +12,7 @@
 
 use std::path::Path;
 
-use anyhow::Context;
+use crate::error::Context;
 use dt_expert::{GaitKind, GaitScore};
 use dt_sim::{EpisodeResult, EvalSummary, Summary};
 use serde::de::DeserializeOwned;
@@ -21,28 +21,28 @@ use serde::{Deserialize, Serialize};
 pub use dt_eval::selection::{Candidate, Score, Selection, Yardstick};
 
 /// `value` as pretty JSON, keys sorted.
-pub fn to_json_pretty(value: &impl Serialize) -> anyhow::Result<Vec<u8>> {
+pub fn to_json_pretty(value: &impl Serialize) -> crate::Result<Vec<u8>> {
     Ok(serde_json::to_vec_pretty(&serde_json::to_value(value)?)?)
 }
 
 /// `value` as one line of JSON, keys sorted (what `--json` prints).
-pub fn to_json_line(value: &impl Serialize) -> anyhow::Result<String> {
+pub fn to_json_line(value: &impl Serialize) -> crate::Result<String> {
     Ok(serde_json::to_value(value)?.to_string())
 }
 
 /// Writes `bytes` to `path` through a `.partial` file of its own, synced and renamed once
 /// complete ([`dt_files::write_atomic`]).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> crate::Result<()> {
     dt_files::write_atomic(path, bytes).with_context(|| format!("{}: cannot write", path.display()))
 }
 
 /// Writes `value` to `path` atomically as pretty JSON.
-pub fn write_json(path: &Path, value: &impl Serialize) -> anyhow::Result<()> {
+pub fn write_json(path: &Path, value: &impl Serialize) -> crate::Result<()> {
     write_atomic(path, &to_json_pretty(value)?)
 }
 
 /// Reads `path` as a `T`.
-pub fn read_json<T: DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+pub fn read_json<T: DeserializeOwned>(path: &Path) -> crate::Result<T> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
     serde_json::from_slice(&bytes)
         .with_context(|| format!("{}: not the expected record", path.display()))
@@ -228,12 +228,9 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("gaits.json");
         std::fs::write(&path, br#"{"selected": ["trot"]}"#).unwrap();
-        let err = read_json::<GaitsRecord>(&path).unwrap_err();
-        assert!(format!("{err:#}").contains("gaits.json"), "{err:#}");
-        assert!(
-            format!("{err:#}").contains("missing field `gaits`"),
-            "{err:#}"
-        );
+        let err = crate::error_line(&read_json::<GaitsRecord>(&path).unwrap_err());
+        assert!(err.contains("gaits.json"), "{err}");
+        assert!(err.contains("missing field `gaits`"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -1,7 +1,7 @@
 //! A run's options, `config.toml` in a run directory: what the presets fill, `--config`
 //! and the flags override, and every stage's digest reads.
 
-use anyhow::bail;
+use crate::error::bail;
 use serde::{Deserialize, Serialize};
 
 /// Most training draws a run may have.
@@ -76,7 +76,7 @@ pub struct PipelineConfig {
 
 impl PipelineConfig {
     /// A preset's configuration.
-    pub fn preset(name: &str) -> anyhow::Result<PipelineConfig> {
+    pub fn preset(name: &str) -> crate::Result<PipelineConfig> {
         let quick = PipelineConfig {
             preset: "quick".into(),
             seed: 0,
@@ -124,7 +124,7 @@ impl PipelineConfig {
     }
 
     /// Checks the numbers.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> crate::Result<()> {
         if self.demos == 0 || self.eval_episodes == 0 || self.train_steps == 0 {
             bail!("config: demos, eval_episodes and train_steps must be at least 1");
         }

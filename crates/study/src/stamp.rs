@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use anyhow::Context;
+use crate::error::Context;
 use serde::{Deserialize, Serialize};
 
 /// FNV-1a, 64 bits, over length-prefixed parts: a change detector, not a cryptographic hash
@@ -41,7 +41,7 @@ impl Digest {
     }
 
     /// Adds a file's bytes.
-    pub fn file(&mut self, path: &Path) -> anyhow::Result<&mut Self> {
+    pub fn file(&mut self, path: &Path) -> crate::Result<&mut Self> {
         let bytes =
             std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
         Ok(self.bytes(&bytes))
@@ -49,7 +49,7 @@ impl Digest {
 
     /// Adds the name and bytes of every file in `dir` whose name ends in `suffix`, in name
     /// order.
-    pub fn files_in(&mut self, dir: &Path, suffix: &str) -> anyhow::Result<&mut Self> {
+    pub fn files_in(&mut self, dir: &Path, suffix: &str) -> crate::Result<&mut Self> {
         let mut names: Vec<_> = std::fs::read_dir(dir)
             .with_context(|| format!("{}: cannot read", dir.display()))?
             .filter_map(|e| e.ok().map(|e| e.file_name()))
