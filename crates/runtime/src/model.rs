@@ -131,15 +131,13 @@ impl<'a> Model<'a> {
             .checked_add(entry.length as usize)
             .and_then(|end| self.data.get(start..end))
             .ok_or(Error::DataOutOfBounds(slot))?;
-        Tensor::new(
-            slot,
-            entry.rows as usize,
-            entry.cols as usize,
-            entry.encoding,
-            entry.stored as usize,
-            data,
-            full_check,
-        )
+        let shape = crate::tensor::Shape {
+            rows: entry.rows as usize,
+            cols: entry.cols as usize,
+            encoding: entry.encoding,
+            stored: entry.stored as usize,
+        };
+        Tensor::new(slot, shape, data, full_check)
     }
 
     /// The tensor in `slot` (already validated by `parse`, so this only slices).

@@ -12,17 +12,27 @@ use crate::kernels::Kernel;
 #[cfg(target_arch = "x86_64")]
 use crate::tensor::{RowDecoder, Tensor};
 
-/// Fills `panel` (`k_len · width` values, `[k][width]`) with rows `n .. n + nr` of `wd`'s
-/// tensor, columns `k0 .. k0 + k_len`, zeros past `nr`; `rows` holds 8 decoded rows.
+/// The part of a weight tensor a panel holds: rows `n .. n + nr`, columns `k0 .. k0 + k_len`.
+#[cfg(target_arch = "x86_64")]
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Block {
+    pub n: usize,
+    pub nr: usize,
+    pub k0: usize,
+    pub k_len: usize,
+}
+
+/// Fills `panel` (`k_len · width` values, `[k][width]`) with `block` of `wd`'s tensor, zeros
+/// past `nr`; `rows` holds 8 decoded rows.
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn fill_f32_panel(
     wd: &mut RowDecoder<'_>,
     width: usize,
-    (n, nr): (usize, usize),
-    (k0, k_len): (usize, usize),
+    block: Block,
     rows: &mut [f32],
     panel: &mut [f32],
 ) {
+    let Block { n, nr, k0, k_len } = block;
     // Rows are decoded GROUP at a time into `rows`, then written into the panel k by k: GROUP
     // consecutive values per store instead of one.
     const GROUP: usize = 8;
@@ -57,23 +67,37 @@ pub(crate) fn fill_f32_panel(
     }
 }
 
-/// The int8 panel (`width` lanes) of rows `n .. n + nr` of `w`, columns `k0 .. k0 + k_len` (a
-/// multiple of 32, [`Tensor::q8_eligible`]): codes laid out by [`q8_panel_index`] into
-/// `panel`, the per-32 scales into `dw` and `−128 ·` the per-32 sums of codes into `wsum128`
-/// (both `[k_len / 32][width]`; the sums as i32 bits in f32 slots); rows past `nr` zero.
-/// `row` and `row_scales` are a row's buffers.
+/// Where an int8 panel goes: codes laid out by [`q8_panel_index`] in `panel`, the per-32
+/// scales in `dw` and `−128 ·` the per-32 sums of codes in `wsum128` (both
+/// `[k_len / 32][width]`; the sums as i32 bits in f32 slots); `row` and `row_scales` are one
+/// row's buffers while it is filled.
 #[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments)]
+#[derive(Debug)]
+pub(crate) struct Q8Panel<'p> {
+    pub panel: &'p mut [i8],
+    pub dw: &'p mut [f32],
+    pub wsum128: &'p mut [f32],
+    pub row: &'p mut [i8],
+    pub row_scales: &'p mut [f32],
+}
+
+/// The int8 panel (`width` lanes) of `block` of `w` (`k_len` a multiple of 32,
+/// [`Tensor::q8_eligible`]) into `out`; rows past `nr` zero.
+#[cfg(target_arch = "x86_64")]
 pub(crate) fn fill_q8_panel(
-    kernel: Kernel,
-    width: usize,
+    (kernel, width): (Kernel, usize),
     w: &Tensor<'_>,
-    (n, nr): (usize, usize),
-    (k0, k_len): (usize, usize),
-    (row, row_scales): (&mut [i8], &mut [f32]),
-    panel: &mut [i8],
-    (dw, wsum128): (&mut [f32], &mut [f32]),
+    block: Block,
+    out: Q8Panel<'_>,
 ) {
+    let Block { n, nr, k0, k_len } = block;
+    let Q8Panel {
+        panel,
+        dw,
+        wsum128,
+        row,
+        row_scales,
+    } = out;
     let nb = k_len / 32;
     let (row, row_scales) = (&mut row[..k_len], &mut row_scales[..nb]);
     for j in 0..width {
@@ -298,7 +322,7 @@ mod owned {
     /// f32 panels otherwise.
     #[cfg(target_arch = "x86_64")]
     fn pack_tensor(plan: &Plan, w: &crate::tensor::Tensor<'_>) -> PackedTensor {
-        use super::{fill_f32_panel, fill_q8_panel};
+        use super::{fill_f32_panel, fill_q8_panel, Block, Q8Panel};
         let (rows, cols) = (w.rows(), w.cols());
         let kernel = plan.kernel;
         let width = kernel.panel_width().unwrap_or(1);
@@ -312,16 +336,20 @@ mod owned {
             for p in 0..count {
                 let n = p * width;
                 let sums = &mut wsum128[p * nb * width..][..nb * width];
-                fill_q8_panel(
-                    kernel,
-                    width,
-                    w,
-                    (n, width.min(rows - n)),
-                    (0, cols),
-                    (&mut row, &mut row_scales),
-                    &mut panels[p * cols * width..][..cols * width],
-                    (&mut dw[p * nb * width..][..nb * width], sums),
-                );
+                let block = Block {
+                    n,
+                    nr: width.min(rows - n),
+                    k0: 0,
+                    k_len: cols,
+                };
+                let out = Q8Panel {
+                    panel: &mut panels[p * cols * width..][..cols * width],
+                    dw: &mut dw[p * nb * width..][..nb * width],
+                    wsum128: sums,
+                    row: &mut row,
+                    row_scales: &mut row_scales,
+                };
+                fill_q8_panel((kernel, width), w, block, out);
             }
             return PackedTensor::Q8 {
                 cols,
@@ -335,8 +363,13 @@ mod owned {
         let mut wd = w.decoder_with(kernel);
         for (p, panel) in panels.chunks_exact_mut(cols * width).enumerate() {
             let n = p * width;
-            let nr = width.min(rows - n);
-            fill_f32_panel(&mut wd, width, (n, nr), (0, cols), &mut rows_buf, panel);
+            let block = Block {
+                n,
+                nr: width.min(rows - n),
+                k0: 0,
+                k_len: cols,
+            };
+            fill_f32_panel(&mut wd, width, block, &mut rows_buf, panel);
         }
         PackedTensor::F32 { cols, panels }
     }

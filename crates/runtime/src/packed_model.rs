@@ -1,6 +1,6 @@
 //! A model packed once for its plan's kernel ([`PackedModel`]): what a host policy runs.
 
-use crate::forward::{Carried, Context};
+use crate::forward::{Buffers, Context, Pass};
 use crate::model::Model;
 use crate::packed::Pack;
 use crate::plan::Plan;
@@ -62,15 +62,12 @@ impl<'m> PackedModel<'m> {
     /// pass fills the rest of each).
     pub(crate) fn infer_carried(
         &self,
-        (contexts, carried): (&[Context<'_>], &mut [Carried<'_>]),
-        scratch: &mut [f32],
-        qscratch: &mut [i8],
+        pass: Pass<'_, '_>,
+        buffers: Buffers<'_>,
         actions: &mut [f32],
     ) -> Result<(), Error> {
-        let plan = &self.plan;
-        let io = (contexts, Some(carried));
         self.model
-            .run(plan, self.pack(), io, scratch, qscratch, actions)
+            .run(&self.plan, self.pack(), pass, buffers, actions)
     }
 
     /// [`Model::infer_batch`] with this model's plan and its packed weights.
@@ -81,13 +78,12 @@ impl<'m> PackedModel<'m> {
         qscratch: &mut [i8],
         actions: &mut [f32],
     ) -> Result<(), Error> {
-        self.model.run(
-            &self.plan,
-            self.pack(),
-            (contexts, None),
-            scratch,
-            qscratch,
-            actions,
-        )
+        let pass = Pass {
+            contexts,
+            carried: None,
+        };
+        let buffers = Buffers { scratch, qscratch };
+        self.model
+            .run(&self.plan, self.pack(), pass, buffers, actions)
     }
 }

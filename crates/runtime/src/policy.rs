@@ -1,7 +1,7 @@
 //! Stateful policies: the window of the last K timesteps, and the policies that run a model
 //! over it (one episode in caller memory, one that owns its memory, a batch of episodes).
 
-use crate::forward::{Carried, Context, PackRef};
+use crate::forward::{Buffers, Carried, Context, PackRef, Pass};
 use crate::kernels::Kernel;
 use crate::model::Model;
 use crate::plan::Plan;
@@ -405,29 +405,61 @@ impl<'m, 'b> Policy<'m, 'b> {
         last_reward: f32,
         action: &mut [f32],
     ) -> Result<(), Error> {
+        let runner = Runner {
+            model: &self.model,
+            plan: &self.plan,
+            pack: None,
+        };
+        let buffers = Buffers {
+            scratch: self.scratch,
+            qscratch: &mut [],
+        };
+        let step = Step {
+            observation,
+            last_reward,
+            action,
+        };
         act_one(
-            (&self.model, &self.plan, None),
+            runner,
             (&mut self.window, self.carry.as_mut()),
-            self.scratch,
-            &mut [],
-            (observation, last_reward, action),
+            buffers,
+            step,
         )
     }
 }
 
+/// What a step runs: the model, its plan and its packed weights (where packed).
+struct Runner<'r, 'm> {
+    model: &'r Model<'m>,
+    plan: &'r Plan,
+    pack: PackRef<'r>,
+}
+
+/// One step's observation, the reward the step before earned, and where its action goes.
+struct Step<'s> {
+    observation: &'s [f32],
+    last_reward: f32,
+    action: &'s mut [f32],
+}
+
 /// One step of one window: push, infer, record.
 fn act_one<M, T, C>(
-    (model, plan, pack): (&Model<'_>, &Plan, PackRef<'_>),
+    runner: Runner<'_, '_>,
     (window, carry): (&mut Window<M, T>, Option<&mut Carry<C>>),
-    scratch: &mut [f32],
-    qscratch: &mut [i8],
-    (observation, last_reward, action): (&[f32], f32, &mut [f32]),
+    buffers: Buffers<'_>,
+    step: Step<'_>,
 ) -> Result<(), Error>
 where
     M: AsRef<[f32]> + AsMut<[f32]>,
     T: AsRef<[u32]> + AsMut<[u32]>,
     C: AsMut<[f32]>,
 {
+    let Runner { model, plan, pack } = runner;
+    let Step {
+        observation,
+        last_reward,
+        action,
+    } = step;
     if action.len() != model.config().act_dim {
         return Err(Error::BadInput(
             "the action buffer must hold act_dim values",
@@ -440,16 +472,23 @@ where
             let tokens = window.tokens();
             let carried = carry.align(window.first_token(), tokens);
             let mut carried = [carried];
-            let contexts = (core::slice::from_ref(&ctx), Some(&mut carried[..]));
+            let pass = Pass {
+                contexts: core::slice::from_ref(&ctx),
+                carried: Some(&mut carried[..]),
+            };
             // A pass that fails writes only rows the carry does not count.
-            let ran = model.run(plan, pack, contexts, scratch, qscratch, action);
+            let ran = model.run(plan, pack, pass, buffers, action);
             if ran.is_ok() {
                 carry.filled(tokens);
             }
             finish(window, ran, action)
         }
         None => {
-            let ran = model.run(plan, pack, (&[ctx], None), scratch, qscratch, action);
+            let pass = Pass {
+                contexts: &[ctx],
+                carried: None,
+            };
+            let ran = model.run(plan, pack, pass, buffers, action);
             finish(window, ran, action)
         }
     }
@@ -477,7 +516,7 @@ mod owned {
     use alloc::vec;
     use alloc::vec::Vec;
 
-    use super::{act_one, Carry, Window};
+    use super::{act_one, Buffers, Carry, Pass, Runner, Step, Window};
     use crate::forward::{Carried, Context};
     use crate::kernels::Kernel;
     use crate::model::Model;
@@ -561,12 +600,25 @@ mod owned {
             last_reward: f32,
             action: &mut [f32],
         ) -> Result<(), Error> {
+            let runner = Runner {
+                model: self.model.model(),
+                plan: self.model.plan(),
+                pack: self.model.pack(),
+            };
+            let buffers = Buffers {
+                scratch: &mut self.scratch,
+                qscratch: &mut self.qscratch,
+            };
+            let step = Step {
+                observation,
+                last_reward,
+                action,
+            };
             act_one(
-                (self.model.model(), self.model.plan(), self.model.pack()),
+                runner,
                 (&mut self.window, Some(&mut self.carry)),
-                &mut self.scratch,
-                &mut self.qscratch,
-                (observation, last_reward, action),
+                buffers,
+                step,
             )
         }
     }
@@ -668,12 +720,15 @@ mod owned {
                     .map(|(_, (carry, window))| carry.align(window.first_token(), tokens))
                     .collect();
                 let out = &mut out[..group.len() * ad];
-                self.model.infer_carried(
-                    (&contexts, &mut carried),
-                    &mut self.scratch,
-                    &mut self.qscratch,
-                    out,
-                )?;
+                let pass = Pass {
+                    contexts: &contexts,
+                    carried: Some(&mut carried),
+                };
+                let buffers = Buffers {
+                    scratch: &mut self.scratch,
+                    qscratch: &mut self.qscratch,
+                };
+                self.model.infer_carried(pass, buffers, out)?;
                 for &k in &group {
                     self.carries[slots[k]].filled(tokens);
                 }

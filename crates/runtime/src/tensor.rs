@@ -101,17 +101,30 @@ fn sparse_mask(
     Ok(mask)
 }
 
+/// What a tensor's table entry says of it: `rows × cols` values with `encoding`, `stored` of
+/// them kept (all but a sparse tensor's zeros).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Shape {
+    pub rows: usize,
+    pub cols: usize,
+    pub encoding: Encoding,
+    pub stored: usize,
+}
+
 impl<'a> Tensor<'a> {
-    /// Validates `data` as a `rows × cols` tensor with `encoding` and returns the view.
+    /// Validates `data` as a tensor of `shape` and returns the view.
     pub(crate) fn new(
         slot: Slot,
-        rows: usize,
-        cols: usize,
-        encoding: Encoding,
-        stored: usize,
+        shape: Shape,
         data: &'a [u8],
         full_check: bool,
     ) -> Result<Self, Error> {
+        let Shape {
+            rows,
+            cols,
+            encoding,
+            stored,
+        } = shape;
         check_encoding(slot, encoding)?;
         let count = rows.checked_mul(cols).ok_or(Error::TooLarge(
             "a tensor has more elements than this target can address",
@@ -317,7 +330,13 @@ impl<'a> Tensor<'a> {
                     };
                     let (s, z) = self.group(g);
                     let seg = &mut out[done..done + in_group];
-                    decode_codes(kernel, packed, col, bits, scheme, s, z, seg);
+                    let run = CodeRun {
+                        packed,
+                        col,
+                        bits,
+                        scheme,
+                    };
+                    decode_codes(kernel, run, (s, z), seg);
                     col += in_group;
                     done += in_group;
                 }
@@ -425,19 +444,24 @@ impl Tensor<'_> {
     }
 }
 
-/// Dequantizes the codes `col..col + out.len()` of one packed row with one scale.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-fn decode_codes(
-    kernel: Kernel,
-    packed: &[u8],
+/// Codes of one packed row from column `col`: `bits` bits each, quantized by `scheme`.
+#[derive(Clone, Copy)]
+struct CodeRun<'a> {
+    packed: &'a [u8],
     col: usize,
     bits: u8,
     scheme: Scheme,
-    s: f32,
-    z: u8,
-    out: &mut [f32],
-) {
+}
+
+/// Dequantizes the codes `col..col + out.len()` of `run` with one scale `s` (and zero `z`).
+#[inline]
+fn decode_codes(kernel: Kernel, run: CodeRun<'_>, (s, z): (f32, u8), out: &mut [f32]) {
+    let CodeRun {
+        packed,
+        col,
+        bits,
+        scheme,
+    } = run;
     if bits == 4 && col.is_multiple_of(2) {
         // The hot path: two codes a byte.
         let zero = match scheme {
@@ -689,7 +713,13 @@ mod tests {
                 } else {
                     rows * cols
                 };
-                let t = Tensor::new(slot, rows, cols, encoding, nnz, &data[..n], true).unwrap();
+                let shape = Shape {
+                    rows,
+                    cols,
+                    encoding,
+                    stored: nnz,
+                };
+                let t = Tensor::new(slot, shape, &data[..n], true).unwrap();
                 for kernel in [Kernel::portable()].into_iter().chain(Kernel::avx2()) {
                     let mut d = t.decoder_with(kernel);
                     for row in 0..rows {

@@ -85,15 +85,14 @@ pub fn encode_tensor(
             bits,
             scheme,
             granularity,
-        } => encode_quant(
-            &stored,
-            v_rows,
-            v_cols,
-            bits,
-            scheme,
-            granularity,
-            &mut bytes,
-        )?,
+        } => {
+            let quant = Quant {
+                bits,
+                scheme,
+                granularity,
+            };
+            encode_quant(&stored, [v_rows, v_cols], quant, &mut bytes)?
+        }
     }
     let count = v_rows * v_cols;
     debug_assert_eq!(bytes.len(), layout(rows, cols, encoding, count).total());
@@ -106,15 +105,25 @@ pub fn encode_tensor(
     })
 }
 
-fn encode_quant(
-    values: &[f32],
-    rows: usize,
-    cols: usize,
+/// A quantized encoding's parameters (what [`Values::Quant`] holds).
+struct Quant {
     bits: u8,
     scheme: Scheme,
     granularity: Granularity,
+}
+
+/// `values` (`[rows, cols]`) as `quant`'s codes and scales, appended to `out`.
+fn encode_quant(
+    values: &[f32],
+    [rows, cols]: [usize; 2],
+    quant: Quant,
     out: &mut Vec<u8>,
 ) -> Result<(), Error> {
+    let Quant {
+        bits,
+        scheme,
+        granularity,
+    } = quant;
     if granularity == Granularity::Group(0) {
         return Err(Error::Unencodable("group size is 0"));
     }

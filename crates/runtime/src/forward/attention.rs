@@ -2,7 +2,7 @@
 //! time, scores and their softmax, on a row kernel or as panel products.
 
 use super::linear::{linear, Dest, Input, Weights};
-use super::norm::{layer_norm_rows, ln_params, RowSet};
+use super::norm::{ln_params, RowSet};
 use super::scratch::Scratch;
 use super::Carried;
 #[cfg(target_arch = "x86_64")]
@@ -23,6 +23,20 @@ pub(super) struct AttentionRows {
     pub(super) hidden: usize,
 }
 
+/// The chunk's queries (rows `att` wide) and every context's keys and values (rows `2·att`).
+#[cfg(target_arch = "x86_64")]
+pub(super) struct Projected<'a> {
+    pub(super) q: &'a [f32],
+    pub(super) kv: &'a [f32],
+}
+
+/// An attention chunk's working memory: the scores of its queries, and a panel.
+#[cfg(target_arch = "x86_64")]
+pub(super) struct AttendWork<'a> {
+    pub(super) scores: &'a mut [f32],
+    pub(super) panel: &'a mut [f32],
+}
+
 /// Causal attention of a chunk of queries as panel products, context by context and head by
 /// head: the scores of every query by every key up to the last query's (`Q·Kᵀ`, keys laid out
 /// `width` at a time as panels), a softmax per query over its own keys (the later ones zero),
@@ -31,11 +45,12 @@ pub(super) struct AttentionRows {
 pub(super) fn attend_panels(
     (kernel, width): (Kernel, usize),
     at: &AttentionRows,
-    (q, kv): (&[f32], &[f32]),
-    scores: &mut [f32],
-    panel: &mut [f32],
+    projected: Projected<'_>,
+    work: AttendWork<'_>,
     out: &mut [f32],
 ) {
+    let Projected { q, kv } = projected;
+    let AttendWork { scores, panel } = work;
     let (n_head, hd) = at.heads;
     let (att, tokens) = (n_head * hd, at.tokens);
     let inv_scale = 1.0 / libm::sqrtf(hd as f32);
@@ -178,9 +193,16 @@ struct Layer<'t> {
 
 /// The stacked contexts a block runs on: `b` of `tokens` rows each.
 #[derive(Clone, Copy)]
-struct Stack {
-    tokens: usize,
-    b: usize,
+pub(super) struct Stack {
+    pub(super) tokens: usize,
+    pub(super) b: usize,
+}
+
+/// How a block's attention makes its queries: `rows` at a time, from block 0's `carried`
+/// projections where a policy keeps them.
+pub(super) struct Queries<'q, 'c> {
+    pub(super) rows: usize,
+    pub(super) carried: Option<&'q mut [Carried<'c>]>,
 }
 
 impl Model<'_> {
@@ -192,11 +214,15 @@ impl Model<'_> {
     pub(super) fn attention(
         &self,
         layer: u16,
-        (tokens, b): (usize, usize),
+        stack: Stack,
         rows: RowSet,
-        (q_rows, mut carried): (usize, Option<&mut [Carried<'_>]>),
+        queries: Queries<'_, '_>,
         s: &mut Scratch<'_>,
     ) -> Result<(), Error> {
+        let Queries {
+            rows: q_rows,
+            mut carried,
+        } = queries;
         let h = self.config().hidden;
         let shape = self.layer(layer as usize);
         let hd = self.config().head_dim;
@@ -220,7 +246,6 @@ impl Model<'_> {
                 ..qkv
             },
         };
-        let stack = Stack { tokens, b };
         match carried.as_deref_mut() {
             Some(carried) => self.project_carried(&l, stack, carried, s),
             None => self.project_keys_values(&l, stack, s),
@@ -266,7 +291,9 @@ impl Model<'_> {
         };
         for (e, carried) in carried.iter().enumerate() {
             let rows = new(e, carried.valid);
-            layer_norm_rows(s.exec.kernel, (s.x, s.xn), rows, ln, c.ln_eps);
+            s.exec
+                .kernel
+                .layer_norm_rows(s.x, Some(s.xn), rows, ln, c.ln_eps);
         }
         for (e, carried) in carried.iter_mut().enumerate() {
             let (valid, qkv) = (carried.valid, &mut *carried.qkv);
@@ -304,7 +331,9 @@ impl Model<'_> {
             step: 1,
             count: b * tokens,
         };
-        layer_norm_rows(s.exec.kernel, (s.x, s.xn), all, ln, c.ln_eps);
+        s.exec
+            .kernel
+            .layer_norm_rows(s.x, Some(s.xn), all, ln, c.ln_eps);
         let input = Input {
             a: s.xn,
             lda: c.hidden,
@@ -356,8 +385,12 @@ fn attend_chunk(
             heads: l.heads,
             hidden: h,
         };
-        let (kernel, qkv) = ((kernel, width), (&*s.q, &*s.kv));
-        attend_panels(kernel, &geometry, qkv, s.scores, s.exec.wbuf, s.xn);
+        let projected = Projected { q: s.q, kv: s.kv };
+        let work = AttendWork {
+            scores: s.scores,
+            panel: s.exec.wbuf,
+        };
+        attend_panels((kernel, width), &geometry, projected, work, s.xn);
         return;
     }
     for i in i0..i1 {
@@ -368,7 +401,11 @@ fn attend_chunk(
             let q = &s.q[(i - i0) * att + head * hd..][..hd];
             let out = &mut s.xn[r * h + head * hd..][..hd];
             let scores = &mut s.scores[..=pos];
-            kernel.attend(q, kv, (head * hd, att), scores, out);
+            let at = crate::kernels::Head {
+                offset: head * hd,
+                att,
+            };
+            kernel.attend(q, kv, at, scores, out);
         }
     }
 }

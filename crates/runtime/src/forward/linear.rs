@@ -6,7 +6,7 @@ use super::scratch::packed;
 use super::scratch::Exec;
 #[cfg(target_arch = "x86_64")]
 use super::scratch::{packed_values, PackRef, Q8Buffers};
-use crate::kernels::{Kernel, MAX_PANEL, NR};
+use crate::kernels::{Kernel, Out, Rows, RowsQ8, WeightRows, WeightRowsQ8, MAX_PANEL, NR};
 use crate::model::Model;
 use crate::names::Slot;
 use crate::tensor::Tensor;
@@ -184,7 +184,12 @@ pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>
             return;
         }
         if let (true, Some(q)) = (panels_q8, exec.q8.as_mut()) {
-            linear_q8_panels((kernel, width, exec.pack), q, input.m, weights, dest);
+            let on = PanelKernel {
+                kernel,
+                width,
+                pack: exec.pack,
+            };
+            linear_q8_panels(on, q, input.m, weights, dest);
             return;
         }
     }
@@ -206,13 +211,33 @@ pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>
             }
             let (qa, da) = (&q.qa[..m * k_len], &q.da[..m * nb]);
             let (qw, dw) = (&q.qw[..nr * k_len], &q.dw[..nr * nb]);
-            kernel.block_q8(qa, da, m, k_len, qw, dw, nr, bias, out, ldc, accumulate);
+            let rows = RowsQ8 { qa, da, m, k_len };
+            let weights = WeightRowsQ8 { qw, dw, nr, bias };
+            kernel.block_q8(
+                rows,
+                weights,
+                Out {
+                    c: out,
+                    ldc,
+                    accumulate,
+                },
+            );
         } else {
             for j in 0..nr {
                 wd.decode(n + j, k0, &mut wbuf[j * k_len..(j + 1) * k_len]);
             }
             let wrows = &wbuf[..nr * k_len];
-            kernel.block(a, lda, m, k_len, wrows, nr, bias, out, ldc, accumulate);
+            let rows = Rows { a, lda, m, k_len };
+            let weights = WeightRows { w: wrows, nr, bias };
+            kernel.block(
+                rows,
+                weights,
+                Out {
+                    c: out,
+                    ldc,
+                    accumulate,
+                },
+            );
         }
     });
 }
@@ -230,7 +255,7 @@ fn linear_panels(
     dest: Dest<'_>,
 ) {
     use crate::kernels::PanelProduct;
-    use crate::packed::fill_f32_panel;
+    use crate::packed::{fill_f32_panel, Block};
     let kernel = exec.kernel;
     let bias_values = packed_values(exec.pack, weights.bias_slot);
     let Weights {
@@ -272,9 +297,18 @@ fn linear_panels(
     let mut wd = w.decoder_with(kernel);
     let (panel, rows) = exec.wbuf.split_at_mut(width * k_len);
     weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
-        fill_f32_panel(&mut wd, width, (n, nr), (k0, k_len), rows, panel);
+        let block = Block { n, nr, k0, k_len };
+        fill_f32_panel(&mut wd, width, block, rows, panel);
         product((panel, 0), nr, bias, &mut dest, n);
     });
+}
+
+/// A panel kernel, its panels' width, and the model's packed weights (where packed).
+#[cfg(target_arch = "x86_64")]
+struct PanelKernel<'p> {
+    kernel: Kernel,
+    width: usize,
+    pack: PackRef<'p>,
 }
 
 /// [`linear`] in the int8 mode on a kernel with int8 panels: the activations are already
@@ -283,14 +317,19 @@ fn linear_panels(
 /// [`linear_panels`]).
 #[cfg(target_arch = "x86_64")]
 fn linear_q8_panels(
-    (kernel, width, pack): (Kernel, usize, PackRef<'_>),
+    on: PanelKernel<'_>,
     q: &mut Q8Buffers<'_>,
     m: usize,
     weights: Weights<'_>,
     dest: Dest<'_>,
 ) {
     use crate::kernels::PanelQ8;
-    use crate::packed::fill_q8_panel;
+    use crate::packed::{fill_q8_panel, Block, Q8Panel};
+    let PanelKernel {
+        kernel,
+        width,
+        pack,
+    } = on;
     let bias_values = packed_values(pack, weights.bias_slot);
     let Weights {
         w,
@@ -345,17 +384,15 @@ fn linear_q8_panels(
     let (dw, rest) = q.dw.split_at_mut(width * nb);
     let (wsum128, rest) = rest.split_at_mut(width * nb);
     weights.blocks_of((kernel, bias_values), width, |n, nr, bias| {
-        let sums = (&mut *dw, &mut *wsum128);
-        fill_q8_panel(
-            kernel,
-            width,
-            &w,
-            (n, nr),
-            (k0, k_len),
-            (row, rest),
-            panel,
-            sums,
-        );
+        let out = Q8Panel {
+            panel: &mut *panel,
+            dw: &mut *dw,
+            wsum128: &mut *wsum128,
+            row: &mut *row,
+            row_scales: &mut *rest,
+        };
+        let block = Block { n, nr, k0, k_len };
+        fill_q8_panel((kernel, width), &w, block, out);
         product((panel, dw, wsum128), nr, bias, &mut dest, n);
     });
 }

@@ -1,9 +1,9 @@
 //! A block's MLP, and the block (attention, then MLP).
 
+use super::attention::{Queries, Stack};
 use super::linear::{linear, Dest, Input, Weights};
-use super::norm::{layer_norm_rows, ln_params, RowSet};
+use super::norm::{ln_params, RowSet};
 use super::scratch::Scratch;
-use super::Carried;
 use crate::model::Model;
 use crate::names::{Part, Slot};
 use crate::Error;
@@ -15,12 +15,12 @@ impl Model<'_> {
     pub(super) fn block(
         &self,
         layer: u16,
-        (tokens, b): (usize, usize),
+        stack: Stack,
         rows: RowSet,
-        queries: (usize, Option<&mut [Carried<'_>]>),
+        queries: Queries<'_, '_>,
         s: &mut Scratch<'_>,
     ) -> Result<(), Error> {
-        self.attention(layer, (tokens, b), rows, queries, s)?;
+        self.attention(layer, stack, rows, queries, s)?;
         self.mlp(layer, rows, s)
     }
 
@@ -32,7 +32,9 @@ impl Model<'_> {
         let (first, lda) = (rows.first * h, rows.step * h);
         let (ln_w, ln_b) = (t(Part::Ln2Weight)?, t(Part::Ln2Bias)?);
         let ln = ln_params(s.exec.kernel, &ln_w, &ln_b, s.exec.wbuf);
-        layer_norm_rows(s.exec.kernel, (s.x, s.xn), rows, ln, c.ln_eps);
+        s.exec
+            .kernel
+            .layer_norm_rows(s.x, Some(s.xn), rows, ln, c.ln_eps);
         let slot = |p: Part| Slot::Layer(layer, p);
         let fc_all = Weights::all(self, slot(Part::FcWeight), slot(Part::FcBias))?;
         let proj_all = Weights::all(self, slot(Part::MlpProjWeight), slot(Part::MlpProjBias))?;

@@ -25,6 +25,7 @@ use crate::names::{Global, Slot};
 use crate::plan::Plan;
 use crate::Error;
 
+use attention::{Queries, Stack};
 use norm::{ln_params, RowSet};
 pub(crate) use scratch::PackRef;
 use scratch::{Scratch, Sizes};
@@ -60,6 +61,22 @@ struct BufferLens {
 pub(crate) struct Carried<'c> {
     pub(crate) qkv: &'c mut [f32],
     pub(crate) valid: usize,
+}
+
+/// The contexts of one pass, and block 0's projections carried for each (where a policy
+/// keeps them: one [`Carried`] per context).
+#[derive(Debug)]
+pub(crate) struct Pass<'p, 'c> {
+    pub(crate) contexts: &'p [Context<'p>],
+    pub(crate) carried: Option<&'p mut [Carried<'c>]>,
+}
+
+/// The caller's memory for a pass: `scratch` f32 values and, on the int8 path, `qscratch`
+/// i8 codes.
+#[derive(Debug)]
+pub(crate) struct Buffers<'b> {
+    pub(crate) scratch: &'b mut [f32],
+    pub(crate) qscratch: &'b mut [i8],
 }
 
 impl Model<'_> {
@@ -190,7 +207,11 @@ impl Model<'_> {
         qscratch: &mut [i8],
         actions: &mut [f32],
     ) -> Result<(), Error> {
-        self.run(plan, None, (contexts, None), scratch, qscratch, actions)
+        let pass = Pass {
+            contexts,
+            carried: None,
+        };
+        self.run(plan, None, pass, Buffers { scratch, qscratch }, actions)
     }
 
     /// f32 values per token a policy carries from step to step: block 0's query, key and value.
@@ -205,11 +226,15 @@ impl Model<'_> {
         &self,
         plan: &Plan,
         pack: PackRef<'_>,
-        (contexts, mut carried): (&[Context<'_>], Option<&mut [Carried<'_>]>),
-        scratch: &mut [f32],
-        qscratch: &mut [i8],
+        pass: Pass<'_, '_>,
+        buffers: Buffers<'_>,
         actions: &mut [f32],
     ) -> Result<(), Error> {
+        let Pass {
+            contexts,
+            mut carried,
+        } = pass;
+        let Buffers { scratch, qscratch } = buffers;
         let c = *self.config();
         let b = contexts.len();
         let lens = BufferLens {
@@ -226,7 +251,11 @@ impl Model<'_> {
         let g = |g: Global| self.tensor(Slot::Global(g));
         let (w, bias) = (g(Global::EmbedLnWeight)?, g(Global::EmbedLnBias)?);
         let (wv, bv) = ln_params(plan.kernel, &w, &bias, s.exec.wbuf);
-        let every = (0, 1, b * tokens);
+        let every = RowSet {
+            first: 0,
+            step: 1,
+            count: b * tokens,
+        };
         (plan.kernel).layer_norm_rows(s.x, None, every, (wv, bv), c.ln_eps);
         for layer in 0..c.n_layer {
             let last = layer + 1 == c.n_layer;
@@ -243,14 +272,11 @@ impl Model<'_> {
                     count: b * tokens,
                 }
             };
-            let carried = carried.as_deref_mut().filter(|_| layer == 0);
-            self.block(
-                layer as u16,
-                (tokens, b),
-                rows,
-                (sizes.q_rows, carried),
-                &mut s,
-            )?;
+            let queries = Queries {
+                rows: sizes.q_rows,
+                carried: carried.as_deref_mut().filter(|_| layer == 0),
+            };
+            self.block(layer as u16, Stack { tokens, b }, rows, queries, &mut s)?;
         }
         self.head(tokens, b, &mut s, actions)
     }

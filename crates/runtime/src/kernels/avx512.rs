@@ -161,7 +161,7 @@ fn micro_q8<const R: usize>(
             }
         }
     }
-    store_rows(&acc, p.bias, p.nr, i, (c, ldc, accumulate));
+    store_rows(&acc, (p.bias, p.nr), i, crate::kernels::Out { c, ldc, accumulate });
 }
 
 $(#[$f32])*
@@ -191,7 +191,11 @@ fn tiles<const V: usize>(p: &super::PanelProduct<'_>, out: (&mut [f32], usize, b
     let mut i = 0;
     for t in 0..tiles {
         let pf = ((t * share).min(lines), ((t + 1) * share).min(lines));
-        let out = (&mut *c, ldc, accumulate);
+        let out = crate::kernels::Out {
+            c: &mut *c,
+            ldc,
+            accumulate,
+        };
         match p.m - i {
             1 => micro::<1, V>(p, i, out, pf),
             2 => micro::<2, V>(p, i, out, pf),
@@ -213,9 +217,10 @@ $(#[$f32])*
 fn micro<const R: usize, const V: usize>(
     p: &super::PanelProduct<'_>,
     i: usize,
-    (c, ldc, accumulate): (&mut [f32], usize, bool),
+    out: crate::kernels::Out<'_>,
     pf: (usize, usize),
 ) {
+    let crate::kernels::Out { c, ldc, accumulate } = out;
     let mut acc = [[_mm512_setzero_ps(); V]; R];
     let a = p.a.as_ptr();
     // Vector v of step k: lanes 16·(v % 2) .. of row k of the first panel (v < 2) or the
@@ -263,7 +268,7 @@ fn micro<const R: usize, const V: usize>(
         step(&mut acc, k);
         k += 1;
     }
-    store_rows(&acc, p.bias, p.nr, i, (c, ldc, accumulate));
+    store_rows(&acc, (p.bias, p.nr), i, crate::kernels::Out { c, ldc, accumulate });
 }
 
 /// Adds the bias to rows `i ..` of sums (`V` 16-lane vectors each) and stores their first
@@ -272,11 +277,11 @@ $(#[$f32])*
 #[inline]
 fn store_rows<const R: usize, const V: usize>(
     acc: &[[__m512; V]; R],
-    bias: &[f32],
-    nr: usize,
+    (bias, nr): (&[f32], usize),
     i: usize,
-    (c, ldc, accumulate): (&mut [f32], usize, bool),
+    out: crate::kernels::Out<'_>,
 ) {
+    let crate::kernels::Out { c, ldc, accumulate } = out;
     let bias: [__m512; V] = core::array::from_fn(|v| {
         // SAFETY: `bias` holds at least 16 · V values (checked by `panel`).
         unsafe { _mm512_loadu_ps(bias.as_ptr().add(16 * v)) }

@@ -36,6 +36,84 @@ pub(crate) struct CodeGroups<'a> {
 /// Rows of `W` decoded and multiplied at a time.
 pub const NR: usize = 4;
 
+/// A set of token rows of the stacked contexts: row `i` of the set is row
+/// `first + i · step` of the matrix.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RowSet {
+    pub(crate) first: usize,
+    pub(crate) step: usize,
+    pub(crate) count: usize,
+}
+
+impl RowSet {
+    pub(crate) fn row(&self, i: usize) -> usize {
+        self.first + i * self.step
+    }
+}
+
+/// One attention head's columns in rows of keys then values: its keys from `offset`, its
+/// values `att` (every head's width) further on.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Head {
+    pub offset: usize,
+    pub att: usize,
+}
+
+/// The left operand of a row product: `m` rows of `k_len` values, row `i` at `a[i·lda..]`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Rows<'a> {
+    pub a: &'a [f32],
+    pub lda: usize,
+    pub m: usize,
+    pub k_len: usize,
+}
+
+/// The right operand of a row product: `nr` (at most [`NR`]) weight rows of `k_len` values
+/// each, row `j` at `w[j·k_len..]`, and a bias for each.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct WeightRows<'a> {
+    pub w: &'a [f32],
+    pub nr: usize,
+    pub bias: &'a [f32; NR],
+}
+
+/// The int8 left operand: `m` rows of `k_len` codes (`qa`), one scale per 32 of them (`da`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RowsQ8<'a> {
+    pub qa: &'a [i8],
+    pub da: &'a [f32],
+    pub m: usize,
+    pub k_len: usize,
+}
+
+/// The int8 right operand: `nr` weight rows of `k_len` codes (`qw`), one scale per 32 of them
+/// (`dw`), and a bias for each.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct WeightRowsQ8<'a> {
+    pub qw: &'a [i8],
+    pub dw: &'a [f32],
+    pub nr: usize,
+    pub bias: &'a [f32; NR],
+}
+
+/// Where a product's results go: output `(i, j)` at `c[i·ldc + j]`, added to what is there
+/// with `accumulate`, else written over it.
+#[derive(Debug)]
+pub(crate) struct Out<'a> {
+    pub c: &'a mut [f32],
+    pub ldc: usize,
+    pub accumulate: bool,
+}
+
+impl Out<'_> {
+    /// Output `(i, j)` becomes `v` (or gains it).
+    #[inline(always)]
+    pub fn put(&mut self, i: usize, j: usize, v: f32) {
+        let o = &mut self.c[i * self.ldc + j];
+        *o = if self.accumulate { *o + v } else { v };
+    }
+}
+
 /// The most outputs any kernel computes in one product ([`Kernel::panel_outputs`]).
 pub(crate) const MAX_PANEL: usize = 64;
 
@@ -304,27 +382,14 @@ impl Kernel {
 
     /// `c[i·ldc + j] = (accumulate ? c[i·ldc + j] : 0) + bias[j] + Σₖ a[i·lda + k] · w[j·k_len + k]`
     /// for `i < m`, `j < nr`, `k < k_len`.
-    #[allow(clippy::too_many_arguments)]
     #[inline]
-    pub(crate) fn block(
-        &self,
-        a: &[f32],
-        lda: usize,
-        m: usize,
-        k_len: usize,
-        w: &[f32],
-        nr: usize,
-        bias: &[f32; NR],
-        c: &mut [f32],
-        ldc: usize,
-        accumulate: bool,
-    ) {
-        debug_assert!(nr <= NR && w.len() >= nr * k_len);
+    pub(crate) fn block(&self, a: Rows<'_>, w: WeightRows<'_>, out: Out<'_>) {
+        debug_assert!(w.nr <= NR && w.w.len() >= w.nr * a.k_len);
         match self.0 {
             #[cfg(any(target_arch = "aarch64", test))]
-            Isa::Neon => neon::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
+            Isa::Neon => neon::block(a, w, out),
             // Portable; the x86 kernels multiply panels, never rows (see `Kernel::panel_width`).
-            _ => portable::block(a, lda, m, k_len, w, nr, bias, c, ldc, accumulate),
+            _ => portable::block(a, w, out),
         }
     }
 
@@ -450,25 +515,11 @@ impl Kernel {
 
     /// The int8 product: `c[i·ldc + j] (+)= bias[j] + Σ_b da[i][b]·dw[j][b]·Σ_{32} qa·qw`,
     /// with `qa` `m × k_len` and `qw` `nr × k_len` i8 values, one scale per 32 of them.
-    #[allow(clippy::too_many_arguments)]
     #[inline]
-    pub(crate) fn block_q8(
-        &self,
-        qa: &[i8],
-        da: &[f32],
-        m: usize,
-        k_len: usize,
-        qw: &[i8],
-        dw: &[f32],
-        nr: usize,
-        bias: &[f32; NR],
-        c: &mut [f32],
-        ldc: usize,
-        accumulate: bool,
-    ) {
+    pub(crate) fn block_q8(&self, a: RowsQ8<'_>, w: WeightRowsQ8<'_>, out: Out<'_>) {
         // Every row kernel runs the portable code (auto-vectorised); the x86 kernels
         // multiply int8 panels instead (see `Kernel::panel_width`).
-        portable::block_q8(qa, da, m, k_len, qw, dw, nr, bias, c, ldc, accumulate)
+        portable::block_q8(a, w, out)
     }
 
     /// A throughput probe for benchmarks: `rounds` rounds of 12 independent 8-lane fused
@@ -608,21 +659,21 @@ impl Kernel {
         }
     }
 
-    /// LayerNorm of the rows `rows = (first, step, count)` (row `first + i · step` for
-    /// `i < count`, `ln.0.len()` values each) of `x` into the same rows of `out`, or of `x`
-    /// itself when `out` is `None`: each row the values of [`Kernel::layer_norm`].
+    /// LayerNorm of the rows `rows` (`ln.0.len()` values each) of `x` into the same rows of
+    /// `out`, or of `x` itself when `out` is `None`: each row the values of
+    /// [`Kernel::layer_norm`].
     #[inline]
     pub(crate) fn layer_norm_rows(
         &self,
         x: &mut [f32],
         mut out: Option<&mut [f32]>,
-        (first, step, count): (usize, usize, usize),
+        rows: RowSet,
         (w, b): (&[f32], &[f32]),
         eps: f32,
     ) {
         let h = w.len();
-        for i in 0..count {
-            let at = (first + i * step) * h;
+        for i in 0..rows.count {
+            let at = rows.row(i) * h;
             match out.as_deref_mut() {
                 Some(out) => self.layer_norm(&x[at..][..h], w, b, eps, &mut out[at..][..h]),
                 None => self.layer_norm_in_place(&mut x[at..][..h], w, b, eps),
@@ -631,14 +682,14 @@ impl Kernel {
     }
 
     /// Causal attention of one query `q` over the keys and values `kv` of one head (at
-    /// `head = (offset, att)` in rows `2·att` wide, `scores.len()` of them) into `out`:
+    /// `head` in rows `2·att` wide, `scores.len()` of them) into `out`:
     /// the scores are this kernel's dot products, the rest the same on every kernel.
     #[inline]
     pub(crate) fn attend(
         &self,
         q: &[f32],
         kv: &[f32],
-        head: (usize, usize),
+        head: Head,
         scores: &mut [f32],
         out: &mut [f32],
     ) {
@@ -696,6 +747,15 @@ impl Kernel {
 
 #[cfg(test)]
 mod tests {
+    /// Results `NR` a row, written over or added to.
+    fn out(c: &mut [f32], accumulate: bool) -> Out<'_> {
+        Out {
+            c,
+            ldc: NR,
+            accumulate,
+        }
+    }
+
     use super::*;
 
     fn data(n: usize, seed: u32) -> impl Iterator<Item = f32> {
@@ -749,10 +809,21 @@ mod tests {
             for m in 1..=7 {
                 for nr in 1..=NR {
                     let mut want = [0.0f32; 7 * NR];
-                    Kernel::portable().block(&x, 45, m, k_len, &w, nr, &bias, &mut want, NR, false);
+                    let rows = Rows {
+                        a: &x,
+                        lda: 45,
+                        m,
+                        k_len,
+                    };
+                    let weights = WeightRows {
+                        w: &w,
+                        nr,
+                        bias: &bias,
+                    };
+                    Kernel::portable().block(rows, weights, out(&mut want, false));
                     for kernel in all() {
                         let mut got = [1.0f32; 7 * NR];
-                        kernel.block(&x, 45, m, k_len, &w, nr, &bias, &mut got, NR, true);
+                        kernel.block(rows, weights, out(&mut got, true));
                         for i in 0..m {
                             for j in 0..nr {
                                 let (g, e) = (got[i * NR + j] - 1.0, want[i * NR + j]);
@@ -822,7 +893,24 @@ mod tests {
             assert_eq!(qa, pq, "{}", kernel.name());
             assert_eq!(da, pd);
             let mut c = [0.0f32; 5 * NR];
-            kernel.block_q8(&qa, &da, m, k_len, &qw, &dw, nr, &bias, &mut c, NR, false);
+            let out = Out {
+                c: &mut c,
+                ldc: NR,
+                accumulate: false,
+            };
+            let a = RowsQ8 {
+                qa: &qa,
+                da: &da,
+                m,
+                k_len,
+            };
+            let w = WeightRowsQ8 {
+                qw: &qw,
+                dw: &dw,
+                nr,
+                bias: &bias,
+            };
+            kernel.block_q8(a, w, out);
             if kernel == Kernel::portable() {
                 reference = c;
             }

@@ -13,7 +13,7 @@ use core::arch::aarch64::{float32x4_t, vaddq_f32, vaddvq_f32, vdupq_n_f32, vfmaq
 #[cfg(not(target_arch = "aarch64"))]
 use super::neon_model::{float32x4_t, vaddq_f32, vaddvq_f32, vdupq_n_f32, vfmaq_f32, vld1q_f32};
 
-use super::NR;
+use super::{Out, Rows, WeightRows, NR};
 
 /// Four f32 from `s[at..at + 4]` (bounds-checked by the slice).
 #[inline(always)]
@@ -73,49 +73,36 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn block(
-    a: &[f32],
-    lda: usize,
-    m: usize,
-    k_len: usize,
-    w: &[f32],
-    nr: usize,
-    bias: &[f32; NR],
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
-) {
+pub(crate) fn block(rows: Rows<'_>, weights: WeightRows<'_>, mut out: Out<'_>) {
+    let WeightRows { w, nr, .. } = weights;
+    let k_len = rows.k_len;
     let ws: [&[f32]; NR] = core::array::from_fn(|j| {
         let j = j.min(nr.saturating_sub(1));
         &w[j * k_len..(j + 1) * k_len]
     });
     let mut i = 0;
-    while i + 3 <= m {
-        micro::<3>(a, lda, i, k_len, &ws, nr, bias, c, ldc, accumulate);
+    while i + 3 <= rows.m {
+        micro::<3>(&rows, i, &ws, &weights, &mut out);
         i += 3;
     }
-    match m - i {
-        2 => micro::<2>(a, lda, i, k_len, &ws, nr, bias, c, ldc, accumulate),
-        1 => micro::<1>(a, lda, i, k_len, &ws, nr, bias, c, ldc, accumulate),
+    match rows.m - i {
+        2 => micro::<2>(&rows, i, &ws, &weights, &mut out),
+        1 => micro::<1>(&rows, i, &ws, &weights, &mut out),
         _ => {}
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Rows `i..i + MR` of the product, against the weight rows `ws`.
 #[inline(always)]
 fn micro<const MR: usize>(
-    a: &[f32],
-    lda: usize,
+    rows: &Rows<'_>,
     i: usize,
-    k_len: usize,
     ws: &[&[f32]; NR],
-    nr: usize,
-    bias: &[f32; NR],
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
+    weights: &WeightRows<'_>,
+    out: &mut Out<'_>,
 ) {
+    let Rows { a, lda, k_len, .. } = *rows;
+    let WeightRows { nr, bias, .. } = *weights;
     let k8 = k_len & !7;
     let rows: [&[f32]; MR] = core::array::from_fn(|r| &a[(i + r) * lda..(i + r) * lda + k_len]);
     let mut acc = [[(zero(), zero()); NR]; MR];
@@ -138,9 +125,7 @@ fn micro<const MR: usize>(
             for kk in k8..k_len {
                 s += rows[r][kk] * ws[j][kk];
             }
-            let v = s + bias[j];
-            let o = &mut c[(i + r) * ldc + j];
-            *o = if accumulate { *o + v } else { v };
+            out.put(i + r, j, s + bias[j]);
         }
     }
 }

@@ -2,7 +2,7 @@
 //! into SIMD on any target (SSE2, NEON, ...), then a fixed pairwise reduction, so the result
 //! is the same on every target.
 
-use super::NR;
+use super::{Head, Out, Rows, RowsQ8, WeightRows, WeightRowsQ8};
 
 const LANES: usize = 8;
 
@@ -180,11 +180,12 @@ pub(crate) fn layer_norm_in_place(x: &mut [f32], w: &[f32], b: &[f32], eps: f32)
 pub(crate) fn attend(
     q: &[f32],
     kv: &[f32],
-    (offset, att): (usize, usize),
+    head: Head,
     scores: &mut [f32],
     out: &mut [f32],
     dot: impl Fn(&[f32], &[f32]) -> f32,
 ) {
+    let Head { offset, att } = head;
     let hd = q.len();
     let scale = libm::sqrtf(hd as f32);
     let mut max = f32::NEG_INFINITY;
@@ -227,25 +228,13 @@ pub(crate) fn attend(
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn block(
-    a: &[f32],
-    lda: usize,
-    m: usize,
-    k_len: usize,
-    w: &[f32],
-    nr: usize,
-    bias: &[f32; NR],
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
-) {
+pub(crate) fn block(rows: Rows<'_>, weights: WeightRows<'_>, mut out: Out<'_>) {
+    let Rows { a, lda, m, k_len } = rows;
+    let WeightRows { w, nr, bias } = weights;
     for i in 0..m {
         let row = &a[i * lda..i * lda + k_len];
         for j in 0..nr {
-            let v = dot(row, &w[j * k_len..(j + 1) * k_len]) + bias[j];
-            let out = &mut c[i * ldc + j];
-            *out = if accumulate { *out + v } else { v };
+            out.put(i, j, dot(row, &w[j * k_len..(j + 1) * k_len]) + bias[j]);
         }
     }
 }
@@ -343,20 +332,9 @@ pub(crate) fn nibbles_i8(bytes: &[u8], zero: i8, out: &mut [i8]) {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn block_q8(
-    qa: &[i8],
-    da: &[f32],
-    m: usize,
-    k_len: usize,
-    qw: &[i8],
-    dw: &[f32],
-    nr: usize,
-    bias: &[f32; NR],
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
-) {
+pub(crate) fn block_q8(rows: RowsQ8<'_>, weights: WeightRowsQ8<'_>, mut out: Out<'_>) {
+    let RowsQ8 { qa, da, m, k_len } = rows;
+    let WeightRowsQ8 { qw, dw, nr, bias } = weights;
     let nb = k_len / 32;
     for i in 0..m {
         for j in 0..nr {
@@ -367,9 +345,7 @@ pub(crate) fn block_q8(
                 let dot: i32 = a.iter().zip(w).map(|(x, y)| *x as i32 * *y as i32).sum();
                 acc += da[i * nb + b] * dw[j * nb + b] * dot as f32;
             }
-            let v = acc + bias[j];
-            let out = &mut c[i * ldc + j];
-            *out = if accumulate { *out + v } else { v };
+            out.put(i, j, acc + bias[j]);
         }
     }
 }

@@ -87,9 +87,9 @@ fn store_rows<const R: usize>(
     acc: &[[__m256; 2]; R],
     (bias, nr): (&[f32], usize),
     i: usize,
-    (c, ldc): (&mut [f32], usize),
-    accumulate: bool,
+    out: super::Out<'_>,
 ) {
+    let super::Out { c, ldc, accumulate } = out;
     if nr == PANEL {
         // Whole rows in vectors: the same sums as below (`s + b`, then `o + v`).
         let bias = &bias[..PANEL];
@@ -158,7 +158,7 @@ fn panel_rows<const R: usize>(
             acc[1] = _mm256_fmadd_ps(x, w1, acc[1]);
         }
     }
-    store_rows(&acc, (p.bias, p.nr), i, (c, ldc), accumulate);
+    store_rows(&acc, (p.bias, p.nr), i, super::Out { c, ldc, accumulate });
 }
 
 /// The portable causal softmax row compiled for AVX2 (the same values).
@@ -734,7 +734,7 @@ fn $name<const R: usize, const MODE: u8>(
             }
         }
     }
-    store_rows(&tile, (p.bias, p.nr), i, (c, ldc), accumulate);
+    store_rows(&tile, (p.bias, p.nr), i, super::Out { c, ldc, accumulate });
 }
     };
 }
@@ -925,7 +925,11 @@ mod tests {
                     &mut want[r.clone()],
                 );
             }
-            let set = (0, step, count);
+            let set = crate::kernels::RowSet {
+                first: 0,
+                step,
+                count,
+            };
             for (what, kernel) in [("avx2", avx2), ("portable", portable)] {
                 let mut got = std::vec![7.0f32; rows * h];
                 let mut src = x.clone();
