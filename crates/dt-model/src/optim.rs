@@ -103,11 +103,19 @@ struct StepConstants {
     lr: f32,
 }
 
-/// The learning rate at `step` (from 0): linear warm-up to `lr` over `warmup` steps, then
-/// constant (the reference implementation's schedule).
-/// The learning rate of step `step` (from 0) of `cfg`: the warm-up, then a cosine from `lr`
-/// to `lr · final_lr_fraction` at the last step (constant when the fraction is 1).
-pub fn scheduled_lr(cfg: &crate::TrainConfig, step: usize) -> f64 {
+/// A learning-rate schedule: linear warm-up to `lr` over `warmup_steps`, then a cosine to
+/// `lr · final_lr_fraction` at the last of `steps` (constant when the fraction is 1, the
+/// reference implementation's schedule).
+#[derive(Debug, Clone, Copy)]
+pub struct LrSchedule {
+    pub lr: f64,
+    pub warmup_steps: usize,
+    pub steps: usize,
+    pub final_lr_fraction: f64,
+}
+
+/// The learning rate of step `step` (from 0) of `cfg`.
+pub fn scheduled_lr(cfg: &LrSchedule, step: usize) -> f64 {
     let warm = warmup_lr(cfg.lr, cfg.warmup_steps, step);
     if cfg.final_lr_fraction >= 1.0 || step < cfg.warmup_steps {
         return warm;
@@ -295,18 +303,17 @@ mod tests {
         assert_eq!(warmup_lr(1.0, 4, 3), 1.0);
         assert_eq!(warmup_lr(1.0, 4, 100), 1.0);
         assert_eq!(warmup_lr(0.5, 0, 0), 0.5);
-        let cfg = crate::TrainConfig {
+        let cfg = LrSchedule {
             steps: 110,
             warmup_steps: 10,
             lr: 1.0,
             final_lr_fraction: 0.1,
-            ..crate::TrainConfig::default()
         };
         assert_eq!(scheduled_lr(&cfg, 9), 1.0);
         assert_eq!(scheduled_lr(&cfg, 10), 1.0);
         assert!((scheduled_lr(&cfg, 60) - 0.55).abs() < 0.01);
         assert!((scheduled_lr(&cfg, 109) - 0.1).abs() < 1e-12);
-        let constant = crate::TrainConfig {
+        let constant = LrSchedule {
             final_lr_fraction: 1.0,
             ..cfg
         };

@@ -21,7 +21,7 @@ use crate::dropout::Dropout;
 use crate::error::{ModelError, Result};
 use crate::model::DecisionTransformer;
 use crate::norm::Normalization;
-use crate::optim::{clip_factor, grad_norm, scheduled_lr, AdamW, AdamWParams};
+use crate::optim::{clip_factor, grad_norm, scheduled_lr, AdamW, AdamWParams, LrSchedule};
 use crate::Checkpoint;
 
 /// How to train.
@@ -600,7 +600,13 @@ impl<L: Learner> Trainer<L> {
         if !value.is_finite() || !norm.is_finite() {
             return Err(ModelError::Diverged { step: i + 1 });
         }
-        let lr = scheduled_lr(&self.cfg, i);
+        let schedule = LrSchedule {
+            lr: self.cfg.lr,
+            warmup_steps: self.cfg.warmup_steps,
+            steps: self.cfg.steps,
+            final_lr_fraction: self.cfg.final_lr_fraction,
+        };
+        let lr = scheduled_lr(&schedule, i);
         self.opt.step(
             &self.vars,
             &grads,

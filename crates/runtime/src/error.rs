@@ -128,7 +128,7 @@ impl fmt::Display for Error {
                 write!(
                     f,
                     "format version {v} is not supported (this runtime reads 1 to {})",
-                    crate::format::VERSION
+                    crate::version::VERSION
                 )
             }
             Error::LengthMismatch { header, actual } => write!(

@@ -7,10 +7,7 @@ use crate::Error;
 
 /// The first six bytes of every blob.
 pub const MAGIC: [u8; 6] = *b"TINYDT";
-/// The newest format version this runtime reads and writes: 2 adds the return horizon (the
-/// config block's reserved u16 in version 1). A blob without a horizon is written as
-/// version 1, byte for byte what earlier runtimes wrote and read.
-pub const VERSION: u16 = 2;
+pub use crate::version::VERSION;
 
 /// The version a blob with return horizon `horizon` is written as.
 pub fn version_for(horizon: usize) -> u16 {

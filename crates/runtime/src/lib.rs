@@ -145,6 +145,7 @@ pub mod quant;
 mod tensor;
 #[cfg(feature = "alloc")]
 mod trajectory;
+mod version;
 #[cfg(feature = "alloc")]
 pub mod writer;
 

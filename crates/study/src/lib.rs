@@ -26,6 +26,7 @@ pub mod records;
 pub mod report;
 pub mod run_config;
 pub mod shards;
+mod stage;
 pub mod stamp;
 pub mod training;
 

@@ -1450,7 +1450,7 @@ mod tests {
             reward: dt_sim::RewardKind::Paper,
             draws: &[],
         };
-        let stages: Vec<StageTime> = crate::pipeline::Stage::ALL
+        let stages: Vec<StageTime> = crate::stage::Stage::ALL
             .iter()
             .enumerate()
             .map(|(i, stage)| StageTime {
