@@ -94,27 +94,27 @@ fn parse_segments(s: &str) -> anyhow::Result<Option<[f32; 2]>> {
     Ok(Some(r))
 }
 
-/// Runs `tinydt collect`.
-pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
-    if args.index {
-        let PartsStatus {
-            missing, config, ..
-        } = index_from_parts(&args.out)?;
-        let total = config.episodes;
-        if missing > 0 {
-            bail!(
+/// `tinydt collect --index`: `dataset.json` from every shard's record, once all are in.
+fn index_only(args: &CollectArgs) -> anyhow::Result<()> {
+    let PartsStatus {
+        missing, config, ..
+    } = index_from_parts(&args.out)?;
+    let total = config.episodes;
+    if missing > 0 {
+        bail!(
                 "{}: {missing} of {total} episodes are in no shard's record yet; run the missing shards",
                 args.out.display()
             );
-        }
-        println!(
-            "index: {} ({total} episodes)",
-            args.out.join("dataset.json").display()
-        );
-        return Ok(());
     }
-    let shard = args.shard.resolve()?;
-    let (model, env_config) = args.robot.load()?;
+    println!(
+        "index: {} ({total} episodes)",
+        args.out.join("dataset.json").display()
+    );
+    Ok(())
+}
+
+/// The collection the flags describe, checked.
+fn collect_config(args: &CollectArgs) -> anyhow::Result<CollectConfig> {
     let gaits = args
         .gaits
         .iter()
@@ -140,6 +140,29 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
             "--velocity sets one commanded speed per episode: add --segments none (by default the stride changes within each episode)"
         );
     }
+    Ok(cfg)
+}
+
+/// The bytes of the episode files in `dir`.
+fn episode_bytes(dir: &std::path::Path) -> u64 {
+    std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter(|e| e.path().extension().and_then(|x| x.to_str()) == Some("mcap"))
+                .filter_map(|e| e.metadata().ok().map(|m| m.len()))
+                .sum()
+        })
+        .unwrap_or(0)
+}
+
+/// Runs `tinydt collect`.
+pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
+    if args.index {
+        return index_only(args);
+    }
+    let shard = args.shard.resolve()?;
+    let (model, env_config) = args.robot.load()?;
+    let cfg = collect_config(args)?;
     let urdf = args.robot.urdf_text()?;
     let total = cfg.episodes;
     let range = shard.map_or(0..total, |s| s.range(total));
@@ -187,15 +210,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
         }
     }
     let seconds = start.elapsed().as_secs_f64();
-    let bytes: u64 = std::fs::read_dir(&args.out)
-        .map(|d| {
-            d.filter_map(|e| e.ok())
-                .filter(|e| e.path().extension().and_then(|x| x.to_str()) == Some("mcap"))
-                .filter_map(|e| e.metadata().ok().map(|m| m.len()))
-                .sum()
-        })
-        .unwrap_or(0);
-    print_summary(args, &metas, seconds, bytes);
+    print_summary(args, &metas, seconds, episode_bytes(&args.out));
     Ok(())
 }
 

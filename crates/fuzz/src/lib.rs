@@ -236,6 +236,76 @@ fn hash(bytes: &[u8]) -> u64 {
     })
 }
 
+/// What is wrong with `target`'s check of `input`, if anything (a panic, a wrong answer, an
+/// allocation past the bound), and the largest allocation it made.
+fn check_one<G, C>(target: &Target<G, C>, input: &[u8]) -> (Option<String>, usize)
+where
+    C: Fn(&[u8]) -> Result<(), String> + Sync,
+{
+    let (outcome, largest) =
+        largest_allocation(|| catch_unwind(AssertUnwindSafe(|| (target.check)(input))));
+    let fault = match outcome {
+        Err(p) => Some(format!(
+            "panicked: {}",
+            p.downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| p.downcast_ref::<&str>().copied())
+                .unwrap_or("(no message)")
+        )),
+        Ok(Err(wrong)) => Some(format!("wrong answer: {wrong}")),
+        Ok(Ok(())) if largest > target.factor * input.len() + target.slack => Some(format!(
+            "allocated {largest} bytes at once for a {}-byte input (bound {} · n + {})",
+            input.len(),
+            target.factor,
+            target.slack
+        )),
+        Ok(Ok(())) => None,
+    };
+    (fault, largest)
+}
+
+/// `budget`'s generated cases, each checked by `one`, on `threads` threads; the first fault.
+fn run_cases<G>(
+    generate: &G,
+    one: &(dyn Fn(&[u8], &str) -> Result<(), String> + Sync),
+    budget: Budget,
+    threads: usize,
+) -> Option<String>
+where
+    G: Fn(&mut Rng) -> Vec<u8> + Sync,
+{
+    let threads = threads.max(1) as u64;
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    let faults: Vec<String> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let failed = &failed;
+                s.spawn(move || {
+                    let mut i = t;
+                    while i < budget.cases && !failed.load(std::sync::atomic::Ordering::Relaxed) {
+                        let seed = budget.seed + i;
+                        let input = generate(&mut Rng::new(seed));
+                        if let Err(fault) = one(&input, &format!("case {seed}")) {
+                            failed.store(true, std::sync::atomic::Ordering::Relaxed);
+                            return Some(fault);
+                        }
+                        i += threads;
+                    }
+                    None
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .filter_map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Some("a generator panicked".into()))
+            })
+            .collect()
+    });
+    faults.into_iter().next()
+}
+
 /// Runs `target`: its corpus in `corpus_root/NAME/` (every file, sorted), then `budget`'s
 /// cases on `threads` threads. Panics (failing the test) on the first crash, wrong answer or
 /// allocation past the bound, after saving the input to the corpus folder.
@@ -257,25 +327,7 @@ where
     let start = Instant::now();
     let worst = std::sync::Mutex::new(0.0f64);
     let one = |input: &[u8], origin: &str| {
-        let (outcome, largest) =
-            largest_allocation(|| catch_unwind(AssertUnwindSafe(|| (target.check)(input))));
-        let fault = match outcome {
-            Err(p) => Some(format!(
-                "panicked: {}",
-                p.downcast_ref::<String>()
-                    .map(String::as_str)
-                    .or_else(|| p.downcast_ref::<&str>().copied())
-                    .unwrap_or("(no message)")
-            )),
-            Ok(Err(wrong)) => Some(format!("wrong answer: {wrong}")),
-            Ok(Ok(())) if largest > target.factor * input.len() + target.slack => Some(format!(
-                "allocated {largest} bytes at once for a {}-byte input (bound {} · n + {})",
-                input.len(),
-                target.factor,
-                target.slack
-            )),
-            Ok(Ok(())) => None,
-        };
+        let (fault, largest) = check_one(target, input);
         if !input.is_empty() {
             let ratio = largest as f64 / input.len() as f64;
             let mut w = worst.lock().unwrap_or_else(|e| e.into_inner());
@@ -301,36 +353,7 @@ where
             panic!("{fault}");
         }
     }
-    let threads = threads.max(1) as u64;
-    let failed = std::sync::atomic::AtomicBool::new(false);
-    let faults: Vec<String> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let (one, failed) = (&one, &failed);
-                s.spawn(move || {
-                    let mut i = t;
-                    while i < budget.cases && !failed.load(std::sync::atomic::Ordering::Relaxed) {
-                        let seed = budget.seed + i;
-                        let input = (target.generate)(&mut Rng::new(seed));
-                        if let Err(fault) = one(&input, &format!("case {seed}")) {
-                            failed.store(true, std::sync::atomic::Ordering::Relaxed);
-                            return Some(fault);
-                        }
-                        i += threads;
-                    }
-                    None
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .filter_map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Some("a generator panicked".into()))
-            })
-            .collect()
-    });
-    if let Some(fault) = faults.into_iter().next() {
+    if let Some(fault) = run_cases(&target.generate, &one, budget, threads) {
         panic!("{fault}");
     }
     let seconds = start.elapsed().as_secs_f64().max(1e-9);

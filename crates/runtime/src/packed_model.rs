@@ -78,12 +78,13 @@ impl<'m> PackedModel<'m> {
         qscratch: &mut [i8],
         actions: &mut [f32],
     ) -> Result<(), Error> {
-        let pass = Pass {
-            contexts,
-            carried: None,
-        };
         let buffers = Buffers { scratch, qscratch };
-        self.model
-            .run(&self.plan, self.pack(), pass, buffers, actions)
+        self.model.run(
+            &self.plan,
+            self.pack(),
+            Pass::of(contexts),
+            buffers,
+            actions,
+        )
     }
 }

@@ -484,11 +484,7 @@ where
             finish(window, ran, action)
         }
         None => {
-            let pass = Pass {
-                contexts: &[ctx],
-                carried: None,
-            };
-            let ran = model.run(plan, pack, pass, buffers, action);
+            let ran = model.run(plan, pack, Pass::of(&[ctx]), buffers, action);
             finish(window, ran, action)
         }
     }

@@ -197,7 +197,11 @@ pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>
     let mut wd = w.decoder_with(kernel);
     let wbuf = &mut *exec.wbuf;
     weights.blocks::<NR>(kernel, |n, nr, bias| {
-        let out = &mut dest.c[n - n0..];
+        let out = Out {
+            c: &mut dest.c[n - n0..],
+            ldc,
+            accumulate,
+        };
         if let Some(q) = q8.as_mut() {
             let nb = k_len / 32;
             for j in 0..nr {
@@ -213,15 +217,7 @@ pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>
             let (qw, dw) = (&q.qw[..nr * k_len], &q.dw[..nr * nb]);
             let rows = RowsQ8 { qa, da, m, k_len };
             let weights = WeightRowsQ8 { qw, dw, nr, bias };
-            kernel.block_q8(
-                rows,
-                weights,
-                Out {
-                    c: out,
-                    ldc,
-                    accumulate,
-                },
-            );
+            kernel.block_q8(rows, weights, out);
         } else {
             for j in 0..nr {
                 wd.decode(n + j, k0, &mut wbuf[j * k_len..(j + 1) * k_len]);
@@ -229,15 +225,7 @@ pub(super) fn linear(exec: &mut Exec<'_>, input: Input<'_>, weights: Weights<'_>
             let wrows = &wbuf[..nr * k_len];
             let rows = Rows { a, lda, m, k_len };
             let weights = WeightRows { w: wrows, nr, bias };
-            kernel.block(
-                rows,
-                weights,
-                Out {
-                    c: out,
-                    ldc,
-                    accumulate,
-                },
-            );
+            kernel.block(rows, weights, out);
         }
     });
 }

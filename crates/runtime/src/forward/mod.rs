@@ -71,6 +71,16 @@ pub(crate) struct Pass<'p, 'c> {
     pub(crate) carried: Option<&'p mut [Carried<'c>]>,
 }
 
+impl<'p> Pass<'p, '_> {
+    /// `contexts` with nothing carried.
+    pub(crate) fn of(contexts: &'p [Context<'p>]) -> Self {
+        Pass {
+            contexts,
+            carried: None,
+        }
+    }
+}
+
 /// The caller's memory for a pass: `scratch` f32 values and, on the int8 path, `qscratch`
 /// i8 codes.
 #[derive(Debug)]
@@ -207,11 +217,13 @@ impl Model<'_> {
         qscratch: &mut [i8],
         actions: &mut [f32],
     ) -> Result<(), Error> {
-        let pass = Pass {
-            contexts,
-            carried: None,
-        };
-        self.run(plan, None, pass, Buffers { scratch, qscratch }, actions)
+        self.run(
+            plan,
+            None,
+            Pass::of(contexts),
+            Buffers { scratch, qscratch },
+            actions,
+        )
     }
 
     /// f32 values per token a policy carries from step to step: block 0's query, key and value.

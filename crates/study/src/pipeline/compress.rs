@@ -7,6 +7,26 @@ use super::run::{note, *};
 use crate::catalogue::{checkpoint_of, NamedVariant};
 use crate::records::{write_json, PruneRecord, SizeRecord, VariantId, VariantRecord};
 
+/// The blob `file` measured on the board with the `tinydt` binary `board`. A board run that
+/// fails is reported once and not retried (`board` becomes None): the variants stay, without
+/// their ESP32 time, rather than losing the stage's work.
+fn on_the_board(
+    r: &Run,
+    board: &mut Option<std::path::PathBuf>,
+    file: &std::path::Path,
+) -> Option<crate::board::BoardRecord> {
+    let tinydt = board.as_ref()?;
+    match crate::board::measure(file, tinydt) {
+        Ok(b) => Some(b),
+        Err(e) => {
+            let why = crate::error::error_line(&e);
+            note!(r, "      the board's cost is not measured: {why}");
+            *board = None;
+            None
+        }
+    }
+}
+
 /// Stage 4: every variant as a `.tdt` blob (`models/variants.json`).
 pub(super) fn compress_variants(
     r: &Run,
@@ -55,23 +75,7 @@ pub(super) fn compress_variants(
         crate::records::write_atomic(&models.join(&file), &made.blob)?;
         let m = dt_runtime::Model::parse(&made.blob)?;
         let stats = dt_compress::BlobStats::of(&m);
-        // A board run that fails is reported once and not retried: the variants stay, without
-        // their ESP32 time, rather than losing the stage's work.
-        let on_board = match &board {
-            Some(tinydt) => match crate::board::measure(&models.join(&file), tinydt) {
-                Ok(b) => Some(b),
-                Err(e) => {
-                    note!(
-                        r,
-                        "      the board's cost is not measured: {}",
-                        crate::error::error_line(&e)
-                    );
-                    board = None;
-                    None
-                }
-            },
-            None => None,
-        };
+        let on_board = on_the_board(r, &mut board, &models.join(&file));
         let size = SizeRecord {
             file_bytes: made.blob.len() as u64,
             params: stats.params,
