@@ -264,10 +264,13 @@ where
     (fault, largest)
 }
 
+/// Checks one input (its bytes, and where it came from for the message).
+type CheckOne<'a> = &'a (dyn Fn(&[u8], &str) -> Result<(), String> + Sync);
+
 /// `budget`'s generated cases, each checked by `one`, on `threads` threads; the first fault.
 fn run_cases<G>(
     generate: &G,
-    one: &(dyn Fn(&[u8], &str) -> Result<(), String> + Sync),
+    one: CheckOne<'_>,
     budget: Budget,
     threads: usize,
 ) -> Option<String>
