@@ -521,6 +521,18 @@ fn loss_chart(models: &Path) -> String {
     )
 }
 
+/// The filmstrip's rows: the first evaluation episode of the expert, fp32 and Q4, where logged.
+fn filmstrip_rows(eval: &Path) -> Vec<(String, std::path::PathBuf)> {
+    [EXPERT, FP32, Q4]
+        .iter()
+        .map(|n| {
+            let file = eval.join(format!("{n}-{}", dt_expert::episode_file_name(0)));
+            (n.to_string(), file)
+        })
+        .filter(|(_, p)| p.exists())
+        .collect()
+}
+
 /// Draws `plots/*.svg`; returns whether there is a filmstrip.
 fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> crate::Result<bool> {
     let eval = dir.join("eval");
@@ -588,16 +600,7 @@ fn plots(dir: &Path, parts: &Parts<'_>, report: &Report) -> crate::Result<bool> 
     let (paired, stacked) = movement_plots(report);
     save("return_and_speed.svg", paired)?;
     save("reward_terms.svg", stacked)?;
-    let strips: Vec<(String, std::path::PathBuf)> = [EXPERT, FP32, Q4]
-        .iter()
-        .map(|n| {
-            (
-                n.to_string(),
-                eval.join(format!("{n}-{}", dt_expert::episode_file_name(0))),
-            )
-        })
-        .filter(|(_, p)| p.exists())
-        .collect();
+    let strips = filmstrip_rows(&eval);
     if !strips.is_empty() {
         save("filmstrip.svg", crate::filmstrip::filmstrip_of(&strips)?)?;
     }
