@@ -268,12 +268,7 @@ where
 type CheckOne<'a> = &'a (dyn Fn(&[u8], &str) -> Result<(), String> + Sync);
 
 /// `budget`'s generated cases, each checked by `one`, on `threads` threads; the first fault.
-fn run_cases<G>(
-    generate: &G,
-    one: CheckOne<'_>,
-    budget: Budget,
-    threads: usize,
-) -> Option<String>
+fn run_cases<G>(generate: &G, one: CheckOne<'_>, budget: Budget, threads: usize) -> Option<String>
 where
     G: Fn(&mut Rng) -> Vec<u8> + Sync,
 {
