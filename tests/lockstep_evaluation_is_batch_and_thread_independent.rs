@@ -50,7 +50,7 @@ fn batched(model: &Model<'_>, batch: usize, threads: usize) -> Vec<EpisodeResult
         &env,
         config,
         |b| RuntimeBatch::new(*model, plan(b), 30.0).unwrap(),
-        &|_| {},
+        dt_sim::Watch::NONE,
     )
     .unwrap()
 }
@@ -69,7 +69,7 @@ fn batches_and_threads_give_the_one_at_a_time_results() {
             ..EvalConfig::new(7, 3)
         },
         |_| RuntimePolicy::new(model, plan, 30.0).unwrap(),
-        &|_| {},
+        dt_sim::Watch::NONE,
     )
     .unwrap();
     assert!(

@@ -196,14 +196,12 @@ fn evaluate_shown(
             live.step(index, t);
         }
     };
-    let results = dt_eval::evaluate_observed(
-        robot.model,
-        robot.env,
-        config,
-        what,
-        &|_| bar.inc(1),
-        &on_step,
-    );
+    let on_done = |_: &dt_sim::EpisodeResult| bar.inc(1);
+    let watch = dt_eval::Watch {
+        on_done: &on_done,
+        on_step: &on_step,
+    };
+    let results = dt_eval::evaluate(robot.model, robot.env, config, what, watch);
     bar.finish_and_clear();
     Ok(results?)
 }

@@ -12,7 +12,7 @@ use dt_sim::{quantile, EvalConfig, EvalSummary, Rng};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EvalError, Result};
-use crate::{evaluate, PolicyRun};
+use crate::{evaluate, PolicyRun, Watch};
 
 /// The demonstrations' returns a sweep spans.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -217,7 +217,8 @@ pub fn sweep(
         .iter()
         .map(|&target| {
             let run = what.at(target as f32);
-            let results = evaluate(robot.model, robot.env, config, &run, &|_| on_done())?;
+            let done = |_: &dt_sim::EpisodeResult| on_done();
+            let results = evaluate(robot.model, robot.env, config, &run, Watch::done(&done))?;
             let s = EvalSummary::of(&results);
             Ok(SweepPoint {
                 target,

@@ -5,8 +5,8 @@ use std::sync::Arc;
 
 use dt_model::{BcModel, DecisionTransformer, Normalization};
 use dt_sim::{
-    evaluate_batched_observed, evaluate_observed as sim_evaluate, EnvConfig, EpisodeResult,
-    EvalConfig, OnStep, Policy, RobotModel, RuntimeBatch, Stand, Trot,
+    evaluate as sim_evaluate, evaluate_batched, EnvConfig, EpisodeResult, EvalConfig, Policy,
+    RobotModel, RuntimeBatch, Stand, Trot, Watch,
 };
 
 use crate::error::{EvalError, Result};
@@ -141,33 +141,19 @@ impl LoadedPolicy {
         })
     }
 
-    /// Runs it on `config.episodes` randomised episodes (results in index order), calling
-    /// `on_done` after each.
+    /// Runs it on `config.episodes` randomised episodes (results in index order), `watch`
+    /// seeing them as they run.
     pub fn evaluate(
         &self,
         robot: &Arc<RobotModel>,
         env: &EnvConfig,
         config: EvalConfig,
-        on_done: &(dyn Fn(&EpisodeResult) + Sync),
-    ) -> Result<Vec<EpisodeResult>> {
-        self.evaluate_observed(robot, env, config, on_done, &|_, _| {})
-    }
-
-    /// [`LoadedPolicy::evaluate`] with `on_step` seeing every step (a live view).
-    pub fn evaluate_observed(
-        &self,
-        robot: &Arc<RobotModel>,
-        env: &EnvConfig,
-        config: EvalConfig,
-        on_done: &(dyn Fn(&EpisodeResult) + Sync),
-        on_step: OnStep<'_>,
+        watch: Watch<'_>,
     ) -> Result<Vec<EpisodeResult>> {
         let results = match &self.kind {
-            Kind::Stand => sim_evaluate(robot, env, config, |_| Stand, on_done, on_step),
-            Kind::Trot => sim_evaluate(robot, env, config, |_| Trot::default(), on_done, on_step),
-            Kind::Expert(e) => {
-                sim_evaluate(robot, env, config, |_| e.as_ref().clone(), on_done, on_step)
-            }
+            Kind::Stand => sim_evaluate(robot, env, config, |_| Stand, watch),
+            Kind::Trot => sim_evaluate(robot, env, config, |_| Trot::default(), watch),
+            Kind::Expert(e) => sim_evaluate(robot, env, config, |_| e.as_ref().clone(), watch),
             Kind::Blob(b) => {
                 let blob = b.model()?;
                 let batch = |n| RuntimeBatch::new(blob, blob_plan(b.int8, n), b.target);
@@ -175,7 +161,7 @@ impl LoadedPolicy {
                 // model and target cannot fail to build.
                 batch(config.batch.max(1)).map_err(|e| self.refused(e))?;
                 let make = |n| batch(n).expect("checked model");
-                evaluate_batched_observed(robot, env, config, make, on_done, on_step)
+                evaluate_batched(robot, env, config, make, watch)
             }
             Kind::Dt {
                 model,
@@ -184,11 +170,11 @@ impl LoadedPolicy {
             } => {
                 let make =
                     |_| crate::CandlePolicy::new(model, norm, *target).expect("checked target");
-                sim_evaluate(robot, env, config, make, on_done, on_step)
+                sim_evaluate(robot, env, config, make, watch)
             }
             Kind::Bc { model, norm } => {
                 let make = |_| crate::BcPolicy::new(model, norm);
-                sim_evaluate(robot, env, config, make, on_done, on_step)
+                sim_evaluate(robot, env, config, make, watch)
             }
         };
         Ok(results?)
@@ -216,27 +202,16 @@ fn blob_plan(int8: bool, batch: usize) -> dt_runtime::Plan {
         .with_int8(int8)
 }
 
-/// Runs `run` on `config.episodes` randomised episodes (results in index order).
+/// Runs `run` on `config.episodes` randomised episodes (results in index order), `watch`
+/// seeing them as they run ([`Watch::NONE`]: nothing).
 pub fn evaluate(
     robot: &Arc<RobotModel>,
     env: &EnvConfig,
     config: EvalConfig,
     run: &PolicyRun,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+    watch: Watch<'_>,
 ) -> Result<Vec<EpisodeResult>> {
-    evaluate_observed(robot, env, config, run, on_done, &|_, _| {})
-}
-
-/// [`evaluate`] with `on_step` seeing every step (a live view).
-pub fn evaluate_observed(
-    robot: &Arc<RobotModel>,
-    env: &EnvConfig,
-    config: EvalConfig,
-    run: &PolicyRun,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
-    on_step: OnStep<'_>,
-) -> Result<Vec<EpisodeResult>> {
-    LoadedPolicy::load(run, robot, env)?.evaluate_observed(robot, env, config, on_done, on_step)
+    LoadedPolicy::load(run, robot, env)?.evaluate(robot, env, config, watch)
 }
 
 /// A policy file's CRC-32 and length (`builtin` for stand, trot and the expert): what a

@@ -5,7 +5,7 @@
 //!   names the CLI takes or built directly.
 //! - [`load`]: blobs, checkpoints and demonstrations read with the file named in every error.
 //! - [`CandlePolicy`], [`BcPolicy`]: candle checkpoints as a [`dt_sim::Policy`].
-//! - [`evaluate`], [`evaluate_observed`]: a policy on seeded randomised episodes, a blob's
+//! - [`evaluate`]: a policy on seeded randomised episodes (a [`Watch`] sees them run), a blob's
 //!   episodes served in lockstep batches by dt-runtime.
 //! - [`conditioning`]: does a decision transformer obey its target return (the sweep and the
 //!   return token's probe).
@@ -16,11 +16,11 @@
 //!   back into exactly the unsharded results.
 //!
 //! ```no_run
-//! use dt_eval::{evaluate, PolicySpec};
+//! use dt_eval::{evaluate, PolicySpec, Watch};
 //! let model = std::sync::Arc::new(dt_sim::RobotModel::bittle());
 //! let env = dt_sim::EnvConfig::default();
 //! let spec = PolicySpec::blob("runs/quick/models/q4.tdt");
-//! let results = evaluate(&model, &env, dt_sim::EvalConfig::new(20, 0), &spec.run(), &|_| {})?;
+//! let results = evaluate(&model, &env, dt_sim::EvalConfig::new(20, 0), &spec.run(), Watch::NONE)?;
 //! println!("{}", dt_sim::EvalSummary::of(&results).reward.mean);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -38,9 +38,8 @@ mod spec;
 
 pub use adapters::{BcPolicy, CandlePolicy};
 pub use conditioning::{Conditioning, DemoReturns, Measurement, RobotEnv, SweepPoint, TokenProbe};
+pub use dt_sim::Watch;
 pub use error::EvalError;
-pub use evaluate::{
-    batch_or_default, evaluate, evaluate_observed, policy_digest, LoadedPolicy, DEFAULT_BATCH,
-};
+pub use evaluate::{batch_or_default, evaluate, policy_digest, LoadedPolicy, DEFAULT_BATCH};
 pub use pilot::SimPilot;
 pub use spec::{PolicyRun, PolicySpec, POLICY_NAMES};

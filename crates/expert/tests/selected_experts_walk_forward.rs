@@ -27,7 +27,14 @@ fn check(gait: GaitKind) {
         )
         .unwrap()
     };
-    let results = evaluate(&model, &EnvConfig::default(), config, make, &|_| {}).unwrap();
+    let results = evaluate(
+        &model,
+        &EnvConfig::default(),
+        config,
+        make,
+        dt_sim::Watch::NONE,
+    )
+    .unwrap();
     let s = EvalSummary::of(&results);
     assert!(
         s.fall_rate < 0.05,

@@ -52,8 +52,8 @@ pub use robot::{
     pose_from_urdf, Body, CollisionShape, Joint, JointKind, RobotModel, Shape, BITTLE_URDF,
 };
 pub use rollout::{
-    evaluate, evaluate_batched, evaluate_batched_observed, evaluate_observed, run_episode,
-    EpisodeResult, EvalConfig, EvalSummary, OnStep, RolloutError, Transition,
+    evaluate, evaluate_batched, run_episode, EpisodeResult, EvalConfig, EvalSummary, OnStep,
+    RolloutError, Transition, Watch,
 };
 #[cfg(feature = "runtime")]
 pub use runtime_policy::{RuntimeBatch, RuntimePolicy};

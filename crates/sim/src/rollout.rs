@@ -257,21 +257,57 @@ impl EvalConfig {
     }
 }
 
+/// Sees every step of an evaluation: the episode's index and the transition (from worker
+/// threads, episodes interleaved).
+pub type OnStep<'a> = &'a (dyn Fn(usize, &Transition<'_>) + Sync);
+
+/// What sees an evaluation as it runs, from worker threads: each episode as it ends (a
+/// progress bar, say) and each step (a live view), episodes interleaved.
+#[derive(Clone, Copy)]
+pub struct Watch<'a> {
+    /// Called with each episode's result as it ends.
+    pub on_done: &'a (dyn Fn(&EpisodeResult) + Sync),
+    /// Called with every step.
+    pub on_step: OnStep<'a>,
+}
+
+impl<'a> Watch<'a> {
+    /// Nothing watches.
+    pub const NONE: Watch<'static> = Watch {
+        on_done: &|_| {},
+        on_step: &|_, _| {},
+    };
+
+    /// Only the episodes' ends are watched.
+    pub fn done(on_done: &'a (dyn Fn(&EpisodeResult) + Sync)) -> Watch<'a> {
+        Watch {
+            on_done,
+            on_step: &|_, _| {},
+        }
+    }
+}
+
+impl std::fmt::Debug for Watch<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Watch")
+    }
+}
+
 /// Runs `config.episodes` episodes in parallel, a fresh policy from `make_policy(index)` for
-/// each, and returns their results in index order. `on_done` is called as each one finishes
-/// (from worker threads), for progress bars.
+/// each, and returns their results in index order; `watch` sees them as they run.
 pub fn evaluate<P, F>(
     model: &Arc<RobotModel>,
     env_config: &EnvConfig,
     config: EvalConfig,
     make_policy: F,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
+    watch: Watch<'_>,
 ) -> Result<Vec<EpisodeResult>, RolloutError>
 where
     P: Policy,
     F: Fn(usize) -> P + Sync,
 {
-    evaluate_observed(model, env_config, config, make_policy, on_done, &|_, _| {})
+    let make_batch = |_| EachEpisode::new(&make_policy);
+    evaluate_batched(model, env_config, config, make_batch, watch)
 }
 
 /// [`evaluate`] with a policy that serves a batch of episodes at a time: each worker makes
@@ -285,44 +321,7 @@ pub fn evaluate_batched<B, F>(
     env_config: &EnvConfig,
     config: EvalConfig,
     make_batch: F,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
-) -> Result<Vec<EpisodeResult>, RolloutError>
-where
-    B: BatchPolicy,
-    F: Fn(usize) -> B + Sync,
-{
-    evaluate_batched_observed(model, env_config, config, make_batch, on_done, &|_, _| {})
-}
-
-/// Sees every step of an evaluation: the episode's index and the transition (from worker
-/// threads, episodes interleaved).
-pub type OnStep<'a> = &'a (dyn Fn(usize, &Transition<'_>) + Sync);
-
-/// [`evaluate`] with `on_step` seeing every step (a live view, say).
-pub fn evaluate_observed<P, F>(
-    model: &Arc<RobotModel>,
-    env_config: &EnvConfig,
-    config: EvalConfig,
-    make_policy: F,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
-    on_step: OnStep<'_>,
-) -> Result<Vec<EpisodeResult>, RolloutError>
-where
-    P: Policy,
-    F: Fn(usize) -> P + Sync,
-{
-    let make_batch = |_| EachEpisode::new(&make_policy);
-    evaluate_batched_observed(model, env_config, config, make_batch, on_done, on_step)
-}
-
-/// [`evaluate_batched`] with `on_step` seeing every step.
-pub fn evaluate_batched_observed<B, F>(
-    model: &Arc<RobotModel>,
-    env_config: &EnvConfig,
-    config: EvalConfig,
-    make_batch: F,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
-    on_step: OnStep<'_>,
+    watch: Watch<'_>,
 ) -> Result<Vec<EpisodeResult>, RolloutError>
 where
     B: BatchPolicy,
@@ -352,7 +351,7 @@ where
                 });
             }
             let worker = worker.as_mut().expect("just made");
-            run_lockstep(worker, config.seed, indices, on_done, on_step)
+            run_lockstep(worker, config.seed, indices, watch)
         },
     )?;
     Ok(results.into_iter().flatten().collect())
@@ -369,9 +368,9 @@ fn run_lockstep<B: BatchPolicy>(
     worker: &mut Worker<B>,
     seed: u64,
     indices: std::ops::Range<usize>,
-    on_done: &(dyn Fn(&EpisodeResult) + Sync),
-    on_step: OnStep<'_>,
+    watch: Watch<'_>,
 ) -> Result<Vec<EpisodeResult>, RolloutError> {
+    let Watch { on_done, on_step } = watch;
     let mut episodes = Vec::with_capacity(indices.len());
     for (slot, index) in indices.clone().enumerate() {
         let episode = Episode::begin(

@@ -59,7 +59,7 @@ fn results_do_not_depend_on_the_thread_count_or_batch() {
                 batch,
             },
             |_| Trot::default(),
-            &|_| {},
+            dt_sim::Watch::NONE,
         )
         .unwrap()
     };
@@ -86,7 +86,7 @@ fn a_shard_of_a_run_gives_that_runs_results_for_its_episodes() {
                 period: 0.4 + 0.02 * i as f32,
                 ..Trot::default()
             },
-            &|_| {},
+            dt_sim::Watch::NONE,
         )
         .unwrap()
     };

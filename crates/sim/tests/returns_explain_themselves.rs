@@ -17,7 +17,7 @@ fn the_terms_add_up_to_every_return_and_the_trot_walks_like_a_gait() {
         &noisy,
         EvalConfig::new(4, 3),
         |_| Trot::default(),
-        &|_| {},
+        dt_sim::Watch::NONE,
     );
     let trot = trot.unwrap();
     for r in &trot {
@@ -40,7 +40,14 @@ fn the_terms_add_up_to_every_return_and_the_trot_walks_like_a_gait() {
         assert!(r.heading_change.abs() <= std::f64::consts::PI);
     }
     // Standing still, nothing random: the toes stay down, no strides, barely any motion.
-    let stand = evaluate(&model, &still, EvalConfig::new(2, 3), |_| Stand, &|_| {}).unwrap();
+    let stand = evaluate(
+        &model,
+        &still,
+        EvalConfig::new(2, 3),
+        |_| Stand,
+        dt_sim::Watch::NONE,
+    )
+    .unwrap();
     let s = EvalSummary::of(&stand);
     assert!(
         s.gait.duty_factor.iter().all(|d| *d >= 0.95),

@@ -77,7 +77,7 @@ fn the_open_loop_trot_survives_default_randomisation() {
             batch: 1,
         },
         |_| Trot::default(),
-        &|_| {},
+        dt_sim::Watch::NONE,
     )
     .unwrap();
     let s = EvalSummary::of(&results);

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use dt_expert::{Actor, GaitKind, Recording};
-use dt_sim::{episode_seed, EvalConfig, EvalSummary};
+use dt_sim::{episode_seed, EvalConfig, EvalSummary, Watch};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -61,7 +61,14 @@ pub(super) fn evaluate_shard(
         let results = if range.is_empty() {
             Ok(Vec::new())
         } else {
-            evaluate_policy(&r.robot.model, &r.robot.env, config, &what, &|_| bar.inc(1))
+            let done = |_: &dt_sim::EpisodeResult| bar.inc(1);
+            evaluate_policy(
+                &r.robot.model,
+                &r.robot.env,
+                config,
+                &what,
+                Watch::done(&done),
+            )
         };
         bar.finish();
         let part = EvalShard {
@@ -174,8 +181,14 @@ pub(super) fn evaluate_policies(
                 let bar = r
                     .progress
                     .counter(config.episodes as u64, &format!("episodes ({name})"));
-                let results =
-                    evaluate_policy(&r.robot.model, &r.robot.env, config, &what, &|_| bar.inc(1));
+                let done = |_: &dt_sim::EpisodeResult| bar.inc(1);
+                let results = evaluate_policy(
+                    &r.robot.model,
+                    &r.robot.env,
+                    config,
+                    &what,
+                    Watch::done(&done),
+                );
                 bar.finish();
                 results?
             }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::error::Context;
 use dt_expert::GaitKind;
 use dt_model::{Dataset, DtConfig, ModelKind, TrainConfig, TrainRun};
-use dt_sim::{EvalConfig, EvalSummary};
+use dt_sim::{EvalConfig, EvalSummary, Watch};
 
 use super::run::{note, *};
 use crate::catalogue::{checkpoint_of, variants, NamedVariant};
@@ -156,7 +156,7 @@ impl Scoring {
             &r.robot.env,
             episodes,
             &what,
-            &|_| {},
+            Watch::NONE,
         )?);
         let yardstick = Yardstick {
             episodes: episodes.episodes,
@@ -196,9 +196,9 @@ impl Scoring {
             &format!("selection episodes ({label})"),
         );
         let what = eval_run(&blob.display().to_string(), GaitKind::Trot)?;
-        let results = evaluate_policy(&r.robot.model, &r.robot.env, self.episodes, &what, &|_| {
-            bar.inc(1)
-        });
+        let done = |_: &dt_sim::EpisodeResult| bar.inc(1);
+        let watch = Watch::done(&done);
+        let results = evaluate_policy(&r.robot.model, &r.robot.env, self.episodes, &what, watch);
         bar.finish();
         Ok(Score::of(&EvalSummary::of(&results?)))
     }
