@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use dt_expert::{Actor, GaitKind, Recording};
-use dt_sim::{episode_seed, EvalConfig, EvalSummary, Watch};
+use dt_sim::{episode_seed, EvalConfig, EvalSummary};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -15,7 +15,7 @@ use crate::catalogue::{BC, EXPERT, FP32, Q4};
 use crate::records::{read_json, write_json, EvalRecord};
 use crate::stage::Stage;
 use dt_eval::shard::Shard;
-use dt_eval::{evaluate as evaluate_policy, PolicyRun};
+use dt_eval::PolicyRun;
 
 /// One policy's share of the evaluation (`eval/.shards/NAME.I-of-N.json`).
 #[derive(Debug, Serialize, Deserialize)]
@@ -54,28 +54,16 @@ pub(super) fn evaluate_shard(
     };
     for Evaluated { name, policy } in policies(r, all) {
         let what = eval_run(&policy, gait)?;
-        let bar = r.progress.counter(
-            range.len() as u64,
-            &format!("{} ({name})", shard.label(total)),
-        );
         let results = if range.is_empty() {
-            Ok(Vec::new())
+            Vec::new()
         } else {
-            let done = |_: &dt_sim::EpisodeResult| bar.inc(1);
-            evaluate_policy(
-                &r.robot.model,
-                &r.robot.env,
-                config,
-                &what,
-                Watch::done(&done),
-            )
+            r.evaluate_counted(config, &what, &format!("{} ({name})", shard.label(total)))?
         };
-        bar.finish();
         let part = EvalShard {
             inputs: inputs.clone(),
             episodes: total,
             range: [range.start, range.end],
-            results: results?,
+            results,
         };
         write_json(
             &dir.join(format!("{name}.{}-of-{}.json", shard.index, shard.count)),
@@ -177,21 +165,7 @@ pub(super) fn evaluate_policies(
                 note!(r, "      {name}: evaluated by shards, picked up");
                 results
             }
-            _ => {
-                let bar = r
-                    .progress
-                    .counter(config.episodes as u64, &format!("episodes ({name})"));
-                let done = |_: &dt_sim::EpisodeResult| bar.inc(1);
-                let results = evaluate_policy(
-                    &r.robot.model,
-                    &r.robot.env,
-                    config,
-                    &what,
-                    Watch::done(&done),
-                );
-                bar.finish();
-                results?
-            }
+            _ => r.evaluate_counted(config, &what, &format!("episodes ({name})"))?,
         };
         let latency = if policy.ends_with(".tdt") {
             Some(latency(Path::new(&policy))?)

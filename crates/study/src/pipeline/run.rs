@@ -87,6 +87,21 @@ pub(super) struct Run<'p> {
 }
 
 impl<'p> Run<'p> {
+    /// `what` on `config`'s episodes of the run's robot, counted on a counter named `unit`.
+    pub(super) fn evaluate_counted(
+        &self,
+        config: dt_sim::EvalConfig,
+        what: &PolicyRun,
+        unit: &str,
+    ) -> crate::Result<Vec<dt_sim::EpisodeResult>> {
+        let bar = self.progress.counter(config.episodes as u64, unit);
+        let done = |_: &dt_sim::EpisodeResult| bar.inc(1);
+        let (model, env) = (&self.robot.model, &self.robot.env);
+        let results = dt_eval::evaluate(model, env, config, what, dt_sim::Watch::done(&done));
+        bar.finish();
+        Ok(results?)
+    }
+
     /// The run `request` describes: its configuration checked and written to `config.toml`,
     /// its directory made.
     pub(super) fn start(request: &Request, progress: &'p dyn Progress) -> crate::Result<Run<'p>> {

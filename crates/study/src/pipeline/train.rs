@@ -191,16 +191,10 @@ impl Scoring {
             .with_context(|| format!("{}: cannot make {}", path.display(), variant.label))?;
         let blob = path.with_extension(extension);
         crate::records::write_atomic(&blob, &made.blob)?;
-        let bar = r.progress.counter(
-            self.episodes.episodes as u64,
-            &format!("selection episodes ({label})"),
-        );
         let what = eval_run(&blob.display().to_string(), GaitKind::Trot)?;
-        let done = |_: &dt_sim::EpisodeResult| bar.inc(1);
-        let watch = Watch::done(&done);
-        let results = evaluate_policy(&r.robot.model, &r.robot.env, self.episodes, &what, watch);
-        bar.finish();
-        Ok(Score::of(&EvalSummary::of(&results?)))
+        let unit = format!("selection episodes ({label})");
+        let results = r.evaluate_counted(self.episodes, &what, &unit)?;
+        Ok(Score::of(&EvalSummary::of(&results)))
     }
 }
 
