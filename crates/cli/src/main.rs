@@ -159,22 +159,10 @@ pub(crate) fn at_least<const MIN: u64>(s: &str) -> Result<u64, String> {
     Ok(n)
 }
 
-/// The one line an error prints: its context and causes joined by `: `, each cause once.
-/// Many errors already show their source in their own message (`{path}: {source}`), so
-/// anyhow's alternate form would print that source twice; a cause whose text the line already
-/// holds is left out.
+/// The one line an error prints: its context and causes joined by `: `, each cause once
+/// ([`dt_study::error_line`]).
 fn error_line(err: &anyhow::Error) -> String {
-    let mut line = String::new();
-    for cause in err.chain() {
-        let text = cause.to_string();
-        if line.is_empty() {
-            line = text;
-        } else if !line.contains(&text) {
-            line.push_str(": ");
-            line.push_str(&text);
-        }
-    }
-    line
+    dt_study::error_line(err.as_ref())
 }
 
 #[cfg(test)]

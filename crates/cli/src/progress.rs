@@ -8,12 +8,8 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 /// work.
 pub fn threads_for(requested: usize, work: usize) -> usize {
     let t = Threads::resolve(requested, work);
-    if let Some(asked) = t.clamped_from {
-        eprintln!(
-            "note: --threads {asked} lowered to {} ({} cores, {work} items of work)",
-            t.count,
-            dt_sim::available_cores()
-        );
+    if let Some(note) = t.lowered_note() {
+        eprintln!("{note}");
     }
     t.count
 }

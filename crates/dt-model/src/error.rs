@@ -46,6 +46,9 @@ pub enum ModelError {
     /// A candle operation failed.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
+    /// A caller's checkpoint hook (`on_save`) failed; its error as it is.
+    #[error(transparent)]
+    Hook(Box<dyn std::error::Error + Send + Sync>),
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {

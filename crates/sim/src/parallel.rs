@@ -18,6 +18,10 @@ pub struct Threads {
     pub count: usize,
     /// What was asked, when it was lowered to `count` (for a message).
     pub clamped_from: Option<usize>,
+    /// The cores it was resolved for.
+    pub cores: usize,
+    /// The items of work it was resolved for.
+    pub work: usize,
 }
 
 impl Threads {
@@ -35,7 +39,19 @@ impl Threads {
         Threads {
             count,
             clamped_from: (requested > count).then_some(requested),
+            cores,
+            work,
         }
+    }
+
+    /// The note to print when `--threads` was lowered (`None`: it was not).
+    pub fn lowered_note(&self) -> Option<String> {
+        self.clamped_from.map(|asked| {
+            format!(
+                "note: --threads {asked} lowered to {} ({} cores, {} items of work)",
+                self.count, self.cores, self.work
+            )
+        })
     }
 }
 
@@ -83,6 +99,10 @@ mod tests {
         assert_eq!(huge.clamped_from, Some(99_999));
         let little_work = Threads::resolve_on(6, 2, 8);
         assert_eq!((little_work.count, little_work.clamped_from), (2, Some(6)));
+        assert_eq!(
+            little_work.lowered_note().as_deref(),
+            Some("note: --threads 6 lowered to 2 (8 cores, 2 items of work)")
+        );
         assert_eq!(Threads::resolve_on(0, 0, 2).count, 1);
     }
 

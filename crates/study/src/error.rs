@@ -103,12 +103,19 @@ impl<T> Context<T> for Option<T> {
     }
 }
 
-/// `e` and its causes on one line, joined by `: ` (as anyhow's `{:#}` prints them).
+/// The one line an error prints: `e` and its causes joined by `: `, each cause once. Many
+/// errors already show their source in their own message (`{path}: {source}`), so printing
+/// every cause (as anyhow's `{:#}` does) would print that source twice; a cause whose text
+/// the line already holds is left out.
 pub fn error_line(e: &dyn std::error::Error) -> String {
     let mut line = e.to_string();
     let mut cause = e.source();
     while let Some(c) = cause {
-        line = format!("{line}: {c}");
+        let text = c.to_string();
+        if !line.contains(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
         cause = c.source();
     }
     line

@@ -27,7 +27,7 @@ pub fn train(
         &mut |log| {
             let svg = loss_plot(log);
             dt_model::write_atomic(&sibling(&run.out, "loss.svg"), svg.as_bytes())?;
-            on_save(log).map_err(|e| dt_model::ModelError::Config(crate::error::error_line(&e)))
+            on_save(log).map_err(|e| dt_model::ModelError::Hook(Box::new(e)))
         },
     );
     counter.finish();

@@ -71,10 +71,6 @@ fn synthetic(episodes: usize, len: usize) -> Vec<Trajectory> {
         .collect()
 }
 
-fn median(v: Vec<f64>) -> f64 {
-    dt_sim::Summary::of(&v).median
-}
-
 /// Median seconds per training step after 3 warm-up steps.
 fn time_training(
     trainer: &mut Trainer<Checkpoint>,
@@ -90,7 +86,7 @@ fn time_training(
         trainer.step(data)?;
         times.push(t.elapsed().as_secs_f64());
     }
-    Ok(median(times))
+    Ok(dt_sim::Summary::of(&times).median)
 }
 
 /// Median seconds of candle's forward on one full K-step context, as a policy runs it.
@@ -110,7 +106,7 @@ fn time_inference(init: &Checkpoint, norm: &dt_model::Normalization) -> crate::R
         model.act(norm, &ctx.view())?;
         inf.push(t.elapsed().as_secs_f64());
     }
-    Ok(median(inf))
+    Ok(dt_sim::Summary::of(&inf).median)
 }
 
 /// Times training and inference of the `options.preset` model on synthetic data.

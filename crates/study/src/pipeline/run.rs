@@ -133,13 +133,8 @@ impl<'p> Run<'p> {
     /// core or past the work.
     pub(super) fn threads(&self, work: usize) -> usize {
         let t = dt_sim::Threads::resolve(self.cfg.threads, work);
-        if let Some(asked) = t.clamped_from {
-            note!(
-                self,
-                "note: --threads {asked} lowered to {} ({} cores, {work} items of work)",
-                t.count,
-                dt_sim::available_cores()
-            );
+        if let Some(line) = t.lowered_note() {
+            self.progress.note(&line);
         }
         t.count
     }
