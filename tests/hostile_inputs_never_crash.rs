@@ -26,6 +26,27 @@ static ALLOCATOR: Counting = Counting;
 
 const CORPUS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fuzz-corpus");
 
+/// A target's two tests: CI's, `cases` cases after its corpus, and the ignored local run of a
+/// million.
+macro_rules! fuzz_tests {
+    ($ci:ident, $local:ident, $target:expr, $cases:expr) => {
+        #[test]
+        fn $ci() {
+            let budget = Budget {
+                cases: $cases,
+                seed: 0,
+            };
+            run(&$target, corpus(), budget, 2);
+        }
+
+        #[test]
+        #[ignore = "the local million-case run: cargo test --release -- --ignored"]
+        fn $local() {
+            run(&$target, corpus(), Budget::LOCAL, 2);
+        }
+    };
+}
+
 fn corpus() -> &'static Path {
     Path::new(CORPUS)
 }
@@ -87,24 +108,12 @@ fn blob_target() -> FnTarget {
     }
 }
 
-#[test]
-fn blobs_are_refused_or_run_never_a_panic() {
-    run(
-        &blob_target(),
-        corpus(),
-        Budget {
-            cases: 20_000,
-            seed: 0,
-        },
-        2,
-    );
-}
-
-#[test]
-#[ignore = "the local million-case run: cargo test --release -- --ignored"]
-fn blobs_a_million_cases() {
-    run(&blob_target(), corpus(), Budget::LOCAL, 2);
-}
+fuzz_tests!(
+    blobs_are_refused_or_run_never_a_panic,
+    blobs_a_million_cases,
+    blob_target(),
+    20_000
+);
 
 // ---------------------------------------------------------------------------------------
 // MCAP episode files
@@ -270,24 +279,12 @@ fn mcap_target() -> FnTarget {
     }
 }
 
-#[test]
-fn episode_files_are_refused_or_read_never_a_panic() {
-    run(
-        &mcap_target(),
-        corpus(),
-        Budget {
-            cases: 20_000,
-            seed: 0,
-        },
-        2,
-    );
-}
-
-#[test]
-#[ignore = "the local million-case run: cargo test --release -- --ignored"]
-fn episode_files_a_million_cases() {
-    run(&mcap_target(), corpus(), Budget::LOCAL, 2);
-}
+fuzz_tests!(
+    episode_files_are_refused_or_read_never_a_panic,
+    episode_files_a_million_cases,
+    mcap_target(),
+    20_000
+);
 
 // ---------------------------------------------------------------------------------------
 // OpenCat: the lines the firmware prints, and the commands it reads
@@ -348,24 +345,12 @@ fn lines_target() -> FnTarget {
     }
 }
 
-#[test]
-fn opencat_lines_are_refused_or_read_never_a_panic() {
-    run(
-        &lines_target(),
-        corpus(),
-        Budget {
-            cases: 50_000,
-            seed: 0,
-        },
-        2,
-    );
-}
-
-#[test]
-#[ignore = "the local million-case run: cargo test --release -- --ignored"]
-fn opencat_lines_a_million_cases() {
-    run(&lines_target(), corpus(), Budget::LOCAL, 2);
-}
+fuzz_tests!(
+    opencat_lines_are_refused_or_read_never_a_panic,
+    opencat_lines_a_million_cases,
+    lines_target(),
+    50_000
+);
 
 fn command_case(rng: &mut Rng) -> Vec<u8> {
     use dt_bittle::Command;
@@ -426,24 +411,12 @@ fn commands_target() -> FnTarget {
     }
 }
 
-#[test]
-fn opencat_commands_are_read_as_the_firmware_does_never_a_panic() {
-    run(
-        &commands_target(),
-        corpus(),
-        Budget {
-            cases: 30_000,
-            seed: 0,
-        },
-        2,
-    );
-}
-
-#[test]
-#[ignore = "the local million-case run: cargo test --release -- --ignored"]
-fn opencat_commands_a_million_cases() {
-    run(&commands_target(), corpus(), Budget::LOCAL, 2);
-}
+fuzz_tests!(
+    opencat_commands_are_read_as_the_firmware_does_never_a_panic,
+    opencat_commands_a_million_cases,
+    commands_target(),
+    30_000
+);
 
 // ---------------------------------------------------------------------------------------
 // URDF
@@ -558,21 +531,9 @@ fn urdf_target() -> FnTarget {
     }
 }
 
-#[test]
-fn robot_descriptions_are_refused_or_loaded_never_a_panic() {
-    run(
-        &urdf_target(),
-        corpus(),
-        Budget {
-            cases: 1_500,
-            seed: 0,
-        },
-        2,
-    );
-}
-
-#[test]
-#[ignore = "the local million-case run: cargo test --release -- --ignored"]
-fn robot_descriptions_a_million_cases() {
-    run(&urdf_target(), corpus(), Budget::LOCAL, 2);
-}
+fuzz_tests!(
+    robot_descriptions_are_refused_or_loaded_never_a_panic,
+    robot_descriptions_a_million_cases,
+    urdf_target(),
+    1_500
+);

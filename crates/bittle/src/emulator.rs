@@ -382,6 +382,17 @@ mod tests {
         Emulator::new(Env::bittle(config).unwrap(), FirmwareConfig::default(), 0).unwrap()
     }
 
+    /// [`emulator`] with gyro balancing off and the robot in the balance posture at 1 s.
+    fn balanced() -> Emulator {
+        let mut e = emulator();
+        // One command at a time: the firmware reads everything waiting into one command.
+        e.receive(b"gb\n");
+        e.advance_to(20).unwrap();
+        e.receive(b"kbalance\n");
+        e.advance_to(1000).unwrap();
+        e
+    }
+
     #[test]
     fn line_noise_inserts_bytes_at_its_rate_and_keeps_every_original() {
         let text = vec![b'a'; 100_000];
@@ -395,12 +406,7 @@ mod tests {
 
     #[test]
     fn balance_then_rest_is_one_drive_standing_still() {
-        let mut e = emulator();
-        // One command at a time: the firmware reads everything waiting into one command.
-        e.receive(b"gb\n");
-        e.advance_to(20).unwrap();
-        e.receive(b"kbalance\n");
-        e.advance_to(1000).unwrap();
+        let mut e = balanced();
         let z = e.env().info().base_position[2];
         assert!((0.075..0.09).contains(&z), "standing at {z}");
         e.receive(&Command::Indexed(vec![(8, 30)]).encode().unwrap());
@@ -416,11 +422,7 @@ mod tests {
 
     #[test]
     fn trot_frames_walk_the_robot_forward() {
-        let mut e = emulator();
-        e.receive(b"gb\n");
-        e.advance_to(20).unwrap();
-        e.receive(b"kbalance\n");
-        e.advance_to(1000).unwrap();
+        let mut e = balanced();
         let trot = Trot::default();
         let mut t = 1000;
         // Frames as a driver sends them: the next one when the echo is back.

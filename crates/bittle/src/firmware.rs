@@ -533,7 +533,12 @@ mod tests {
     }
 
     fn booted() -> Firmware {
-        let mut f = Firmware::boot(FirmwareConfig::default());
+        booted_with(FirmwareConfig::default())
+    }
+
+    /// A firmware booted with `config`, its banner checked and taken.
+    fn booted_with(config: FirmwareConfig) -> Firmware {
+        let mut f = Firmware::boot(config);
         let banner = String::from_utf8(f.take_output()).unwrap();
         assert!(
             banner.contains("Ready!") && banner.ends_with("d\r\n"),
@@ -625,11 +630,10 @@ mod tests {
 
     #[test]
     fn streaming_prints_at_the_configured_rate() {
-        let mut f = Firmware::boot(FirmwareConfig {
+        let mut f = booted_with(FirmwareConfig {
             imu_rate_hz: 20.0,
             ..FirmwareConfig::default()
         });
-        f.take_output();
         f.receive(b"gP\n");
         let out = run_until_quiet(&mut f, 0, 1000);
         assert_eq!(out.matches("ICM:").count(), 20, "{out}");
@@ -654,11 +658,10 @@ mod tests {
 
     #[test]
     fn a_garbled_line_comes_before_the_answer() {
-        let mut f = Firmware::boot(FirmwareConfig {
+        let mut f = booted_with(FirmwareConfig {
             garble_after: Some(1),
             ..FirmwareConfig::default()
         });
-        f.take_output();
         f.receive(b"?\n");
         run_until_quiet(&mut f, 0, 20);
         f.receive(b"?\n");
@@ -673,11 +676,10 @@ mod tests {
 
     #[test]
     fn a_silent_firmware_answers_nothing() {
-        let mut f = Firmware::boot(FirmwareConfig {
+        let mut f = booted_with(FirmwareConfig {
             silent_after: Some(1),
             ..FirmwareConfig::default()
         });
-        f.take_output();
         f.receive(b"?\n");
         assert!(run_until_quiet(&mut f, 0, 20).ends_with("?\r\n"));
         f.receive(b"?\n");

@@ -85,26 +85,43 @@ fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
     assert_eq!(tf[0]["parent_frame_id"], "world", "{tf}");
 }
 
-/// Runs `command` (which must print its `ws://` address on stderr), points the client at it
-/// for `topics`, then kills it; returns the client's JSON.
-fn watch(mut command: Command, topics: &str, dir: &Path) -> serde_json::Value {
-    let mut run = command
+/// Starts `command` (stdout dropped) with its stderr's lines sent, as they come, to the
+/// receiver.
+fn spawn_reading_stderr(
+    mut command: Command,
+) -> (std::process::Child, std::sync::mpsc::Receiver<String>) {
+    let mut child = command
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let stderr = run.stderr.take().unwrap();
+    let stderr = child.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
-                let _ = tx.send(url.to_string());
-            }
+            let _ = tx.send(line);
         }
     });
-    let url = rx
-        .recv_timeout(Duration::from_secs(30))
-        .expect("the command prints its live address");
+    (child, rx)
+}
+
+/// The `host:port` of the first `ws://` address among `lines` (waiting up to 30 s a line).
+fn live_address(lines: &std::sync::mpsc::Receiver<String>) -> String {
+    loop {
+        let line = lines
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the command prints its live address");
+        if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
+            return url.trim_start_matches("ws://").to_string();
+        }
+    }
+}
+
+/// Runs `command` (which must print its `ws://` address on stderr), points the client at it
+/// for `topics`, then kills it; returns the client's JSON.
+fn watch(command: Command, topics: &str, dir: &Path) -> serde_json::Value {
+    let (mut run, lines) = spawn_reading_stderr(command);
+    let url = format!("ws://{}", live_address(&lines));
     let out = Command::new("node")
         .arg(dir.join("live_client.mjs"))
         .args([url.as_str(), topics, "10", "30"])
@@ -197,36 +214,19 @@ fn upgrade(addr: &str, origin: Option<&str>) -> String {
 fn a_web_page_cannot_read_the_live_view_and_a_public_address_needs_a_flag() {
     // Foxglove's server checks no Origin: any page open in the user's browser could read a
     // loopback server (checked: the old --live answered this page's upgrade with 101).
-    let mut eval = Command::new(BIN)
-        .args([
-            "eval",
-            "--policy",
-            "stand",
-            "--episodes",
-            "1",
-            "--live",
-            "127.0.0.1:0",
-        ])
-        .args(["--realtime", "--live-origin", "http://localhost:3000"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = eval.stderr.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    let addr = loop {
-        let line = rx
-            .recv_timeout(Duration::from_secs(30))
-            .expect("a live address");
-        if let Some(url) = line.split_whitespace().find(|w| w.starts_with("ws://")) {
-            break url.trim_start_matches("ws://").to_string();
-        }
-    };
+    let mut eval = Command::new(BIN);
+    eval.args([
+        "eval",
+        "--policy",
+        "stand",
+        "--episodes",
+        "1",
+        "--live",
+        "127.0.0.1:0",
+    ])
+    .args(["--realtime", "--live-origin", "http://localhost:3000"]);
+    let (mut eval, rx) = spawn_reading_stderr(eval);
+    let addr = live_address(&rx);
     assert!(upgrade(&addr, Some("https://evil.example")).contains(" 403 "));
     // The refusal is reported, once, with how to allow the page.
     let told = rx
@@ -246,19 +246,7 @@ fn a_web_page_cannot_read_the_live_view_and_a_public_address_needs_a_flag() {
     let port = free.local_addr().unwrap().port();
     drop(free);
     let public = format!("0.0.0.0:{port}");
-    fails_with(
-        &tinydt(&[
-            "eval",
-            "--policy",
-            "stand",
-            "--episodes",
-            "1",
-            "--live",
-            &public,
-        ]),
-        "add --live-public",
-    );
-    let out = tinydt(&[
+    let on_public = [
         "eval",
         "--policy",
         "stand",
@@ -266,8 +254,9 @@ fn a_web_page_cannot_read_the_live_view_and_a_public_address_needs_a_flag() {
         "1",
         "--live",
         &public,
-        "--live-public",
-    ]);
+    ];
+    fails_with(&tinydt(&on_public), "add --live-public");
+    let out = tinydt(&[&on_public[..], &["--live-public"]].concat());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(

@@ -80,14 +80,18 @@ fn sharded_collect_writes_the_unsharded_files_byte_for_byte() {
 }
 
 /// Runs `base` as shards 0..n of n, each writing `dir/STEM{i}.json`; returns the parts' paths.
+/// `dir/{stem}{i}.json`, as an argument.
+fn part_path(dir: &Path, stem: &str, i: usize) -> String {
+    dir.join(format!("{stem}{i}.json"))
+        .to_str()
+        .unwrap()
+        .to_string()
+}
+
 fn shard_parts(base: &[&str], n: usize, dir: &Path, stem: &str) -> Vec<String> {
     (0..n)
         .map(|i| {
-            let part = dir
-                .join(format!("{stem}{i}.json"))
-                .to_str()
-                .unwrap()
-                .to_string();
+            let part = part_path(dir, stem, i);
             let shard = format!("{i}/{n}");
             ok_text(&tinydt(
                 &[base, &["--shard", &shard, "--out", &part]].concat(),
@@ -102,12 +106,7 @@ fn merged_eval_shards_print_what_the_unsharded_eval_prints() {
     let root = workdir("shard-eval");
     let base = ["eval", "--policy", "trot", "--episodes", "7", "--seed", "5"];
     let whole = ok_text(&tinydt(&[&base[..], &["--json"]].concat()));
-    let part = |i: usize| {
-        root.join(format!("p{i}.json"))
-            .to_str()
-            .unwrap()
-            .to_string()
-    };
+    let part = |i: usize| part_path(&root, "p", i);
     shard_parts(&base, 3, &root, "p");
     let merged = ok_text(&tinydt(&[
         "eval",
@@ -350,12 +349,7 @@ fn merged_gaits_shards_print_what_the_unsharded_gaits_prints() {
     let root = workdir("shard-gaits");
     let base = ["gaits", "--episodes", "3", "--seed", "1"];
     let whole = ok_text(&tinydt(&[&base[..], &["--json"]].concat()));
-    let part = |i: usize| {
-        root.join(format!("g{i}.json"))
-            .to_str()
-            .unwrap()
-            .to_string()
-    };
+    let part = |i: usize| part_path(&root, "g", i);
     shard_parts(&base, 2, &root, "g");
     assert_eq!(
         ok_text(&tinydt(&["gaits", "--merge", &part(1), &part(0), "--json"])),

@@ -39,12 +39,8 @@ fn train_writes_a_checkpoint_log_and_plot_and_resumes_exactly() {
     let svg = std::fs::read_to_string(d.join("straight.loss.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("<polyline"));
     assert!(d.join("straight.state.safetensors").exists());
-    let leftovers: Vec<_> = std::fs::read_dir(&d)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
-        .collect();
-    assert!(leftovers.is_empty(), "no .partial files left");
+    let leftovers = dt_files::partials_in(&d).unwrap();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
 
     // 7 steps, then --resume to 12: the same bytes as 12 straight.
     let split = d.join("split.safetensors");

@@ -353,22 +353,16 @@ mod tests {
         let wide_b: Vec<f32> = (0..2 * 6 * 2 * 3 * 4)
             .map(|i| (i % 11) as f32 / 4.0 - 1.2)
             .collect();
-        let view_a = t(&wide_a, &[2, 5, 2, 3, 4])
-            .narrow(2, 1, 1)
-            .unwrap()
-            .squeeze(2)
-            .unwrap()
-            .transpose(1, 2)
-            .unwrap();
-        let view_b = t(&wide_b, &[2, 6, 2, 3, 4])
-            .narrow(2, 0, 1)
-            .unwrap()
-            .squeeze(2)
-            .unwrap()
-            .transpose(1, 2)
-            .unwrap()
-            .t()
-            .unwrap();
+        // Part `part` of `[b, rows, 2, heads, cols]`, heads before rows: `[b, heads, rows, cols]`.
+        let heads_of = |wide: &[f32], dims: &[usize], part: usize| {
+            t(wide, dims)
+                .narrow(2, part, 1)
+                .and_then(|v| v.squeeze(2))
+                .and_then(|v| v.transpose(1, 2))
+                .unwrap()
+        };
+        let view_a = heads_of(&wide_a, &[2, 5, 2, 3, 4], 1);
+        let view_b = heads_of(&wide_b, &[2, 6, 2, 3, 4], 0).t().unwrap();
         assert!(!view_a.is_contiguous() && !view_b.is_contiguous());
         // The copies keep the views' orientation (`b` as the transpose of a row-major
         // matrix, as attention's kᵀ): gemm picks its path by which stride is 1.

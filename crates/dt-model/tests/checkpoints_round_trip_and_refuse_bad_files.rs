@@ -70,11 +70,7 @@ fn save_then_load_is_exact_and_deterministic() {
             .act(&back.normalization, &ctx)
             .unwrap()
     );
-    let partials: Vec<_> = std::fs::read_dir(&d)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
-        .collect();
+    let partials = dt_files::partials_in(&d).unwrap();
     assert!(partials.is_empty(), "{partials:?}");
 }
 

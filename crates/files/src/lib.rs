@@ -24,6 +24,19 @@ pub fn is_partial(name: &Path) -> bool {
     name.to_string_lossy().ends_with(PARTIAL_SUFFIX)
 }
 
+/// The files in `dir` still being written, or left by writers that were killed ([`is_partial`]):
+/// none after every writer has committed or been dropped.
+pub fn partials_in(dir: &Path) -> io::Result<Vec<PathBuf>> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir(dir)? {
+        let path = entry?.path();
+        if is_partial(&path) {
+            found.push(path);
+        }
+    }
+    Ok(found)
+}
+
 /// A `.partial` name beside `path` that no other writer, in this process or another, uses.
 pub fn partial_path(path: &Path) -> PathBuf {
     // A name generator, not a setting: each call takes the next number.
@@ -146,12 +159,11 @@ mod tests {
         d
     }
 
-    fn leftovers(dir: &Path) -> Vec<PathBuf> {
-        std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().path())
-            .filter(|p| is_partial(p))
-            .collect()
+    /// `path` holds `want`, nothing partial is left beside it; then its scratch `dir` goes.
+    fn holds_and_nothing_is_left(dir: &Path, path: &Path, want: &[u8]) {
+        assert_eq!(std::fs::read(path).unwrap(), want);
+        assert_eq!(partials_in(dir).unwrap(), Vec::<PathBuf>::new());
+        std::fs::remove_dir_all(dir).unwrap();
     }
 
     #[test]
@@ -160,9 +172,7 @@ mod tests {
         let path = d.join("a.json");
         write_atomic(&path, b"one").unwrap();
         write_atomic(&path, b"two, longer").unwrap();
-        assert_eq!(std::fs::read(&path).unwrap(), b"two, longer");
-        assert!(leftovers(&d).is_empty());
-        std::fs::remove_dir_all(&d).unwrap();
+        holds_and_nothing_is_left(&d, &path, b"two, longer");
     }
 
     #[test]
@@ -174,9 +184,7 @@ mod tests {
             let mut f = AtomicFile::create(&path).unwrap();
             f.write_all(b"half").unwrap();
         }
-        assert_eq!(std::fs::read(&path).unwrap(), b"old");
-        assert!(leftovers(&d).is_empty());
-        std::fs::remove_dir_all(&d).unwrap();
+        holds_and_nothing_is_left(&d, &path, b"old");
     }
 
     #[test]
@@ -200,8 +208,7 @@ mod tests {
             "a torn file of {} bytes",
             got.len()
         );
-        assert!(leftovers(&d).is_empty());
-        std::fs::remove_dir_all(&d).unwrap();
+        holds_and_nothing_is_left(&d, &path, &got);
     }
 
     #[test]

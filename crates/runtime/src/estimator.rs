@@ -328,6 +328,11 @@ mod tests {
 
     const BALANCE: [f32; 8] = [core::f32::consts::FRAC_PI_6; 8];
 
+    /// Bittle's estimator with `config`.
+    fn bittle_with(config: EstimatorConfig) -> VelocityEstimator {
+        VelocityEstimator::new(LegGeometry::BITTLE, config).unwrap()
+    }
+
     #[test]
     fn a_still_robot_estimates_zero() {
         let mut e = VelocityEstimator::bittle();
@@ -353,14 +358,10 @@ mod tests {
     fn a_stance_toe_sweeping_backward_means_the_body_moves_forward() {
         // All four shoulders swing together so every toe moves back by the same amount per
         // step: the body must be moving forward at that speed.
-        let mut e = VelocityEstimator::new(
-            LegGeometry::BITTLE,
-            EstimatorConfig {
-                odometry_time: 0.02,
-                ..Default::default()
-            },
-        )
-        .unwrap();
+        let mut e = bittle_with(EstimatorConfig {
+            odometry_time: 0.02,
+            ..Default::default()
+        });
         let mut q = BALANCE;
         e.reset([0.0, 0.0, 9.81], &q).unwrap();
         let leg = LegGeometry::BITTLE[0];
@@ -415,14 +416,10 @@ mod tests {
     fn turning_turns_up() {
         // Rolling at 1 rad/s about +x for 0.2 s without the accelerometer's pull: "up" leans
         // toward +y by 0.2 rad.
-        let mut e = VelocityEstimator::new(
-            LegGeometry::BITTLE,
-            EstimatorConfig {
-                tilt_time: 1e9,
-                ..Default::default()
-            },
-        )
-        .unwrap();
+        let mut e = bittle_with(EstimatorConfig {
+            tilt_time: 1e9,
+            ..Default::default()
+        });
         e.reset([0.0, 0.0, 9.81], &BALANCE).unwrap();
         for _ in 0..10 {
             e.update([1.0, 0.0, 0.0], [0.0, 0.0, 0.0], &BALANCE);

@@ -195,15 +195,19 @@ impl RewardConfig {
 mod tests {
     use super::*;
 
+    /// A reading at velocity `v` and angular velocity `w`, gravity straight down.
+    fn reading(v: [f32; 3], w: [f32; 3]) -> ImuReading {
+        ImuReading {
+            linear_velocity: v,
+            angular_velocity: w,
+            acceleration: [0.0, 0.0, 9.81],
+        }
+    }
+
     #[test]
     fn each_term_has_its_weight_and_the_sum_clips_at_zero() {
         let cfg = RewardConfig::default();
         let still = [0.0; 8];
-        let reading = |v: [f32; 3], w: [f32; 3]| ImuReading {
-            linear_velocity: v,
-            angular_velocity: w,
-            acceleration: [0.0, 0.0, 9.81],
-        };
         let r = cfg.reward(&reading([0.3, 0.4, 0.0], [0.0; 3]), &still, &still, 0.0);
         assert!((r - 1.0).abs() < 1e-6);
         let r = cfg.reward(&reading([0.3, 0.4, -0.1], [0.0; 3]), &still, &still, 0.0);
@@ -241,11 +245,6 @@ mod tests {
             ..RewardConfig::forward()
         };
         let still = [0.0; 8];
-        let reading = |v: [f32; 3], w: [f32; 3]| ImuReading {
-            linear_velocity: v,
-            angular_velocity: w,
-            acceleration: [0.0, 0.0, 9.81],
-        };
         // Straight ahead at 0.1 m/s: 0.2, as the paper's.
         let ahead = fwd.reward(&reading([0.1, 0.0, 0.0], [0.0; 3]), &still, &still, 0.0);
         assert!((ahead - 0.2).abs() < 1e-6, "{ahead}");

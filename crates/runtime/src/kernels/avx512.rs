@@ -483,15 +483,8 @@ mod native {
 #[cfg(test)]
 pub(crate) mod on_model {
     #![allow(unused_unsafe, clippy::missing_safety_doc)]
-    use super::super::avx512_model::{
-        __m512, __m512i, _mm512_abs_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_cmp_ps_mask,
-        _mm512_cvtepi32_epi8, _mm512_cvtepi32_ps, _mm512_cvtps_epi32, _mm512_div_ps,
-        _mm512_dpbusd_epi32, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_loadu_si512,
-        _mm512_mask_storeu_ps, _mm512_maskz_div_ps, _mm512_maskz_expandloadu_ps,
-        _mm512_maskz_loadu_ps, _mm512_max_ps, _mm512_mul_ps, _mm512_permute_ps,
-        _mm512_reduce_max_ps, _mm512_set1_epi32, _mm512_set1_ps, _mm512_setzero_ps,
-        _mm512_shuffle_f32x4, _mm512_storeu_ps, _mm_storeu_si128, _CMP_EQ_OQ, _CMP_GT_OQ,
-    };
+    // Every intrinsic `native` imports, modelled (and nothing else by those names).
+    use super::super::avx512_model::*;
     fn prefetch(_: *const f32) {}
     kernels! {
         f32: ;
