@@ -4,8 +4,9 @@
 //! has always had, is an error naming the file. The fields added since a record's first
 //! version have `#[serde(default)]` so that an older run's files still read: each is an
 //! `Option` whose absence means "not measured" or "not made" (the snapshot choice, the board's
-//! model and its cost, a blob's timing), except `Yardstick::expert_drift` and
-//! `Selection::drift_met`, which read as 0 and false (their docs say so).
+//! model and its cost, a blob's timing), except the selection's drift and gait fields
+//! (`Selection::{expert_drift, drift_met, expert_stride, gait_met}`, a candidate's and a
+//! score's `stride_frequency` and `rear_duty`), which read as 0 and false (their docs say so).
 //!
 //! Files are pretty JSON with keys in alphabetical order (written through
 //! [`serde_json::Value`]), the layout every run directory has had.

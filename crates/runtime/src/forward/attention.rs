@@ -205,24 +205,32 @@ pub(super) struct Queries<'q, 'c> {
     pub(super) carried: Option<&'q mut [Carried<'c>]>,
 }
 
+/// One block's run: which block, over which stacked contexts, for which rows, and how its
+/// attention makes its queries (what the block and its attention both take).
+pub(super) struct BlockAt<'q, 'c> {
+    pub(super) layer: u16,
+    pub(super) stack: Stack,
+    pub(super) rows: RowSet,
+    pub(super) queries: Queries<'q, 'c>,
+}
+
 impl Model<'_> {
-    /// `x += attention(ln_1(x))` for `rows`: keys and values of every row of the `b` contexts
+    /// `x += attention(ln_1(x))` for `at.rows`: keys and values of every row of the `b` contexts
     /// of `tokens` rows, then queries `q_rows` at a time; each chunk's output overwrites its
     /// own (already consumed) rows of `xn`. With `carried` projections (block 0), only the
     /// tokens they do not hold are normalised and projected, into them, and the keys, values
     /// and queries are read from them.
-    pub(super) fn attention(
-        &self,
-        layer: u16,
-        stack: Stack,
-        rows: RowSet,
-        queries: Queries<'_, '_>,
-        s: &mut Scratch<'_>,
-    ) -> Result<(), Error> {
-        let Queries {
-            rows: q_rows,
-            mut carried,
-        } = queries;
+    pub(super) fn attention(&self, at: BlockAt<'_, '_>, s: &mut Scratch<'_>) -> Result<(), Error> {
+        let BlockAt {
+            layer,
+            stack,
+            rows,
+            queries:
+                Queries {
+                    rows: q_rows,
+                    mut carried,
+                },
+        } = at;
         let h = self.config().hidden;
         let shape = self.layer(layer as usize);
         let hd = self.config().head_dim;

@@ -1,6 +1,6 @@
 //! A block's MLP, and the block (attention, then MLP).
 
-use super::attention::{Queries, Stack};
+use super::attention::BlockAt;
 use super::linear::{linear, Dest, Input, Weights};
 use super::norm::{ln_params, RowSet};
 use super::scratch::Scratch;
@@ -9,18 +9,11 @@ use crate::names::{Part, Slot};
 use crate::Error;
 
 impl Model<'_> {
-    /// One GPT-2 block over `b` stacked contexts of `tokens` rows each: keys and values for
-    /// every row, the rest for the rows of `rows` (all of them, or each context's last row in
-    /// the final block).
-    pub(super) fn block(
-        &self,
-        layer: u16,
-        stack: Stack,
-        rows: RowSet,
-        queries: Queries<'_, '_>,
-        s: &mut Scratch<'_>,
-    ) -> Result<(), Error> {
-        self.attention(layer, stack, rows, queries, s)?;
+    /// One GPT-2 block over `at.stack`'s contexts: keys and values for every row, the rest
+    /// for the rows of `at.rows` (all of them, or each context's last row in the final block).
+    pub(super) fn block(&self, at: BlockAt<'_, '_>, s: &mut Scratch<'_>) -> Result<(), Error> {
+        let (layer, rows) = (at.layer, at.rows);
+        self.attention(at, s)?;
         self.mlp(layer, rows, s)
     }
 

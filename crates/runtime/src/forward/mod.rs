@@ -25,7 +25,7 @@ use crate::names::{Global, Slot};
 use crate::plan::Plan;
 use crate::Error;
 
-use attention::{Queries, Stack};
+use attention::{BlockAt, Queries, Stack};
 use norm::{ln_params, RowSet};
 pub(crate) use scratch::PackRef;
 use scratch::{Scratch, Sizes};
@@ -288,7 +288,13 @@ impl Model<'_> {
                 rows: sizes.q_rows,
                 carried: carried.as_deref_mut().filter(|_| layer == 0),
             };
-            self.block(layer as u16, Stack { tokens, b }, rows, queries, &mut s)?;
+            let at = BlockAt {
+                layer: layer as u16,
+                stack: Stack { tokens, b },
+                rows,
+                queries,
+            };
+            self.block(at, &mut s)?;
         }
         self.head(tokens, b, &mut s, actions)
     }

@@ -162,6 +162,7 @@ impl Scoring {
             episodes: episodes.episodes,
             expert_speed: expert.forward_speed.mean,
             expert_drift: expert.lateral_drift.mean.abs(),
+            expert_stride: expert.gait.stride_frequency,
             floor_fraction: r.cfg.selection_floor,
         };
         let made = variants(&r.cfg);
@@ -212,6 +213,8 @@ pub(super) fn candidate(
         selection_return: score.selection_return,
         forward_speed: score.forward_speed,
         lateral_drift: score.lateral_drift,
+        stride_frequency: score.stride_frequency,
+        rear_duty: score.rear_duty,
         q4: None,
         file,
     }
@@ -228,25 +231,36 @@ pub(super) fn choice_line(name: &str, s: &Selection) -> String {
             )
         })
         .unwrap_or_default();
+    let gait = format!(
+        "strode within {:.0}% of the expert's {:.2} Hz with its rear feet lifted {:.0}% of the time",
+        100.0 * Selection::STRIDE_TOLERANCE,
+        s.expert_stride,
+        100.0 * (1.0 - Selection::MAX_REAR_DUTY)
+    );
+    let drifted = format!(
+        "every walker drifted past the expert's {:.2} m + {} m",
+        s.expert_drift,
+        Selection::DRIFT_MARGIN
+    );
     let verdict = match (s.floor_met, s.drift_met) {
-        (true, true) => String::new(),
-        (true, false) => format!(
-            "; every walker drifted past the expert's {:.2} m + {} m",
-            s.expert_drift,
-            Selection::DRIFT_MARGIN
-        ),
+        (true, true) if s.gait_met => String::new(),
+        (true, true) => format!("; no straight walker {gait}"),
+        (true, false) if s.gait_met => format!("; {drifted}, so the best that {gait}"),
+        (true, false) => format!("; {drifted}, and none {gait}"),
         (false, _) => format!(
             "; none reached {:.0}% of it, so the fastest",
             100.0 * s.floor_fraction
         ),
     };
     format!(
-        "      {name}: the snapshot at step {} of {} candidates (selection return {:.1}, forward {:.3} m/s, drift {:+.2} m{q4}; the expert's {:.3} m/s{verdict})",
+        "      {name}: the snapshot at step {} of {} candidates (selection return {:.1}, forward {:.3} m/s, drift {:+.2} m, stride {:.2} Hz, rear duty {:.2}{q4}; the expert's {:.3} m/s{verdict})",
         w.step,
         s.candidates.len(),
         w.selection_return,
         w.forward_speed,
         w.lateral_drift,
+        w.stride_frequency,
+        w.rear_duty,
         s.expert_speed,
     )
 }
