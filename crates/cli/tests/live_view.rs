@@ -20,6 +20,14 @@ fn have(program: &str) -> bool {
         .is_ok_and(|o| o.status.success())
 }
 
+/// The client's folder for `test` with its npm packages installed; `None` (the skip said on
+/// stderr, with why) where they cannot be.
+fn client_for(test: &str, name: &str) -> Option<std::path::PathBuf> {
+    client(name)
+        .map_err(|why| eprintln!("SKIPPED {test}: {why}"))
+        .ok()
+}
+
 /// The client's folder with its npm packages installed, or why not.
 fn client(name: &str) -> Result<std::path::PathBuf, String> {
     if !have("node") || !have("npm") {
@@ -46,12 +54,11 @@ fn client(name: &str) -> Result<std::path::PathBuf, String> {
 
 #[test]
 fn a_foxglove_client_receives_tf_and_steps_while_eval_runs() {
-    let dir = match client("live-client-eval") {
-        Ok(d) => d,
-        Err(why) => {
-            eprintln!("SKIPPED a_foxglove_client_receives_tf_and_steps_while_eval_runs: {why}");
-            return;
-        }
+    let Some(dir) = client_for(
+        "a_foxglove_client_receives_tf_and_steps_while_eval_runs",
+        "live-client-eval",
+    ) else {
+        return;
     };
     let mut eval = Command::new(BIN);
     eval.args([
@@ -139,12 +146,11 @@ fn watch(command: Command, topics: &str, dir: &Path) -> serde_json::Value {
 
 #[test]
 fn a_foxglove_client_watches_drive_on_the_emulated_robot() {
-    let dir = match client("live-client-drive") {
-        Ok(d) => d,
-        Err(why) => {
-            eprintln!("SKIPPED a_foxglove_client_watches_drive_on_the_emulated_robot: {why}");
-            return;
-        }
+    let Some(dir) = client_for(
+        "a_foxglove_client_watches_drive_on_the_emulated_robot",
+        "live-client-drive",
+    ) else {
+        return;
     };
     let scratch = workdir("live-drive");
     let robot = Emulated::start(&scratch, &["--imu-rate", "50"]);
