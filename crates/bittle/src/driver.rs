@@ -135,10 +135,14 @@ pub enum DriveError {
         /// Its value.
         value: f32,
     },
-    /// A step could not be written out (the log).
-    #[error("{0}")]
-    Output(String),
+    /// A step could not be written out (the caller's `on_step`: a log, a live view); its
+    /// error as it is.
+    #[error(transparent)]
+    Output(StepError),
 }
+
+/// What a caller's `on_step` may fail with.
+pub type StepError = Box<dyn std::error::Error + Send + Sync>;
 
 /// How a drive ended: its summary, why it stopped early if it did, and whether the robot
 /// acknowledged the rest.
@@ -174,7 +178,7 @@ pub struct Driver {
 struct Loop<'a> {
     robot: &'a mut Robot,
     pilot: &'a mut dyn Pilot,
-    on_step: &'a mut dyn FnMut(&DriveStep) -> Result<(), String>,
+    on_step: &'a mut dyn FnMut(&DriveStep) -> Result<(), StepError>,
     summary: DriveSummary,
     answers: Vec<f64>,
     observer: ImuObserver,
@@ -198,7 +202,7 @@ impl Driver {
         robot: &mut Robot,
         pilot: &mut dyn Pilot,
         stop: &AtomicBool,
-        on_step: &mut dyn FnMut(&DriveStep) -> Result<(), String>,
+        on_step: &mut dyn FnMut(&DriveStep) -> Result<(), StepError>,
     ) -> DriveOutcome {
         let summary = DriveSummary {
             robot: robot

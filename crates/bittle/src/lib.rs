@@ -39,7 +39,7 @@ mod robot;
 
 pub use driver::{
     lost_after, DriveError, DriveOutcome, DriveStep, DriveSummary, Driver, DriverConfig, Pilot,
-    CONTROL_DT,
+    StepError, CONTROL_DT,
 };
 #[cfg(feature = "emulator")]
 pub use emulator::{

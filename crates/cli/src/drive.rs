@@ -274,7 +274,7 @@ fn drive(
         log: log.as_mut(),
         live: live.as_ref(),
     };
-    let mut on_step = |step: &DriveStep| out.step(step).map_err(|e| format!("{e:#}"));
+    let mut on_step = |step: &DriveStep| out.step(step).map_err(Into::into);
     let outcome = driver.run(&mut robot, &mut pilot, &stop, &mut on_step);
     let summary = outcome.summary;
     if let Some(log) = log {

@@ -215,11 +215,20 @@ impl Checkpoint {
 
     /// Loads `path` and the `config.json` beside it (when present).
     pub fn load(path: &Path) -> Result<Checkpoint> {
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Checkpoint::load_bytes(path, &bytes)
+    }
+
+    /// [`Checkpoint::load`] of `path`'s `bytes`, already read (the `config.json` beside it
+    /// read here, when present).
+    pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint> {
         let io = |p: &Path, source| ModelError::Io {
             path: p.display().to_string(),
             source,
         };
-        let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
         let cfg_path = config_path(path);
         let hf = if cfg_path.exists() {
             let text = std::fs::read_to_string(&cfg_path).map_err(|e| io(&cfg_path, e))?;
@@ -230,7 +239,7 @@ impl Checkpoint {
         } else {
             None
         };
-        Checkpoint::from_safetensors(&bytes, hf.as_ref())
+        Checkpoint::from_safetensors(bytes, hf.as_ref())
     }
 
     /// Writes `path` and `config.json` beside it, each through a `.partial` file renamed

@@ -40,7 +40,9 @@ pub fn read_any_checkpoint(path: &Path) -> Result<AnyCheckpoint> {
             BcCheckpoint::from_safetensors(&bytes).map_err(named)?,
         ));
     }
-    Ok(AnyCheckpoint::Dt(Checkpoint::load(path).map_err(named)?))
+    Ok(AnyCheckpoint::Dt(
+        Checkpoint::load_bytes(path, &bytes).map_err(named)?,
+    ))
 }
 
 /// Loads a decision-transformer checkpoint (a BC checkpoint is an error).

@@ -61,7 +61,7 @@ fn the_driver_walks_the_trot_over_a_memory_link_and_rests_the_robot() {
     let mut trot = Trot::default();
     let mut pilot = dt_eval::SimPilot::new("trot", &mut trot, RewardConfig::default());
     let mut steps = 0;
-    let mut on_step = |_: &dt_bittle::DriveStep| -> Result<(), String> {
+    let mut on_step = |_: &dt_bittle::DriveStep| -> Result<(), dt_bittle::StepError> {
         steps += 1;
         Ok(())
     };
