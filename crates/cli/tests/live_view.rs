@@ -220,15 +220,10 @@ fn upgrade(addr: &str, origin: Option<&str>) -> String {
 fn a_web_page_cannot_read_the_live_view_and_a_public_address_needs_a_flag() {
     // Foxglove's server checks no Origin: any page open in the user's browser could read a
     // loopback server (checked: the old --live answered this page's upgrade with 101).
-    let live_eval = |address: &str| {
-        ["eval", "--policy", "stand", "--episodes", "1", "--live"]
-            .into_iter()
-            .map(String::from)
-            .chain([address.to_string()])
-            .collect::<Vec<_>>()
-    };
+    // One episode of `stand` with a live view; its address last.
+    const LIVE_EVAL: [&str; 6] = ["eval", "--policy", "stand", "--episodes", "1", "--live"];
     let mut eval = Command::new(BIN);
-    eval.args(live_eval("127.0.0.1:0")).args([
+    eval.args(LIVE_EVAL).args(["127.0.0.1:0"]).args([
         "--realtime",
         "--live-origin",
         "http://localhost:3000",
@@ -254,8 +249,7 @@ fn a_web_page_cannot_read_the_live_view_and_a_public_address_needs_a_flag() {
     let port = free.local_addr().unwrap().port();
     drop(free);
     let public = format!("0.0.0.0:{port}");
-    let on_public = live_eval(&public);
-    let on_public: Vec<&str> = on_public.iter().map(String::as_str).collect();
+    let on_public = [&LIVE_EVAL[..], &[public.as_str()]].concat();
     fails_with(&tinydt(&on_public), "add --live-public");
     let out = tinydt(&[&on_public[..], &["--live-public"]].concat());
     let err = String::from_utf8_lossy(&out.stderr);

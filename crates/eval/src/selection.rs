@@ -94,13 +94,12 @@ pub struct Score {
 impl Score {
     /// The means of `summary`.
     pub fn of(summary: &dt_sim::EvalSummary) -> Score {
-        let duty = summary.gait.duty_factor;
         Score {
             selection_return: summary.reward.mean,
             forward_speed: summary.forward_speed.mean,
             lateral_drift: summary.lateral_drift.mean,
             stride_frequency: summary.gait.stride_frequency,
-            rear_duty: (duty[2] + duty[3]) / 2.0,
+            rear_duty: summary.gait.rear_duty(),
         }
     }
 }
@@ -137,14 +136,13 @@ impl Candidate {
     fn worst(&self, expert_stride: f64) -> Worst {
         let scores = [Some(self.score()), self.q4];
         let each = || scores.iter().flatten();
+        let off = |stride: f64| (stride - expert_stride).abs();
         let stride = each()
             .map(|s| s.stride_frequency)
-            .max_by(|a, b| {
-                (a - expert_stride)
-                    .abs()
-                    .total_cmp(&(b - expert_stride).abs())
-            })
-            .unwrap_or(self.stride_frequency);
+            .fold(
+                self.stride_frequency,
+                |w, x| if off(x) > off(w) { x } else { w },
+            );
         Worst {
             ret: each()
                 .map(|s| s.selection_return)
@@ -202,14 +200,14 @@ impl Selection {
     pub fn choose(candidates: Vec<Candidate>, by: Yardstick) -> Option<Selection> {
         let floor = by.floor_fraction * by.expert_speed;
         let cap = by.expert_drift + Self::DRIFT_MARGIN;
+        let worst: Vec<Worst> = candidates
+            .iter()
+            .map(|c| c.worst(by.expert_stride))
+            .collect();
         let best = |keep: &dyn Fn(Worst) -> bool, key: &dyn Fn(Worst) -> f64| {
-            candidates
-                .iter()
-                .enumerate()
-                .map(|(i, c)| (i, c.worst(by.expert_stride)))
-                .filter(|(_, w)| keep(*w))
-                .max_by(|a, b| key(a.1).total_cmp(&key(b.1)))
-                .map(|(i, _)| i)
+            (0..worst.len())
+                .filter(|&i| keep(worst[i]))
+                .max_by(|&a, &b| key(worst[a]).total_cmp(&key(worst[b])))
         };
         let ret = |w: Worst| w.ret;
         let walks = |w: Worst| w.speed >= floor;
@@ -220,7 +218,6 @@ impl Selection {
         let walking_with_gait = straight.or_else(|| best(&|w| walks(w) && gait(w), &ret));
         let walking = walking_with_gait.or_else(|| best(&walks, &ret));
         let chosen = walking.or_else(|| best(&|_| true, &|w| w.speed))?;
-        let gait_met = gait(candidates[chosen].worst(by.expert_stride));
         Some(Selection {
             chosen,
             episodes: by.episodes,
@@ -230,7 +227,7 @@ impl Selection {
             floor_met: walking.is_some(),
             drift_met: straight.is_some(),
             expert_stride: by.expert_stride,
-            gait_met,
+            gait_met: gait(worst[chosen]),
             candidates,
         })
     }

@@ -132,6 +132,12 @@ pub struct GaitMetrics {
 }
 
 impl GaitMetrics {
+    /// The fraction of the time the rear toes (RB, LB) are on the floor, their mean: 0.95 in
+    /// the shuffle the paper's reward pays, about 0.86 in the expert's walk.
+    pub fn rear_duty(&self) -> f64 {
+        (self.duty_factor[2] + self.duty_factor[3]) / 2.0
+    }
+
     /// The mean of `gaits`, field by field (zeros for none).
     pub fn mean(gaits: &[GaitMetrics]) -> GaitMetrics {
         let n = gaits.len().max(1) as f64;
@@ -265,6 +271,15 @@ impl GaitTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rear_duty_is_the_mean_of_the_rear_toes() {
+        let g = GaitMetrics {
+            duty_factor: [0.1, 0.2, 0.9, 0.8],
+            ..GaitMetrics::mean(&[])
+        };
+        assert!((g.rear_duty() - 0.85).abs() < 1e-12);
+    }
 
     #[test]
     fn the_terms_add_up_to_the_rewards_clip_included() {
